@@ -1,0 +1,1 @@
+"""Asset ingestion: loading, canonical frames, symmetry proposals, the catalog."""

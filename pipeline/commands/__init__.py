@@ -1,0 +1,1 @@
+"""One module per ``poseforge`` subcommand (see :mod:`pipeline.cli`)."""

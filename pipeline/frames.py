@@ -1,0 +1,179 @@
+"""The one pose convention of poseforge, written down once.
+
+Frames
+------
+* **canonical object frame** — origin at the object's centroid (see
+  :mod:`pipeline.assets.canonicalize`), forward = +x, up = +y, metres. The same
+  axes as glTF and SAPIEN, so a canonical model written as GLB needs no extra
+  rotation.
+* **world frame** (scene specs) — y up, metres, gravity along -y. Identical axes
+  to glTF, so ``T_world_object`` of an object resting upright is a rotation about
+  +y plus a translation.
+* **glTF frame** — y up, metres (the file format's own convention).
+* **Blender frame** — z up, metres: Blender (x, y, z) = (x_gltf, -z_gltf, y_gltf),
+  which is what Blender's glTF importer bakes into the vertices.
+* **OpenCV camera frame** — x right, y down, z forward (looking direction).
+* **Blender camera frame** — x right, y up, z backward (the camera looks along -z).
+
+Units are metres everywhere except at the BOP file boundary, where lengths are
+millimetres (:func:`pose_to_bop`, :func:`pose_from_bop`).
+
+Every conversion between frames is one named function below, and each one is
+tested in ``tests/test_frames.py``. Transforms are ``(4, 4) float`` matrices
+mapping points of the frame after ``from`` into the frame before it:
+``T_world_cam`` maps camera coordinates to world coordinates.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+#: (4, 4) float: glTF/world/canonical (y up) → Blender (z up). A rotation of +90° about x.
+GLTF_TO_BLENDER = np.array(
+    [[1.0, 0.0, 0.0, 0.0],
+     [0.0, 0.0, -1.0, 0.0],
+     [0.0, 1.0, 0.0, 0.0],
+     [0.0, 0.0, 0.0, 1.0]]
+)
+#: (4, 4) float: Blender (z up) → glTF (y up).
+BLENDER_TO_GLTF = GLTF_TO_BLENDER.T.copy()
+
+#: (4, 4) float: OpenCV camera axes ↔ Blender camera axes (flip y and z; its own inverse).
+OPENCV_TO_BLENDER_CAMERA = np.diag([1.0, -1.0, -1.0, 1.0])
+
+M_TO_MM = 1000.0
+
+
+def _apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    points = np.asarray(points, dtype=np.float64)
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+def gltf_to_blender_points(points: np.ndarray) -> np.ndarray:
+    """Points ``(n, 3)`` in glTF axes (y up) → Blender axes (z up)."""
+    return _apply(GLTF_TO_BLENDER, points)
+
+
+def blender_to_gltf_points(points: np.ndarray) -> np.ndarray:
+    """Points ``(n, 3)`` in Blender axes (z up) → glTF axes (y up)."""
+    return _apply(BLENDER_TO_GLTF, points)
+
+
+def gltf_to_blender_transform(T: np.ndarray) -> np.ndarray:
+    """A transform ``(4, 4)`` between y-up frames → the same transform between z-up frames.
+
+    Used for object poses: ``T_world_object`` in the (y-up) world of a scene spec
+    becomes Blender's ``matrix_world`` of an object whose mesh data is stored in
+    Blender axes (as Blender's glTF importer stores it).
+    """
+    return GLTF_TO_BLENDER @ np.asarray(T, dtype=np.float64) @ BLENDER_TO_GLTF
+
+
+def blender_to_gltf_transform(T: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`gltf_to_blender_transform`."""
+    return BLENDER_TO_GLTF @ np.asarray(T, dtype=np.float64) @ GLTF_TO_BLENDER
+
+
+def opencv_camera_to_blender_matrix_world(T_world_cam: np.ndarray) -> np.ndarray:
+    """``T_world_cam`` (y-up world, OpenCV camera axes) → Blender camera ``matrix_world``.
+
+    Blender's world is z up and its camera looks along its local -z with y up.
+    """
+    return GLTF_TO_BLENDER @ np.asarray(T_world_cam, dtype=np.float64) @ OPENCV_TO_BLENDER_CAMERA
+
+
+def blender_matrix_world_to_opencv_camera(matrix_world: np.ndarray) -> np.ndarray:
+    """Blender camera ``matrix_world`` → ``T_world_cam`` (y-up world, OpenCV camera axes)."""
+    return BLENDER_TO_GLTF @ np.asarray(matrix_world, dtype=np.float64) @ OPENCV_TO_BLENDER_CAMERA
+
+
+def invert_transform(T: np.ndarray) -> np.ndarray:
+    """Inverse of rigid transforms ``(4, 4)`` or ``(n, 4, 4)`` (rotation transposed)."""
+    T = np.asarray(T, dtype=np.float64)
+    R = T[..., :3, :3]
+    t = T[..., :3, 3]
+    out = np.zeros_like(T)
+    Rt = np.swapaxes(R, -1, -2)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, t)
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``R (3, 3)``, ``t (3,)`` → ``(4, 4)``."""
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(R, dtype=np.float64)
+    T[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
+    return T
+
+
+def object_pose_in_camera(T_world_cam: np.ndarray, T_world_object: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of an object in the OpenCV camera frame: ``R (3, 3)``, ``t (3,)`` metres.
+
+    ``x_cam = R @ x_object + t`` — the BOP ``cam_R_m2c`` / ``cam_t_m2c`` convention
+    (before the mm conversion of :func:`pose_to_bop`).
+    """
+    T_cam_obj = invert_transform(T_world_cam) @ np.asarray(T_world_object, dtype=np.float64)
+    return T_cam_obj[:3, :3].copy(), T_cam_obj[:3, 3].copy()
+
+
+def pose_to_bop(R: np.ndarray, t_m: np.ndarray) -> tuple[list[float], list[float]]:
+    """``R (3, 3)``, ``t (3,)`` metres → BOP's ``cam_R_m2c`` (9 floats, row-major) and
+    ``cam_t_m2c`` (3 floats, mm)."""
+    R = np.asarray(R, dtype=np.float64).reshape(3, 3)
+    t = np.asarray(t_m, dtype=np.float64).reshape(3) * M_TO_MM
+    return [float(v) for v in R.reshape(-1)], [float(v) for v in t]
+
+
+def pose_from_bop(R_flat, t_mm) -> tuple[np.ndarray, np.ndarray]:
+    """BOP ``cam_R_m2c`` (9 floats, row-major) and ``cam_t_m2c`` (3 floats, mm) →
+    ``R (3, 3)``, ``t (3,)`` metres."""
+    R = np.asarray(R_flat, dtype=np.float64).reshape(3, 3)
+    t = np.asarray(t_mm, dtype=np.float64).reshape(3) / M_TO_MM
+    return R, t
+
+
+def canonical_points_to_bop_model(points_m: np.ndarray) -> np.ndarray:
+    """Canonical-frame points ``(n, 3)`` in metres → BOP model points in millimetres.
+
+    BOP models share the canonical axes (the model frame *is* the canonical frame);
+    only the unit changes.
+    """
+    return np.asarray(points_m, dtype=np.float64) * M_TO_MM
+
+
+def bop_model_points_to_canonical(points_mm: np.ndarray) -> np.ndarray:
+    """BOP model points ``(n, 3)`` mm → canonical frame metres."""
+    return np.asarray(points_mm, dtype=np.float64) / M_TO_MM
+
+
+def look_at_opencv(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 1.0, 0.0)) -> np.ndarray:
+    """``T_world_cam`` ``(4, 4)`` of an OpenCV camera at ``eye`` looking at ``target``.
+
+    The image's "up" (−y of the camera) is as close to ``up`` as the view direction
+    allows; when looking straight along ``up`` the world +x/−z is used instead so the
+    result is always defined.
+    """
+    eye = np.asarray(eye, dtype=np.float64)
+    z = np.asarray(target, dtype=np.float64) - eye
+    z /= np.linalg.norm(z)
+    up = np.asarray(up, dtype=np.float64)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:
+        x = np.cross(z, np.array([0.0, 0.0, -1.0]))
+        if np.linalg.norm(x) < 1e-9:
+            x = np.array([1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
+    return T
+
+
+def project_points(K: np.ndarray, points_cam: np.ndarray) -> np.ndarray:
+    """OpenCV pinhole projection of camera-frame points ``(n, 3)`` → pixels ``(n, 2)``.
+
+    Pixel centres are at integer coordinates (BOP and OpenCV convention).
+    """
+    P = np.asarray(points_cam, dtype=np.float64) @ np.asarray(K, dtype=np.float64).T
+    return P[:, :2] / P[:, 2:3]
