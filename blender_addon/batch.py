@@ -1,0 +1,60 @@
+"""Entry script for Blender batch jobs.
+
+Runs the same way under the bpy wheel and a Blender binary::
+
+    python blender_addon/batch.py JOB [ARGS...]
+    blender -b --factory-startup -P blender_addon/batch.py -- JOB [ARGS...]
+
+``JOB`` names a module of this package (see :data:`JOBS`) whose ``main(argv) -> int``
+does the work. Any exception prints one line plus a traceback on stderr and exits 1:
+Blender itself would exit 0 after a script error, so the exit code is forced here.
+"""
+import importlib
+import os
+import sys
+import traceback
+
+#: job name → module of blender_addon with ``main(argv) -> int``
+JOBS = {
+    "worker": "blender_addon.worker",        # persistent scene-spec render worker
+    "convert": "blender_addon.convert",      # any Blender-readable mesh → GLB
+    "load-model": "blender_addon.catalog_import",  # load a catalog model (checks, dumps)
+}
+
+
+def _script_args(argv):
+    """Arguments after ``--`` under Blender; everything after the script under Python."""
+    if "--" in argv:
+        return argv[argv.index("--") + 1:]
+    return argv[1:]
+
+
+def main(argv=None) -> int:
+    args = _script_args(sys.argv if argv is None else argv)
+    if not args or args[0] not in JOBS:
+        print(f"usage: batch.py JOB [ARGS...] with JOB one of: {', '.join(sorted(JOBS))}", file=sys.stderr)
+        return 2
+    repo_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if repo_root not in sys.path:
+        sys.path.insert(0, repo_root)
+    module = importlib.import_module(JOBS[args[0]])
+    return int(module.main(args[1:]) or 0)
+
+
+def _run_and_exit():
+    try:
+        code = main()
+    except SystemExit as e:
+        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    except BaseException as e:  # noqa: BLE001 — any failure must reach the exit code
+        print(f"poseforge batch: error: {type(e).__name__}: {e}", file=sys.stderr)
+        traceback.print_exc()
+        code = 1
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # os._exit: Blender's own shutdown would otherwise turn the code into 0.
+    os._exit(code)
+
+
+if __name__ == "__main__":
+    _run_and_exit()

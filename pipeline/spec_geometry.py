@@ -1,0 +1,89 @@
+"""The geometry of a scene spec as trimesh meshes, for ray casting in ``pipeline/``.
+
+Primitive shapes are built here exactly as the Blender executor builds them
+(``size`` = full extents along canonical x, y, z; cylinders along +y), so ray-cast
+masks and Blender's passes describe the same solids.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Iterable, Optional
+
+import numpy as np
+import trimesh
+
+from .errors import InputError
+from .raycast import RaycastScene
+from .scene_spec import ObjectSpec, SceneSpec
+
+#: Segments of primitive cylinders and spheres (the executor uses the same counts).
+CYLINDER_SEGMENTS = 64
+SPHERE_SUBDIVISIONS = 3
+
+
+@lru_cache(maxsize=64)
+def load_canonical_mesh(path: str) -> trimesh.Trimesh:
+    """A catalog ``model.glb`` (canonical frame, metres) as one mesh; cached by path."""
+    try:
+        loaded = trimesh.load(path, force="scene", process=False)
+    except Exception as e:
+        raise InputError(f"cannot load model: {e}", path) from None
+    mesh = loaded.to_geometry() if isinstance(loaded, trimesh.Scene) else loaded
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise InputError("model has no triangles", path)
+    return mesh
+
+
+def primitive_mesh(shape: str, size) -> trimesh.Trimesh:
+    """Primitive of full extents ``size (3,)`` metres, centred at its origin."""
+    sx, sy, sz = (float(v) for v in size)
+    if shape == "box":
+        return trimesh.creation.box(extents=(sx, sy, sz))
+    if shape == "cylinder":
+        m = trimesh.creation.cylinder(radius=0.5, height=1.0, sections=CYLINDER_SEGMENTS)  # along z
+        m.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))  # z → y
+        m.apply_scale((sx, sy, sz))
+        return m
+    if shape == "sphere":
+        m = trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=0.5)
+        m.apply_scale((sx, sy, sz))
+        return m
+    raise InputError(f"unknown primitive shape {shape!r}")
+
+
+def object_mesh(obj: ObjectSpec) -> trimesh.Trimesh:
+    """Mesh of one spec object in its own (canonical) frame."""
+    if obj.source == "catalog":
+        return load_canonical_mesh(str(obj.mesh_path))
+    return primitive_mesh(obj.shape, obj.size)
+
+
+def support_mesh(spec: SceneSpec) -> Optional[trimesh.Trimesh]:
+    """The support surface as a box in world coordinates (top face at y = height)."""
+    s = spec.support
+    if s is None:
+        return None
+    sx, th, sz = (float(v) for v in s.size)
+    m = trimesh.creation.box(extents=(sx, th, sz))
+    m.apply_translation((0.0, float(s.height) - th / 2.0, 0.0))
+    return m
+
+
+def raycast_scene_for_spec(
+    spec: SceneSpec, roles: Optional[Iterable[str]] = None, include_support: bool = True
+) -> RaycastScene:
+    """A :class:`RaycastScene` of the spec's objects (instance ids as in the spec; the
+    support surface, when included, has id 0 so it occludes but is never an instance)."""
+    wanted = None if roles is None else set(roles)
+    meshes, transforms, ids = [], [], []
+    for obj in spec.objects:
+        if wanted is not None and obj.role not in wanted:
+            continue
+        meshes.append(object_mesh(obj))
+        transforms.append(np.asarray(obj.T_world_object, dtype=np.float64))
+        ids.append(obj.instance_id)
+    if include_support and spec.support is not None:
+        meshes.append(support_mesh(spec))
+        transforms.append(np.eye(4))
+        ids.append(0)
+    return RaycastScene(meshes, transforms, ids)
