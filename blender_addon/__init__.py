@@ -6,6 +6,9 @@
   (:mod:`.executor`) builds and renders scene specs and :mod:`.catalog_import` loads
   catalog models; nothing needs registering.
 
+``make addon`` (:mod:`.build_extension`) builds the installable zip; ``README.md`` here
+documents install, the review workflow and the shortcuts.
+
 Pure logic lives in ``pipeline/``; modules here read properties, call it, and talk to
 Blender. Imports inside this package are relative, as extensions require.
 """

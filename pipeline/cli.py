@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "pipeline.commands.annotate",
     "pipeline.commands.render",
     "pipeline.commands.validate",
+    "pipeline.commands.predict",
     "pipeline.commands.eval",
 )
 

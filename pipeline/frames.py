@@ -2,8 +2,9 @@
 
 Frames
 ------
-* **canonical object frame** — origin at the object's centroid (see
-  :mod:`pipeline.assets.canonicalize`), forward = +x, up = +y, metres. The same
+* **canonical object frame** — origin at the object's box centroid (the centre of its
+  bounding box in the canonical axes; see the README for why), forward = +x, up = +y,
+  metres. The same
   axes as glTF and SAPIEN, so a canonical model written as GLB needs no extra
   rotation.
 * **world frame** (scene specs) — y up, metres, gravity along -y. Identical axes
@@ -84,6 +85,12 @@ def opencv_camera_to_blender_matrix_world(T_world_cam: np.ndarray) -> np.ndarray
 def blender_matrix_world_to_opencv_camera(matrix_world: np.ndarray) -> np.ndarray:
     """Blender camera ``matrix_world`` → ``T_world_cam`` (y-up world, OpenCV camera axes)."""
     return BLENDER_TO_GLTF @ np.asarray(matrix_world, dtype=np.float64) @ OPENCV_TO_BLENDER_CAMERA
+
+
+def light_to_blender_matrix_world(T_world_light: np.ndarray) -> np.ndarray:
+    """``T_world_light`` (y-up world; the light's local axes are Blender's, looking along
+    local -z) → Blender light ``matrix_world``. Only the world axes change."""
+    return GLTF_TO_BLENDER @ np.asarray(T_world_light, dtype=np.float64)
 
 
 def invert_transform(T: np.ndarray) -> np.ndarray:

@@ -1,0 +1,102 @@
+"""What a method sees of one image, and the loop that runs a method over a dataset."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator, List, Optional
+
+import numpy as np
+
+from ..bop.reader import BopDataset
+from ..evaluation.predictions import Prediction, write_predictions
+
+
+@dataclass
+class ImageQuery:
+    """One image of a dataset as a method receives it.
+
+    ``K``: ``(3, 3)``; ``rgb_path`` / ``depth_path``: files (depth PNG × ``depth_scale``
+    = mm, BOP convention); ``instances``: one dict per GT instance with ``obj_id``,
+    ``inst`` (index in scene_gt), ``mask_visib_path`` (or ``None``), ``category`` and
+    ``bbox_visib`` when the dataset has them — the detection a category-level method is
+    given, never the pose. ``gt`` holds the ground truth for the oracle adapter only.
+    """
+
+    scene_id: int
+    im_id: int
+    K: np.ndarray
+    width: int
+    height: int
+    rgb_path: Optional[str]
+    depth_path: Optional[str]
+    depth_scale: float
+    instances: List[dict] = field(default_factory=list)
+    gt: list = field(default_factory=list, repr=False)
+
+    def to_request(self) -> dict:
+        """The JSON-serializable request (no ground truth)."""
+        return {
+            "scene_id": self.scene_id, "im_id": self.im_id, "K": self.K.tolist(),
+            "width": self.width, "height": self.height, "rgb_path": self.rgb_path,
+            "depth_path": self.depth_path, "depth_scale": self.depth_scale,
+            "instances": self.instances,
+        }
+
+
+def _first_existing(folder: Path, stem: str, exts=(".png", ".jpg", ".tif")) -> Optional[str]:
+    for ext in exts:
+        p = folder / f"{stem}{ext}"
+        if p.is_file():
+            return str(p)
+    return None
+
+
+def iter_queries(ds: BopDataset, scene_ids: Optional[List[int]] = None) -> Iterator[ImageQuery]:
+    """Every image of the dataset split as an :class:`ImageQuery`, in scene/image order."""
+    for scene_id in scene_ids or ds.scene_ids():
+        scene_dir = ds.scene_dir(scene_id)
+        for im_id in ds.image_ids(scene_id):
+            gts = ds.gt(scene_id, im_id)
+            w, h = ds.image_size(scene_id, im_id)
+            stem = f"{im_id:06d}"
+            instances = []
+            for g in gts:
+                inst = {"obj_id": g.obj_id, "inst": g.index,
+                        "mask_visib_path": _first_existing(scene_dir / "mask_visib", f"{stem}_{g.index:06d}")}
+                if "bbox_visib" in g.info:
+                    inst["bbox_visib"] = [int(v) for v in g.info["bbox_visib"]]
+                if g.extra.get("category") is not None:
+                    inst["category"] = g.extra["category"]
+                instances.append(inst)
+            yield ImageQuery(
+                scene_id=scene_id, im_id=im_id, K=ds.camera_K(scene_id, im_id), width=w, height=h,
+                rgb_path=_first_existing(scene_dir / "rgb", stem), depth_path=_first_existing(scene_dir / ds.depth_dir, stem),
+                depth_scale=ds.depth_scale(scene_id, im_id), instances=instances, gt=gts,
+            )
+
+
+def run_method(
+    ds: BopDataset,
+    method,
+    out_path: "str | Path",
+    method_name: Optional[str] = None,
+    progress: Optional[Callable[[int], None]] = None,
+) -> List[Prediction]:
+    """Run ``method.predict(query) -> list[Prediction]`` on every image and write the
+    predictions JSON (:mod:`pipeline.evaluation.predictions`). The time a method takes
+    per image is recorded in each prediction's ``time`` unless the method set it."""
+    predictions: List[Prediction] = []
+    with method:
+        for i, query in enumerate(iter_queries(ds)):
+            t0 = time.perf_counter()
+            preds = method.predict(query)
+            elapsed = time.perf_counter() - t0
+            for p in preds:
+                if p.time < 0:
+                    p.time = elapsed
+            predictions.extend(preds)
+            if progress:
+                progress(i + 1)
+    write_predictions(out_path, predictions, method=method_name or getattr(method, "name", None))
+    return predictions
