@@ -44,7 +44,7 @@ class CatalogRecord:
     ``provenance``: ``{"pose": "auto"|"manual", "symmetry": ..., "scale": ...}``;
     ``scale``: ``{"factor": s, "method": "...", ...}`` (how the metric scale was decided);
     ``counts``: vertices, faces, parts, textures; ``obj_id``: the BOP object id (1-based,
-    stable once given).
+    stable once given); ``edits``: the manual edits applied (:mod:`pipeline.assets.edits`).
     """
 
     id: str
@@ -63,6 +63,8 @@ class CatalogRecord:
     warnings: list = field(default_factory=list)
     proposal: dict = field(default_factory=dict)
     files: dict = field(default_factory=dict)
+    #: manual edits applied, oldest first (what ``annotate_record`` was given), for audit
+    edits: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -1,0 +1,484 @@
+"""Batch ingest: mesh files → canonical catalog records and model files.
+
+:func:`ingest` is what ``poseforge ingest`` runs. For each source (a file, or an
+Objaverse object with its uid, category and split) it loads the model
+(:mod:`.loading`), proposes the canonical frame and symmetry
+(:func:`pipeline.assets.canonicalize.propose_canonical`), decides the metric scale
+(:mod:`.scale`), writes ``models/<id>/model.glb`` and ``model.ply`` (:mod:`.export`)
+and then the record (``catalog.json`` rewritten atomically after each model).
+
+Guarantees:
+
+* **no work twice** — a source whose sha256 matches a finished record is reused
+  (its model files must exist); identical files in one batch are ingested once;
+* **manual edits win** — a record with any ``manual`` provenance is never rewritten by
+  ingest, even when its source changed (that becomes a line in ``failures.json``);
+* **one bad file never stops the batch** — every failure is one
+  ``{"file", "reason"}`` line in ``failures.json`` (rewritten after each failure), the
+  exit code stays 0 unless ``strict``; a worker process that crashes outright (a
+  segfault in a native reader) is isolated by retrying the unfinished items one by one;
+* **no half-written record** — model files are written first, then a finished-model
+  marker ``models/<id>/record.json``, then the record in ``catalog.json`` (rewritten
+  atomically, at most about once a second so that large catalogs stay linear; on Ctrl-C
+  at once); a resumed ingest commits finished-but-unrecorded models from their marker
+  without redoing them, so even a killed ingest loses no finished model.
+
+Models run in parallel worker processes (``workers``, default the number of cores).
+Record ids are the Objaverse uid, or ``<file stem>-<first 8 hex of sha256>``; BOP
+``obj_id`` s are given in sorted source order (consecutive, whatever the number of
+workers) and never change once given.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Optional
+
+import numpy as np
+
+from ..errors import InputError, PoseforgeError
+from ..io_utils import read_json, sha256_file, write_json
+from .catalog import FAILURES_FILE, Catalog, CatalogRecord
+from .export import extents_and_diameter, transform_parts, write_model_files
+from .loading import DEFAULT_FACE_BUDGET, SUPPORTED_FORMATS, LoadedModel, load_model, material_base_color
+from .scale import decide_scale
+
+
+@dataclass
+class SourceItem:
+    """One model to ingest. ``record_id``: fixed id (an Objaverse uid) or ``None`` to
+    derive it from the file; ``category`` / ``split``: catalog metadata (``split`` defaults
+    to ``"test"``)."""
+
+    path: str
+    record_id: Optional[str] = None
+    category: Optional[str] = None
+    split: Optional[str] = None
+
+
+@dataclass
+class IngestOptions:
+    """``face_budget`` / ``on_large``: see :func:`pipeline.assets.loading.load_model`;
+    ``blender``: Blender binary for FBX/Draco (``None``: the bpy wheel);
+    ``symmetry_tol``: symmetry tolerance (mean surface distance / diameter);
+    ``use_colors``: let textures and colours break symmetries;
+    ``scale_factor`` / ``size_m``: manual scale for every model of the batch."""
+
+    face_budget: int = DEFAULT_FACE_BUDGET
+    on_large: str = "decimate"
+    blender: Optional[str] = None
+    symmetry_tol: float = 0.01
+    use_colors: bool = True
+    scale_factor: Optional[float] = None
+    size_m: Optional[float] = None
+
+
+@dataclass
+class IngestReport:
+    """Outcome of one :func:`ingest` call (record ids, failures, summed stage seconds)."""
+
+    added: list = field(default_factory=list)
+    reused: list = field(default_factory=list)
+    kept_manual: list = field(default_factory=list)
+    duplicates: list = field(default_factory=list)
+    failures: list = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+
+    def summary(self) -> str:
+        return (f"{len(self.added)} ingested, {len(self.reused)} reused, {len(self.kept_manual)} kept (manual), "
+                f"{len(self.duplicates)} duplicate(s), {len(self.failures)} failed in {self.wall_s:.1f} s")
+
+
+def available_cores() -> int:
+    """Cores this process may use (CPU affinity, e.g. in containers), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+# --- sources ------------------------------------------------------------------------
+def collect_sources(paths: Iterable["str | os.PathLike"]) -> tuple[list[SourceItem], list[dict]]:
+    """Mesh files under ``paths`` (files or folders, searched recursively), sorted, plus
+    failure lines for paths that do not exist or are not supported formats."""
+    items, failures, seen = [], [], set()
+    for p in paths:
+        p = Path(p)
+        if p.is_dir():
+            found = sorted(f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in SUPPORTED_FORMATS
+                           and not any(part.startswith(".") for part in f.relative_to(p).parts))
+        elif p.is_file():
+            if p.suffix.lower() not in SUPPORTED_FORMATS:
+                failures.append({"file": str(p), "reason": f"unsupported format {p.suffix or '(none)'}"})
+                continue
+            found = [p]
+        else:
+            failures.append({"file": str(p), "reason": "no such file or folder"})
+            continue
+        for f in found:
+            key = str(f.resolve())
+            if key not in seen:
+                seen.add(key)
+                items.append(SourceItem(str(f)))
+    return items, failures
+
+
+def record_id_for(path: "str | os.PathLike", sha256: str) -> str:
+    """Stable id ``<stem>-<sha256[:8]>``; characters other than ``[A-Za-z0-9_-]`` → ``_``."""
+    stem = re.sub(r"[^A-Za-z0-9_-]+", "_", Path(path).stem).strip("_") or "model"
+    return f"{stem[:48]}-{sha256[:8]}"
+
+
+def is_manual(record: CatalogRecord) -> bool:
+    return any(v == "manual" for v in (record.provenance or {}).values())
+
+
+# --- one model ----------------------------------------------------------------------
+def joined_color_sampler(parts: list) -> Optional[Callable]:
+    """Colour sampler ``f(face_index (n,), barycentric (n, 3)) -> (n, 3)`` RGB 0-1 over
+    the faces of ``join_parts(parts)``: each part's own texture / colours
+    (:func:`pipeline.assets.symmetry_detect.surface_color_sampler`), else its material's
+    base colour. ``None`` when no part has any colour information."""
+    from .symmetry_detect import surface_color_sampler
+
+    samplers = [surface_color_sampler(p) for p in parts]
+    if all(s is None for s in samplers):
+        return None
+    offsets = np.cumsum([0] + [len(p.faces) for p in parts])
+    base = np.array([material_base_color(p)[:3] / 255.0 for p in parts])
+
+    def sample(face_index: np.ndarray, barycentric: np.ndarray) -> np.ndarray:
+        face_index = np.asarray(face_index)
+        out = np.empty((len(face_index), 3))
+        part_of = np.searchsorted(offsets, face_index, side="right") - 1
+        for k in np.unique(part_of):
+            m = part_of == k
+            if samplers[k] is None:
+                out[m] = base[k]
+            else:
+                out[m] = samplers[k](face_index[m] - offsets[k], np.asarray(barycentric)[m])
+        return out
+
+    return sample
+
+
+def canonical_record(
+    loaded: LoadedModel, item: SourceItem, sha256: str, record_id: str, obj_id: int,
+    catalog_root: Path, options: IngestOptions,
+) -> tuple[CatalogRecord, dict]:
+    """Canonicalize a loaded model, write its model files and return its record and the
+    stage timings (s). Raises :class:`InputError` when canonicalization fails."""
+    from .canonicalize import propose_canonical
+
+    timings: dict = {"load": loaded.timings.get("load", 0.0)}
+    t0 = time.perf_counter()
+    colors = joined_color_sampler(loaded.parts) if options.use_colors else None
+    try:
+        prop = propose_canonical(loaded.mesh, colors=colors, tol=options.symmetry_tol)
+    except PoseforgeError:
+        raise
+    except Exception as e:  # a proposal bug must not stop the batch: it fails this file
+        raise InputError(f"canonicalization failed ({type(e).__name__}: {e})", item.path) from None
+    t_prop = time.perf_counter() - t0
+    timings["symmetry"] = float(prop.timings.get("symmetry", 0.0))
+    timings["canonicalize"] = max(0.0, t_prop - timings["symmetry"])
+
+    t1 = time.perf_counter()
+    T_rigid = np.asarray(prop.T, dtype=np.float64)
+    verts_rigid = loaded.mesh.vertices @ T_rigid[:3, :3].T + T_rigid[:3, 3]
+    raw_size = float(np.max(verts_rigid.max(0) - verts_rigid.min(0)))
+    decision = decide_scale(raw_size, declared_unit=loaded.unit, category=item.category,
+                            factor=options.scale_factor, size_m=options.size_m)
+    T = np.diag([decision.factor] * 3 + [1.0]) @ T_rigid
+    extents, diameter = extents_and_diameter(verts_rigid * decision.factor)
+    files = write_model_files(catalog_root / "models" / record_id, transform_parts(loaded.parts, T))
+    timings["export"] = time.perf_counter() - t1
+
+    manual_scale = decision.method.startswith("manual")
+    record = CatalogRecord(
+        id=record_id, obj_id=int(obj_id), source_path=str(item.path), source_sha256=sha256,
+        T_canonical=T.tolist(), size=[float(v) for v in extents], diameter=float(diameter),
+        symmetry=prop.symmetry.name, category=item.category, split=item.split or "test",
+        scale=decision.to_dict(),
+        provenance={"pose": "auto", "symmetry": "auto", "scale": "manual" if manual_scale else "auto"},
+        counts=dict(loaded.counts),
+        warnings=list(loaded.warnings) + list(prop.warnings) + list(decision.warnings),
+        proposal={**prop.to_dict(), "ingest_timings": timings, "format": loaded.format,
+                  "via_blender": loaded.via_blender, "decimated": loaded.decimated},
+        files=files,
+    )
+    return record, timings
+
+
+def process_item(item: SourceItem, sha256: str, record_id: str, catalog_root: str,
+                 options: IngestOptions) -> tuple[dict, dict]:
+    """Worker entry: load + canonicalize + export one model, then write the finished-model
+    marker ``models/<id>/record.json`` (the record before it enters ``catalog.json``).
+    Returns (record dict, timings)."""
+    loaded = load_model(item.path, face_budget=options.face_budget, on_large=options.on_large, blender=options.blender)
+    record, timings = canonical_record(loaded, item, sha256, record_id, 0, Path(catalog_root), options)
+    data = record.to_dict()
+    write_json(Path(catalog_root) / "models" / record_id / FINISHED_MARKER, data)
+    return data, timings
+
+
+def rebuild_model_files(root: Path, record: CatalogRecord, source_path: str, options: IngestOptions) -> dict:
+    """Rewrite the model files of ``record`` from its source with its own
+    ``T_canonical`` (no proposal); returns the ``files`` entry."""
+    loaded = load_model(source_path, face_budget=options.face_budget, on_large=options.on_large, blender=options.blender)
+    return write_model_files(root / "models" / record.id, transform_parts(loaded.parts, record.T))
+
+
+#: Written beside the model files once they are complete; lets a resumed ingest commit a
+#: model whose files were finished but whose record had not reached ``catalog.json``.
+FINISHED_MARKER = "record.json"
+
+
+# --- the batch ----------------------------------------------------------------------
+@dataclass
+class _Task:
+    item: SourceItem
+    sha256: str
+    record_id: str
+    obj_id: Optional[int]   # kept from a record being replaced, else given at commit
+    result: Optional[tuple] = None
+    error: Optional[BaseException] = None
+
+
+def ingest(
+    items: list[SourceItem],
+    catalog_root: "str | os.PathLike",
+    options: Optional[IngestOptions] = None,
+    workers: Optional[int] = None,
+    failures: Optional[list] = None,
+    progress: Optional[Callable[[str], None]] = None,
+) -> IngestReport:
+    """Ingest ``items`` into the catalog at ``catalog_root`` (created if missing).
+
+    ``workers``: processes (default :func:`available_cores`; 1 runs in this process).
+    ``failures``: failure lines found before (e.g. by :func:`collect_sources`), kept in
+    ``failures.json``. ``progress``: called with one line per finished model.
+
+    Records enter ``catalog.json`` in sorted source order (models finished out of order
+    wait, their files and marker already on disk), so ``obj_id`` s are deterministic and
+    consecutive whatever the number of workers.
+    """
+    options = options or IngestOptions()
+    root = Path(catalog_root)
+    root.mkdir(parents=True, exist_ok=True)
+    catalog = Catalog.load(root, must_exist=False)
+    report = IngestReport(failures=list(failures or []))
+    say = progress or (lambda line: None)
+    t_start = time.perf_counter()
+    write_json(root / FAILURES_FILE, report.failures)
+
+    def fail(path: str, reason: str) -> None:
+        report.failures.append({"file": str(path), "reason": reason})
+        write_json(root / FAILURES_FILE, report.failures)
+        say(f"failed  {path}: {reason}")
+
+    tasks, seen_sha, changed = [], {}, False
+    by_sha = {r.source_sha256: r for r in catalog.records.values()}
+    for item in sorted(items, key=lambda it: str(it.path)):
+        try:
+            sha = sha256_file(item.path)
+        except OSError as e:
+            fail(item.path, f"cannot read: {e.strerror or e}")
+            continue
+        if sha in seen_sha:
+            report.duplicates.append(item.path)
+            say(f"dup     {item.path}: same content as {seen_sha[sha]}")
+            continue
+        seen_sha[sha] = item.path
+        existing = by_sha.get(sha)
+        if existing is not None and _files_exist(root, existing):
+            changed |= _refresh_metadata(existing, item)
+            report.reused.append(existing.id)
+            continue
+        if existing is not None and is_manual(existing):
+            # same source, model files lost: rebuild them with the manual frame, never re-propose
+            try:
+                existing.files = rebuild_model_files(root, existing, item.path, options)
+            except PoseforgeError as e:
+                fail(item.path, f"cannot rebuild the model files of manual record {existing.id!r}: {e.problem}")
+                continue
+            changed = True
+            report.kept_manual.append(existing.id)
+            say(f"rebuilt {item.path} -> {existing.id} (manual record, model files were missing)")
+            continue
+        record_id = item.record_id or record_id_for(item.path, sha)
+        old = catalog.records.get(record_id) or existing
+        if old is not None and is_manual(old) and old.source_sha256 != sha:
+            report.kept_manual.append(old.id)
+            fail(item.path, f"source changed since record {old.id!r} was annotated by hand; kept the manual record "
+                            "(remove it from catalog.json to re-ingest)")
+            continue
+        task = _Task(item, sha, old.id if old is not None else record_id, old.obj_id if old is not None else None)
+        task.result = _finished_marker(root, task)
+        tasks.append(task)
+    if changed:
+        catalog.save()
+
+    committed = 0
+    saver = _ThrottledSave(catalog, root)
+
+    def commit_ready() -> None:
+        """Commit finished tasks in source order up to the first unfinished one."""
+        nonlocal committed
+        while committed < len(tasks) and (tasks[committed].result is not None or tasks[committed].error is not None):
+            task = tasks[committed]
+            committed += 1
+            if task.error is not None:
+                err = task.error
+                fail(task.item.path, err.problem if isinstance(err, PoseforgeError) else f"{type(err).__name__}: {err}")
+                continue
+            record_dict, timings = task.result
+            record = CatalogRecord.from_dict(record_dict)
+            record.obj_id = task.obj_id if task.obj_id is not None else catalog.next_obj_id()
+            catalog.records[task.record_id] = record
+            saver.committed(task.record_id)
+            if timings is None:
+                report.reused.append(task.record_id)
+                say(f"resumed {task.item.path} -> {task.record_id} (finished before the interruption)")
+                continue
+            report.added.append(task.record_id)
+            for k, v in timings.items():
+                report.timings[k] = report.timings.get(k, 0.0) + float(v)
+            say(f"ok      {task.item.path} -> {task.record_id} ({record_dict['symmetry']})")
+
+    todo = [t for t in tasks if t.result is None]
+    try:
+        commit_ready()
+        workers = max(1, int(workers or available_cores()))
+        if workers == 1 or len(todo) <= 1:
+            for task in todo:
+                _run_here(task, root, options)
+                commit_ready()
+        else:
+            _run_parallel(todo, root, options, min(workers, len(todo)), commit_ready)
+        commit_ready()
+    finally:
+        saver.flush()  # also on Ctrl-C: what was committed reaches catalog.json
+    report.wall_s = time.perf_counter() - t_start
+    write_json(root / FAILURES_FILE, report.failures)
+    return report
+
+
+class _ThrottledSave:
+    """Saves ``catalog.json`` after a commit unless the last save was recent.
+
+    A save rewrites the whole catalog (seconds for thousands of records), so saving
+    after every model would make a large ingest quadratic. Saves are spaced by at least
+    :data:`SAVE_INTERVAL_S` and five times the last save's duration; models committed in
+    between are safe on disk through their finished-model markers, which are removed
+    only once a save holds their records."""
+
+    def __init__(self, catalog: Catalog, root: Path):
+        self.catalog, self.root = catalog, root
+        self.pending: list[str] = []
+        self.last_end, self.last_cost = -float("inf"), 0.0
+
+    def committed(self, record_id: str) -> None:
+        self.pending.append(record_id)
+        if time.monotonic() - self.last_end >= max(SAVE_INTERVAL_S, 5.0 * self.last_cost):
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.pending:
+            return
+        t0 = time.monotonic()
+        self.catalog.save()
+        self.last_end = time.monotonic()
+        self.last_cost = self.last_end - t0
+        for rid in self.pending:  # the record holds it now
+            (self.root / "models" / rid / FINISHED_MARKER).unlink(missing_ok=True)
+        self.pending = []
+
+
+#: Least seconds between two rewrites of ``catalog.json`` during an ingest.
+SAVE_INTERVAL_S = 1.0
+
+
+def _run_here(task: _Task, root: Path, options: IngestOptions) -> None:
+    try:
+        task.result = process_item(task.item, task.sha256, task.record_id, str(root), options)
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except BaseException as e:  # noqa: BLE001 — one bad file never stops the batch
+        task.error = e
+
+
+def _run_parallel(todo: list, root: Path, options: IngestOptions, workers: int, commit_ready: Callable) -> None:
+    """Run tasks in a process pool; after a worker crash, retry the unfinished tasks one
+    per fresh single-process pool so that only the crashing file fails."""
+    # fork: workers need no re-import of the caller's main module (scripts without a
+    # __main__ guard work) and start at once; pipeline/ never loads bpy or GUI threads.
+    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    crashed = []
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = {pool.submit(process_item, t.item, t.sha256, t.record_id, str(root), options): t for t in todo}
+        try:
+            for fut in cf.as_completed(futures):
+                task = futures[fut]
+                try:
+                    task.result = fut.result()
+                except cf.process.BrokenProcessPool:
+                    crashed.append(task)
+                    continue
+                except BaseException as e:  # noqa: BLE001
+                    task.error = e
+                commit_ready()
+        except KeyboardInterrupt:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+    for task in crashed:
+        with cf.ProcessPoolExecutor(max_workers=1, mp_context=ctx) as solo:
+            fut = solo.submit(process_item, task.item, task.sha256, task.record_id, str(root), options)
+            try:
+                task.result = fut.result()
+            except cf.process.BrokenProcessPool:
+                task.error = InputError("the reader crashed (worker process died)")
+            except BaseException as e:  # noqa: BLE001
+                task.error = e
+        commit_ready()
+
+
+def _finished_marker(root: Path, task: _Task) -> Optional[tuple]:
+    """``(record dict, None)`` when an earlier, interrupted ingest finished this model
+    (marker with the same sha256 and every model file present), else ``None``."""
+    marker = root / "models" / task.record_id / FINISHED_MARKER
+    if not marker.is_file():
+        return None
+    try:
+        data = read_json(marker)
+        rec = CatalogRecord.from_dict(data)
+    except PoseforgeError:
+        return None
+    if rec.source_sha256 != task.sha256 or not _files_exist(root, rec):
+        return None
+    return data, None
+
+
+def _files_exist(root: Path, record: CatalogRecord) -> bool:
+    return all((root / rel).is_file() for rel in (record.files or {}).values()) and bool(record.files)
+
+
+def _refresh_metadata(record: CatalogRecord, item: SourceItem) -> bool:
+    """Update category / split of a reused record from the new source listing, and its
+    source path if the file moved (no geometry work); manual categories stay. Returns
+    whether anything changed."""
+    changed = False
+    prov = record.provenance or {}
+    if item.category is not None and item.category != record.category and prov.get("category") != "manual":
+        record.category, changed = item.category, True
+    if item.split is not None and item.split != record.split:
+        record.split, changed = item.split, True
+    if record.source_path != str(item.path) and not Path(record.source_path).exists():
+        record.source_path, changed = str(item.path), True  # the file moved
+    return changed

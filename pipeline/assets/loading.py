@@ -1,0 +1,457 @@
+"""Load any supported mesh file as one joined mesh in glTF axes, with its parts kept
+textured for export.
+
+``load_model(path)`` returns a :class:`LoadedModel`:
+
+* ``mesh`` — all parts baked (node transforms applied) and joined into one
+  ``trimesh.Trimesh`` without visuals, in the file's own units and axes, which are
+  taken as glTF axes (y up). This is what canonicalization and the PLY see.
+* ``parts`` — the same geometry as separate textured meshes (one per glTF primitive /
+  OBJ material ...), node transforms baked, for the textured GLB export.
+* ``counts`` — ``{"vertices", "faces", "parts", "textures"}`` after cleaning;
+  ``warnings`` — one line per problem that did not stop the load;
+  ``unit`` — ``"m"`` when the format declares metres (glTF by spec; FBX/USD once Blender
+  applied their unit scale), else ``None`` (OBJ, PLY, STL carry no unit);
+  ``timings`` — seconds.
+
+Formats: GLB/glTF, OBJ(+MTL), PLY, STL, OFF through trimesh; FBX, USD, Alembic, .blend
+and Draco-compressed glTF through Blender (``blender_addon/batch.py convert IN OUT.glb``
+run as a subprocess, see :func:`convert_with_blender`), whose GLB is then read by trimesh.
+
+Bad input raises :class:`pipeline.errors.InputError` naming the file (corrupt or truncated
+file, empty scene, points or lines only, nothing finite left, too many faces with
+``on_large="reject"``); repairable problems become warnings: non-finite vertices and
+zero-area faces are removed, missing texture images are reported (geometry kept),
+animations / skins are ignored (the rest pose is taken), meshes above ``face_budget``
+faces are decimated (pymeshlab quadric edge collapse per part, UV textures kept).
+"""
+from __future__ import annotations
+
+import json
+import os
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+from urllib.parse import unquote
+
+import numpy as np
+import trimesh
+
+from ..errors import InputError
+
+#: Read by trimesh directly.
+TRIMESH_FORMATS = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
+#: Read through Blender's importers (``blender_addon/convert.py``).
+BLENDER_FORMATS = (".fbx", ".usd", ".usda", ".usdc", ".usdz", ".abc", ".blend")
+SUPPORTED_FORMATS = TRIMESH_FORMATS + BLENDER_FORMATS
+
+#: Faces above which a model is decimated (or rejected, ``on_large="reject"``).
+DEFAULT_FACE_BUDGET = 500_000
+#: Faces above which a model is rejected even when decimation is allowed (memory).
+HARD_FACE_LIMIT = 20_000_000
+#: A face is "zero-area" below this fraction of the squared bounding-box diagonal.
+ZERO_AREA_REL = 1e-14
+#: Seconds a Blender conversion may take.
+BLENDER_TIMEOUT_S = 600
+
+DRACO_EXTENSION = "KHR_draco_mesh_compression"
+REPO_ROOT = Path(__file__).resolve().parents[2]
+BATCH_SCRIPT = REPO_ROOT / "blender_addon" / "batch.py"
+
+
+@dataclass
+class LoadedModel:
+    """A loaded mesh file (see the module docstring). Lengths in source units."""
+
+    path: str
+    format: str
+    mesh: trimesh.Trimesh
+    parts: list
+    counts: dict
+    warnings: list = field(default_factory=list)
+    unit: Optional[str] = None
+    via_blender: bool = False
+    decimated: bool = False
+    timings: dict = field(default_factory=dict)
+
+
+def is_supported(path: "str | os.PathLike") -> bool:
+    return Path(path).suffix.lower() in SUPPORTED_FORMATS
+
+
+def load_model(
+    path: "str | os.PathLike",
+    *,
+    face_budget: int = DEFAULT_FACE_BUDGET,
+    on_large: str = "decimate",
+    blender: Optional[str] = None,
+) -> LoadedModel:
+    """Load ``path`` as a :class:`LoadedModel`.
+
+    ``face_budget``: faces above which the model is decimated to the budget
+    (``on_large="decimate"``) or rejected (``"reject"``). ``blender``: a Blender binary
+    for the formats trimesh cannot read; ``None`` uses the bpy wheel of this Python.
+    """
+    if on_large not in ("decimate", "reject"):
+        raise ValueError(f"on_large must be 'decimate' or 'reject', not {on_large!r}")
+    path = Path(path)
+    t0 = time.perf_counter()
+    if not path.is_file():
+        raise InputError("file not found", path)
+    ext = path.suffix.lower()
+    if ext not in SUPPORTED_FORMATS:
+        raise InputError(f"unsupported format {ext or '(none)'} (supported: {', '.join(SUPPORTED_FORMATS)})", path)
+    if path.stat().st_size == 0:
+        raise InputError("empty file (0 bytes)", path)
+
+    warnings: list[str] = []
+    gltf_json = None
+    if ext in (".glb", ".gltf"):
+        gltf_json = read_gltf_json(path)
+        warnings += gltf_warnings(gltf_json, path)
+    elif ext == ".obj":
+        warnings += obj_missing_textures(path)
+
+    needs_blender = ext in BLENDER_FORMATS or (gltf_json is not None and uses_draco(gltf_json))
+    unit = "m" if ext in (".glb", ".gltf") or ext in BLENDER_FORMATS else None
+    if needs_blender:
+        with tempfile.TemporaryDirectory(prefix="poseforge-convert-") as tmp:
+            glb = Path(tmp) / "converted.glb"
+            report = convert_with_blender(path, glb, blender=blender)
+            warnings += report.get("warnings", [])
+            scene = _trimesh_load(glb, path)
+    else:
+        scene = _trimesh_load(path, path)
+    t_read = time.perf_counter() - t0
+
+    parts, n_instances = scene_parts(scene, path)
+    parts, clean_warnings = clean_parts(parts, path)
+    warnings += clean_warnings
+    n_faces = sum(len(p.faces) for p in parts)
+    decimated = False
+    if n_faces > face_budget:
+        if on_large == "reject" or n_faces > HARD_FACE_LIMIT:
+            limit = face_budget if on_large == "reject" else HARD_FACE_LIMIT
+            raise InputError(f"{n_faces} faces, above the limit of {limit} (rejected; raise --face-budget or use --on-large decimate)", path)
+        parts, dropped = decimate_parts(parts, face_budget)
+        kept = "UV textures kept" if not dropped else f"{dropped} part(s) lost their UV texture or colours"
+        warnings.append(
+            f"decimated from {n_faces} to {sum(len(p.faces) for p in parts)} faces "
+            f"(face budget {face_budget}, quadric edge collapse per part; {kept})"
+        )
+        decimated = True
+    mesh = join_parts(parts)
+    counts = {
+        "vertices": int(len(mesh.vertices)),
+        "faces": int(len(mesh.faces)),
+        "parts": int(n_instances),
+        "textures": count_textures(parts),
+    }
+    return LoadedModel(
+        path=str(path), format=ext.lstrip("."), mesh=mesh, parts=parts, counts=counts,
+        warnings=warnings, unit=unit, via_blender=needs_blender, decimated=decimated,
+        timings={"read": t_read, "load": time.perf_counter() - t0},
+    )
+
+
+# --- reading ------------------------------------------------------------------------
+def _trimesh_load(path: Path, source: Path) -> trimesh.Scene:
+    try:
+        loaded = trimesh.load(str(path), force="scene", process=False)
+    except Exception as e:  # trimesh raises many types on bad files
+        raise InputError(f"cannot read ({type(e).__name__}: {_short(e)}); corrupt or truncated?", source) from None
+    return loaded
+
+
+def _short(e: BaseException, n: int = 160) -> str:
+    text = " ".join(str(e).split())
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def read_gltf_json(path: "str | os.PathLike") -> dict:
+    """The JSON part of a ``.glb`` or ``.gltf`` file; truncation and bad headers raise."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise InputError(f"cannot read: {e}", path) from None
+    if path.suffix.lower() == ".gltf":
+        try:
+            return json.loads(data.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise InputError(f"invalid glTF JSON ({_short(e)})", path) from None
+    if len(data) < 20 or data[:4] != b"glTF":
+        raise InputError("not a GLB file (bad magic bytes)", path)
+    _, length = struct.unpack_from("<II", data, 4)
+    if length > len(data):
+        raise InputError(f"truncated GLB: header says {length} bytes, file has {len(data)}", path)
+    chunk_len, chunk_type = struct.unpack_from("<II", data, 12)
+    if chunk_type != 0x4E4F534A or 20 + chunk_len > len(data):
+        raise InputError("corrupt GLB: first chunk is not a complete JSON chunk", path)
+    try:
+        return json.loads(data[20:20 + chunk_len].decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"corrupt GLB JSON chunk ({_short(e)})", path) from None
+
+
+def uses_draco(gltf: dict) -> bool:
+    return DRACO_EXTENSION in (gltf.get("extensionsRequired") or []) + (gltf.get("extensionsUsed") or [])
+
+
+def gltf_warnings(gltf: dict, path: Path) -> list[str]:
+    """Warnings for what a glTF holds but the catalog drops: animations, skins, morph
+    targets, and external images that are missing."""
+    out = []
+    n_anim, n_skin = len(gltf.get("animations") or []), len(gltf.get("skins") or [])
+    if n_anim or n_skin:
+        out.append(f"{n_anim} animation(s), {n_skin} skin(s) ignored: took the rest pose (unskinned mesh, static node transforms)")
+    if any(p.get("targets") for m in gltf.get("meshes") or [] for p in m.get("primitives") or []):
+        out.append("morph targets ignored: took the base shape")
+    for img in gltf.get("images") or []:
+        uri = img.get("uri")
+        if uri and not uri.startswith("data:") and not (path.parent / unquote(uri)).is_file():
+            out.append(f"missing texture image {uri!r}: geometry kept without it")
+    return out
+
+
+def obj_missing_textures(path: Path) -> list[str]:
+    """Warnings for texture maps named in an OBJ's MTL files that do not exist."""
+    out = []
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except OSError:
+        return out
+    for line in lines:
+        if not line.startswith("mtllib"):
+            continue
+        mtl = path.parent / line.split(None, 1)[1].strip() if len(line.split(None, 1)) > 1 else None
+        if mtl is None or not mtl.is_file():
+            out.append(f"missing material library {line.split(None, 1)[-1].strip()!r}: geometry kept without materials")
+            continue
+        for mline in mtl.read_text(errors="replace").splitlines():
+            words = mline.split()
+            if words and words[0].lower().startswith("map_"):
+                name = words[-1]
+                if not (mtl.parent / name).is_file():
+                    out.append(f"missing texture image {name!r} (in {mtl.name}): geometry kept without it")
+    return out
+
+
+def scene_parts(scene: trimesh.Scene, path: Path) -> tuple[list[trimesh.Trimesh], int]:
+    """Triangle meshes of a scene with node transforms baked ``[(n_i, 3)...]`` and the
+    number of mesh instances. Points / lines only or nothing raise :class:`InputError`."""
+    parts, other = [], set()
+    for node in scene.graph.nodes_geometry:
+        T, geom_name = scene.graph[node]
+        geom = scene.geometry.get(geom_name)
+        if isinstance(geom, trimesh.Trimesh) and len(geom.faces) > 0:
+            part = geom.copy()
+            if not np.allclose(T, np.eye(4)):
+                part.apply_transform(T)
+            parts.append(part)
+        elif geom is not None:
+            other.add(type(geom).__name__)
+    if not parts:
+        if other:
+            raise InputError(f"no triangles: only {', '.join(sorted(other))} (points or lines)", path)
+        raise InputError("empty scene: no mesh geometry", path)
+    return parts, len(parts)
+
+
+def clean_parts(parts: list[trimesh.Trimesh], path: Path) -> tuple[list[trimesh.Trimesh], list[str]]:
+    """Remove faces touching non-finite vertices, then zero-area and repeated-index
+    faces, then unreferenced vertices; one warning per kind with counts."""
+    finite_pts = [p.vertices[np.isfinite(p.vertices).all(axis=1)] for p in parts]
+    finite_pts = [f for f in finite_pts if len(f)]
+    if not finite_pts:
+        raise InputError("no finite vertices (all NaN/inf)", path)
+    allp = np.vstack(finite_pts)
+    diag2 = float(np.sum((allp.max(0) - allp.min(0)) ** 2))
+    n_nonfinite = n_bad_faces = n_zero = 0
+    out = []
+    for p in parts:
+        bad_v = ~np.isfinite(p.vertices).all(axis=1)
+        keep = ~bad_v[p.faces].any(axis=1)
+        n_nonfinite += int(bad_v.sum())
+        n_bad_faces += int((~keep).sum())
+        tri = np.where(np.isfinite(p.vertices), p.vertices, 0.0)[p.faces]
+        area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        f = p.faces
+        repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+        zero = keep & ((area2 <= 2 * ZERO_AREA_REL * diag2) | repeated)
+        n_zero += int(zero.sum())
+        keep &= ~zero
+        if keep.all() and not bad_v.any():
+            out.append(p)
+            continue
+        if not keep.any():
+            continue
+        q = p.copy()
+        q.update_faces(keep)
+        q.remove_unreferenced_vertices()
+        out.append(q)
+    warnings = []
+    if n_nonfinite:
+        warnings.append(f"{n_nonfinite} NaN/inf vertices removed with their {n_bad_faces} faces")
+    if n_zero:
+        warnings.append(f"{n_zero} zero-area faces removed")
+    if not out:
+        raise InputError("no valid triangles left after removing NaN/inf vertices and zero-area faces", path)
+    return out, warnings
+
+
+def join_parts(parts: list[trimesh.Trimesh]) -> trimesh.Trimesh:
+    """One geometry-only mesh of all parts (vertices in part order, not merged)."""
+    verts, faces, offset = [], [], 0
+    for p in parts:
+        verts.append(np.asarray(p.vertices, dtype=np.float64))
+        faces.append(np.asarray(p.faces, dtype=np.int64) + offset)
+        offset += len(p.vertices)
+    return trimesh.Trimesh(np.vstack(verts), np.vstack(faces), process=False)
+
+
+def count_textures(parts: list[trimesh.Trimesh]) -> int:
+    """Distinct texture images over the parts' materials."""
+    seen = set()
+    for p in parts:
+        mat = getattr(p.visual, "material", None)
+        if mat is None:
+            continue
+        for attr in ("image", "baseColorTexture", "normalTexture", "metallicRoughnessTexture", "emissiveTexture", "occlusionTexture"):
+            img = getattr(mat, attr, None)
+            if img is not None:
+                seen.add(id(img))
+    return len(seen)
+
+
+def decimate_parts(parts: list[trimesh.Trimesh], face_budget: int) -> tuple[list[trimesh.Trimesh], int]:
+    """Decimate every part to its share of ``face_budget`` (by face count), keeping UV
+    textures (texture-aware quadric collapse on per-corner UVs); parts without UVs keep
+    their material's base colour. Returns the parts and how many lost UVs / colours."""
+    total = sum(len(p.faces) for p in parts)
+    out, dropped = [], 0
+    for p in parts:
+        target = max(4, int(face_budget * len(p.faces) / total))
+        if len(p.faces) <= target:
+            out.append(p)
+            continue
+        uv = getattr(p.visual, "uv", None)
+        if uv is not None and len(uv) == len(p.vertices) and np.isfinite(uv).all():
+            try:
+                out.append(_decimate_textured(p, target))
+                continue
+            except Exception:  # pymeshlab refuses some inputs: keep the geometry at least
+                pass
+        had_colors = isinstance(p.visual, trimesh.visual.ColorVisuals) and p.visual.kind is not None
+        dropped += int(uv is not None or had_colors)
+        out.append(_with_base_color(decimate(p, target), p))
+    return out, dropped
+
+
+def decimate(mesh: trimesh.Trimesh, target_faces: int) -> trimesh.Trimesh:
+    """Geometry-only quadric edge-collapse decimation (pymeshlab) to at most
+    ``target_faces``; coincident vertices are merged first."""
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(mesh.vertices, dtype=np.float64),
+                               face_matrix=np.asarray(mesh.faces, dtype=np.int32)))
+    ms.meshing_merge_close_vertices(threshold=pymeshlab.PercentageValue(0.0001))
+    ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(target_faces), preservenormal=True,
+                                                preserveboundary=True, optimalplacement=True)
+    out = ms.current_mesh()
+    return trimesh.Trimesh(out.vertex_matrix(), out.face_matrix(), process=False)
+
+
+def _decimate_textured(part: trimesh.Trimesh, target_faces: int) -> trimesh.Trimesh:
+    """Texture-aware decimation of a part with per-vertex UVs: vertices split at UV seams
+    are welded and the UVs moved to face corners, so the collapse sees one surface and
+    keeps the seams; corners are split again by (vertex, UV) afterwards."""
+    import pymeshlab
+
+    faces = np.asarray(part.faces, dtype=np.int64)
+    wedge_uv = np.asarray(part.visual.uv, dtype=np.float64)[faces].reshape(-1, 6)
+    welded, inverse = np.unique(np.round(np.asarray(part.vertices), 9), axis=0, return_inverse=True)
+    # pymeshlab's textured collapse needs a texture index per face, which only its file
+    # readers set: hand the mesh over as a PLY with per-face texcoords and a TextureFile
+    face = np.empty(len(faces), dtype=[("n", "u1"), ("i", "<i4", (3,)), ("m", "u1"), ("uv", "<f4", (6,))])
+    face["n"], face["i"], face["m"], face["uv"] = 3, inverse.reshape(-1)[faces], 6, wedge_uv
+    header = (f"ply\nformat binary_little_endian 1.0\ncomment TextureFile texture.png\nelement vertex {len(welded)}\n"
+              "property double x\nproperty double y\nproperty double z\n"
+              f"element face {len(faces)}\nproperty list uchar int vertex_indices\nproperty list uchar float texcoord\nend_header\n")
+    ms = pymeshlab.MeshSet()
+    with tempfile.TemporaryDirectory(prefix="poseforge-decimate-") as tmp:
+        from PIL import Image
+
+        Image.new("RGB", (1, 1)).save(os.path.join(tmp, "texture.png"))
+        with open(os.path.join(tmp, "mesh.ply"), "wb") as f:
+            f.write(header.encode("ascii"))
+            f.write(np.ascontiguousarray(welded, dtype="<f8").tobytes())
+            f.write(face.tobytes())
+        ms.load_new_mesh(os.path.join(tmp, "mesh.ply"))
+    ms.meshing_decimation_quadric_edge_collapse_with_texture(targetfacenum=int(target_faces), preserveboundary=True,
+                                                             optimalplacement=True)
+    out = ms.current_mesh()
+    V, F, W = out.vertex_matrix(), out.face_matrix().astype(np.int64), out.wedge_tex_coord_matrix()
+    corners = np.column_stack([F.reshape(-1), W])
+    unique, corner_to_vertex = np.unique(corners, axis=0, return_inverse=True)
+    result = trimesh.Trimesh(V[unique[:, 0].astype(np.int64)], corner_to_vertex.reshape(-1, 3), process=False)
+    result.visual = trimesh.visual.TextureVisuals(uv=unique[:, 1:], material=part.visual.material)
+    return result
+
+
+def material_base_color(part: trimesh.Trimesh) -> np.ndarray:
+    """Base colour ``(4,) uint8`` RGBA of a part's material (PBR base colour, or the
+    simple material's diffuse); light grey without one."""
+    mat = getattr(part.visual, "material", None)
+    for attr in ("baseColorFactor", "main_color", "diffuse"):
+        c = getattr(mat, attr, None) if mat is not None else None
+        if c is not None:
+            c = np.asarray(c, dtype=np.float64).reshape(-1)
+            c = c * 255.0 if c.max() <= 1.0 else c  # float factors are 0-1
+            return np.clip(np.round(np.concatenate([c, [255.0] * 4])[:4]), 0, 255).astype(np.uint8)
+    return np.array([200, 200, 200, 255], dtype=np.uint8)
+
+
+def _with_base_color(mesh: trimesh.Trimesh, like: trimesh.Trimesh) -> trimesh.Trimesh:
+    """``mesh`` with a plain material of ``like``'s base colour."""
+    mesh.visual = trimesh.visual.TextureVisuals(
+        material=trimesh.visual.material.PBRMaterial(baseColorFactor=material_base_color(like)))
+    return mesh
+
+
+# --- Blender conversion ---------------------------------------------------------------
+def blender_command(src: Path, out_glb: Path, report: Path, blender: Optional[str] = None) -> list[str]:
+    """The command line of the ``convert`` batch job (bpy wheel, or a Blender binary)."""
+    job = ["convert", str(src), str(out_glb), "--report", str(report)]
+    if blender:
+        return [blender, "-b", "--factory-startup", "-P", str(BATCH_SCRIPT), "--", *job]
+    return [sys.executable, str(BATCH_SCRIPT), *job]
+
+
+def convert_with_blender(src: "str | os.PathLike", out_glb: "str | os.PathLike", blender: Optional[str] = None,
+                         timeout_s: float = BLENDER_TIMEOUT_S) -> dict:
+    """Convert ``src`` to a GLB through Blender; returns the job's report
+    (``{"warnings": [...], "objects": n, ...}``). Failures raise :class:`InputError`."""
+    src, out_glb = Path(src), Path(out_glb)
+    report = out_glb.with_suffix(".report.json")
+    cmd = blender_command(src, out_glb, report, blender)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, cwd=str(REPO_ROOT))
+    except FileNotFoundError:
+        raise InputError(f"needs Blender to read {src.suffix} but {cmd[0]!r} was not found", src) from None
+    except subprocess.TimeoutExpired:
+        raise InputError(f"Blender conversion took longer than {timeout_s:.0f} s", src) from None
+    if proc.returncode != 0 or not out_glb.is_file():
+        lines = [ln for ln in (proc.stderr or "").splitlines() if ln.strip()]
+        reason = next((ln for ln in lines if ln.startswith("poseforge batch: error:")), lines[-1] if lines else f"exit code {proc.returncode}")
+        raise InputError(f"Blender could not convert it: {reason.replace('poseforge batch: error: ', '')}", src)
+    try:
+        return json.loads(report.read_text())
+    except (OSError, json.JSONDecodeError):
+        return {"warnings": []}

@@ -1,0 +1,95 @@
+"""``poseforge ingest``: mesh files or a local Objaverse cache → a canonical asset catalog."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from ..errors import InputError
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "ingest",
+        help="canonicalize mesh files (or a local Objaverse cache) into an asset catalog",
+        description=(
+            "Load each model (GLB/glTF, OBJ+MTL, PLY, STL; FBX, USD, Alembic, .blend and Draco glTF "
+            "through Blender), propose its canonical frame (forward +x, up +y, origin at the bounding-box "
+            "centre), symmetry and metric scale, and write models/<id>/model.glb (m) and model.ply (mm), "
+            "catalog.json, models_info.json (BOP) and failures.json. Re-running reuses finished records "
+            "(by sha256); manual edits are never overwritten. Exit code 0 unless --strict and a file failed."
+        ),
+    )
+    p.add_argument("sources", nargs="*", metavar="SRC", help="mesh files or folders (searched recursively)")
+    p.add_argument("--catalog", required=True, metavar="DIR", help="catalog folder (created if missing)")
+    obj = p.add_argument_group("Objaverse cache")
+    obj.add_argument("--objaverse-root", metavar="DIR", help="local cache: object-paths.json.gz + glbs/XXX-YYY/<uid>.glb")
+    obj.add_argument("--lvis", metavar="FILE", help="LVIS-style {category: [uid, ...]} (.json or .json.gz): categories and filter")
+    obj.add_argument("--lgm", metavar="FILE", help="LGM-style csv of 'dir_id,uid' rows: keep only these uids")
+    obj.add_argument("--min-per-category", type=int, default=15, metavar="N",
+                     help="drop categories with fewer objects (with --lvis; default 15, as ObjaversePose)")
+    obj.add_argument("--test-categories", metavar="N|LIST",
+                     help="held-out split by category: a number N (deterministic choice) or a comma list; "
+                          "their objects get split 'test', the others 'train'")
+    obj.add_argument("--split-seed", default="poseforge", help="seed of the held-out category choice")
+    obj.add_argument("--limit", type=int, metavar="N", help="ingest only the first N selected objects (by uid)")
+    p.add_argument("--category", help="category of every SRC model (enables the size prior)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="parallel worker processes (default: the number of cores)")
+    p.add_argument("--face-budget", type=int, default=None, metavar="N",
+                   help="faces above which a model is decimated or rejected (default 500000)")
+    p.add_argument("--on-large", choices=("decimate", "reject"), default="decimate",
+                   help="above the face budget: decimate (quadric edge collapse per part, UV textures kept) or reject")
+    p.add_argument("--blender", metavar="PATH", help="Blender binary for FBX/Draco (default: the bpy wheel of this Python)")
+    p.add_argument("--symmetry-tol", type=float, default=0.01,
+                   help="symmetry tolerance: mean surface distance relative to the diameter (default 0.01)")
+    p.add_argument("--no-colors", action="store_true", help="ignore textures/colours when testing symmetries")
+    sc = p.add_mutually_exclusive_group()
+    sc.add_argument("--scale", type=float, metavar="M_PER_UNIT", help="manual scale for every model (e.g. 0.001 for mm files)")
+    sc.add_argument("--size", type=float, metavar="M", help="manual largest extent (m) for every model")
+    p.add_argument("--strict", action="store_true", help="exit code 1 when any file failed")
+    p.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..assets.ingest import IngestOptions, SourceItem, available_cores, collect_sources, ingest
+    from ..assets.loading import DEFAULT_FACE_BUDGET
+
+    if not args.sources and not args.objaverse_root:
+        raise InputError("nothing to ingest: give SRC files/folders or --objaverse-root")
+    args.workers = available_cores() if args.workers is None else args.workers
+    if args.workers < 1:
+        raise InputError(f"--workers must be at least 1, not {args.workers}")
+    items, failures = collect_sources(args.sources)
+    if args.category:
+        items = [SourceItem(it.path, category=args.category) for it in items]
+    if args.objaverse_root:
+        from ..assets import objaverse
+
+        lvis = objaverse.load_lvis_annotations(args.lvis) if args.lvis else None
+        lgm = objaverse.load_lgm_list(args.lgm) if args.lgm else None
+        sel = objaverse.select_objects(
+            args.objaverse_root, lvis=lvis, lgm=lgm, min_per_category=args.min_per_category,
+            test_categories=objaverse.parse_test_categories(args.test_categories), seed=args.split_seed,
+        )
+        chosen = sel.items[: args.limit] if args.limit else sel.items
+        items += chosen
+        failures += sel.missing
+        if not args.quiet:
+            print(f"objaverse: {len(chosen)} objects in {len(sel.categories)} categories"
+                  + (f" ({len(sel.dropped_categories)} categories under {args.min_per_category} dropped)" if sel.dropped_categories else "")
+                  + (f"; held out: {', '.join(sel.test_categories)}" if sel.test_categories else ""), file=sys.stderr)
+    elif args.lvis or args.lgm or args.test_categories:
+        raise InputError("--lvis, --lgm and --test-categories need --objaverse-root")
+    options = IngestOptions(
+        face_budget=args.face_budget or DEFAULT_FACE_BUDGET, on_large=args.on_large, blender=args.blender,
+        symmetry_tol=args.symmetry_tol, use_colors=not args.no_colors, scale_factor=args.scale, size_m=args.size,
+    )
+    progress = None if args.quiet else (lambda line: print(line, file=sys.stderr))
+    report = ingest(items, args.catalog, options, workers=args.workers, failures=failures, progress=progress)
+    print(f"poseforge ingest: {report.summary()}; catalog {args.catalog}")
+    if report.failures:
+        print(f"poseforge ingest: {len(report.failures)} failure(s) listed in {os.path.join(args.catalog, 'failures.json')}",
+              file=sys.stderr)
+    return 1 if (args.strict and report.failures) else 0

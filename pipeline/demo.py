@@ -1,0 +1,73 @@
+"""``make demo``: the main job end to end on the built-in sample objects.
+
+samples → ingest → render a small ObjaversePose benchmark (parametric D415 depth) →
+validate → run two noisy-oracle baselines → evaluate → contact sheet. Every step is the
+public CLI, so the demo exercises exactly what users run. Re-running resumes: finished
+catalog records, rendered frames and written scenes are reused.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from .cli import main as poseforge
+
+
+def _step(title: str, argv: list) -> None:
+    print(f"\n== {title}\n$ poseforge {' '.join(argv)}", flush=True)
+    t0 = time.perf_counter()
+    code = poseforge(argv)
+    if code != 0:
+        print(f"demo: step '{title}' failed (exit {code})", file=sys.stderr)
+        sys.exit(code)
+    print(f"   ({time.perf_counter() - t0:.1f} s)", flush=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m pipeline.demo", description=__doc__)
+    ap.add_argument("--out", default="build/demo", help="demo folder (default build/demo)")
+    ap.add_argument("--views", type=int, default=2, help="kept views per object (protocol: 20)")
+    ap.add_argument("--visibility", default="1,0.75,0.5,0.25", help="visible fractions rendered per view")
+    ap.add_argument("--resolution", default="320x240")
+    ap.add_argument("--samples", type=int, default=8, help="Cycles samples (protocol default: 16+)")
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    args = ap.parse_args(argv)
+
+    out = Path(args.out)
+    samples, catalog, dataset = out / "samples", out / "catalog", out / "dataset"
+    results = out / "results"
+    t0 = time.perf_counter()
+    _step("write the built-in sample objects", ["samples", "--out", str(samples)])
+    _step("ingest them into a catalog", ["ingest", str(samples), "--catalog", str(catalog), "--workers", str(args.workers)])
+    _step("render an ObjaversePose-protocol benchmark", [
+        "render", "benchmark", "--catalog", str(catalog), "--out", str(dataset),
+        "--views", str(args.views), "--visibility", args.visibility, "--resolution", args.resolution,
+        "--samples", str(args.samples), "--depth", "parametric", "--workers", str(args.workers),
+    ])
+    _step("validate it against the models", ["validate", str(dataset)])
+    results.mkdir(parents=True, exist_ok=True)
+    for name, rot, trans in (("oracle-5deg-1cm", 5.0, 0.01), ("oracle-20deg-3cm", 20.0, 0.03)):
+        _step(f"baseline predictions: {name}", [
+            "predict", "--dataset", str(dataset), "--method", "noisy-oracle", "--name", name,
+            "--rotation-noise", str(rot), "--translation-noise", str(trans), "--out", str(results / f"{name}.json"),
+        ])
+    _step("evaluate (ObjaversePose protocol tables)", [
+        "eval", "--dataset", str(dataset), "--results", str(results / "oracle-5deg-1cm.json"),
+        str(results / "oracle-20deg-3cm.json"), "--out", str(out / "eval"),
+    ])
+    from .contact_sheet import make_contact_sheet
+
+    sheet = make_contact_sheet(dataset, out / "contact_sheet.png")
+    print(f"\ndemo finished in {time.perf_counter() - t0:.0f} s")
+    print(f"  catalog:       {catalog / 'catalog.json'}")
+    print(f"  dataset:       {dataset}  (report: {dataset / 'report.md'})")
+    print(f"  evaluation:    {out / 'eval'}")
+    print(f"  contact sheet: {sheet}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,166 @@
+"""Manual edits: pure frame edits, ``annotate_record`` and ``poseforge annotate``."""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+import trimesh
+
+from asset_fixtures import glb_bytes, l_shape, similarity, textured
+from pipeline.assets import edits
+from pipeline.assets.catalog import Catalog
+from pipeline.assets.export import load_glb_parts, read_ply_mm
+from pipeline.assets.ingest import SourceItem, ingest
+from pipeline.assets.loading import join_parts, load_model
+from pipeline.commands import annotate as annotate_cmd
+from pipeline.errors import InputError
+from pipeline.io_utils import read_json
+
+
+def _cli(argv):
+    parser = argparse.ArgumentParser()
+    annotate_cmd.add_parser(parser.add_subparsers())
+    args = parser.parse_args(["annotate", *argv])
+    return args.func(args)
+
+
+# --- pure edits -------------------------------------------------------------------------
+@pytest.mark.parametrize("up,forward", [("z", None), ("-y", None), ("x", "z"), ("0,1,1", "1,0,0"), ("-x", "y")])
+def test_frame_from_up_forward_maps_axes(up, forward):
+    R = edits.frame_from_up_forward(up, forward)
+    assert np.allclose(R @ R.T, np.eye(3)) and np.isclose(np.linalg.det(R), 1.0)
+    assert np.allclose(R @ edits.parse_direction(up), [0, 1, 0])
+    if forward is not None:
+        f = edits.parse_direction(forward)
+        f = f - f.dot(edits.parse_direction(up)) * edits.parse_direction(up)
+        assert np.allclose(R @ (f / np.linalg.norm(f)), [1, 0, 0])
+
+
+def test_up_only_is_the_smallest_tilt():
+    # an upright mug knocked over forward (up now along -x... ) is stood up without spinning
+    R = edits.frame_from_up_forward("x")
+    assert np.allclose(R, edits.rotation_matrix("z", 90))
+    assert np.allclose(edits.frame_from_up_forward("-y"), edits.rotation_matrix("x", 180))
+    assert np.allclose(edits.frame_from_up_forward("y"), np.eye(3))
+
+
+@pytest.mark.parametrize("label,step,expected", [
+    ("y-cone", "x:90", "z-cone"), ("y-cone", "z:90", "x-cone"), ("y-half", "z:-90", "x-half"),
+    ("y-cylinder", "x:90", "z-cylinder"), ("box", "y:90", "box"), ("y-quarter", "y:90", "y-quarter"),
+    ("x-half+y-quarter", "z:90", "x-quarter+y-half"), ("none", "x:90", "none"),
+])
+def test_rotate_symmetry_follows_the_axes(label, step, expected):
+    axis, deg = edits.parse_rotation(step)
+    assert edits.rotate_symmetry(label, edits.rotation_matrix(axis, deg)).name == \
+        edits.parse_symmetry(expected).name
+    assert edits.rotate_symmetry(label, edits.rotation_matrix("x", 30)) is None
+
+
+def test_parse_errors():
+    for bad in ("w", "1,2", "0,0,0"):
+        with pytest.raises(ValueError):
+            edits.parse_direction(bad)
+    for bad in ("x90", "q:90", "x:ninety"):
+        with pytest.raises(ValueError):
+            edits.parse_rotation(bad)
+    with pytest.raises(ValueError, match="parallel"):
+        edits.frame_from_up_forward("x", "-x")
+
+
+def test_recenter_and_scale_helpers():
+    pts = np.array([[0.0, 0, 0], [2, 4, 6]])
+    E = edits.recenter(edits.similarity(scale=0.5), pts)
+    out = edits.apply_similarity(E, pts)
+    assert np.allclose(out, [[-0.5, -1, -1.5], [0.5, 1, 1.5]])
+    assert np.isclose(edits.scale_of(E), 0.5)
+
+
+# --- annotate_record --------------------------------------------------------------------
+@pytest.fixture()
+def catalog(tmp_path):
+    src = tmp_path / "src"
+    src.mkdir()
+    cyl = trimesh.creation.cylinder(radius=0.03, height=0.2, sections=32)  # plain: rotationally symmetric
+    cyl.apply_transform(similarity(((0, 0, 1), 0.3), 1.0, (0.1, 0.2, 0.3)))
+    (src / "bottle.glb").write_bytes(glb_bytes(cyl))
+    lshape = textured(l_shape())
+    (src / "drill.glb").write_bytes(glb_bytes(lshape))
+    items = [SourceItem(str(src / "bottle.glb"), record_id="bottle", category="bottle"),
+             SourceItem(str(src / "drill.glb"), record_id="drill", category="drill")]
+    ingest(items, tmp_path / "cat", workers=1)
+    return tmp_path / "cat"
+
+
+def _canonical_vertices(cat_dir, rid):
+    return join_parts(load_glb_parts(cat_dir / "models" / rid / "model.glb")).vertices
+
+
+def _check_consistent(cat_dir, rec):
+    """model.glb = T_canonical(source), model.ply = glb in mm, origin at the box centre."""
+    src = load_model(rec.source_path).mesh.vertices
+    glb = _canonical_vertices(cat_dir, rec.id)
+    T = rec.T
+    assert np.allclose(glb, src @ T[:3, :3].T + T[:3, 3], atol=2e-6)
+    ply, _ = read_ply_mm(cat_dir / rec.files["ply"])
+    assert np.allclose(ply / 1000.0, glb, atol=2e-6)
+    assert np.allclose(glb.max(0) + glb.min(0), 0.0, atol=2e-6)
+    assert np.allclose(rec.size, np.ptp(glb, axis=0), atol=1e-6)
+    info = read_json(cat_dir / "models_info.json")[str(rec.obj_id)]
+    assert np.isclose(info["size_x"], rec.size[0] * 1000) and np.isclose(info["diameter"], rec.diameter * 1000)
+
+
+def test_rotation_edit_rewrites_files_and_maps_symmetry(catalog):
+    before = Catalog.load(catalog).get("bottle")
+    assert before.symmetry in ("y-cone", "y-cylinder")
+    v0 = _canonical_vertices(catalog, "bottle")
+    rec = edits.annotate_record(catalog, "bottle", rotate=["x:90"])
+    R = edits.rotation_matrix("x", 90)
+    v1 = _canonical_vertices(catalog, "bottle")
+    assert np.allclose(v1, v0 @ R.T, atol=2e-6)
+    assert rec.symmetry == before.symmetry.replace("y-", "z-")
+    assert rec.provenance == {"pose": "manual", "symmetry": "auto", "scale": "auto"}
+    assert np.allclose(rec.size, [before.size[0], before.size[2], before.size[1]], atol=1e-6)
+    assert rec.edits == [{"rotate": ["x:90"]}]
+    _check_consistent(catalog, rec)
+    # and back, through --up: the object's up is now the current +z
+    rec = edits.annotate_record(catalog, "bottle", up="z", symmetry="y-cone")
+    assert np.allclose(_canonical_vertices(catalog, "bottle"), v0, atol=2e-6)
+    assert rec.symmetry == "y-cone" and rec.provenance["symmetry"] == "manual"
+    _check_consistent(catalog, Catalog.load(catalog).get("bottle"))
+
+
+def test_arbitrary_up_recentres_and_keeps_files_consistent(catalog):
+    rec = edits.annotate_record(catalog, "drill", up="0.2,1,0.1", forward="1,0,0.3")
+    assert rec.provenance["pose"] == "manual"
+    _check_consistent(catalog, rec)
+
+
+def test_scale_edits(catalog):
+    rec = edits.annotate_record(catalog, "drill", size=0.3)
+    assert np.isclose(max(rec.size), 0.3) and rec.scale["method"] == "manual-size"
+    assert rec.provenance["scale"] == "manual"
+    _check_consistent(catalog, rec)
+    rec = edits.annotate_record(catalog, "drill", scale=0.5)  # metres per source unit
+    assert np.isclose(edits.scale_of(rec.T), 0.5) and np.isclose(max(rec.size), 0.5 * 0.2, atol=1e-6)  # L of 0.2 units
+    rec = edits.annotate_record(catalog, "drill", scale_from_category=True)
+    assert np.isclose(max(rec.size), 0.25) and rec.scale["method"] == "category-prior"
+    _check_consistent(catalog, rec)
+    with pytest.raises(InputError, match="only one of"):
+        edits.annotate_record(catalog, "drill", scale=1.0, size=0.2)
+
+
+def test_flip_forward_and_cli(catalog, capsys):
+    v0 = _canonical_vertices(catalog, "drill")
+    assert _cli(["drill", "--catalog", str(catalog), "--flip-forward", "--symmetry", "none", "--category", "power_drill"]) == 0
+    v1 = _canonical_vertices(catalog, "drill")
+    assert np.allclose(v1, v0 * [-1, 1, -1], atol=2e-6)
+    rec = Catalog.load(catalog).get("drill")
+    assert rec.category == "power_drill" and rec.provenance["category"] == "manual"
+    assert "drill: symmetry none" in capsys.readouterr().out
+    with pytest.raises(InputError, match="no record 'nope'"):
+        _cli(["nope", "--catalog", str(catalog), "--rotate", "x:90"])
+    with pytest.raises(InputError, match="cannot parse symmetry"):
+        _cli(["drill", "--catalog", str(catalog), "--symmetry", "wobbly"])
+    with pytest.raises(InputError, match="nothing to change"):
+        _cli(["drill", "--catalog", str(catalog)])
