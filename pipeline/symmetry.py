@@ -234,6 +234,10 @@ def _normalize(orders: tuple) -> Symmetry:
     discrete = tuple("none" if o == "any" else o for o in orders)
     if len(cont) == 1:
         a = cont[0]
+        # A quarter turn about a perpendicular axis carries the continuous axis onto
+        # another one: two continuous axes generate every rotation.
+        if any(o == "quarter" for b, o in zip(AXES, discrete) if b != a):
+            return Symmetry("any", "any", "any")
         # A flip about any axis perpendicular to the continuous one makes all of them flips.
         if any(o != "none" for b, o in zip(AXES, discrete) if b != a):
             full = {b: "half" for b in AXES}
