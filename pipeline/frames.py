@@ -93,6 +93,28 @@ def light_to_blender_matrix_world(T_world_light: np.ndarray) -> np.ndarray:
     return GLTF_TO_BLENDER @ np.asarray(T_world_light, dtype=np.float64)
 
 
+def blender_camera_from_K(K: np.ndarray, width: int, height: int, sensor_width_mm: float = 36.0) -> dict:
+    """Blender camera settings reproducing an OpenCV ``K (3, 3)`` (pixels) at ``width`` x
+    ``height``, with pixel centres at integer coordinates.
+
+    Returns ``sensor_fit`` (``"HORIZONTAL"``), ``sensor_width`` and ``lens`` (mm),
+    ``shift_x`` / ``shift_y`` (fractions of the image width), ``pixel_aspect_x`` /
+    ``pixel_aspect_y`` (both >= 1, as Blender wants; pixel width / height = fy / fx).
+    """
+    K = np.asarray(K, dtype=np.float64)
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    asp_x, asp_y = (fy / fx, 1.0) if fy >= fx else (1.0, fx / fy)
+    return {
+        "sensor_fit": "HORIZONTAL",
+        "sensor_width": float(sensor_width_mm),
+        "lens": float(fx * sensor_width_mm / width),
+        "shift_x": float(-(cx - (width - 1) / 2.0) / width),
+        "shift_y": float((cy - (height - 1) / 2.0) / width * (asp_y / asp_x)),
+        "pixel_aspect_x": float(asp_x),
+        "pixel_aspect_y": float(asp_y),
+    }
+
+
 def invert_transform(T: np.ndarray) -> np.ndarray:
     """Inverse of rigid transforms ``(4, 4)`` or ``(n, 4, 4)`` (rotation transposed)."""
     T = np.asarray(T, dtype=np.float64)

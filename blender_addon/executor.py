@@ -1,0 +1,416 @@
+"""Execute one scene spec in Blender and write its raw frame folder.
+
+The folder is exactly what :mod:`pipeline.raw_frame` documents: ``spec.json``,
+``rgb.png`` (Cycles path tracing), ``gt.exr`` (planar depth in metres + instance ids
+from a ground-truth render), ``amodal/<inst>.exr`` (depth of each target instance
+rendered alone), the optional IR pair, and ``meta.json`` last.
+
+Ground truth comes from a Cycles render at 1 sample per pixel, box filter of width
+0.01 px and no bounces: the one camera ray per pixel goes through the pixel centre, so
+depth and ids are exact and match the ray-cast oracle (:mod:`pipeline.raycast`).
+
+The executor decides nothing random: every value comes from the spec. It runs where
+``pipeline`` is importable (the bpy wheel, or ``blender -b -P`` with the repo on
+``sys.path``), so geometry shared with ray casting (primitive meshes, the support box)
+is built by :mod:`pipeline.spec_geometry` itself, and every frame conversion is one of
+:mod:`pipeline.frames`.
+
+Catalog models are imported once per worker (parts joined into one mesh by
+:mod:`.catalog_import`), kept as library meshes by a fake user (least recently used
+ones dropped beyond ``library_size``), and instanced per spec as new objects sharing
+that mesh; material overrides go on object-level slots, so nothing a spec changes
+leaks into the library.
+"""
+import math
+import os
+import tempfile
+import time
+from collections import OrderedDict
+from pathlib import Path
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from pipeline import frames
+from pipeline.io_utils import atomic_path, write_json
+from pipeline.raw_frame import META_FILE, read_exr_channels, write_exr_channels
+from pipeline.scene_spec import SceneSpec
+from pipeline.spec_geometry import primitive_mesh, support_mesh
+
+from .catalog_import import _import_joined_mesh as import_joined_mesh
+from .materials import build_material
+
+#: Catalog models kept imported per worker (least recently used ones are dropped): plans
+#: render one object's views in a row, so a few models cover the occluder pool too.
+DEFAULT_LIBRARY_SIZE = 16
+SCENE_COLLECTION = "pf_scene"
+#: The camera sensor width (mm); any value works, only lens / sensor_width matters.
+SENSOR_WIDTH_MM = 36.0
+_BLENDER_LIGHT_TYPES = {"point": "POINT", "area": "AREA", "sun": "SUN", "spot": "SPOT"}
+
+
+def _matrix(T) -> Matrix:
+    return Matrix([list(map(float, row)) for row in np.asarray(T, dtype=np.float64)])
+
+
+def camera_from_K(cam_data, render, K, width: int, height: int) -> None:
+    """Set a Blender camera and the render resolution from an OpenCV ``K (3, 3)``
+    (pixels; fx != fy becomes a pixel aspect, an off-centre principal point a lens
+    shift — :func:`pipeline.frames.blender_camera_from_K`)."""
+    c = frames.blender_camera_from_K(K, width, height, SENSOR_WIDTH_MM)
+    render.resolution_x, render.resolution_y = int(width), int(height)
+    render.resolution_percentage = 100
+    render.pixel_aspect_x, render.pixel_aspect_y = c["pixel_aspect_x"], c["pixel_aspect_y"]
+    cam_data.type = "PERSP"
+    for key in ("sensor_fit", "sensor_width", "lens", "shift_x", "shift_y"):
+        setattr(cam_data, key, c[key])
+
+
+def check_render_settings(render) -> None:
+    """Refuse render settings this executor cannot honour (``ValueError`` naming them)."""
+    if str(render.engine).upper() != "CYCLES":
+        raise ValueError(f"render.engine {render.engine!r}: the executor renders RGB with CYCLES only")
+    if render.denoiser and str(render.denoiser).upper() not in ("OIDN", "OPENIMAGEDENOISE"):
+        raise ValueError(f"render.denoiser {render.denoiser!r}: use OIDN or null")
+    if int(render.samples) < 1:
+        raise ValueError(f"render.samples must be >= 1, got {render.samples}")
+
+
+class Executor:
+    """Builds and renders scene specs in the current Blender session, one after the other.
+
+    ``threads``: Cycles CPU threads (``None`` = all cores). The executor owns the
+    session: it starts from factory settings, so it must be the only user of ``bpy``.
+    """
+
+    def __init__(self, threads=None, library_size: int = DEFAULT_LIBRARY_SIZE):
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        self.scene = bpy.context.scene
+        self.threads = threads
+        self.library_size = max(1, int(library_size))
+        # absolute mesh_path → library mesh (fake user), least recently used first
+        self._library = OrderedDict()
+        self.imports = 0  # GLB imports done (cache misses), for meta and tests
+        self._setup_session()
+
+    # --- session-wide state -----------------------------------------------------------
+    def _setup_session(self):
+        sc = self.scene
+        sc.render.engine = "CYCLES"
+        sc.cycles.device = "CPU"
+        sc.cycles.use_adaptive_sampling = False
+        sc.cycles.use_animated_seed = False
+        if self.threads:
+            sc.render.threads_mode = "FIXED"
+            sc.render.threads = int(self.threads)
+        sc.render.use_motion_blur = False
+        sc.render.film_transparent = False
+        sc.render.use_file_extension = False
+        for prop in dir(sc.render):  # no date / render time / host in files: reruns are byte-identical
+            if prop.startswith("use_stamp"):
+                setattr(sc.render, prop, False)
+        sc.view_settings.view_transform = "Standard"
+        sc.view_settings.look = "None"
+        sc.view_settings.gamma = 1.0
+        sc.display_settings.display_device = "sRGB"
+        img = sc.render.image_settings
+        img.media_type = "IMAGE"
+        img.file_format = "PNG"
+        img.color_mode = "RGB"
+        img.color_depth = "8"
+        img.compression = 15
+        vl = sc.view_layers[0]
+        vl.use_pass_z = True
+        vl.use_pass_object_index = True
+        self.world = bpy.data.worlds.new("pf_world")
+        self.world.use_fake_user = True
+        sc.world = self.world
+        self.scene_coll = bpy.data.collections.new(SCENE_COLLECTION)
+        sc.collection.children.link(self.scene_coll)
+        self._setup_gt_compositor()
+
+    def _setup_gt_compositor(self):
+        """Compositor writing the Depth and Object Index passes as single-layer EXRs
+        (multilayer EXR fails when the pixel aspect is not 1)."""
+        ng = bpy.data.node_groups.new("pf_gt", "CompositorNodeTree")
+        ng.use_fake_user = True
+        self.scene.compositing_node_group = ng
+        rl = ng.nodes.new("CompositorNodeRLayers")
+        fo = ng.nodes.new("CompositorNodeOutputFile")
+        fo.format.media_type = "IMAGE"
+        fo.format.file_format = "OPEN_EXR"
+        fo.format.color_depth = "32"
+        fo.format.exr_codec = "NONE"  # read back at once and rewritten compressed
+        fo.file_name = "pass_"
+        fo.file_output_items.new("FLOAT", "depth")
+        fo.file_output_items.new("FLOAT", "index")
+        ng.links.new(rl.outputs["Depth"], fo.inputs["depth"])
+        ng.links.new(rl.outputs["Object Index"], fo.inputs["index"])
+        self.gt_output = fo
+
+    # --- per-spec build -------------------------------------------------------------------
+    def clear(self, keep_models: set = frozenset()):
+        """Remove every per-spec object, evict library models beyond the cache size and
+        purge orphan data (keeps memory flat)."""
+        for obj in list(self.scene_coll.objects):
+            bpy.data.objects.remove(obj, do_unlink=True)
+        self._evict_library(set(keep_models))
+        self.scene.camera = None
+        bpy.data.orphans_purge(do_local_ids=True, do_linked_ids=True, do_recursive=True)
+
+    def _link(self, obj):
+        self.scene_coll.objects.link(obj)
+        return obj
+
+    def _library_mesh(self, mesh_path: str):
+        """The mesh of a catalog GLB, imported once (parts joined, canonical frame in
+        Blender axes, by :mod:`.catalog_import`) and kept by a fake user."""
+        key = os.path.abspath(mesh_path)
+        if key in self._library:
+            self._library.move_to_end(key)
+            return self._library[key]
+        if not os.path.isfile(key):
+            raise FileNotFoundError(f"{key}: catalog model not found")
+        mesh = import_joined_mesh(key)
+        mesh.name = f"pf_lib:{os.path.basename(os.path.dirname(key))}"
+        mesh.use_fake_user = True  # survives the purges between specs
+        if len(mesh.materials) == 0:
+            mesh.materials.append(None)  # a slot for per-spec overrides
+        self._library[key] = mesh
+        self.imports += 1
+        return mesh
+
+    def _evict_library(self, keep: set):
+        """Drop least recently used models beyond ``library_size`` (never one in ``keep``);
+        their meshes, materials and images go with the next orphan purge."""
+        for key in list(self._library):
+            if len(self._library) <= self.library_size:
+                break
+            if key not in keep:
+                self._library.pop(key).use_fake_user = False
+
+    def _mesh_object(self, name, verts_blender, faces, smooth=False):
+        me = bpy.data.meshes.new(name)
+        me.from_pydata(np.asarray(verts_blender, dtype=np.float64).tolist(), [], np.asarray(faces).tolist())
+        me.update()
+        if smooth:
+            me.shade_smooth()
+            me.set_sharp_from_angle(angle=math.radians(30.0))
+        me.materials.append(None)
+        return self._link(bpy.data.objects.new(name, me))
+
+    @staticmethod
+    def _assign_material(obj, mat):
+        if mat is None:
+            return
+        for slot in obj.material_slots:
+            slot.link = "OBJECT"  # object-level: the (possibly shared) mesh keeps its own
+            slot.material = mat
+
+    def _build_objects(self, spec):
+        self.instances = {}  # instance id → [objects]
+        for o in spec.objects:
+            M = frames.gltf_to_blender_transform(o.T_world_object)
+            mat = build_material(o.material, f"pf_mat_{o.instance_id}")
+            objs = []
+            if o.source == "catalog":
+                obj = self._link(bpy.data.objects.new(f"pf_{o.instance_id}_{o.catalog_id}", self._library_mesh(o.mesh_path)))
+                obj.matrix_world = _matrix(M)
+                objs.append(obj)
+            else:
+                m = primitive_mesh(o.shape, o.size)
+                obj = self._mesh_object(f"pf_{o.instance_id}_{o.shape}", frames.gltf_to_blender_points(m.vertices),
+                                        m.faces, smooth=o.shape != "box")
+                obj.matrix_world = _matrix(M)
+                objs.append(obj)
+            for obj in objs:
+                obj.pass_index = int(o.instance_id)
+                self._assign_material(obj, mat)
+            self.instances[int(o.instance_id)] = objs
+        self.support = None
+        if spec.support is not None:
+            m = support_mesh(spec)  # world coordinates, top face at y = height
+            self.support = self._mesh_object("pf_support", frames.gltf_to_blender_points(m.vertices), m.faces)
+            self.support.pass_index = 0
+            self._assign_material(self.support, build_material(spec.support.material, "pf_mat_support"))
+
+    def _build_camera(self, spec):
+        cam = spec.camera
+        data = bpy.data.cameras.new("pf_camera")
+        data.clip_start, data.clip_end = float(cam.clip_start), float(cam.clip_end)
+        camera_from_K(data, self.scene.render, cam.K, cam.width, cam.height)
+        obj = self._link(bpy.data.objects.new("pf_camera", data))
+        obj.matrix_world = _matrix(frames.opencv_camera_to_blender_matrix_world(cam.T_world_cam))
+        self.scene.camera = obj
+
+    def _build_world(self, spec):
+        nt = self.world.node_tree
+        bg = next(n for n in nt.nodes if n.type == "BACKGROUND")
+        color = list(spec.world.get("color", [0.05, 0.05, 0.05]))
+        bg.inputs["Color"].default_value = (*map(float, color[:3]), 1.0)
+        bg.inputs["Strength"].default_value = float(spec.world.get("strength", 1.0))
+
+    def _build_lights(self, spec):
+        for i, light in enumerate(spec.lights):
+            kind = _BLENDER_LIGHT_TYPES.get(light.kind)
+            if kind is None:
+                raise ValueError(f"unknown light kind {light.kind!r} (point | area | sun | spot)")
+            data = bpy.data.lights.new(f"pf_light_{i}", kind)
+            data.energy = float(light.power)
+            data.color = tuple(float(c) for c in light.color[:3])
+            if kind == "SUN":
+                data.angle = float(light.size)
+            elif kind == "AREA":
+                data.shape = "SQUARE"
+                data.size = float(light.size)
+            else:
+                data.shadow_soft_size = float(light.size)
+            obj = self._link(bpy.data.objects.new(f"pf_light_{i}", data))
+            obj.matrix_world = _matrix(frames.light_to_blender_matrix_world(light.T_world_light))
+
+    # --- render calls ----------------------------------------------------------------------
+    def _render(self):
+        t0 = time.perf_counter()
+        bpy.ops.render.render(write_still=False)
+        return time.perf_counter() - t0
+
+    def _render_rgb(self, spec, path: Path) -> float:
+        sc, r = self.scene, spec.render
+        sc.render.use_compositing = False
+        sc.cycles.samples = int(r.samples)
+        sc.cycles.seed = int(r.seed)
+        sc.cycles.max_bounces = int(r.max_bounces)
+        sc.cycles.pixel_filter_type = "BLACKMAN_HARRIS"
+        sc.cycles.filter_width = 1.5
+        sc.cycles.use_denoising = bool(r.denoiser)
+        if r.denoiser:
+            sc.cycles.denoiser = "OPENIMAGEDENOISE"  # the only CPU denoiser (checked above)
+        sc.view_settings.exposure = float(r.exposure)
+        t = self._render()
+        # Blender stamps render times and dates into PNG text chunks; re-encode the pixels
+        # alone so a re-render is byte-identical.
+        from PIL import Image
+
+        with tempfile.TemporaryDirectory(prefix="pf_rgb_", dir=_ram_dir()) as tmp_dir:
+            raw = os.path.join(tmp_dir, "rgb.png")
+            bpy.data.images["Render Result"].save_render(raw, scene=sc)
+            with Image.open(raw) as im:
+                pixels = np.asarray(im.convert("RGB"))
+        with atomic_path(path) as tmp:
+            Image.fromarray(pixels).save(tmp, format="PNG")
+        return t
+
+    def _gt_settings(self, seed):
+        sc = self.scene
+        sc.render.use_compositing = True
+        sc.cycles.samples = 1
+        sc.cycles.seed = int(seed)
+        sc.cycles.max_bounces = 0
+        sc.cycles.pixel_filter_type = "BOX"
+        sc.cycles.filter_width = 0.01
+        sc.cycles.use_denoising = False
+
+    def _render_gt(self, tmp_dir: Path):
+        """One ground-truth render → planar depth ``(h, w) float32`` m (0 = none) and ids."""
+        self.gt_output.directory = str(tmp_dir)
+        t = self._render()
+        depth = read_exr_channels(_written(tmp_dir, "pass_depth"))["R"]
+        index = read_exr_channels(_written(tmp_dir, "pass_index"))["R"]
+        depth = np.where(np.isfinite(depth) & (depth < 1e5), depth, 0.0).astype(np.float32)
+        index = np.where(depth > 0, np.rint(index), 0.0).astype(np.float32)
+        return depth, index, t
+
+    def _set_camera_visibility(self, visible_objects):
+        for obj in self.scene_coll.objects:
+            if obj.type == "MESH":
+                obj.visible_camera = obj in visible_objects
+
+    # --- the whole spec ---------------------------------------------------------------------
+    def execute(self, spec_dict: dict, out_dir) -> dict:
+        """Build, render and write one spec into ``out_dir``; returns the frame's meta.
+
+        ``spec_dict``: a :meth:`SceneSpec.to_dict` dict. ``meta.json`` is written last.
+        Timings (seconds): ``build``, ``render`` (Blender's render calls only, per pass in
+        ``render_passes``), ``write`` (reading passes back and writing files), ``total``.
+        """
+        t_start = time.perf_counter()
+        spec = SceneSpec.from_dict(spec_dict)
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        passes = set(spec.passes)
+        check_render_settings(spec.render)
+        timings = {"build": 0.0, "render": 0.0, "write": 0.0}
+        render_passes = {}
+        imports_before = self.imports
+        self.clear()
+        try:
+            self._build_camera(spec)
+            self._build_objects(spec)
+            self._build_world(spec)
+            self._build_lights(spec)
+            timings["build"] = time.perf_counter() - t_start
+            t_write = 0.0
+
+            t0 = time.perf_counter()
+            write_json(out / "spec.json", spec.to_dict())
+            t_write += time.perf_counter() - t0
+            if "rgb" in passes:
+                t0 = time.perf_counter()
+                render_passes["rgb"] = self._render_rgb(spec, out / "rgb.png")
+                t_write += time.perf_counter() - t0 - render_passes["rgb"]
+            with tempfile.TemporaryDirectory(prefix="pf_gt_", dir=_ram_dir()) as tmp:
+                tmp = Path(tmp)
+                self._gt_settings(spec.render.seed)
+                if passes & {"depth", "instance"}:
+                    t0 = time.perf_counter()
+                    depth, index, render_passes["gt"] = self._render_gt(tmp)
+                    write_exr_channels(out / "gt.exr", {"depth": depth, "instance": index})
+                    t_write += time.perf_counter() - t0 - render_passes["gt"]
+                if "amodal" in passes:
+                    render_passes["amodal"] = 0.0
+                    t0 = time.perf_counter()
+                    for o in spec.targets:
+                        self._set_camera_visibility(set(self.instances[int(o.instance_id)]))
+                        depth, _, t = self._render_gt(tmp)
+                        render_passes["amodal"] += t
+                        write_exr_channels(out / "amodal" / f"{int(o.instance_id)}.exr", {"depth": depth})
+                    self._set_camera_visibility(set(self.scene_coll.objects))
+                    t_write += time.perf_counter() - t0 - render_passes["amodal"]
+            if "ir" in passes:
+                from .ir import render_ir_pair
+
+                t0 = time.perf_counter()
+                render_passes["ir"] = render_ir_pair(self, spec, out)
+                t_write += time.perf_counter() - t0 - render_passes["ir"]
+            timings["render"] = sum(render_passes.values())
+            timings["write"] = t_write
+            timings["total"] = time.perf_counter() - t_start
+            meta = {
+                "key": spec.key,
+                "blender_version": bpy.app.version_string,
+                "engine": "CYCLES",
+                "passes": sorted(passes),
+                "instances": sorted(self.instances),
+                "targets": sorted(int(o.instance_id) for o in spec.targets),
+                "library_imports": self.imports - imports_before,
+                "timings": {k: round(v, 6) for k, v in timings.items()},
+                "render_passes": {k: round(v, 6) for k, v in render_passes.items()},
+            }
+            write_json(out / META_FILE, meta)
+            return meta
+        finally:
+            self.clear(keep_models={os.path.abspath(o.mesh_path) for o in spec.objects if o.source == "catalog"})
+
+
+def _written(folder: Path, stem: str) -> Path:
+    """The file a File Output node wrote for ``stem`` (with or without ``.exr``, as
+    ``render.use_file_extension`` decides)."""
+    plain = folder / stem
+    return plain if plain.exists() else folder / f"{stem}.exr"
+
+
+def _ram_dir():
+    """A RAM-backed folder for passes read back at once (``/dev/shm`` where present)."""
+    return "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
+

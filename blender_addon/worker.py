@@ -1,0 +1,109 @@
+"""The ``worker`` batch job: a persistent Blender process rendering scene specs.
+
+Protocol (JSON lines)::
+
+    stdin : {"id": any, "spec": {...SceneSpec dict...}, "out": "/path/frame_dir"}
+            {"cmd": "quit"}                      (or end of input)
+    stdout: @@poseforge {"event": "ready", "pid": ..., "blender_version": "5.0.1"}
+            @@poseforge {"id": ..., "ok": true, "out": ..., "meta": {...}, "seconds": s, "rss_mb": m}
+            @@poseforge {"id": ..., "ok": false, "error": "one line", "traceback": "...", "rss_mb": m}
+
+Protocol lines go to the process's original stdout, which is set aside at start-up;
+file descriptor 1 is then pointed at stderr, so whatever Blender prints ("Saved: ...",
+importer logs) lands on stderr and can never be mistaken for an answer. Each answer
+also carries the unique prefix :data:`PREFIX`.
+
+A spec that fails is answered with ``ok: false`` and the worker goes on; a request line
+that is not a JSON object is a protocol error: the worker answers it and exits 1.
+Between specs the executor removes every per-spec object and purges orphan data, so
+memory stays flat.
+
+Options: ``--threads N`` (Cycles threads), ``--library-size N`` (catalog models kept
+imported). For tests of the job runner,
+``POSEFORGE_WORKER_DIE_AFTER=N`` makes the worker exit abruptly (code 3, no answer)
+when request N+1 arrives — a crash in the middle of a job.
+"""
+import argparse
+import json
+import os
+import sys
+import time
+import traceback
+
+PREFIX = "@@poseforge "
+
+
+def rss_mb() -> float:
+    """Resident set size of this process in MiB (Linux ``/proc``; 0 where unknown)."""
+    try:
+        with open("/proc/self/statm") as f:
+            pages = int(f.read().split()[1])
+        return pages * os.sysconf("SC_PAGE_SIZE") / (1024.0 * 1024.0)
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def _protocol_stream():
+    """Set fd 1 aside for answers and point fd 1 (and ``sys.stdout``) at stderr."""
+    sys.stdout.flush()
+    proto = os.fdopen(os.dup(1), "w", buffering=1, encoding="utf-8")
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
+    return proto
+
+
+def _answer(stream, obj):
+    stream.write(PREFIX + json.dumps(obj) + "\n")
+    stream.flush()
+
+
+def main(argv) -> int:
+    parser = argparse.ArgumentParser(prog="batch.py worker", description="persistent scene-spec render worker")
+    parser.add_argument("--threads", type=int, default=None, help="Cycles CPU threads (default: all cores)")
+    parser.add_argument("--library-size", type=int, default=None,
+                        help="catalog models kept imported between specs (default: executor's)")
+    args = parser.parse_args(argv)
+    extra = os.environ.get("POSEFORGE_EXTRA_SYS_PATH")
+    if extra:  # a Blender binary's own Python: reach the venv's trimesh & co (same CPython minor)
+        sys.path.extend(p for p in extra.split(os.pathsep) if p and p not in sys.path)
+    die_after = int(os.environ.get("POSEFORGE_WORKER_DIE_AFTER", "-1"))
+
+    proto = _protocol_stream()
+    stdin = sys.stdin
+    import bpy
+
+    from .executor import DEFAULT_LIBRARY_SIZE, Executor
+
+    executor = Executor(threads=args.threads, library_size=args.library_size or DEFAULT_LIBRARY_SIZE)
+    _answer(proto, {"event": "ready", "pid": os.getpid(), "blender_version": bpy.app.version_string,
+                    "rss_mb": round(rss_mb(), 1)})
+    served = 0
+    for line in stdin:
+        line = line.strip()
+        if not line:
+            continue
+        try:
+            request = json.loads(line)
+            if not isinstance(request, dict):
+                raise ValueError("a request must be a JSON object")
+        except ValueError as e:
+            _answer(proto, {"id": None, "ok": False, "error": f"protocol error: {e}", "fatal": True})
+            return 1
+        if request.get("cmd") == "quit":
+            break
+        if served == die_after:
+            os._exit(3)
+        rid = request.get("id")
+        t0 = time.perf_counter()
+        try:
+            if "spec" not in request or "out" not in request:
+                raise ValueError("a request needs 'spec' and 'out'")
+            meta = executor.execute(request["spec"], request["out"])
+            _answer(proto, {"id": rid, "ok": True, "out": request["out"], "meta": meta,
+                            "seconds": round(time.perf_counter() - t0, 6), "rss_mb": round(rss_mb(), 1)})
+        except Exception as e:  # noqa: BLE001 — one bad spec never stops the worker
+            _answer(proto, {"id": rid, "ok": False, "error": f"{type(e).__name__}: {e}".splitlines()[0],
+                            "traceback": traceback.format_exc(), "seconds": round(time.perf_counter() - t0, 6),
+                            "rss_mb": round(rss_mb(), 1)})
+        served += 1
+    return 0

@@ -1,0 +1,213 @@
+"""``poseforge render benchmark``: catalog → ObjaversePose-style BOP test set.
+
+plan (:func:`pipeline.planning.benchmark.plan_benchmark`) → render raw frames with
+persistent Blender workers (:func:`pipeline.jobs.render_frames`) → annotate and write
+the BOP dataset (:func:`pipeline.bop.writer.write_benchmark_dataset`) → summary.
+
+Everything is resumable: re-running the same command skips finished raw frames (kept
+in ``<out>/.poseforge/raw`` unless ``--raw`` says elsewhere) and finished BOP scenes.
+The plan itself is saved as ``<out>/.poseforge/plan.json`` and the job's summary as
+``<out>/render_summary.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from ..errors import InputError
+from ..io_utils import write_json
+
+STATE_DIR = ".poseforge"
+SUMMARY_FILE = "render_summary.json"
+DEPTH_CHOICES = ("ideal", "parametric", "active-stereo")
+
+
+def parse_resolution(text: str) -> list:
+    """``"640x480"`` → ``[640, 480]``."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"resolution must look like 640x480, got {text!r}") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"resolution must be positive, got {text!r}")
+    return [w, h]
+
+
+def parse_levels(text: str) -> list:
+    """``"1,0.75,0.5,0.25"`` → visible fractions in (0, 1]."""
+    try:
+        levels = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"visibility levels must be numbers like 1,0.75,0.5, got {text!r}") from None
+    if not levels or any(not 0.0 < v <= 1.0 for v in levels):
+        raise argparse.ArgumentTypeError(f"visibility levels must lie in (0, 1], got {text!r}")
+    return levels
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("render", help="render synthetic datasets with Blender (benchmark protocol)",
+                              description="Render synthetic datasets with persistent Blender workers.")
+    sub = p.add_subparsers(dest="render_command", metavar="KIND")
+    b = sub.add_parser(
+        "benchmark",
+        help="render an ObjaversePose-style BOP test set of a catalog",
+        description=("Plan the ObjaversePose benchmark of a catalog (cameras on the upper hemisphere, kept views, "
+                     "occlusion levels, procedural support materials, lights), render it with Blender (RGB by Cycles, "
+                     "ground-truth depth and masks), and write a BOP scenewise dataset with the ObjaversePose extras. "
+                     "Re-running resumes: finished frames and scenes are skipped. Defaults come from "
+                     "scene_templates/benchmark.yaml."),
+    )
+    b.add_argument("--catalog", required=True, metavar="DIR", help="catalog folder (from `poseforge ingest`)")
+    b.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write")
+    b.add_argument("--template", metavar="YAML", help="recipe (default: scene_templates/benchmark.yaml)")
+    b.add_argument("--views", type=_positive_int, metavar="N", help="kept views per object (template: 20)")
+    b.add_argument("--candidates", type=_positive_int, metavar="N", help="camera candidates per object (500)")
+    b.add_argument("--visibility", type=parse_levels, metavar="LIST", help="visible fractions, e.g. 1,0.75,0.5,0.25")
+    b.add_argument("--resolution", type=parse_resolution, metavar="WxH", help="image size, e.g. 640x480")
+    b.add_argument("--samples", type=_positive_int, metavar="N", help="Cycles samples per pixel (16)")
+    b.add_argument("--denoiser", choices=("oidn", "none"), help="OpenImageDenoise or none (template: oidn)")
+    b.add_argument("--seed", type=int, metavar="S", help="seed of every random draw (0)")
+    b.add_argument("--depth", choices=DEPTH_CHOICES, help="sensor depth model written to depth/ (ideal)")
+    b.add_argument("--depth-profile", metavar="YAML", help="sensor profile of the depth model (default D415)")
+    b.add_argument("--objects", metavar="IDS", help="comma-separated catalog ids to render (default: all)")
+    b.add_argument("--workers", type=_positive_int, default=1, metavar="N", help="Blender worker processes (1)")
+    b.add_argument("--blender", metavar="PATH",
+                   help="a Blender binary to run workers with (default: the bpy module of this Python)")
+    b.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local worker processes, or a Ray cluster (needs the ray package and a shared filesystem)")
+    b.add_argument("--ray-address", metavar="ADDR", help="Ray cluster address (default: ray.init()'s)")
+    b.add_argument("--raw", metavar="DIR", help=f"where raw frames go (default: OUT/{STATE_DIR}/raw)")
+    b.add_argument("--discard-raw", action="store_true",
+                   help="delete the raw frames once the dataset is complete (a later re-run renders again)")
+    b.add_argument("--quiet", action="store_true", help="no progress output")
+    b.set_defaults(func=run)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def template_overrides(args: argparse.Namespace) -> dict:
+    """The dotted template keys the CLI flags set (``None`` values are left alone;
+    ``--denoiser`` is set on the template itself, since ``none`` is a ``None``)."""
+    return {
+        "views.n_views": args.views,
+        "views.n_candidates": args.candidates,
+        "visibility.levels": args.visibility,
+        "camera.resolution": args.resolution,
+        "render.samples": args.samples,
+        "seed": args.seed,
+        "output.depth_model": args.depth,
+        "output.depth_profile": args.depth_profile,
+    }
+
+
+def _job_digest(summary) -> dict:
+    """The job summary without its per-frame lists (they grow with the dataset)."""
+    d = summary.to_dict()
+    frames, rss = d.pop("frames"), d.pop("rss")
+    d["worker_rss_mb"] = {"first": rss[0][2], "last": rss[-1][2], "max": max(r[2] for r in rss)} if rss else {}
+    d["slowest_frames"] = sorted(frames, key=lambda f: -f["seconds"])[:10]
+    return d
+
+
+def _per_image(seconds: float, n: int) -> float:
+    return seconds / n if n else 0.0
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..bop.writer import write_benchmark_dataset
+    from ..jobs import render_frames
+    from ..jobs.progress import Progress, format_duration
+    from ..planning.benchmark import load_template, plan_benchmark
+
+    out = Path(args.out)
+    state = out / STATE_DIR
+    raw_root = Path(args.raw) if args.raw else state / "raw"
+    log = (lambda *a: None) if args.quiet else (lambda msg: print(f"poseforge render: {msg}", file=sys.stderr))
+    t_start = time.perf_counter()
+
+    # --- plan -----------------------------------------------------------------------
+    template = load_template(args.template)
+    if args.denoiser:  # set here: apply_overrides skips None values ("no denoiser")
+        template["render"]["denoiser"] = "OIDN" if args.denoiser == "oidn" else None
+    record_ids = [r.strip() for r in args.objects.split(",") if r.strip()] if args.objects else None
+    overrides = template_overrides(args)
+    t0 = time.perf_counter()
+    plan = plan_benchmark(args.catalog, template=template, overrides=overrides, record_ids=record_ids)
+    t_plan = time.perf_counter() - t0
+    if not plan.specs:
+        reasons = "; ".join(f"{f['catalog_id']}: {f['reason']}" for f in plan.failures[:3])
+        raise InputError(f"nothing to render ({reasons or 'the catalog has no records'})", args.catalog)
+    plan.save(state / "plan.json")
+    log(f"planned {len(plan.specs)} images of {len(plan.objects)} objects in {t_plan:.1f} s"
+        + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
+
+    # --- render ---------------------------------------------------------------------
+    options = {"address": args.ray_address} if args.backend == "ray" and args.ray_address else None
+    summary = render_frames([s.to_dict() for s in plan.specs], raw_root, workers=args.workers, blender=args.blender,
+                            backend=args.backend, progress=not args.quiet, backend_options=options)
+    log(f"rendered {summary.rendered} images, {summary.skipped} already done, {len(summary.failures)} failed "
+        f"({format_duration(summary.wall_s)})")
+
+    # --- annotate + write -------------------------------------------------------------
+    t0 = time.perf_counter()
+    bar = Progress(len(plan.scenes()), label="write", enabled=not args.quiet, unit="scenes")
+    report = write_benchmark_dataset(
+        plan, raw_root, out, depth_model=args.depth, depth_profile=args.depth_profile,
+        render_failures=[{"key": f["key"], "reason": f["error"], "attempts": f["attempts"]} for f in summary.failures],
+        progress=lambda done, total: bar.update(done),
+    )
+    t_write_dataset = time.perf_counter() - t0
+
+    # --- summary ----------------------------------------------------------------------
+    n_new = summary.rendered
+    timing = report.get("timing_s", {})
+    n_written = int(timing.get("images", 0))
+    split = {
+        "planning": _per_image(t_plan, len(plan.specs)),
+        "rendering": _per_image(summary.seconds["build"] + summary.seconds["render"], n_new),
+        "rendering_wall": _per_image(summary.wall_s * summary.workers, n_new),
+        "annotating": _per_image(timing.get("annotating", 0.0) + timing.get("sensor", 0.0), n_written),
+        "writing": _per_image(summary.seconds["write"], n_new)
+                   + _per_image(timing.get("writing", 0.0) + timing.get("reading", 0.0), n_written),
+    }
+    result = {
+        "images_planned": len(plan.specs),
+        "images_rendered": n_new,
+        "images_skipped": summary.skipped,
+        "images_written": report.get("images_written"),
+        "render_failures": summary.failures,
+        "failed_frames": report.get("failed_frames", []),
+        "missing_frames": report.get("missing_frames", []),
+        "unreachable_visibility": len(report.get("unreachable_visibility", [])),
+        "missed_visibility": len(report.get("missed_visibility", [])),
+        "seconds_per_image": {k: round(v, 4) for k, v in split.items()},
+        "wall_s": {"planning": round(t_plan, 3), "rendering": round(summary.wall_s, 3),
+                   "dataset": round(t_write_dataset, 3), "total": round(time.perf_counter() - t_start, 3)},
+        "render_job": _job_digest(summary),
+        "workers": args.workers,
+        "backend": args.backend,
+    }
+    write_json(out / SUMMARY_FILE, result)
+    complete = not summary.failures and not result["failed_frames"] and not result["missing_frames"]
+    if complete and args.discard_raw:
+        shutil.rmtree(raw_root, ignore_errors=True)
+    s = result["seconds_per_image"]
+    print(f"poseforge render benchmark: {report.get('images_written')} of {len(plan.specs)} images in {out} "
+          f"({len(summary.failures)} render failures, {len(result['failed_frames'])} annotation failures, "
+          f"{result['missed_visibility']} frames off their visibility level, "
+          f"{result['unreachable_visibility']} levels unreachable — see report.md)")
+    print(f"  seconds per image: planning {s['planning']:.3f}, rendering {s['rendering']:.3f} "
+          f"(wall x workers {s['rendering_wall']:.3f}), annotating {s['annotating']:.3f}, writing {s['writing']:.3f}")
+    return 0 if complete else 1

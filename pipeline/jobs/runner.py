@@ -1,0 +1,265 @@
+"""The render job: scene specs in, complete raw frame folders out.
+
+``render_frames(specs, raw_root, ...)`` renders each spec into
+``raw_root/<split>/<scene:06d>/<im:06d>/`` (the spec's key) with persistent Blender
+workers, and guarantees:
+
+* **resume** — a frame whose ``meta.json`` exists *and* whose ``spec.json`` equals the
+  spec asked for is skipped (a stale frame from another spec is re-rendered);
+* **no half-written frame** — each frame is rendered into ``raw_root/.tmp/`` and the
+  finished folder renamed into place (one ``rename``), so readers see all or nothing;
+* **retry** — a frame that fails is retried once (``retries``), then recorded in the
+  summary and the job goes on; a worker that dies is restarted by its next request;
+  workers that cannot start at all (a broken install) stop the job with a
+  :class:`PoseforgeError` after :data:`MAX_START_FAILURES` tries;
+* **determinism** — every seed is in the spec, so results do not depend on the worker
+  count or on the order frames finish in (the summary is sorted by key).
+
+One job at a time per ``raw_root`` (leftovers in ``.tmp`` are removed at start).
+"""
+from __future__ import annotations
+
+import functools
+import json
+import os
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Iterable, Optional
+
+from ..errors import InputError, PoseforgeError
+from ..io_utils import dumps_json
+from ..raw_frame import META_FILE
+from ..scene_spec import SceneSpec
+from .backends import default_threads, make_backend
+from .progress import Progress
+from .worker_process import WorkerDied, WorkerProcess, WorkerStartError, worker_command, worker_env
+
+TMP_DIR = ".tmp"
+LOG_DIR = ".logs"
+#: Consecutive failed worker starts after which the job stops (a broken install, not a bad frame).
+MAX_START_FAILURES = 3
+
+
+@dataclass
+class FrameJob:
+    """One frame to render: its spec dict, key, final folder and attempt number (0-based)."""
+
+    spec: dict
+    key: str
+    frame_dir: str
+    tmp_root: str
+    attempt: int = 0
+
+
+@dataclass
+class FrameResult:
+    """Outcome of one attempt. ``meta``: the frame's meta (timings) when ``ok``;
+    ``died``: the worker process died during the attempt."""
+
+    key: str
+    ok: bool
+    error: Optional[str] = None
+    meta: dict = field(default_factory=dict)
+    rss_mb: float = 0.0
+    seconds: float = 0.0
+    died: bool = False
+    start_failed: bool = False
+    worker: int = -1
+    served: int = 0
+
+
+@dataclass
+class RenderSummary:
+    """What a job did. ``seconds``: sums over rendered frames of the executor's timings
+    (``build``, ``render`` = Blender's render calls, ``write``); ``wall_s`` the job's wall
+    time; ``failures``: ``[{"key", "error", "attempts"}]`` sorted by key; ``rss``:
+    ``[(worker, frames served, rss MiB)]`` per rendered frame, in completion order;
+    ``frames``: per rendered frame ``{"key", "worker", "seconds"`` (request round trip)
+    ``, "build", "render", "write"}`` in completion order."""
+
+    total: int = 0
+    rendered: int = 0
+    skipped: int = 0
+    failures: list = field(default_factory=list)
+    retried: int = 0
+    worker_restarts: int = 0
+    wall_s: float = 0.0
+    workers: int = 1
+    seconds: dict = field(default_factory=lambda: {"build": 0.0, "render": 0.0, "write": 0.0})
+    rss: list = field(default_factory=list)
+    frames: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["ok"] = self.ok
+        return d
+
+
+def frame_dir_for(raw_root: "str | Path", spec: dict) -> Path:
+    """Folder of a spec's raw frame: ``raw_root/<split>/<scene:06d>/<im:06d>``."""
+    f = spec["frame"]
+    return Path(raw_root) / str(f["split"]) / f"{int(f['scene_id']):06d}" / f"{int(f['im_id']):06d}"
+
+
+def _normalized(spec: dict) -> dict:
+    return json.loads(dumps_json(SceneSpec.from_dict(spec).to_dict(), indent=None))
+
+
+def is_done(frame_dir: "str | Path", spec: dict) -> bool:
+    """True when the frame is complete and was rendered from this very spec."""
+    frame_dir = Path(frame_dir)
+    if not (frame_dir / META_FILE).is_file():
+        return False
+    try:
+        done_spec = json.loads((frame_dir / "spec.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return done_spec == _normalized(spec)
+
+
+def publish(tmp_dir: Path, frame_dir: Path) -> None:
+    """Move a finished frame folder into place (replacing a stale one)."""
+    frame_dir.parent.mkdir(parents=True, exist_ok=True)
+    if frame_dir.exists():
+        shutil.rmtree(frame_dir)
+    os.replace(tmp_dir, frame_dir)
+
+
+def render_frame(worker: WorkerProcess, job: FrameJob) -> FrameResult:
+    """The per-frame function (every backend runs this): render ``job`` with ``worker``
+    into a temporary folder and rename it into place."""
+    tmp = Path(job.tmp_root) / f"{job.key.replace('/', '_')}.{os.getpid()}.{job.attempt}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    t0 = time.perf_counter()
+    try:
+        answer = worker.request(job.spec, tmp)
+    except WorkerDied as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        return FrameResult(job.key, False, error=str(e), died=not isinstance(e, WorkerStartError),
+                           start_failed=isinstance(e, WorkerStartError), seconds=time.perf_counter() - t0)
+    result = FrameResult(job.key, bool(answer.get("ok")), error=answer.get("error"), meta=answer.get("meta") or {},
+                         rss_mb=float(answer.get("rss_mb") or 0.0), seconds=time.perf_counter() - t0,
+                         served=worker.served)
+    if result.ok and not (tmp / META_FILE).is_file():
+        result.ok, result.error = False, "worker answered ok but wrote no meta.json"
+    if result.ok:
+        publish(tmp, Path(job.frame_dir))
+    else:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return result
+
+
+def _make_worker(i: int, command: list, env: dict, log_dir: str, timeout_s: float) -> WorkerProcess:
+    return WorkerProcess(command, Path(log_dir) / f"worker-{i}.log", env=env, timeout_s=timeout_s)
+
+
+def render_frames(
+    specs: Iterable[dict],
+    raw_root: "str | Path",
+    workers: int = 1,
+    blender: Optional[str] = None,
+    backend: str = "local",
+    retries: int = 1,
+    threads: Optional[int] = None,
+    timeout_s: float = 1800.0,
+    progress: bool = True,
+    env: Optional[dict] = None,
+    backend_options: Optional[dict] = None,
+) -> RenderSummary:
+    """Render every spec dict into its raw frame folder under ``raw_root``.
+
+    ``workers``: persistent Blender processes; ``blender``: a Blender binary (default:
+    the bpy wheel under this Python); ``backend``: ``local`` | ``ray``; ``retries``:
+    extra attempts for a failing frame; ``threads``: Cycles threads per worker (default:
+    the local cores shared evenly; left to Blender under Ray); ``env``: extra environment
+    of the workers. Returns a :class:`RenderSummary`: frames that fail are recorded
+    there, never raised; only workers that cannot start at all raise
+    :class:`PoseforgeError`.
+    """
+    t0 = time.perf_counter()
+    raw_root = Path(raw_root)
+    raw_root.mkdir(parents=True, exist_ok=True)
+    tmp_root = raw_root / TMP_DIR
+    shutil.rmtree(tmp_root, ignore_errors=True)  # leftovers of a killed job
+    tmp_root.mkdir()
+    summary = RenderSummary(workers=max(1, int(workers)))
+    jobs, seen = [], set()
+    for spec in specs:
+        try:
+            key = SceneSpec.from_dict(spec).key
+        except InputError as e:
+            summary.total += 1
+            summary.failures.append({"key": _key_guess(spec), "error": str(e), "attempts": 0})
+            continue
+        if key in seen:
+            raise InputError(f"two scene specs share the frame key {key}")
+        seen.add(key)
+        summary.total += 1
+        frame_dir = frame_dir_for(raw_root, spec)
+        if is_done(frame_dir, spec):
+            summary.skipped += 1
+            continue
+        jobs.append(FrameJob(spec, key, str(frame_dir), str(tmp_root)))
+    if jobs:
+        n_workers = min(summary.workers, len(jobs))
+        if threads is None and backend == "local":
+            threads = default_threads(n_workers)
+        command = worker_command(blender, threads)
+        make_worker = functools.partial(_make_worker, command=command, env=worker_env(blender, env),
+                                        log_dir=str(raw_root / LOG_DIR), timeout_s=timeout_s)
+        runner = make_backend(backend, n_workers, make_worker, render_frame, **(backend_options or {}))
+        bar = Progress(len(jobs), enabled=progress)
+        runner.start()
+        try:
+            _drive(runner, jobs, retries, summary, bar)
+        finally:
+            runner.close()
+    summary.failures.sort(key=lambda f: f["key"])
+    shutil.rmtree(tmp_root, ignore_errors=True)
+    summary.wall_s = time.perf_counter() - t0
+    return summary
+
+
+def _drive(runner, jobs, retries, summary, bar):
+    for job in jobs:
+        runner.submit(job)
+    outstanding, failed, start_failures = len(jobs), 0, 0
+    while outstanding:
+        job, result = runner.next_result()
+        outstanding -= 1
+        summary.worker_restarts += int(result.died)
+        start_failures = start_failures + 1 if result.start_failed else 0
+        if start_failures >= MAX_START_FAILURES:
+            raise PoseforgeError(f"{result.error} — stopping after {start_failures} failed starts")
+        if result.ok:
+            summary.rendered += 1
+            for k in summary.seconds:
+                summary.seconds[k] += float(result.meta.get("timings", {}).get(k, 0.0))
+            summary.rss.append((result.worker, result.served, result.rss_mb))
+            t = result.meta.get("timings", {})
+            summary.frames.append({"key": job.key, "worker": result.worker, "seconds": round(result.seconds, 6),
+                                   **{k: t.get(k, 0.0) for k in ("build", "render", "write")}})
+        elif job.attempt < retries:
+            summary.retried += 1
+            runner.submit(FrameJob(job.spec, job.key, job.frame_dir, job.tmp_root, job.attempt + 1))
+            outstanding += 1
+            continue
+        else:
+            failed += 1
+            summary.failures.append({"key": job.key, "error": result.error, "attempts": job.attempt + 1})
+        bar.update(summary.rendered, failed)
+
+
+def _key_guess(spec) -> str:
+    try:
+        f = spec["frame"]
+        return f"{f['split']}/{int(f['scene_id']):06d}/{int(f['im_id']):06d}"
+    except Exception:  # noqa: BLE001 — only for naming a broken spec
+        return "<unreadable spec>"

@@ -1,0 +1,168 @@
+"""One persistent Blender worker process, seen from the pipeline side.
+
+Starts ``blender_addon/batch.py worker`` (under the bpy wheel's Python by default, or a
+Blender binary with ``-b --factory-startup -P``), sends one JSON request per frame and
+reads the answer: only lines carrying the protocol prefix count; everything Blender
+prints goes to the worker's log file. A worker that dies is detected (EOF on its
+answers) and reported as a failed request; the caller restarts it.
+"""
+from __future__ import annotations
+
+import json
+import os
+import queue
+import subprocess
+import sys
+import threading
+from pathlib import Path
+from typing import Optional
+
+from ..errors import PoseforgeError
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+BATCH_SCRIPT = REPO_ROOT / "blender_addon" / "batch.py"
+#: Must equal ``blender_addon.worker.PREFIX`` (the pipeline never imports blender_addon).
+PREFIX = "@@poseforge "
+
+
+def worker_command(blender: Optional[str] = None, threads: Optional[int] = None) -> list:
+    """argv of a worker: ``sys.executable batch.py worker`` (bpy wheel) or
+    ``BLENDER -b --factory-startup -P batch.py -- worker``."""
+    tail = ["worker"] + (["--threads", str(int(threads))] if threads else [])
+    if blender:
+        return [str(blender), "-b", "--factory-startup", "-P", str(BATCH_SCRIPT), "--"] + tail
+    return [sys.executable, str(BATCH_SCRIPT)] + tail
+
+
+def worker_env(blender: Optional[str] = None, extra: Optional[dict] = None) -> dict:
+    """Environment of a worker: the repo importable; under a Blender binary, this
+    Python's site-packages appended too (trimesh, OpenEXR for ``pipeline``)."""
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    if blender:
+        import site
+
+        env["POSEFORGE_EXTRA_SYS_PATH"] = os.pathsep.join([str(REPO_ROOT)] + site.getsitepackages())
+    env.update(extra or {})
+    return env
+
+
+class WorkerDied(PoseforgeError):
+    """The worker process exited (or stopped answering) during a request."""
+
+
+class WorkerStartError(WorkerDied):
+    """The worker process could not be started or never said it was ready."""
+
+
+class WorkerProcess:
+    """A running worker. ``request(spec, out)`` → the worker's answer dict.
+
+    ``log_path``: the worker's stderr (Blender's chatter, tracebacks) is appended there.
+    ``timeout_s``: longest wait for one answer before the worker is killed.
+    """
+
+    def __init__(self, command: list, log_path: "str | Path", env: Optional[dict] = None,
+                 timeout_s: float = 1800.0, start_timeout_s: float = 300.0):
+        self.command, self.env = list(command), env
+        self.log_path = Path(log_path)
+        self.timeout_s, self.start_timeout_s = float(timeout_s), float(start_timeout_s)
+        self.proc: Optional[subprocess.Popen] = None
+        self.info: dict = {}
+        self.served = 0
+        self._answers: "queue.Queue[Optional[dict]]" = queue.Queue()
+        self._next_id = 0
+
+    # --- life cycle -------------------------------------------------------------------
+    def start(self) -> dict:
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        self._log = open(self.log_path, "ab")
+        self._answers = queue.Queue()
+        try:
+            self.proc = subprocess.Popen(
+                self.command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log,
+                env=self.env, cwd=str(REPO_ROOT), text=True, encoding="utf-8", bufsize=1,
+            )
+        except OSError as e:
+            raise WorkerStartError(f"cannot start a Blender worker ({self.command[0]}): {e.strerror or e}") from None
+        threading.Thread(target=self._read_answers, args=(self.proc, self._answers), daemon=True).start()
+        try:
+            self.info = self._wait_answer(self.start_timeout_s)
+        except WorkerDied as e:
+            raise WorkerStartError(f"Blender worker did not start: {e.problem}") from None
+        if self.info.get("event") != "ready":
+            raise WorkerStartError(f"Blender worker did not start: {self.info.get('error', self.info)} (log: {self.log_path})")
+        self.served = 0
+        return self.info
+
+    @staticmethod
+    def _read_answers(proc, answers):
+        for line in proc.stdout:
+            if line.startswith(PREFIX):
+                try:
+                    answers.put(json.loads(line[len(PREFIX):]))
+                except ValueError:
+                    continue
+        answers.put(None)  # EOF: the worker is gone
+
+    def _wait_answer(self, timeout_s: float) -> dict:
+        try:
+            answer = self._answers.get(timeout=timeout_s)
+        except queue.Empty:
+            self.kill()
+            raise WorkerDied(f"worker gave no answer in {timeout_s:.0f} s and was killed (log: {self.log_path})") from None
+        if answer is None:
+            code = self.proc.wait() if self.proc else None
+            raise WorkerDied(f"worker exited with code {code} (log: {self.log_path})")
+        return answer
+
+    @property
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def request(self, spec: dict, out: "str | Path") -> dict:
+        """Render ``spec`` into ``out``; the answer (``ok``, ``meta``, ``error``, ``rss_mb``).
+
+        Raises :class:`WorkerDied` when the process dies or times out."""
+        if not self.alive:
+            self.start()
+        self._next_id += 1
+        try:
+            self.proc.stdin.write(json.dumps({"id": self._next_id, "spec": spec, "out": str(out)}) + "\n")
+            self.proc.stdin.flush()
+        except (BrokenPipeError, OSError):
+            self.kill()
+            raise WorkerDied(f"worker pipe closed (log: {self.log_path})") from None
+        answer = self._wait_answer(self.timeout_s)
+        self.served += 1
+        return answer
+
+    def close(self, timeout_s: float = 10.0) -> Optional[int]:
+        """Ask the worker to quit; kill it if it does not. Returns its exit code."""
+        if self.proc is None:
+            return None
+        if self.alive:
+            try:
+                self.proc.stdin.write(json.dumps({"cmd": "quit"}) + "\n")
+                self.proc.stdin.close()
+            except (BrokenPipeError, OSError):
+                pass
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.kill()
+        code = self.proc.wait()
+        self._log.close()
+        return code
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,231 @@
+"""The job runner: resume after a kill, determinism across worker counts, retry of a
+failing frame, restart of a dying worker, backend selection (Ray faked), progress."""
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import types
+from pathlib import Path
+
+import pytest
+
+from pipeline.errors import InputError
+from pipeline.jobs import Progress, make_backend, render_frames
+from pipeline.jobs.backends import import_ray
+from pipeline.raw_frame import read_raw_frame
+
+from spec_fixtures import make_glb, make_spec
+
+REPO = Path(__file__).resolve().parents[1]
+N_FRAMES = 6
+GT_FILES = ("spec.json", "gt.exr", "amodal/1.exr", "amodal/2.exr", "amodal/3.exr", "rgb.png")
+
+
+def _specs(glb, n=N_FRAMES):
+    return [make_spec(im_id=i, glb=glb, samples=1, width=96, height=72, fx=115, fy=105, cx=50.2, cy=33.1)
+            for i in range(n)]
+
+
+def _frame_bytes(root: Path) -> dict:
+    out = {}
+    for frame in sorted((root / "test").glob("*/*")):
+        for name in GT_FILES:
+            out[f"{frame.relative_to(root)}/{name}"] = (frame / name).read_bytes()
+    return out
+
+
+@pytest.fixture(scope="module")
+def glb(tmp_path_factory):
+    return make_glb(tmp_path_factory.mktemp("catalog") / "models" / "lpart" / "model.glb")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, glb):
+    """An uninterrupted run with one worker."""
+    root = tmp_path_factory.mktemp("ref")
+    summary = render_frames(_specs(glb), root, workers=1, progress=False)
+    assert summary.ok and summary.rendered == N_FRAMES and summary.skipped == 0
+    return root
+
+
+@pytest.mark.blender
+def test_two_workers_equal_one_worker(reference, glb, tmp_path):
+    summary = render_frames(_specs(glb), tmp_path, workers=2, progress=False)
+    assert summary.ok and summary.rendered == N_FRAMES and {w for w, _, _ in summary.rss} == {0, 1}
+    ref, two = _frame_bytes(reference), _frame_bytes(tmp_path)
+    assert len(ref) == N_FRAMES * len(GT_FILES) and ref.keys() == two.keys()
+    assert [k for k in ref if ref[k] != two[k]] == []
+    assert not (tmp_path / ".tmp").exists()
+    assert summary.seconds["render"] > 0 and summary.wall_s > 0
+
+
+_KILL_SCRIPT = """
+import sys
+sys.path[:0] = [{repo!r}, {tests!r}]
+from pathlib import Path
+from test_jobs import _specs
+from pipeline.jobs import render_frames
+render_frames(_specs(Path({glb!r})), {root!r}, workers=1, progress=False)
+"""
+
+
+@pytest.mark.blender
+def test_killed_job_resumes_to_the_same_frames(reference, glb, tmp_path):
+    root = tmp_path / "raw"
+    script = _KILL_SCRIPT.format(repo=str(REPO), tests=str(REPO / "tests"), glb=str(glb), root=str(root))
+    proc = subprocess.Popen([sys.executable, "-c", script], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    try:
+        while time.time() < deadline and len(list(root.glob("test/*/*/meta.json"))) < 2:
+            assert proc.poll() is None, "job ended before it could be killed"
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the job and its Blender worker
+        proc.wait()
+    done = list(root.glob("test/*/*"))
+    assert 2 <= len(done) < N_FRAMES
+    for frame in done:  # every published folder is complete
+        assert (frame / "meta.json").is_file() and read_raw_frame(frame).depth.shape == (72, 96)
+    summary = render_frames(_specs(glb), root, workers=1, progress=False)
+    assert summary.ok and summary.skipped == len(done) and summary.rendered == N_FRAMES - len(done)
+    assert _frame_bytes(root) == _frame_bytes(reference)
+    assert not (root / ".tmp").exists()
+
+
+@pytest.mark.blender
+def test_stale_frame_of_another_spec_is_rerendered(reference, glb, tmp_path):
+    specs = _specs(glb, 2)
+    assert render_frames(specs, tmp_path, progress=False).rendered == 2
+    specs[1]["render"]["seed"] = 99
+    summary = render_frames(specs, tmp_path, progress=False)
+    assert summary.skipped == 1 and summary.rendered == 1
+    assert json.loads((tmp_path / "test/000001/000001/spec.json").read_text())["render"]["seed"] == 99
+
+
+@pytest.mark.blender
+def test_failing_frame_retried_once_then_reported(glb, tmp_path):
+    specs = _specs(glb, 4)
+    specs[1]["objects"][-1]["mesh_path"] = str(tmp_path / "gone.glb")
+    summary = render_frames(specs, tmp_path / "raw", workers=2, progress=False)
+    assert summary.rendered == 3 and summary.retried == 1
+    assert summary.failures == [{"key": "test/000001/000001", "attempts": 2,
+                                 "error": f"FileNotFoundError: {tmp_path / 'gone.glb'}: catalog model not found"}]
+    assert sorted(p.name for p in (tmp_path / "raw/test/000001").iterdir()) == ["000000", "000002", "000003"]
+
+
+@pytest.mark.blender
+def test_dying_worker_is_restarted(reference, glb, tmp_path):
+    """A worker that crashes on every third request: each crash costs one retry, the
+    restarted worker carries on, and the frames equal the reference."""
+    summary = render_frames(_specs(glb), tmp_path, workers=1, progress=False,
+                            env={"POSEFORGE_WORKER_DIE_AFTER": "2"})
+    assert summary.ok and summary.rendered == N_FRAMES
+    assert summary.worker_restarts == 2 and summary.retried == 2
+    assert _frame_bytes(tmp_path) == _frame_bytes(reference)
+    assert "exited with code 3" not in json.dumps(summary.failures)
+
+
+def test_backend_selection_without_ray(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray → ImportError
+    with pytest.raises(InputError, match=r"pip install 'poseforge\[cluster\]'"):
+        import_ray()
+    with pytest.raises(InputError, match="needs the 'ray' package"):
+        make_backend("ray", 2, None, None)
+    with pytest.raises(InputError, match="unknown backend 'slurm'"):
+        make_backend("slurm", 2, None, None)
+    assert make_backend("local", 2, None, None).name == "local"
+
+
+class _FakeRef:
+    def __init__(self, fn, args):
+        self.fn, self.args = fn, args
+
+
+def _fake_ray_module():
+    """Just enough of Ray's API (remote actors, wait, get) to run the Ray backend's driver
+    logic in-process; calls run when fetched."""
+    ray = types.ModuleType("ray")
+    ray.calls = []
+    ray._initialized = False
+
+    def remote(cls):
+        class Handle:
+            def __init__(self, *a):
+                self._obj = cls(*a)
+
+            def __getattr__(self, name):
+                method = getattr(self._obj, name)
+                return types.SimpleNamespace(remote=lambda *args: _FakeRef(method, args))
+
+        return types.SimpleNamespace(remote=lambda *a: Handle(*a))
+
+    ray.remote = remote
+    ray.is_initialized = lambda: ray._initialized
+    ray.init = lambda **kw: setattr(ray, "_initialized", True)
+    ray.wait = lambda refs, num_returns=1: (refs[:num_returns], refs[num_returns:])
+
+    def get(ref):
+        ray.calls.append(ref.fn.__name__)
+        return ref.fn(*ref.args)
+
+    ray.get = get
+    return ray
+
+
+@pytest.mark.blender
+def test_ray_backend_runs_the_same_frame_function(reference, glb, tmp_path, monkeypatch):
+    fake = _fake_ray_module()
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    summary = render_frames(_specs(glb, 3), tmp_path, workers=2, backend="ray", progress=False)
+    assert summary.ok and summary.rendered == 3 and fake._initialized
+    assert fake.calls.count("render") == 3 and fake.calls.count("close") == 2
+    ref = {k: v for k, v in _frame_bytes(reference).items() if k.split("/")[2] in ("000000", "000001", "000002")}
+    assert _frame_bytes(tmp_path) == ref
+
+
+class _Tty(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_bar_and_log_lines():
+    tty = _Tty()
+    bar = Progress(4, stream=tty)
+    bar.update(1)
+    bar.update(3, 1)
+    text = tty.getvalue()
+    assert text.startswith("\rrender [") and "4/4, 1 failed" in text and text.endswith("\n") and "ETA" in text
+    log = io.StringIO()
+    p = Progress(10, stream=log, log_every_s=3600)
+    for i in range(1, 11):
+        p.update(i)
+    lines = log.getvalue().splitlines()
+    assert lines[0].startswith("render: 1/10 frames") and lines[-1].startswith("render: 10/10 frames")
+    assert len(lines) == 2 and "\r" not in log.getvalue()
+
+
+def test_workers_that_cannot_start_stop_the_job(tmp_path):
+    from pipeline.errors import PoseforgeError
+
+    specs = [make_spec(im_id=i, samples=1) for i in range(5)]
+    with pytest.raises(PoseforgeError, match=r"cannot start a Blender worker \(/nonexistent/blender\)"):
+        render_frames(specs, tmp_path, blender="/nonexistent/blender", progress=False)
+    assert not list(tmp_path.glob("test/*/*"))
+
+
+def test_worker_commands():
+    from pipeline.jobs import worker_command, worker_env
+
+    batch = str(REPO / "blender_addon" / "batch.py")
+    assert worker_command() == [sys.executable, batch, "worker"]
+    assert worker_command("/opt/blender/blender", threads=3) == [
+        "/opt/blender/blender", "-b", "--factory-startup", "-P", batch, "--", "worker", "--threads", "3"]
+    env = worker_env("/opt/blender/blender")
+    assert str(REPO) in env["POSEFORGE_EXTRA_SYS_PATH"].split(os.pathsep)
+    assert worker_env(None, {"POSEFORGE_WORKER_DIE_AFTER": "4"})["POSEFORGE_WORKER_DIE_AFTER"] == "4"
