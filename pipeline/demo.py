@@ -41,7 +41,8 @@ def main(argv=None) -> int:
     results = out / "results"
     t0 = time.perf_counter()
     _step("write the built-in sample objects", ["samples", "--out", str(samples)])
-    _step("ingest them into a catalog", ["ingest", str(samples), "--catalog", str(catalog), "--workers", str(args.workers)])
+    _step("ingest them into a catalog", ["ingest", str(samples), "--catalog", str(catalog),
+                                        "--categories", str(samples / "samples.json"), "--workers", str(args.workers)])
     _step("render an ObjaversePose-protocol benchmark", [
         "render", "benchmark", "--catalog", str(catalog), "--out", str(dataset),
         "--views", str(args.views), "--visibility", args.visibility, "--resolution", args.resolution,

@@ -129,6 +129,40 @@ def collect_sources(paths: Iterable["str | os.PathLike"]) -> tuple[list[SourceIt
     return items, failures
 
 
+def load_category_map(path: "str | os.PathLike") -> dict:
+    """Categories of source files by file stem: a JSON object ``{stem: category}`` or
+    ``{stem: {"category": ...}}`` (so ``poseforge samples``' ``samples.json`` works as is),
+    or a CSV of ``stem,category`` rows (an optional ``stem,category`` header is skipped)."""
+    import csv
+
+    from ..io_utils import read_json
+
+    path = Path(path)
+    if path.suffix.lower() == ".csv":
+        out = {}
+        try:
+            with open(path, newline="", encoding="utf-8") as f:
+                for lineno, row in enumerate(csv.reader(f), 1):
+                    if not row or row[0].startswith("#") or (lineno == 1 and row[:2] == ["stem", "category"]):
+                        continue
+                    if len(row) < 2 or not row[0].strip() or not row[1].strip():
+                        raise InputError(f"line {lineno}: expected 'stem,category'", path)
+                    out[row[0].strip()] = row[1].strip()
+        except OSError as e:
+            raise InputError(f"cannot read: {e}", path) from None
+        return out
+    data = read_json(path)
+    if not isinstance(data, dict):
+        raise InputError("expected a JSON object {stem: category}", path)
+    out = {}
+    for stem, value in data.items():
+        cat = value.get("category") if isinstance(value, dict) else value
+        if not isinstance(cat, str) or not cat:
+            raise InputError(f"entry {stem!r}: no category string", path)
+        out[str(stem)] = cat
+    return out
+
+
 def record_id_for(path: "str | os.PathLike", sha256: str) -> str:
     """Stable id ``<stem>-<sha256[:8]>``; characters other than ``[A-Za-z0-9_-]`` → ``_``."""
     stem = re.sub(r"[^A-Za-z0-9_-]+", "_", Path(path).stem).strip("_") or "model"

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import os
 import sys
 
@@ -34,6 +35,8 @@ def add_parser(subparsers) -> None:
     obj.add_argument("--split-seed", default="poseforge", help="seed of the held-out category choice")
     obj.add_argument("--limit", type=int, metavar="N", help="ingest only the first N selected objects (by uid)")
     p.add_argument("--category", help="category of every SRC model (enables the size prior)")
+    p.add_argument("--categories", metavar="FILE",
+                   help="categories by file stem: JSON {stem: category} (samples.json works) or CSV stem,category")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="parallel worker processes (default: the number of cores)")
     p.add_argument("--face-budget", type=int, default=None, metavar="N",
@@ -53,7 +56,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..assets.ingest import IngestOptions, SourceItem, available_cores, collect_sources, ingest
+    from ..assets.ingest import IngestOptions, SourceItem, available_cores, collect_sources, ingest, load_category_map
     from ..assets.loading import DEFAULT_FACE_BUDGET
 
     if not args.sources and not args.objaverse_root:
@@ -62,8 +65,13 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise InputError(f"--workers must be at least 1, not {args.workers}")
     items, failures = collect_sources(args.sources)
+    if args.category and args.categories:
+        raise InputError("give --category or --categories, not both")
     if args.category:
         items = [SourceItem(it.path, category=args.category) for it in items]
+    if args.categories:
+        by_stem = load_category_map(args.categories)
+        items = [SourceItem(it.path, category=by_stem.get(Path(it.path).stem)) for it in items]
     if args.objaverse_root:
         from ..assets import objaverse
 

@@ -1,0 +1,35 @@
+"""Categories given by file stem reach the catalog records; malformed maps are named."""
+import json
+
+import pytest
+
+from pipeline.assets.catalog import Catalog
+from pipeline.assets.ingest import load_category_map
+from pipeline.assets.samples import write_samples
+from pipeline.cli import main as poseforge
+from pipeline.errors import InputError
+
+
+def test_category_map_formats(tmp_path):
+    (tmp_path / "a.json").write_text(json.dumps({"mug": "mug", "tin": {"category": "tin", "symmetry": "y-quarter"}}))
+    assert load_category_map(tmp_path / "a.json") == {"mug": "mug", "tin": "tin"}
+    (tmp_path / "b.csv").write_text("stem,category\nmug,mug\n# comment\ncan, can\n")
+    assert load_category_map(tmp_path / "b.csv") == {"mug": "mug", "can": "can"}
+    (tmp_path / "c.csv").write_text("mug\n")
+    with pytest.raises(InputError, match=r"c\.csv: line 1"):
+        load_category_map(tmp_path / "c.csv")
+    (tmp_path / "d.json").write_text(json.dumps({"mug": 3}))
+    with pytest.raises(InputError, match="'mug'"):
+        load_category_map(tmp_path / "d.json")
+
+
+def test_ingest_with_categories_file(tmp_path):
+    samples = tmp_path / "samples"
+    truth = write_samples(samples)
+    catalog = tmp_path / "catalog"
+    src = [str(samples / "mug.glb"), str(samples / "can.glb")]
+    assert poseforge(["ingest", *src, "--catalog", str(catalog), "--categories", str(samples / "samples.json"),
+                      "--workers", "1", "-q"]) == 0
+    cats = {r.source_path.rsplit("/", 1)[-1]: r.category for r in Catalog.load(catalog)}
+    assert cats == {"mug.glb": truth["mug"]["category"], "can.glb": truth["can"]["category"]}
+    assert poseforge(["ingest", *src, "--catalog", str(catalog), "--category", "x", "--categories", "y.json"]) == 2
