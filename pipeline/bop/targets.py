@@ -1,0 +1,54 @@
+"""``test_targets_bop19.json``: the instances a BOP19 evaluation scores.
+
+An instance is a target when its ``visib_fract`` (``scene_gt_info.json``) is at least
+``visib_min`` (0.1 in BOP19); targets are grouped per (scene, image, object) with the
+number of such instances, ``inst_count``.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+from typing import Iterable, List, Optional
+
+from ..errors import InputError
+from ..io_utils import write_json
+
+VISIB_MIN = 0.1
+TARGETS_FILE = "test_targets_bop19.json"
+
+
+def targets_for_scene(scene_id: int, scene_gt: dict, scene_gt_info: dict, visib_min: float = VISIB_MIN) -> List[dict]:
+    """Targets ``[{scene_id, im_id, obj_id, inst_count}]`` of one scene from its
+    ``scene_gt`` and ``scene_gt_info`` (dicts keyed by image id, str or int)."""
+    info_by_im = {int(k): v for k, v in scene_gt_info.items()}
+    out = []
+    for im_key in sorted(scene_gt, key=int):
+        im_id = int(im_key)
+        gts = scene_gt[im_key]
+        infos = info_by_im.get(im_id)
+        if infos is None or len(infos) != len(gts):
+            raise InputError(f"scene {scene_id} image {im_id}: scene_gt_info does not match scene_gt")
+        counts = Counter(int(g["obj_id"]) for g, inf in zip(gts, infos) if float(inf.get("visib_fract", 0.0)) >= visib_min)
+        for obj_id in sorted(counts):
+            out.append({"scene_id": int(scene_id), "im_id": im_id, "obj_id": obj_id, "inst_count": counts[obj_id]})
+    return out
+
+
+def make_targets(dataset, scene_ids: Optional[Iterable[int]] = None, visib_min: float = VISIB_MIN) -> List[dict]:
+    """Targets of a :class:`~pipeline.bop.reader.BopDataset` (all scenes by default)."""
+    out = []
+    for scene_id in dataset.scene_ids() if scene_ids is None else scene_ids:
+        gt = dataset._scene_json(scene_id, "scene_gt.json")
+        info = dataset._scene_json(scene_id, "scene_gt_info.json")
+        try:
+            out.extend(targets_for_scene(scene_id, gt, info, visib_min))
+        except InputError as e:
+            raise InputError(e.problem, dataset.scene_dir(scene_id) / "scene_gt_info.json") from None
+    return out
+
+
+def write_targets(dataset, path: "str | Path | None" = None, visib_min: float = VISIB_MIN) -> Path:
+    """Write ``test_targets_bop19.json`` (default: in the dataset root) atomically."""
+    path = Path(path) if path is not None else dataset.root / TARGETS_FILE
+    write_json(path, make_targets(dataset, visib_min=visib_min), indent=None)
+    return path

@@ -1,0 +1,58 @@
+"""``poseforge eval``: score result files on a dataset and print the tables papers print.
+
+::
+
+    poseforge eval --dataset D --results R [R ...] [--protocol objaversepose|bop19|relative-rotation]
+                   [--split test] [--out DIR] [--no-vsd] [--depth-dir depth] [--no-plots]
+
+Several result files give one row each (method name = file stem). Writes
+``results.json``, ``instances_<method>.json``, one CSV per table, ``tables.txt`` and
+``iou_success.png`` / ``rotation_cdf.png`` into ``--out`` (default
+``./eval-<dataset folder name>``; nothing is written into the dataset).
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..bop.reader import BopDataset
+from ..evaluation.protocols import PROTOCOLS
+from ..evaluation.report import build_tables, write_outputs
+from ..evaluation.run import evaluate_files
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "eval", help="score results (BOP CSV, predictions or relative-rotation JSON) on a dataset",
+        description=__doc__.split("::")[0].strip(),
+    )
+    p.add_argument("--dataset", required=True, help="BOP dataset folder (official or poseforge)")
+    p.add_argument("--results", required=True, nargs="+", help="result files: BOP CSV, predictions JSON or pairs JSON")
+    p.add_argument("--protocol", choices=PROTOCOLS, default=None,
+                   help="default: objaversepose on datasets with the ObjaversePose sidecar, bop19 for CSV files otherwise, "
+                        "relative-rotation for pairs files")
+    p.add_argument("--split", default=None, help="split folder (default: test, or the only one)")
+    p.add_argument("--out", default=None, help="output folder (default: ./eval-<dataset folder name>)")
+    p.add_argument("--depth-dir", default="depth", help="depth folder VSD compares with (poseforge datasets: depth or depth_gt)")
+    p.add_argument("--no-vsd", action="store_true", help="skip VSD (BOP AR is then not reported)")
+    p.add_argument("--no-plots", action="store_true", help="do not draw PNG plots")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    ds = BopDataset(args.dataset, split=args.split, depth_dir=args.depth_dir)
+    failed = []
+
+    def on_error(path, err):
+        failed.append(path)
+        print(f"poseforge eval: error: {err}", file=sys.stderr)
+
+    results = evaluate_files(ds, args.results, args.protocol, with_vsd=not args.no_vsd, on_error=on_error)
+    if not results:
+        return 2
+    tables = build_tables(results)
+    out = Path(args.out) if args.out else Path(f"eval-{ds.root.resolve().name}")
+    write_outputs(out, results, tables, plots=not args.no_plots)  # files first: a closed stdout loses nothing
+    print("\n\n".join(t.text() for t in tables))
+    print(f"\nwrote {out}/ (results.json, {len(tables)} CSV tables, tables.txt{'' if args.no_plots else ', plots'})")
+    return 1 if failed else 0

@@ -1,0 +1,17 @@
+"""Evaluation: predictions I/O, matching, protocols and paper-style reports.
+
+``evaluate_objaversepose`` / ``evaluate_bop19`` / ``evaluate_relative_rotation``
+(:mod:`.protocols`) score one method on a :class:`~pipeline.bop.reader.BopDataset`;
+:func:`evaluate_files` runs several result files (one row each, named by file stem);
+:mod:`.report` prints and writes the tables and plots.
+"""
+from .predictions import Prediction, RelativePair, read_pairs, read_predictions, write_pairs, write_predictions
+from .protocols import PROTOCOLS, evaluate_bop19, evaluate_objaversepose, evaluate_relative_rotation
+from .report import build_tables, draw_plots, write_outputs
+from .run import evaluate_file, evaluate_files
+
+__all__ = [
+    "Prediction", "RelativePair", "read_predictions", "write_predictions", "read_pairs", "write_pairs", "PROTOCOLS",
+    "evaluate_objaversepose", "evaluate_bop19", "evaluate_relative_rotation", "build_tables", "write_outputs",
+    "draw_plots", "evaluate_file", "evaluate_files",
+]

@@ -1,0 +1,198 @@
+"""Category-level predictions and relative rotations as JSON (schemas defined here).
+
+Predictions (pose, size, shape of each instance; the ObjaversePose protocol)::
+
+    {"format": "poseforge.predictions/1",
+     "method": "optional free text (tables name a method by the file stem)",
+     "predictions": [
+       {"scene_id": 1, "im_id": 0, "obj_id": 3,
+        "inst": 0,                      # optional: index of the GT instance in scene_gt
+        "R": [[..], [..], [..]],        # 3x3 (or 9 floats row-major), object → camera
+        "t": [x, y, z],                 # metres, camera frame (OpenCV axes)
+        "size": [sx, sy, sz],           # metres, full extents of the canonical box
+        "score": 0.9,                   # optional, default 1
+        "time": 0.05,                   # optional, seconds
+        "shape_points": [[x, y, z], ...],   # optional, canonical frame, metres
+        "shape_points_file": "a.npy"}       # optional alternative, relative to this file
+     ]}
+
+A bare list of prediction objects is accepted too. Without ``inst``, predictions are
+assigned to GT instances of the same ``obj_id`` greedily by score, each to the nearest
+unassigned instance (translation distance).
+
+Relative rotations (the relative-rotation protocol; RelPose++ / 3DAHV style)::
+
+    {"format": "poseforge.relative-rotations/1",
+     "pairs": [{"scene_id": 1, "obj_id": 3, "inst": 0 (optional),
+                "ref_im_id": 0, "query_im_id": 5,
+                "R": 3x3}]}       # R_query ≈ R @ R_ref (object rotation, camera frames)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import List, Optional
+
+import numpy as np
+
+from ..errors import InputError
+from ..io_utils import read_json, write_json
+
+PREDICTIONS_FORMAT = "poseforge.predictions/1"
+PAIRS_FORMAT = "poseforge.relative-rotations/1"
+
+
+@dataclass
+class Prediction:
+    scene_id: int
+    im_id: int
+    obj_id: int
+    R: np.ndarray
+    t: np.ndarray  # metres
+    size: Optional[np.ndarray] = None  # metres
+    score: float = 1.0
+    time: float = -1.0
+    inst: Optional[int] = None
+    shape_points: Optional[np.ndarray] = None  # (n, 3) canonical, metres
+
+
+@dataclass
+class RelativePair:
+    scene_id: int
+    obj_id: int
+    ref_im_id: int
+    query_im_id: int
+    R: np.ndarray
+    inst: Optional[int] = None
+
+
+def _rotation(value, where: str, path: Path) -> np.ndarray:
+    try:
+        R = np.asarray(value, dtype=np.float64).reshape(3, 3)
+    except (ValueError, TypeError):
+        raise InputError(f"{where}: R must be 3x3 or 9 numbers", path) from None
+    if not np.all(np.isfinite(R)):
+        raise InputError(f"{where}: R has non-finite values", path)
+    return R
+
+
+def _vec3(value, name: str, where: str, path: Path) -> np.ndarray:
+    try:
+        v = np.asarray(value, dtype=np.float64).reshape(3)
+    except (ValueError, TypeError):
+        raise InputError(f"{where}: {name} must be 3 numbers", path) from None
+    if not np.all(np.isfinite(v)):
+        raise InputError(f"{where}: {name} has non-finite values", path)
+    return v
+
+
+def file_kind(path: "str | Path") -> str:
+    """``"bop_csv"``, ``"predictions"`` or ``"pairs"`` for a results file."""
+    path = Path(path)
+    if path.suffix.lower() == ".csv":
+        return "bop_csv"
+    data = read_json(path)
+    if isinstance(data, dict) and "pairs" in data:
+        return "pairs"
+    return "predictions"
+
+
+def read_predictions(path: "str | Path") -> tuple[List[Prediction], Optional[str]]:
+    """Predictions of a JSON file and its ``method`` name (``None`` if not given)."""
+    path = Path(path)
+    data = read_json(path)
+    method = None
+    if isinstance(data, dict):
+        method = data.get("method")
+        items = data.get("predictions")
+        if not isinstance(items, list):
+            raise InputError('expected {"predictions": [...]} or a list of predictions', path)
+    elif isinstance(data, list):
+        items = data
+    else:
+        raise InputError('expected {"predictions": [...]} or a list of predictions', path)
+    out = []
+    for i, p in enumerate(items):
+        where = f"prediction {i}"
+        if not isinstance(p, dict):
+            raise InputError(f"{where}: expected an object", path)
+        try:
+            scene_id, im_id, obj_id = int(p["scene_id"]), int(p["im_id"]), int(p["obj_id"])
+        except KeyError as e:
+            raise InputError(f"{where}: missing {e.args[0]!r}", path) from None
+        except (ValueError, TypeError):
+            raise InputError(f"{where}: scene_id, im_id, obj_id must be integers", path) from None
+        if "R" not in p or "t" not in p:
+            raise InputError(f"{where}: R and t are required", path)
+        pts = None
+        if p.get("shape_points") is not None:
+            pts = np.asarray(p["shape_points"], dtype=np.float64)
+        elif p.get("shape_points_file"):
+            f = path.parent / p["shape_points_file"]
+            try:
+                pts = np.load(f).astype(np.float64)
+            except Exception as e:
+                raise InputError(f"{where}: cannot read shape points ({e})", f) from None
+        if pts is not None and (pts.ndim != 2 or pts.shape[1] != 3):
+            raise InputError(f"{where}: shape points must be (n, 3)", path)
+        out.append(Prediction(
+            scene_id, im_id, obj_id, _rotation(p["R"], where, path), _vec3(p["t"], "t", where, path),
+            _vec3(p["size"], "size", where, path) if p.get("size") is not None else None,
+            float(p.get("score", 1.0)), float(p.get("time", -1.0)),
+            int(p["inst"]) if p.get("inst") is not None else None, pts,
+        ))
+    return out, method
+
+
+def write_predictions(path: "str | Path", predictions: List[Prediction], method: Optional[str] = None) -> None:
+    """Write predictions in the schema above (atomically)."""
+    items = []
+    for p in predictions:
+        d = {"scene_id": p.scene_id, "im_id": p.im_id, "obj_id": p.obj_id, "R": np.asarray(p.R).tolist(),
+             "t": np.asarray(p.t).tolist(), "score": p.score, "time": p.time}
+        if p.size is not None:
+            d["size"] = np.asarray(p.size).tolist()
+        if p.inst is not None:
+            d["inst"] = p.inst
+        if p.shape_points is not None:
+            d["shape_points"] = np.asarray(p.shape_points).tolist()
+        items.append(d)
+    data = {"format": PREDICTIONS_FORMAT, "predictions": items}
+    if method:
+        data["method"] = method
+    write_json(path, data, indent=None)
+
+
+def read_pairs(path: "str | Path") -> tuple[List[RelativePair], Optional[str]]:
+    """Relative-rotation pairs of a JSON file and its ``method`` name."""
+    path = Path(path)
+    data = read_json(path)
+    if not isinstance(data, dict) or not isinstance(data.get("pairs"), list):
+        raise InputError('expected {"pairs": [...]}', path)
+    out = []
+    for i, p in enumerate(data["pairs"]):
+        where = f"pair {i}"
+        try:
+            out.append(RelativePair(
+                int(p["scene_id"]), int(p["obj_id"]), int(p["ref_im_id"]), int(p["query_im_id"]),
+                _rotation(p["R"], where, path), int(p["inst"]) if p.get("inst") is not None else None,
+            ))
+        except KeyError as e:
+            raise InputError(f"{where}: missing {e.args[0]!r}", path) from None
+        except (ValueError, TypeError):
+            raise InputError(f"{where}: ids must be integers", path) from None
+    return out, data.get("method")
+
+
+def write_pairs(path: "str | Path", pairs: List[RelativePair], method: Optional[str] = None) -> None:
+    items = []
+    for p in pairs:
+        d = {"scene_id": p.scene_id, "obj_id": p.obj_id, "ref_im_id": p.ref_im_id, "query_im_id": p.query_im_id,
+             "R": np.asarray(p.R).tolist()}
+        if p.inst is not None:
+            d["inst"] = p.inst
+        items.append(d)
+    data = {"format": PAIRS_FORMAT, "pairs": items}
+    if method:
+        data["method"] = method
+    write_json(path, data, indent=None)

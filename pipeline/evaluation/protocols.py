@@ -1,0 +1,420 @@
+"""Evaluation protocols: ``objaversepose``, ``bop19`` and ``relative-rotation``.
+
+Each ``evaluate_*`` function takes a :class:`~pipeline.bop.reader.BopDataset` and one
+method's results and returns a JSON-ready dict: ``summary`` (the numbers tables print),
+``per_category`` (or per object), ``curves`` (data for plots) and ``instances`` (one
+record per scored instance, for re-analysis).
+
+Conventions (stated once, here):
+
+* ObjaversePose: every GT instance of the split is a target; a target without a
+  prediction has IoU 0 and NaN errors, which count as failures everywhere and are left
+  out of mean / median errors (``coverage`` says how many had one). IoU success counts
+  ``IoU >= tau`` (``strict``: ``>``) at 0.25 / 0.50 / 0.75, per occlusion level (the
+  sidecar's target occlusion rounded to 0 / 25 / 50 / 75 %) and per category.
+  Acc@15° / 30° are computed per category, then averaged (RelPose++ / 3DAHV). ADD-S uses
+  the GT's 2048 shape points (metres); AUC up to 0.1 m, FoundationPose convention (VOC
+  alongside).
+* BOP19: bop_toolkit's protocol -- targets from ``test_targets_bop19.json`` (made from
+  ``scene_gt_info.json`` when absent), the top ``inst_count`` estimates per target
+  group by score, greedy matching (:func:`~pipeline.evaluation.matching.match_bop19`),
+  recall over all targets, MSSD thresholds × diameter, MSPD errors × 640 / width.
+"""
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Callable, Dict, List, Optional
+
+import numpy as np
+
+from ..bop.reader import BopDataset, occlusion_bin, OCCLUSION_LEVELS
+from ..bop.results import BopEstimate
+from ..bop.targets import VISIB_MIN, make_targets
+from ..errors import InputError
+from ..frames import M_TO_MM
+from ..metrics import (
+    MSPD_THRESHOLDS, MSSD_THRESHOLDS, VSD_TAUS, VSD_THRESHOLDS, VSD_DELTA_MM, ModelRenderer, adds_batch,
+    auc, chamfer, depth_to_distance, iou_3d_symmetric_batch, mspd_batch, mssd_batch, n_deg_m_cm, per_category_mean,
+    rotation_error_batch, symmetry_transforms, translation_error_batch, vsd_from_distances,
+)
+from ..symmetry import SymmetryError, parse_symmetry
+from .matching import assign_nearest, match_bop19
+from .predictions import Prediction, RelativePair
+
+PROTOCOLS = ("objaversepose", "bop19", "relative-rotation")
+IOU_THRESHOLDS = (0.25, 0.5, 0.75)
+ACC_THRESHOLDS_DEG = (15.0, 30.0)
+NDEG_MCM = ((5, 5), (10, 5), (10, 10))
+CURVE_IOU = np.round(np.linspace(0.0, 1.0, 101), 4)
+
+
+def _level_key(level: float) -> str:
+    return f"{int(round(level * 100))}%"
+
+
+def _T(R, t) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def _nanmean(x) -> float:
+    x = np.asarray(x, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if len(x) else float("nan")
+
+
+def _nanmedian(x) -> float:
+    x = np.asarray(x, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    return float(np.median(x)) if len(x) else float("nan")
+
+
+def _rotation_summary(errors, categories) -> dict:
+    """Mean / median error (instances with a prediction) and Acc@15°/30° (per category,
+    then averaged; missing predictions fail)."""
+    errors = np.asarray(errors, dtype=np.float64)
+    out = {"mean_rot_err_deg": _nanmean(errors), "median_rot_err_deg": _nanmedian(errors)}
+    for thr in ACC_THRESHOLDS_DEG:
+        hits = (errors < thr).astype(np.float64)
+        avg, _ = per_category_mean(hits, categories)
+        out[f"acc_{int(thr)}deg"] = avg
+    return out
+
+
+def _label(ds: BopDataset, scene_id: int, gt) -> str:
+    """The sidecar symmetry label of a GT instance, normalized; errors name the sidecar."""
+    try:
+        return str(parse_symmetry(gt.extra.get("symmetry", "none")))
+    except SymmetryError as e:
+        raise InputError(f"instance {gt.index}: {e}", ds.scene_dir(scene_id) / "scene_objaversepose.json") from None
+
+
+def _object_symmetry(ds: BopDataset, scene_id: int, gt) -> object:
+    """The GT's symmetry: the sidecar label when present, else the BOP model_info."""
+    if gt.extra.get("symmetry") is not None:
+        return _label(ds, scene_id, gt)
+    return ds.model_info(gt.obj_id)
+
+
+def evaluate_objaversepose(ds: BopDataset, predictions: List[Prediction], progress: Optional[Callable] = None) -> dict:
+    """ObjaversePose protocol for category-level predictions (pose, size, optional shape)."""
+    if not ds.has_sidecar():
+        raise InputError("no scene_objaversepose.json: not an ObjaversePose dataset (use --protocol bop19)", ds.split_dir)
+    by_image: Dict[tuple, List[Prediction]] = defaultdict(list)
+    for p in predictions:
+        by_image[(p.scene_id, p.im_id)].append(p)
+    records = []
+    used = 0
+    for scene_id in ds.scene_ids():
+        for im_id in ds.image_ids(scene_id):
+            gts = ds.gt(scene_id, im_id)
+            preds = by_image.pop((scene_id, im_id), [])
+            assigned: Dict[int, Prediction] = {}
+            for obj_id in sorted({g.obj_id for g in gts}):
+                g_idx = [g.index for g in gts if g.obj_id == obj_id]
+                p_obj = [p for p in preds if p.obj_id == obj_id]
+                if not p_obj:
+                    continue
+                dist = np.array([[np.linalg.norm(p.t - gts[j].t / M_TO_MM) for j in g_idx] for p in p_obj])
+                fixed = [g_idx.index(p.inst) if p.inst in g_idx else None for p in p_obj]
+                match = assign_nearest(dist, [p.score for p in p_obj], fixed)
+                for p, m in zip(p_obj, match):
+                    if m >= 0:
+                        assigned[g_idx[m]] = p
+                        used += 1
+            for g in gts:
+                size = g.extra.get("size")
+                if size is None:
+                    raise InputError(f"image {im_id} instance {g.index}: sidecar entry without size", ds.scene_dir(scene_id))
+                records.append({
+                    "scene_id": scene_id, "im_id": im_id, "inst": g.index, "obj_id": g.obj_id,
+                    "category": g.extra.get("category") or f"obj_{g.obj_id:06d}",
+                    "symmetry": _label(ds, scene_id, g),
+                    "occlusion_level": occlusion_bin(g.extra.get("occlusion_level", 0.0)),
+                    "gt": g, "size_g": np.asarray(size, dtype=np.float64), "pred": assigned.get(g.index),
+                })
+            if progress:
+                progress()
+    n = len(records)
+    iou = np.zeros(n)
+    rot = np.full(n, np.nan)
+    trans = np.full(n, np.nan)
+    adds_m = np.full(n, np.inf)
+    cd_l2 = np.full(n, np.nan)
+    cd_sq = np.full(n, np.nan)
+    size_from_gt = 0
+    has = np.array([r["pred"] is not None for r in records], bool)
+    # Batched by symmetry label (IoU, rotation) and by object (ADD-S shape points).
+    groups = defaultdict(list)
+    for i, r in enumerate(records):
+        if r["pred"] is not None:
+            groups[r["symmetry"]].append(i)
+    for label, idx in groups.items():
+        R_e = np.array([records[i]["pred"].R for i in idx])
+        t_e = np.array([records[i]["pred"].t for i in idx])
+        R_g = np.array([records[i]["gt"].R for i in idx])
+        t_g = np.array([records[i]["gt"].t / M_TO_MM for i in idx])
+        size_g = np.array([records[i]["size_g"] for i in idx])
+        size_e = []
+        for i in idx:
+            s = records[i]["pred"].size
+            if s is None:
+                size_from_gt += 1
+                s = records[i]["size_g"]
+            size_e.append(s)
+        size_e = np.array(size_e)
+        iou[idx] = iou_3d_symmetric_batch(size_e, np.array([_T(R, t) for R, t in zip(R_e, t_e)]), size_g,
+                                          np.array([_T(R, t) for R, t in zip(R_g, t_g)]), label)
+        rot[idx] = rotation_error_batch(R_e, R_g, label)
+        trans[idx] = translation_error_batch(t_e, t_g)
+    by_shape = defaultdict(list)
+    for i, r in enumerate(records):
+        f = r["gt"].extra.get("shape_points_file")
+        if r["pred"] is not None and f:
+            by_shape[f].append(i)
+    for f, idx in by_shape.items():
+        pts = ds.shape_points(f)
+        adds_m[idx] = adds_batch(
+            np.array([records[i]["pred"].R for i in idx]), np.array([records[i]["pred"].t for i in idx]),
+            np.array([records[i]["gt"].R for i in idx]), np.array([records[i]["gt"].t / M_TO_MM for i in idx]), pts,
+        )
+        for i in idx:
+            sp = records[i]["pred"].shape_points
+            if sp is not None:
+                cd_l2[i] = chamfer(sp, pts, "foundationpose")
+                cd_sq[i] = chamfer(sp, pts, "pytorch3d")
+
+    cats = [r["category"] for r in records]
+    levels = np.array([r["occlusion_level"] for r in records])
+
+    def iou_block(mask) -> dict:
+        out = {}
+        for thr in IOU_THRESHOLDS:
+            sel = iou[mask]
+            out[f"iou{int(thr * 100)}"] = float(np.mean(sel >= thr)) if len(sel) else float("nan")
+            out[f"iou{int(thr * 100)}_strict"] = float(np.mean(sel > thr)) if len(sel) else float("nan")
+        out["n"] = int(mask.sum())
+        return out
+
+    def pose_block(mask) -> dict:
+        out = _rotation_summary(rot[mask], np.asarray(cats)[mask])
+        out["mean_trans_err_cm"] = _nanmean(trans[mask] * 100.0)
+        for n_deg, m_cm in NDEG_MCM:
+            out[f"{n_deg}deg{m_cm}cm"] = float(np.mean(n_deg_m_cm(rot[mask], trans[mask], n_deg, m_cm))) if mask.any() else float("nan")
+        out["adds_auc"] = auc(np.where(np.isfinite(adds_m[mask]), adds_m[mask], np.nan), 0.1, "foundationpose")
+        out["adds_auc_voc"] = auc(np.where(np.isfinite(adds_m[mask]), adds_m[mask], np.nan), 0.1, "voc")
+        out["chamfer_l2_mean_m"] = _nanmean(cd_l2[mask])
+        out["chamfer_sq_sum_m2"] = _nanmean(cd_sq[mask])
+        out["coverage"] = float(np.mean(has[mask])) if mask.any() else float("nan")
+        return out
+
+    all_mask = np.ones(n, bool)
+    summary = {"iou": {"all": iou_block(all_mask)}, **pose_block(all_mask)}
+    for lv in OCCLUSION_LEVELS:
+        summary["iou"][_level_key(lv)] = iou_block(levels == lv)
+    per_category = {}
+    for c in sorted(set(cats)):
+        m = np.asarray(cats) == c
+        block = {"iou": {"all": iou_block(m)}, **pose_block(m)}
+        for lv in OCCLUSION_LEVELS:
+            block["iou"][_level_key(lv)] = iou_block(m & (levels == lv))
+        per_category[c] = block
+    curves = {
+        "iou_thresholds": CURVE_IOU.tolist(),
+        "iou_success": {
+            _level_key(lv): [float(np.mean(iou[levels == lv] >= t)) if (levels == lv).any() else None for t in CURVE_IOU]
+            for lv in OCCLUSION_LEVELS
+        },
+        "rotation_errors_deg": rot.tolist(),
+    }
+    instances = [
+        {"scene_id": r["scene_id"], "im_id": r["im_id"], "inst": r["inst"], "obj_id": r["obj_id"], "category": r["category"],
+         "symmetry": r["symmetry"], "occlusion_level": r["occlusion_level"], "has_prediction": bool(has[i]),
+         "iou": float(iou[i]), "rot_err_deg": float(rot[i]), "trans_err_m": float(trans[i]),
+         "adds_m": float(adds_m[i]) if np.isfinite(adds_m[i]) else None,
+         "chamfer_l2_m": float(cd_l2[i]), "chamfer_sq_m2": float(cd_sq[i])}
+        for i, r in enumerate(records)
+    ]
+    unmatched = len(predictions) - used
+    return {"protocol": "objaversepose", "summary": summary, "per_category": per_category, "curves": curves,
+            "instances": instances, "n_targets": n, "n_predictions": len(predictions), "n_unassigned_predictions": unmatched,
+            "n_sizes_from_gt": size_from_gt}
+
+
+def evaluate_bop19(
+    ds: BopDataset, estimates: List[BopEstimate], with_vsd: bool = True, max_step: float = 0.01,
+    progress: Optional[Callable] = None,
+) -> dict:
+    """BOP19 protocol for a results CSV: AR_VSD, AR_MSSD, AR_MSPD, AR, plus ADD-S AUC."""
+    targets = ds.targets() or make_targets(ds)
+    groups: Dict[tuple, int] = {}
+    for tg in targets:
+        try:
+            groups[(int(tg["scene_id"]), int(tg["im_id"]), int(tg["obj_id"]))] = int(tg.get("inst_count", 1))
+        except (KeyError, ValueError, TypeError):
+            raise InputError(f"bad target entry {tg!r}", ds.root / "test_targets_bop19.json") from None
+    by_key: Dict[tuple, List[BopEstimate]] = defaultdict(list)
+    for e in estimates:
+        key = (e.scene_id, e.im_id, e.obj_id)
+        if key in groups:
+            by_key[key].append(e)
+    n_taus, n_th = len(VSD_TAUS), len(VSD_THRESHOLDS)
+    tp = defaultdict(lambda: {"mssd": np.zeros(len(MSSD_THRESHOLDS)), "mspd": np.zeros(len(MSPD_THRESHOLDS)),
+                              "vsd": np.zeros((n_taus, n_th)), "n": 0})
+    adds_err: Dict[int, list] = defaultdict(list)
+    renderers: Dict[int, ModelRenderer] = {}
+    test_dist_cache: dict = {}
+    times: Dict[tuple, float] = {}
+    for (scene_id, im_id, obj_id), n_inst in sorted(groups.items()):
+        acc = tp[obj_id]
+        gts = [g for g in ds.gt(scene_id, im_id) if g.obj_id == obj_id]
+        has_info = all("visib_fract" in g.info for g in gts)
+        valid = np.array([g.visib_fract >= VISIB_MIN if has_info else True for g in gts], bool)
+        acc["n"] += n_inst
+        ests = sorted(by_key.get((scene_id, im_id, obj_id), []), key=lambda e: -e.score)[:n_inst]
+        if not ests or not gts:
+            adds_err[obj_id].extend([np.inf] * int(valid.sum()))
+            continue
+        for e in ests:
+            times[(scene_id, im_id)] = e.time
+        info = ds.model_info(obj_id)
+        if "diameter" not in info:
+            raise InputError(f"obj_id {obj_id} has no diameter", ds.models_dir / "models_info.json")
+        diameter = float(info["diameter"])
+        pts = ds.model_points(obj_id)
+        syms = symmetry_transforms(info, max_step)
+        K = ds.camera_K(scene_id, im_id)
+        width, height = ds.image_size(scene_id, im_id)
+        scores = [e.score for e in ests]
+        n_e, n_g = len(ests), len(gts)
+        R_e = np.repeat(np.array([e.R for e in ests]), n_g, axis=0)
+        t_e = np.repeat(np.array([e.t for e in ests]), n_g, axis=0)
+        R_g = np.tile(np.array([g.R for g in gts]), (n_e, 1, 1))
+        t_g = np.tile(np.array([g.t for g in gts]), (n_e, 1))
+        e_mssd = mssd_batch(R_e, t_e, R_g, t_g, pts, syms).reshape(n_e, n_g) / diameter
+        e_mspd = mspd_batch(R_e, t_e, R_g, t_g, K, pts, syms).reshape(n_e, n_g) * (640.0 / width)
+        e_adds = adds_batch(R_e, t_e, R_g, t_g, pts).reshape(n_e, n_g) / M_TO_MM
+        for i, thr in enumerate(MSSD_THRESHOLDS):
+            m = match_bop19(e_mssd, scores, thr)
+            acc["mssd"][i] += np.count_nonzero((m >= 0) & valid[np.maximum(m, 0)])
+        for i, thr in enumerate(MSPD_THRESHOLDS):
+            m = match_bop19(e_mspd, scores, thr)
+            acc["mspd"][i] += np.count_nonzero((m >= 0) & valid[np.maximum(m, 0)])
+        if with_vsd:
+            if obj_id not in renderers:
+                renderers[obj_id] = ModelRenderer(ds.model(obj_id))
+            rend = renderers[obj_id]
+            key = (scene_id, im_id)
+            if key not in test_dist_cache:
+                test_dist_cache.clear()
+                test_dist_cache[key] = depth_to_distance(ds.depth_mm(scene_id, im_id), K)
+            d_test = test_dist_cache[key]
+            if d_test.shape != (height, width):
+                raise InputError(f"depth image {im_id} is {d_test.shape[1]}x{d_test.shape[0]}, camera says {width}x{height}", ds.scene_dir(scene_id))
+
+            def render(R, t):
+                roi = rend.roi(K, R, t, width, height)
+                if roi is None:
+                    return None, np.zeros((height, width))
+                return roi, depth_to_distance(rend.depth(K, R, t, width, height, roi), K)
+
+            r_est = [render(e.R, e.t) for e in ests]
+            r_gt = [render(g.R, g.t) for g in gts]
+            e_vsd = np.ones((n_e, n_g, n_taus))
+            for i, (roi_e, d_e) in enumerate(r_est):
+                for j, (roi_g, d_g) in enumerate(r_gt):
+                    boxes = [r for r in (roi_e, roi_g) if r is not None]
+                    if not boxes:
+                        continue
+                    x0, y0 = min(b[0] for b in boxes), min(b[1] for b in boxes)
+                    x1, y1 = max(b[2] for b in boxes), max(b[3] for b in boxes)
+                    c = (slice(y0, y1), slice(x0, x1))
+                    e_vsd[i, j] = vsd_from_distances(d_test[c], d_e[c], d_g[c], VSD_DELTA_MM, VSD_TAUS, diameter)
+            for ti in range(n_taus):
+                for hi, thr in enumerate(VSD_THRESHOLDS):
+                    m = match_bop19(e_vsd[:, :, ti], scores, thr)
+                    acc["vsd"][ti, hi] += np.count_nonzero((m >= 0) & valid[np.maximum(m, 0)])
+        m = match_bop19(e_adds, scores, np.inf)
+        per_gt = np.full(n_g, np.inf)
+        for i, j in enumerate(m):
+            if j >= 0:
+                per_gt[j] = e_adds[i, j]
+        adds_err[obj_id].extend(per_gt[valid].tolist())
+        if progress:
+            progress()
+
+    def scores_of(blocks) -> dict:
+        n = sum(b["n"] for b in blocks)
+        if n == 0:
+            return {"AR": float("nan"), "AR_VSD": float("nan"), "AR_MSSD": float("nan"), "AR_MSPD": float("nan"), "n_targets": 0}
+        mssd_rec = sum(b["mssd"] for b in blocks) / n
+        mspd_rec = sum(b["mspd"] for b in blocks) / n
+        vsd_rec = sum(b["vsd"] for b in blocks) / n
+        out = {"AR_MSSD": float(mssd_rec.mean()), "AR_MSPD": float(mspd_rec.mean()), "n_targets": int(n),
+               "recall_mssd": mssd_rec.tolist(), "recall_mspd": mspd_rec.tolist()}
+        if with_vsd:
+            out["AR_VSD"] = float(vsd_rec.mean())
+            out["recall_vsd"] = vsd_rec.tolist()
+            out["AR"] = float((out["AR_VSD"] + out["AR_MSSD"] + out["AR_MSPD"]) / 3.0)
+        else:
+            out["AR_VSD"] = float("nan")
+            out["AR"] = float("nan")
+        return out
+
+    summary = scores_of(list(tp.values()))
+    all_adds = np.concatenate([np.asarray(v, dtype=np.float64) for v in adds_err.values()]) if adds_err else np.zeros(0)
+    all_adds = np.where(np.isfinite(all_adds), all_adds, np.nan)
+    summary["adds_auc"] = auc(all_adds, 0.1, "foundationpose")
+    summary["adds_auc_voc"] = auc(all_adds, 0.1, "voc")
+    valid_times = [t for t in times.values() if t >= 0]
+    summary["mean_time_per_image_s"] = float(np.mean(valid_times)) if valid_times else None
+    per_object = {}
+    for obj_id in sorted(tp):
+        block = scores_of([tp[obj_id]])
+        a = np.asarray(adds_err.get(obj_id, []), dtype=np.float64)
+        block["adds_auc"] = auc(np.where(np.isfinite(a), a, np.nan), 0.1, "foundationpose")
+        per_object[f"obj_{obj_id:06d}"] = block
+    return {"protocol": "bop19", "summary": summary, "per_category": per_object,
+            "curves": {"mssd_thresholds": MSSD_THRESHOLDS.tolist(), "mspd_thresholds": MSPD_THRESHOLDS.tolist()},
+            "n_targets": summary["n_targets"], "n_estimates": len(estimates), "vsd": with_vsd}
+
+
+def evaluate_relative_rotation(ds: BopDataset, pairs: List[RelativePair]) -> dict:
+    """Relative-rotation protocol: symmetry-aware error of ``R_rel`` against
+    ``R_query R_ref^T``, i.e. ``rotation_error(R_rel R_ref, R_query, symmetry)``."""
+    errs, cats, recs = [], [], []
+    for k, p in enumerate(pairs):
+        gr = _pick_instance(ds, p.scene_id, p.ref_im_id, p.obj_id, p.inst)
+        gq = _pick_instance(ds, p.scene_id, p.query_im_id, p.obj_id, p.inst)
+        sym = _object_symmetry(ds, p.scene_id, gq)
+        e = float(rotation_error_batch((p.R @ gr.R)[None], gq.R[None], sym)[0])
+        cat = gq.extra.get("category") or f"obj_{p.obj_id:06d}"
+        errs.append(e)
+        cats.append(cat)
+        recs.append({"scene_id": p.scene_id, "obj_id": p.obj_id, "ref_im_id": p.ref_im_id, "query_im_id": p.query_im_id,
+                     "category": cat, "rot_err_deg": e})
+    summary = _rotation_summary(errs, cats)
+    summary["n_pairs"] = len(pairs)
+    per_category = {}
+    for c in sorted(set(cats)):
+        m = np.asarray(cats) == c
+        per_category[c] = {**_rotation_summary(np.asarray(errs)[m], np.asarray(cats)[m]), "n_pairs": int(m.sum())}
+    return {"protocol": "relative-rotation", "summary": summary, "per_category": per_category,
+            "curves": {"rotation_errors_deg": errs}, "instances": recs}
+
+
+def _pick_instance(ds: BopDataset, scene_id: int, im_id: int, obj_id: int, inst: Optional[int]):
+    gts = ds.gt(scene_id, im_id)
+    if inst is not None:
+        if not 0 <= inst < len(gts) or gts[inst].obj_id != obj_id:
+            raise InputError(f"scene {scene_id} image {im_id}: no instance {inst} of obj_id {obj_id}", ds.scene_dir(scene_id))
+        return gts[inst]
+    cand = [g for g in gts if g.obj_id == obj_id]
+    if len(cand) != 1:
+        raise InputError(
+            f"scene {scene_id} image {im_id}: obj_id {obj_id} has {len(cand)} instances; give 'inst' in the pair",
+            ds.scene_dir(scene_id),
+        )
+    return cand[0]

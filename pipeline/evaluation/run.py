@@ -1,0 +1,70 @@
+"""Evaluate result files: choose the protocol per file, convert units, collect errors."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Dict, List, Optional, Tuple
+
+from ..bop.reader import BopDataset
+from ..bop.results import read_results_csv
+from ..errors import InputError, PoseforgeError
+from ..frames import M_TO_MM
+from .predictions import Prediction, file_kind, read_pairs, read_predictions
+from .protocols import evaluate_bop19, evaluate_objaversepose, evaluate_relative_rotation
+
+
+def default_protocol(ds: BopDataset, path: Path) -> str:
+    """``bop19`` for a CSV on a dataset without the ObjaversePose sidecar, else
+    ``objaversepose``; ``relative-rotation`` for a pairs file."""
+    kind = file_kind(path)
+    if kind == "pairs":
+        return "relative-rotation"
+    if kind == "bop_csv" and not ds.has_sidecar():
+        return "bop19"
+    return "objaversepose"
+
+
+def evaluate_file(ds: BopDataset, path: "str | Path", protocol: Optional[str] = None, with_vsd: bool = True) -> Tuple[str, dict]:
+    """``(method name, result)`` for one results file; the method name is the file stem."""
+    path = Path(path)
+    protocol = protocol or default_protocol(ds, path)
+    kind = file_kind(path)
+    method = path.stem
+    if protocol == "relative-rotation":
+        if kind != "pairs":
+            raise InputError('the relative-rotation protocol needs a {"pairs": [...]} JSON file', path)
+        pairs, _ = read_pairs(path)
+        return method, evaluate_relative_rotation(ds, pairs)
+    if kind == "pairs":
+        raise InputError(f"a relative-rotation pairs file cannot be scored with protocol {protocol}", path)
+    if kind == "bop_csv":
+        ests = read_results_csv(path)
+        if protocol == "bop19":
+            return method, evaluate_bop19(ds, ests, with_vsd=with_vsd)
+        # A 6D pose method on the ObjaversePose protocol: box size = the GT's.
+        preds = [Prediction(e.scene_id, e.im_id, e.obj_id, e.R, e.t / M_TO_MM, None, e.score, e.time) for e in ests]
+        return method, evaluate_objaversepose(ds, preds)
+    if protocol == "bop19":
+        raise InputError("the bop19 protocol reads BOP results CSV files (scene_id,im_id,obj_id,score,R,t,time)", path)
+    preds, _ = read_predictions(path)
+    return method, evaluate_objaversepose(ds, preds)
+
+
+def evaluate_files(ds: BopDataset, paths: List["str | Path"], protocol: Optional[str] = None, with_vsd: bool = True,
+                   on_error=None) -> Dict[str, dict]:
+    """Results of several files, one entry per method; a broken file is reported through
+    ``on_error(path, error)`` and skipped, never stopping the others."""
+    out: Dict[str, dict] = {}
+    for p in paths:
+        try:
+            name, res = evaluate_file(ds, p, protocol, with_vsd)
+        except PoseforgeError as e:
+            if on_error is None:
+                raise
+            on_error(Path(p), e)
+            continue
+        base, k = name, 2
+        while name in out:  # same stem in two folders
+            name = f"{base}#{k}"
+            k += 1
+        out[name] = res
+    return out
