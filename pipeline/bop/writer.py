@@ -1,0 +1,430 @@
+"""BOP scenewise dataset writer for benchmark renders: :func:`write_benchmark_dataset`.
+
+Layout written under ``out_dir`` (BOP's, plus ObjaversePose extras)::
+
+    camera.json                      # BOP: fx, fy, cx, cy, width, height, depth_scale
+    models/models_info.json          # BOP models_info (mm, symmetries included)
+    models/obj_XXXXXX.ply            # the catalog's model.ply (canonical frame, mm)
+    models/shape_points/obj_XXXXXX.npy   # (2048, 3) float32, canonical frame, METRES
+    camera_plans/obj_XXXXXX.json     # the object's camera ring: every candidate
+                                     # (directions, elevation/azimuth, positions in the
+                                     # canonical frame) and kept_indices (view k =
+                                     # kept_indices[k]); see pipeline.planning.cameras
+    <split>/<scene:06d>/rgb/<im:06d>.png
+    <split>/<scene:06d>/depth/<im:06d>.png       # SENSOR depth, uint16 × depth_scale mm
+    <split>/<scene:06d>/depth_gt/<im:06d>.png    # ground-truth depth, same encoding
+    <split>/<scene:06d>/mask/<im:06d>_<k:06d>.png        # amodal mask of GT instance k
+    <split>/<scene:06d>/mask_visib/<im:06d>_<k:06d>.png  # visible mask (0 / 255)
+    <split>/<scene:06d>/scene_gt.json        # cam_R_m2c, cam_t_m2c (mm), obj_id
+    <split>/<scene:06d>/scene_camera.json    # cam_K, depth_scale, cam_R_w2c, cam_t_w2c (mm)
+    <split>/<scene:06d>/scene_gt_info.json   # bbox_obj, bbox_visib, px_count_*, visib_fract
+    <split>/<scene:06d>/scene_objaversepose.json   # sidecar, see below
+    <split>/<scene:06d>/.poseforge_scene.json      # completion marker (written last)
+    test_targets_bop19.json          # [{scene_id, im_id, obj_id, inst_count}]
+    dataset.json                     # protocol, parameters, seed, versions, software
+    report.json, report.md           # what was written, what failed, missed visibility
+
+Masks and visibility come from ground truth only; ``depth/`` holds what the chosen
+depth model (:func:`pipeline.sensors.get_depth_model`) measures and ``depth_gt/`` the
+ground truth. Depth beyond 65535 × depth_scale mm is written as 0 (and counted in the
+report). ``cam_R_w2c`` / ``cam_t_w2c`` map world → camera (mm), BOP's convention.
+
+Sidecar ``scene_objaversepose.json`` (read by the evaluation)::
+
+    {"<im_id>": [{"obj_id": int, "catalog_id": str, "category": str | null,
+                  "symmetry": str (pipeline.symmetry label), "size": [3] metres
+                  (canonical extents), "occlusion_level": float (1 - target visibility),
+                  "visib_fract_measured": float (= scene_gt_info visib_fract),
+                  "shape_points_file": str — path relative to the DATASET ROOT
+                  (out_dir) of a (2048, 3) float32 .npy, canonical frame, metres}, ...]}
+
+with one entry per GT instance, in ``scene_gt`` order.
+
+Resume: a scene whose marker holds the same digest (its specs and the writer's
+settings) is skipped; a scene marked with another digest is deleted and rewritten; a
+scene with missing raw frames is written with the frames it has but not marked, so a
+later run (after re-rendering) completes it. Every file is written atomically.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import shutil
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from .. import __version__
+from ..annotation import annotate_frame, cached_shape_points
+from ..errors import InputError, PoseforgeError
+from ..frames import M_TO_MM, invert_transform
+from ..io_utils import atomic_path, dumps_json, read_json, write_bytes, write_json
+from ..raw_frame import is_complete, read_raw_frame
+from ..sensors import get_depth_model
+from ..spec_geometry import load_canonical_mesh
+
+SIDECAR_FILE = "scene_objaversepose.json"
+MARKER_FILE = ".poseforge_scene.json"
+SHAPE_POINTS_DIR = "models/shape_points"
+DEFAULT_DEPTH_SCALE_MM = 0.1
+
+
+def model_filename(obj_id: int) -> str:
+    return f"obj_{int(obj_id):06d}.ply"
+
+
+def camera_plan_relpath(obj_id: int) -> str:
+    """Path of a model's camera ring (all candidates, kept indices) relative to the root."""
+    return f"camera_plans/obj_{int(obj_id):06d}.json"
+
+
+def shape_points_relpath(obj_id: int) -> str:
+    """Path of a model's shape points relative to the dataset root."""
+    return f"{SHAPE_POINTS_DIR}/obj_{int(obj_id):06d}.npy"
+
+
+def encode_png(arr: np.ndarray) -> bytes:
+    """PNG bytes of ``(h, w)`` uint8/uint16 or ``(h, w, 3)`` uint8 RGB."""
+    import cv2
+
+    if arr.ndim == 3:
+        arr = np.ascontiguousarray(arr[..., ::-1])  # OpenCV writes BGR
+    ok, buf = cv2.imencode(".png", arr, [cv2.IMWRITE_PNG_COMPRESSION, 3])
+    if not ok:
+        raise PoseforgeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def depth_to_png_units(depth_m: np.ndarray, depth_scale_mm: float) -> tuple:
+    """``(h, w)`` metres → ``(uint16 (h, w), n_overflow)``: value × depth_scale = mm;
+    depths that do not fit 16 bits become 0 (invalid)."""
+    units = np.rint(np.asarray(depth_m, dtype=np.float64) * M_TO_MM / depth_scale_mm)
+    over = units > 65535
+    units[over | ~np.isfinite(units) | (units < 0)] = 0
+    return units.astype(np.uint16), int(over.sum())
+
+
+def _scene_digest(specs: list, settings: dict) -> str:
+    h = hashlib.sha256()
+    h.update(dumps_json(settings, indent=None).encode())
+    for s in specs:
+        h.update(dumps_json(s.to_dict(), indent=None).encode())
+    return h.hexdigest()
+
+
+def _copy_atomic(src: Path, dst: Path) -> None:
+    with atomic_path(dst) as tmp:
+        shutil.copyfile(src, tmp)
+
+
+def write_models(plan, out_dir: Path) -> dict:
+    """``models/``: PLYs (mm) copied from the catalog, ``models_info.json`` and the
+    shape points (cached: an existing valid file is kept). Returns obj_id → problem
+    for models that could not be written."""
+    problems = {}
+    info = {}
+    for o in sorted(plan.objects, key=lambda o: int(o["obj_id"])):
+        obj_id = int(o["obj_id"])
+        info[str(obj_id)] = o["models_info"]
+        dst = out_dir / "models" / model_filename(obj_id)
+        try:
+            src = Path(o["ply_path"])
+            if not dst.is_file() or dst.stat().st_size != src.stat().st_size:
+                _copy_atomic(src, dst)
+            cached_shape_points(lambda: load_canonical_mesh(str(o["glb_path"])), out_dir / shape_points_relpath(obj_id))
+        except (OSError, PoseforgeError) as e:
+            problems[obj_id] = str(e)
+    write_json(out_dir / "models" / "models_info.json", info)
+    for o in plan.objects:
+        cams = plan.camera_plans.get(o["catalog_id"])
+        if cams is not None:
+            write_json(out_dir / camera_plan_relpath(o["obj_id"]),
+                       {"catalog_id": o["catalog_id"], "obj_id": int(o["obj_id"]), **cams}, indent=None)
+    return problems
+
+
+def _camera_json(plan, depth_scale_mm: float) -> dict:
+    cam = plan.specs[0].camera
+    K = np.asarray(cam.K)
+    return {"cx": float(K[0, 2]), "cy": float(K[1, 2]), "fx": float(K[0, 0]), "fy": float(K[1, 1]),
+            "width": int(cam.width), "height": int(cam.height), "depth_scale": float(depth_scale_mm)}
+
+
+def _frame_rng(spec) -> np.random.Generator:
+    f = spec.frame
+    return np.random.default_rng(np.random.SeedSequence([int(spec.render.seed), int(f["scene_id"]), int(f["im_id"]), 11]))
+
+
+def write_scene(plan, specs: list, raw_root: Path, scene_dir: Path, out_dir: Path, depth_model, depth_scale_mm: float,
+                tolerance: float, timings: dict) -> dict:
+    """Annotate and write one BOP scene folder; returns its report entry."""
+    from ..planning.benchmark import raw_frame_dir
+
+    scene_gt, scene_camera, scene_info, sidecar = {}, {}, {}, {}
+    missing, failed, missed_levels, overflow = [], [], [], 0
+    renderers = set()
+    levels: dict = {}  # target visibility → measured values
+    objects = {int(o["obj_id"]): o for o in plan.objects}
+    for spec in specs:
+        im_id = int(spec.frame["im_id"])
+        raw = raw_frame_dir(raw_root, spec)
+        if not is_complete(raw):
+            missing.append(spec.key)
+            continue
+        try:
+            t0 = time.perf_counter()
+            frame = read_raw_frame(raw)
+            t1 = time.perf_counter()
+            sensor = np.asarray(depth_model.simulate(frame, spec, _frame_rng(spec)), dtype=np.float32)
+            t2 = time.perf_counter()
+            gts = annotate_frame(frame, spec, sensor_depth=sensor)
+            t3 = time.perf_counter()
+            name = f"{im_id:06d}"
+            if frame.rgb is not None:
+                write_bytes(scene_dir / "rgb" / f"{name}.png", encode_png(np.asarray(frame.rgb, dtype=np.uint8)))
+            d_units, n_over = depth_to_png_units(sensor, depth_scale_mm)
+            g_units, g_over = depth_to_png_units(frame.depth, depth_scale_mm)
+            overflow += n_over + g_over
+            write_bytes(scene_dir / "depth" / f"{name}.png", encode_png(d_units))
+            write_bytes(scene_dir / "depth_gt" / f"{name}.png", encode_png(g_units))
+            for k, gt in enumerate(gts):
+                write_bytes(scene_dir / "mask" / f"{name}_{k:06d}.png", encode_png(gt.mask.astype(np.uint8) * 255))
+                write_bytes(scene_dir / "mask_visib" / f"{name}_{k:06d}.png",
+                            encode_png(gt.mask_visib.astype(np.uint8) * 255))
+            t4 = time.perf_counter()
+        except (PoseforgeError, OSError, ValueError, KeyError) as e:
+            failed.append({"key": spec.key, "reason": str(e)})
+            continue
+        renderers.add(str(frame.meta.get("blender_version") and f"Blender {frame.meta['blender_version']}"
+                          or frame.meta.get("renderer", "unknown")))
+        timings["reading"] += t1 - t0
+        timings["sensor"] += t2 - t1
+        timings["annotating"] += t3 - t2
+        timings["writing"] += t4 - t3
+        timings["images"] += 1
+        T_cam_world = invert_transform(np.asarray(spec.camera.T_world_cam))
+        scene_camera[str(im_id)] = {
+            "cam_K": [float(v) for v in np.asarray(spec.camera.K).reshape(-1)],
+            "depth_scale": float(depth_scale_mm),
+            "cam_R_w2c": [float(v) for v in T_cam_world[:3, :3].reshape(-1)],
+            "cam_t_w2c": [float(v) for v in T_cam_world[:3, 3] * M_TO_MM],
+        }
+        scene_gt[str(im_id)] = [gt.scene_gt_entry() for gt in gts]
+        scene_info[str(im_id)] = [gt.gt_info_entry() for gt in gts]
+        tags = spec.frame.get("tags", {})
+        entries = []
+        for gt in gts:
+            o = objects.get(gt.obj_id, {})
+            entries.append({
+                "obj_id": int(gt.obj_id), "catalog_id": gt.catalog_id or o.get("catalog_id"),
+                "category": o.get("category"), "symmetry": o.get("symmetry", "none"),
+                "size": [float(v) for v in o.get("size", [0.0, 0.0, 0.0])],
+                "occlusion_level": float(tags.get("occlusion_level", 0.0)),
+                "visib_fract_measured": float(gt.visib_fract),
+                "shape_points_file": shape_points_relpath(gt.obj_id),
+            })
+            target = tags.get("visibility_target")
+            if target is not None:
+                levels.setdefault(f"{float(target):.4g}", []).append(round(float(gt.visib_fract), 6))
+            if target is not None and abs(gt.visib_fract - float(target)) > tolerance:
+                missed_levels.append({"key": spec.key, "obj_id": int(gt.obj_id), "target": float(target),
+                                      "measured": float(gt.visib_fract),
+                                      "planned": float(tags.get("visibility_planned", float("nan")))})
+        sidecar[str(im_id)] = entries
+    write_json(scene_dir / "scene_camera.json", scene_camera)
+    write_json(scene_dir / "scene_gt.json", scene_gt)
+    write_json(scene_dir / "scene_gt_info.json", scene_info)
+    write_json(scene_dir / SIDECAR_FILE, sidecar)
+    return {"images": len(scene_gt), "expected": len(specs), "missing": missing, "failed": failed,
+            "missed_visibility": missed_levels, "depth_overflow_px": overflow, "renderers": sorted(renderers),
+            "measured_visibility": levels}
+
+
+def _test_targets(out_dir: Path, split: str, scene_ids: list) -> list:
+    targets = []
+    for sid in sorted(scene_ids):
+        path = out_dir / split / f"{sid:06d}" / "scene_gt.json"
+        if not path.is_file():
+            continue
+        for im_id, gts in sorted(read_json(path).items(), key=lambda kv: int(kv[0])):
+            counts: dict = {}
+            for g in gts:
+                counts[int(g["obj_id"])] = counts.get(int(g["obj_id"]), 0) + 1
+            for obj_id, n in sorted(counts.items()):
+                targets.append({"im_id": int(im_id), "inst_count": n, "obj_id": obj_id, "scene_id": sid})
+    return targets
+
+
+def _software() -> dict:
+    import trimesh
+
+    return {"python": platform.python_version(), "numpy": np.__version__, "trimesh": trimesh.__version__,
+            "platform": platform.platform()}
+
+
+def _report_markdown(report: dict) -> str:
+    lines = [f"# poseforge benchmark dataset report", "",
+             f"- protocol: {report['protocol']}",
+             f"- images written: {report['images_written']} of {report['images_planned']} planned "
+             f"({report['scenes_complete']} of {report['scenes']} scenes complete, {report['scenes_skipped']} skipped as already written)",
+             f"- depth model: {report['depth_model']}, depth_scale {report['depth_scale_mm']} mm/unit", ""]
+    sections = [
+        ("Objects that could not be planned", report["planning_failures"], lambda f: f"{f['catalog_id']}: {f['reason']}"),
+        ("Models that could not be written", report["model_failures"], lambda f: f"obj {f['obj_id']}: {f['reason']}"),
+        ("Frames not rendered (no raw frame)", report["missing_frames"], lambda k: k),
+        ("Frames that failed to annotate or write", report["failed_frames"], lambda f: f"{f['key']}: {f['reason']}"),
+        ("Render failures reported by the executor", report["render_failures"], lambda f: f"{f.get('key')}: {f.get('reason')}"),
+        ("Unreachable visibility targets (planning)", report["unreachable_visibility"],
+         lambda u: f"{u['key']}: target {u['target']:.2f}, best planned {u['planned']:.3f}"),
+        ("Visibility outside tolerance (measured in the renders)", report["missed_visibility"],
+         lambda u: f"{u['key']} obj {u['obj_id']}: target {u['target']:.2f}, measured {u['measured']:.3f}"),
+    ]
+    for title, items, fmt in sections:
+        lines.append(f"## {title}: {len(items)}")
+        lines.extend(f"- {fmt(i)}" for i in items[:200])
+        if len(items) > 200:
+            lines.append(f"- ... and {len(items) - 200} more (see report.json)")
+        lines.append("")
+    if report.get("visibility_by_level"):
+        lines += ["## Measured visibility per level (BOP visib_fract of the written masks)", "",
+                  "| target | images | mean | min | max | within tolerance |", "|---|---|---|---|---|---|"]
+        for level, v in report["visibility_by_level"].items():
+            lines.append(f"| {float(level):.2f} | {v['images']} | {v['mean']:.3f} | {v['min']:.3f} | {v['max']:.3f} "
+                         f"| {v['within_tolerance']} |")
+        lines.append("")
+    t = report["timing_s"]
+    if t.get("images"):
+        n = t["images"]
+        lines.append(f"Per image: reading {t['reading'] / n * 1e3:.1f} ms, sensor {t['sensor'] / n * 1e3:.1f} ms, "
+                     f"annotating {t['annotating'] / n * 1e3:.1f} ms, writing {t['writing'] / n * 1e3:.1f} ms.")
+    return "\n".join(lines) + "\n"
+
+
+def write_benchmark_dataset(
+    plan,
+    raw_root: "str | Path",
+    out_dir: "str | Path",
+    depth_model: "str | object | None" = None,
+    depth_profile=None,
+    depth_scale_mm: Optional[float] = None,
+    render_failures: Optional[list] = None,
+    progress: Optional[Callable[[int, int], None]] = None,
+) -> dict:
+    """Annotate the raw frames of a :class:`~pipeline.planning.benchmark.BenchmarkPlan`
+    and write the BOP dataset (layout in the module docstring). Returns the report dict
+    (also written as ``report.json`` / ``report.md``).
+
+    ``raw_root``: where the executor wrote ``raw_frame_dir(raw_root, spec)`` for each
+    spec; ``depth_model``: a name of :data:`pipeline.sensors.DEPTH_MODELS` or a model
+    object (default: the template's ``output.depth_model``, else ``ideal``);
+    ``depth_profile``: its sensor profile; ``depth_scale_mm``: mm per depth unit
+    (default template ``output.depth_scale_mm``, else 0.1); ``render_failures``:
+    ``[{"key", "reason"}]`` from the executor, copied into the report; ``progress``:
+    called as ``progress(scenes_done, scenes_total)``.
+
+    Scenes already written with the same specs and settings are skipped (resume); the
+    report still covers the whole dataset.
+    """
+    raw_root, out_dir = Path(raw_root), Path(out_dir)
+    output = plan.template.get("output", {}) or {}
+    if depth_model is None:
+        depth_model = output.get("depth_model", "ideal")
+    if depth_profile is None:
+        depth_profile = output.get("depth_profile")
+    model = get_depth_model(depth_model, depth_profile) if isinstance(depth_model, str) else depth_model
+    model_name = getattr(model, "name", type(model).__name__)
+    scale = float(depth_scale_mm or output.get("depth_scale_mm") or DEFAULT_DEPTH_SCALE_MM)
+    tolerance = float(plan.template.get("visibility", {}).get("tolerance", 0.05))
+    if not plan.specs:
+        raise InputError("the benchmark plan has no scene specs (empty catalog or every object failed)")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    model_problems = write_models(plan, out_dir)
+    write_json(out_dir / "camera.json", _camera_json(plan, scale))
+    settings = {"depth_model": model_name, "depth_profile": depth_profile if isinstance(depth_profile, (dict, str, type(None))) else str(depth_profile),
+                "depth_scale_mm": scale, "writer": 1}
+    timings = {"reading": 0.0, "sensor": 0.0, "annotating": 0.0, "writing": 0.0, "images": 0}
+    scenes = plan.scenes()
+    split = plan.split
+    scene_reports, skipped = {}, 0
+    for n_done, (sid, specs) in enumerate(sorted(scenes.items()), start=1):
+        scene_dir = out_dir / split / f"{sid:06d}"
+        digest = _scene_digest(specs, settings)
+        marker = scene_dir / MARKER_FILE
+        if marker.is_file():
+            try:
+                m = json.loads(marker.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                m = {}
+            if m.get("digest") == digest:
+                scene_reports[sid] = m["report"]
+                skipped += 1
+                if progress:
+                    progress(n_done, len(scenes))
+                continue
+            # Written from other specs or settings: start the scene afresh, so no image of
+            # the old plan stays behind.
+            shutil.rmtree(scene_dir)
+        rep = write_scene(plan, specs, raw_root, scene_dir, out_dir, model, scale, tolerance, timings)
+        scene_reports[sid] = rep
+        if not rep["missing"] and not rep["failed"]:
+            write_json(marker, {"digest": digest, "report": rep})
+        elif marker.exists():
+            marker.unlink()
+        if progress:
+            progress(n_done, len(scenes))
+    write_json(out_dir / "test_targets_bop19.json", _test_targets(out_dir, split, list(scenes)))
+    tpl = plan.template
+    dataset = {
+        "protocol": plan.metadata.get("protocol"),
+        "format": "bop-scenewise",
+        "split": split,
+        "seed": plan.metadata.get("seed"),
+        "parameters": tpl,
+        "depth": {"model": model_name, "profile": settings["depth_profile"], "depth_scale_mm": scale,
+                  "sensor_depth_dir": "depth", "ground_truth_depth_dir": "depth_gt"},
+        "sidecar": SIDECAR_FILE,
+        "shape_points": {"dir": SHAPE_POINTS_DIR, "n": 2048, "frame": "canonical", "unit": "m"},
+        "objects": [{k: o[k] for k in ("catalog_id", "obj_id", "scene_ids", "category", "symmetry", "size", "diameter")}
+                    for o in plan.objects],
+        "versions": {"poseforge": __version__, "plan": plan.metadata.get("poseforge_version"),
+                     "scene_spec": plan.specs[0].spec_version},
+        "software": {**_software(), "renderers": sorted({r for rep in scene_reports.values() for r in rep.get("renderers", [])})},
+    }
+    write_json(out_dir / "dataset.json", dataset)
+    reps = list(scene_reports.values())
+    report = {
+        "protocol": plan.metadata.get("protocol"),
+        "created_unix": time.time(),
+        "scenes": len(scenes),
+        "scenes_complete": sum(1 for r in reps if not r["missing"] and not r["failed"]),
+        "scenes_skipped": skipped,
+        "images_planned": len(plan.specs),
+        "images_written": sum(r["images"] for r in reps),
+        "depth_model": model_name,
+        "depth_scale_mm": scale,
+        "planning_failures": list(plan.failures),
+        "model_failures": [{"obj_id": k, "reason": v} for k, v in sorted(model_problems.items())],
+        "missing_frames": [k for r in reps for k in r["missing"]],
+        "failed_frames": [f for r in reps for f in r["failed"]],
+        "render_failures": list(render_failures or []),
+        "unreachable_visibility": list(plan.metadata.get("unreachable", [])),
+        "missed_visibility": [m for r in reps for m in r["missed_visibility"]],
+        "depth_overflow_px": sum(r.get("depth_overflow_px", 0) for r in reps),
+        "timing_s": timings,
+        "scene_reports": {str(k): v for k, v in sorted(scene_reports.items())},
+    }
+    by_level: dict = {}
+    for r in reps:
+        for level, values in r.get("measured_visibility", {}).items():
+            by_level.setdefault(level, []).extend(values)
+    report["visibility_by_level"] = {
+        level: {"images": len(v), "mean": float(np.mean(v)), "min": float(np.min(v)), "max": float(np.max(v)),
+                "within_tolerance": int(np.sum(np.abs(np.asarray(v) - float(level)) <= tolerance))}
+        for level, v in sorted(by_level.items(), key=lambda kv: -float(kv[0]))}
+    write_json(out_dir / "report.json", report)
+    with atomic_path(out_dir / "report.md") as tmp:
+        tmp.write_text(_report_markdown(report), encoding="utf-8")
+    return report

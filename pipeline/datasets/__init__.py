@@ -1,0 +1,1 @@
+"""Reading and checking written datasets (:mod:`.validate`: ``poseforge validate``)."""

@@ -1,0 +1,407 @@
+"""``poseforge validate``: re-read a BOP dataset and check it against geometry.
+
+Independent of how the dataset was written: only the files are read (JSON, PNGs, the
+PLY models in mm), and the models are ray cast (:mod:`pipeline.raycast`) at each GT
+pose with the image's ``cam_K``. Checks, per GT instance:
+
+* the ray-cast silhouette reproduces the amodal mask (IoU ≥ ``iou_min``, for objects
+  whose ``bbox_obj`` lies inside the image; others are reported, not failed);
+* ground-truth depth (``depth_gt/``, else ``depth/``) equals the model's depth on the
+  visible mask (median |Δ| < ``depth_tol_mm``);
+* ``px_count_visib`` = visible-mask pixels, ``visib_fract`` = px_count_visib /
+  px_count_all, the visible mask lies inside the amodal mask, ``px_count_all`` matches
+  the uncut ray-cast silhouette, ``bbox_visib`` is the visible mask's box;
+* every JSON field and file is present and typed right (``camera.json``,
+  ``models_info.json``, models, ``scene_*.json``, the ObjaversePose sidecar and its
+  shape-point files, ``test_targets_bop19.json``, ``dataset.json``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from ..errors import InputError
+from ..io_utils import read_json
+from ..raycast import RaycastScene, render_model_depth
+
+SIDECAR_FILE = "scene_objaversepose.json"
+#: Folders of a dataset root that are not BOP splits (hidden folders are skipped too).
+NOT_SPLITS = ("models", "camera_plans")
+MAX_ERRORS_KEPT = 500
+
+
+@dataclass
+class ValidationReport:
+    """``errors``: failed checks (one line each, naming the file); ``warnings``: facts
+    worth knowing that are not failures; ``stats``: counts and measured figures."""
+
+    root: str
+    errors: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+    n_errors: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return self.n_errors == 0
+
+    def error(self, where, problem: str) -> None:
+        self.n_errors += 1
+        if len(self.errors) < MAX_ERRORS_KEPT:
+            self.errors.append(f"{where}: {problem}")
+
+    def to_dict(self) -> dict:
+        return {"root": self.root, "ok": self.ok, "n_errors": self.n_errors, "errors": self.errors,
+                "warnings": self.warnings, "stats": self.stats}
+
+    def summary(self) -> str:
+        s = self.stats
+        lines = [f"poseforge validate {self.root}: {'OK' if self.ok else 'FAILED'}",
+                 f"  {s.get('scenes', 0)} scenes, {s.get('images', 0)} images, {s.get('instances', 0)} instances checked"]
+        if s.get("iou"):
+            lines.append(f"  amodal mask IoU vs ray cast: min {min(s['iou']):.4f}, median {np.median(s['iou']):.4f}")
+        if s.get("depth_median_mm"):
+            lines.append(f"  GT depth vs model depth on visible masks: worst median |d| {max(s['depth_median_mm']):.3f} mm")
+        for w in self.warnings[:20]:
+            lines.append(f"  warning: {w}")
+        for e in self.errors[:50]:
+            lines.append(f"  error: {e}")
+        if self.n_errors > 50:
+            lines.append(f"  ... {self.n_errors - 50} more errors (see --json)")
+        return "\n".join(lines)
+
+
+# --- typed field checks -------------------------------------------------------------------
+def _is_num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _check_fields(rep: ValidationReport, where, entry, spec: dict) -> bool:
+    """``spec``: key → ``"num"`` | ``"int"`` | ``"str"`` | ``"str?"`` | ``("num", n)`` | ``("int", n)``."""
+    if not isinstance(entry, dict):
+        rep.error(where, f"expected an object, got {type(entry).__name__}")
+        return False
+    ok = True
+    for key, kind in spec.items():
+        if key not in entry:
+            rep.error(where, f"missing field {key!r}")
+            ok = False
+            continue
+        v = entry[key]
+        if isinstance(kind, tuple):
+            base, n = kind
+            test = _is_int if base == "int" else _is_num
+            if not (isinstance(v, list) and len(v) == n and all(test(x) for x in v)):
+                rep.error(where, f"{key} must be a list of {n} {base}s")
+                ok = False
+        elif kind == "num" and not _is_num(v) or kind == "int" and not _is_int(v) \
+                or kind == "str" and not isinstance(v, str) or kind == "str?" and not (v is None or isinstance(v, str)):
+            rep.error(where, f"{key} must be {kind}, got {v!r}"[:200])
+            ok = False
+    return ok
+
+
+def _read_json_checked(rep: ValidationReport, path: Path):
+    try:
+        return read_json(path)
+    except InputError as e:
+        rep.error(path, e.problem)
+        return None
+
+
+def _read_png(rep: ValidationReport, path: Path, dtype=None):
+    import cv2
+
+    if not path.is_file():
+        rep.error(path, "file missing")
+        return None
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        rep.error(path, "cannot be read as an image")
+        return None
+    if dtype is not None and img.dtype != dtype:
+        rep.error(path, f"expected {np.dtype(dtype).name} pixels, got {img.dtype}")
+        return None
+    return img
+
+
+def _bbox(mask: np.ndarray, offset=(0, 0)) -> list:
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return [-1, -1, -1, -1]
+    return [int(xs.min()) + offset[0], int(ys.min()) + offset[1], int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
+
+
+def _load_ply_mm(path: Path):
+    import trimesh
+
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as e:  # trimesh raises many types for broken files
+        raise InputError(f"cannot load model: {e}", path) from None
+    if len(getattr(mesh, "faces", [])) == 0:
+        raise InputError("model has no triangles", path)
+    return mesh
+
+
+def _uncut_silhouette(scene: RaycastScene, vertices, K, R, t, w, h):
+    """Amodal mask inside the image and the uncut silhouette's pixel count and box
+    (a canvas padded by up to one image size per side)."""
+    P = vertices @ R.T + t
+    if np.any(P[:, 2] <= 1e-6):
+        d = render_model_depth(None, K, R, t, w, h, scene=scene)
+        m = d > 0
+        return d, int(m.sum()), _bbox(m)
+    uv = P[:, :2] / P[:, 2:3] * np.array([K[0, 0], K[1, 1]]) + K[:2, 2]
+    x0, y0 = int(np.floor(uv[:, 0].min())) - 2, int(np.floor(uv[:, 1].min())) - 2
+    x1, y1 = int(np.ceil(uv[:, 0].max())) + 3, int(np.ceil(uv[:, 1].max())) + 3
+    pl, pt = min(max(0, -x0), w), min(max(0, -y0), h)
+    pr, pb = min(max(0, x1 - w), w), min(max(0, y1 - h), h)
+    Kp = K.copy()
+    Kp[0, 2] += pl
+    Kp[1, 2] += pt
+    d = render_model_depth(None, Kp, R, t, w + pl + pr, h + pt + pb, roi=(x0 + pl, y0 + pt, x1 + pl, y1 + pt), scene=scene)
+    m = d > 0
+    return d[pt:pt + h, pl:pl + w], int(m.sum()), _bbox(m, offset=(-pl, -pt))
+
+
+# --- the validator ------------------------------------------------------------------------
+SCENE_GT_FIELDS = {"cam_R_m2c": ("num", 9), "cam_t_m2c": ("num", 3), "obj_id": "int"}
+SCENE_CAMERA_FIELDS = {"cam_K": ("num", 9), "depth_scale": "num", "cam_R_w2c": ("num", 9), "cam_t_w2c": ("num", 3)}
+GT_INFO_FIELDS = {"bbox_obj": ("int", 4), "bbox_visib": ("int", 4), "px_count_all": "int", "px_count_valid": "int",
+                  "px_count_visib": "int", "visib_fract": "num"}
+SIDECAR_FIELDS = {"obj_id": "int", "catalog_id": "str", "category": "str?", "symmetry": "str", "size": ("num", 3),
+                  "occlusion_level": "num", "visib_fract_measured": "num", "shape_points_file": "str"}
+CAMERA_FIELDS = {"fx": "num", "fy": "num", "cx": "num", "cy": "num", "width": "int", "height": "int", "depth_scale": "num"}
+MODEL_INFO_FIELDS = {"diameter": "num", "min_x": "num", "min_y": "num", "min_z": "num",
+                     "size_x": "num", "size_y": "num", "size_z": "num"}
+
+
+def _check_rotation(rep, where, R_flat):
+    R = np.asarray(R_flat, dtype=np.float64).reshape(3, 3)
+    if not (np.allclose(R @ R.T, np.eye(3), atol=1e-5) and np.linalg.det(R) > 0):
+        rep.error(where, "rotation is not orthonormal with det +1")
+
+
+def _scene_dirs(root: Path, split: Optional[str]) -> list:
+    splits = [root / split] if split else [p for p in sorted(root.iterdir())
+                                            if p.is_dir() and p.name not in NOT_SPLITS and not p.name.startswith(".")]
+    out = []
+    for sp in splits:
+        if not sp.is_dir():
+            continue
+        out.extend(d for d in sorted(sp.iterdir()) if d.is_dir() and d.name.isdigit() and len(d.name) == 6)
+    return out
+
+
+def validate_dataset(root: "str | Path", split: Optional[str] = None, max_images_per_scene: Optional[int] = None,
+                     iou_min: float = 0.98, depth_tol_mm: float = 1.0, visib_tol: float = 1e-3) -> ValidationReport:
+    """Check the dataset at ``root`` (see the module docstring). ``max_images_per_scene``
+    limits the geometric checks to the first images of each scene (all JSON is still
+    checked). Raises :class:`InputError` only when ``root`` is not a dataset at all."""
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError("dataset folder not found", root)
+    rep = ValidationReport(str(root))
+    stats = {"scenes": 0, "images": 0, "instances": 0, "iou": [], "depth_median_mm": [], "border_instances": 0}
+    rep.stats = stats
+
+    camera = _read_json_checked(rep, root / "camera.json")
+    if camera is not None:
+        _check_fields(rep, root / "camera.json", camera, CAMERA_FIELDS)
+    dataset = _read_json_checked(rep, root / "dataset.json")
+    if dataset is not None:
+        _check_fields(rep, root / "dataset.json", dataset, {"protocol": "str"})
+        for key in ("parameters", "seed", "versions", "software"):
+            if key not in dataset:
+                rep.error(root / "dataset.json", f"missing field {key!r}")
+    models_info = _read_json_checked(rep, root / "models" / "models_info.json") or {}
+    meshes = {}
+    for key, info in models_info.items():
+        where = root / "models" / "models_info.json"
+        if not key.isdigit():
+            rep.error(where, f"key {key!r} is not an obj_id")
+            continue
+        _check_fields(rep, f"{where} [{key}]", info, MODEL_INFO_FIELDS)
+        for s in info.get("symmetries_discrete", []):
+            if not (isinstance(s, list) and len(s) == 16 and all(_is_num(v) for v in s)):
+                rep.error(f"{where} [{key}]", "symmetries_discrete entries must be 16 numbers")
+        for s in info.get("symmetries_continuous", []):
+            _check_fields(rep, f"{where} [{key}] symmetries_continuous", s, {"axis": ("num", 3), "offset": ("num", 3)})
+        ply = root / "models" / f"obj_{int(key):06d}.ply"
+        if not ply.is_file():
+            rep.error(ply, "model file missing")
+            continue
+        try:
+            mesh = _load_ply_mm(ply)
+        except InputError as e:
+            rep.error(ply, e.problem)
+            continue
+        ext = np.asarray(mesh.extents)
+        want = np.array([info.get("size_x", 0), info.get("size_y", 0), info.get("size_z", 0)], dtype=np.float64)
+        if np.any(np.abs(ext - want) > 0.01 * max(1.0, want.max())):
+            rep.error(ply, f"extents {np.round(ext, 2).tolist()} mm disagree with models_info size {want.tolist()}")
+        meshes[int(key)] = (RaycastScene([mesh]), np.asarray(mesh.vertices, dtype=np.float64))
+
+    targets = _read_json_checked(rep, root / "test_targets_bop19.json")
+    target_set = set()
+    if targets is not None:
+        if not isinstance(targets, list):
+            rep.error(root / "test_targets_bop19.json", "must be a list")
+        else:
+            for i, t in enumerate(targets):
+                if _check_fields(rep, f"{root / 'test_targets_bop19.json'} [{i}]", t,
+                                 {"scene_id": "int", "im_id": "int", "obj_id": "int", "inst_count": "int"}):
+                    target_set.add((t["scene_id"], t["im_id"], t["obj_id"], t["inst_count"]))
+
+    shape_ok: dict = {}
+    seen_targets = set()
+    for sdir in _scene_dirs(root, split):
+        stats["scenes"] += 1
+        sid = int(sdir.name)
+        files = {n: _read_json_checked(rep, sdir / n) for n in
+                 ("scene_gt.json", "scene_camera.json", "scene_gt_info.json", SIDECAR_FILE)}
+        if any(v is None for v in files.values()):
+            continue
+        gt_all, cam_all, info_all, side_all = (files[n] for n in
+                                               ("scene_gt.json", "scene_camera.json", "scene_gt_info.json", SIDECAR_FILE))
+        keys = set(gt_all)
+        for name, data in (("scene_camera.json", cam_all), ("scene_gt_info.json", info_all), (SIDECAR_FILE, side_all)):
+            if set(data) != keys:
+                rep.error(sdir / name, f"image ids differ from scene_gt.json ({len(set(data) ^ keys)} differ)")
+        if len(keys) > 1000:
+            rep.error(sdir, f"{len(keys)} images in one scene folder (BOP allows at most 1000)")
+        for n_img, im_key in enumerate(sorted(keys, key=lambda k: int(k) if k.isdigit() else -1)):
+            if not im_key.isdigit():
+                rep.error(sdir / "scene_gt.json", f"image key {im_key!r} is not an integer")
+                continue
+            im_id = int(im_key)
+            geometric = max_images_per_scene is None or n_img < max_images_per_scene
+            _check_image(rep, stats, sdir, sid, im_id, gt_all.get(im_key), cam_all.get(im_key), info_all.get(im_key),
+                         side_all.get(im_key), meshes, models_info, root, shape_ok, seen_targets, geometric,
+                         iou_min, depth_tol_mm, visib_tol)
+    if targets is not None and isinstance(targets, list) and target_set != seen_targets:
+        rep.error(root / "test_targets_bop19.json",
+                  f"{len(target_set - seen_targets)} targets without GT, {len(seen_targets - target_set)} GT instances not listed")
+    if stats["images"] == 0:
+        rep.error(root, "no images found (expected <split>/<scene:06d>/scene_gt.json)")
+    return rep
+
+
+def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, models_info, root, shape_ok,
+                 seen_targets, geometric, iou_min, depth_tol_mm, visib_tol):
+    name = f"{im_id:06d}"
+    where = f"{sdir}/scene_gt.json [{im_id}]"
+    stats["images"] += 1
+    if not isinstance(gts, list) or not isinstance(infos, list) or not isinstance(side, list):
+        rep.error(where, "scene_gt, scene_gt_info and the sidecar entries must be lists")
+        return
+    if not (len(gts) == len(infos) == len(side)):
+        rep.error(where, f"{len(gts)} GT, {len(infos)} gt_info and {len(side)} sidecar entries")
+        return
+    if not _check_fields(rep, f"{sdir}/scene_camera.json [{im_id}]", cam, SCENE_CAMERA_FIELDS):
+        return
+    _check_rotation(rep, f"{sdir}/scene_camera.json [{im_id}] cam_R_w2c", cam["cam_R_w2c"])
+    K = np.asarray(cam["cam_K"], dtype=np.float64).reshape(3, 3)
+    depth_scale = float(cam["depth_scale"])
+    if depth_scale <= 0:
+        rep.error(f"{sdir}/scene_camera.json [{im_id}]", "depth_scale must be positive")
+        return
+    rgb = sdir / "rgb" / f"{name}.png"
+    if not rgb.is_file() and not (sdir / "rgb" / f"{name}.jpg").is_file():
+        rep.error(rgb, "file missing")
+    depth = _read_png(rep, sdir / "depth" / f"{name}.png", np.uint16)
+    gt_depth_path = sdir / "depth_gt" / f"{name}.png"
+    gt_depth = _read_png(rep, gt_depth_path, np.uint16) if gt_depth_path.is_file() else depth
+    if gt_depth is None:
+        return
+    h, w = gt_depth.shape[:2]
+    gt_depth_mm = gt_depth.astype(np.float64) * depth_scale
+    counts: dict = {}
+    for k, (gt, info, extra) in enumerate(zip(gts, infos, side)):
+        iw = f"{where} instance {k}"
+        ok = _check_fields(rep, iw, gt, SCENE_GT_FIELDS)
+        ok &= _check_fields(rep, f"{sdir}/scene_gt_info.json [{im_id}] instance {k}", info, GT_INFO_FIELDS)
+        ok &= _check_fields(rep, f"{sdir}/{SIDECAR_FILE} [{im_id}] instance {k}", extra, SIDECAR_FIELDS)
+        if not ok:
+            continue
+        stats["instances"] += 1
+        obj_id = gt["obj_id"]
+        counts[obj_id] = counts.get(obj_id, 0) + 1
+        if extra["obj_id"] != obj_id:
+            rep.error(f"{sdir}/{SIDECAR_FILE} [{im_id}] instance {k}", f"obj_id {extra['obj_id']} != scene_gt {obj_id}")
+        if abs(extra["visib_fract_measured"] - info["visib_fract"]) > 1e-6:
+            rep.error(f"{sdir}/{SIDECAR_FILE} [{im_id}] instance {k}", "visib_fract_measured differs from scene_gt_info")
+        sp = extra["shape_points_file"]
+        if sp not in shape_ok:
+            try:
+                arr = np.load(root / sp)
+                shape_ok[sp] = arr.shape == (2048, 3) and arr.dtype == np.float32 and bool(np.all(np.isfinite(arr)))
+            except (OSError, ValueError):
+                shape_ok[sp] = False
+            if not shape_ok[sp]:
+                rep.error(root / sp, "shape points must be a (2048, 3) float32 .npy")
+        if str(obj_id) not in models_info:
+            rep.error(iw, f"obj_id {obj_id} not in models/models_info.json")
+        _check_rotation(rep, iw, gt["cam_R_m2c"])
+        mask = _read_png(rep, sdir / "mask" / f"{name}_{k:06d}.png", np.uint8)
+        visib = _read_png(rep, sdir / "mask_visib" / f"{name}_{k:06d}.png", np.uint8)
+        if mask is None or visib is None:
+            continue
+        mask, visib = mask > 127, visib > 127
+        iw_info = f"{sdir}/scene_gt_info.json [{im_id}] instance {k}"
+        n_vis = int(visib.sum())
+        if n_vis != info["px_count_visib"]:
+            rep.error(iw_info, f"px_count_visib {info['px_count_visib']} but mask_visib has {n_vis} pixels")
+        if info["px_count_all"] < int(mask.sum()):
+            rep.error(iw_info, f"px_count_all {info['px_count_all']} < amodal mask pixels {int(mask.sum())}")
+        want_fract = info["px_count_visib"] / info["px_count_all"] if info["px_count_all"] else 0.0
+        if abs(info["visib_fract"] - want_fract) > visib_tol:
+            rep.error(iw_info, f"visib_fract {info['visib_fract']:.4f} != px_count_visib / px_count_all = {want_fract:.4f}")
+        outside = int((visib & ~mask).sum())
+        if outside > max(2, 0.005 * n_vis):
+            rep.error(iw_info, f"{outside} visible pixels outside the amodal mask")
+        if info["bbox_visib"] != _bbox(visib):
+            rep.error(iw_info, f"bbox_visib {info['bbox_visib']} != visible mask box {_bbox(visib)}")
+        if info["px_count_valid"] > int(mask.sum()):
+            rep.error(iw_info, "px_count_valid exceeds the amodal mask")
+        if not geometric or obj_id not in meshes:
+            continue
+        scene, verts = meshes[obj_id]
+        R = np.asarray(gt["cam_R_m2c"], dtype=np.float64).reshape(3, 3)
+        t = np.asarray(gt["cam_t_m2c"], dtype=np.float64)
+        model_depth, count_all, bbox_all = _uncut_silhouette(scene, verts, K, R, t, w, h)
+        model_mask = model_depth > 0
+        union = int((model_mask | mask).sum())
+        iou = float((model_mask & mask).sum() / union) if union else 1.0
+        bx = info["bbox_obj"]
+        inside = bx[0] >= 0 and bx[1] >= 0 and bx[0] + bx[2] <= w and bx[1] + bx[3] <= h and count_all == model_mask.sum()
+        if inside:
+            stats["iou"].append(iou)
+            if iou < iou_min:
+                rep.error(sdir / "mask" / f"{name}_{k:06d}.png", f"IoU {iou:.4f} with the model ray cast at the GT pose (< {iou_min})")
+            if abs(info["px_count_all"] - count_all) > max(3, 0.02 * count_all):
+                rep.error(iw_info, f"px_count_all {info['px_count_all']} but the model's silhouette has {count_all} pixels")
+        else:
+            stats["border_instances"] += 1
+            if count_all and abs(info["px_count_all"] - count_all) > max(3, 0.03 * count_all):
+                rep.error(iw_info, f"px_count_all {info['px_count_all']} but the uncut model silhouette has {count_all} pixels")
+        if any(abs(a - b) > 2 for a, b in zip(bx, bbox_all)) and bbox_all[0] != -1:
+            rep.error(iw_info, f"bbox_obj {bx} differs from the model silhouette box {bbox_all}")
+        on = visib & model_mask & (gt_depth_mm > 0)
+        if on.sum() >= 10:
+            med = float(np.median(np.abs(gt_depth_mm[on] - model_depth[on])))
+            stats["depth_median_mm"].append(med)
+            if med >= depth_tol_mm:
+                rep.error(gt_depth_path, f"instance {k}: median |GT depth - model depth| {med:.3f} mm on the visible mask (>= {depth_tol_mm})")
+        elif n_vis >= 10:
+            rep.error(gt_depth_path, f"instance {k}: no GT depth on its visible mask")
+    for obj_id, n in counts.items():
+        seen_targets.add((sid, im_id, obj_id, n))

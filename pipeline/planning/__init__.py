@@ -1,0 +1,8 @@
+"""Planning: seeds and a catalog in, plain-data scene specs out (no bpy here).
+
+* :mod:`.cameras` — the per-object camera ring (500 candidates, 20 kept views).
+* :mod:`.occlusion` — occluders placed until a target visible fraction is measured.
+* :mod:`.lighting` — random area / point / sun lights with an exposure bound.
+* :mod:`.materials` — CC-Textures-like procedural PBR presets (the executor's contract).
+* :mod:`.benchmark` — :func:`plan_benchmark`: the ObjaversePose benchmark protocol.
+"""

@@ -1,0 +1,316 @@
+"""The ObjaversePose benchmark protocol as scene specs: :func:`plan_benchmark`.
+
+Per catalog object one BOP scene (``scene_id`` sequential from 1 in ``obj_id`` order,
+another scene id whenever a scene would exceed 1000 images). In a scene,
+``im_id = view × n_levels + level``: every kept view of the camera ring
+(:mod:`.cameras`) is rendered at every visibility level, with the same support
+material, lights and world for all levels of a view — only the occluder changes, so a
+level's difficulty is the occlusion alone.
+
+World layout: the support's top is the plane y = 0; the object stands upright on it
+(canonical frame, box centre at y = size_y / 2, no rotation), so its camera ring in
+the canonical frame is the ring in the world shifted up by size_y / 2. Occluders are
+``role="occluder"``, ``instance_id=2``; a catalog occluder's ``T_world_object`` carries
+a uniform scale (a similarity, not a rigid transform).
+
+Each spec's ``frame["tags"]`` records: ``protocol``, ``catalog_id``, ``obj_id``,
+``category``, ``symmetry``, ``view`` (kept-view index), ``candidate_index``,
+``elevation_deg``, ``azimuth_deg``, ``level`` (index), ``occlusion_level`` (1 −
+target visibility), ``visibility_target``, ``visibility_planned`` (measured by ray
+casting the planned scene), ``visibility_reached``, ``occluder_mode``,
+``occluder_shape``, ``occluder_attempts``.
+
+The executor renders every ``plan.specs[i]`` into ``raw_frame_dir(raw_root, spec)``
+and then calls :func:`pipeline.bop.writer.write_benchmark_dataset`.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import trimesh
+import yaml
+
+from .. import __version__
+from ..assets.catalog import Catalog, CatalogRecord
+from ..errors import InputError
+from ..frames import make_transform
+from ..io_utils import read_json, write_json
+from ..scene_spec import CameraSpec, MaterialSpec, ObjectSpec, RenderSpec, SceneSpec, SurfaceSpec
+from ..spec_geometry import load_canonical_mesh
+from .cameras import benchmark_views
+from .lighting import plan_lights
+from .materials import sample_material
+from .occlusion import plan_occluder, target_view
+
+PROTOCOL = "objaversepose-benchmark"
+DEFAULT_TEMPLATE = Path(__file__).resolve().parents[2] / "scene_templates" / "benchmark.yaml"
+MAX_IMAGES_PER_SCENE = 1000
+TARGET_INSTANCE = 1
+OCCLUDER_INSTANCE = 2
+PLAN_VERSION = 1
+
+
+# --- template -------------------------------------------------------------------------
+def load_template(path: "str | Path | None" = None) -> dict:
+    """The recipe as a dict (default: ``scene_templates/benchmark.yaml``)."""
+    path = Path(path) if path else DEFAULT_TEMPLATE
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("template not found", path) from None
+    except yaml.YAMLError as e:
+        raise InputError(f"invalid YAML: {e}".splitlines()[0], path) from None
+    if not isinstance(data, dict):
+        raise InputError("template must be a mapping", path)
+    return data
+
+
+def apply_overrides(template: dict, overrides: Optional[dict]) -> dict:
+    """A copy of ``template`` with ``overrides`` applied: nested dicts merge, dotted keys
+    (``"views.n_views": 4``) set one leaf. Unknown top-level sections are refused."""
+    out = copy.deepcopy(template)
+    for key, value in (overrides or {}).items():
+        if value is None:
+            continue
+        parts = key.split(".")
+        if parts[0] not in out:
+            raise InputError(f"unknown template key {key!r}")
+        node = out
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        if isinstance(value, dict) and isinstance(node.get(parts[-1]), dict):
+            node[parts[-1]] = apply_overrides(node[parts[-1]], value) if value else node[parts[-1]]
+        else:
+            node[parts[-1]] = value
+    return out
+
+
+def camera_intrinsics(cam: dict) -> tuple:
+    """``(K (3, 3), width, height)`` from the template's ``camera`` section."""
+    width, height = (int(v) for v in cam["resolution"])
+    fx = cam.get("fx") or (width / 2.0) / np.tan(np.radians(float(cam.get("hfov_deg", 60.0))) / 2.0)
+    fy = cam.get("fy") or fx
+    cx = cam.get("cx") if cam.get("cx") is not None else (width - 1) / 2.0
+    cy = cam.get("cy") if cam.get("cy") is not None else (height - 1) / 2.0
+    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=np.float64)
+    return K, width, height
+
+
+def derive_rng(seed: int, *keys: int) -> np.random.Generator:
+    """A generator for one purpose, independent of planning order (so any subset or
+    worker count draws the same values)."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *[int(k) for k in keys]]))
+
+
+def raw_frame_dir(raw_root: "str | Path", spec: SceneSpec) -> Path:
+    """Where the executor writes the raw frame of ``spec``: ``raw_root/<split>/<scene>/<im>``."""
+    return Path(raw_root) / spec.key
+
+
+# --- plan -----------------------------------------------------------------------------
+@dataclass
+class BenchmarkPlan:
+    """Everything a benchmark run needs, in plain data.
+
+    ``specs``: the :class:`SceneSpec` list (scene, then image order); ``camera_plans``:
+    catalog id → :func:`benchmark_views` dict; ``objects``: per planned target model
+    ``{catalog_id, obj_id, scene_ids, category, symmetry, size, diameter, glb_path,
+    ply_path, models_info}``; ``template``: the resolved recipe; ``metadata``:
+    protocol, seed, catalog root, versions, counts, ``unreachable`` (frames whose
+    visibility target was missed: key, target, planned); ``failures``:
+    ``[{catalog_id, reason}]`` of objects that could not be planned.
+    """
+
+    specs: list
+    camera_plans: dict
+    objects: list
+    template: dict
+    metadata: dict
+    failures: list = field(default_factory=list)
+
+    @property
+    def split(self) -> str:
+        return str(self.template.get("split", "test"))
+
+    def scenes(self) -> dict:
+        """``scene_id → [SceneSpec]`` in im_id order."""
+        out: dict = {}
+        for s in self.specs:
+            out.setdefault(int(s.frame["scene_id"]), []).append(s)
+        return out
+
+    def object_for(self, obj_id: int) -> dict:
+        for o in self.objects:
+            if int(o["obj_id"]) == int(obj_id):
+                return o
+        raise KeyError(obj_id)
+
+    def to_dict(self) -> dict:
+        return {"plan_version": PLAN_VERSION, "metadata": self.metadata, "template": self.template,
+                "objects": self.objects, "failures": self.failures, "camera_plans": self.camera_plans,
+                "specs": [s.to_dict() for s in self.specs]}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "BenchmarkPlan":
+        if data.get("plan_version") != PLAN_VERSION:
+            raise InputError(f"unsupported benchmark plan version {data.get('plan_version')!r}")
+        return cls([SceneSpec.from_dict(s) for s in data["specs"]], data["camera_plans"], data["objects"],
+                   data["template"], data["metadata"], data.get("failures", []))
+
+    def save(self, path: "str | Path") -> None:
+        write_json(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path: "str | Path") -> "BenchmarkPlan":
+        return cls.from_dict(read_json(path))
+
+
+def _object_entry(catalog: Catalog, rec: CatalogRecord, scene_ids: list) -> dict:
+    return {"catalog_id": rec.id, "obj_id": int(rec.obj_id), "scene_ids": scene_ids, "category": rec.category,
+            "symmetry": str(rec.symmetry_obj), "size": [float(v) for v in rec.size],
+            "diameter": float(rec.diameter), "glb_path": str(catalog.glb_path(rec.id)),
+            "ply_path": str(catalog.ply_path(rec.id)), "models_info": rec.models_info()}
+
+
+def _catalog_pool(catalog: Catalog, rec: CatalogRecord, n: int, rng: np.random.Generator) -> list:
+    """Up to ``n`` other catalog objects as ``(id, obj_id, glb_path, mesh)`` occluders."""
+    others = [r for r in catalog if r.id != rec.id]
+    if not others or n <= 0:
+        return []
+    picks = rng.permutation(len(others))[:n]
+    pool = []
+    for i in sorted(int(k) for k in picks):
+        r = others[i]
+        try:
+            pool.append((r.id, int(r.obj_id), str(catalog.glb_path(r.id)), load_canonical_mesh(str(catalog.glb_path(r.id)))))
+        except InputError:
+            continue  # a broken model only loses its use as an occluder
+    return pool
+
+
+def _support_mesh(extent: float, thickness: float) -> trimesh.Trimesh:
+    m = trimesh.creation.box(extents=(extent, thickness, extent))
+    m.apply_translation((0.0, -thickness / 2.0, 0.0))
+    return m
+
+
+def plan_object(catalog: Catalog, rec: CatalogRecord, tpl: dict, scene_id_start: int) -> tuple:
+    """Specs and camera plan of one object: ``(specs, camera_plan, scene_ids)``."""
+    seed = int(tpl["seed"])
+    K, width, height = camera_intrinsics(tpl["camera"])
+    vcfg, viscfg = tpl["views"], tpl["visibility"]
+    levels = [float(v) for v in viscfg["levels"]]
+    mesh = load_canonical_mesh(str(catalog.glb_path(rec.id)))
+    size = np.asarray(rec.size, dtype=np.float64)
+    cams = benchmark_views(size, rec.diameter, K, width, height, n_candidates=int(vcfg["n_candidates"]),
+                           n_views=int(vcfg["n_views"]), elevation_band=tuple(vcfg["elevation_band"]),
+                           fill=float(vcfg["fill"]), seed=int(derive_rng(seed, rec.obj_id, 0).integers(2**31)))
+    radius = cams["radius_m"]
+    center = np.array([0.0, size[1] / 2.0, 0.0])
+    T_world_obj = make_transform(np.eye(3), center)
+    sup = tpl["support"]
+    extent = max(float(sup["min_extent"]), float(sup["extent_radii"]) * radius)
+    thickness = float(sup["thickness"])
+    support_mesh = _support_mesh(extent, thickness)
+    occ = tpl["occluders"]
+    occ_params = {k: occ[k] for k in ("shapes", "shape_weights", "width_factor", "depth_factor", "gap_factor",
+                                          "camera_clearance") if k in occ}
+    occ_params.update(tolerance=float(viscfg["tolerance"]), max_attempts=int(viscfg["max_attempts"]))
+    pool = _catalog_pool(catalog, rec, int(occ.get("catalog_pool", 4)), derive_rng(seed, rec.obj_id, 1))
+    rcfg = tpl["render"]
+    target_tags = {"protocol": PROTOCOL, "catalog_id": rec.id, "obj_id": int(rec.obj_id), "category": rec.category,
+                   "symmetry": str(rec.symmetry_obj)}
+    per_scene = MAX_IMAGES_PER_SCENE
+    specs = []
+    n_levels = len(levels)
+    for k, cand in enumerate(cams["kept_indices"]):
+        T_world_cam = T_world_obj @ cams["T_object_cam"][k]
+        eye = T_world_cam[:3, 3]
+        lights, world = plan_lights(center, radius, eye, derive_rng(seed, rec.obj_id, 2, k), tpl.get("lights"))
+        support_material = sample_material(derive_rng(seed, rec.obj_id, 3, k), list(sup["materials"]))
+        view = target_view(mesh, T_world_obj, K, T_world_cam, width, height, support=support_mesh)
+        for j, vis in enumerate(levels):
+            rng = derive_rng(seed, rec.obj_id, 4, k, j)
+            material = sample_material(rng, list(occ["materials"]))
+            plan = plan_occluder(view, vis, center, radius, rng, OCCLUDER_INSTANCE, ground_y=0.0,
+                                 catalog_occluders=pool, material=material, params=occ_params)
+            index = k * n_levels + j
+            target = ObjectSpec(instance_id=TARGET_INSTANCE, role="target", source="catalog",
+                                T_world_object=T_world_obj.tolist(), catalog_id=rec.id, obj_id=int(rec.obj_id),
+                                mesh_path=str(catalog.glb_path(rec.id)), material=MaterialSpec(kind="asset"))
+            tags = {**target_tags, "view": k, "candidate_index": int(cand),
+                    "elevation_deg": float(cams["elevation_deg"][cand]), "azimuth_deg": float(cams["azimuth_deg"][cand]),
+                    "level": j, "occlusion_level": float(round(1.0 - vis, 6)), **plan.tags()}
+            spec = SceneSpec(
+                frame={"split": str(tpl["split"]), "scene_id": scene_id_start + index // per_scene,
+                       "im_id": index % per_scene, "tags": tags},
+                camera=CameraSpec(K=K.tolist(), width=width, height=height, T_world_cam=T_world_cam.tolist(),
+                                  clip_start=float(tpl["camera"].get("clip_start", 0.01)),
+                                  clip_end=float(tpl["camera"].get("clip_end", 100.0))),
+                objects=[target] + ([plan.obj] if plan.obj is not None else []),
+                lights=lights,
+                render=RenderSpec(engine=str(rcfg["engine"]), samples=int(rcfg["samples"]), denoiser=rcfg.get("denoiser"),
+                                  seed=int(derive_rng(seed, rec.obj_id, 5, k, j).integers(2**31)),
+                                  max_bounces=int(rcfg.get("max_bounces", 4)), exposure=float(rcfg.get("exposure", 0.0))),
+                support=SurfaceSpec(size=[extent, thickness, extent], height=0.0, material=support_material),
+                world=world,
+                passes=list(tpl.get("passes", ["rgb", "depth", "instance", "amodal"])),
+            )
+            specs.append(spec)
+    n_scenes = max(1, -(-len(specs) // per_scene))
+    return specs, cams, list(range(scene_id_start, scene_id_start + n_scenes))
+
+
+def _add_sensor_passes(specs: list, output: dict) -> None:
+    """Ask for the IR pair where the depth model needs one (active stereo)."""
+    from ..sensors import get_depth_model
+
+    model = get_depth_model(str(output.get("depth_model", "ideal")), output.get("depth_profile"))
+    if "ir" not in getattr(model, "needs_passes", ()):
+        return
+    for spec in specs:
+        spec.ir = model.ir_spec(spec)
+        if "ir" not in spec.passes:
+            spec.passes.append("ir")
+
+
+def plan_benchmark(catalog: "Catalog | str | Path", template: Optional[dict] = None,
+                   overrides: Optional[dict] = None, record_ids: Optional[list] = None) -> BenchmarkPlan:
+    """Plan the ObjaversePose benchmark of a catalog (see the module docstring).
+
+    ``catalog``: a :class:`Catalog` or its folder; ``template``: the recipe dict
+    (default :func:`load_template`); ``overrides``: nested or dotted keys applied on top
+    (CLI flags); ``record_ids``: restrict to these catalog ids. An object whose model
+    cannot be loaded is recorded in ``plan.failures`` and the others are planned.
+    Deterministic: the same catalog, template and seed give the same plan.
+    """
+    if not isinstance(catalog, Catalog):
+        catalog = Catalog.load(catalog)
+    tpl = apply_overrides(template if template is not None else load_template(), overrides)
+    specs, camera_plans, objects, failures = [], {}, [], []
+    scene_id = 1
+    for rec in catalog:
+        if record_ids is not None and rec.id not in record_ids:
+            continue
+        try:
+            obj_specs, cams, scene_ids = plan_object(catalog, rec, tpl, scene_id)
+        except InputError as e:
+            failures.append({"catalog_id": rec.id, "obj_id": int(rec.obj_id), "reason": str(e)})
+            continue
+        specs.extend(obj_specs)
+        camera_plans[rec.id] = cams
+        objects.append(_object_entry(catalog, rec, scene_ids))
+        scene_id = scene_ids[-1] + 1
+    _add_sensor_passes(specs, tpl.get("output", {}))
+    unreachable = [{"key": s.key, "catalog_id": s.frame["tags"]["catalog_id"],
+                    "target": s.frame["tags"]["visibility_target"], "planned": s.frame["tags"]["visibility_planned"]}
+                   for s in specs if not s.frame["tags"]["visibility_reached"]]
+    metadata = {"protocol": PROTOCOL, "seed": int(tpl["seed"]), "catalog": str(catalog.root.resolve()),
+                "poseforge_version": __version__, "n_objects": len(objects), "n_images": len(specs),
+                "n_scenes": len({(s.frame["split"], s.frame["scene_id"]) for s in specs}),
+                "unreachable": unreachable}
+    return BenchmarkPlan(specs, camera_plans, objects, tpl, metadata, failures)

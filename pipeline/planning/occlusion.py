@@ -1,0 +1,344 @@
+"""Occluders placed between camera and target until a visible fraction is measured.
+
+Visibility is BOP's: visible pixels of the target / pixels of its full silhouette
+(not cut by the image border, :func:`pipeline.annotation.silhouette.full_silhouette`).
+It is *measured* by ray casting the target's silhouette pixels against the occluder
+(and the support surface), never estimated.
+
+Placement (one occluder per occluded frame, BOP-like shapes: ``box``, ``cylinder``, or
+another ``catalog`` object):
+
+* **grounded** (preferred): the occluder stands on the support surface between the
+  target and the camera's foot point, facing the camera, tall enough to cover the
+  target's top in the image, as wide as 0.6–1.1 target bounding diameters (grown when too small);
+* **floating**: when the camera is too steep for a standing occluder to fit between
+  the target and the camera's foot point, the occluder hovers on the line of sight,
+  facing the camera (lifted clear of the support if it would dip into it).
+
+The occluder then slides sideways (perpendicular to the view, parallel to the ground)
+by ``s`` metres; visibility grows from ``vis(0)`` (centred) to the unoccluded value, and
+bisection on ``s`` finds the target within the tolerance. A too-small occluder grows
+(×1.5) and another shape is tried (the last try is always a box, which can widen
+freely); after ``max_attempts`` the closest result is kept and the frame is flagged
+``reached = False`` (the dataset report lists it).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import numpy as np
+import trimesh
+
+from ..frames import invert_transform, make_transform
+from ..raycast import RaycastScene
+from ..scene_spec import MaterialSpec, ObjectSpec
+from ..spec_geometry import primitive_mesh
+
+SHAPES = ("box", "cylinder", "catalog")
+
+
+@dataclass
+class TargetView:
+    """The target as one camera sees it, everything in world coordinates.
+
+    ``K (3, 3)``, ``T_world_cam (4, 4)``; ``rows, cols (n,)``: in-image pixels where the
+    target is the first surface hit without occluders (support surface considered);
+    ``dirs (n, 3)``: their world ray directions scaled so the ray parameter equals planar
+    depth; ``depth (n,)`` m: the target's planar depth there; ``count_all``: its full
+    silhouette pixels; ``base_visibility``: ``n / count_all``.
+    """
+
+    K: np.ndarray
+    T_world_cam: np.ndarray
+    width: int
+    height: int
+    rows: np.ndarray
+    cols: np.ndarray
+    dirs: np.ndarray
+    depth: np.ndarray
+    count_all: int
+
+    @property
+    def base_visibility(self) -> float:
+        return len(self.rows) / self.count_all if self.count_all else 0.0
+
+    @property
+    def eye(self) -> np.ndarray:
+        return np.asarray(self.T_world_cam, dtype=np.float64)[:3, 3]
+
+
+@dataclass
+class OccluderPlan:
+    """Result of :func:`plan_occluder`. ``obj``: the occluder's spec (``None`` for an
+    unoccluded frame); ``planned``: the visible fraction measured with it; ``mode``:
+    ``none`` | ``grounded`` | ``floating``; ``attempts``: placements tried."""
+
+    target: float
+    planned: float
+    reached: bool
+    obj: Optional[ObjectSpec] = None
+    mode: str = "none"
+    shape: Optional[str] = None
+    attempts: int = 0
+    offset_m: float = 0.0
+    info: dict = field(default_factory=dict)
+
+    def tags(self) -> dict:
+        """Plain-data record for ``spec.frame["tags"]``."""
+        return {"visibility_target": float(self.target), "visibility_planned": float(self.planned),
+                "visibility_reached": bool(self.reached), "occluder_mode": self.mode,
+                "occluder_shape": self.shape, "occluder_attempts": int(self.attempts)}
+
+
+def target_view(target_mesh: trimesh.Trimesh, T_world_target, K, T_world_cam, width: int, height: int,
+                support: Optional[trimesh.Trimesh] = None) -> TargetView:
+    """Ray-cast the target (and the support, as an occluder) once for one camera."""
+    from ..annotation.silhouette import full_silhouette
+
+    T_world_target = np.asarray(T_world_target, dtype=np.float64)
+    T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
+    T_cam_target = invert_transform(T_world_cam) @ T_world_target
+    sil = full_silhouette(RaycastScene([target_mesh]), target_mesh.vertices, K,
+                          T_cam_target[:3, :3], T_cam_target[:3, 3], width, height)
+    rows, cols = np.nonzero(sil.mask)
+    depth = sil.depth[rows, cols]
+    Kinv = np.linalg.inv(np.asarray(K, dtype=np.float64))
+    pix = np.stack([cols, rows, np.ones_like(cols)], axis=1).astype(np.float64)
+    dirs = pix @ Kinv.T @ T_world_cam[:3, :3].T
+    if support is not None and len(rows):
+        t_sup = _hit_parameter(support, np.eye(4), T_world_cam[:3, 3], dirs)
+        keep = ~(t_sup < depth - 1e-6)
+        rows, cols, dirs, depth = rows[keep], cols[keep], dirs[keep], depth[keep]
+    return TargetView(np.asarray(K, dtype=np.float64), T_world_cam, int(width), int(height),
+                      rows, cols, dirs, depth, sil.count_all)
+
+
+def _hit_parameter(mesh: trimesh.Trimesh, T_world_mesh, eye, dirs) -> np.ndarray:
+    """Ray parameter ``(n,)`` of the first hit of rays ``eye + t dirs`` with ``mesh``
+    placed by the rigid ``T_world_mesh``; ``inf`` where missed. The rays are moved into
+    the mesh frame, so one BVH serves every placement."""
+    T_inv = invert_transform(np.asarray(T_world_mesh, dtype=np.float64))
+    o = T_inv[:3, :3] @ np.asarray(eye, dtype=np.float64) + T_inv[:3, 3]
+    d = np.asarray(dirs, dtype=np.float64) @ T_inv[:3, :3].T
+    t = np.full(len(d), np.inf)
+    if len(d) == 0:
+        return t
+    tri = mesh.ray.intersects_first(np.broadcast_to(o, d.shape), d)
+    hit = tri >= 0
+    if hit.any():
+        # Distance from the hit triangle's plane: cheaper than trimesh's hit locations.
+        n = mesh.face_normals[tri[hit]]
+        p0 = mesh.triangles[tri[hit], 0]
+        dd = d[hit]
+        t[hit] = np.einsum("ij,ij->i", p0 - o, n) / np.einsum("ij,ij->i", dd, n)
+    return t
+
+
+def visibility_with(view: TargetView, mesh: trimesh.Trimesh, T_world_mesh) -> float:
+    """Visible fraction of the target with ``mesh`` at the rigid pose ``T_world_mesh``."""
+    if view.count_all == 0:
+        return 0.0
+    t = _hit_parameter(mesh, T_world_mesh, view.eye, view.dirs)
+    visible = ~(t < view.depth - 1e-6)
+    return float(visible.sum()) / view.count_all
+
+
+@dataclass
+class _Family:
+    """A one-parameter family of occluder placements ``T(s) = T0`` shifted by ``s · axis``."""
+
+    mesh: trimesh.Trimesh
+    T0: np.ndarray
+    axis: np.ndarray
+    s_max: float
+    mode: str
+    size: list
+    scale: float = 1.0
+
+    def at(self, s: float) -> np.ndarray:
+        T = self.T0.copy()
+        T[:3, 3] += s * self.axis
+        return T
+
+
+def _frame_facing(u: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """Rotation ``(3, 3)`` with columns (lateral, up', u): local z along ``u``."""
+    up = np.asarray(up, dtype=np.float64)
+    a = np.cross(-u, up)
+    if np.linalg.norm(a) < 1e-9:
+        a = np.array([1.0, 0.0, 0.0])
+    a /= np.linalg.norm(a)
+    y = np.cross(u, a)
+    return np.stack([a, y / np.linalg.norm(y), u], axis=1)
+
+
+def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground_y: Optional[float],
+                     shape: str, growth: float, rng: np.random.Generator,
+                     catalog_mesh: Optional[trimesh.Trimesh], params: dict) -> _Family:
+    """One occluder (shape, size, anchor pose) and its sideways slide.
+
+    The occluder's far face keeps ``gap`` from the target's bounding sphere and its near
+    face stays at least ``camera_clearance`` × the camera distance away from the camera
+    (along the ground for grounded occluders), so it never swallows the camera.
+    """
+    eye = view.eye
+    gap = radius * params["gap_factor"]
+    width = 2.0 * radius * growth * rng.uniform(*params["width_factor"])
+    depth = 2.0 * radius * rng.uniform(*params["depth_factor"])
+    tall = rng.uniform(1.05, 1.3)
+    hv = eye - center
+    hv[1] = 0.0
+    dist_h = float(np.linalg.norm(hv))
+    dist = float(np.linalg.norm(eye - center))
+    clearance = float(params["camera_clearance"])
+    room_ground = dist_h - (radius + gap) - clearance * dist
+    grounded = ground_y is not None and room_ground >= 2.0 * radius * params["depth_factor"][0]
+    if grounded:
+        u = hv / dist_h
+        # The sight line to the target's top crosses the occluder's far face (at ground
+        # distance radius + gap) at this height: that tall, the occluder can hide it all.
+        frac = 1.0 - (radius + gap) / dist_h
+        height = (eye[1] + frac * (center[1] + radius - eye[1]) - ground_y) * growth * tall
+        room = room_ground
+    else:
+        u = (eye - center) / dist
+        height = 2.0 * radius * growth * rng.uniform(*params["width_factor"])
+        room = dist - (radius + gap) - clearance * dist
+    R = _frame_facing(u)
+    scale = 1.0
+    if shape == "cylinder":
+        width = min(width, room)  # its depth is its diameter
+        size = [width, height, width]
+    elif shape == "catalog" and catalog_mesh is not None:
+        ext = np.maximum(np.asarray(catalog_mesh.extents, dtype=np.float64), 1e-9)
+        scale = float(max(height / ext[1], width / ext[0]))
+        scale = min(scale, room / ext[2])
+        size = [float(v) for v in ext * scale]
+    else:
+        shape = "box"
+        size = [width, height, min(depth, room)]
+    depth = size[2]
+    if grounded:
+        centre = center + u * (radius + gap + depth / 2.0)
+        centre[1] = ground_y + size[1] / 2.0
+    else:
+        centre = center + u * (radius + gap + depth / 2.0)
+    if shape == "catalog" and catalog_mesh is not None:
+        mesh = catalog_mesh.copy()
+        mesh.apply_scale(scale)
+    else:
+        mesh = primitive_mesh(shape, size)
+    T0 = make_transform(R, centre)
+    if ground_y is not None:
+        # A floating occluder tilted towards a steep camera may dip into the support: lift
+        # it clear (the slide is horizontal, so this holds for every s).
+        low = float((np.asarray(mesh.vertices) @ R.T + centre)[:, 1].min())
+        if low < ground_y:
+            T0[1, 3] += ground_y - low
+    sign = 1.0 if rng.uniform() < 0.5 else -1.0
+    lateral = R[:, 0] * sign
+    s_max = float(max(size[0], size[2]) / 2.0 + 3.0 * radius)
+    return _Family(mesh, T0, lateral, s_max, mode="grounded" if grounded else "floating",
+                   size=[float(v) for v in size], scale=scale)
+
+
+OCCLUDER_DEFAULTS = {
+    "shapes": ["box", "cylinder", "catalog"],
+    "shape_weights": [0.4, 0.3, 0.3],
+    "width_factor": [0.6, 1.1],   # occluder width in target bounding diameters
+    "depth_factor": [0.1, 0.4],   # occluder depth (along the view) in bounding diameters
+    "gap_factor": 0.1,            # clearance to the target's bounding sphere, in radii
+    "camera_clearance": 0.3,      # the occluder's near face stays this share of the
+                                  # camera distance away from the camera
+    "tolerance": 0.05,            # |measured - target| allowed (absolute)
+    "aim": 0.02,                  # bisection stops inside this (tighter than tolerance)
+    "max_attempts": 4,
+    "bisection_steps": 14,
+}
+
+
+def plan_occluder(
+    view: TargetView,
+    target_visibility: float,
+    center,
+    radius: float,
+    rng: np.random.Generator,
+    instance_id: int,
+    ground_y: Optional[float] = None,
+    catalog_occluders: Sequence[tuple] = (),
+    material: Optional[MaterialSpec] = None,
+    params: Optional[dict] = None,
+) -> OccluderPlan:
+    """Place one occluder so the target's visible fraction is ``target_visibility ± tol``.
+
+    ``view``: :func:`target_view` of the target; ``center (3,)`` / ``radius``: its
+    bounding sphere (world, m); ``ground_y``: height of the support's top (``None``:
+    no support, occluders float); ``catalog_occluders``: ``(catalog_id, obj_id,
+    mesh_path, mesh)`` candidates for the ``catalog`` shape (other catalog objects);
+    ``material``: the material of a primitive occluder (catalog occluders keep their
+    own, ``kind="asset"``). Deterministic for a given ``rng`` state.
+    """
+    p = {**OCCLUDER_DEFAULTS, **(params or {})}
+    tol, aim = float(p["tolerance"]), float(p["aim"])
+    base = view.base_visibility
+    center = np.asarray(center, dtype=np.float64)
+    if target_visibility >= base - aim or target_visibility >= 1.0 - 1e-9:
+        return OccluderPlan(target_visibility, base, abs(base - target_visibility) <= tol, info={"base": base})
+    shapes = [s for s in p["shapes"] if s != "catalog" or len(catalog_occluders)]
+    weights = np.asarray([p["shape_weights"][list(p["shapes"]).index(s)] for s in shapes], dtype=np.float64)
+    weights /= weights.sum()
+    best = None  # (error, vis, family, s, shape, catalog entry)
+    growth = 1.0
+    attempts = 0
+    for attempts in range(1, int(p["max_attempts"]) + 1):
+        shape = shapes[int(rng.choice(len(shapes), p=weights))]
+        if attempts == int(p["max_attempts"]) and attempts > 1:
+            shape = "box"  # the last try: a box can always be widened, whatever the room
+        entry = None
+        if shape == "catalog":
+            entry = catalog_occluders[int(rng.integers(len(catalog_occluders)))]
+        fam = _occluder_family(view, center, radius, ground_y, shape, growth, rng,
+                               entry[3] if entry else None, p)
+        vis0 = visibility_with(view, fam.mesh, fam.at(0.0))
+        cand = (abs(vis0 - target_visibility), vis0, fam, 0.0, shape, entry)
+        if best is None or cand[0] < best[0]:
+            best = cand
+        if vis0 > target_visibility + aim:  # even centred it hides too little: grow
+            growth *= 1.5
+            continue
+        lo, hi = 0.0, fam.s_max
+        vis_hi = visibility_with(view, fam.mesh, fam.at(hi))
+        for _ in range(3):  # a wide occluder may need a longer slide to uncover enough
+            if vis_hi >= target_visibility - aim:
+                break
+            hi *= 2.0
+            vis_hi = visibility_with(view, fam.mesh, fam.at(hi))
+        if vis_hi < target_visibility - aim:
+            continue
+        for _ in range(int(p["bisection_steps"])):
+            mid = 0.5 * (lo + hi)
+            vis = visibility_with(view, fam.mesh, fam.at(mid))
+            cand = (abs(vis - target_visibility), vis, fam, mid, shape, entry)
+            if cand[0] < best[0]:
+                best = cand
+            if abs(vis - target_visibility) <= aim:
+                break
+            if vis < target_visibility:
+                lo = mid
+            else:
+                hi = mid
+        if best[0] <= aim:
+            break
+    err, vis, fam, s, shape, entry = best
+    T = fam.at(s)
+    if shape == "catalog" and entry is not None:
+        T = T @ np.diag([fam.scale, fam.scale, fam.scale, 1.0])  # uniform scale in the pose
+        obj = ObjectSpec(instance_id=instance_id, role="occluder", source="catalog", T_world_object=T.tolist(),
+                         catalog_id=entry[0], obj_id=entry[1], mesh_path=str(entry[2]),
+                         material=MaterialSpec(kind="asset"))  # another object keeps its own look
+    else:
+        obj = ObjectSpec(instance_id=instance_id, role="occluder", source="primitive", T_world_object=T.tolist(),
+                         shape=shape, size=fam.size, material=material or MaterialSpec())
+    return OccluderPlan(target_visibility, vis, err <= tol, obj, fam.mode, shape, attempts, float(s),
+                        info={"base": base, "size": fam.size, "scale": fam.scale})

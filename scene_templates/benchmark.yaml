@@ -1,0 +1,75 @@
+# The ObjaversePose benchmark recipe: every default of `poseforge render benchmark`.
+# Read by pipeline.planning.benchmark.load_template; CLI flags override single keys
+# (--views → views.n_views, --candidates → views.n_candidates, --visibility →
+# visibility.levels, --resolution → camera.resolution, --samples → render.samples,
+# --seed → seed). Lengths in metres, angles in degrees.
+protocol: objaversepose-benchmark
+template_version: 1
+seed: 0                      # every random draw derives from (seed, obj_id, view, level)
+split: test                  # BOP split folder
+
+camera:
+  resolution: [640, 480]     # width, height in pixels
+  hfov_deg: 60.0             # horizontal field of view; fx = fy = (w / 2) / tan(hfov / 2)
+  fx: null                   # explicit intrinsics win over hfov_deg when given
+  fy: null
+  cx: null                   # null: image centre, (w - 1) / 2 (pixel centres at integers)
+  cy: null
+  clip_start: 0.01
+  clip_end: 100.0
+
+views:
+  n_candidates: 500          # uniform by area over the upper hemisphere of the object
+  n_views: 20                # kept by farthest-point selection
+  elevation_band: [15.0, 75.0]   # kept views avoid glancing and top-down angles
+  fill: 0.6                  # the object's bounding sphere spans this share of the
+                             # shorter image side (sets the camera distance)
+
+visibility:
+  levels: [1.0, 0.75, 0.5, 0.25]   # visible fraction per rendering of a view (BOP definition)
+  tolerance: 0.05            # |measured - target| allowed; beyond it the frame is flagged
+  max_attempts: 4            # occluder placements (shapes / sizes) tried per frame
+
+occluders:
+  shapes: [box, cylinder, catalog]   # catalog = another object of the catalog, scaled
+  shape_weights: [0.4, 0.3, 0.3]
+  width_factor: [0.6, 1.1]   # width in target bounding diameters (grown when too small)
+  depth_factor: [0.1, 0.4]   # thickness along the view in bounding diameters
+  gap_factor: 0.1            # clearance to the target's bounding sphere, in radii
+  camera_clearance: 0.3      # near face at least this share of the camera distance from it
+  catalog_pool: 4            # other catalog objects available as occluders per target
+  materials: [plastic, wood, metal, paper, fabric, concrete]
+
+support:
+  extent_radii: 24.0         # side of the square support, in target bounding radii
+  min_extent: 0.5            # ... but at least this many metres
+  thickness: 0.02
+  materials: [wood, tiles, concrete, marble, fabric, metal, paper, plastic]
+
+lights:                      # see pipeline/planning/lighting.py (units and exposure bound)
+  kinds: [area, point, sun]
+  kind_weights: [0.5, 0.3, 0.2]
+  n_fill: [0, 2]             # extra lights besides the key, inclusive range
+  temperature_K: [2700.0, 7500.0]
+  key_value: [0.3, 0.55]     # white-diffuse linear pixel value of the key at the centre
+  fill_share: [0.1, 0.4]     # each fill light as a share of the key
+  world_value: [0.03, 0.12]  # ambient white-diffuse value of the world background
+  distance_radii: [5.0, 10.0]
+  key_azimuth_deg: 70.0      # key light within this azimuth of the camera (lit visible side)
+  key_elevation_deg: [25.0, 75.0]
+  max_value: 0.95            # upper bound of any white-diffuse point: never clips
+
+render:
+  engine: CYCLES
+  samples: 16
+  denoiser: OIDN             # or null
+  max_bounces: 4
+  exposure: 0.0
+
+passes: [rgb, depth, instance, amodal]
+
+output:
+  depth_model: ideal         # ideal | parametric | active-stereo (pipeline.sensors)
+  depth_profile: null        # sensor profile YAML for the non-ideal models
+  depth_scale_mm: 0.1        # BOP depth_scale: mm per uint16 unit (max 6.5535 m)
+  rgb_format: png
