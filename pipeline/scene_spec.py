@@ -140,7 +140,8 @@ class IRSpec:
     """Active-stereo IR capture: two IR cameras (left at the depth camera, right at
     ``T_left_right``) and a dot projector at ``T_left_projector``; ``pattern`` is the
     path of a grayscale PNG (made by :mod:`pipeline.sensors`), projected with the
-    projector's intrinsics ``K_projector`` / resolution of the pattern image."""
+    projector's intrinsics ``K_projector`` / resolution of the pattern image. The left
+    IR camera sits at ``T_cam_left`` in the RGB camera (``camera.T_world_cam``)."""
 
     K: list
     width: int
@@ -151,6 +152,11 @@ class IRSpec:
     pattern: str
     projector_power: float = 5.0
     ambient_scale: float = 0.3
+    #: ``(4, 4)``: left IR (depth) camera → the spec's RGB camera (OpenCV axes); identity
+    #: puts the depth camera at the RGB camera.
+    T_cam_left: list = field(default_factory=lambda: np.eye(4).tolist())
+    #: Cycles samples of each IR render (no denoiser: sensor noise is added afterwards).
+    samples: int = 8
 
 
 @dataclass

@@ -1,0 +1,232 @@
+"""Parametric stereo depth: a fast numpy model of what a D4xx-like active stereo camera
+measures, computed from the ground-truth depth and the scene geometry (no extra render).
+
+Per RGB pixel with a ground-truth surface point ``P``:
+
+1. edge effects on the true depth: background pixels next to a depth step take the
+   foreground depth (edge fattening, ``edge_fattening_px`` ≈ the probability for the
+   first pixel) or a depth between both (flying pixels, ``flying_pixel_fraction``);
+2. disparity in the IR pair ``d = fx_ir · B / z_left`` (full IR resolution), plus Gaussian
+   noise ``σ_d`` and quantization to ``subpixel_px``; the measured point moves along the
+   left-IR ray, so depth noise is ``σ_z = z² σ_d / (fx_ir · B)``;
+3. invalid (0) where ``d`` leaves the search range (nearer than ``fx_ir · B / search``),
+   beyond the maximum depth, outside the field of view of either IR camera or the
+   projector (hence the D4xx's band without depth on the left), where the left IR camera,
+   the right IR camera or the projector cannot see ``P`` (occlusion shadows, ray cast),
+   and at grazing incidence (``grazing_angle_deg``);
+4. output quantized to ``unit_m`` and registered to the RGB frame (it *is* computed per
+   RGB pixel, so registration is exact).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from ..frames import invert_transform
+from .profile import load_profile
+from .shadows import near_nearer_surface, shadow_candidates, visible_from
+
+
+def one_sided_gradient(depth: np.ndarray, axis: int) -> np.ndarray:
+    """``∂z/∂u`` (axis 1) or ``∂z/∂v`` (axis 0) of a depth map ``(h, w)`` m per pixel, from
+    the neighbour with the smaller depth change, so a surface next to a depth step keeps
+    its own slope."""
+    z = np.asarray(depth, dtype=np.float32)
+    fwd = np.diff(z, axis=axis, append=np.take(z, [-1], axis=axis))
+    bwd = np.diff(z, axis=axis, prepend=np.take(z, [0], axis=axis))
+    return np.where(np.abs(fwd) <= np.abs(bwd), fwd, bwd)
+
+
+def _normal_terms(depth: np.ndarray, K: np.ndarray):
+    """``|n|²`` and ``|r|²`` ``(h, w) float32`` of :func:`incidence_cos` (``cos = z / (|n| |r|)``)."""
+    z = np.asarray(depth, dtype=np.float32)
+    h, w = z.shape
+    K = np.asarray(K, dtype=np.float64)
+    rx = ((np.arange(w) - K[0, 2]) / K[0, 0]).astype(np.float32)[None, :]
+    ry = ((np.arange(h) - K[1, 2]) / K[1, 1]).astype(np.float32)[:, None]
+    gx = np.float32(K[0, 0]) * one_sided_gradient(z, 1)
+    gy = np.float32(K[1, 1]) * one_sided_gradient(z, 0)
+    nz = gx * rx + gy * ry + z
+    return gx * gx + gy * gy + nz * nz, rx * rx + ry * ry + np.float32(1.0)
+
+
+def incidence_cos(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``(h, w) float32``: cosine between each pixel's viewing ray and the surface normal
+    of a planar depth map ``(h, w)`` m (pinhole ``K (3, 3)``), 0 where there is no surface.
+
+    With ``r = ((u − cx)/fx, (v − cy)/fy, 1)`` and ``P = z r`` the normal is
+    ``n ∝ (−fx z_u, −fy z_v, fx z_u r_x + fy z_v r_y + z)`` and ``n · r = z``.
+    """
+    z = np.asarray(depth, dtype=np.float32)
+    n2, r2 = _normal_terms(z, K)
+    return np.where(z > 0, z / np.maximum(np.sqrt(n2 * r2), 1e-20), 0.0).astype(np.float32)
+
+
+def grazing_mask(depth: np.ndarray, K: np.ndarray, max_angle_deg: float) -> np.ndarray:
+    """``(h, w) bool``: surface pixels seen more than ``max_angle_deg`` from their normal
+    (:func:`incidence_cos` below ``cos(max_angle)``, compared squared: no square roots)."""
+    z = np.asarray(depth, dtype=np.float32)
+    n2, r2 = _normal_terms(z, K)
+    c2 = np.float32(np.cos(np.deg2rad(float(max_angle_deg))) ** 2)
+    return (z > 0) & (z * z < c2 * n2 * r2)
+
+
+def edge_effects(depth: np.ndarray, rng: np.random.Generator, fattening: float, flying_fraction: float,
+                 jump_m: float) -> np.ndarray:
+    """Depth ``(h, w) float32`` m with stereo edge artifacts: a pixel whose 3x3
+    neighbourhood holds a surface nearer by more than ``jump_m`` (or that has no surface)
+    takes that foreground depth with probability ``min(fattening, 1)`` (edge fattening of
+    ``fattening`` px on average), else with probability ``flying_fraction`` a depth drawn
+    uniformly between foreground and background (flying pixel)."""
+    import cv2
+
+    z = np.asarray(depth, dtype=np.float32)
+    zz = np.where(z > 0, z, np.float32(np.inf))
+    fg = cv2.erode(zz, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    edge = np.flatnonzero(np.isfinite(fg) & (fg < zz - np.float32(jump_m)))
+    out = z.copy()
+    if len(edge) == 0:
+        return out
+    z_bg, z_fg = z.ravel()[edge], fg.ravel()[edge]
+    u, t = rng.random(len(edge)), rng.random(len(edge))
+    p_fat = min(max(float(fattening), 0.0), 1.0)
+    fat = u < p_fat
+    fly = ~fat & (u < p_fat + (1.0 - p_fat) * float(flying_fraction)) & (z_bg > 0)
+    new = np.where(fat, z_fg, np.where(fly, z_fg + t * (z_bg - z_fg), z_bg))
+    out.ravel()[edge] = new
+    return out
+
+
+class ParametricStereoDepth:
+    """The ``parametric`` depth model (see the module docstring).
+
+    ``profile``: path, mapping or ``None`` (D415); ``shadows``: ray-cast occlusion
+    shadows from the scene geometry (``True``) or skip them.
+    """
+
+    name = "parametric"
+    needs_passes: tuple = ()
+
+    def __init__(self, profile=None, shadows: bool = True, **_):
+        self.profile = load_profile(profile)
+        self.shadows = bool(shadows)
+
+    def ir_spec(self, spec):
+        return None
+
+    def _left_ray_factors(self, K: np.ndarray, h: int, w: int) -> np.ndarray:
+        """``(3, h·w) float32``: ``R r`` per RGB pixel (``r`` its ray at z = 1, ``R`` the
+        RGB → left IR rotation), so that ``P_left = z · factor + t`` (cached per camera:
+        every frame of a dataset shares it)."""
+        key = (tuple(np.asarray(K, dtype=np.float64).ravel()), h, w)
+        if getattr(self, "_ray_cache", (None,))[0] != key:
+            rx = np.broadcast_to((np.arange(w) - K[0, 2]) / K[0, 0], (h, w)).ravel()
+            ry = np.broadcast_to(((np.arange(h) - K[1, 2]) / K[1, 1])[:, None], (h, w)).ravel()
+            rays = np.stack([rx, ry, np.ones_like(rx)])
+            self._ray_cache = (key, (self.profile.T_left_rgb[:3, :3] @ rays).astype(np.float32))
+        return self._ray_cache[1]
+
+    @staticmethod
+    def _in_view(P_left: np.ndarray, T_left_x: np.ndarray, K_x: np.ndarray, size, rows: bool = True) -> np.ndarray:
+        """``(n,) bool``: points ``(3, n)`` of the left IR frame inside the image of the
+        camera (or projector) at ``T_left_x`` with intrinsics ``K_x``, ``size = (w, h)``
+        (pixel edges at ±0.5; ``rows=False`` skips the vertical test, e.g. for the right
+        camera of a rectified pair, whose rows are the left camera's)."""
+        T = invert_transform(T_left_x)
+        if np.allclose(T[:3, :3], np.eye(3)):    # the usual case: only a translation
+            X, Y, Z = (P_left[i] + np.float32(T[i, 3]) if T[i, 3] else P_left[i] for i in range(3))
+        else:
+            X, Y, Z = T[:3, :3].astype(np.float32) @ P_left + T[:3, 3:4].astype(np.float32)
+        w, h = size
+        f = np.float32
+        fX = f(K_x[0, 0]) * X     # compare fx X with (edge − cx) Z: no division
+        ok = (Z > 1e-6) & (fX >= f(-0.5 - K_x[0, 2]) * Z) & (fX < f(w - 0.5 - K_x[0, 2]) * Z)
+        if rows:
+            fY = f(K_x[1, 1]) * Y
+            ok &= (fY >= f(-0.5 - K_x[1, 2]) * Z) & (fY < f(h - 0.5 - K_x[1, 2]) * Z)
+        return ok
+
+    def simulate(self, frame, spec, rng: np.random.Generator) -> np.ndarray:
+        """Measured depth ``(h, w) float32`` m in the RGB camera (``spec.camera``), 0 = invalid."""
+        p = self.profile
+        par, dep = p["parametric"], p["depth"]
+        K = np.asarray(spec.camera.K, dtype=np.float64)
+        z_true = np.asarray(frame.depth, dtype=np.float32)
+        if z_true.shape != (int(spec.camera.height), int(spec.camera.width)):
+            raise InputError(f"{spec.key}: ground-truth depth is {z_true.shape[1]}x{z_true.shape[0]}, "
+                             f"the spec's camera {spec.camera.width}x{spec.camera.height}")
+
+        z = edge_effects(z_true, rng, par["edge_fattening_px"], par["flying_pixel_fraction"], par["depth_jump_m"])
+        h, w = z.shape
+        idx = np.flatnonzero(z > 0)          # work on surface pixels only (float32 suffices:
+        zv = z.ravel()[idx]                  # 1e-7 relative is < 1 µm at 10 m)
+        # Each point in the left IR (depth) frame: P_left = R P + t with P = z r.
+        T_left_rgb = p.T_left_rgb
+        P_left = zv * self._left_ray_factors(K, h, w)[:, idx] + T_left_rgb[:3, 3:4].astype(np.float32)
+        z_left = P_left[2]
+        ok = z_left > 1e-6
+        # Inside both IR images and the projector's pattern; the right image's edge is what
+        # leaves the D4xx's band without depth on the left of the depth image.
+        ir_size = (p["ir"]["width"], p["ir"]["height"])
+        proj = p["projector"]
+        ok &= self._in_view(P_left, np.eye(4), p.K_ir(), ir_size)
+        ok &= self._in_view(P_left, p.T_left_right, p.K_ir(), ir_size, rows=False)  # rectified pair
+        ok &= self._in_view(P_left, p.T_left_projector, p.K_projector(), (proj["width"], proj["height"]))
+
+        # Disparity noise and quantization at the full IR resolution.
+        fB = np.float32(p.fx_ir * p.baseline_m)
+        d = fB / np.where(ok, z_left, np.float32(1.0))
+        d += np.float32(dep["sigma_disparity_px"]) * rng.standard_normal(len(idx), dtype=np.float32)
+        q = np.float32(dep["subpixel_px"])
+        d = np.rint(d / q) * q
+        ok &= (d > 0) & (d <= np.float32(dep["disparity_search_px"]))
+        z_left_meas = fB / np.where(ok, d, np.float32(1.0))
+        ok &= z_left_meas <= np.float32(p.max_depth_m)
+
+        # The measured point lies on the left-IR ray, P' = c + s (P − c) with c the left IR
+        # centre in the RGB frame, so its RGB depth is c_z + s (z − c_z).
+        c_z = np.float32(invert_transform(T_left_rgb)[2, 3])
+        z_meas = c_z + (z_left_meas / np.where(ok, z_left, np.float32(1.0))) * (zv - c_z)
+        ok &= z_meas > 0
+        z_out = np.zeros(h * w, dtype=np.float32)
+        z_out[idx[ok]] = z_meas[ok]
+        z_out = z_out.reshape(h, w)
+        valid = z_out > 0
+
+        # Grazing incidence on the true surface (judged from the RGB viewpoint: the IR
+        # cameras are a few centimetres away, which changes the angle negligibly).
+        valid &= ~grazing_mask(z_true, K, par["grazing_angle_deg"])
+
+        if self.shadows:
+            valid &= ~self.shadow_mask(z_true, spec)
+        unit = np.float32(dep["unit_m"])
+        return np.where(valid, np.rint(z_out / unit) * unit, np.float32(0.0)).astype(np.float32)
+
+    def shadow_mask(self, depth: np.ndarray, spec, scene=None, exhaustive: bool = False) -> np.ndarray:
+        """``(h, w) bool``: RGB pixels whose true surface point the left IR camera, the
+        right IR camera or the projector cannot see (ray cast against the spec's geometry).
+
+        Rays are cast only from the pixels :func:`shadow_candidates` flags (the depth map
+        says they may be hidden); ``exhaustive`` casts one from every surface pixel."""
+        from ..spec_geometry import raycast_scene_for_spec
+
+        p = self.profile
+        K = np.asarray(spec.camera.K, dtype=np.float64)
+        T_world_rgb = np.asarray(spec.camera.T_world_cam, dtype=np.float64)
+        T_rgb_left = invert_transform(p.T_left_rgb)
+        scene = raycast_scene_for_spec(spec) if scene is None else scene
+        h, w = depth.shape
+        shadow = np.zeros((h, w), dtype=bool)
+        steps = near_nearer_surface(depth)
+        for T_left_x in (np.eye(4), p.T_left_right, p.T_left_projector):
+            T_rgb_x = T_rgb_left @ T_left_x
+            cand = (depth > 0) if exhaustive else shadow_candidates(depth, K, T_rgb_x[:3, 3], steps=steps)
+            rows, cols = np.nonzero(cand)
+            if len(rows) == 0:
+                continue
+            z = np.asarray(depth, dtype=np.float64)[rows, cols]
+            P_rgb = np.stack([(cols - K[0, 2]) / K[0, 0] * z, (rows - K[1, 2]) / K[1, 1] * z, z], axis=1)
+            P_world = P_rgb @ T_world_rgb[:3, :3].T + T_world_rgb[:3, 3]
+            vis = visible_from(scene, (T_world_rgb @ T_rgb_x)[:3, 3], P_world)
+            shadow[rows[~vis], cols[~vis]] = True
+        return shadow
