@@ -381,7 +381,7 @@ class Executor:
                 from .ir import render_ir_pair
 
                 t0 = time.perf_counter()
-                render_passes["ir"] = render_ir_pair(self, spec, out)
+                render_passes["ir"] = render_ir_pair(spec, out)["render"]
                 t_write += time.perf_counter() - t0 - render_passes["ir"]
             timings["render"] = sum(render_passes.values())
             timings["write"] = t_write

@@ -119,18 +119,14 @@ def _render_grey16(scene, path: Path) -> float:
     return t
 
 
-def render_ir_pair(spec, frame_dir, *executor_form):
+def render_ir_pair(spec, frame_dir):
     """Render ``ir_left.png`` and ``ir_right.png`` of the scene built in the current
     Blender session into ``frame_dir``; returns timings in seconds (``setup``,
     ``render_left``, ``render_right``, ``render``, ``write``, ``total``).
 
     ``spec``: the :meth:`SceneSpec.to_dict` dict (or a :class:`SceneSpec`) whose ``ir``
-    section describes the cameras and the projector. The executor's call form
-    ``render_ir_pair(executor, spec, frame_dir)`` is accepted too and returns the render
-    seconds alone.
+    section describes the cameras and the projector.
     """
-    if executor_form:
-        return render_ir_pair(frame_dir, executor_form[0])["render"]
     t_start = time.perf_counter()
     if isinstance(spec, dict):
         spec = SceneSpec.from_dict(spec)

@@ -147,10 +147,12 @@ def read_raw_frame(frame_dir: "str | Path") -> RawFrame:
     for side in ("ir_left", "ir_right"):
         p = frame_dir / f"{side}.png"
         if p.exists():
-            img = _read_png(p).astype(np.float32)
+            raw = _read_png(p)
+            full_scale = 65535.0 if raw.dtype.itemsize > 1 else 255.0  # by bit depth, not by values
+            img = raw.astype(np.float32)
             if img.ndim == 3:
                 img = img[..., :3].mean(axis=2)
-            ir.append(img / (65535.0 if img.max() > 255 else 255.0))
+            ir.append(img / full_scale)
         else:
             ir.append(None)
     return RawFrame(rgb, depth, instance, amodal, ir[0], ir[1], meta)

@@ -786,7 +786,8 @@ def category_size_target(record: CatalogRecord) -> Optional[float]:
 #: The benchmark recipe's camera and view defaults (``scene_templates/benchmark.yaml``),
 #: used when the template or its YAML reader is not available (the installed extension).
 RING_DEFAULTS = {"seed": 0, "camera": {"resolution": [640, 480], "hfov_deg": 60.0},
-                 "views": {"n_candidates": 500, "n_views": 20, "elevation_band": [15.0, 75.0], "fill": 0.6}}
+                 "views": {"n_candidates": 500, "n_views": 20, "elevation_band": [15.0, 75.0], "fill": 0.6,
+                           "min_distance_m": 0.5}}
 
 
 def _ring_recipe(use_planner: bool = True) -> tuple:
@@ -823,7 +824,7 @@ def ring_preview(extents: np.ndarray, diameter_m: float, obj_id: int, use_planne
     return benchmark_views(np.asarray(extents, dtype=np.float64), float(diameter_m), K, width, height,
                            n_candidates=int(views["n_candidates"]), n_views=int(views["n_views"]),
                            elevation_band=tuple(views["elevation_band"]), fill=float(views["fill"]),
-                           seed=object_seed(obj_id))
+                           seed=object_seed(obj_id), min_distance_m=float(views.get("min_distance_m") or 0.0))
 
 
 # --------------------------------------------------------------------------------------

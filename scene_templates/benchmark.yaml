@@ -24,6 +24,8 @@ views:
   elevation_band: [15.0, 75.0]   # kept views avoid glancing and top-down angles
   fill: 0.6                  # the object's bounding sphere spans this share of the
                              # shorter image side (sets the camera distance)
+  min_distance_m: 0.5        # ... but cameras never come nearer: a D415 measures nothing
+                             # closer than f·B/128 = 0.40 m at 1280x720 (Intel: Min-Z ~0.45 m)
 
 visibility:
   levels: [1.0, 0.75, 0.5, 0.25]   # visible fraction per rendering of a view (BOP definition)

@@ -86,8 +86,10 @@ def raycast_raw_frame(spec, frame_dir: Path) -> RawFrame:
 
 
 def small_overrides(n_views: int = 2, resolution=(128, 96), **extra) -> dict:
-    """Template overrides for fast tests (few views, tiny images)."""
-    return {"views.n_views": n_views, "camera.resolution": list(resolution), "render.samples": 1, **extra}
+    """Template overrides for fast tests (few views, tiny images; the camera distance set
+    by the fill alone, so the small test objects exercise near and steep views)."""
+    return {"views.n_views": n_views, "camera.resolution": list(resolution), "render.samples": 1,
+            "views.min_distance_m": 0.0, **extra}
 
 
 def make_dataset(root: Path, names=("lpart", "mug"), n_views: int = 2, resolution=(128, 96), **extra):

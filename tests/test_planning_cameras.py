@@ -93,3 +93,17 @@ def test_deterministic_from_the_seed_and_configurable():
 def test_farthest_point_indices_on_a_line():
     pts = np.array([[0.0], [1.0], [2.0], [10.0], [5.0]])
     assert farthest_point_indices(pts, 3, start=0).tolist() == [0, 3, 4]
+
+
+def test_minimum_distance_keeps_cameras_in_the_sensor_range():
+    K = np.array([[554.3, 0, 319.5], [0, 554.3, 239.5], [0, 0, 1]])
+    size = np.array([0.066, 0.12, 0.066])  # a can: the fill alone puts cameras ~0.30 m away
+    near = benchmark_views(size, 0.14, K, 640, 480, n_candidates=100, n_views=5)
+    assert near["distance_m"] < 0.35
+    far = benchmark_views(size, 0.14, K, 640, 480, n_candidates=100, n_views=5, min_distance_m=0.5)
+    assert far["distance_m"] == 0.5 and far["min_distance_m"] == 0.5
+    np.testing.assert_allclose(np.linalg.norm(far["T_object_cam"][:, :3, 3], axis=1), 0.5)
+    np.testing.assert_array_equal(far["kept_indices"], near["kept_indices"])  # only the distance changes
+    # A large object is unaffected: its fill distance is already beyond the minimum.
+    big = benchmark_views(size * 10, 1.4, K, 640, 480, n_candidates=100, n_views=5, min_distance_m=0.5)
+    assert big["distance_m"] == pytest.approx(camera_distance(np.linalg.norm(size * 10) / 2, K, 640, 480, 0.6))

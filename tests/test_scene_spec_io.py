@@ -77,3 +77,13 @@ def test_raw_frame_round_trip_and_completion_marker(tmp_path):
     (d / "meta.json").unlink()
     with pytest.raises(InputError, match="incomplete"):
         read_raw_frame(d)
+
+
+def test_dark_16_bit_ir_images_keep_their_scale(tmp_path):
+    dark = np.full((12, 16), 100.0 / 65535.0)  # every value below 256 in 16-bit units
+    frame = RawFrame(rgb=None, depth=np.ones((12, 16), np.float32), instance=np.zeros((12, 16), np.int32),
+                     ir_left=dark, ir_right=dark * 2, meta={})
+    write_raw_frame(tmp_path / "f", frame)
+    back = read_raw_frame(tmp_path / "f")
+    np.testing.assert_allclose(back.ir_left, dark, atol=1e-7)
+    np.testing.assert_allclose(back.ir_right, dark * 2, atol=1e-7)

@@ -61,6 +61,7 @@ from .. import __version__
 from ..annotation import annotate_frame, cached_shape_points
 from ..errors import InputError, PoseforgeError
 from ..frames import M_TO_MM, invert_transform
+from .targets import targets_for_scene
 from ..io_utils import atomic_path, dumps_json, read_json, write_bytes, write_json
 from ..raw_frame import is_complete, read_raw_frame
 from ..sensors import get_depth_model
@@ -244,17 +245,14 @@ def write_scene(plan, specs: list, raw_root: Path, scene_dir: Path, out_dir: Pat
 
 
 def _test_targets(out_dir: Path, split: str, scene_ids: list) -> list:
+    """BOP19 targets (instances with visib_fract >= 0.1) of the scenes written so far."""
     targets = []
     for sid in sorted(scene_ids):
-        path = out_dir / split / f"{sid:06d}" / "scene_gt.json"
-        if not path.is_file():
+        scene_dir = out_dir / split / f"{sid:06d}"
+        if not (scene_dir / "scene_gt.json").is_file():
             continue
-        for im_id, gts in sorted(read_json(path).items(), key=lambda kv: int(kv[0])):
-            counts: dict = {}
-            for g in gts:
-                counts[int(g["obj_id"])] = counts.get(int(g["obj_id"]), 0) + 1
-            for obj_id, n in sorted(counts.items()):
-                targets.append({"im_id": int(im_id), "inst_count": n, "obj_id": obj_id, "scene_id": sid})
+        targets.extend(targets_for_scene(sid, read_json(scene_dir / "scene_gt.json"),
+                                         read_json(scene_dir / "scene_gt_info.json")))
     return targets
 
 

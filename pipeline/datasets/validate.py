@@ -23,6 +23,7 @@ from typing import Optional
 
 import numpy as np
 
+from ..bop.targets import VISIB_MIN as TARGET_VISIB_MIN
 from ..errors import InputError
 from ..io_utils import read_json
 from ..raycast import RaycastScene, render_model_depth
@@ -334,7 +335,8 @@ def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, mo
             continue
         stats["instances"] += 1
         obj_id = gt["obj_id"]
-        counts[obj_id] = counts.get(obj_id, 0) + 1
+        if float(info["visib_fract"]) >= TARGET_VISIB_MIN:  # BOP19 targets
+            counts[obj_id] = counts.get(obj_id, 0) + 1
         if extra["obj_id"] != obj_id:
             rep.error(f"{sdir}/{SIDECAR_FILE} [{im_id}] instance {k}", f"obj_id {extra['obj_id']} != scene_gt {obj_id}")
         if abs(extra["visib_fract_measured"] - info["visib_fract"]) > 1e-6:

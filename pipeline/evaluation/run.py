@@ -24,7 +24,8 @@ def default_protocol(ds: BopDataset, path: Path) -> str:
 
 
 def evaluate_file(ds: BopDataset, path: "str | Path", protocol: Optional[str] = None, with_vsd: bool = True) -> Tuple[str, dict]:
-    """``(method name, result)`` for one results file; the method name is the file stem."""
+    """``(method name, result)`` for one results file: the JSON's ``method`` when it names
+    one (as the predictions schema documents), else the file stem."""
     path = Path(path)
     protocol = protocol or default_protocol(ds, path)
     kind = file_kind(path)
@@ -32,8 +33,8 @@ def evaluate_file(ds: BopDataset, path: "str | Path", protocol: Optional[str] = 
     if protocol == "relative-rotation":
         if kind != "pairs":
             raise InputError('the relative-rotation protocol needs a {"pairs": [...]} JSON file', path)
-        pairs, _ = read_pairs(path)
-        return method, evaluate_relative_rotation(ds, pairs)
+        pairs, name = read_pairs(path)
+        return name or method, evaluate_relative_rotation(ds, pairs)
     if kind == "pairs":
         raise InputError(f"a relative-rotation pairs file cannot be scored with protocol {protocol}", path)
     if kind == "bop_csv":
@@ -45,8 +46,8 @@ def evaluate_file(ds: BopDataset, path: "str | Path", protocol: Optional[str] = 
         return method, evaluate_objaversepose(ds, preds)
     if protocol == "bop19":
         raise InputError("the bop19 protocol reads BOP results CSV files (scene_id,im_id,obj_id,score,R,t,time)", path)
-    preds, _ = read_predictions(path)
-    return method, evaluate_objaversepose(ds, preds)
+    preds, name = read_predictions(path)
+    return name or method, evaluate_objaversepose(ds, preds)
 
 
 def evaluate_files(ds: BopDataset, paths: List["str | Path"], protocol: Optional[str] = None, with_vsd: bool = True,

@@ -208,7 +208,8 @@ def plan_object(catalog: Catalog, rec: CatalogRecord, tpl: dict, scene_id_start:
     size = np.asarray(rec.size, dtype=np.float64)
     cams = benchmark_views(size, rec.diameter, K, width, height, n_candidates=int(vcfg["n_candidates"]),
                            n_views=int(vcfg["n_views"]), elevation_band=tuple(vcfg["elevation_band"]),
-                           fill=float(vcfg["fill"]), seed=int(derive_rng(seed, rec.obj_id, 0).integers(2**31)))
+                           fill=float(vcfg["fill"]), seed=int(derive_rng(seed, rec.obj_id, 0).integers(2**31)),
+                           min_distance_m=float(vcfg.get("min_distance_m") or 0.0))
     radius = cams["radius_m"]
     center = np.array([0.0, size[1] / 2.0, 0.0])
     T_world_obj = make_transform(np.eye(3), center)

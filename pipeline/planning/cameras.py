@@ -86,6 +86,7 @@ def benchmark_views(
     elevation_band=(15.0, 75.0),
     fill: float = 0.6,
     seed: int = 0,
+    min_distance_m: float = 0.0,
 ) -> dict:
     """Camera plan of one object (canonical frame, metres, OpenCV camera axes).
 
@@ -105,6 +106,9 @@ def benchmark_views(
         T_object_cam        (n_views, 4, 4)    camera → canonical frame (OpenCV axes)
         distance_m, radius_m, fill, elevation_band, seed, K, width, height, diameter_m
 
+    ``min_distance_m``: cameras never come nearer (a depth sensor's minimum range; the
+    object then fills less than ``fill``).
+
     Fewer than ``n_views`` are kept only when fewer candidates are eligible.
     """
     size = np.asarray(record_size_m, dtype=np.float64).reshape(3)
@@ -120,7 +124,7 @@ def benchmark_views(
         local = farthest_point_indices(directions[eligible_idx], n_views, start=start)
         kept = eligible_idx[local]
     radius = float(np.linalg.norm(size) / 2.0)
-    distance = camera_distance(radius, K, width, height, fill)
+    distance = max(camera_distance(radius, K, width, height, fill), float(min_distance_m))
     positions = directions * distance
     T_object_cam = np.array([look_at_opencv(positions[i], np.zeros(3), up=(0.0, 1.0, 0.0)) for i in kept])
     return {
@@ -135,6 +139,7 @@ def benchmark_views(
         "radius_m": radius,
         "diameter_m": float(diameter_m),
         "fill": float(fill),
+        "min_distance_m": float(min_distance_m),
         "elevation_band": [lo, hi],
         "seed": int(seed),
         "K": np.asarray(K, dtype=np.float64),
