@@ -20,6 +20,16 @@ def _session_ready(context) -> bool:
     return session is not None and session.current_id is not None
 
 
+class _ModelPanel(_Panel):
+    """A sub-panel of the review panel, shown once a model is loaded."""
+
+    bl_parent_id = "POSEFORGE_PT_review"
+
+    @classmethod
+    def poll(cls, context):
+        return _session_ready(context)
+
+
 class POSEFORGE_PT_review(_Panel, bpy.types.Panel):
     bl_idname = "POSEFORGE_PT_review"
     bl_label = "Review"
@@ -79,14 +89,9 @@ class POSEFORGE_PT_review(_Panel, bpy.types.Panel):
         row.operator("poseforge.revert", icon="LOOP_BACK")
 
 
-class POSEFORGE_PT_frame(_Panel, bpy.types.Panel):
+class POSEFORGE_PT_frame(_ModelPanel, bpy.types.Panel):
     bl_idname = "POSEFORGE_PT_frame"
     bl_label = "Canonical frame"
-    bl_parent_id = "POSEFORGE_PT_review"
-
-    @classmethod
-    def poll(cls, context):
-        return _session_ready(context)
 
     def draw(self, context):
         layout = self.layout
@@ -110,14 +115,9 @@ class POSEFORGE_PT_frame(_Panel, bpy.types.Panel):
         row.operator("poseforge.set_scale", text="Category prior").source = "CATEGORY"
 
 
-class POSEFORGE_PT_symmetry(_Panel, bpy.types.Panel):
+class POSEFORGE_PT_symmetry(_ModelPanel, bpy.types.Panel):
     bl_idname = "POSEFORGE_PT_symmetry"
     bl_label = "Symmetry"
-    bl_parent_id = "POSEFORGE_PT_review"
-
-    @classmethod
-    def poll(cls, context):
-        return _session_ready(context)
 
     def draw(self, context):
         layout = self.layout
