@@ -229,3 +229,31 @@ def test_worker_commands():
     env = worker_env("/opt/blender/blender")
     assert str(REPO) in env["POSEFORGE_EXTRA_SYS_PATH"].split(os.pathsep)
     assert worker_env(None, {"POSEFORGE_WORKER_DIE_AFTER": "4"})["POSEFORGE_WORKER_DIE_AFTER"] == "4"
+
+
+def test_cpu_slices_are_disjoint_and_cover_the_cpus():
+    from pipeline.jobs.backends import cpu_slice
+
+    cpus = [0, 1, 2, 3, 4, 5, 6]
+    slices = [cpu_slice(i, 3, cpus) for i in range(3)]
+    assert slices == [{0, 1}, {2, 3, 4}, {5, 6}]
+    assert cpu_slice(0, 1, cpus) is None          # one worker: no pinning
+    assert cpu_slice(0, 8, cpus) is None          # more workers than CPUs: no pinning
+
+
+@pytest.mark.blender
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2, reason="needs 2 CPUs")
+def test_local_workers_are_pinned_to_their_own_cpus(tmp_path):
+    from pipeline.jobs.runner import _make_worker
+    from pipeline.jobs.worker_process import worker_command, worker_env
+
+    cpus = sorted(os.sched_getaffinity(0))
+    workers = [_make_worker(i, worker_command(None, 1), worker_env(), str(tmp_path), 60.0, pin_workers=2) for i in range(2)]
+    try:
+        for w in workers:
+            w.start()
+        seen = [os.sched_getaffinity(w.proc.pid) for w in workers]
+        assert seen[0].isdisjoint(seen[1]) and seen[0] | seen[1] == set(cpus)
+    finally:
+        for w in workers:
+            w.close()

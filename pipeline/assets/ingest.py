@@ -448,6 +448,15 @@ def _run_here(task: _Task, root: Path, options: IngestOptions) -> None:
         task.error = e
 
 
+def _limit_native_threads(n: int) -> None:
+    """Worker initializer: cap BLAS/OpenMP threads at ``n`` (cores / workers). Without it
+    every worker runs one BLAS thread per core and the oversubscribed cores spin: two
+    workers on two cores were no faster than one."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=max(1, int(n)))
+
+
 def _run_parallel(todo: list, root: Path, options: IngestOptions, workers: int, commit_ready: Callable) -> None:
     """Run tasks in a process pool; after a worker crash, retry the unfinished tasks one
     per fresh single-process pool so that only the crashing file fails."""
@@ -455,7 +464,9 @@ def _run_parallel(todo: list, root: Path, options: IngestOptions, workers: int, 
     # __main__ guard work) and start at once; pipeline/ never loads bpy or GUI threads.
     ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
     crashed = []
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_limit_native_threads,
+                                initargs=(threads,)) as pool:
         futures = {pool.submit(process_item, t.item, t.sha256, t.record_id, str(root), options): t for t in todo}
         try:
             for fut in cf.as_completed(futures):
@@ -472,7 +483,8 @@ def _run_parallel(todo: list, root: Path, options: IngestOptions, workers: int, 
             pool.shutdown(wait=False, cancel_futures=True)
             raise
     for task in crashed:
-        with cf.ProcessPoolExecutor(max_workers=1, mp_context=ctx) as solo:
+        with cf.ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_limit_native_threads,
+                                    initargs=(threads,)) as solo:
             fut = solo.submit(process_item, task.item, task.sha256, task.record_id, str(root), options)
             try:
                 task.result = fut.result()

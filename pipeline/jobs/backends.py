@@ -21,7 +21,30 @@ BACKENDS = ("local", "ray")
 
 def default_threads(workers: int) -> int:
     """Cycles threads per local worker: the cores shared evenly (at least 1)."""
-    return max(1, (os.cpu_count() or 1) // max(1, int(workers)))
+    return max(1, len(available_cpus()) // max(1, int(workers)))
+
+
+def available_cpus() -> list:
+    """The CPUs this process may run on (its affinity mask where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return sorted(os.sched_getaffinity(0))
+    return list(range(os.cpu_count() or 1))
+
+
+def cpu_slice(i: int, workers: int, cpus: Optional[list] = None) -> Optional[set]:
+    """The CPUs local worker ``i`` of ``workers`` is pinned to: disjoint, contiguous,
+    near-equal slices; ``None`` (no pinning) for a single worker, where affinity cannot
+    be set, or with fewer CPUs than workers.
+
+    Why pin: Blender's task scheduler keeps a thread per CPU of its affinity mask and
+    spins it while Cycles renders with fewer threads, so unpinned workers steal each
+    other's cores (measured: 2 workers on 2 cores rendered 0.74x as fast as 1; pinned,
+    each renders at full single-core speed)."""
+    cpus = available_cpus() if cpus is None else list(cpus)
+    if workers <= 1 or len(cpus) < workers or not hasattr(os, "sched_setaffinity"):
+        return None
+    bounds = [round(k * len(cpus) / workers) for k in range(workers + 1)]
+    return set(cpus[bounds[i]:bounds[i + 1]])
 
 
 class LocalBackend:

@@ -32,7 +32,7 @@ from ..errors import InputError, PoseforgeError
 from ..io_utils import dumps_json
 from ..raw_frame import META_FILE
 from ..scene_spec import SceneSpec
-from .backends import default_threads, make_backend
+from .backends import cpu_slice, default_threads, make_backend
 from .progress import Progress
 from .worker_process import WorkerDied, WorkerProcess, WorkerStartError, worker_command, worker_env
 
@@ -156,8 +156,10 @@ def render_frame(worker: WorkerProcess, job: FrameJob) -> FrameResult:
     return result
 
 
-def _make_worker(i: int, command: list, env: dict, log_dir: str, timeout_s: float) -> WorkerProcess:
-    return WorkerProcess(command, Path(log_dir) / f"worker-{i}.log", env=env, timeout_s=timeout_s)
+def _make_worker(i: int, command: list, env: dict, log_dir: str, timeout_s: float, pin_workers: int = 1) -> WorkerProcess:
+    """Worker ``i``; with ``pin_workers`` > 1 local workers it is pinned to its own CPUs."""
+    return WorkerProcess(command, Path(log_dir) / f"worker-{i}.log", env=env, timeout_s=timeout_s,
+                         cpus=cpu_slice(i, pin_workers))
 
 
 def render_frames(
@@ -213,7 +215,8 @@ def render_frames(
             threads = default_threads(n_workers)
         command = worker_command(blender, threads)
         make_worker = functools.partial(_make_worker, command=command, env=worker_env(blender, env),
-                                        log_dir=str(raw_root / LOG_DIR), timeout_s=timeout_s)
+                                        log_dir=str(raw_root / LOG_DIR), timeout_s=timeout_s,
+                                        pin_workers=n_workers if backend == "local" else 1)
         runner = make_backend(backend, n_workers, make_worker, render_frame, **(backend_options or {}))
         bar = Progress(len(jobs), enabled=progress)
         runner.start()

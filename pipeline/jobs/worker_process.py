@@ -63,8 +63,9 @@ class WorkerProcess:
     """
 
     def __init__(self, command: list, log_path: "str | Path", env: Optional[dict] = None,
-                 timeout_s: float = 1800.0, start_timeout_s: float = 300.0):
+                 timeout_s: float = 1800.0, start_timeout_s: float = 300.0, cpus: Optional[set] = None):
         self.command, self.env = list(command), env
+        self.cpus = set(cpus) if cpus else None  # CPU affinity of the process (None: inherit)
         self.log_path = Path(log_path)
         self.timeout_s, self.start_timeout_s = float(timeout_s), float(start_timeout_s)
         self.proc: Optional[subprocess.Popen] = None
@@ -79,9 +80,10 @@ class WorkerProcess:
         self._log = open(self.log_path, "ab")
         self._answers = queue.Queue()
         try:
+            pin = (lambda: os.sched_setaffinity(0, self.cpus)) if self.cpus else None
             self.proc = subprocess.Popen(
                 self.command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log,
-                env=self.env, cwd=str(REPO_ROOT), text=True, encoding="utf-8", bufsize=1,
+                env=self.env, cwd=str(REPO_ROOT), text=True, encoding="utf-8", bufsize=1, preexec_fn=pin,
             )
         except OSError as e:
             raise WorkerStartError(f"cannot start a Blender worker ({self.command[0]}): {e.strerror or e}") from None
