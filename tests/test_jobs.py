@@ -5,10 +5,7 @@ from __future__ import annotations
 import io
 import json
 import os
-import signal
-import subprocess
 import sys
-import time
 import types
 from pathlib import Path
 
@@ -19,6 +16,7 @@ from pipeline.jobs import Progress, make_backend, render_frames
 from pipeline.jobs.backends import import_ray
 from pipeline.raw_frame import read_raw_frame
 
+from kill_helpers import run_and_kill
 from spec_fixtures import make_glb, make_spec
 
 REPO = Path(__file__).resolve().parents[1]
@@ -65,8 +63,6 @@ def test_two_workers_equal_one_worker(reference, glb, tmp_path):
 
 
 _KILL_SCRIPT = """
-import sys
-sys.path[:0] = [{repo!r}, {tests!r}]
 from pathlib import Path
 from test_jobs import _specs
 from pipeline.jobs import render_frames
@@ -77,17 +73,7 @@ render_frames(_specs(Path({glb!r})), {root!r}, workers=1, progress=False)
 @pytest.mark.blender
 def test_killed_job_resumes_to_the_same_frames(reference, glb, tmp_path):
     root = tmp_path / "raw"
-    script = _KILL_SCRIPT.format(repo=str(REPO), tests=str(REPO / "tests"), glb=str(glb), root=str(root))
-    proc = subprocess.Popen([sys.executable, "-c", script], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    try:
-        while time.time() < deadline and len(list(root.glob("test/*/*/meta.json"))) < 2:
-            assert proc.poll() is None, "job ended before it could be killed"
-            time.sleep(0.05)
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)  # the job and its Blender worker
-        proc.wait()
+    run_and_kill(_KILL_SCRIPT.format(glb=str(glb), root=str(root)), root, "test/*/*/meta.json", 2)
     done = list(root.glob("test/*/*"))
     assert 2 <= len(done) < N_FRAMES
     for frame in done:  # every published folder is complete

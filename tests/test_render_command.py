@@ -5,11 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +19,7 @@ from pipeline.frames import pose_from_bop
 from pipeline.raycast import RaycastScene
 
 from benchmark_fixtures import make_catalog
+from kill_helpers import run_and_kill
 
 REPO = Path(__file__).resolve().parents[1]
 ARGS = ["--views", "2", "--candidates", "40", "--visibility", "1,0.5", "--resolution", "96x72", "--samples", "1",
@@ -107,8 +104,6 @@ def test_dataset_matches_geometry(dataset, catalog):
 
 
 _KILL_SCRIPT = """
-import sys, argparse
-sys.path[:0] = [{repo!r}, {tests!r}]
 from test_render_command import run_cli
 sys.exit(run_cli({argv!r}))
 """
@@ -118,18 +113,7 @@ sys.exit(run_cli({argv!r}))
 def test_resume_after_kill_and_worker_count_give_the_same_dataset(dataset, catalog, tmp_path):
     out = tmp_path / "ds"
     argv = ["render", "benchmark", "--catalog", str(catalog), "--out", str(out), *ARGS]
-    script = _KILL_SCRIPT.format(repo=str(REPO), tests=str(REPO / "tests"), argv=argv)
-    proc = subprocess.Popen([sys.executable, "-c", script], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    try:
-        while time.time() < deadline and len(list(out.glob(".poseforge/raw/test/*/*/meta.json"))) < 3:
-            assert proc.poll() is None, "the job ended before it could be killed"
-            time.sleep(0.05)
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-    n_done = len(list(out.glob(".poseforge/raw/test/*/*/meta.json")))
+    n_done = run_and_kill(_KILL_SCRIPT.format(argv=argv), out, ".poseforge/raw/test/*/*/meta.json", 3)
     assert 3 <= n_done < N_IMAGES
     assert run_cli(argv + ["--workers", "2"]) == 0
     summary = json.loads((out / render.SUMMARY_FILE).read_text())
