@@ -196,3 +196,63 @@ def test_success_rate_inclusive_and_strict():
     assert metrics.success_rate(v, 0.25, strict=True) == 0.25
     avg, per = metrics.per_category_mean([1, 0, 0, 1, 1], ["a", "a", "a", "a", "b"])
     assert per == {"a": 0.5, "b": 1.0} and avg == 0.75
+
+
+def _brute_mssd_mspd(R_e, t_e, R_g, t_g, pts, syms):
+    """Brute force over every symmetry and every point, as bop_toolkit writes it."""
+    out = []
+    for i in range(len(R_e)):
+        est = pts @ R_e[i].T + t_e[i]
+        pe = est @ K.T
+        d, dp = [], []
+        for S in syms:
+            gt = pts @ (R_g[i] @ S[:3, :3]).T + R_g[i] @ S[:3, 3] + t_g[i]
+            pg = gt @ K.T
+            d.append(np.linalg.norm(est - gt, axis=1).max())
+            dp.append(np.linalg.norm(pe[:, :2] / pe[:, 2:] - pg[:, :2] / pg[:, 2:], axis=1).max())
+        out.append((min(d), min(dp)))
+    return np.array(out).T
+
+
+def test_mssd_mspd_315_samples_offset_axis_and_blocks_equal_brute_force(monkeypatch):
+    """The benchmark's case (315 samples of a continuous axis, here tilted and through an
+    offset point), with pose and pair blocks forced small so every block boundary is
+    crossed: the pruned minimum is still the brute-force minimum."""
+    rng = np.random.default_rng(11)
+    pts = rng.normal(size=(600, 3)) * [50, 30, 20]
+    syms = symmetry_transforms({"symmetries_continuous": [{"axis": [0.2, 0.1, 1.0], "offset": [4.0, -3.0, 1.0]}]})
+    assert len(syms) == 315
+    n = 12
+    R_g = Rotation.random(n, random_state=21).as_matrix()
+    R_e = Rotation.random(n, random_state=22).as_matrix()
+    R_e[6:] = R_g[6:] @ Rotation.from_rotvec(rng.normal(size=(6, 3)) * 0.05).as_matrix()
+    t_g = np.tile(T_G, (n, 1)) + rng.normal(size=(n, 3)) * 30
+    t_e = t_g + rng.normal(size=(n, 3)) * 5
+    brute, brute_p = _brute_mssd_mspd(R_e, t_e, R_g, t_g, pts, syms)
+    default = (mssd_batch(R_e, t_e, R_g, t_g, pts, syms), mspd_batch(R_e, t_e, R_g, t_g, K, pts, syms))
+    monkeypatch.setattr(metrics.pose, "_POSE_BLOCK", 5)
+    monkeypatch.setattr(metrics.pose, "_BLOCK_ELEMENTS", 3 * 128 * 7)
+    blocked = (mssd_batch(R_e, t_e, R_g, t_g, pts, syms), mspd_batch(R_e, t_e, R_g, t_g, K, pts, syms))
+    for fast, fast_p in (default, blocked):
+        np.testing.assert_allclose(fast, brute, rtol=1e-10)
+        np.testing.assert_allclose(fast_p, brute_p, rtol=1e-10)
+
+
+def test_mssd_mspd_ties_between_symmetries_and_identity():
+    """A surface of revolution about the symmetry axis: every sample gives the same
+    distance (ties at every level of the bounds), and the true pose gives 0."""
+    rng = np.random.default_rng(5)
+    ang = rng.uniform(0, 2 * np.pi, 800)
+    h = rng.uniform(-40, 40, 800)
+    r = 30 + 0.2 * h
+    pts = np.stack([r * np.cos(ang), r * np.sin(ang), h], axis=1)
+    syms = symmetry_transforms({"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}]}, max_step=0.05)
+    R_g = Rotation.random(4, random_state=3).as_matrix()
+    t_g = np.tile(T_G, (4, 1))
+    R_e = R_g @ axis_rotation("x", 0.2)
+    t_e = t_g + [5.0, 0.0, 0.0]
+    brute, brute_p = _brute_mssd_mspd(R_e, t_e, R_g, t_g, pts, syms)
+    np.testing.assert_allclose(mssd_batch(R_e, t_e, R_g, t_g, pts, syms), brute, rtol=1e-10)
+    np.testing.assert_allclose(mspd_batch(R_e, t_e, R_g, t_g, K, pts, syms), brute_p, rtol=1e-10)
+    np.testing.assert_allclose(mssd_batch(R_g, t_g, R_g, t_g, pts, syms), 0.0, atol=1e-9)
+    np.testing.assert_allclose(mspd_batch(R_g, t_g, R_g, t_g, K, pts, syms), 0.0, atol=1e-9)

@@ -282,3 +282,51 @@ def test_pattern_is_deterministic_with_the_asked_density():
     assert peaks.sum() == pytest.approx(320 * 180 * 0.06, rel=0.2)   # overlaps merge a few
     full = pattern_from_profile(load_profile())
     assert full.shape == (720, 1280) and full.min() >= 0.0 and full.max() <= 1.0
+
+
+def test_one_sided_gradient_picks_the_smaller_side_with_replicated_borders():
+    from pipeline.sensors.parametric import one_sided_gradient
+
+    rng = np.random.default_rng(4)
+    for shape in [(37, 53), (2, 9), (1, 6)]:
+        z = rng.uniform(0.3, 2.0, shape).astype(np.float32)
+        z[rng.random(shape) < 0.2] = 0.0
+        for axis in (0, 1):
+            zp = np.concatenate([np.take(z, [0], axis), z, np.take(z, [-1], axis)], axis=axis)
+            n = z.shape[axis]
+            fwd = np.take(zp, np.arange(2, n + 2), axis) - z
+            bwd = z - np.take(zp, np.arange(0, n), axis)
+            expect = np.where(np.abs(fwd) <= np.abs(bwd), fwd, bwd)
+            np.testing.assert_array_equal(one_sided_gradient(z, axis), expect)
+
+
+def test_in_view_test_of_a_rotated_shifted_view_matches_projection():
+    from pipeline.sensors.parametric import ParametricStereoDepth
+
+    rng = np.random.default_rng(6)
+    P = np.stack([rng.uniform(-1, 1, 20000), rng.uniform(-0.6, 0.6, 20000), rng.uniform(-0.1, 2.0, 20000)]).astype(np.float32)
+    Kx = np.array([[880.0, 0, 630.0], [0, 880.0, 350.0], [0, 0, 1]])
+    T = np.eye(4)
+    T[:3, :3] = np.array([[np.cos(0.1), 0, np.sin(0.1)], [0, 1, 0], [-np.sin(0.1), 0, np.cos(0.1)]])
+    T[:3, 3] = [0.03, 0.01, -0.02]
+    shift = np.eye(4)
+    shift[0, 3] = 0.055
+    views = [(np.eye(4), Kx, (1200, 700), True), (shift, Kx, (1200, 700), False), (T, Kx, (1200, 700), True)]
+    ok = np.ones(P.shape[1], bool)
+    ParametricStereoDepth._and_in_views(ok, P, views)
+    expect = np.ones(P.shape[1], bool)
+    margin = np.zeros(P.shape[1], bool)  # points within 1e-3 px of an edge: rounding decides
+    P64 = P.astype(np.float64)
+    for T_left_x, K_x, (w, h), rows in views:
+        Q = np.linalg.inv(T_left_x)[:3, :3] @ P64 + np.linalg.inv(T_left_x)[:3, 3:4]
+        u = K_x[0, 0] * Q[0] / Q[2] + K_x[0, 2]
+        v = K_x[1, 1] * Q[1] / Q[2] + K_x[1, 2]
+        inside = (Q[2] > 1e-6) & (u >= -0.5) & (u < w - 0.5)
+        edges = [np.abs(u + 0.5), np.abs(u - w + 0.5)]
+        if rows:
+            inside &= (v >= -0.5) & (v < h - 0.5)
+            edges += [np.abs(v + 0.5), np.abs(v - h + 0.5)]
+        expect &= inside
+        margin |= np.min(edges, axis=0) < 1e-3
+    assert 0.2 < expect.mean() < 0.8
+    np.testing.assert_array_equal(ok[~margin], expect[~margin])

@@ -17,6 +17,15 @@ from .symmetries import SymmetryLike, as_transforms, continuous_structure
 #: Farthest points used for the two lower bounds that prune symmetries in MSSD / MSPD.
 _BOUND_POINTS = 16
 _BOUND_POINTS_2 = 128
+#: A bound prunes a symmetry only if ``bound² · _BOUND_SLACK >= best²``: bounds and full
+#: evaluations round differently (by a few ulps), and a pruned symmetry must never be one
+#: whose evaluated distance would be lower than the best.
+_BOUND_SLACK = 1.0 - 1e-12
+#: Elements of the largest temporary of one block of pair evaluations (~2 MB of float64,
+#: so a block's temporaries stay in the CPU cache).
+_BLOCK_ELEMENTS = 1 << 18
+#: Poses per block of :func:`_min_over_symmetries` (its tables are poses x symmetries).
+_POSE_BLOCK = 2048
 
 
 def _stack(R, t):
@@ -73,48 +82,49 @@ def adds(R_e, t_e, R_g, t_g, pts, tree: Optional[cKDTree] = None) -> float:
     return float(adds_batch(R_e, t_e, R_g, t_g, pts, tree)[0])
 
 
-def _min_over_symmetries(dist: Callable, m: int, n_sym: int, n_pts: int) -> np.ndarray:
-    """``min_s max_x dist(pose, s, x)`` for every pose, exactly, with pruning.
+def _min_over_symmetries(max_sq: Callable, m: int, n_sym: int, n_pts: int) -> np.ndarray:
+    """``min_s max_x dist(pose, s, x)`` ``(m,)`` for every pose, exactly, with pruning.
 
-    ``dist(pose_idx (q,), sym_idx (q,), level)`` → ``(q, k)`` distances over the
-    :data:`_BOUND_POINTS` farthest points (level 0), the :data:`_BOUND_POINTS_2` farthest
-    (level 1) or all points (level 2). A max over a subset is a lower bound of the max
-    over all points, so symmetries are refined level by level and evaluated in full in
-    increasing order of their bound, a few per round, until no bound beats the best.
+    ``max_sq(pose_idx (q,), sym_idx (q,), level)`` → ``(q,)`` the maximum *squared*
+    distance over the :data:`_BOUND_POINTS` farthest points (level 0), the
+    :data:`_BOUND_POINTS_2` farthest (level 1) or all points (level 2). A max over a subset
+    is a lower bound of the max over all points, so symmetries are refined level by level
+    and evaluated in full in increasing order of their bound, a few per round, until no
+    bound beats the best. Squares are compared (the square root is monotonic) and taken
+    once, of the minimum. Poses go in blocks of :data:`_POSE_BLOCK` (bounded memory).
     """
+    out = np.empty(m)
+    for s in range(0, m, _POSE_BLOCK):
+        poses = np.arange(s, min(m, s + _POSE_BLOCK))
+        out[poses] = np.sqrt(_min_sq_over_symmetries(max_sq, poses, n_sym, n_pts))
+    return out
+
+
+def _min_sq_over_symmetries(max_sq: Callable, poses: np.ndarray, n_sym: int, n_pts: int) -> np.ndarray:
+    """:func:`_min_over_symmetries` squared, for the poses ``(q,)`` of one block."""
+    q = len(poses)
+    all_p, all_s = np.repeat(poses, n_sym), np.tile(np.arange(n_sym), q)
     if n_sym <= 4 or n_pts <= 4 * _BOUND_POINTS_2:
-        out = np.empty(m)
-        chunk = max(1, 1_000_000 // (n_sym * n_pts))
-        for s in range(0, m, chunk):
-            q = np.arange(s, min(m, s + chunk))
-            vals = dist(np.repeat(q, n_sym), np.tile(np.arange(n_sym), len(q)), 2).max(axis=1)
-            out[q] = vals.reshape(len(q), n_sym).min(axis=1)
-        return out
-    lb = np.empty((m, n_sym))
-    chunk = max(1, 1_000_000 // (n_sym * _BOUND_POINTS))
-    for s in range(0, m, chunk):
-        q = np.arange(s, min(m, s + chunk))
-        lb[q] = dist(np.repeat(q, n_sym), np.tile(np.arange(n_sym), len(q)), 0).max(axis=1).reshape(len(q), n_sym)
+        return max_sq(all_p, all_s, 2).reshape(q, n_sym).min(axis=1)
+    lb = max_sq(all_p, all_s, 0).reshape(q, n_sym)
+    rows = np.arange(q)
     first = lb.argmin(axis=1)
-    best = dist(np.arange(m), first, 2).max(axis=1)
+    best = max_sq(poses, first, 2)
     # Tighter bounds for the symmetries the first bound cannot rule out.
-    pi, si = np.nonzero(lb < best[:, None])
-    lb2 = np.full((m, n_sym), np.inf)
-    chunk = max(1, 1_000_000 // _BOUND_POINTS_2)
-    for s in range(0, len(pi), chunk):
-        lb2[pi[s:s + chunk], si[s:s + chunk]] = dist(pi[s:s + chunk], si[s:s + chunk], 1).max(axis=1)
-    lb2[np.arange(m), first] = np.inf  # already evaluated in full
+    ri, si = np.nonzero(lb * _BOUND_SLACK < best[:, None])
+    lb2 = np.full((q, n_sym), np.inf)
+    lb2[ri, si] = max_sq(poses[ri], si, 1)
+    lb2[rows, first] = np.inf  # already evaluated in full
     order = np.argsort(lb2, axis=1, kind="stable")
-    lb_sorted = np.take_along_axis(lb2, order, axis=1)
+    lb_sorted = np.take_along_axis(lb2, order, axis=1) * _BOUND_SLACK
     per_round = 4
     for j0 in range(0, n_sym, per_round):
         cols = np.arange(j0, min(n_sym, j0 + per_round))
         live = lb_sorted[:, cols] < best[:, None]
         if not live.any():
             break
-        pi, ci = np.nonzero(live)
-        vals = dist(pi, order[pi, cols[ci]], 2).max(axis=1)
-        np.minimum.at(best, pi, vals)
+        ri, ci = np.nonzero(live)
+        np.minimum.at(best, ri, max_sq(poses[ri], order[ri, cols[ci]], 2))
     return best
 
 
@@ -123,6 +133,38 @@ def _bound_points(pts: np.ndarray) -> tuple:
     from the centroid (far points usually attain the maximum distance)."""
     order = np.argsort(-np.linalg.norm(pts - pts.mean(axis=0), axis=1), kind="stable")
     return order[:_BOUND_POINTS], order[:_BOUND_POINTS_2]
+
+
+def _homogeneous_levels(pts: np.ndarray) -> tuple:
+    """The three point sets of :func:`_min_over_symmetries` as homogeneous columns
+    ``(4, k)`` (bound points at levels 0 and 1, all points at level 2), and the indices
+    of the two bound subsets."""
+    X = np.vstack([pts.T, np.ones(len(pts))])
+    subsets = _bound_points(pts)
+    return [np.ascontiguousarray(X[:, b]) for b in subsets] + [X], subsets
+
+
+def _blockwise(fn: Callable, pi: np.ndarray, si: np.ndarray, k: int) -> np.ndarray:
+    """``fn(pi, si)`` ``(q,)`` evaluated in blocks of pairs whose ``(pairs, 3, k)``
+    temporaries hold about :data:`_BLOCK_ELEMENTS` elements."""
+    step = max(1, _BLOCK_ELEMENTS // (3 * k))
+    if len(pi) <= step:
+        return fn(pi, si)
+    out = np.empty(len(pi))
+    for s in range(0, len(pi), step):
+        out[s:s + step] = fn(pi[s:s + step], si[s:s + step])
+    return out
+
+
+def _apply_pairwise(A: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``A (q, 3, 4)`` applied to homogeneous points ``X (4, k)`` → ``(q, 3, k)`` (one GEMM)."""
+    return (A.reshape(-1, 4) @ X).reshape(len(A), 3, X.shape[1])
+
+
+def _sym_matrices(syms: SymmetryLike, max_step: float) -> np.ndarray:
+    """Symmetry transforms as ``[S_R | S_t]`` ``(n_sym, 3, 4)``."""
+    S_R, S_t = as_transforms(syms, max_step)
+    return np.concatenate([S_R, S_t[:, :, None]], axis=2)
 
 
 def mssd_batch(R_e, t_e, R_g, t_g, pts, syms: SymmetryLike = None, max_step: float = 0.01) -> np.ndarray:
@@ -135,32 +177,28 @@ def mssd_batch(R_e, t_e, R_g, t_g, pts, syms: SymmetryLike = None, max_step: flo
     R_e, t_e = _stack(R_e, t_e)
     R_g, t_g = _stack(R_g, t_g)
     pts = np.asarray(pts, dtype=np.float64)
-    S_R, S_t = as_transforms(syms, max_step)
-    # Estimate-posed points in the GT model frame: R_g^T (R_e x + t_e - t_g); the
-    # symmetric GT points are then S_R x + S_t, independent of the pose.
-    R_rel = np.swapaxes(R_g, 1, 2) @ R_e
-    t_rel = np.einsum("mji,mj->mi", R_g, t_e - t_g)
-    est = np.matmul(pts[None], np.swapaxes(R_rel, 1, 2)) + t_rel[:, None, :]  # (m, n, 3)
-    sym_pts = np.matmul(pts[None], np.swapaxes(S_R, 1, 2)) + S_t[:, None, :]  # (n_sym, n, 3)
-    b1, b2 = _bound_points(pts)
-    levels = [(est[:, b1], sym_pts[:, b1]), (est[:, b2], sym_pts[:, b2]), (est, sym_pts)]
+    S = _sym_matrices(syms, max_step)
+    # In the GT model frame the estimate-posed point is R_rel x + t_rel, with
+    # R_rel = R_g^T R_e, t_rel = R_g^T (t_e - t_g), and the symmetric GT point S_R x + S_t,
+    # so the distance of a (pose, symmetry) pair is ||D [x; 1]|| with D = [R_rel | t_rel] - S.
+    E = np.concatenate([np.swapaxes(R_g, 1, 2) @ R_e, np.einsum("mji,mj->mi", R_g, t_e - t_g)[:, :, None]], axis=2)
+    levels, _ = _homogeneous_levels(pts)
 
-    def dist(pi, si, level):
-        e, g = levels[level]
-        return np.linalg.norm(e[pi] - g[si], axis=2)
+    def max_sq(pi, si, level):
+        X = levels[level]
 
-    return _min_over_symmetries(dist, len(R_e), len(S_R), len(pts))
+        def block(p, s):
+            Y = _apply_pairwise(E[p] - S[s], X)
+            return np.einsum("qik,qik->qk", Y, Y).max(axis=1)
+
+        return _blockwise(block, pi, si, X.shape[1])
+
+    return _min_over_symmetries(max_sq, len(R_e), len(S), len(pts))
 
 
 def mssd(R_e, t_e, R_g, t_g, pts, syms: SymmetryLike = None) -> float:
     """Maximum Symmetry-Aware Surface Distance (BOP19), in the unit of ``pts``."""
     return float(mssd_batch(R_e, t_e, R_g, t_g, pts, syms)[0])
-
-
-def _project(P: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Camera-frame points ``(..., 3)`` → pixels ``(..., 2)`` (pinhole ``K (3, 3)``)."""
-    uvw = P @ K.T
-    return uvw[..., :2] / uvw[..., 2:3]
 
 
 def mspd_batch(R_e, t_e, R_g, t_g, K, pts, syms: SymmetryLike = None, max_step: float = 0.01) -> np.ndarray:
@@ -173,19 +211,30 @@ def mspd_batch(R_e, t_e, R_g, t_g, K, pts, syms: SymmetryLike = None, max_step: 
     R_g, t_g = _stack(R_g, t_g)
     K = np.asarray(K, dtype=np.float64)
     pts = np.asarray(pts, dtype=np.float64)
-    S_R, S_t = as_transforms(syms, max_step)
-    proj_e = _project(np.matmul(pts[None], np.swapaxes(R_e, 1, 2)) + t_e[:, None, :], K)  # (m, n, 2)
-    sym_pts = np.matmul(pts[None], np.swapaxes(S_R, 1, 2)) + S_t[:, None, :]  # (n_sym, n, 3)
-    b1, b2 = _bound_points(pts)
-    levels = [(proj_e[:, b1], sym_pts[:, b1]), (proj_e[:, b2], sym_pts[:, b2]), (proj_e, sym_pts)]
-    R_gT = np.swapaxes(R_g, 1, 2)
+    S = _sym_matrices(syms, max_step)
+    levels, subsets = _homogeneous_levels(pts)
+    # Estimate pixels (m, 2, k) per level, fixed per pose and gathered per pair; the
+    # estimate projects through K [R_e | t_e] (3, 4).
+    H_e = _apply_pairwise(np.concatenate([K @ R_e, (t_e @ K.T)[:, :, None]], axis=2), levels[2])
+    uv_all = H_e[:, :2] / H_e[:, 2:3]
+    uv_e = [np.ascontiguousarray(uv_all[:, :, b]) for b in subsets] + [uv_all]
+    # The symmetric GT point projects through P = K R_g [S_R | S_t] + [0 | K t_g] (3, 4).
+    KR_g = K @ R_g
+    Kt_g = t_g @ K.T
 
-    def dist(pi, si, level):
-        pe, sp = levels[level]
-        P = np.matmul(sp[si], R_gT[pi]) + t_g[pi][:, None, :]
-        return np.linalg.norm(pe[pi] - _project(P, K), axis=2)
+    def max_sq(pi, si, level):
+        X, uv = levels[level], uv_e[level]
 
-    return _min_over_symmetries(dist, len(R_e), len(S_R), len(pts))
+        def block(p, s):
+            P = np.matmul(KR_g[p], S[s])
+            P[:, :, 3] += Kt_g[p]
+            H = _apply_pairwise(P, X)
+            d = H[:, :2] / H[:, 2:3] - uv[p]
+            return np.einsum("qik,qik->qk", d, d).max(axis=1)
+
+        return _blockwise(block, pi, si, X.shape[1])
+
+    return _min_over_symmetries(max_sq, len(R_e), len(S), len(pts))
 
 
 def mspd(R_e, t_e, R_g, t_g, K, pts, syms: SymmetryLike = None) -> float:

@@ -32,9 +32,29 @@ def one_sided_gradient(depth: np.ndarray, axis: int) -> np.ndarray:
     the neighbour with the smaller depth change, so a surface next to a depth step keeps
     its own slope."""
     z = np.asarray(depth, dtype=np.float32)
-    fwd = np.diff(z, axis=axis, append=np.take(z, [-1], axis=axis))
-    bwd = np.diff(z, axis=axis, prepend=np.take(z, [0], axis=axis))
-    return np.where(np.abs(fwd) <= np.abs(bwd), fwd, bwd)
+    n = z.shape[axis]
+
+    def along(a, b):  # the slice a:b along ``axis``
+        return tuple(slice(a, b) if i == axis else slice(None) for i in range(z.ndim))
+
+    if n < 3:
+        fwd = np.diff(z, axis=axis, append=np.take(z, [-1], axis=axis))
+        bwd = np.diff(z, axis=axis, prepend=np.take(z, [0], axis=axis))
+        return np.where(np.abs(fwd) <= np.abs(bwd), fwd, bwd)
+    # One difference serves both sides: fwd[i] = d[i], bwd[i] = d[i - 1] inside; at the
+    # two ends the missing side is z - z, as with a replicated border.
+    d = np.diff(z, axis=axis)
+    a = np.abs(d)
+    g = np.empty_like(z)
+    inner = g[along(1, -1)]
+    inner[...] = d[along(0, -1)]
+    np.copyto(inner, d[along(1, None)], where=a[along(1, None)] <= a[along(0, -1)])
+    first, last = z[along(0, 1)], z[along(-1, None)]
+    d0, d1 = d[along(0, 1)], d[along(-1, None)]
+    zero0, zero1 = first - first, last - last
+    g[along(0, 1)] = np.where(np.abs(d0) <= np.abs(zero0), d0, zero0)
+    g[along(-1, None)] = np.where(np.abs(zero1) <= np.abs(d1), zero1, d1)
+    return g
 
 
 def _normal_terms(depth: np.ndarray, K: np.ndarray):
@@ -127,24 +147,44 @@ class ParametricStereoDepth:
         return self._ray_cache[1]
 
     @staticmethod
-    def _in_view(P_left: np.ndarray, T_left_x: np.ndarray, K_x: np.ndarray, size, rows: bool = True) -> np.ndarray:
-        """``(n,) bool``: points ``(3, n)`` of the left IR frame inside the image of the
-        camera (or projector) at ``T_left_x`` with intrinsics ``K_x``, ``size = (w, h)``
-        (pixel edges at ±0.5; ``rows=False`` skips the vertical test, e.g. for the right
-        camera of a rectified pair, whose rows are the left camera's)."""
-        T = invert_transform(T_left_x)
-        if np.allclose(T[:3, :3], np.eye(3)):    # the usual case: only a translation
-            X, Y, Z = (P_left[i] + np.float32(T[i, 3]) if T[i, 3] else P_left[i] for i in range(3))
-        else:
-            X, Y, Z = T[:3, :3].astype(np.float32) @ P_left + T[:3, 3:4].astype(np.float32)
-        w, h = size
+    def _and_in_views(ok: np.ndarray, P_left: np.ndarray, views) -> None:
+        """``ok (n,) bool &=`` whether points ``(3, n)`` of the left IR frame lie inside the
+        image of each view ``(T_left_x, K_x, (w, h), rows)``: the camera (or projector) at
+        ``T_left_x`` with intrinsics ``K_x`` (pixel edges at ±0.5; ``rows=False`` skips
+        the vertical test, e.g. for the right camera of a rectified pair, whose rows are
+        the left camera's).
+
+        ``fx X`` is compared with ``(edge − cx) Z`` (no division). Views that differ by a
+        shift in x only (the D4xx's cameras and projector) share ``Z``, and usually their
+        image bounds, so each product of ``Z`` with a bound is computed once.
+        """
         f = np.float32
-        fX = f(K_x[0, 0]) * X     # compare fx X with (edge − cx) Z: no division
-        ok = (Z > 1e-6) & (fX >= f(-0.5 - K_x[0, 2]) * Z) & (fX < f(w - 0.5 - K_x[0, 2]) * Z)
-        if rows:
-            fY = f(K_x[1, 1]) * Y
-            ok &= (fY >= f(-0.5 - K_x[1, 2]) * Z) & (fY < f(h - 0.5 - K_x[1, 2]) * Z)
-        return ok
+        shared = {}
+
+        def times_z(Z, z_key, c):
+            key = (z_key, float(c))
+            if key not in shared:
+                shared[key] = c * Z
+            return shared[key]
+
+        for i_view, (T_left_x, K_x, (w, h), rows) in enumerate(views):
+            T = invert_transform(T_left_x)
+            if np.allclose(T[:3, :3], np.eye(3)):    # the usual case: only a translation
+                X, Y, Z = (P_left[i] + f(T[i, 3]) if T[i, 3] else P_left[i] for i in range(3))
+                z_key = float(T[2, 3])
+            else:
+                X, Y, Z = T[:3, :3].astype(f) @ P_left + T[:3, 3:4].astype(f)
+                z_key = ("view", i_view)
+            if ("positive", z_key) not in shared:
+                shared[("positive", z_key)] = Z > 1e-6
+                ok &= shared[("positive", z_key)]
+            fX = f(K_x[0, 0]) * X
+            ok &= fX >= times_z(Z, z_key, f(-0.5 - K_x[0, 2]))
+            ok &= fX < times_z(Z, z_key, f(w - 0.5 - K_x[0, 2]))
+            if rows:
+                fY = f(K_x[1, 1]) * Y
+                ok &= fY >= times_z(Z, z_key, f(-0.5 - K_x[1, 2]))
+                ok &= fY < times_z(Z, z_key, f(h - 0.5 - K_x[1, 2]))
 
     def simulate(self, frame, spec, rng: np.random.Generator) -> np.ndarray:
         """Measured depth ``(h, w) float32`` m in the RGB camera (``spec.camera``), 0 = invalid."""
@@ -162,16 +202,20 @@ class ParametricStereoDepth:
         zv = z.ravel()[idx]                  # 1e-7 relative is < 1 µm at 10 m)
         # Each point in the left IR (depth) frame: P_left = R P + t with P = z r.
         T_left_rgb = p.T_left_rgb
-        P_left = zv * self._left_ray_factors(K, h, w)[:, idx] + T_left_rgb[:3, 3:4].astype(np.float32)
+        # (np.take keeps the rows contiguous; a fancy index [:, idx] returns them strided,
+        # which slows every later row operation several-fold.)
+        P_left = zv * np.take(self._left_ray_factors(K, h, w), idx, axis=1) + T_left_rgb[:3, 3:4].astype(np.float32)
         z_left = P_left[2]
         ok = z_left > 1e-6
         # Inside both IR images and the projector's pattern; the right image's edge is what
         # leaves the D4xx's band without depth on the left of the depth image.
         ir_size = (p["ir"]["width"], p["ir"]["height"])
         proj = p["projector"]
-        ok &= self._in_view(P_left, np.eye(4), p.K_ir(), ir_size)
-        ok &= self._in_view(P_left, p.T_left_right, p.K_ir(), ir_size, rows=False)  # rectified pair
-        ok &= self._in_view(P_left, p.T_left_projector, p.K_projector(), (proj["width"], proj["height"]))
+        self._and_in_views(ok, P_left, [
+            (np.eye(4), p.K_ir(), ir_size, True),
+            (p.T_left_right, p.K_ir(), ir_size, False),  # rectified pair
+            (p.T_left_projector, p.K_projector(), (proj["width"], proj["height"]), True),
+        ])
 
         # Disparity noise and quantization at the full IR resolution.
         fB = np.float32(p.fx_ir * p.baseline_m)
@@ -189,7 +233,7 @@ class ParametricStereoDepth:
         z_meas = c_z + (z_left_meas / np.where(ok, z_left, np.float32(1.0))) * (zv - c_z)
         ok &= z_meas > 0
         z_out = np.zeros(h * w, dtype=np.float32)
-        z_out[idx[ok]] = z_meas[ok]
+        z_out[idx] = np.where(ok, z_meas, np.float32(0.0))
         z_out = z_out.reshape(h, w)
         valid = z_out > 0
 
@@ -221,7 +265,7 @@ class ParametricStereoDepth:
         for T_left_x in (np.eye(4), p.T_left_right, p.T_left_projector):
             T_rgb_x = T_rgb_left @ T_left_x
             cand = (depth > 0) if exhaustive else shadow_candidates(depth, K, T_rgb_x[:3, 3], steps=steps)
-            rows, cols = np.nonzero(cand)
+            rows, cols = np.divmod(np.flatnonzero(cand), w)  # (10x faster than a 2-D nonzero)
             if len(rows) == 0:
                 continue
             z = np.asarray(depth, dtype=np.float64)[rows, cols]

@@ -86,12 +86,14 @@ def shadow_candidates(depth: np.ndarray, K: np.ndarray, offset_cam: np.ndarray, 
         shift = np.float32(K[0, 0] * b[0]) / np.where(vr, zr, np.float32(1.0))
         u = np.arange(z.shape[1], dtype=np.float32)[None, :]
         land = np.where(vr, u - shift, np.float32(np.inf if b[0] > 0 else -np.inf)).astype(np.float32)
+        # (fmin / fmax: ``land`` holds no NaN, and their running extrema are ~1.5x faster
+        # than minimum / maximum's, which test for NaN.)
         if b[0] > 0:   # occluders lie to the right and land at or left of the point
-            after = np.minimum.accumulate(land[:, ::-1], axis=1)[:, ::-1]
+            after = np.fmin.accumulate(land[:, ::-1], axis=1)[:, ::-1]
             nearest = np.concatenate([after[:, 1:], np.full((len(rows), 1), np.inf, np.float32)], axis=1)
             hidden[rows] = (nearest < land + 0.5) & vr
         else:          # mirror image: occluders to the left land at or right of it
-            before = np.maximum.accumulate(land, axis=1)
+            before = np.fmax.accumulate(land, axis=1)
             nearest = np.concatenate([np.full((len(rows), 1), -np.inf, np.float32), before[:, :-1]], axis=1)
             hidden[rows] = (nearest > land - 0.5) & vr
         if margin_px > 0:
