@@ -263,8 +263,8 @@ def _software() -> dict:
             "platform": platform.platform()}
 
 
-def _report_markdown(report: dict) -> str:
-    lines = [f"# poseforge benchmark dataset report", "",
+def _report_markdown(report: dict, title: str = "benchmark") -> str:
+    lines = [f"# poseforge {title} dataset report", "",
              f"- protocol: {report['protocol']}",
              f"- images written: {report['images_written']} of {report['images_planned']} planned "
              f"({report['scenes_complete']} of {report['scenes']} scenes complete, {report['scenes_skipped']} skipped as already written)",
@@ -310,6 +310,7 @@ def write_benchmark_dataset(
     depth_scale_mm: Optional[float] = None,
     render_failures: Optional[list] = None,
     progress: Optional[Callable[[int, int], None]] = None,
+    report_title: str = "benchmark",
 ) -> dict:
     """Annotate the raw frames of a :class:`~pipeline.planning.benchmark.BenchmarkPlan`
     and write the BOP dataset (layout in the module docstring). Returns the report dict
@@ -321,7 +322,8 @@ def write_benchmark_dataset(
     ``depth_profile``: its sensor profile; ``depth_scale_mm``: mm per depth unit
     (default template ``output.depth_scale_mm``, else 0.1); ``render_failures``:
     ``[{"key", "reason"}]`` from the executor, copied into the report; ``progress``:
-    called as ``progress(scenes_done, scenes_total)``.
+    called as ``progress(scenes_done, scenes_total)``; ``report_title``: the kind of
+    dataset named in ``report.md``'s heading.
 
     Scenes already written with the same specs and settings are skipped (resume); the
     report still covers the whole dataset.
@@ -424,5 +426,5 @@ def write_benchmark_dataset(
         for level, v in sorted(by_level.items(), key=lambda kv: -float(kv[0]))}
     write_json(out_dir / "report.json", report)
     with atomic_path(out_dir / "report.md") as tmp:
-        tmp.write_text(_report_markdown(report), encoding="utf-8")
+        tmp.write_text(_report_markdown(report, report_title), encoding="utf-8")
     return report

@@ -8,6 +8,11 @@ Everything is resumable: re-running the same command skips finished raw frames (
 in ``<out>/.poseforge/raw`` unless ``--raw`` says elsewhere) and finished BOP scenes.
 The plan itself is saved as ``<out>/.poseforge/plan.json`` and the job's summary as
 ``<out>/render_summary.json``.
+
+``poseforge render dr``: catalog → domain-randomized BOP ``train_pbr`` fine-tuning set
+(:func:`pipeline.planning.dr.plan_dr` → the same render job →
+:func:`pipeline.bop.dr_writer.write_dr_dataset`), resumable the same way; its recipe is
+kept as ``<out>/.poseforge/plan_dr.json`` (the specs are re-planned, deterministically).
 """
 from __future__ import annotations
 
@@ -16,6 +21,7 @@ import shutil
 import sys
 import time
 from pathlib import Path
+from typing import Optional
 
 from ..errors import InputError
 from ..io_utils import write_json
@@ -23,6 +29,9 @@ from ..io_utils import write_json
 STATE_DIR = ".poseforge"
 SUMMARY_FILE = "render_summary.json"
 DEPTH_CHOICES = ("ideal", "parametric", "active-stereo")
+#: ``render dr`` renders in jobs of whole scenes of about this many images (memory: a
+#: default DR set holds 40k specs per object).
+DR_RENDER_CHUNK_IMAGES = 2000
 
 
 def parse_resolution(text: str) -> list:
@@ -57,8 +66,38 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected zero or a positive number, got {text!r}")
+    return v
+
+
+def _add_job_arguments(b) -> None:
+    """Flags every render subcommand shares (denoiser, seed, depth model, objects,
+    workers and backend, raw frames, quiet)."""
+    b.add_argument("--denoiser", choices=("oidn", "none"), help="OpenImageDenoise or none (template: oidn)")
+    b.add_argument("--seed", type=int, metavar="S", help="seed of every random draw (0)")
+    b.add_argument("--depth", choices=DEPTH_CHOICES, help="sensor depth model written to depth/ (ideal)")
+    b.add_argument("--depth-profile", metavar="YAML", help="sensor profile of the depth model (default D415)")
+    b.add_argument("--objects", metavar="IDS", help="comma-separated catalog ids to render (default: all)")
+    b.add_argument("--workers", type=_positive_int, default=1, metavar="N", help="Blender worker processes (1)")
+    b.add_argument("--blender", metavar="PATH",
+                   help="a Blender binary to run workers with (default: the bpy module of this Python)")
+    b.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local worker processes, or a Ray cluster (needs the ray package and a shared filesystem)")
+    b.add_argument("--ray-address", metavar="ADDR", help="Ray cluster address (default: ray.init()'s)")
+    b.add_argument("--raw", metavar="DIR", help=f"where raw frames go (default: OUT/{STATE_DIR}/raw)")
+    b.add_argument("--discard-raw", action="store_true",
+                   help="delete the raw frames once the dataset is complete (a later re-run renders again)")
+    b.add_argument("--quiet", action="store_true", help="no progress output")
+
+
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("render", help="render synthetic datasets with Blender (benchmark protocol)",
+    p = subparsers.add_parser("render", help="render synthetic datasets with Blender (benchmark, DR fine-tuning sets)",
                               description="Render synthetic datasets with persistent Blender workers.")
     sub = p.add_subparsers(dest="render_command", metavar="KIND")
     b = sub.add_parser(
@@ -78,23 +117,34 @@ def add_parser(subparsers) -> None:
     b.add_argument("--visibility", type=parse_levels, metavar="LIST", help="visible fractions, e.g. 1,0.75,0.5,0.25")
     b.add_argument("--resolution", type=parse_resolution, metavar="WxH", help="image size, e.g. 640x480")
     b.add_argument("--samples", type=_positive_int, metavar="N", help="Cycles samples per pixel (16)")
-    b.add_argument("--denoiser", choices=("oidn", "none"), help="OpenImageDenoise or none (template: oidn)")
-    b.add_argument("--seed", type=int, metavar="S", help="seed of every random draw (0)")
-    b.add_argument("--depth", choices=DEPTH_CHOICES, help="sensor depth model written to depth/ (ideal)")
-    b.add_argument("--depth-profile", metavar="YAML", help="sensor profile of the depth model (default D415)")
-    b.add_argument("--objects", metavar="IDS", help="comma-separated catalog ids to render (default: all)")
-    b.add_argument("--workers", type=_positive_int, default=1, metavar="N", help="Blender worker processes (1)")
-    b.add_argument("--blender", metavar="PATH",
-                   help="a Blender binary to run workers with (default: the bpy module of this Python)")
-    b.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local worker processes, or a Ray cluster (needs the ray package and a shared filesystem)")
-    b.add_argument("--ray-address", metavar="ADDR", help="Ray cluster address (default: ray.init()'s)")
-    b.add_argument("--raw", metavar="DIR", help=f"where raw frames go (default: OUT/{STATE_DIR}/raw)")
-    b.add_argument("--discard-raw", action="store_true",
-                   help="delete the raw frames once the dataset is complete (a later re-run renders again)")
-    b.add_argument("--quiet", action="store_true", help="no progress output")
+    _add_job_arguments(b)
     b.set_defaults(func=run)
+    add_dr_parser(sub)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def add_dr_parser(sub) -> None:
+    """``render dr``: domain-randomized fine-tuning sets (the OnePoseViaGen recipe)."""
+    d = sub.add_parser(
+        "dr",
+        help="render domain-randomized BOP train_pbr fine-tuning sets (OnePoseViaGen recipe)",
+        description=("Per novel catalog object: scenes holding the original and texture variants of it (each its own "
+                     "BOP obj_id and model), random catalog and primitive distractors resting on a floor with a random "
+                     "procedural material, random lights, and cameras on a shell around the targets; rendered with "
+                     "Blender (RGB, depth, masks) into a BOP train_pbr split. Re-running resumes. Defaults come from "
+                     "scene_templates/dr.yaml (400 scenes x 100 views = 40k images per object)."),
+    )
+    d.add_argument("--catalog", required=True, metavar="DIR", help="catalog folder (from `poseforge ingest`)")
+    d.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write")
+    d.add_argument("--template", metavar="YAML", help="recipe (default: scene_templates/dr.yaml)")
+    d.add_argument("--scenes", type=_positive_int, metavar="N", help="scenes per object (template: 400)")
+    d.add_argument("--views", type=_positive_int, metavar="N", help="camera poses per scene (100, at most 1000)")
+    d.add_argument("--variants", type=_non_negative_int, metavar="N", help="texture variants per object (3)")
+    d.add_argument("--distractors", type=_non_negative_int, metavar="N", help="distractors per scene (10)")
+    d.add_argument("--resolution", type=parse_resolution, metavar="WxH", help="image size, e.g. 640x480")
+    d.add_argument("--samples", type=_positive_int, metavar="N", help="Cycles samples per pixel (16)")
+    _add_job_arguments(d)
+    d.set_defaults(func=run_dr)
 
 
 def template_overrides(args: argparse.Namespace) -> dict:
@@ -125,52 +175,8 @@ def _per_image(seconds: float, n: int) -> float:
     return seconds / n if n else 0.0
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..bop.writer import write_benchmark_dataset
-    from ..jobs import render_frames
-    from ..jobs.progress import Progress, format_duration
-    from ..planning.benchmark import load_template, plan_benchmark
-
-    out = Path(args.out)
-    state = out / STATE_DIR
-    raw_root = Path(args.raw) if args.raw else state / "raw"
-    log = (lambda *a: None) if args.quiet else (lambda msg: print(f"poseforge render: {msg}", file=sys.stderr))
-    t_start = time.perf_counter()
-
-    # --- plan -----------------------------------------------------------------------
-    template = load_template(args.template)
-    if args.denoiser:  # set here: apply_overrides skips None values ("no denoiser")
-        template["render"]["denoiser"] = "OIDN" if args.denoiser == "oidn" else None
-    record_ids = [r.strip() for r in args.objects.split(",") if r.strip()] if args.objects else None
-    overrides = template_overrides(args)
-    t0 = time.perf_counter()
-    plan = plan_benchmark(args.catalog, template=template, overrides=overrides, record_ids=record_ids)
-    t_plan = time.perf_counter() - t0
-    if not plan.specs:
-        reasons = "; ".join(f"{f['catalog_id']}: {f['reason']}" for f in plan.failures[:3])
-        raise InputError(f"nothing to render ({reasons or 'the catalog has no records'})", args.catalog)
-    plan.save(state / "plan.json")
-    log(f"planned {len(plan.specs)} images of {len(plan.objects)} objects in {t_plan:.1f} s"
-        + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
-
-    # --- render ---------------------------------------------------------------------
-    options = {"address": args.ray_address} if args.backend == "ray" and args.ray_address else None
-    summary = render_frames([s.to_dict() for s in plan.specs], raw_root, workers=args.workers, blender=args.blender,
-                            backend=args.backend, progress=not args.quiet, backend_options=options)
-    log(f"rendered {summary.rendered} images, {summary.skipped} already done, {len(summary.failures)} failed "
-        f"({format_duration(summary.wall_s)})")
-
-    # --- annotate + write -------------------------------------------------------------
-    t0 = time.perf_counter()
-    bar = Progress(len(plan.scenes()), label="write", enabled=not args.quiet, unit="scenes")
-    report = write_benchmark_dataset(
-        plan, raw_root, out, depth_model=args.depth, depth_profile=args.depth_profile,
-        render_failures=[{"key": f["key"], "reason": f["error"], "attempts": f["attempts"]} for f in summary.failures],
-        progress=lambda done, total: bar.update(done),
-    )
-    t_write_dataset = time.perf_counter() - t0
-
-    # --- summary ----------------------------------------------------------------------
+def _run_summary(plan, summary, report: dict, args, t_plan: float, t_write_dataset: float, t_start: float) -> dict:
+    """The ``render_summary.json`` of a render run (per-image seconds, wall times, job)."""
     n_new = summary.rendered
     timing = report.get("timing_s", {})
     n_written = int(timing.get("images", 0))
@@ -199,6 +205,99 @@ def run(args: argparse.Namespace) -> int:
         "workers": args.workers,
         "backend": args.backend,
     }
+    return result
+
+
+def _merge_render_summaries(parts: list):
+    """One :class:`~pipeline.jobs.runner.RenderSummary` of jobs run one after another."""
+    from ..jobs.runner import RenderSummary
+
+    out = RenderSummary(workers=parts[0].workers if parts else 1)
+    for p in parts:
+        for k in ("total", "rendered", "skipped", "retried", "worker_restarts"):
+            setattr(out, k, getattr(out, k) + getattr(p, k))
+        out.wall_s += p.wall_s
+        out.failures += p.failures
+        out.rss += p.rss
+        out.frames += p.frames
+        for k, v in p.seconds.items():
+            out.seconds[k] = out.seconds.get(k, 0.0) + v
+    out.failures.sort(key=lambda f: f["key"])
+    return out
+
+
+def _scene_chunks(plan, chunk_images: Optional[int]) -> list:
+    """The plan's specs in runs of whole scenes of about ``chunk_images`` (None: one run)."""
+    if not chunk_images:
+        return [plan.specs]
+    chunks, current = [], []
+    for _, specs in sorted(plan.scenes().items()):
+        current += specs
+        if len(current) >= chunk_images:
+            chunks.append(current)
+            current = []
+    return chunks + ([current] if current else [])
+
+
+def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_images: Optional[int] = None) -> tuple:
+    """Render every spec of ``plan`` (resumable), then ``writer(plan, raw_root, out, ...)``
+    the BOP dataset. Returns ``(render summary, writer report, seconds writing)``.
+    ``chunk_images``: render in successive jobs of whole scenes of about this many images,
+    so only one chunk's spec dicts are held at a time (large DR sets)."""
+    from ..jobs import render_frames
+    from ..jobs.progress import Progress, format_duration
+
+    # --- render ---------------------------------------------------------------------
+    options = {"address": args.ray_address} if args.backend == "ray" and args.ray_address else None
+    summary = _merge_render_summaries([
+        render_frames([s.to_dict() for s in chunk], raw_root, workers=args.workers, blender=args.blender,
+                      backend=args.backend, progress=not args.quiet, backend_options=options)
+        for chunk in _scene_chunks(plan, chunk_images)])
+    log(f"rendered {summary.rendered} images, {summary.skipped} already done, {len(summary.failures)} failed "
+        f"({format_duration(summary.wall_s)})")
+
+    # --- annotate + write -------------------------------------------------------------
+    t0 = time.perf_counter()
+    bar = Progress(len(plan.scenes()), label="write", enabled=not args.quiet, unit="scenes")
+    report = writer(
+        plan, raw_root, out, depth_model=args.depth, depth_profile=args.depth_profile,
+        render_failures=[{"key": f["key"], "reason": f["error"], "attempts": f["attempts"]} for f in summary.failures],
+        progress=lambda done, total: bar.update(done),
+    )
+    t_write_dataset = time.perf_counter() - t0
+    return summary, report, t_write_dataset
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..bop.writer import write_benchmark_dataset
+    from ..planning.benchmark import load_template, plan_benchmark
+
+    out = Path(args.out)
+    state = out / STATE_DIR
+    raw_root = Path(args.raw) if args.raw else state / "raw"
+    log = (lambda *a: None) if args.quiet else (lambda msg: print(f"poseforge render: {msg}", file=sys.stderr))
+    t_start = time.perf_counter()
+
+    # --- plan -----------------------------------------------------------------------
+    template = load_template(args.template)
+    if args.denoiser:  # set here: apply_overrides skips None values ("no denoiser")
+        template["render"]["denoiser"] = "OIDN" if args.denoiser == "oidn" else None
+    record_ids = [r.strip() for r in args.objects.split(",") if r.strip()] if args.objects else None
+    overrides = template_overrides(args)
+    t0 = time.perf_counter()
+    plan = plan_benchmark(args.catalog, template=template, overrides=overrides, record_ids=record_ids)
+    t_plan = time.perf_counter() - t0
+    if not plan.specs:
+        reasons = "; ".join(f"{f['catalog_id']}: {f['reason']}" for f in plan.failures[:3])
+        raise InputError(f"nothing to render ({reasons or 'the catalog has no records'})", args.catalog)
+    plan.save(state / "plan.json")
+    log(f"planned {len(plan.specs)} images of {len(plan.objects)} objects in {t_plan:.1f} s"
+        + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
+
+    summary, report, t_write_dataset = _render_and_write(args, plan, write_benchmark_dataset, out, raw_root, log)
+
+    # --- summary ----------------------------------------------------------------------
+    result = _run_summary(plan, summary, report, args, t_plan, t_write_dataset, t_start)
     write_json(out / SUMMARY_FILE, result)
     complete = not summary.failures and not result["failed_frames"] and not result["missing_frames"]
     if complete and args.discard_raw:
@@ -208,6 +307,65 @@ def run(args: argparse.Namespace) -> int:
           f"({len(summary.failures)} render failures, {len(result['failed_frames'])} annotation failures, "
           f"{result['missed_visibility']} frames off their visibility level, "
           f"{result['unreachable_visibility']} levels unreachable — see report.md)")
+    print(f"  seconds per image: planning {s['planning']:.3f}, rendering {s['rendering']:.3f} "
+          f"(wall x workers {s['rendering_wall']:.3f}), annotating {s['annotating']:.3f}, writing {s['writing']:.3f}")
+    return 0 if complete else 1
+
+
+def dr_template_overrides(args: argparse.Namespace) -> dict:
+    """The dotted DR template keys the ``render dr`` flags set (``None`` left alone)."""
+    return {
+        "scenes_per_object": args.scenes,
+        "views.n_views": args.views,
+        "variants.n": args.variants,
+        "distractors.n": args.distractors,
+        "camera.resolution": args.resolution,
+        "render.samples": args.samples,
+        "seed": args.seed,
+        "output.depth_model": args.depth,
+        "output.depth_profile": args.depth_profile,
+    }
+
+
+def run_dr(args: argparse.Namespace) -> int:
+    from ..bop.dr_writer import write_dr_dataset
+    from ..planning.dr import TEXTURED_MODELS_DIR, load_dr_template, plan_dr
+
+    out = Path(args.out).resolve()  # absolute: the specs name the variant models by path
+    state = out / STATE_DIR
+    raw_root = Path(args.raw) if args.raw else state / "raw"
+    log = (lambda *a: None) if args.quiet else (lambda msg: print(f"poseforge render: {msg}", file=sys.stderr))
+    t_start = time.perf_counter()
+
+    template = load_dr_template(args.template)
+    if args.denoiser:  # set here: apply_overrides skips None values ("no denoiser")
+        template["render"]["denoiser"] = "OIDN" if args.denoiser == "oidn" else None
+    record_ids = [r.strip() for r in args.objects.split(",") if r.strip()] if args.objects else None
+    t0 = time.perf_counter()
+    plan = plan_dr(args.catalog, out / TEXTURED_MODELS_DIR, template=template, overrides=dr_template_overrides(args),
+                   record_ids=record_ids)
+    t_plan = time.perf_counter() - t0
+    if not plan.specs:
+        reasons = "; ".join(f"{f['catalog_id']}: {f['reason']}" for f in plan.failures[:3])
+        raise InputError(f"nothing to render ({reasons or 'no catalog record selected'})", args.catalog)
+    # The specs are re-planned deterministically on resume; only the recipe is kept (a
+    # default set holds 40k specs per object).
+    write_json(state / "plan_dr.json", {"metadata": plan.metadata, "template": plan.template,
+                                        "objects": plan.objects, "failures": plan.failures})
+    log(f"planned {len(plan.specs)} images of {plan.metadata['n_objects']} objects "
+        f"({len(plan.objects)} target models) in {t_plan:.1f} s"
+        + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
+
+    summary, report, t_write_dataset = _render_and_write(args, plan, write_dr_dataset, out, raw_root, log,
+                                                         chunk_images=DR_RENDER_CHUNK_IMAGES)
+    result = _run_summary(plan, summary, report, args, t_plan, t_write_dataset, t_start)
+    write_json(out / SUMMARY_FILE, result)
+    complete = not summary.failures and not result["failed_frames"] and not result["missing_frames"]
+    if complete and args.discard_raw:
+        shutil.rmtree(raw_root, ignore_errors=True)
+    s = result["seconds_per_image"]
+    print(f"poseforge render dr: {report.get('images_written')} of {len(plan.specs)} images in {out} "
+          f"({len(summary.failures)} render failures, {len(result['failed_frames'])} annotation failures — see report.md)")
     print(f"  seconds per image: planning {s['planning']:.3f}, rendering {s['rendering']:.3f} "
           f"(wall x workers {s['rendering_wall']:.3f}), annotating {s['annotating']:.3f}, writing {s['writing']:.3f}")
     return 0 if complete else 1

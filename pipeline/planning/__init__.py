@@ -5,4 +5,6 @@
 * :mod:`.lighting` — random area / point / sun lights with an exposure bound.
 * :mod:`.materials` — CC-Textures-like procedural PBR presets (the executor's contract).
 * :mod:`.benchmark` — :func:`plan_benchmark`: the ObjaversePose benchmark protocol.
+* :mod:`.placement` — stable resting poses on the floor, non-overlapping positions.
+* :mod:`.dr` — :func:`plan_dr`: domain-randomized fine-tuning sets (OnePoseViaGen recipe).
 """

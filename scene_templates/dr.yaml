@@ -1,0 +1,104 @@
+# Domain-randomized fine-tuning sets (the OnePoseViaGen recipe): every default of
+# `poseforge render dr`. Read by pipeline.planning.dr.load_dr_template; CLI flags
+# override single keys (--scenes → scenes_per_object, --views → views.n_views,
+# --variants → variants.n, --distractors → distractors.n, --resolution →
+# camera.resolution, --samples → render.samples, --seed → seed, --depth →
+# output.depth_model). Lengths in metres, angles in degrees.
+#
+# Per novel object: scenes_per_object scenes, each holding the original object and
+# variants.n texture variants of it (4 targets, each its own BOP obj_id), distractors.n
+# distractors on a floor inside four walls with random procedural (CC-Textures-like)
+# materials, random lights per view, views.n_views cameras per scene: 400 x 100 = 40 000 images per object.
+protocol: onepose-dr
+template_version: 1
+seed: 0                      # every draw derives from (seed, obj_id, scene index, view, purpose)
+split: train_pbr             # BOP split folder (BOP's name for PBR training renders)
+scenes_per_object: 400       # x views.n_views (100) = 40 000 images per object
+
+camera:
+  resolution: [640, 480]     # width, height in pixels
+  hfov_deg: 60.0             # horizontal field of view; fx = fy = (w / 2) / tan(hfov / 2)
+  fx: null                   # explicit intrinsics win over hfov_deg when given
+  fy: null
+  cx: null                   # null: image centre, (w - 1) / 2
+  cy: null
+  clip_start: 0.01
+  clip_end: 100.0
+
+variants:
+  n: 3                       # texture variants per object besides the original (obj_id
+                             # of variant v = obj_id + v * 10000; see pipeline.assets.variants)
+  kinds: [hsv, palette, tint]  # cycled over v = 1, 2, 3, ...; pointwise recolourings
+                             # of the base colour, so geometry and symmetries are kept
+  min_difference: 0.15       # parameters are redrawn until each variant's mean colour differs
+                             # from every earlier one (original included) by this in some
+                             # sRGB channel (at most 20 draws)
+
+targets:
+  spread: 1.6                # targets go into a disc of radius spread * sqrt(n) * mean footprint radius
+  min_pose_probability: 0.05 # resting poses rarer than this (trimesh stable poses) are not used
+
+distractors:
+  n: 10                      # per scene
+  catalog_share: 0.5         # share of other catalog objects (the rest: BOP-like primitives);
+                             # all primitives when the catalog holds no other object
+  catalog_pool: 8            # other catalog objects drawn from per object (by seed)
+  asset_material_share: 0.5  # catalog distractors keeping their own texture (else a procedural material)
+  shapes: [box, cylinder, sphere]
+  size_factor: [0.4, 1.2]    # primitive extents in target diameters
+  spread: 2.0                # distractor disc radius, in target disc radii (grows when full)
+  materials: [plastic, wood, metal, paper, fabric, concrete, marble, tiles]
+
+placement:
+  gap_m: 0.005               # clearance between footprint circles (no two objects touch)
+  max_attempts: 200          # positions tried per object before the disc grows by 10%
+
+views:
+  n_views: 100               # camera poses per scene
+  elevation_band: [20.0, 80.0]   # uniform by area on the shell between these elevations
+  fill: [0.5, 0.9]           # the targets' bounding sphere spans this share of the shorter
+                             # image side (drawn per view: sets the camera distance)
+  min_distance_m: 0.5        # ... but never nearer (D415 minimum range, as the benchmark)
+  look_jitter: 0.25          # look-at point jitter around the targets' centre, in their radii
+  object_clearance_m: 0.05   # cameras stay this far outside every object's bounding sphere
+
+support:
+  extent_m: [6.0, 10.0]      # floor side (drawn per scene); at least the room (walls), else
+                             # 4 x the farthest camera
+  thickness: 0.02
+  materials: [wood, tiles, concrete, marble, fabric, metal, paper, plastic]
+
+room:                        # the background: four walls (BlenderProc-style room, open top)
+  walls: true                # false: floor and world colour only
+  margin: 1.15               # inner wall distance / farthest camera, light or object (horizontal)
+  height_factor: 1.5         # wall height / highest camera
+  thickness: 0.05
+  materials: [concrete, tiles, wood, marble, fabric, paper, plastic, metal]   # one per scene
+
+lights:                      # see pipeline/planning/lighting.py (units and exposure bound)
+  kinds: [area, point]       # no sun: the walls would shade the targets from a low sun
+  kind_weights: [0.6, 0.4]
+  n_fill: [0, 3]             # extra lights besides the key, inclusive range
+  temperature_K: [2500.0, 8000.0]
+  key_value: [0.25, 0.6]     # white-diffuse linear pixel value of the key at the targets' centre
+  fill_share: [0.1, 0.5]
+  world_value: [0.02, 0.15]
+  distance_radii: [4.0, 10.0]
+  key_azimuth_deg: 90.0
+  key_elevation_deg: [20.0, 80.0]
+  max_value: 0.95
+
+render:
+  engine: CYCLES
+  samples: 16
+  denoiser: OIDN             # or null
+  max_bounces: 4
+  exposure: 0.0
+
+passes: [rgb, depth, instance, amodal]
+
+output:
+  depth_model: ideal         # ideal | parametric | active-stereo (pipeline.sensors)
+  depth_profile: null        # sensor profile YAML for the non-ideal models
+  depth_scale_mm: 0.1        # BOP depth_scale: mm per uint16 unit (max 6.5535 m)
+  rgb_format: png
