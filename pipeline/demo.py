@@ -1,7 +1,8 @@
 """``make demo``: the main job end to end on the built-in sample objects.
 
 samples → ingest → render a small ObjaversePose benchmark (parametric D415 depth) →
-validate → run two noisy-oracle baselines → evaluate → contact sheet. Every step is the
+validate → a small domain-randomized fine-tuning set → validate → two noisy-oracle
+baselines → evaluate → contact sheet. Every step is the
 public CLI, so the demo exercises exactly what users run. Re-running resumes: finished
 catalog records, rendered frames and written scenes are reused.
 """
@@ -34,6 +35,7 @@ def main(argv=None) -> int:
     ap.add_argument("--resolution", default="320x240")
     ap.add_argument("--samples", type=int, default=8, help="Cycles samples (protocol default: 16+)")
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--dr-views", type=int, default=4, help="camera poses of the fine-tuning scene (recipe: 100)")
     args = ap.parse_args(argv)
 
     out = Path(args.out)
@@ -49,6 +51,15 @@ def main(argv=None) -> int:
         "--samples", str(args.samples), "--depth", "parametric", "--workers", str(args.workers),
     ])
     _step("validate it against the models", ["validate", str(dataset)])
+    from .assets.catalog import Catalog
+
+    first = next(iter(Catalog.load(catalog))).id
+    _step("render a small domain-randomized fine-tuning set", [
+        "render", "dr", "--catalog", str(catalog), "--out", str(out / "dr"), "--objects", first,
+        "--scenes", "1", "--views", str(args.dr_views), "--resolution", args.resolution,
+        "--samples", str(args.samples), "--depth", "parametric", "--workers", str(args.workers),
+    ])
+    _step("validate the fine-tuning set", ["validate", str(out / "dr")])
     results.mkdir(parents=True, exist_ok=True)
     for name, rot, trans in (("oracle-5deg-1cm", 5.0, 0.01), ("oracle-20deg-3cm", 20.0, 0.03)):
         _step(f"baseline predictions: {name}", [
@@ -65,6 +76,7 @@ def main(argv=None) -> int:
     print(f"\ndemo finished in {time.perf_counter() - t0:.0f} s")
     print(f"  catalog:       {catalog / 'catalog.json'}")
     print(f"  dataset:       {dataset}  (report: {dataset / 'report.md'})")
+    print(f"  fine-tuning:   {out / 'dr'}")
     print(f"  evaluation:    {out / 'eval'}")
     print(f"  contact sheet: {sheet}")
     return 0
