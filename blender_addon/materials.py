@@ -243,7 +243,8 @@ def build_material(material, name: str):
     if kind == "asset":
         return None
     mat = bpy.data.materials.new(name)
-    mat.use_nodes = True  # default in 5.0; kept for older Blenders
+    if bpy.app.version < (5, 0, 0):  # node trees are the default (and use_nodes deprecated) from 5.0
+        mat.use_nodes = True
     tree = _Tree(mat, params)
     if kind == "principled":
         for key, value in params.items():
