@@ -96,6 +96,13 @@ def _add_job_arguments(b) -> None:
     b.add_argument("--quiet", action="store_true", help="no progress output")
 
 
+def _add_io_arguments(parser, template_name: str) -> None:
+    """The catalog, output and recipe arguments every render kind takes."""
+    parser.add_argument("--catalog", required=True, metavar="DIR", help="catalog folder (from `poseforge ingest`)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write")
+    parser.add_argument("--template", metavar="YAML", help=f"recipe (default: scene_templates/{template_name})")
+
+
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("render", help="render synthetic datasets with Blender (benchmark, DR fine-tuning sets)",
                               description="Render synthetic datasets with persistent Blender workers.")
@@ -109,9 +116,7 @@ def add_parser(subparsers) -> None:
                      "Re-running resumes: finished frames and scenes are skipped. Defaults come from "
                      "scene_templates/benchmark.yaml."),
     )
-    b.add_argument("--catalog", required=True, metavar="DIR", help="catalog folder (from `poseforge ingest`)")
-    b.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write")
-    b.add_argument("--template", metavar="YAML", help="recipe (default: scene_templates/benchmark.yaml)")
+    _add_io_arguments(b, "benchmark.yaml")
     b.add_argument("--views", type=_positive_int, metavar="N", help="kept views per object (template: 20)")
     b.add_argument("--candidates", type=_positive_int, metavar="N", help="camera candidates per object (500)")
     b.add_argument("--visibility", type=parse_levels, metavar="LIST", help="visible fractions, e.g. 1,0.75,0.5,0.25")
@@ -134,9 +139,7 @@ def add_dr_parser(sub) -> None:
                      "Blender (RGB, depth, masks) into a BOP train_pbr split. Re-running resumes. Defaults come from "
                      "scene_templates/dr.yaml (400 scenes x 100 views = 40k images per object)."),
     )
-    d.add_argument("--catalog", required=True, metavar="DIR", help="catalog folder (from `poseforge ingest`)")
-    d.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write")
-    d.add_argument("--template", metavar="YAML", help="recipe (default: scene_templates/dr.yaml)")
+    _add_io_arguments(d, "dr.yaml")
     d.add_argument("--scenes", type=_positive_int, metavar="N", help="scenes per object (template: 400)")
     d.add_argument("--views", type=_positive_int, metavar="N", help="camera poses per scene (100, at most 1000)")
     d.add_argument("--variants", type=_non_negative_int, metavar="N", help="texture variants per object (3)")
