@@ -128,6 +128,47 @@ def invert_transform(T: np.ndarray) -> np.ndarray:
     return out
 
 
+def make_similarity(R: "np.ndarray | None" = None, scale: float = 1.0, t: "np.ndarray | None" = None) -> np.ndarray:
+    """``(4, 4)`` ``[scale R | t]`` (identity rotation / zero translation when omitted)."""
+    T = np.eye(4)
+    T[:3, :3] = float(scale) * (np.eye(3) if R is None else np.asarray(R, dtype=np.float64))
+    if t is not None:
+        T[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
+    return T
+
+
+def similarity_scale(T: np.ndarray) -> float:
+    """Uniform scale ``s`` of a similarity ``[s R | t]`` ``(4, 4)``."""
+    return float(np.cbrt(abs(np.linalg.det(np.asarray(T, dtype=np.float64)[:3, :3]))))
+
+
+def invert_similarity(T: np.ndarray) -> np.ndarray:
+    """Inverse of a similarity ``[s R | t]`` ``(4, 4)`` (uniform scale ``s > 0``)."""
+    T = np.asarray(T, dtype=np.float64)
+    s = similarity_scale(T)
+    R = T[:3, :3] / s
+    out = np.eye(4)
+    out[:3, :3] = R.T / s
+    out[:3, 3] = -(R.T @ T[:3, 3]) / s
+    return out
+
+
+def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``points (n, 3)`` mapped by a rigid, similarity or affine ``T (4, 4)``."""
+    return _apply(np.asarray(T, dtype=np.float64), points)
+
+
+def source_to_canonical_points(points: np.ndarray, T_canonical: np.ndarray) -> np.ndarray:
+    """Points ``(n, 3)`` of a source model (glTF axes, source units, parts joined) → the
+    canonical frame in metres, by the catalog record's ``T_canonical`` (a similarity)."""
+    return transform_points(T_canonical, points)
+
+
+def canonical_to_source_points(points_m: np.ndarray, T_canonical: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`source_to_canonical_points`."""
+    return transform_points(invert_similarity(T_canonical), points_m)
+
+
 def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """``R (3, 3)``, ``t (3,)`` → ``(4, 4)``."""
     T = np.eye(4)

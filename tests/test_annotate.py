@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from pipeline.frames import make_similarity, similarity_scale, transform_points
 from asset_fixtures import glb_bytes, l_shape, similarity, textured
 from pipeline.assets import edits
 from pipeline.assets.catalog import Catalog
@@ -70,10 +71,10 @@ def test_parse_errors():
 
 def test_recenter_and_scale_helpers():
     pts = np.array([[0.0, 0, 0], [2, 4, 6]])
-    E = edits.recenter(edits.similarity(scale=0.5), pts)
-    out = edits.apply_similarity(E, pts)
+    E = edits.recenter(make_similarity(scale=0.5), pts)
+    out = transform_points(E, pts)
     assert np.allclose(out, [[-0.5, -1, -1.5], [0.5, 1, 1.5]])
-    assert np.isclose(edits.scale_of(E), 0.5)
+    assert np.isclose(similarity_scale(E), 0.5)
 
 
 # --- annotate_record --------------------------------------------------------------------
@@ -142,7 +143,7 @@ def test_scale_edits(catalog):
     assert rec.provenance["scale"] == "manual"
     _check_consistent(catalog, rec)
     rec = edits.annotate_record(catalog, "drill", scale=0.5)  # metres per source unit
-    assert np.isclose(edits.scale_of(rec.T), 0.5) and np.isclose(max(rec.size), 0.5 * 0.2, atol=1e-6)  # L of 0.2 units
+    assert np.isclose(similarity_scale(rec.T), 0.5) and np.isclose(max(rec.size), 0.5 * 0.2, atol=1e-6)  # L of 0.2 units
     rec = edits.annotate_record(catalog, "drill", scale_from_category=True)
     assert np.isclose(max(rec.size), 0.25) and rec.scale["method"] == "category-prior"
     _check_consistent(catalog, rec)

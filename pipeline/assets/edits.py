@@ -25,6 +25,7 @@ from typing import Iterable, Optional, Sequence, Union
 import numpy as np
 
 from ..errors import InputError
+from ..frames import make_similarity, similarity_scale, transform_points
 from ..symmetry import AXES, Symmetry, axis_rotation, parse_symmetry, SymmetryError
 from .catalog import Catalog, CatalogRecord
 from .export import extents_and_diameter, load_glb_parts, transform_parts, write_model_files
@@ -100,32 +101,12 @@ def frame_from_up_forward(up: Direction, forward: Optional[Direction] = None) ->
     return np.vstack([f, u, np.cross(f, u)])
 
 
-def similarity(R: Optional[np.ndarray] = None, scale: float = 1.0, t: Optional[np.ndarray] = None) -> np.ndarray:
-    """``(4, 4)`` ``[scale R | t]``."""
-    E = np.eye(4)
-    E[:3, :3] = scale * (np.eye(3) if R is None else np.asarray(R, dtype=np.float64))
-    if t is not None:
-        E[:3, 3] = t
-    return E
-
-
-def scale_of(T: np.ndarray) -> float:
-    """Uniform scale of a similarity ``(4, 4)``."""
-    return float(np.cbrt(abs(np.linalg.det(np.asarray(T, dtype=np.float64)[:3, :3]))))
-
-
-def apply_similarity(E: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``points (n, 3)`` mapped by ``E (4, 4)``."""
-    E = np.asarray(E, dtype=np.float64)
-    return np.asarray(points, dtype=np.float64) @ E[:3, :3].T + E[:3, 3]
-
-
 def recenter(E: np.ndarray, points: np.ndarray) -> np.ndarray:
     """``E`` followed by the translation putting the bounding-box centre of
-    ``apply_similarity(E, points)`` at the origin."""
-    p = apply_similarity(E, points)
+    ``transform_points(E, points)`` at the origin."""
+    p = transform_points(E, points)
     centre = (p.max(axis=0) + p.min(axis=0)) / 2.0
-    return similarity(t=-centre) @ E
+    return make_similarity(t=-centre) @ E
 
 
 def is_signed_permutation(R: np.ndarray, atol: float = 1e-9) -> bool:
@@ -202,15 +183,15 @@ def annotate_record(
 
     parts = load_glb_parts(glb)
     verts = join_parts(parts).vertices
-    E = similarity(R)
+    E = make_similarity(R)
     scale_info = None
     if scale is not None or size is not None or scale_from_category:
-        extents_now = np.ptp(apply_similarity(E, verts), axis=0)
+        extents_now = np.ptp(transform_points(E, verts), axis=0)
         cat = category if category is not None else rec.category
         if scale is not None:
             if not scale > 0:
                 raise InputError(f"record {record_id}: scale must be positive, not {scale}")
-            k = float(scale) / scale_of(rec.T)
+            k = float(scale) / similarity_scale(rec.T)
             scale_info = {"factor": float(scale), "method": "manual-factor"}
         else:
             target = size
@@ -221,9 +202,9 @@ def annotate_record(
             if not target > 0:
                 raise InputError(f"record {record_id}: size must be positive, not {target}")
             k = float(target) / float(extents_now.max())
-            scale_info = {"factor": scale_of(rec.T) * k, "method": "category-prior" if scale_from_category else "manual-size",
+            scale_info = {"factor": similarity_scale(rec.T) * k, "method": "category-prior" if scale_from_category else "manual-size",
                           "size_m": float(target)}
-        E = similarity(scale=k) @ E
+        E = make_similarity(scale=k) @ E
     E = recenter(E, verts)
 
     provenance = dict(rec.provenance or {})

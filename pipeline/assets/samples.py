@@ -37,6 +37,7 @@ import trimesh
 from PIL import Image
 
 from ..errors import InputError
+from ..frames import invert_similarity, make_similarity  # noqa: F401 (invert_similarity is part of this module's API)
 from ..io_utils import write_bytes, write_json
 from ..symmetry import axis_rotation
 
@@ -301,13 +302,6 @@ def _teapot_parts():
 
 
 # --- stored poses -----------------------------------------------------------------
-def _similarity(scale: float, R: np.ndarray, t) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = scale * R
-    T[:3, 3] = t
-    return T
-
-
 #: Stored pose of each sample: ``T_stored_canonical`` (canonical metres → stored file
 #: coordinates). Most are stored resting on y = 0 as modellers do; ``drill`` is in
 #: millimetres, rotated and offset; ``teapot`` gets its pose from its root node.
@@ -315,10 +309,10 @@ def _stored_pose(name: str, canonical_bounds: np.ndarray) -> np.ndarray:
     lift = -canonical_bounds[0, 1]
     if name == "drill":
         R = axis_rotation(np.array([1.0, 2.0, 3.0]) / np.sqrt(14.0), np.radians(130.0))
-        return _similarity(1000.0, R, (120.0, -40.0, 300.0))
+        return make_similarity(R, 1000.0, (120.0, -40.0, 300.0))
     if name == "teapot":
-        return _similarity(1.0, axis_rotation("y", np.radians(30.0)) @ axis_rotation("x", np.radians(4.0)), (0.4, lift, -0.3))
-    return _similarity(1.0, np.eye(3), (0.0, lift, 0.0))
+        return make_similarity(axis_rotation("y", np.radians(30.0)) @ axis_rotation("x", np.radians(4.0)), 1.0, (0.4, lift, -0.3))
+    return make_similarity(t=(0.0, lift, 0.0))
 
 
 _BUILDERS = {"mug": _mug, "drill": _drill, "printed_box": _printed_box, "plain_box": _plain_box,
@@ -388,17 +382,6 @@ def _translation(t) -> np.ndarray:
     T = np.eye(4)
     T[:3, 3] = t
     return T
-
-
-def invert_similarity(T: np.ndarray) -> np.ndarray:
-    """Inverse of a similarity ``[s R | t]`` ``(4, 4)`` (uniform scale ``s > 0``)."""
-    T = np.asarray(T, dtype=np.float64)
-    s = float(np.cbrt(abs(np.linalg.det(T[:3, :3]))))
-    R = T[:3, :3] / s
-    out = np.eye(4)
-    out[:3, :3] = R.T / s
-    out[:3, 3] = -(R.T @ T[:3, 3]) / s
-    return out
 
 
 def build_sample(name: str) -> trimesh.Scene:
