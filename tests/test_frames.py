@@ -102,3 +102,16 @@ def test_invert_transform_batched():
     inv = frames.invert_transform(Ts)
     for T, Ti in zip(Ts, inv):
         np.testing.assert_allclose(T @ Ti, np.eye(4), atol=1e-12)
+
+
+def test_similarities_and_the_source_to_canonical_conversion():
+    R = axis_rotation("y", 0.8) @ axis_rotation("x", -0.3)
+    T = frames.make_similarity(R, 0.001, [0.1, -0.2, 0.05])  # a model stored in mm, rotated, offset
+    assert frames.similarity_scale(T) == pytest.approx(0.001)
+    np.testing.assert_allclose(frames.invert_similarity(T) @ T, np.eye(4), atol=1e-12)
+    src = np.array([[100.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # mm
+    canon = frames.source_to_canonical_points(src, T)
+    np.testing.assert_allclose(canon[1], [0.1, -0.2, 0.05])
+    assert np.linalg.norm(canon[0] - canon[1]) == pytest.approx(0.1)  # 100 mm = 0.1 m
+    np.testing.assert_allclose(frames.canonical_to_source_points(canon, T), src, atol=1e-9)
+    np.testing.assert_allclose(frames.make_similarity(t=[1, 2, 3])[:3, 3], [1, 2, 3])
