@@ -6,6 +6,7 @@ masks and Blender's passes describe the same solids.
 """
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from typing import Iterable, Optional
 
@@ -21,9 +22,19 @@ CYLINDER_SEGMENTS = 64
 SPHERE_SUBDIVISIONS = 3
 
 
-@lru_cache(maxsize=64)
 def load_canonical_mesh(path: str) -> trimesh.Trimesh:
-    """A catalog ``model.glb`` (canonical frame, metres) as one mesh; cached by path."""
+    """A catalog ``model.glb`` (canonical frame, metres) as one mesh; cached by path and
+    file version (inode, size, mtime: atomic rewrites get a new inode), so a model
+    rewritten by ``annotate`` is read again."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        raise InputError("model file not found", path) from None
+    return _load_canonical_mesh(str(path), (st.st_ino, st.st_size, st.st_mtime_ns))
+
+
+@lru_cache(maxsize=64)
+def _load_canonical_mesh(path: str, _version: tuple) -> trimesh.Trimesh:
     try:
         loaded = trimesh.load(path, force="scene", process=False)
     except Exception as e:

@@ -17,5 +17,4 @@ def make_dr_catalog(root: Path, names=("lpart", "mug", "crate")):
     if "crate" in names:
         mesh = load_canonical_mesh(str(cat.glb_path("crate"))).copy()
         cat.glb_path("crate").write_bytes(trimesh.Scene(textured(mesh)).export(file_type="glb"))
-        load_canonical_mesh.cache_clear()
     return cat

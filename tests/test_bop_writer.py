@@ -191,3 +191,30 @@ def test_a_changed_plan_rewrites_its_scenes(ds, tmp_path):
     rep = write_benchmark_dataset(plan, raw, out2, depth_scale_mm=0.2)  # other settings: nothing is reused
     assert rep["scenes_skipped"] == 0 and not stale.exists()
     assert json.loads((out2 / "test" / "000001" / "scene_camera.json").read_text())["0"]["depth_scale"] == 0.2
+
+
+def test_an_edited_model_replaces_its_ply_and_shape_points(tmp_path):
+    """`poseforge annotate` rotates a model in place (same vertex count, same PLY size):
+    a later write must copy the new PLY and resample the shape points."""
+    import trimesh
+
+    from pipeline.bop.writer import write_models
+
+    catalog, plan, raw_root, out, _ = make_dataset(tmp_path, names=("lpart",), n_views=1)
+    ply = out / "models" / "obj_000001.ply"
+    pts_path = out / "models" / "shape_points" / "obj_000001.npy"
+    before_ply, before_pts = ply.read_bytes(), np.load(pts_path)
+    Ry = trimesh.transformations.rotation_matrix(np.pi, [0, 1, 0])
+    for path, scale in ((catalog.glb_path("lpart"), 1.0), (catalog.ply_path("lpart"), 1000.0)):
+        mesh = trimesh.load(path, force="mesh", process=False)
+        mesh.apply_transform(Ry)
+        data = mesh.export(file_type=path.suffix[1:])
+        tmp = path.with_suffix(".new" + path.suffix)
+        tmp.write_bytes(data)
+        tmp.replace(path)  # atomic, as annotate writes
+    assert write_models(plan, out) == {}
+    assert ply.read_bytes() == catalog.ply_path("lpart").read_bytes() != before_ply
+    after_pts = np.load(pts_path)
+    # The L-part is not symmetric about y: a half turn moves its shape, and the new points
+    # lie on the rotated model.
+    np.testing.assert_allclose(after_pts.mean(axis=0)[[0, 2]], -before_pts.mean(axis=0)[[0, 2]], atol=2e-3)

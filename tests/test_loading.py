@@ -226,3 +226,14 @@ def test_scale_manual_override_wins():
     assert d.method == "manual-size" and np.isclose(d.factor, 0.25)
     with pytest.raises(ValueError):
         scale_mod.decide_scale(0.0)
+
+
+def test_vertices_used_by_no_face_are_dropped(tmp_path):
+    """A stray vertex 1 m away must not move the box, the size or the diameter."""
+    box = trimesh.creation.box((0.2, 0.1, 0.05))
+    stray = trimesh.Trimesh(np.vstack([box.vertices, [[1.0, 0.0, 0.0]]]), box.faces, process=False)
+    (tmp_path / "stray.glb").write_bytes(glb_bytes(stray))  # glTF keeps unreferenced vertices
+    m = load_model(tmp_path / "stray.glb")
+    assert m.counts["vertices"] == 8
+    np.testing.assert_allclose(m.mesh.extents, (0.2, 0.1, 0.05))
+    assert any("1 vertices used by no face removed" in w for w in m.warnings), m.warnings

@@ -173,8 +173,6 @@ def test_unreachable_targets_are_flagged(catalog):
 def test_broken_model_is_a_planning_failure_not_a_crash(tmp_path):
     cat = make_catalog(tmp_path / "cat", ("lpart", "crate"))
     cat.glb_path("crate").write_bytes(b"not a glb")
-    from pipeline.spec_geometry import load_canonical_mesh
-    load_canonical_mesh.cache_clear()
     p = plan_benchmark(cat, overrides=small_overrides(n_views=1, resolution=(96, 72)))
     assert [f["catalog_id"] for f in p.failures] == ["crate"]
     assert {s.frame["tags"]["catalog_id"] for s in p.specs} == {"lpart"}

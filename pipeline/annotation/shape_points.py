@@ -35,15 +35,19 @@ def sample_shape_points(mesh: trimesh.Trimesh, n: int = N_SHAPE_POINTS, oversamp
     return pts[farthest_point_sampling(pts, n)].astype(np.float32)
 
 
-def cached_shape_points(mesh_loader, path: "str | Path", n: int = N_SHAPE_POINTS) -> np.ndarray:
-    """Shape points from ``path`` when it holds a ``(n, 3) float32`` array, else computed
-    with ``mesh_loader()`` (a callable returning the canonical mesh) and written
-    atomically to ``path``."""
+def cached_shape_points(mesh_loader, path: "str | Path", n: int = N_SHAPE_POINTS, source_key: "str | None" = None) -> np.ndarray:
+    """Shape points from ``path`` when it holds a ``(n, 3) float32`` array made from the
+    same source (``source_key``, e.g. the model file's sha256, kept in ``<path>.source``),
+    else computed with ``mesh_loader()`` (a callable returning the canonical mesh) and
+    written atomically to ``path`` — so a model edited since (``poseforge annotate``) gets
+    new points."""
     path = Path(path)
+    key_path = path.with_name(path.name + ".source")
     if path.is_file():
         try:
             arr = np.load(path)
-            if arr.shape == (n, 3) and arr.dtype == np.float32:
+            same_source = source_key is None or (key_path.is_file() and key_path.read_text().strip() == source_key)
+            if arr.shape == (n, 3) and arr.dtype == np.float32 and same_source:
                 return arr
         except (OSError, ValueError):
             pass  # a damaged cache is recomputed
@@ -51,4 +55,7 @@ def cached_shape_points(mesh_loader, path: "str | Path", n: int = N_SHAPE_POINTS
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             np.save(f, pts)
+    if source_key is not None:
+        with atomic_path(key_path) as tmp:
+            tmp.write_text(source_key + "\n")
     return pts

@@ -272,7 +272,7 @@ def clean_parts(parts: list[trimesh.Trimesh], path: Path) -> tuple[list[trimesh.
         raise InputError("no finite vertices (all NaN/inf)", path)
     allp = np.vstack(finite_pts)
     diag2 = float(np.sum((allp.max(0) - allp.min(0)) ** 2))
-    n_nonfinite = n_bad_faces = n_zero = 0
+    n_nonfinite = n_bad_faces = n_zero = n_unused = 0
     out = []
     for p in parts:
         bad_v = ~np.isfinite(p.vertices).all(axis=1)
@@ -286,7 +286,12 @@ def clean_parts(parts: list[trimesh.Trimesh], path: Path) -> tuple[list[trimesh.
         zero = keep & ((area2 <= 2 * ZERO_AREA_REL * diag2) | repeated)
         n_zero += int(zero.sum())
         keep &= ~zero
-        if keep.all() and not bad_v.any():
+        referenced = np.zeros(len(p.vertices), dtype=bool)
+        referenced[p.faces.ravel()] = True
+        # Vertices no face uses (stray points, leftovers of deleted geometry) would
+        # still move the hull, the box centre, the size and the diameter.
+        n_unused += int((~referenced & ~bad_v).sum())
+        if keep.all() and referenced.all():
             out.append(p)
             continue
         if not keep.any():
@@ -300,6 +305,8 @@ def clean_parts(parts: list[trimesh.Trimesh], path: Path) -> tuple[list[trimesh.
         warnings.append(f"{n_nonfinite} NaN/inf vertices removed with their {n_bad_faces} faces")
     if n_zero:
         warnings.append(f"{n_zero} zero-area faces removed")
+    if n_unused:
+        warnings.append(f"{n_unused} vertices used by no face removed")
     if not out:
         raise InputError("no valid triangles left after removing NaN/inf vertices and zero-area faces", path)
     return out, warnings

@@ -47,6 +47,7 @@ later run (after re-rendering) completes it. Every file is written atomically.
 """
 from __future__ import annotations
 
+import filecmp
 import hashlib
 import json
 import platform
@@ -62,7 +63,7 @@ from ..annotation import annotate_frame, cached_shape_points
 from ..errors import InputError, PoseforgeError
 from ..frames import M_TO_MM, invert_transform
 from .targets import targets_for_scene
-from ..io_utils import atomic_path, dumps_json, read_json, write_bytes, write_json
+from ..io_utils import atomic_path, dumps_json, read_json, sha256_file, write_bytes, write_json
 from ..raw_frame import is_complete, read_raw_frame
 from ..sensors import get_depth_model
 from ..spec_geometry import load_canonical_mesh
@@ -123,8 +124,8 @@ def _copy_atomic(src: Path, dst: Path) -> None:
 
 def write_models(plan, out_dir: Path) -> dict:
     """``models/``: PLYs (mm) copied from the catalog, ``models_info.json`` and the
-    shape points (cached: an existing valid file is kept). Returns obj_id → problem
-    for models that could not be written."""
+    shape points (cached per model file content: an edited model gets new ones).
+    Returns obj_id → problem for models that could not be written."""
     problems = {}
     info = {}
     for o in sorted(plan.objects, key=lambda o: int(o["obj_id"])):
@@ -133,9 +134,10 @@ def write_models(plan, out_dir: Path) -> dict:
         dst = out_dir / "models" / model_filename(obj_id)
         try:
             src = Path(o["ply_path"])
-            if not dst.is_file() or dst.stat().st_size != src.stat().st_size:
-                _copy_atomic(src, dst)
-            cached_shape_points(lambda: load_canonical_mesh(str(o["glb_path"])), out_dir / shape_points_relpath(obj_id))
+            if not dst.is_file() or not filecmp.cmp(src, dst, shallow=False):  # content, not size: an
+                _copy_atomic(src, dst)                                          # annotate keeps the size
+            cached_shape_points(lambda: load_canonical_mesh(str(o["glb_path"])), out_dir / shape_points_relpath(obj_id),
+                                source_key=sha256_file(o["glb_path"]))
         except (OSError, PoseforgeError) as e:
             problems[obj_id] = str(e)
     write_json(out_dir / "models" / "models_info.json", info)
