@@ -95,3 +95,37 @@ def test_command_that_dies_fails_with_its_name(dataset, tmp_path):
     with pytest.raises(PoseforgeError, match="exited \\(code 3\\)"):
         run_method(dataset, method, tmp_path / "x.json")
     assert not (tmp_path / "x.json").exists()
+
+
+def test_command_adapter_drops_non_finite_predictions(dataset, tmp_path):
+    script = tmp_path / "nan_method.py"
+    script.write_text(textwrap.dedent("""
+        import json, sys
+        for line in sys.stdin:
+            req = json.loads(line)
+            if req["type"] == "end":
+                break
+            preds = [{"obj_id": i["obj_id"], "inst": i["inst"], "R": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+                      "t": [float("nan") if i["inst"] == 0 else 0.0, 0.0, 0.6]} for i in req["instances"]]
+            print(json.dumps({"predictions": preds}), flush=True)
+    """))
+    method = make_method("command", cmd=f"{sys.executable} {script}", timeout_s=30)
+    out = tmp_path / "nan.json"
+    preds = run_method(dataset, method, out)
+    assert len(preds) == 3  # 6 instances, the 3 with inst 0 answered NaN
+    assert len(method.failures) == 3 and all("non-finite" in f["reason"] for f in method.failures)
+    back, _ = read_predictions(out)  # the file stays readable by eval
+    assert len(back) == 3
+
+
+def test_malformed_prediction_fields_name_the_file(tmp_path):
+    from pipeline.errors import InputError
+
+    base = {"scene_id": 1, "im_id": 0, "obj_id": 1, "R": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "t": [0, 0, 1]}
+    for bad, message in (({"score": "high"}, "score and time"), ({"shape_points": [[0, 0, 0], [1, 2]]}, "shape_points"),
+                         ({"inst": "first"}, "inst")):
+        p = tmp_path / "bad.json"
+        p.write_text(json.dumps({"predictions": [{**base, **bad}]}))
+        with pytest.raises(InputError, match=message) as err:
+            read_predictions(p)
+        assert str(p) in str(err.value)

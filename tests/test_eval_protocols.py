@@ -370,3 +370,11 @@ def test_predictions_json_errors_name_file_and_item(tmp_path):
     back, method = read_predictions(good)
     assert method == "M" and back[0].inst == 1 and back[0].score == 0.7
     np.testing.assert_array_equal(back[0].size, [0.1, 0.2, 0.3])
+
+
+def test_results_csv_with_a_byte_order_mark_reads(tmp_path):
+    p = tmp_path / "excel.csv"
+    write_results_csv(p, [BopEstimate(1, 0, 2, 0.5, np.eye(3), np.array([0.0, 0.0, 600.0]), 0.1)])
+    p.write_bytes(b"\xef\xbb\xbf" + p.read_bytes())
+    back = read_results_csv(p)
+    assert len(back) == 1 and back[0].obj_id == 2 and back[0].t[2] == 600.0

@@ -113,6 +113,8 @@ class CommandMethod:
                 t = np.asarray(p["t"], dtype=np.float64).reshape(3)
                 size = np.asarray(p["size"], dtype=np.float64).reshape(3) if p.get("size") is not None else None
                 pts = np.asarray(p["shape_points"], dtype=np.float64).reshape(-1, 3) if p.get("shape_points") is not None else None
+                if not all(np.all(np.isfinite(a)) for a in (R, t, size, pts) if a is not None):
+                    raise ValueError("non-finite values")
                 out.append(Prediction(query.scene_id, query.im_id, int(p["obj_id"]), R, t, size=size,
                                       score=float(p.get("score", 1.0)), time=float(p.get("time", -1.0)),
                                       inst=int(p["inst"]) if p.get("inst") is not None else None, shape_points=pts))

@@ -49,7 +49,7 @@ def read_results_csv(path: "str | Path") -> List[BopEstimate]:
     """All estimates of a BOP results file, in file order."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a BOM, as spreadsheet programs write, is not data
     except FileNotFoundError:
         raise InputError("file not found", path) from None
     except (OSError, UnicodeDecodeError) as e:

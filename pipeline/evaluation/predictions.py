@@ -126,20 +126,29 @@ def read_predictions(path: "str | Path") -> tuple[List[Prediction], Optional[str
             raise InputError(f"{where}: R and t are required", path)
         pts = None
         if p.get("shape_points") is not None:
-            pts = np.asarray(p["shape_points"], dtype=np.float64)
+            try:
+                pts = np.asarray(p["shape_points"], dtype=np.float64)
+            except (ValueError, TypeError):
+                raise InputError(f"{where}: shape_points must be an (n, 3) list of numbers", path) from None
         elif p.get("shape_points_file"):
             f = path.parent / p["shape_points_file"]
             try:
                 pts = np.load(f).astype(np.float64)
             except Exception as e:
                 raise InputError(f"{where}: cannot read shape points ({e})", f) from None
-        if pts is not None and (pts.ndim != 2 or pts.shape[1] != 3):
-            raise InputError(f"{where}: shape points must be (n, 3)", path)
+        if pts is not None and (pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts))):
+            raise InputError(f"{where}: shape points must be finite and (n, 3)", path)
+        try:
+            score, elapsed = float(p.get("score", 1.0)), float(p.get("time", -1.0))
+            inst = int(p["inst"]) if p.get("inst") is not None else None
+        except (ValueError, TypeError):
+            raise InputError(f"{where}: score and time must be numbers, inst an integer", path) from None
+        if not np.isfinite(score):
+            raise InputError(f"{where}: score is not finite", path)
         out.append(Prediction(
             scene_id, im_id, obj_id, _rotation(p["R"], where, path), _vec3(p["t"], "t", where, path),
             _vec3(p["size"], "size", where, path) if p.get("size") is not None else None,
-            float(p.get("score", 1.0)), float(p.get("time", -1.0)),
-            int(p["inst"]) if p.get("inst") is not None else None, pts,
+            score, elapsed, inst, pts,
         ))
     return out, method
 

@@ -83,7 +83,7 @@ def auc(errors, max_value: float = 0.1, convention: str = DEFAULT_AUC) -> float:
 
 def success_rate(values, threshold: float, strict: bool = False) -> float:
     """Fraction of ``values (n,)`` (e.g. IoU) with ``value >= threshold`` (ObjaversePose's
-    definition) or ``> threshold`` when ``strict``. NaN never succeeds; 0 for ``n = 0``."""
+    definition) or ``> threshold`` when ``strict``. NaN never succeeds; NaN (undefined) for ``n = 0``."""
     v = np.asarray(values, dtype=np.float64).reshape(-1)
     if len(v) == 0:
         return float("nan")
