@@ -33,3 +33,10 @@ def test_ingest_with_categories_file(tmp_path):
     cats = {r.source_path.rsplit("/", 1)[-1]: r.category for r in Catalog.load(catalog)}
     assert cats == {"mug.glb": truth["mug"]["category"], "can.glb": truth["can"]["category"]}
     assert poseforge(["ingest", *src, "--catalog", str(catalog), "--category", "x", "--categories", "y.json"]) == 2
+
+
+def test_a_malformed_catalog_record_names_the_catalog_file(tmp_path):
+    (tmp_path / "catalog.json").write_text(json.dumps({"catalog_version": 1, "records": {"a": {"id": "a"}}}))
+    with pytest.raises(InputError, match="malformed catalog record 'a'") as err:
+        Catalog.load(tmp_path)
+    assert str(tmp_path / "catalog.json") in str(err.value)

@@ -128,7 +128,10 @@ class Catalog:
         if not isinstance(data, dict) or data.get("catalog_version") != CATALOG_VERSION:
             raise InputError(f"unsupported catalog version {data.get('catalog_version') if isinstance(data, dict) else None!r}", path)
         for rid, rec in data.get("records", {}).items():
-            cat.records[rid] = CatalogRecord.from_dict(rec)
+            try:
+                cat.records[rid] = CatalogRecord.from_dict(rec)
+            except InputError as e:
+                raise InputError(e.problem, path) from None
         return cat
 
     def save(self) -> None:

@@ -182,13 +182,15 @@ def write_scene(plan, specs: list, raw_root: Path, scene_dir: Path, out_dir: Pat
             frame = read_raw_frame(raw)
             t1 = time.perf_counter()
             sensor = np.asarray(depth_model.simulate(frame, spec, _frame_rng(spec)), dtype=np.float32)
+            d_units, n_over = depth_to_png_units(sensor, depth_scale_mm)
             t2 = time.perf_counter()
-            gts = annotate_frame(frame, spec, sensor_depth=sensor)
+            # px_count_valid counts what the depth image holds (BOP): depth beyond the
+            # PNG range is written as 0, so it is invalid there too.
+            gts = annotate_frame(frame, spec, sensor_depth=np.where(d_units > 0, sensor, np.float32(0.0)))
             t3 = time.perf_counter()
             name = f"{im_id:06d}"
             if frame.rgb is not None:
                 write_bytes(scene_dir / "rgb" / f"{name}.png", encode_png(np.asarray(frame.rgb, dtype=np.uint8)))
-            d_units, n_over = depth_to_png_units(sensor, depth_scale_mm)
             g_units, g_over = depth_to_png_units(frame.depth, depth_scale_mm)
             overflow += n_over + g_over
             write_bytes(scene_dir / "depth" / f"{name}.png", encode_png(d_units))

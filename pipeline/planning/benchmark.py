@@ -166,7 +166,10 @@ class BenchmarkPlan:
 
     @classmethod
     def load(cls, path: "str | Path") -> "BenchmarkPlan":
-        return cls.from_dict(read_json(path))
+        try:
+            return cls.from_dict(read_json(path))
+        except InputError as e:
+            raise InputError(e.problem, e.path or path) from None
 
 
 def _object_entry(catalog: Catalog, rec: CatalogRecord, scene_ids: list) -> dict:
