@@ -165,3 +165,22 @@ def test_flip_forward_and_cli(catalog, capsys):
         _cli(["drill", "--catalog", str(catalog), "--symmetry", "wobbly"])
     with pytest.raises(InputError, match="nothing to change"):
         _cli(["drill", "--catalog", str(catalog)])
+
+
+def test_redetected_symmetry_after_a_free_rotation_uses_the_texture(tmp_path):
+    """A box printed red on its +x end is `x-half` (the print breaks the flips about y and
+    z); after a 1° turn the label is re-detected — colour-aware, so it stays `x-half`."""
+    from pipeline.assets.catalog import Catalog
+    from pipeline.assets.ingest import SourceItem, ingest
+
+    box = trimesh.creation.box((0.3, 0.1, 0.15))  # distinct sides: plain, it would be `box`
+    centres = box.triangles_center
+    colors = np.where(centres[:, :1] > 0.149, [[220, 20, 20, 255]], [[200, 200, 200, 255]]).astype(np.uint8)
+    box.visual = trimesh.visual.ColorVisuals(box, face_colors=colors)
+    src = tmp_path / "printed.glb"
+    src.write_bytes(glb_bytes(box))
+    ingest([SourceItem(str(src))], tmp_path / "cat", workers=1)
+    rec = next(iter(Catalog.load(tmp_path / "cat")))
+    assert rec.symmetry == "x-half"
+    after = edits.annotate_record(tmp_path / "cat", rec.id, rotate=["y:1"])
+    assert after.symmetry == "x-half" and after.provenance["symmetry"] == "auto"

@@ -217,10 +217,11 @@ def annotate_record(
         if mapped is not None:
             sym_label = mapped.name
         else:
-            from .symmetry_detect import detect_symmetry
+            from .symmetry_detect import detect_symmetry, joined_color_sampler
 
-            new_verts_mesh = join_parts(transform_parts(parts, E))
-            detected, _ = detect_symmetry(new_verts_mesh)
+            moved = transform_parts(parts, E)
+            # colour-aware, as at ingest: a print that breaks a symmetry keeps breaking it
+            detected, _ = detect_symmetry(join_parts(moved), colors=joined_color_sampler(moved))
             sym_label = detected.name
             if provenance.get("symmetry") == "manual":
                 warnings.append(f"manual symmetry {rec.symmetry!r} could not follow a non-axis rotation; re-detected as {sym_label!r}")

@@ -304,3 +304,31 @@ def transformed_samples(s: SurfaceSamples, R: np.ndarray, t: np.ndarray) -> Surf
     out.tree = cKDTree(out.points)
     out.spacing, out.diameter, out.n_query = s.spacing, s.diameter, s.n_query
     return out
+
+
+def joined_color_sampler(parts: list) -> Optional[Callable]:
+    """Colour sampler ``f(face_index (n,), barycentric (n, 3)) -> (n, 3)`` RGB 0-1 over
+    the faces of ``join_parts(parts)``: each part's own texture / colours
+    (:func:`pipeline.assets.symmetry_detect.surface_color_sampler`), else its material's
+    base colour. ``None`` when no part has any colour information."""
+    from .loading import material_base_color
+
+    samplers = [surface_color_sampler(p) for p in parts]
+    if all(s is None for s in samplers):
+        return None
+    offsets = np.cumsum([0] + [len(p.faces) for p in parts])
+    base = np.array([material_base_color(p)[:3] / 255.0 for p in parts])
+
+    def sample(face_index: np.ndarray, barycentric: np.ndarray) -> np.ndarray:
+        face_index = np.asarray(face_index)
+        out = np.empty((len(face_index), 3))
+        part_of = np.searchsorted(offsets, face_index, side="right") - 1
+        for k in np.unique(part_of):
+            m = part_of == k
+            if samplers[k] is None:
+                out[m] = base[k]
+            else:
+                out[m] = samplers[k](face_index[m] - offsets[k], np.asarray(barycentric)[m])
+        return out
+
+    return sample
