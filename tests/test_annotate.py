@@ -184,3 +184,31 @@ def test_redetected_symmetry_after_a_free_rotation_uses_the_texture(tmp_path):
     assert rec.symmetry == "x-half"
     after = edits.annotate_record(tmp_path / "cat", rec.id, rotate=["y:1"])
     assert after.symmetry == "x-half" and after.provenance["symmetry"] == "auto"
+
+
+def test_an_interrupted_edit_never_leaves_files_and_record_disagreeing(tmp_path, monkeypatch):
+    """Killed between writing the model files and the catalog: the next ingest notices
+    the files were written for another version of the record and rebuilds them from the
+    record, so `model.ply` again equals the record's T_canonical applied to the source."""
+    from pipeline.assets.catalog import Catalog
+    from pipeline.assets.ingest import SourceItem, ingest
+    from pipeline.frames import source_to_canonical_points
+
+    src = tmp_path / "l.glb"
+    src.write_bytes(glb_bytes(textured(l_shape())))
+    ingest([SourceItem(str(src))], tmp_path / "cat", workers=1)
+    rid = next(iter(Catalog.load(tmp_path / "cat"))).id
+
+    def killed(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Catalog, "save", killed)
+    with pytest.raises(KeyboardInterrupt):
+        edits.annotate_record(tmp_path / "cat", rid, rotate=["y:90"])
+    monkeypatch.undo()
+    ingest([SourceItem(str(src))], tmp_path / "cat", workers=1)
+    rec = Catalog.load(tmp_path / "cat").get(rid)
+    ply = trimesh.load(tmp_path / "cat" / rec.files["ply"], force="mesh", process=False)
+    source = trimesh.load(src, force="mesh", process=False)
+    expected_mm = source_to_canonical_points(source.vertices, rec.T) * 1000.0
+    np.testing.assert_allclose(np.sort(ply.vertices, axis=0), np.sort(expected_mm, axis=0), atol=1e-2)

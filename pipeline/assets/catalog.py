@@ -65,6 +65,10 @@ class CatalogRecord:
     files: dict = field(default_factory=dict)
     #: manual edits applied, oldest first (what ``annotate_record`` was given), for audit
     edits: list = field(default_factory=list)
+    #: version of the model files this record describes; the files carry it in
+    #: ``models/<id>/model.version`` (written last), so files and record that disagree
+    #: after an interrupted edit are detected and rebuilt, never used together
+    files_version: int = 0
 
     def to_dict(self) -> dict:
         return asdict(self)

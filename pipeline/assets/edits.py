@@ -236,7 +236,8 @@ def annotate_record(
         provenance["category"] = "manual"
 
     new_parts = transform_parts(parts, E)
-    files = write_model_files(catalog.model_dir(record_id), new_parts)
+    rec.files_version = int(rec.files_version) + 1
+    files = write_model_files(catalog.model_dir(record_id), new_parts, version=rec.files_version)
     extents, diameter = extents_and_diameter(join_parts(new_parts).vertices)
     T_new = E @ rec.T
     edit = {k: v for k, v in dict(up=up, forward=forward, rotate=[f"{a}:{d:g}" for a, d in steps] or None,

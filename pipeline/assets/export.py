@@ -100,15 +100,32 @@ def _max_pair_distance(points: np.ndarray) -> tuple[float, np.ndarray]:
     return best, where
 
 
-def write_model_files(model_dir: "str | os.PathLike", canonical_parts: list[trimesh.Trimesh]) -> dict:
+VERSION_NAME = "model.version"
+
+
+def write_model_files(model_dir: "str | os.PathLike", canonical_parts: list[trimesh.Trimesh], version: int = 0) -> dict:
     """Write ``model.glb`` (m) and ``model.ply`` (mm) for parts already in the canonical
-    frame (metres). Returns ``{"glb": relpath, "ply": relpath}`` relative to the catalog
-    root (``models/<id>/...``)."""
+    frame (metres), then ``model.version`` (the record's ``files_version``). Returns
+    ``{"glb": relpath, "ply": relpath}`` relative to the catalog root (``models/<id>/...``)."""
     model_dir = Path(model_dir)
     write_glb(model_dir / GLB_NAME, canonical_parts)
     write_ply_mm(model_dir / PLY_NAME, join_parts(canonical_parts))
+    with atomic_path(model_dir / VERSION_NAME) as tmp:
+        tmp.write_text(f"{int(version)}\n")
     rel = Path("models") / model_dir.name
     return {"glb": str(rel / GLB_NAME), "ply": str(rel / PLY_NAME)}
+
+
+def files_version_on_disk(model_dir: "str | os.PathLike") -> int:
+    """The ``files_version`` the model files in ``model_dir`` were written for (0 for
+    files written before versions existed; -1 when the marker is unreadable)."""
+    p = Path(model_dir) / VERSION_NAME
+    if not p.is_file():
+        return 0
+    try:
+        return int(p.read_text().strip())
+    except (OSError, ValueError):
+        return -1
 
 
 def write_glb(path: "str | os.PathLike", parts: list[trimesh.Trimesh]) -> None:

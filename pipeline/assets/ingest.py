@@ -44,7 +44,7 @@ import numpy as np
 from ..errors import InputError, PoseforgeError
 from ..io_utils import read_json, sha256_file, write_json
 from .catalog import FAILURES_FILE, Catalog, CatalogRecord
-from .export import extents_and_diameter, transform_parts, write_model_files
+from .export import extents_and_diameter, files_version_on_disk, transform_parts, write_model_files
 from .loading import DEFAULT_FACE_BUDGET, SUPPORTED_FORMATS, LoadedModel, load_model
 from .symmetry_detect import joined_color_sampler
 from .scale import decide_scale
@@ -239,7 +239,7 @@ def rebuild_model_files(root: Path, record: CatalogRecord, source_path: str, opt
     """Rewrite the model files of ``record`` from its source with its own
     ``T_canonical`` (no proposal); returns the ``files`` entry."""
     loaded = load_model(source_path, face_budget=options.face_budget, on_large=options.on_large, blender=options.blender)
-    return write_model_files(root / "models" / record.id, transform_parts(loaded.parts, record.T))
+    return write_model_files(root / "models" / record.id, transform_parts(loaded.parts, record.T), version=record.files_version)
 
 
 #: Written beside the model files once they are complete; lets a resumed ingest commit a
@@ -485,7 +485,10 @@ def _finished_marker(root: Path, task: _Task) -> Optional[tuple]:
 
 
 def _files_exist(root: Path, record: CatalogRecord) -> bool:
-    return all((root / rel).is_file() for rel in (record.files or {}).values()) and bool(record.files)
+    """The record's model files are there and were written for this record (an edit
+    interrupted between writing the files and the catalog leaves them disagreeing)."""
+    return (bool(record.files) and all((root / rel).is_file() for rel in record.files.values())
+            and files_version_on_disk(root / "models" / record.id) == int(record.files_version))
 
 
 def _refresh_metadata(record: CatalogRecord, item: SourceItem) -> bool:
