@@ -378,3 +378,13 @@ def test_results_csv_with_a_byte_order_mark_reads(tmp_path):
     p.write_bytes(b"\xef\xbb\xbf" + p.read_bytes())
     back = read_results_csv(p)
     assert len(back) == 1 and back[0].obj_id == 2 and back[0].t[2] == 600.0
+
+
+def test_vsd_delta_is_configurable(dataset):
+    """δ decides which estimated pixels count as visible behind the test surface; a large
+    δ makes the pixels of an estimate pushed behind the scene visible and costlier."""
+    ds = BopDataset(dataset)
+    ests = _bop_estimates(ds, lambda g: g.t / np.linalg.norm(g.t) * 40.0 + np.array([15.0, 0.0, 0.0]))
+    default = evaluate_bop19(ds, ests)["summary"]["AR_VSD"]
+    assert evaluate_bop19(ds, ests, vsd_delta_mm=15.0)["summary"]["AR_VSD"] == default
+    assert evaluate_bop19(ds, ests, vsd_delta_mm=100.0)["summary"]["AR_VSD"] < default

@@ -35,6 +35,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", default=None, help="output folder (default: ./eval-<dataset folder name>)")
     p.add_argument("--depth-dir", default="depth", help="depth folder VSD compares with (poseforge datasets: depth or depth_gt)")
     p.add_argument("--no-vsd", action="store_true", help="skip VSD (BOP AR is then not reported)")
+    p.add_argument("--vsd-delta", type=float, default=15.0, metavar="MM",
+                   help="VSD misalignment tolerance delta in mm (BOP19: 15; bop_toolkit uses 5 for ITODD)")
     p.add_argument("--no-plots", action="store_true", help="do not draw PNG plots")
     p.set_defaults(func=run)
 
@@ -47,7 +49,8 @@ def run(args) -> int:
         failed.append(path)
         print(f"poseforge eval: error: {err}", file=sys.stderr)
 
-    results = evaluate_files(ds, args.results, args.protocol, with_vsd=not args.no_vsd, on_error=on_error)
+    results = evaluate_files(ds, args.results, args.protocol, with_vsd=not args.no_vsd, on_error=on_error,
+                             vsd_delta_mm=args.vsd_delta)
     if not results:
         return 2
     tables = build_tables(results)

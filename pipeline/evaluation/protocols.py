@@ -245,9 +245,11 @@ def evaluate_objaversepose(ds: BopDataset, predictions: List[Prediction], progre
 
 def evaluate_bop19(
     ds: BopDataset, estimates: List[BopEstimate], with_vsd: bool = True, max_step: float = 0.01,
-    progress: Optional[Callable] = None,
+    progress: Optional[Callable] = None, vsd_delta_mm: float = VSD_DELTA_MM,
 ) -> dict:
-    """BOP19 protocol for a results CSV: AR_VSD, AR_MSSD, AR_MSPD, AR, plus ADD-S AUC."""
+    """BOP19 protocol for a results CSV: AR_VSD, AR_MSSD, AR_MSPD, AR, plus ADD-S AUC.
+    ``vsd_delta_mm``: VSD's misalignment tolerance δ (BOP19: 15 mm; bop_toolkit uses
+    5 mm for ITODD)."""
     targets = ds.targets() or make_targets(ds)
     groups: Dict[tuple, int] = {}
     for tg in targets:
@@ -331,7 +333,7 @@ def evaluate_bop19(
                     x0, y0 = min(b[0] for b in boxes), min(b[1] for b in boxes)
                     x1, y1 = max(b[2] for b in boxes), max(b[3] for b in boxes)
                     c = (slice(y0, y1), slice(x0, x1))
-                    e_vsd[i, j] = vsd_from_distances(d_test[c], d_e[c], d_g[c], VSD_DELTA_MM, VSD_TAUS, diameter)
+                    e_vsd[i, j] = vsd_from_distances(d_test[c], d_e[c], d_g[c], vsd_delta_mm, VSD_TAUS, diameter)
             for ti in range(n_taus):
                 for hi, thr in enumerate(VSD_THRESHOLDS):
                     m = match_bop19(e_vsd[:, :, ti], scores, thr)

@@ -6,6 +6,7 @@ from typing import Dict, List, Optional, Tuple
 
 from ..bop.reader import BopDataset
 from ..bop.results import read_results_csv
+from ..metrics.vsd import VSD_DELTA_MM
 from ..errors import InputError, PoseforgeError
 from ..frames import M_TO_MM
 from .predictions import Prediction, file_kind, read_pairs, read_predictions
@@ -23,7 +24,8 @@ def default_protocol(ds: BopDataset, path: Path) -> str:
     return "objaversepose"
 
 
-def evaluate_file(ds: BopDataset, path: "str | Path", protocol: Optional[str] = None, with_vsd: bool = True) -> Tuple[str, dict]:
+def evaluate_file(ds: BopDataset, path: "str | Path", protocol: Optional[str] = None, with_vsd: bool = True,
+                  vsd_delta_mm: float = VSD_DELTA_MM) -> Tuple[str, dict]:
     """``(method name, result)`` for one results file: the JSON's ``method`` when it names
     one (as the predictions schema documents), else the file stem."""
     path = Path(path)
@@ -40,7 +42,7 @@ def evaluate_file(ds: BopDataset, path: "str | Path", protocol: Optional[str] = 
     if kind == "bop_csv":
         ests = read_results_csv(path)
         if protocol == "bop19":
-            return method, evaluate_bop19(ds, ests, with_vsd=with_vsd)
+            return method, evaluate_bop19(ds, ests, with_vsd=with_vsd, vsd_delta_mm=vsd_delta_mm)
         # A 6D pose method on the ObjaversePose protocol: box size = the GT's.
         preds = [Prediction(e.scene_id, e.im_id, e.obj_id, e.R, e.t / M_TO_MM, None, e.score, e.time) for e in ests]
         return method, evaluate_objaversepose(ds, preds)
@@ -51,13 +53,13 @@ def evaluate_file(ds: BopDataset, path: "str | Path", protocol: Optional[str] = 
 
 
 def evaluate_files(ds: BopDataset, paths: List["str | Path"], protocol: Optional[str] = None, with_vsd: bool = True,
-                   on_error=None) -> Dict[str, dict]:
+                   on_error=None, vsd_delta_mm: float = VSD_DELTA_MM) -> Dict[str, dict]:
     """Results of several files, one entry per method; a broken file is reported through
     ``on_error(path, error)`` and skipped, never stopping the others."""
     out: Dict[str, dict] = {}
     for p in paths:
         try:
-            name, res = evaluate_file(ds, p, protocol, with_vsd)
+            name, res = evaluate_file(ds, p, protocol, with_vsd, vsd_delta_mm)
         except PoseforgeError as e:
             if on_error is None:
                 raise
