@@ -129,3 +129,41 @@ def test_malformed_prediction_fields_name_the_file(tmp_path):
         with pytest.raises(InputError, match=message) as err:
             read_predictions(p)
         assert str(p) in str(err.value)
+
+
+def test_an_interrupted_run_resumes_without_asking_the_method_again(dataset, tmp_path):
+    out = tmp_path / "resumed.json"
+
+    class Recording:
+        """The noisy oracle, recording what it is asked; optionally dies at the n-th image."""
+        name = "flaky"
+
+        def __init__(self, die_at=None):
+            self.asked, self.die_at = [], die_at
+            self.oracle = make_method("noisy-oracle", rotation_deg=3.0, seed=1)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def predict(self, query):
+            if len(self.asked) == self.die_at:
+                raise KeyboardInterrupt
+            self.asked.append((query.scene_id, query.im_id))
+            return self.oracle.predict(query)
+
+    first = Recording(die_at=2)
+    with pytest.raises(KeyboardInterrupt):
+        run_method(dataset, first, out)
+    assert not out.exists() and first.asked == [(1, 0), (1, 1)]
+    second = Recording()
+    preds = run_method(dataset, second, out)
+    assert second.asked == [(1, 2)]  # images 0 and 1 came from the progress file
+    uninterrupted = run_method(dataset, Recording(), tmp_path / "ref.json")
+    assert len(preds) == len(uninterrupted) == 6
+    for a, b in zip(preds, uninterrupted):
+        np.testing.assert_array_equal(a.R, b.R)
+        np.testing.assert_array_equal(a.t, b.t)
+    assert not (tmp_path / "resumed.json.progress.jsonl").exists()

@@ -1,6 +1,7 @@
 """What a method sees of one image, and the loop that runs a method over a dataset."""
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -9,7 +10,8 @@ from typing import Callable, Iterator, List, Optional
 import numpy as np
 
 from ..bop.reader import BopDataset
-from ..evaluation.predictions import Prediction, write_predictions
+from ..errors import InputError
+from ..evaluation.predictions import Prediction, prediction_from_dict, prediction_to_dict, write_predictions
 
 
 @dataclass
@@ -76,6 +78,22 @@ def iter_queries(ds: BopDataset, scene_ids: Optional[List[int]] = None) -> Itera
             )
 
 
+def _read_progress(path: Path) -> dict:
+    """``(scene_id, im_id) → list of predictions`` of images finished by an earlier,
+    interrupted run (a torn last line — the run died while writing it — is ignored)."""
+    done: dict = {}
+    if not path.is_file():
+        return done
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            rec = json.loads(line)
+            done[(int(rec["scene_id"]), int(rec["im_id"]))] = [
+                prediction_from_dict(d, "resumed prediction", path) for d in rec["predictions"]]
+        except (ValueError, KeyError, TypeError, InputError):
+            continue
+    return done
+
+
 def run_method(
     ds: BopDataset,
     method,
@@ -85,10 +103,22 @@ def run_method(
 ) -> List[Prediction]:
     """Run ``method.predict(query) -> list[Prediction]`` on every image and write the
     predictions JSON (:mod:`pipeline.evaluation.predictions`). The time a method takes
-    per image is recorded in each prediction's ``time`` unless the method set it."""
+    per image is recorded in each prediction's ``time`` unless the method set it.
+
+    Resumable: each finished image is appended to ``<out>.progress.jsonl`` at once; a
+    re-run after an interruption skips those images, and the progress file is removed
+    once the predictions file is written."""
+    out_path = Path(out_path)
+    progress_path = out_path.with_name(out_path.name + ".progress.jsonl")
+    done = _read_progress(progress_path)
     predictions: List[Prediction] = []
-    with method:
+    progress_path.parent.mkdir(parents=True, exist_ok=True)
+    with method, open(progress_path, "a", encoding="utf-8") as log:
         for i, query in enumerate(iter_queries(ds)):
+            key = (query.scene_id, query.im_id)
+            if key in done:
+                predictions.extend(done[key])
+                continue
             t0 = time.perf_counter()
             preds = method.predict(query)
             elapsed = time.perf_counter() - t0
@@ -96,7 +126,11 @@ def run_method(
                 if p.time < 0:
                     p.time = elapsed
             predictions.extend(preds)
+            log.write(json.dumps({"scene_id": key[0], "im_id": key[1],
+                                  "predictions": [prediction_to_dict(p) for p in preds]}) + "\n")
+            log.flush()
             if progress:
                 progress(i + 1)
     write_predictions(out_path, predictions, method=method_name or getattr(method, "name", None))
+    progress_path.unlink()
     return predictions

@@ -97,6 +97,46 @@ def file_kind(path: "str | Path") -> str:
     return "predictions"
 
 
+def prediction_from_dict(p, where: str, path: Path) -> Prediction:
+    """One prediction object of the schema above; ``where`` / ``path`` name it in errors."""
+    if not isinstance(p, dict):
+        raise InputError(f"{where}: expected an object", path)
+    try:
+        scene_id, im_id, obj_id = int(p["scene_id"]), int(p["im_id"]), int(p["obj_id"])
+    except KeyError as e:
+        raise InputError(f"{where}: missing {e.args[0]!r}", path) from None
+    except (ValueError, TypeError):
+        raise InputError(f"{where}: scene_id, im_id, obj_id must be integers", path) from None
+    if "R" not in p or "t" not in p:
+        raise InputError(f"{where}: R and t are required", path)
+    pts = None
+    if p.get("shape_points") is not None:
+        try:
+            pts = np.asarray(p["shape_points"], dtype=np.float64)
+        except (ValueError, TypeError):
+            raise InputError(f"{where}: shape_points must be an (n, 3) list of numbers", path) from None
+    elif p.get("shape_points_file"):
+        f = path.parent / p["shape_points_file"]
+        try:
+            pts = np.load(f).astype(np.float64)
+        except Exception as e:
+            raise InputError(f"{where}: cannot read shape points ({e})", f) from None
+    if pts is not None and (pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts))):
+        raise InputError(f"{where}: shape points must be finite and (n, 3)", path)
+    try:
+        score, elapsed = float(p.get("score", 1.0)), float(p.get("time", -1.0))
+        inst = int(p["inst"]) if p.get("inst") is not None else None
+    except (ValueError, TypeError):
+        raise InputError(f"{where}: score and time must be numbers, inst an integer", path) from None
+    if not np.isfinite(score):
+        raise InputError(f"{where}: score is not finite", path)
+    return Prediction(
+        scene_id, im_id, obj_id, _rotation(p["R"], where, path), _vec3(p["t"], "t", where, path),
+        _vec3(p["size"], "size", where, path) if p.get("size") is not None else None,
+        score, elapsed, inst, pts,
+    )
+
+
 def read_predictions(path: "str | Path") -> tuple[List[Prediction], Optional[str]]:
     """Predictions of a JSON file and its ``method`` name (``None`` if not given)."""
     path = Path(path)
@@ -111,61 +151,26 @@ def read_predictions(path: "str | Path") -> tuple[List[Prediction], Optional[str
         items = data
     else:
         raise InputError('expected {"predictions": [...]} or a list of predictions', path)
-    out = []
-    for i, p in enumerate(items):
-        where = f"prediction {i}"
-        if not isinstance(p, dict):
-            raise InputError(f"{where}: expected an object", path)
-        try:
-            scene_id, im_id, obj_id = int(p["scene_id"]), int(p["im_id"]), int(p["obj_id"])
-        except KeyError as e:
-            raise InputError(f"{where}: missing {e.args[0]!r}", path) from None
-        except (ValueError, TypeError):
-            raise InputError(f"{where}: scene_id, im_id, obj_id must be integers", path) from None
-        if "R" not in p or "t" not in p:
-            raise InputError(f"{where}: R and t are required", path)
-        pts = None
-        if p.get("shape_points") is not None:
-            try:
-                pts = np.asarray(p["shape_points"], dtype=np.float64)
-            except (ValueError, TypeError):
-                raise InputError(f"{where}: shape_points must be an (n, 3) list of numbers", path) from None
-        elif p.get("shape_points_file"):
-            f = path.parent / p["shape_points_file"]
-            try:
-                pts = np.load(f).astype(np.float64)
-            except Exception as e:
-                raise InputError(f"{where}: cannot read shape points ({e})", f) from None
-        if pts is not None and (pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts))):
-            raise InputError(f"{where}: shape points must be finite and (n, 3)", path)
-        try:
-            score, elapsed = float(p.get("score", 1.0)), float(p.get("time", -1.0))
-            inst = int(p["inst"]) if p.get("inst") is not None else None
-        except (ValueError, TypeError):
-            raise InputError(f"{where}: score and time must be numbers, inst an integer", path) from None
-        if not np.isfinite(score):
-            raise InputError(f"{where}: score is not finite", path)
-        out.append(Prediction(
-            scene_id, im_id, obj_id, _rotation(p["R"], where, path), _vec3(p["t"], "t", where, path),
-            _vec3(p["size"], "size", where, path) if p.get("size") is not None else None,
-            score, elapsed, inst, pts,
-        ))
+    out = [prediction_from_dict(p, f"prediction {i}", path) for i, p in enumerate(items)]
     return out, method
+
+
+def prediction_to_dict(p: Prediction) -> dict:
+    """A prediction as an object of the schema above."""
+    d = {"scene_id": p.scene_id, "im_id": p.im_id, "obj_id": p.obj_id, "R": np.asarray(p.R).tolist(),
+         "t": np.asarray(p.t).tolist(), "score": p.score, "time": p.time}
+    if p.size is not None:
+        d["size"] = np.asarray(p.size).tolist()
+    if p.inst is not None:
+        d["inst"] = p.inst
+    if p.shape_points is not None:
+        d["shape_points"] = np.asarray(p.shape_points).tolist()
+    return d
 
 
 def write_predictions(path: "str | Path", predictions: List[Prediction], method: Optional[str] = None) -> None:
     """Write predictions in the schema above (atomically)."""
-    items = []
-    for p in predictions:
-        d = {"scene_id": p.scene_id, "im_id": p.im_id, "obj_id": p.obj_id, "R": np.asarray(p.R).tolist(),
-             "t": np.asarray(p.t).tolist(), "score": p.score, "time": p.time}
-        if p.size is not None:
-            d["size"] = np.asarray(p.size).tolist()
-        if p.inst is not None:
-            d["inst"] = p.inst
-        if p.shape_points is not None:
-            d["shape_points"] = np.asarray(p.shape_points).tolist()
-        items.append(d)
+    items = [prediction_to_dict(p) for p in predictions]
     data = {"format": PREDICTIONS_FORMAT, "predictions": items}
     if method:
         data["method"] = method
