@@ -243,3 +243,18 @@ def test_local_workers_are_pinned_to_their_own_cpus(tmp_path):
     finally:
         for w in workers:
             w.close()
+
+
+@pytest.mark.blender
+def test_real_ray_cluster_renders_the_same_frames(reference, glb, tmp_path):
+    """A local Ray instance (Ray's own scheduler, actors and object store) renders frames
+    byte-identical to the local backend's."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+    try:
+        summary = render_frames(_specs(glb, 3), tmp_path, workers=2, backend="ray", progress=False)
+    finally:
+        ray.shutdown()
+    assert summary.ok and summary.rendered == 3
+    ref = {k: v for k, v in _frame_bytes(reference).items() if k.split("/")[2] in ("000000", "000001", "000002")}
+    assert _frame_bytes(tmp_path) == ref
