@@ -45,8 +45,8 @@ MODEL_FILES = ("model.glb", "model.ply")
 def is_reviewed(record: CatalogRecord) -> bool:
     """A record counts as reviewed once a person has confirmed its frame or symmetry:
     ``provenance["pose"]`` or ``provenance["symmetry"]`` is ``"manual"``. A save from the
-    review UI always confirms the symmetry shown (so "accept as is" counts), and
-    ``poseforge annotate`` marks what it edits."""
+    review UI confirms the frame and the symmetry shown (so "accept as is" counts), and
+    ``poseforge annotate`` marks what it edits (``--confirm``: the frame as it is)."""
     prov = record.provenance or {}
     return prov.get("pose") == "manual" or prov.get("symmetry") == "manual"
 
@@ -563,7 +563,9 @@ def annotate_kwargs(record: CatalogRecord, edit: PendingEdit, points: Optional[n
     * scale ``k`` → ``scale_from_category`` (when set from the prior), else ``size`` (the
       new longest side, with ``points``) or the absolute ``scale`` factor;
     * symmetry → the label shown (:meth:`PendingEdit.symmetry_new`), always passed, so a
-      save confirms it (provenance ``manual``); omitted only after a free rotation.
+      save confirms it (provenance ``manual``); omitted only after a free rotation;
+    * ``confirm_pose`` — a person looked at the frame and saved it: pose provenance
+      ``manual`` too (so "accept as is" confirms both).
     """
     R = edit.rotation()
     # a free-hand turn that lands on a quarter turn (float32 in Blender) is that quarter turn
@@ -582,6 +584,7 @@ def annotate_kwargs(record: CatalogRecord, edit: PendingEdit, points: Optional[n
     label = edit.symmetry_new(record)
     if label is not None:
         kwargs["symmetry"] = label
+    kwargs["confirm_pose"] = True
     return kwargs
 
 

@@ -212,3 +212,23 @@ def test_an_interrupted_edit_never_leaves_files_and_record_disagreeing(tmp_path,
     source = trimesh.load(src, force="mesh", process=False)
     expected_mm = source_to_canonical_points(source.vertices, rec.T) * 1000.0
     np.testing.assert_allclose(np.sort(ply.vertices, axis=0), np.sort(expected_mm, axis=0), atol=1e-2)
+
+
+def test_confirm_marks_the_frame_checked_without_moving_it(tmp_path):
+    from pipeline.assets.catalog import Catalog
+    from pipeline.assets.ingest import SourceItem, ingest
+    from pipeline.cli import main as poseforge
+
+    src = tmp_path / "l.glb"
+    src.write_bytes(glb_bytes(textured(l_shape())))
+    ingest([SourceItem(str(src))], tmp_path / "cat", workers=1)
+    before = next(iter(Catalog.load(tmp_path / "cat")))
+    ply_before = (tmp_path / "cat" / before.files["ply"]).read_bytes()
+    assert before.provenance["pose"] == "auto"
+    assert poseforge(["annotate", "--catalog", str(tmp_path / "cat"), before.id, "--confirm"]) == 0
+    after = Catalog.load(tmp_path / "cat").get(before.id)
+    assert after.provenance["pose"] == "manual" and after.provenance["symmetry"] == before.provenance["symmetry"]
+    np.testing.assert_allclose(after.T, before.T, atol=1e-12)
+    mesh_before = trimesh.load(trimesh.util.wrap_as_stream(ply_before), file_type="ply", process=False, force="mesh")
+    mesh_after = trimesh.load(tmp_path / "cat" / after.files["ply"], process=False, force="mesh")
+    np.testing.assert_allclose(mesh_after.vertices, mesh_before.vertices, atol=1e-6)

@@ -202,6 +202,7 @@ def test_accept_marks_reviewed_without_moving(catalog):
     session.save("mug-c")
     rec = Catalog.load(root).get("mug-c")
     assert review.is_reviewed(rec) and rec.symmetry == "none"
+    assert rec.provenance["pose"] == "manual" and rec.provenance["symmetry"] == "manual"  # both confirmed
     assert np.allclose(rec.T, np.eye(4), atol=1e-12)
     v_old = read_ply_from_bytes(before)
     assert np.allclose(ply_points_m(root, "mug-c"), v_old, atol=1e-7)

@@ -143,6 +143,7 @@ def annotate_record(
     scale_from_category: bool = False,
     category: Optional[str] = None,
     split: Optional[str] = None,
+    confirm_pose: bool = False,
 ) -> CatalogRecord:
     """Edit record ``record_id`` of the catalog at ``catalog_root``; returns the saved record.
 
@@ -154,6 +155,8 @@ def annotate_record(
     (absolute, e.g. 0.001 for a millimetre file). size: the largest canonical extent in
     metres. scale_from_category: size from the category's prior
     (:data:`pipeline.assets.scale.CATEGORY_SIZE_PRIORS`). category, split: metadata.
+    confirm_pose: a person checked the canonical frame (provenance ``pose`` becomes
+    ``manual`` even without a rotation; the review UI's save and "accept as is").
 
     Provenance becomes ``manual`` for what was edited (``pose``, ``symmetry``,
     ``scale``, ``category``); the model files are rewritten before the record. Raises
@@ -228,7 +231,7 @@ def annotate_record(
             provenance["symmetry"] = "auto"
     else:
         sym_label = rec.symmetry
-    if rotated:
+    if rotated or confirm_pose:
         provenance["pose"] = "manual"
     if scale_info is not None:
         provenance["scale"] = "manual"

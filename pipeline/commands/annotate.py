@@ -33,6 +33,8 @@ def add_parser(subparsers) -> None:
     sc.add_argument("--size-from-category", action="store_true", help="largest extent from the category's size prior")
     p.add_argument("--category", help="set the category")
     p.add_argument("--split", help="set the split (e.g. train, test)")
+    p.add_argument("--confirm", action="store_true",
+                   help="the canonical frame is right as it is (pose provenance becomes manual)")
     p.set_defaults(func=run)
 
 
@@ -40,13 +42,14 @@ def run(args: argparse.Namespace) -> int:
     from ..assets.edits import annotate_record
 
     if not any([args.up, args.forward, args.rotate, args.flip_forward, args.symmetry, args.scale, args.size,
-                args.size_from_category, args.category, args.split]):
+                args.size_from_category, args.category, args.split, args.confirm]):
         raise InputError("nothing to change: give --up, --forward, --rotate, --flip-forward, --symmetry, --scale, --size, "
-                         "--size-from-category, --category or --split")
+                         "--size-from-category, --category, --split or --confirm")
     rec = annotate_record(
         args.catalog, args.record_id, up=args.up, forward=args.forward, rotate=args.rotate,
         flip_forward=args.flip_forward, symmetry=args.symmetry, scale=args.scale, size=args.size,
         scale_from_category=args.size_from_category, category=args.category, split=args.split,
+        confirm_pose=args.confirm,
     )
     size_mm = ", ".join(f"{v * 1000:.1f}" for v in rec.size)
     print(f"poseforge annotate: {rec.id}: symmetry {rec.symmetry}, size ({size_mm}) mm, scale {rec.scale['factor']:.6g} "
