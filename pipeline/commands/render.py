@@ -103,6 +103,11 @@ def _add_io_arguments(parser, template_name: str) -> None:
     parser.add_argument("--template", metavar="YAML", help=f"recipe (default: scene_templates/{template_name})")
 
 
+def _add_image_arguments(parser) -> None:
+    parser.add_argument("--resolution", type=parse_resolution, metavar="WxH", help="image size, e.g. 640x480")
+    parser.add_argument("--samples", type=_positive_int, metavar="N", help="Cycles samples per pixel (16)")
+
+
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("render", help="render synthetic datasets with Blender (benchmark, DR fine-tuning sets)",
                               description="Render synthetic datasets with persistent Blender workers.")
@@ -120,8 +125,7 @@ def add_parser(subparsers) -> None:
     b.add_argument("--views", type=_positive_int, metavar="N", help="kept views per object (template: 20)")
     b.add_argument("--candidates", type=_positive_int, metavar="N", help="camera candidates per object (500)")
     b.add_argument("--visibility", type=parse_levels, metavar="LIST", help="visible fractions, e.g. 1,0.75,0.5,0.25")
-    b.add_argument("--resolution", type=parse_resolution, metavar="WxH", help="image size, e.g. 640x480")
-    b.add_argument("--samples", type=_positive_int, metavar="N", help="Cycles samples per pixel (16)")
+    _add_image_arguments(b)
     _add_job_arguments(b)
     b.set_defaults(func=run)
     add_dr_parser(sub)
@@ -144,8 +148,7 @@ def add_dr_parser(sub) -> None:
     d.add_argument("--views", type=_positive_int, metavar="N", help="camera poses per scene (100, at most 1000)")
     d.add_argument("--variants", type=_non_negative_int, metavar="N", help="texture variants per object (3)")
     d.add_argument("--distractors", type=_non_negative_int, metavar="N", help="distractors per scene (10)")
-    d.add_argument("--resolution", type=parse_resolution, metavar="WxH", help="image size, e.g. 640x480")
-    d.add_argument("--samples", type=_positive_int, metavar="N", help="Cycles samples per pixel (16)")
+    _add_image_arguments(d)
     _add_job_arguments(d)
     d.set_defaults(func=run_dr)
 
