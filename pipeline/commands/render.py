@@ -274,21 +274,32 @@ def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_
     return summary, report, t_write_dataset
 
 
+def _job_context(args: argparse.Namespace, out: Path) -> tuple:
+    """``(state folder, raw frame root, log function, selected record ids or None)``."""
+    state = out / STATE_DIR
+    raw_root = Path(args.raw) if args.raw else state / "raw"
+    log = (lambda *a: None) if args.quiet else (lambda msg: print(f"poseforge render: {msg}", file=sys.stderr))
+    record_ids = [r.strip() for r in args.objects.split(",") if r.strip()] if args.objects else None
+    return state, raw_root, log, record_ids
+
+
+def _with_denoiser(template: dict, args: argparse.Namespace) -> dict:
+    """``--denoiser`` is set on the template itself: overrides skip ``None`` ("no denoiser")."""
+    if args.denoiser:
+        template["render"]["denoiser"] = "OIDN" if args.denoiser == "oidn" else None
+    return template
+
+
 def run(args: argparse.Namespace) -> int:
     from ..bop.writer import write_benchmark_dataset
     from ..planning.benchmark import load_template, plan_benchmark
 
-    out = Path(args.out)
-    state = out / STATE_DIR
-    raw_root = Path(args.raw) if args.raw else state / "raw"
-    log = (lambda *a: None) if args.quiet else (lambda msg: print(f"poseforge render: {msg}", file=sys.stderr))
     t_start = time.perf_counter()
+    out = Path(args.out)
+    state, raw_root, log, record_ids = _job_context(args, out)
 
     # --- plan -----------------------------------------------------------------------
-    template = load_template(args.template)
-    if args.denoiser:  # set here: apply_overrides skips None values ("no denoiser")
-        template["render"]["denoiser"] = "OIDN" if args.denoiser == "oidn" else None
-    record_ids = [r.strip() for r in args.objects.split(",") if r.strip()] if args.objects else None
+    template = _with_denoiser(load_template(args.template), args)
     overrides = template_overrides(args)
     t0 = time.perf_counter()
     plan = plan_benchmark(args.catalog, template=template, overrides=overrides, record_ids=record_ids)
@@ -337,16 +348,11 @@ def run_dr(args: argparse.Namespace) -> int:
     from ..bop.dr_writer import write_dr_dataset
     from ..planning.dr import TEXTURED_MODELS_DIR, load_dr_template, plan_dr
 
-    out = Path(args.out).resolve()  # absolute: the specs name the variant models by path
-    state = out / STATE_DIR
-    raw_root = Path(args.raw) if args.raw else state / "raw"
-    log = (lambda *a: None) if args.quiet else (lambda msg: print(f"poseforge render: {msg}", file=sys.stderr))
     t_start = time.perf_counter()
+    out = Path(args.out).resolve()  # absolute: the specs name the variant models by path
+    state, raw_root, log, record_ids = _job_context(args, out)
 
-    template = load_dr_template(args.template)
-    if args.denoiser:  # set here: apply_overrides skips None values ("no denoiser")
-        template["render"]["denoiser"] = "OIDN" if args.denoiser == "oidn" else None
-    record_ids = [r.strip() for r in args.objects.split(",") if r.strip()] if args.objects else None
+    template = _with_denoiser(load_dr_template(args.template), args)
     t0 = time.perf_counter()
     plan = plan_dr(args.catalog, out / TEXTURED_MODELS_DIR, template=template, overrides=dr_template_overrides(args),
                    record_ids=record_ids)
