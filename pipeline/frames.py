@@ -153,20 +153,15 @@ def invert_similarity(T: np.ndarray) -> np.ndarray:
     return out
 
 
-def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``points (n, 3)`` mapped by a rigid, similarity or affine ``T (4, 4)``."""
-    return _apply(np.asarray(T, dtype=np.float64), points)
-
-
 def source_to_canonical_points(points: np.ndarray, T_canonical: np.ndarray) -> np.ndarray:
     """Points ``(n, 3)`` of a source model (glTF axes, source units, parts joined) → the
     canonical frame in metres, by the catalog record's ``T_canonical`` (a similarity)."""
-    return transform_points(T_canonical, points)
+    return _apply(np.asarray(T_canonical, dtype=np.float64), points)
 
 
 def canonical_to_source_points(points_m: np.ndarray, T_canonical: np.ndarray) -> np.ndarray:
     """Inverse of :func:`source_to_canonical_points`."""
-    return transform_points(invert_similarity(T_canonical), points_m)
+    return _apply(invert_similarity(T_canonical), points_m)
 
 
 def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -31,7 +31,7 @@ import numpy as np
 
 from .assets.catalog import CATALOG_FILE, Catalog, CatalogRecord
 from .errors import InputError, PoseforgeError
-from .frames import gltf_to_blender_points
+from .frames import gltf_to_blender_points, similarity_scale
 from .io_utils import sha256_file
 from .symmetry import AXES, axis_rotation, parse_symmetry
 
@@ -218,11 +218,6 @@ def rescale_delta(delta: np.ndarray, points: np.ndarray, target_m: float, measur
     return _about_origin(np.eye(3) * factor) @ delta, factor
 
 
-def delta_scale(delta: np.ndarray) -> float:
-    """Uniform scale factor of a similarity ``delta (4, 4)``."""
-    return float(np.cbrt(abs(np.linalg.det(delta[:3, :3]))))
-
-
 @dataclass
 class PendingEdit:
     """An unsaved correction of one record.
@@ -271,7 +266,7 @@ class PendingEdit:
         M = self.delta[:3, :3]
         if np.linalg.det(M) <= 0:
             raise ValueError("the model is mirrored (negative scale); only rotations, moves and uniform scale are edits")
-        R = M / delta_scale(self.delta)
+        R = M / similarity_scale(self.delta)
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
             raise ValueError("the model is scaled non-uniformly; only rotations, moves and uniform scale are edits")
         return R
@@ -293,10 +288,10 @@ class PendingEdit:
         """Short human lines of what this edit changes."""
         out = []
         if self.changes_pose:
-            R = self.delta[:3, :3] / delta_scale(self.delta)
+            R = self.delta[:3, :3] / similarity_scale(self.delta)
             angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
             move = float(np.linalg.norm(self.delta[:3, 3]))
-            s = delta_scale(self.delta)
+            s = similarity_scale(self.delta)
             bits = ([f"rotated {angle:.0f}°"] if angle > 1e-6 else []) + (
                 [f"moved {move * 1000:.1f} mm"] if move > 1e-9 else []) + (
                 [f"scaled ×{s:.4g}"] if abs(s - 1) > 1e-9 else [])
@@ -573,14 +568,14 @@ def annotate_kwargs(record: CatalogRecord, edit: PendingEdit, points: Optional[n
     kwargs: dict = {}
     if not np.allclose(R, np.eye(3), atol=1e-12):
         kwargs["up"], kwargs["forward"] = R[1].copy(), R[0].copy()
-    k = delta_scale(edit.delta)
+    k = similarity_scale(edit.delta)
     if abs(k - 1.0) > 1e-9:
         if edit.scale_method == "category-prior":
             kwargs["scale_from_category"] = True
         elif points is not None and len(points):
             kwargs["size"] = float(k * np.ptp(np.asarray(points, dtype=np.float64) @ R.T, axis=0).max())
         else:
-            kwargs["scale"] = float(k * delta_scale(record.T))
+            kwargs["scale"] = float(k * similarity_scale(record.T))
     label = edit.symmetry_new(record)
     if label is not None:
         kwargs["symmetry"] = label

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.frames import make_similarity, similarity_scale, transform_points
+from pipeline.frames import make_similarity, similarity_scale
 from asset_fixtures import glb_bytes, l_shape, similarity, textured
 from pipeline.assets import edits
 from pipeline.assets.catalog import Catalog
@@ -72,7 +72,7 @@ def test_parse_errors():
 def test_recenter_and_scale_helpers():
     pts = np.array([[0.0, 0, 0], [2, 4, 6]])
     E = edits.recenter(make_similarity(scale=0.5), pts)
-    out = transform_points(E, pts)
+    out = trimesh.transform_points(pts, E)
     assert np.allclose(out, [[-0.5, -1, -1.5], [0.5, 1, 1.5]])
     assert np.isclose(similarity_scale(E), 0.5)
 

@@ -11,7 +11,7 @@ import trimesh
 from pipeline import review
 from pipeline.assets.catalog import Catalog, CatalogRecord
 from pipeline.assets.export import extents_and_diameter, read_ply_mm, write_model_files
-from pipeline.frames import gltf_to_blender_points
+from pipeline.frames import gltf_to_blender_points, similarity_scale
 from pipeline.symmetry import axis_rotation
 
 #: id → (mesh builder, category, symmetry, provenance, warnings)
@@ -115,7 +115,7 @@ def test_recentre_and_rescale():
     assert review.box_of(review.apply_delta(delta, pts))[1][1] == pytest.approx(0.3)
     delta, _ = review.rescale_delta(np.eye(4), pts, 1.0, "diagonal")
     assert np.linalg.norm(review.box_of(review.apply_delta(delta, pts))[1]) == pytest.approx(1.0)
-    assert review.delta_scale(delta) == pytest.approx(1.0 / np.linalg.norm([0.2, 0.1, 0.05]))
+    assert similarity_scale(delta) == pytest.approx(1.0 / np.linalg.norm([0.2, 0.1, 0.05]))
     with pytest.raises(ValueError):
         review.rescale_delta(np.eye(4), pts, -1.0)
 

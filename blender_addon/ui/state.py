@@ -20,7 +20,7 @@ import numpy as np
 from mathutils import Matrix
 
 from pipeline import review
-from pipeline.frames import blender_to_gltf_points, blender_to_gltf_transform, gltf_to_blender_transform
+from pipeline.frames import blender_to_gltf_points, blender_to_gltf_transform, gltf_to_blender_transform, similarity_scale
 from pipeline.io_utils import read_json, write_json
 
 #: The extension's package (``bl_ext.<repo>.poseforge`` when installed, ``blender_addon``
@@ -218,7 +218,7 @@ def overlay_for(scene) -> Optional[review.OverlayGeometry]:
         ring_key = (rid, np.round(extents, 6).tobytes())
         if _RING.get("key") != ring_key:
             _RING["key"], _RING["plan"] = ring_key, review.ring_preview(
-                extents, record.diameter * review.delta_scale(delta), record.obj_id)
+                extents, record.diameter * similarity_scale(delta), record.obj_id)
         plan = _RING["plan"]
         poses = plan["T_object_cam"] if props.show_ring else None
         candidates = plan["positions"] if props.show_candidates else None

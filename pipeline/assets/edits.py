@@ -23,9 +23,10 @@ import os
 from typing import Iterable, Optional, Sequence, Union
 
 import numpy as np
+import trimesh
 
 from ..errors import InputError
-from ..frames import make_similarity, similarity_scale, transform_points
+from ..frames import make_similarity, similarity_scale
 from ..symmetry import AXES, Symmetry, axis_rotation, parse_symmetry, SymmetryError
 from .catalog import Catalog, CatalogRecord
 from .export import extents_and_diameter, load_glb_parts, transform_parts, write_model_files
@@ -103,8 +104,8 @@ def frame_from_up_forward(up: Direction, forward: Optional[Direction] = None) ->
 
 def recenter(E: np.ndarray, points: np.ndarray) -> np.ndarray:
     """``E`` followed by the translation putting the bounding-box centre of
-    ``transform_points(E, points)`` at the origin."""
-    p = transform_points(E, points)
+    ``trimesh.transform_points(points, E)`` at the origin."""
+    p = trimesh.transform_points(np.asarray(points, dtype=np.float64), E)
     centre = (p.max(axis=0) + p.min(axis=0)) / 2.0
     return make_similarity(t=-centre) @ E
 
@@ -189,7 +190,7 @@ def annotate_record(
     E = make_similarity(R)
     scale_info = None
     if scale is not None or size is not None or scale_from_category:
-        extents_now = np.ptp(transform_points(E, verts), axis=0)
+        extents_now = np.ptp(trimesh.transform_points(verts, E), axis=0)
         cat = category if category is not None else rec.category
         if scale is not None:
             if not scale > 0:
