@@ -5,7 +5,7 @@ VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 DEMO    ?= build/demo
 
-.PHONY: setup test demo bench addon clean
+.PHONY: setup test lint demo bench addon clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "make: $(PY) not found (poseforge needs Python 3.11 for the bpy 5.0.1 wheel)"; exit 1; }
@@ -17,7 +17,11 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 test: $(STAMP)
+	$(VPY) -m ruff check .
 	$(VPY) -m pytest -q -ra tests
+
+lint: $(STAMP)
+	$(VPY) -m ruff check .
 
 demo: $(STAMP)
 	$(VPY) -m pipeline.demo --out $(DEMO)

@@ -24,10 +24,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from benchmark_fixtures import MODELS, make_catalog, raycast_raw_frame  # noqa: E402
-from pipeline.bop.writer import write_benchmark_dataset  # noqa: E402
-from pipeline.datasets.validate import validate_dataset  # noqa: E402
-from pipeline.planning.benchmark import plan_benchmark, raw_frame_dir  # noqa: E402
+from benchmark_fixtures import MODELS, make_catalog, raycast_raw_frame
+
+from pipeline.bop.writer import write_benchmark_dataset
+from pipeline.datasets.validate import validate_dataset
+from pipeline.planning.benchmark import plan_benchmark, raw_frame_dir
 
 
 def main() -> int:

@@ -20,11 +20,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 
-from pipeline.frames import look_at_opencv  # noqa: E402
-from pipeline.raw_frame import RawFrame, read_raw_frame  # noqa: E402
-from pipeline.scene_spec import SceneSpec  # noqa: E402
-from pipeline.sensors import get_depth_model  # noqa: E402
-from pipeline.spec_geometry import raycast_scene_for_spec  # noqa: E402
+from pipeline.frames import look_at_opencv
+from pipeline.raw_frame import RawFrame, read_raw_frame
+from pipeline.scene_spec import SceneSpec
+from pipeline.sensors import get_depth_model
+from pipeline.spec_geometry import raycast_scene_for_spec
 
 OUT = REPO / "bench" / "out"
 W, H = 640, 480
@@ -126,7 +126,7 @@ def bench_rms_curve(executor, tmp: Path):
 
     param = get_depth_model("parametric")
     p = param.profile
-    fB = p.fx_ir * p.baseline_m
+    p.fx_ir * p.baseline_m
     fine = dict(p.data, depth=dict(p["depth"], unit_m=0.0001))
     param_fine = get_depth_model("parametric", fine)
     z_par = np.array([0.45, 0.6, 0.8, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0])
@@ -151,7 +151,7 @@ def bench_rms_curve(executor, tmp: Path):
         v = d > 0
         rms_act.append(float(np.sqrt(np.mean((d[v] - frame.depth[v]) ** 2))))
         valid_act.append(float(v.mean()))
-    formula = lambda z, sd, f: z ** 2 * sd / (f * p.baseline_m)  # noqa: E731
+    formula = lambda z, sd, f: z ** 2 * sd / (f * p.baseline_m)
     zz = np.linspace(0.4, 4.0, 100)
     f_half = p.fx_ir * act.ir_scale
     sd_act = np.median(np.array(rms_act) * f_half * p.baseline_m / z_act ** 2)

@@ -26,8 +26,8 @@ from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeline.assets.ingest import collect_sources, ingest  # noqa: E402
-from pipeline.assets.samples import write_samples  # noqa: E402
+from pipeline.assets.ingest import collect_sources, ingest
+from pipeline.assets.samples import write_samples
 
 STAGES = ("load", "canonicalize", "symmetry", "export")
 

@@ -22,15 +22,21 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core, as the targets state
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
-import trimesh  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
+import numpy as np
+import trimesh
+from scipy.spatial.transform import Rotation
 
-from pipeline.metrics import (  # noqa: E402
-    ModelRenderer, adds_batch, iou_3d_batch, iou_3d_symmetric_batch, mspd_batch, mssd_batch, symmetry_transforms, vsd,
+from pipeline.metrics import (
+    ModelRenderer,
+    adds_batch,
+    iou_3d_batch,
+    iou_3d_symmetric_batch,
+    mspd_batch,
+    mssd_batch,
+    symmetry_transforms,
+    vsd,
 )
-from pipeline.symmetry import axis_rotation  # noqa: E402
-
+from pipeline.symmetry import axis_rotation
 
 WALL: list = []
 

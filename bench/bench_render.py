@@ -28,10 +28,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeline.assets.ingest import collect_sources, ingest  # noqa: E402
-from pipeline.assets.samples import write_samples  # noqa: E402
-from pipeline.jobs import render_frames  # noqa: E402
-from pipeline.planning.benchmark import plan_benchmark  # noqa: E402
+from pipeline.assets.ingest import collect_sources, ingest
+from pipeline.assets.samples import write_samples
+from pipeline.jobs import render_frames
+from pipeline.planning.benchmark import plan_benchmark
 
 
 def make_catalog(root: Path) -> Path:

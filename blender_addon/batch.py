@@ -46,7 +46,7 @@ def _run_and_exit():
         code = main()
     except SystemExit as e:
         code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
-    except BaseException as e:  # noqa: BLE001 — any failure must reach the exit code
+    except BaseException as e:
         print(f"poseforge batch: error: {type(e).__name__}: {e}", file=sys.stderr)
         traceback.print_exc()
         code = 1

@@ -45,8 +45,8 @@ import shutil
 import subprocess
 import sys
 import zipfile
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable, Optional
 
 try:
     import tomllib
@@ -67,12 +67,12 @@ REQUIRED = ("schema_version", "id", "version", "name", "tagline", "maintainer", 
 
 
 # --- manifest checks ------------------------------------------------------------------
-def _version_tuple(text: str) -> Optional[tuple]:
+def _version_tuple(text: str) -> tuple | None:
     m = re.fullmatch(r"(\d+)\.(\d+)\.(\d+)", str(text))
     return tuple(int(v) for v in m.groups()) if m else None
 
 
-def validate_manifest(manifest: dict, base_dir: "str | os.PathLike") -> list[str]:
+def validate_manifest(manifest: dict, base_dir: str | os.PathLike) -> list[str]:
     """Problems of a ``blender_manifest.toml`` (parsed), one line each; ``[]`` when valid.
 
     ``base_dir``: the folder the manifest sits in (``wheels`` paths are relative to it).
@@ -196,7 +196,7 @@ def current_platform() -> str:
 
 
 # --- staging and zipping ------------------------------------------------------------------
-def stage(stage_dir: Path, wheels: Iterable[Path], platforms: Optional[list] = None) -> Path:
+def stage(stage_dir: Path, wheels: Iterable[Path], platforms: list | None = None) -> Path:
     """Copy the extension's files into ``stage_dir`` and write its manifest with
     ``wheels`` (and ``platforms``) added."""
     if stage_dir.exists():
@@ -237,13 +237,13 @@ def zip_folder(folder: Path, path: Path) -> Path:
     return path
 
 
-def find_blender(explicit: Optional[str] = None) -> Optional[str]:
+def find_blender(explicit: str | None = None) -> str | None:
     if explicit:
         return explicit
     return shutil.which("blender")
 
 
-def blender_ext_script() -> Optional[Path]:
+def blender_ext_script() -> Path | None:
     """Blender's own extension tool (``blender_ext.py``, what ``blender --command
     extension`` runs) as shipped in the installed ``bpy`` wheel; it runs under plain
     Python. ``None`` without the wheel. Found without importing ``bpy``."""
@@ -263,7 +263,7 @@ def _run(cmd: list, what: str) -> None:
         raise RuntimeError(f"{what} failed: {(run.stderr.strip() or run.stdout.strip())[-2000:]}")
 
 
-def build(out_dir: "str | os.PathLike", blender: Optional[str] = "auto", bundle_binary: bool = False,
+def build(out_dir: str | os.PathLike, blender: str | None = "auto", bundle_binary: bool = False,
           extra_wheels: Iterable[str] = ()) -> dict:
     """Build the extension zip into ``out_dir``; returns ``{"zip", "stage", "method",
     "wheels", "manifest"}``. ``blender``: a binary, ``"auto"`` (``PATH``) or ``None``

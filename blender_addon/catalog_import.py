@@ -41,7 +41,7 @@ def read_record(catalog_root: str, record_id: str) -> dict:
     """The record ``record_id`` of ``catalog_root/catalog.json`` as a dict."""
     path = os.path.join(catalog_root, "catalog.json")
     try:
-        with open(path, "r", encoding="utf-8") as f:
+        with open(path, encoding="utf-8") as f:
             records = json.load(f).get("records", {})
     except (OSError, ValueError) as e:
         raise CatalogImportError(f"{path}: cannot read catalog ({e})") from None

@@ -101,7 +101,7 @@ def main(argv) -> int:
             meta = executor.execute(request["spec"], request["out"])
             _answer(proto, {"id": rid, "ok": True, "out": request["out"], "meta": meta,
                             "seconds": round(time.perf_counter() - t0, 6), "rss_mb": round(rss_mb(), 1)})
-        except Exception as e:  # noqa: BLE001 — one bad spec never stops the worker
+        except Exception as e:
             _answer(proto, {"id": rid, "ok": False, "error": f"{type(e).__name__}: {e}".splitlines()[0],
                             "traceback": traceback.format_exc(), "seconds": round(time.perf_counter() - t0, 6),
                             "rss_mb": round(rss_mb(), 1)})

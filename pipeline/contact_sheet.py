@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from itertools import product
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -90,7 +89,7 @@ def _read(path: Path, flags):
     return img
 
 
-def make_contact_sheet(dataset: "str | Path", out_png: "str | Path", max_images: int = 12, split: Optional[str] = None,
+def make_contact_sheet(dataset: str | Path, out_png: str | Path, max_images: int = 12, split: str | None = None,
                        tile_width: int = 320, columns: int = 2) -> Path:
     """Write a contact sheet of up to ``max_images`` images spread evenly over the
     dataset (every scene, every visibility level); returns ``out_png``."""

@@ -7,7 +7,7 @@ import os
 class PoseforgeError(Exception):
     """A user-facing failure: ``str(err)`` is ``"<path>: <problem>"`` when a path is known."""
 
-    def __init__(self, problem: str, path: "str | os.PathLike | None" = None):
+    def __init__(self, problem: str, path: str | os.PathLike | None = None):
         self.problem = problem
         self.path = None if path is None else os.fspath(path)
         super().__init__(f"{self.path}: {problem}" if self.path else problem)

@@ -128,7 +128,7 @@ def invert_transform(T: np.ndarray) -> np.ndarray:
     return out
 
 
-def make_similarity(R: "np.ndarray | None" = None, scale: float = 1.0, t: "np.ndarray | None" = None) -> np.ndarray:
+def make_similarity(R: np.ndarray | None = None, scale: float = 1.0, t: np.ndarray | None = None) -> np.ndarray:
     """``(4, 4)`` ``[scale R | t]`` (identity rotation / zero translation when omitted)."""
     T = np.eye(4)
     T[:3, :3] = float(scale) * (np.eye(3) if R is None else np.asarray(R, dtype=np.float64))

@@ -10,8 +10,9 @@ import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -22,7 +23,7 @@ os.umask(_UMASK)
 
 
 @contextlib.contextmanager
-def atomic_path(path: "str | os.PathLike") -> Iterator[Path]:
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yields a temporary path beside ``path``; on success it is renamed to ``path``.
 
     On an exception the temporary file is removed and ``path`` is left untouched.
@@ -56,18 +57,18 @@ def _json_default(obj: Any):
     raise TypeError(f"not JSON serializable: {type(obj).__name__}")
 
 
-def dumps_json(data: Any, indent: "int | None" = 2) -> str:
+def dumps_json(data: Any, indent: int | None = 2) -> str:
     return json.dumps(data, indent=indent, default=_json_default, sort_keys=False)
 
 
-def write_json(path: "str | os.PathLike", data: Any, indent: "int | None" = 2) -> None:
+def write_json(path: str | os.PathLike, data: Any, indent: int | None = 2) -> None:
     """Write JSON atomically (numpy arrays and scalars allowed)."""
     text = dumps_json(data, indent=indent)
     with atomic_path(path) as tmp:
         tmp.write_text(text + "\n", encoding="utf-8")
 
 
-def read_json(path: "str | os.PathLike") -> Any:
+def read_json(path: str | os.PathLike) -> Any:
     """Read JSON (``.json`` or ``.json.gz``); a parse error names the file and position."""
     import gzip
 
@@ -76,7 +77,7 @@ def read_json(path: "str | os.PathLike") -> Any:
         if path.name.endswith(".gz"):
             with gzip.open(path, "rt", encoding="utf-8") as f:
                 return json.load(f)
-        with open(path, "r", encoding="utf-8") as f:
+        with open(path, encoding="utf-8") as f:
             return json.load(f)
     except FileNotFoundError:
         raise InputError("file not found", path) from None
@@ -86,12 +87,12 @@ def read_json(path: "str | os.PathLike") -> Any:
         raise InputError(f"cannot read: {e}", path) from None
 
 
-def write_bytes(path: "str | os.PathLike", data: bytes) -> None:
+def write_bytes(path: str | os.PathLike, data: bytes) -> None:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
 
 
-def sha256_file(path: "str | os.PathLike", chunk: int = 1 << 20) -> str:
+def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         while True:

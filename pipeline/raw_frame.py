@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -42,21 +41,21 @@ class RawFrame:
     ``instance``: ``(h, w) int32`` (0 = none); ``amodal``: instance id → ``(h, w) bool``;
     ``ir_left`` / ``ir_right``: ``(h', w') float32`` in [0, 1] or ``None``."""
 
-    rgb: Optional[np.ndarray]
+    rgb: np.ndarray | None
     depth: np.ndarray
     instance: np.ndarray
     amodal: dict = field(default_factory=dict)
-    ir_left: Optional[np.ndarray] = None
-    ir_right: Optional[np.ndarray] = None
+    ir_left: np.ndarray | None = None
+    ir_right: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
 
 
-def is_complete(frame_dir: "str | Path") -> bool:
+def is_complete(frame_dir: str | Path) -> bool:
     return (Path(frame_dir) / META_FILE).is_file()
 
 
 # --- EXR --------------------------------------------------------------------------------
-def read_exr_channels(path: "str | Path") -> dict:
+def read_exr_channels(path: str | Path) -> dict:
     """All channels of an EXR file (every part) as ``name → (h, w) float32``."""
     import OpenEXR
 
@@ -72,7 +71,7 @@ def read_exr_channels(path: "str | Path") -> dict:
     return out
 
 
-def write_exr_channels(path: "str | Path", channels: dict) -> None:
+def write_exr_channels(path: str | Path, channels: dict) -> None:
     """Write ``name → (h, w)`` float32 channels as a single-part scanline EXR (atomic)."""
     import OpenEXR
 
@@ -97,7 +96,7 @@ def _clean_depth(depth: np.ndarray) -> np.ndarray:
     return depth
 
 
-def read_depth_exr(path: "str | Path") -> np.ndarray:
+def read_depth_exr(path: str | Path) -> np.ndarray:
     """Planar depth ``(h, w) float32`` metres from an EXR with a depth channel (0 = none)."""
     return _clean_depth(_pick(read_exr_channels(path), _DEPTH_NAMES, path))
 
@@ -121,7 +120,7 @@ def _write_png(path: Path, arr: np.ndarray) -> None:
 
 
 # --- frames -----------------------------------------------------------------------------
-def read_raw_frame(frame_dir: "str | Path") -> RawFrame:
+def read_raw_frame(frame_dir: str | Path) -> RawFrame:
     """Read a complete raw frame folder (see the module docstring)."""
     frame_dir = Path(frame_dir)
     if not is_complete(frame_dir):
@@ -158,7 +157,7 @@ def read_raw_frame(frame_dir: "str | Path") -> RawFrame:
     return RawFrame(rgb, depth, instance, amodal, ir[0], ir[1], meta)
 
 
-def write_raw_frame(frame_dir: "str | Path", frame: RawFrame, spec: Optional[dict] = None) -> None:
+def write_raw_frame(frame_dir: str | Path, frame: RawFrame, spec: dict | None = None) -> None:
     """Write a raw frame the way the executor does (used by tests and by non-Blender
     backends); ``meta.json`` is written last."""
     frame_dir = Path(frame_dir)

@@ -9,8 +9,8 @@ ground-truth passes.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Optional, Sequence
 
 import numpy as np
 import trimesh
@@ -27,10 +27,10 @@ class RaycastResult:
 
     depth: np.ndarray
     instance: np.ndarray
-    normal_cam: Optional[np.ndarray] = None
+    normal_cam: np.ndarray | None = None
 
 
-def pixel_rays(K: np.ndarray, width: int, height: int, roi: Optional[Sequence[int]] = None):
+def pixel_rays(K: np.ndarray, width: int, height: int, roi: Sequence[int] | None = None):
     """Unit-less ray directions ``(n, 3)`` (camera frame, z = 1) through pixel centres,
     and their pixel coordinates ``(n,)`` rows, ``(n,)`` columns. ``roi`` =
     ``(x0, y0, x1, y1)`` (exclusive upper bounds) limits the rays to a box."""
@@ -54,7 +54,7 @@ class RaycastScene:
     The combined mesh and its Embree BVH are built once.
     """
 
-    def __init__(self, meshes: Sequence[trimesh.Trimesh], transforms=None, ids: Optional[Sequence[int]] = None):
+    def __init__(self, meshes: Sequence[trimesh.Trimesh], transforms=None, ids: Sequence[int] | None = None):
         if transforms is None:
             transforms = [np.eye(4)] * len(meshes)
         ids = list(range(1, len(meshes) + 1)) if ids is None else list(ids)
@@ -84,7 +84,7 @@ class RaycastScene:
         T_world_cam: np.ndarray,
         width: int,
         height: int,
-        roi: Optional[Sequence[int]] = None,
+        roi: Sequence[int] | None = None,
         with_normals: bool = False,
     ) -> RaycastResult:
         """Render planar depth and instance ids from an OpenCV camera.
@@ -124,8 +124,8 @@ def render_model_depth(
     t: np.ndarray,
     width: int,
     height: int,
-    roi: Optional[Sequence[int]] = None,
-    scene: Optional[RaycastScene] = None,
+    roi: Sequence[int] | None = None,
+    scene: RaycastScene | None = None,
 ) -> np.ndarray:
     """Depth ``(h, w)`` of one model at pose ``x_cam = R x + t`` (BOP convention, units
     of ``mesh`` and ``t``), 0 where the model is not seen. Pass a prebuilt ``scene`` (the

@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Optional, Sequence
 
 import numpy as np
 
@@ -84,8 +84,8 @@ class RecordFilter:
     """
 
     unreviewed: bool = False
-    category: Optional[str] = None
-    warning: Optional[str] = None
+    category: str | None = None
+    warning: str | None = None
 
     def matches(self, record: CatalogRecord) -> bool:
         if self.unreviewed and is_reviewed(record):
@@ -232,8 +232,8 @@ class PendingEdit:
     """
 
     delta: np.ndarray = field(default_factory=lambda: np.eye(4))
-    symmetry: Optional[str] = None
-    scale_method: Optional[str] = None
+    symmetry: str | None = None
+    scale_method: str | None = None
     accepted: bool = False
     symmetry_frame: np.ndarray = field(default_factory=lambda: np.eye(3))
 
@@ -271,7 +271,7 @@ class PendingEdit:
             raise ValueError("the model is scaled non-uniformly; only rotations, moves and uniform scale are edits")
         return R
 
-    def symmetry_new(self, record: CatalogRecord) -> Optional[str]:
+    def symmetry_new(self, record: CatalogRecord) -> str | None:
         """The label that a save writes: the one set, else the saved label carried along
         a rotation that maps axes onto axes; ``None`` when a free rotation leaves it to be
         detected again on save."""
@@ -314,7 +314,7 @@ class PendingEdit:
                 "scale_method": self.scale_method, "accepted": self.accepted}
 
     @classmethod
-    def from_dict(cls, data: dict) -> "PendingEdit":
+    def from_dict(cls, data: dict) -> PendingEdit:
         return cls(delta=np.asarray(data.get("delta", np.eye(4))), symmetry=data.get("symmetry"),
                    scale_method=data.get("scale_method"), accepted=bool(data.get("accepted", False)),
                    symmetry_frame=np.asarray(data.get("symmetry_frame", np.eye(3))))
@@ -334,10 +334,10 @@ class DiskState:
     """Fingerprint of one catalog model on disk: its record and its model files
     (``None`` for a missing file)."""
 
-    record: Optional[str]
+    record: str | None
     files: tuple  # ((name, sha256 or None), ...)
 
-    def changed(self, other: "DiskState") -> list[str]:
+    def changed(self, other: DiskState) -> list[str]:
         """Names (``catalog.json``, ``model.glb`` ...) that differ between two states."""
         out = [CATALOG_FILE] if self.record != other.record else []
         mine, theirs = dict(self.files), dict(other.files)
@@ -348,7 +348,7 @@ class DiskState:
 _HASHES: dict = {}
 
 
-def _file_sha256(path: Path) -> Optional[str]:
+def _file_sha256(path: Path) -> str | None:
     try:
         st = path.stat()
     except FileNotFoundError:
@@ -379,7 +379,7 @@ def _record_digests(catalog_root: Path) -> dict:
     return _DIGESTS["digests"]
 
 
-def disk_state(catalog_root: "str | Path", record_id: str) -> DiskState:
+def disk_state(catalog_root: str | Path, record_id: str) -> DiskState:
     """Current :class:`DiskState` of ``record_id``; ``catalog.json`` is re-read and the
     model files re-hashed only when their inode, size or modification time changed."""
     model_dir = Catalog(catalog_root).model_dir(record_id)
@@ -403,7 +403,7 @@ class ReviewSession:
     next/previous and are written only by :meth:`save`.
     """
 
-    def __init__(self, catalog_root: "str | Path", record_filter: RecordFilter = RecordFilter()):
+    def __init__(self, catalog_root: str | Path, record_filter: RecordFilter = RecordFilter()):
         self.root = Path(catalog_root)
         self.catalog = Catalog.load(self.root)
         self.filter = record_filter
@@ -422,15 +422,15 @@ class ReviewSession:
         self.index = self.order.index(current) if current in self.order else 0
 
     @property
-    def current_id(self) -> Optional[str]:
+    def current_id(self) -> str | None:
         return self.order[self.index] if self.order else None
 
     @property
-    def current(self) -> Optional[CatalogRecord]:
+    def current(self) -> CatalogRecord | None:
         rid = self.current_id
         return None if rid is None else self.catalog.records.get(rid)
 
-    def step(self, offset: int) -> Optional[str]:
+    def step(self, offset: int) -> str | None:
         """Move ``offset`` records along the walk (clamped at both ends); the new id."""
         if self.order:
             self.index = int(np.clip(self.index + offset, 0, len(self.order) - 1))
@@ -493,8 +493,8 @@ class ReviewSession:
         return self.catalog.get(record_id)
 
     # --- saving ---------------------------------------------------------------------
-    def save(self, record_id: str, points: Optional[np.ndarray] = None, force: bool = False,
-             annotate: Optional[Callable[..., CatalogRecord]] = None) -> CatalogRecord:
+    def save(self, record_id: str, points: np.ndarray | None = None, force: bool = False,
+             annotate: Callable[..., CatalogRecord] | None = None) -> CatalogRecord:
         """Write the pending edit of ``record_id`` through ``annotate`` (default
         :func:`pipeline.assets.edits.annotate_record`, the code ``poseforge annotate``
         runs) and forget it.
@@ -536,7 +536,7 @@ class ReviewSession:
         }
 
     @classmethod
-    def from_dict(cls, data: dict) -> "ReviewSession":
+    def from_dict(cls, data: dict) -> ReviewSession:
         session = cls(data["catalog"], RecordFilter(**data.get("filter", {})))
         for rid, e in data.get("pending", {}).items():
             if rid in session.catalog.records:
@@ -548,7 +548,7 @@ class ReviewSession:
         return session
 
 
-def annotate_kwargs(record: CatalogRecord, edit: PendingEdit, points: Optional[np.ndarray] = None) -> dict:
+def annotate_kwargs(record: CatalogRecord, edit: PendingEdit, points: np.ndarray | None = None) -> dict:
     """Keyword arguments of :func:`pipeline.assets.edits.annotate_record` that reproduce a
     pending edit (``points (n, 3)`` m: the saved canonical model, to state a scale as a size).
 
@@ -705,8 +705,8 @@ def size_text(extents: np.ndarray) -> str:
 def overlay_geometry(
     extents: np.ndarray,
     symmetry="none",
-    camera_poses: Optional[np.ndarray] = None,
-    candidate_positions: Optional[np.ndarray] = None,
+    camera_poses: np.ndarray | None = None,
+    candidate_positions: np.ndarray | None = None,
     box_centre: np.ndarray = np.zeros(3),
 ) -> OverlayGeometry:
     """What the review overlay draws for a model of box ``extents (3,)`` m (canonical
@@ -746,7 +746,7 @@ def overlay_geometry(
 # --------------------------------------------------------------------------------------
 # Proposals and priors for the UI's "propose" and "category prior" buttons
 # --------------------------------------------------------------------------------------
-def propose_edit(catalog_root: "str | Path", record_id: str, tol: float = 0.01) -> PendingEdit:
+def propose_edit(catalog_root: str | Path, record_id: str, tol: float = 0.01) -> PendingEdit:
     """Rerun :func:`pipeline.assets.canonicalize.propose_canonical` on the record's saved
     canonical model (``model.glb``, its textures refine the symmetry as at ingest) and
     return it as a pending edit: ``delta`` = the proposal's rigid transform (the scale is
@@ -772,7 +772,7 @@ def propose_edit(catalog_root: "str | Path", record_id: str, tol: float = 0.01) 
     return edit
 
 
-def category_size_target(record: CatalogRecord) -> Optional[float]:
+def category_size_target(record: CatalogRecord) -> float | None:
     """Typical largest extent (m) of the record's category from the ingest priors
     (:data:`pipeline.assets.scale.CATEGORY_SIZE_PRIORS`), ``None`` without a prior; use
     with :func:`rescale_delta` and ``measure="max"``."""
@@ -828,7 +828,7 @@ def ring_preview(extents: np.ndarray, diameter_m: float, obj_id: int, use_planne
 # --------------------------------------------------------------------------------------
 # What the panel shows
 # --------------------------------------------------------------------------------------
-def panel_summary(session: ReviewSession, check_disk: bool = False, shown_delta: Optional[np.ndarray] = None) -> dict:
+def panel_summary(session: ReviewSession, check_disk: bool = False, shown_delta: np.ndarray | None = None) -> dict:
     """Plain data for the sidebar panel of ``session``'s current record.
 
     Keys: ``position`` ("3 / 40"), ``progress`` (:class:`Progress`), ``filter`` (text),

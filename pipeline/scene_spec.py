@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import copy
 from dataclasses import asdict, dataclass, field
-from typing import Any, Optional
 
 import numpy as np
 
@@ -62,7 +61,7 @@ class MaterialSpec:
     :mod:`pipeline.planning.materials`."""
 
     kind: str = "asset"
-    preset: Optional[str] = None
+    preset: str | None = None
     params: dict = field(default_factory=dict)
 
 
@@ -81,11 +80,11 @@ class ObjectSpec:
     role: str
     source: str
     T_world_object: list
-    catalog_id: Optional[str] = None
-    obj_id: Optional[int] = None
-    mesh_path: Optional[str] = None
-    shape: Optional[str] = None
-    size: Optional[list] = None
+    catalog_id: str | None = None
+    obj_id: int | None = None
+    mesh_path: str | None = None
+    shape: str | None = None
+    size: list | None = None
     material: MaterialSpec = field(default_factory=MaterialSpec)
 
 
@@ -112,7 +111,7 @@ class LightSpec:
     power: float
     color: list = field(default_factory=lambda: [1.0, 1.0, 1.0])
     size: float = 0.1
-    temperature_K: Optional[float] = None
+    temperature_K: float | None = None
 
 
 @dataclass
@@ -129,7 +128,7 @@ class CameraSpec:
 class RenderSpec:
     engine: str = "CYCLES"
     samples: int = 16
-    denoiser: Optional[str] = "OIDN"
+    denoiser: str | None = "OIDN"
     seed: int = 0
     max_bounces: int = 4
     exposure: float = 0.0
@@ -166,10 +165,10 @@ class SceneSpec:
     objects: list
     lights: list
     render: RenderSpec = field(default_factory=RenderSpec)
-    support: Optional[SurfaceSpec] = None
+    support: SurfaceSpec | None = None
     world: dict = field(default_factory=lambda: {"color": [0.05, 0.05, 0.05], "strength": 1.0})
     passes: list = field(default_factory=lambda: ["rgb", "depth", "instance", "amodal"])
-    ir: Optional[IRSpec] = None
+    ir: IRSpec | None = None
     spec_version: int = SPEC_VERSION
 
     # --- conversion -------------------------------------------------------------
@@ -179,7 +178,7 @@ class SceneSpec:
         return d
 
     @classmethod
-    def from_dict(cls, data: dict) -> "SceneSpec":
+    def from_dict(cls, data: dict) -> SceneSpec:
         data = copy.deepcopy(data)
         version = data.get("spec_version")
         if version != SPEC_VERSION:

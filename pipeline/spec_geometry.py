@@ -7,8 +7,8 @@ masks and Blender's passes describe the same solids.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from functools import lru_cache
-from typing import Iterable, Optional
 
 import numpy as np
 import trimesh
@@ -69,7 +69,7 @@ def object_mesh(obj: ObjectSpec) -> trimesh.Trimesh:
     return primitive_mesh(obj.shape, obj.size)
 
 
-def support_mesh(spec: SceneSpec) -> Optional[trimesh.Trimesh]:
+def support_mesh(spec: SceneSpec) -> trimesh.Trimesh | None:
     """The support surface as a box in world coordinates (top face at y = height)."""
     s = spec.support
     if s is None:
@@ -81,7 +81,7 @@ def support_mesh(spec: SceneSpec) -> Optional[trimesh.Trimesh]:
 
 
 def raycast_scene_for_spec(
-    spec: SceneSpec, roles: Optional[Iterable[str]] = None, include_support: bool = True
+    spec: SceneSpec, roles: Iterable[str] | None = None, include_support: bool = True
 ) -> RaycastScene:
     """A :class:`RaycastScene` of the spec's objects (instance ids as in the spec; the
     support surface, when included, has id 0 so it occludes but is never an instance)."""

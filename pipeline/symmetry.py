@@ -29,9 +29,9 @@ translation and ``symmetries_continuous`` have zero offset.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from functools import lru_cache
-from typing import Iterable, Mapping, Union
+from functools import cache
 
 import numpy as np
 
@@ -52,7 +52,7 @@ class SymmetryError(ValueError):
     """A symmetry label that cannot be parsed."""
 
 
-def axis_rotation(axis: Union[str, np.ndarray], angle: float) -> np.ndarray:
+def axis_rotation(axis: str | np.ndarray, angle: float) -> np.ndarray:
     """Rotation ``(3, 3)`` by ``angle`` radians about ``axis`` ('x'/'y'/'z' or a unit vector)."""
     a = _AXIS_VECTORS[axis] if isinstance(axis, str) else np.asarray(axis, dtype=np.float64)
     a = a / np.linalg.norm(a)
@@ -95,7 +95,7 @@ class Symmetry:
     z: str = "none"
 
     @classmethod
-    def from_axes(cls, axes: Mapping[str, str]) -> "Symmetry":
+    def from_axes(cls, axes: Mapping[str, str]) -> Symmetry:
         for k, v in axes.items():
             if k not in AXES:
                 raise SymmetryError(f"unknown axis {k!r} (expected x, y or z)")
@@ -213,7 +213,7 @@ def _continuous_samples(max_step: float) -> np.ndarray:
     return np.arange(n) * (2.0 * np.pi / n)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _discrete_group(x: str, y: str, z: str) -> np.ndarray:
     gens = []
     for axis, order in zip(AXES, (x, y, z)):
@@ -262,7 +262,7 @@ def _normalize(orders: tuple) -> Symmetry:
     return sym
 
 
-def parse_symmetry(label: Union[str, Mapping[str, str], Symmetry, None]) -> Symmetry:
+def parse_symmetry(label: str | Mapping[str, str] | Symmetry | None) -> Symmetry:
     """A symmetry from a name (``"y-cone"``), a ``+``-joined per-axis form
     (``"x-half+y-quarter"``), a mapping (``{"y": "any"}``) or a :class:`Symmetry`.
     ``None`` and ``""`` mean ``none``."""

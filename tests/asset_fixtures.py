@@ -63,7 +63,7 @@ def two_part_scene() -> tuple[trimesh.Scene, list[np.ndarray]]:
     return scene, world
 
 
-def write_obj(path: Path, vertices, faces, mtl: "str | None" = None) -> Path:
+def write_obj(path: Path, vertices, faces, mtl: str | None = None) -> Path:
     """A plain-text OBJ (1-based faces); ``mtl``: MTL text written beside it."""
     lines = []
     if mtl is not None:

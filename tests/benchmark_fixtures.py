@@ -15,8 +15,8 @@ import trimesh
 
 from pipeline.assets.catalog import Catalog, CatalogRecord
 from pipeline.raw_frame import RawFrame, write_raw_frame
-from pipeline.spec_geometry import object_mesh, raycast_scene_for_spec
 from pipeline.raycast import RaycastScene
+from pipeline.spec_geometry import object_mesh, raycast_scene_for_spec
 
 
 def _l_shape() -> trimesh.Trimesh:

@@ -6,9 +6,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import trimesh
-
 from asset_fixtures import textured
 from benchmark_fixtures import make_catalog
+
 from pipeline.spec_geometry import load_canonical_mesh
 
 

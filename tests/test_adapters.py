@@ -6,6 +6,7 @@ import textwrap
 
 import numpy as np
 import pytest
+from test_eval_protocols import build_dataset
 
 from pipeline.adapters import iter_queries, make_method, run_method
 from pipeline.bop.reader import BopDataset
@@ -13,8 +14,6 @@ from pipeline.errors import PoseforgeError
 from pipeline.evaluation.predictions import read_predictions
 from pipeline.evaluation.run import evaluate_file
 from pipeline.metrics import rotation_error
-
-from test_eval_protocols import build_dataset
 
 
 @pytest.fixture(scope="module")

@@ -6,9 +6,8 @@ import argparse
 import numpy as np
 import pytest
 import trimesh
-
-from pipeline.frames import make_similarity, similarity_scale
 from asset_fixtures import glb_bytes, l_shape, similarity, textured
+
 from pipeline.assets import edits
 from pipeline.assets.catalog import Catalog
 from pipeline.assets.export import load_glb_parts, read_ply_mm
@@ -16,6 +15,7 @@ from pipeline.assets.ingest import SourceItem, ingest
 from pipeline.assets.loading import join_parts, load_model
 from pipeline.commands import annotate as annotate_cmd
 from pipeline.errors import InputError
+from pipeline.frames import make_similarity, similarity_scale
 from pipeline.io_utils import read_json
 
 

@@ -3,8 +3,8 @@ border, boxes) and the 2048-point complete shape."""
 import numpy as np
 import pytest
 import trimesh
-
 from benchmark_fixtures import MODELS, make_catalog, raycast_raw_frame
+
 from pipeline.annotation import annotate_frame, cached_shape_points, sample_shape_points
 from pipeline.frames import look_at_opencv, make_transform, object_pose_in_camera
 from pipeline.raw_frame import read_raw_frame

@@ -6,7 +6,6 @@ import sys
 
 import pytest
 import trimesh
-
 from asset_fixtures import REPO
 
 BATCH = REPO / "blender_addon" / "batch.py"
@@ -18,8 +17,8 @@ def _run(args, timeout=120):
 
 def _run_as_blender_would(args, timeout=120):
     """``blender -b -P batch.py -- ARGS``: the script sees Blender's argv and runs as __main__."""
-    code = ("import runpy, sys; sys.argv = ['blender', '-b', '--factory-startup', '-P', %r, '--'] + %r; "
-            "runpy.run_path(%r, run_name='__main__')") % (str(BATCH), list(args), str(BATCH))
+    code = (f"import runpy, sys; sys.argv = ['blender', '-b', '--factory-startup', '-P', {str(BATCH)!r}, '--'] + {list(args)!r}; "
+            f"runpy.run_path({str(BATCH)!r}, run_name='__main__')")
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, cwd=str(REPO))
 
 

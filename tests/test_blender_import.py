@@ -7,9 +7,9 @@ import sys
 
 import numpy as np
 import pytest
+from asset_fixtures import REPO, glb_bytes, l_shape, similarity, textured, two_part_scene
 from scipy.spatial import cKDTree
 
-from asset_fixtures import REPO, glb_bytes, l_shape, similarity, textured, two_part_scene
 from pipeline.assets.catalog import Catalog
 from pipeline.assets.export import read_ply_mm
 from pipeline.assets.ingest import SourceItem, ingest

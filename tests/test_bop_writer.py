@@ -7,8 +7,8 @@ import shutil
 import cv2
 import numpy as np
 import pytest
-
 from benchmark_fixtures import make_dataset, raycast_raw_frame
+
 from pipeline.bop.writer import SIDECAR_FILE, depth_to_png_units, write_benchmark_dataset
 from pipeline.contact_sheet import make_contact_sheet
 from pipeline.frames import invert_transform, object_pose_in_camera, pose_from_bop

@@ -7,11 +7,9 @@ import json
 
 import numpy as np
 import pytest
-from PIL import Image
-
-from test_render_command import ARGS, run_cli
-
 from benchmark_fixtures import make_catalog
+from PIL import Image
+from test_render_command import ARGS, run_cli
 
 pytestmark = pytest.mark.blender
 ONE_OBJECT = ["--visibility", "1,0.5", "--views", "1"]

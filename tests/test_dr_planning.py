@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import shapely
 import trimesh
+from dr_fixtures import make_dr_catalog
 from scipy.spatial import ConvexHull
 
-from dr_fixtures import make_dr_catalog
 from pipeline.assets.variants import VARIANT_ID_STRIDE, recolor, variant_obj_id
 from pipeline.commands import render
 from pipeline.errors import InputError

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from dr_fixtures import make_dr_catalog
 from PIL import Image
 
-from dr_fixtures import make_dr_catalog
 from pipeline.commands import render
 from pipeline.datasets.validate import validate_dataset
 from pipeline.frames import pose_from_bop

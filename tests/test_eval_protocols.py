@@ -17,7 +17,12 @@ from pipeline.bop.targets import make_targets, write_targets
 from pipeline.cli import main
 from pipeline.errors import InputError
 from pipeline.evaluation import (
-    Prediction, RelativePair, evaluate_bop19, evaluate_objaversepose, evaluate_relative_rotation, write_pairs,
+    Prediction,
+    RelativePair,
+    evaluate_bop19,
+    evaluate_objaversepose,
+    evaluate_relative_rotation,
+    write_pairs,
     write_predictions,
 )
 from pipeline.evaluation.matching import assign_nearest, match_bop19

@@ -9,14 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from spec_fixtures import make_glb, make_spec
 
 from pipeline.jobs import WorkerProcess, worker_command
 from pipeline.raw_frame import read_raw_frame
 from pipeline.raycast import RaycastScene
 from pipeline.scene_spec import SceneSpec
 from pipeline.spec_geometry import object_mesh, raycast_scene_for_spec
-
-from spec_fixtures import make_glb, make_spec
 
 REPO = Path(__file__).resolve().parents[1]
 

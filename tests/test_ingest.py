@@ -8,8 +8,8 @@ import os
 import numpy as np
 import pytest
 import trimesh
-
 from asset_fixtures import glb_bytes, l_shape, similarity, textured, two_part_scene, write_obj
+
 from pipeline.assets import ingest as ingest_mod
 from pipeline.assets.catalog import Catalog
 from pipeline.assets.edits import annotate_record

@@ -10,14 +10,13 @@ import types
 from pathlib import Path
 
 import pytest
+from kill_helpers import run_and_kill
+from spec_fixtures import make_glb, make_spec
 
 from pipeline.errors import InputError
 from pipeline.jobs import Progress, make_backend, render_frames
 from pipeline.jobs.backends import import_ray
 from pipeline.raw_frame import read_raw_frame
-
-from kill_helpers import run_and_kill
-from spec_fixtures import make_glb, make_spec
 
 REPO = Path(__file__).resolve().parents[1]
 N_FRAMES = 6

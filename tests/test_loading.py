@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 import trimesh
-
 from asset_fixtures import glb_bytes, make_blender_fixtures, textured, two_part_scene, write_obj
+
 from pipeline.assets import scale as scale_mod
 from pipeline.assets.loading import load_model
 from pipeline.errors import InputError

@@ -6,8 +6,23 @@ from scipy.spatial.transform import Rotation
 
 from pipeline import metrics
 from pipeline.metrics import (
-    MSSD_THRESHOLDS, add, adds, adds_batch, auc, average_recall, chamfer, mspd, mspd_batch, mssd, mssd_batch,
-    n_deg_m_cm, recalls, rotation_error, rotation_error_batch, symmetry_transforms, translation_error,
+    MSSD_THRESHOLDS,
+    add,
+    adds,
+    adds_batch,
+    auc,
+    average_recall,
+    chamfer,
+    mspd,
+    mspd_batch,
+    mssd,
+    mssd_batch,
+    n_deg_m_cm,
+    recalls,
+    rotation_error,
+    rotation_error_batch,
+    symmetry_transforms,
+    translation_error,
 )
 from pipeline.symmetry import axis_rotation, parse_symmetry
 

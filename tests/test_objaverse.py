@@ -7,8 +7,8 @@ import json
 
 import pytest
 import trimesh
-
 from asset_fixtures import glb_bytes
+
 from pipeline.assets import objaverse
 from pipeline.assets.catalog import Catalog
 from pipeline.commands import ingest as ingest_cmd

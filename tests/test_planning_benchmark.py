@@ -6,12 +6,18 @@ import json
 import numpy as np
 import pytest
 import trimesh
-
 from benchmark_fixtures import make_catalog, small_overrides
+
 from pipeline.annotation import full_silhouette
 from pipeline.frames import object_pose_in_camera
 from pipeline.io_utils import dumps_json
-from pipeline.planning.benchmark import BenchmarkPlan, apply_overrides, camera_intrinsics, load_template, plan_benchmark
+from pipeline.planning.benchmark import (
+    BenchmarkPlan,
+    apply_overrides,
+    camera_intrinsics,
+    load_template,
+    plan_benchmark,
+)
 from pipeline.planning.lighting import exposure_bounds
 from pipeline.raycast import RaycastScene
 from pipeline.scene_spec import SceneSpec

@@ -10,11 +10,16 @@ import textwrap
 import numpy as np
 import pytest
 
+from pipeline.frames import make_transform
 from pipeline.planning.lighting import (
-    DEFAULTS, color_temperature_to_linear_rgb, exposure_bounds, irradiance_at, planckian_xy, plan_lights,
+    DEFAULTS,
+    color_temperature_to_linear_rgb,
+    exposure_bounds,
+    irradiance_at,
+    plan_lights,
+    planckian_xy,
 )
 from pipeline.scene_spec import LightSpec
-from pipeline.frames import make_transform
 
 
 def test_planckian_locus_matches_reference_chromaticities():
@@ -174,6 +179,7 @@ def test_blender_units_and_a_planned_light_set(tmp_path):
     bound = exposure_bounds(lights, world, center, radius)
     # Which pixels show the sphere: ray cast it through the same pinhole (fx = 30 px).
     import trimesh
+
     from pipeline.raycast import RaycastScene
     K = np.array([[30.0, 0, 11.5], [0, 30.0, 11.5], [0, 0, 1]])
     ball = trimesh.creation.icosphere(subdivisions=4, radius=radius * 0.98)

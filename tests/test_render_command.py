@@ -11,15 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from benchmark_fixtures import make_catalog
+from kill_helpers import run_and_kill
 from PIL import Image
 
 from pipeline.commands import render
 from pipeline.errors import InputError
 from pipeline.frames import pose_from_bop
 from pipeline.raycast import RaycastScene
-
-from benchmark_fixtures import make_catalog
-from kill_helpers import run_and_kill
 
 REPO = Path(__file__).resolve().parents[1]
 ARGS = ["--views", "2", "--candidates", "40", "--visibility", "1,0.5", "--resolution", "96x72", "--samples", "1",

@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.assets.samples import SAMPLE_NAMES, build_sample, joined_mesh, sample_truth, write_samples
+from pipeline.assets.samples import (
+    SAMPLE_NAMES,
+    build_sample,
+    joined_mesh,
+    sample_truth,
+    write_samples,
+)
 from pipeline.assets.symmetry_detect import SurfaceSamples, surface_color_sampler
 from pipeline.errors import InputError
 from pipeline.io_utils import read_json

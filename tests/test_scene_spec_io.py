@@ -6,7 +6,14 @@ import pytest
 
 from pipeline.errors import InputError
 from pipeline.raw_frame import RawFrame, is_complete, read_raw_frame, write_raw_frame
-from pipeline.scene_spec import CameraSpec, LightSpec, MaterialSpec, ObjectSpec, SceneSpec, SurfaceSpec
+from pipeline.scene_spec import (
+    CameraSpec,
+    LightSpec,
+    MaterialSpec,
+    ObjectSpec,
+    SceneSpec,
+    SurfaceSpec,
+)
 from pipeline.spec_geometry import primitive_mesh, raycast_scene_for_spec
 
 

@@ -6,8 +6,14 @@ import itertools
 import numpy as np
 import pytest
 
-from pipeline.symmetry import (STANDARD_NAMES, Symmetry, SymmetryError, axis_rotation, from_bop,
-                               parse_symmetry)
+from pipeline.symmetry import (
+    STANDARD_NAMES,
+    Symmetry,
+    SymmetryError,
+    axis_rotation,
+    from_bop,
+    parse_symmetry,
+)
 
 #: label → (order of the discrete group, number of continuous axes)
 GROUP_SIZES = {

@@ -7,8 +7,8 @@ import shutil
 import cv2
 import numpy as np
 import pytest
-
 from benchmark_fixtures import make_dataset
+
 from pipeline.commands import validate as validate_cmd
 from pipeline.datasets.validate import validate_dataset
 from pipeline.errors import InputError
@@ -132,6 +132,7 @@ def test_blender_renders_of_a_plan_validate_and_hit_the_levels(tmp_path):
 
     pytest.importorskip("bpy")
     from benchmark_fixtures import make_catalog, small_overrides
+
     from pipeline.bop.writer import write_benchmark_dataset
     from pipeline.planning.benchmark import plan_benchmark
 

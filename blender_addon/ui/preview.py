@@ -41,13 +41,13 @@ def preview_camera(extents: np.ndarray, width: int, height: int, ring: bool = Fa
     return K, look_at_opencv(eye, np.zeros(3))
 
 
-def _material(name: str, rgba) -> "bpy.types.Material":
+def _material(name: str, rgba) -> bpy.types.Material:
     mat = bpy.data.materials.new(name)
     mat.diffuse_color = tuple(rgba[:3]) + (1.0,)
     return mat
 
 
-def _curve_object(name: str, segments: np.ndarray, radius: float, mat) -> "bpy.types.Object":
+def _curve_object(name: str, segments: np.ndarray, radius: float, mat) -> bpy.types.Object:
     curve = bpy.data.curves.new(name, "CURVE")
     curve.dimensions = "3D"
     curve.bevel_depth = radius

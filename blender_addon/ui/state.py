@@ -13,14 +13,18 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
-from typing import Optional
 
 import bpy
 import numpy as np
 from mathutils import Matrix
 
 from pipeline import review
-from pipeline.frames import blender_to_gltf_points, blender_to_gltf_transform, gltf_to_blender_transform, similarity_scale
+from pipeline.frames import (
+    blender_to_gltf_points,
+    blender_to_gltf_transform,
+    gltf_to_blender_transform,
+    similarity_scale,
+)
 from pipeline.io_utils import read_json, write_json
 
 #: The extension's package (``bl_ext.<repo>.poseforge`` when installed, ``blender_addon``
@@ -51,12 +55,12 @@ def user_dir() -> Path:
     return path
 
 
-def session_file(catalog_root: "str | Path") -> Path:
+def session_file(catalog_root: str | Path) -> Path:
     key = hashlib.sha256(str(Path(catalog_root).resolve()).encode("utf-8")).hexdigest()[:16]
     return user_dir() / "sessions" / f"{key}.json"
 
 
-def get_session(scene) -> Optional[review.ReviewSession]:
+def get_session(scene) -> review.ReviewSession | None:
     return _SESSIONS.get(scene.name)
 
 
@@ -89,7 +93,7 @@ def close_all() -> None:
 
 
 # --- the model object ---------------------------------------------------------------
-def review_object(scene) -> Optional["bpy.types.Object"]:
+def review_object(scene) -> bpy.types.Object | None:
     """The object showing the session's current record, if loaded."""
     session = get_session(scene)
     if session is None or session.current_id is None:
@@ -128,7 +132,7 @@ def object_points(obj) -> np.ndarray:
     return blender_to_gltf_points(co.reshape(-1, 3))
 
 
-def load_current(scene) -> Optional["bpy.types.Object"]:
+def load_current(scene) -> bpy.types.Object | None:
     """Replace the review object by the session's current record, in its canonical frame
     with its pending edit applied, and remember the disk state for change detection."""
     from ..catalog_import import load_catalog_model
@@ -161,7 +165,7 @@ def object_delta(obj) -> np.ndarray:
     return blender_to_gltf_transform(np.array(obj.matrix_world, dtype=np.float64))
 
 
-def sync_from_object(scene) -> Optional[str]:
+def sync_from_object(scene) -> str | None:
     """Take a free-hand viewport transform of the review object into the pending edit;
     returns the current record id."""
     session = get_session(scene)
@@ -179,17 +183,17 @@ def sync_from_object(scene) -> Optional[str]:
     return rid
 
 
-def shown_delta(scene) -> Optional[np.ndarray]:
+def shown_delta(scene) -> np.ndarray | None:
     """The edit the review object shows now, ``(4, 4)`` canonical frame, or ``None``."""
     obj = review_object(scene)
     return None if obj is None else object_delta(obj)
 
 
-def points_of(record_id: str) -> Optional[np.ndarray]:
+def points_of(record_id: str) -> np.ndarray | None:
     return _POINTS.get(record_id)
 
 
-def overlay_for(scene) -> Optional[review.OverlayGeometry]:
+def overlay_for(scene) -> review.OverlayGeometry | None:
     """The overlay geometry of the current model, rebuilt only when its inputs change."""
     session = get_session(scene)
     if session is None or session.current is None:

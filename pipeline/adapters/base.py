@@ -3,15 +3,20 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator, List, Optional
 
 import numpy as np
 
 from ..bop.reader import BopDataset
 from ..errors import InputError
-from ..evaluation.predictions import Prediction, prediction_from_dict, prediction_to_dict, write_predictions
+from ..evaluation.predictions import (
+    Prediction,
+    prediction_from_dict,
+    prediction_to_dict,
+    write_predictions,
+)
 
 
 @dataclass
@@ -30,10 +35,10 @@ class ImageQuery:
     K: np.ndarray
     width: int
     height: int
-    rgb_path: Optional[str]
-    depth_path: Optional[str]
+    rgb_path: str | None
+    depth_path: str | None
     depth_scale: float
-    instances: List[dict] = field(default_factory=list)
+    instances: list[dict] = field(default_factory=list)
     gt: list = field(default_factory=list, repr=False)
 
     def to_request(self) -> dict:
@@ -46,7 +51,7 @@ class ImageQuery:
         }
 
 
-def _first_existing(folder: Path, stem: str, exts=(".png", ".jpg", ".tif")) -> Optional[str]:
+def _first_existing(folder: Path, stem: str, exts=(".png", ".jpg", ".tif")) -> str | None:
     for ext in exts:
         p = folder / f"{stem}{ext}"
         if p.is_file():
@@ -54,7 +59,7 @@ def _first_existing(folder: Path, stem: str, exts=(".png", ".jpg", ".tif")) -> O
     return None
 
 
-def iter_queries(ds: BopDataset, scene_ids: Optional[List[int]] = None) -> Iterator[ImageQuery]:
+def iter_queries(ds: BopDataset, scene_ids: list[int] | None = None) -> Iterator[ImageQuery]:
     """Every image of the dataset split as an :class:`ImageQuery`, in scene/image order."""
     for scene_id in scene_ids or ds.scene_ids():
         scene_dir = ds.scene_dir(scene_id)
@@ -97,10 +102,10 @@ def _read_progress(path: Path) -> dict:
 def run_method(
     ds: BopDataset,
     method,
-    out_path: "str | Path",
-    method_name: Optional[str] = None,
-    progress: Optional[Callable[[int], None]] = None,
-) -> List[Prediction]:
+    out_path: str | Path,
+    method_name: str | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> list[Prediction]:
     """Run ``method.predict(query) -> list[Prediction]`` on every image and write the
     predictions JSON (:mod:`pipeline.evaluation.predictions`). The time a method takes
     per image is recorded in each prediction's ``time`` unless the method set it.
@@ -111,7 +116,7 @@ def run_method(
     out_path = Path(out_path)
     progress_path = out_path.with_name(out_path.name + ".progress.jsonl")
     done = _read_progress(progress_path)
-    predictions: List[Prediction] = []
+    predictions: list[Prediction] = []
     progress_path.parent.mkdir(parents=True, exist_ok=True)
     with method, open(progress_path, "a", encoding="utf-8") as log:
         for i, query in enumerate(iter_queries(ds)):

@@ -27,7 +27,6 @@ import shlex
 import subprocess
 import sys
 import threading
-from typing import List, Optional
 
 import numpy as np
 
@@ -38,16 +37,16 @@ from ..evaluation.predictions import Prediction
 class CommandMethod:
     name = "command"
 
-    def __init__(self, cmd: "str | List[str]", timeout_s: float = 600.0, cwd: Optional[str] = None, name: Optional[str] = None):
+    def __init__(self, cmd: str | list[str], timeout_s: float = 600.0, cwd: str | None = None, name: str | None = None):
         self.argv = shlex.split(cmd) if isinstance(cmd, str) else list(cmd)
         if not self.argv:
             raise PoseforgeError("empty --cmd for the command adapter")
         self.timeout_s = float(timeout_s)
         self.cwd = cwd
         self.name = name or self.argv[-1]
-        self.failures: List[dict] = []
+        self.failures: list[dict] = []
         self._proc = None
-        self._lines: "queue.Queue[Optional[str]]" = queue.Queue()
+        self._lines: queue.Queue[str | None] = queue.Queue()
 
     def _read_stdout(self):
         for line in self._proc.stdout:

@@ -20,7 +20,7 @@ class NoisyOracle:
     name = "noisy-oracle"
 
     def __init__(self, rotation_deg: float = 5.0, translation_m: float = 0.01, size_rel: float = 0.05,
-                 miss_rate: float = 0.0, seed: int = 0, sizes_m: "dict | None" = None):
+                 miss_rate: float = 0.0, seed: int = 0, sizes_m: dict | None = None):
         self.rotation_deg = float(rotation_deg)
         self.translation_m = float(translation_m)
         self.size_rel = float(size_rel)
@@ -34,7 +34,7 @@ class NoisyOracle:
     def __exit__(self, *exc):
         return False
 
-    def _size(self, gt) -> "np.ndarray | None":
+    def _size(self, gt) -> np.ndarray | None:
         if gt.extra.get("size") is not None:
             return np.asarray(gt.extra["size"], dtype=np.float64)
         return self.sizes_m.get(gt.obj_id)

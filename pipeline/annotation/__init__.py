@@ -9,7 +9,12 @@
 The dataset writer that uses them is :func:`pipeline.bop.writer.write_benchmark_dataset`.
 """
 from .gt import InstanceGT, annotate_frame
-from .shape_points import N_SHAPE_POINTS, cached_shape_points, farthest_point_sampling, sample_shape_points
+from .shape_points import (
+    N_SHAPE_POINTS,
+    cached_shape_points,
+    farthest_point_sampling,
+    sample_shape_points,
+)
 from .silhouette import Silhouette, bbox_of_mask, full_silhouette
 
 __all__ = [

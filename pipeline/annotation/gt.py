@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -33,7 +32,7 @@ class InstanceGT:
 
     instance_id: int
     obj_id: int
-    catalog_id: Optional[str]
+    catalog_id: str | None
     R: np.ndarray
     t: np.ndarray
     mask: np.ndarray
@@ -59,7 +58,7 @@ def _touches_border(mask: np.ndarray) -> bool:
     return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
 
 
-def annotate_frame(frame: RawFrame, spec: SceneSpec, sensor_depth: Optional[np.ndarray] = None) -> list:
+def annotate_frame(frame: RawFrame, spec: SceneSpec, sensor_depth: np.ndarray | None = None) -> list:
     """Ground truth of every target of ``spec`` in ``frame``, in ``spec.objects`` order.
 
     ``sensor_depth``: ``(h, w)`` metres, 0 = invalid, for ``px_count_valid`` (default:

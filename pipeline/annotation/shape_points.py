@@ -35,7 +35,7 @@ def sample_shape_points(mesh: trimesh.Trimesh, n: int = N_SHAPE_POINTS, oversamp
     return pts[farthest_point_sampling(pts, n)].astype(np.float32)
 
 
-def cached_shape_points(mesh_loader, path: "str | Path", n: int = N_SHAPE_POINTS, source_key: "str | None" = None) -> np.ndarray:
+def cached_shape_points(mesh_loader, path: str | Path, n: int = N_SHAPE_POINTS, source_key: str | None = None) -> np.ndarray:
     """Shape points from ``path`` when it holds a ``(n, 3) float32`` array made from the
     same source (``source_key``, e.g. the model file's sha256, kept in ``<path>.source``),
     else computed with ``mesh_loader()`` (a callable returning the canonical mesh) and

@@ -9,7 +9,6 @@ model's projected box.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -48,7 +47,7 @@ def bbox_of_mask(mask: np.ndarray, offset=(0, 0)) -> list:
 
 
 def full_silhouette(
-    scene: RaycastScene, vertices: np.ndarray, K, R, t, width: int, height: int, max_pad: Optional[int] = None
+    scene: RaycastScene, vertices: np.ndarray, K, R, t, width: int, height: int, max_pad: int | None = None
 ) -> Silhouette:
     """Silhouette of one model at pose ``x_cam = R x + t``.
 

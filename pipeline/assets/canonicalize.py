@@ -28,8 +28,8 @@ No scale is applied: metric scale is decided by the ingest step.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Union
 
 import numpy as np
 import trimesh
@@ -42,7 +42,7 @@ from ..symmetry import Symmetry
 #: (uint8 0-255 or float 0-1); a callable ``f(face_index (n,), barycentric (n, 3)) -> (n, 3)``
 #: float RGB 0-1; or the string ``"auto"``: the mesh's own visuals (UV texture image or
 #: vertex/face colours, see :func:`pipeline.assets.symmetry_detect.surface_color_sampler`).
-ColorsLike = Union[None, str, np.ndarray, Callable]
+ColorsLike = None | str | np.ndarray | Callable
 
 
 @dataclass
@@ -246,7 +246,12 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
     bounded number of surface samples (moments and the hull use every vertex). Raises
     :class:`pipeline.errors.InputError` for meshes without finite, non-degenerate faces.
     """
-    from .symmetry_detect import SurfaceSamples, detect_symmetry, points_diameter, transformed_samples
+    from .symmetry_detect import (
+        SurfaceSamples,
+        detect_symmetry,
+        points_diameter,
+        transformed_samples,
+    )
 
     t0 = time.perf_counter()
     timings: dict = {}

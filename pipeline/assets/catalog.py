@@ -19,9 +19,9 @@ leaves only whole records.
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Iterator, Optional
 
 import numpy as np
 
@@ -55,7 +55,7 @@ class CatalogRecord:
     size: list
     diameter: float
     symmetry: str = "none"
-    category: Optional[str] = None
+    category: str | None = None
     split: str = "test"
     scale: dict = field(default_factory=lambda: {"factor": 1.0, "method": "as-is"})
     provenance: dict = field(default_factory=lambda: {"pose": "auto", "symmetry": "auto", "scale": "auto"})
@@ -74,7 +74,7 @@ class CatalogRecord:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict) -> "CatalogRecord":
+    def from_dict(cls, data: dict) -> CatalogRecord:
         known = set(cls.__dataclass_fields__)
         try:
             return cls(**{k: v for k, v in data.items() if k in known})
@@ -105,7 +105,7 @@ class CatalogRecord:
 class Catalog:
     """A catalog folder. ``records`` maps id → :class:`CatalogRecord`."""
 
-    def __init__(self, root: "str | Path"):
+    def __init__(self, root: str | Path):
         self.root = Path(root)
         self.records: dict[str, CatalogRecord] = {}
 
@@ -121,7 +121,7 @@ class Catalog:
 
     # --- load / save --------------------------------------------------------------
     @classmethod
-    def load(cls, root: "str | Path", must_exist: bool = True) -> "Catalog":
+    def load(cls, root: str | Path, must_exist: bool = True) -> Catalog:
         cat = cls(root)
         path = cat.root / CATALOG_FILE
         if not path.exists():
@@ -163,7 +163,7 @@ class Catalog:
         except KeyError:
             raise InputError(f"no record {record_id!r} in the catalog", self.root / CATALOG_FILE) from None
 
-    def by_sha256(self, sha: str) -> Optional[CatalogRecord]:
+    def by_sha256(self, sha: str) -> CatalogRecord | None:
         for r in self.records.values():
             if r.source_sha256 == sha:
                 return r

@@ -20,21 +20,21 @@ is ``z-cone``); after any other rotation an automatic label is detected again.
 from __future__ import annotations
 
 import os
-from typing import Iterable, Optional, Sequence, Union
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 import trimesh
 
 from ..errors import InputError
 from ..frames import make_similarity, similarity_scale
-from ..symmetry import AXES, Symmetry, axis_rotation, parse_symmetry, SymmetryError
+from ..symmetry import AXES, Symmetry, SymmetryError, axis_rotation, parse_symmetry
 from .catalog import Catalog, CatalogRecord
 from .export import extents_and_diameter, load_glb_parts, transform_parts, write_model_files
 from .loading import join_parts
 from .scale import category_prior
 
 _UNIT = {"x": np.array([1.0, 0.0, 0.0]), "y": np.array([0.0, 1.0, 0.0]), "z": np.array([0.0, 0.0, 1.0])}
-Direction = Union[str, Sequence[float], np.ndarray]
+Direction = str | Sequence[float] | np.ndarray
 
 
 # --- pure frame edits ---------------------------------------------------------------
@@ -56,7 +56,7 @@ def parse_direction(value: Direction) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def parse_rotation(step: Union[str, tuple]) -> tuple[str, float]:
+def parse_rotation(step: str | tuple) -> tuple[str, float]:
     """``"x:90"`` / ``("x", 90)`` → (axis, degrees)."""
     if isinstance(step, str):
         axis, sep, deg = step.partition(":")
@@ -80,7 +80,7 @@ def rotation_matrix(axis: str, degrees: float) -> np.ndarray:
     return np.where(np.abs(R - np.round(R)) < 1e-12, np.round(R), R)
 
 
-def frame_from_up_forward(up: Direction, forward: Optional[Direction] = None) -> np.ndarray:
+def frame_from_up_forward(up: Direction, forward: Direction | None = None) -> np.ndarray:
     """Rotation ``R (3, 3)`` taking direction ``up`` to +y and ``forward`` to +x (both in
     the current frame). ``forward`` is made orthogonal to ``up``; without it, ``R`` is the
     smallest rotation taking ``up`` to +y (a 180° turn about x when ``up`` is -y)."""
@@ -115,7 +115,7 @@ def is_signed_permutation(R: np.ndarray, atol: float = 1e-9) -> bool:
     return bool(np.allclose(R, np.round(R), atol=atol) and np.allclose(np.abs(np.round(R)).sum(axis=0), 1))
 
 
-def rotate_symmetry(label, R: np.ndarray) -> Optional[Symmetry]:
+def rotate_symmetry(label, R: np.ndarray) -> Symmetry | None:
     """The symmetry of an object expressed in a frame rotated by ``R (3, 3)`` (new =
     ``R @ old``), or ``None`` when ``R`` does not map axes onto axes."""
     sym = parse_symmetry(label)
@@ -131,19 +131,19 @@ def rotate_symmetry(label, R: np.ndarray) -> Optional[Symmetry]:
 
 # --- the record-level edit ----------------------------------------------------------
 def annotate_record(
-    catalog_root: "str | os.PathLike",
+    catalog_root: str | os.PathLike,
     record_id: str,
     *,
-    up: Optional[Direction] = None,
-    forward: Optional[Direction] = None,
-    rotate: Iterable[Union[str, tuple]] = (),
+    up: Direction | None = None,
+    forward: Direction | None = None,
+    rotate: Iterable[str | tuple] = (),
     flip_forward: bool = False,
-    symmetry: Optional[str] = None,
-    scale: Optional[float] = None,
-    size: Optional[float] = None,
+    symmetry: str | None = None,
+    scale: float | None = None,
+    size: float | None = None,
     scale_from_category: bool = False,
-    category: Optional[str] = None,
-    split: Optional[str] = None,
+    category: str | None = None,
+    split: str | None = None,
     confirm_pose: bool = False,
 ) -> CatalogRecord:
     """Edit record ``record_id`` of the catalog at ``catalog_root``; returns the saved record.

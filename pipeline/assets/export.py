@@ -103,7 +103,7 @@ def _max_pair_distance(points: np.ndarray) -> tuple[float, np.ndarray]:
 VERSION_NAME = "model.version"
 
 
-def write_model_files(model_dir: "str | os.PathLike", canonical_parts: list[trimesh.Trimesh], version: int = 0) -> dict:
+def write_model_files(model_dir: str | os.PathLike, canonical_parts: list[trimesh.Trimesh], version: int = 0) -> dict:
     """Write ``model.glb`` (m) and ``model.ply`` (mm) for parts already in the canonical
     frame (metres), then ``model.version`` (the record's ``files_version``). Returns
     ``{"glb": relpath, "ply": relpath}`` relative to the catalog root (``models/<id>/...``)."""
@@ -116,7 +116,7 @@ def write_model_files(model_dir: "str | os.PathLike", canonical_parts: list[trim
     return {"glb": str(rel / GLB_NAME), "ply": str(rel / PLY_NAME)}
 
 
-def files_version_on_disk(model_dir: "str | os.PathLike") -> int:
+def files_version_on_disk(model_dir: str | os.PathLike) -> int:
     """The ``files_version`` the model files in ``model_dir`` were written for (0 for
     files written before versions existed; -1 when the marker is unreadable)."""
     p = Path(model_dir) / VERSION_NAME
@@ -128,7 +128,7 @@ def files_version_on_disk(model_dir: "str | os.PathLike") -> int:
         return -1
 
 
-def write_glb(path: "str | os.PathLike", parts: list[trimesh.Trimesh]) -> None:
+def write_glb(path: str | os.PathLike, parts: list[trimesh.Trimesh]) -> None:
     """A GLB of ``parts`` (each its own node, identity transform), written atomically."""
     scene = trimesh.Scene()
     for i, p in enumerate(parts):
@@ -138,7 +138,7 @@ def write_glb(path: "str | os.PathLike", parts: list[trimesh.Trimesh]) -> None:
         tmp.write_bytes(data)
 
 
-def write_ply_mm(path: "str | os.PathLike", mesh_m: trimesh.Trimesh) -> None:
+def write_ply_mm(path: str | os.PathLike, mesh_m: trimesh.Trimesh) -> None:
     """Binary PLY of ``mesh_m`` (metres) in millimetres with vertex normals (BOP style)."""
     v_mm = canonical_points_to_bop_model(mesh_m.vertices)
     normals = np.asarray(trimesh.Trimesh(mesh_m.vertices, mesh_m.faces, process=False).vertex_normals)
@@ -163,13 +163,13 @@ def write_ply_mm(path: "str | os.PathLike", mesh_m: trimesh.Trimesh) -> None:
             f.write(face.tobytes())
 
 
-def read_ply_mm(path: "str | os.PathLike") -> tuple[np.ndarray, np.ndarray]:
+def read_ply_mm(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Vertices ``(n, 3)`` mm and faces ``(m, 3)`` of a model PLY (any PLY trimesh reads)."""
     mesh = trimesh.load(str(path), process=False, force="mesh")
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
 
 
-def load_glb_parts(path: "str | os.PathLike") -> list[trimesh.Trimesh]:
+def load_glb_parts(path: str | os.PathLike) -> list[trimesh.Trimesh]:
     """Parts of a catalog ``model.glb`` (node transforms baked), visuals kept."""
     scene = trimesh.load(str(path), force="scene", process=False)
     parts = []

@@ -35,9 +35,9 @@ import multiprocessing
 import os
 import re
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Optional
 
 import numpy as np
 
@@ -46,8 +46,8 @@ from ..io_utils import read_json, sha256_file, write_json
 from .catalog import FAILURES_FILE, Catalog, CatalogRecord
 from .export import extents_and_diameter, files_version_on_disk, transform_parts, write_model_files
 from .loading import DEFAULT_FACE_BUDGET, SUPPORTED_FORMATS, LoadedModel, load_model
-from .symmetry_detect import joined_color_sampler
 from .scale import decide_scale
+from .symmetry_detect import joined_color_sampler
 
 
 @dataclass
@@ -57,9 +57,9 @@ class SourceItem:
     to ``"test"``)."""
 
     path: str
-    record_id: Optional[str] = None
-    category: Optional[str] = None
-    split: Optional[str] = None
+    record_id: str | None = None
+    category: str | None = None
+    split: str | None = None
 
 
 @dataclass
@@ -72,11 +72,11 @@ class IngestOptions:
 
     face_budget: int = DEFAULT_FACE_BUDGET
     on_large: str = "decimate"
-    blender: Optional[str] = None
+    blender: str | None = None
     symmetry_tol: float = 0.01
     use_colors: bool = True
-    scale_factor: Optional[float] = None
-    size_m: Optional[float] = None
+    scale_factor: float | None = None
+    size_m: float | None = None
 
 
 @dataclass
@@ -105,7 +105,7 @@ def available_cores() -> int:
 
 
 # --- sources ------------------------------------------------------------------------
-def collect_sources(paths: Iterable["str | os.PathLike"]) -> tuple[list[SourceItem], list[dict]]:
+def collect_sources(paths: Iterable[str | os.PathLike]) -> tuple[list[SourceItem], list[dict]]:
     """Mesh files under ``paths`` (files or folders, searched recursively), sorted, plus
     failure lines for paths that do not exist or are not supported formats."""
     items, failures, seen = [], [], set()
@@ -130,7 +130,7 @@ def collect_sources(paths: Iterable["str | os.PathLike"]) -> tuple[list[SourceIt
     return items, failures
 
 
-def load_category_map(path: "str | os.PathLike") -> dict:
+def load_category_map(path: str | os.PathLike) -> dict:
     """Categories of source files by file stem: a JSON object ``{stem: category}`` or
     ``{stem: {"category": ...}}`` (so ``poseforge samples``' ``samples.json`` works as is),
     or a CSV of ``stem,category`` rows (an optional ``stem,category`` header is skipped)."""
@@ -164,7 +164,7 @@ def load_category_map(path: "str | os.PathLike") -> dict:
     return out
 
 
-def record_id_for(path: "str | os.PathLike", sha256: str) -> str:
+def record_id_for(path: str | os.PathLike, sha256: str) -> str:
     """Stable id ``<stem>-<sha256[:8]>``; characters other than ``[A-Za-z0-9_-]`` → ``_``."""
     stem = re.sub(r"[^A-Za-z0-9_-]+", "_", Path(path).stem).strip("_") or "model"
     return f"{stem[:48]}-{sha256[:8]}"
@@ -253,18 +253,18 @@ class _Task:
     item: SourceItem
     sha256: str
     record_id: str
-    obj_id: Optional[int]   # kept from a record being replaced, else given at commit
-    result: Optional[tuple] = None
-    error: Optional[BaseException] = None
+    obj_id: int | None   # kept from a record being replaced, else given at commit
+    result: tuple | None = None
+    error: BaseException | None = None
 
 
 def ingest(
     items: list[SourceItem],
-    catalog_root: "str | os.PathLike",
-    options: Optional[IngestOptions] = None,
-    workers: Optional[int] = None,
-    failures: Optional[list] = None,
-    progress: Optional[Callable[[str], None]] = None,
+    catalog_root: str | os.PathLike,
+    options: IngestOptions | None = None,
+    workers: int | None = None,
+    failures: list | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> IngestReport:
     """Ingest ``items`` into the catalog at ``catalog_root`` (created if missing).
 
@@ -417,7 +417,7 @@ def _run_here(task: _Task, root: Path, options: IngestOptions) -> None:
         task.result = process_item(task.item, task.sha256, task.record_id, str(root), options)
     except (KeyboardInterrupt, SystemExit):
         raise
-    except BaseException as e:  # noqa: BLE001 — one bad file never stops the batch
+    except BaseException as e:
         task.error = e
 
 
@@ -449,7 +449,7 @@ def _run_parallel(todo: list, root: Path, options: IngestOptions, workers: int, 
                 except cf.process.BrokenProcessPool:
                     crashed.append(task)
                     continue
-                except BaseException as e:  # noqa: BLE001
+                except BaseException as e:
                     task.error = e
                 commit_ready()
         except KeyboardInterrupt:
@@ -463,12 +463,12 @@ def _run_parallel(todo: list, root: Path, options: IngestOptions, workers: int, 
                 task.result = fut.result()
             except cf.process.BrokenProcessPool:
                 task.error = InputError("the reader crashed (worker process died)")
-            except BaseException as e:  # noqa: BLE001
+            except BaseException as e:
                 task.error = e
         commit_ready()
 
 
-def _finished_marker(root: Path, task: _Task) -> Optional[tuple]:
+def _finished_marker(root: Path, task: _Task) -> tuple | None:
     """``(record dict, None)`` when an earlier, interrupted ingest finished this model
     (marker with the same sha256 and every model file present), else ``None``."""
     marker = root / "models" / task.record_id / FINISHED_MARKER

@@ -36,7 +36,6 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 from urllib.parse import unquote
 
 import numpy as np
@@ -74,22 +73,22 @@ class LoadedModel:
     parts: list
     counts: dict
     warnings: list = field(default_factory=list)
-    unit: Optional[str] = None
+    unit: str | None = None
     via_blender: bool = False
     decimated: bool = False
     timings: dict = field(default_factory=dict)
 
 
-def is_supported(path: "str | os.PathLike") -> bool:
+def is_supported(path: str | os.PathLike) -> bool:
     return Path(path).suffix.lower() in SUPPORTED_FORMATS
 
 
 def load_model(
-    path: "str | os.PathLike",
+    path: str | os.PathLike,
     *,
     face_budget: int = DEFAULT_FACE_BUDGET,
     on_large: str = "decimate",
-    blender: Optional[str] = None,
+    blender: str | None = None,
 ) -> LoadedModel:
     """Load ``path`` as a :class:`LoadedModel`.
 
@@ -173,7 +172,7 @@ def _short(e: BaseException, n: int = 160) -> str:
     return text if len(text) <= n else text[: n - 3] + "..."
 
 
-def read_gltf_json(path: "str | os.PathLike") -> dict:
+def read_gltf_json(path: str | os.PathLike) -> dict:
     """The JSON part of a ``.glb`` or ``.gltf`` file; truncation and bad headers raise."""
     path = Path(path)
     try:
@@ -433,7 +432,7 @@ def _with_base_color(mesh: trimesh.Trimesh, like: trimesh.Trimesh) -> trimesh.Tr
 
 
 # --- Blender conversion ---------------------------------------------------------------
-def blender_command(src: Path, out_glb: Path, report: Path, blender: Optional[str] = None) -> list[str]:
+def blender_command(src: Path, out_glb: Path, report: Path, blender: str | None = None) -> list[str]:
     """The command line of the ``convert`` batch job (bpy wheel, or a Blender binary)."""
     job = ["convert", str(src), str(out_glb), "--report", str(report)]
     if blender:
@@ -441,7 +440,7 @@ def blender_command(src: Path, out_glb: Path, report: Path, blender: Optional[st
     return [sys.executable, str(BATCH_SCRIPT), *job]
 
 
-def convert_with_blender(src: "str | os.PathLike", out_glb: "str | os.PathLike", blender: Optional[str] = None,
+def convert_with_blender(src: str | os.PathLike, out_glb: str | os.PathLike, blender: str | None = None,
                          timeout_s: float = BLENDER_TIMEOUT_S) -> dict:
     """Convert ``src`` to a GLB through Blender; returns the job's report
     (``{"warnings": [...], "objects": n, ...}``). Failures raise :class:`InputError`."""

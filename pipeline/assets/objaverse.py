@@ -28,9 +28,9 @@ import gzip
 import hashlib
 import io
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Optional, Union
 
 from ..errors import InputError
 from ..io_utils import read_json
@@ -54,7 +54,7 @@ class Selection:
     dropped_categories: dict = field(default_factory=dict)
 
 
-def load_object_paths(root: "str | os.PathLike") -> dict[str, str]:
+def load_object_paths(root: str | os.PathLike) -> dict[str, str]:
     """``{uid: relative glb path}`` of the cache at ``root``."""
     path = Path(root) / OBJECT_PATHS_FILE
     data = read_json(path)
@@ -63,7 +63,7 @@ def load_object_paths(root: "str | os.PathLike") -> dict[str, str]:
     return data
 
 
-def load_lvis_annotations(path: "str | os.PathLike") -> dict[str, list[str]]:
+def load_lvis_annotations(path: str | os.PathLike) -> dict[str, list[str]]:
     """``{category: [uid, ...]}`` from an LVIS-style ``.json`` / ``.json.gz`` file."""
     data = read_json(path)
     if not isinstance(data, dict) or not all(isinstance(v, list) for v in data.values()):
@@ -71,7 +71,7 @@ def load_lvis_annotations(path: "str | os.PathLike") -> dict[str, list[str]]:
     return {str(k): [str(u) for u in v] for k, v in data.items()}
 
 
-def load_lgm_list(path: "str | os.PathLike") -> set[str]:
+def load_lgm_list(path: str | os.PathLike) -> set[str]:
     """uids of an LGM-style csv (``dir_id,uid`` rows; a header row is skipped; a single
     column of uids is accepted too)."""
     path = Path(path)
@@ -92,7 +92,7 @@ def load_lgm_list(path: "str | os.PathLike") -> set[str]:
     return uids
 
 
-def choose_test_categories(categories: Iterable[str], n_or_list: Union[int, Iterable[str], None], seed: str = "poseforge") -> list[str]:
+def choose_test_categories(categories: Iterable[str], n_or_list: int | Iterable[str] | None, seed: str = "poseforge") -> list[str]:
     """Held-out categories: the first ``N`` by ``sha256(seed:category)``, or the given list
     (each must be a known category). Sorted."""
     cats = sorted(set(categories))
@@ -110,7 +110,7 @@ def choose_test_categories(categories: Iterable[str], n_or_list: Union[int, Iter
     return wanted
 
 
-def parse_test_categories(text: Optional[str]) -> Union[int, list[str], None]:
+def parse_test_categories(text: str | None) -> int | list[str] | None:
     """CLI form: ``"5"`` → 5; ``"mug,bottle"`` → ``["mug", "bottle"]``; ``None`` → ``None``."""
     if text is None:
         return None
@@ -121,11 +121,11 @@ def parse_test_categories(text: Optional[str]) -> Union[int, list[str], None]:
 
 
 def select_objects(
-    root: "str | os.PathLike",
-    lvis: Optional[dict[str, list[str]]] = None,
-    lgm: Optional[set[str]] = None,
+    root: str | os.PathLike,
+    lvis: dict[str, list[str]] | None = None,
+    lgm: set[str] | None = None,
     min_per_category: int = MIN_PER_CATEGORY,
-    test_categories: Union[int, Iterable[str], None] = None,
+    test_categories: int | Iterable[str] | None = None,
     seed: str = "poseforge",
 ) -> Selection:
     """Objects of the cache at ``root`` after the filters, as :class:`SourceItem` s with
@@ -135,7 +135,7 @@ def select_objects(
     uids = set(paths)
     if lgm is not None:
         uids &= lgm
-    category_of: dict[str, Optional[str]] = {}
+    category_of: dict[str, str | None] = {}
     if lvis is not None:
         for cat in sorted(lvis):
             for uid in lvis[cat]:

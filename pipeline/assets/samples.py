@@ -29,7 +29,7 @@ truth is exact by construction.
 """
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +37,7 @@ import trimesh
 from PIL import Image
 
 from ..errors import InputError
-from ..frames import invert_similarity, make_similarity  # noqa: F401 (invert_similarity is part of this module's API)
+from ..frames import invert_similarity, make_similarity
 from ..io_utils import write_bytes, write_json
 from ..symmetry import axis_rotation
 
@@ -332,7 +332,7 @@ _TRUTH = {
 }
 
 
-@lru_cache(maxsize=None)
+@cache
 def _built(name: str):
     """``(scene, truth)`` of one sample (cached: building bakes textures)."""
     if name not in SAMPLE_NAMES:

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Optional
 
 #: Plausible largest extent of a catalog object, metres (a grain of rice .. a car).
 PLAUSIBLE_M = (0.005, 10.0)
@@ -87,8 +86,8 @@ class ScaleDecision:
     method: str
     raw_size: float
     size_m: float
-    unit: Optional[str] = None
-    prior_m: Optional[float] = None
+    unit: str | None = None
+    prior_m: float | None = None
     warnings: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
@@ -100,7 +99,7 @@ class ScaleDecision:
         return out
 
 
-def category_prior(category: Optional[str]) -> Optional[float]:
+def category_prior(category: str | None) -> float | None:
     """Typical largest extent (m) of ``category`` or ``None``; case and spaces ignored."""
     if not category:
         return None
@@ -122,10 +121,10 @@ def guess_unit(raw_size: float) -> tuple[str, float]:
 def decide_scale(
     raw_size: float,
     *,
-    declared_unit: Optional[str] = None,
-    category: Optional[str] = None,
-    factor: Optional[float] = None,
-    size_m: Optional[float] = None,
+    declared_unit: str | None = None,
+    category: str | None = None,
+    factor: float | None = None,
+    size_m: float | None = None,
 ) -> ScaleDecision:
     """Decide the metric scale of a model whose largest extent is ``raw_size`` source units.
 

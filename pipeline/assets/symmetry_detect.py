@@ -11,7 +11,7 @@ verified again, so the label never claims more than was measured.
 """
 from __future__ import annotations
 
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import numpy as np
 import trimesh
@@ -56,7 +56,7 @@ def sample_surface(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> tuple[np.nda
     return points, face, bary
 
 
-def surface_color_sampler(mesh: trimesh.Trimesh) -> Optional[Callable]:
+def surface_color_sampler(mesh: trimesh.Trimesh) -> Callable | None:
     """A colour sampler for the mesh's own visuals, or ``None`` if it has none.
 
     Returns ``f(face_index (n,), barycentric (n, 3)) -> (n, 3)`` float RGB in 0-1:
@@ -106,7 +106,7 @@ def _array_sampler(mesh: trimesh.Trimesh, colors: np.ndarray) -> Callable:
     raise InputError(f"colors have {len(c)} rows; expected one per vertex ({len(mesh.vertices)}) or face ({len(faces)})")
 
 
-def resolve_colors(mesh: trimesh.Trimesh, colors) -> Optional[Callable]:
+def resolve_colors(mesh: trimesh.Trimesh, colors) -> Callable | None:
     """Normalize the ``colors`` argument (see :data:`pipeline.assets.canonicalize.ColorsLike`)
     to a sampler ``f(face_index, barycentric) -> (n, 3)`` or ``None``."""
     if colors is None:
@@ -131,7 +131,7 @@ class SurfaceSamples:
     """
 
     def __init__(self, mesh: trimesh.Trimesh, n: int = N_SYMMETRY_POINTS, colors=None, seed: int = 0,
-                 diameter: Optional[float] = None, n_query: int = N_QUERY_POINTS):
+                 diameter: float | None = None, n_query: int = N_QUERY_POINTS):
         self.points, face, bary = sample_surface(mesh, n, seed)
         self.n_query = min(int(n_query), n)
         self.normals = np.asarray(mesh.face_normals, dtype=np.float64)[face]
@@ -141,7 +141,7 @@ class SurfaceSamples:
         self.spacing = float(np.sqrt(mesh.area / n))
         self.diameter = float(diameter) if diameter is not None else mesh_diameter(mesh)
 
-    def directed(self, query: np.ndarray, query_colors: Optional[np.ndarray], k: int = 6) -> tuple[np.ndarray, Optional[np.ndarray]]:
+    def directed(self, query: np.ndarray, query_colors: np.ndarray | None, k: int = 6) -> tuple[np.ndarray, np.ndarray | None]:
         """Distance of each query point ``(m, 3)`` to this surface and, with colours, the
         smallest colour difference among its ``k`` nearest samples within the spacing.
 
@@ -220,7 +220,7 @@ def _passes(score: dict, tol: float) -> bool:
 
 
 def detect_symmetry(mesh_canonical: trimesh.Trimesh, colors=None, tol: float = 0.01,
-                    samples: Optional[SurfaceSamples] = None) -> tuple[Symmetry, dict]:
+                    samples: SurfaceSamples | None = None) -> tuple[Symmetry, dict]:
     """Symmetry label of a mesh already in its canonical frame (axes and origin).
 
     colors: as :data:`pipeline.assets.canonicalize.ColorsLike`. tol: largest mean
@@ -306,7 +306,7 @@ def transformed_samples(s: SurfaceSamples, R: np.ndarray, t: np.ndarray) -> Surf
     return out
 
 
-def joined_color_sampler(parts: list) -> Optional[Callable]:
+def joined_color_sampler(parts: list) -> Callable | None:
     """Colour sampler ``f(face_index (n,), barycentric (n, 3)) -> (n, 3)`` RGB 0-1 over
     the faces of ``join_parts(parts)``: each part's own texture / colours
     (:func:`pipeline.assets.symmetry_detect.surface_color_sampler`), else its material's

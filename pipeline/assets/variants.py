@@ -187,7 +187,7 @@ def _vertex_colors(geom: trimesh.Trimesh) -> np.ndarray:
     return np.asarray(vis.vertex_colors, dtype=np.uint8).reshape(n, 4)
 
 
-def write_colored_ply(parts: list, path: "str | Path") -> None:
+def write_colored_ply(parts: list, path: str | Path) -> None:
     """BOP model PLY (mm, binary, normals, vertex colours) of the joined ``parts``
     (canonical frame, metres), vertices in part order — the catalog PLY's order."""
     verts, faces, colors, offset = [], [], [], 0
@@ -202,8 +202,8 @@ def write_colored_ply(parts: list, path: "str | Path") -> None:
     write_bytes(path, data)
 
 
-def write_variant(src_glb: "str | Path", kind: "str | None", params: dict, glb_out: "str | Path",
-                  ply_out: "str | Path") -> None:
+def write_variant(src_glb: str | Path, kind: str | None, params: dict, glb_out: str | Path,
+                  ply_out: str | Path) -> None:
     """Write the variant (``kind`` None: the original unchanged) of a catalog GLB: the
     recoloured GLB (same scene graph) and its coloured BOP PLY (mm)."""
     try:
@@ -218,7 +218,7 @@ def write_variant(src_glb: "str | Path", kind: "str | None", params: dict, glb_o
     write_colored_ply(load_glb_parts(glb_out), ply_out)
 
 
-def probe_colors(src_glb: "str | Path", size: int = 32) -> np.ndarray:
+def probe_colors(src_glb: str | Path, size: int = 32) -> np.ndarray:
     """Representative base colours ``(m, 3)`` sRGB [0, 1] of a model: each texture
     resized to ``size`` x ``size``, the mean base colour of untextured parts."""
     try:
@@ -237,7 +237,7 @@ def probe_colors(src_glb: "str | Path", size: int = 32) -> np.ndarray:
     return np.concatenate(out) if out else np.array([DEFAULT_BASE_SRGB])
 
 
-def plan_variants(obj_id: int, n_variants: int, kinds, rng_for, probe: "np.ndarray | None" = None,
+def plan_variants(obj_id: int, n_variants: int, kinds, rng_for, probe: np.ndarray | None = None,
                   min_difference: float = 0.15, max_draws: int = 20) -> list:
     """Variant records of one object: ``[{variant, obj_id, kind, params}]``, variant 0
     the original (kind None). ``rng_for(v)`` gives the generator of variant ``v``; kinds
@@ -264,13 +264,13 @@ def plan_variants(obj_id: int, n_variants: int, kinds, rng_for, probe: "np.ndarr
     return out
 
 
-def variant_files(root: "str | Path", obj_id: int) -> tuple:
+def variant_files(root: str | Path, obj_id: int) -> tuple:
     """``(glb, ply)`` paths of BOP object ``obj_id``'s textured model under ``root``."""
     root = Path(root)
     return root / f"obj_{int(obj_id):06d}.glb", root / f"obj_{int(obj_id):06d}.ply"
 
 
-def ensure_variant(src_glb: "str | Path", record: dict, root: "str | Path") -> tuple:
+def ensure_variant(src_glb: str | Path, record: dict, root: str | Path) -> tuple:
     """Write one variant record's files under ``root`` unless they exist with the same
     parameters (a ``.json`` beside them holds what they were made from). Returns
     ``(glb, ply)``."""

@@ -19,8 +19,8 @@ planned in DR sets; ``visib_fract_measured`` is the measured one) and
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, Optional
 
 from ..io_utils import read_json, write_json
 from ..planning.dr import TEXTURED_MODELS_DIR
@@ -29,7 +29,7 @@ from .writer import write_benchmark_dataset
 VARIANTS_FILE = "models/models_variants.json"
 
 
-def variants_table(plan, out_dir: "str | Path") -> dict:
+def variants_table(plan, out_dir: str | Path) -> dict:
     """``{"<obj_id>": {base_obj_id, catalog_id, variant, kind, params, glb}}`` of the
     plan's target models (``glb`` relative to ``out_dir`` when inside it)."""
     out_dir = Path(out_dir).resolve()
@@ -46,9 +46,9 @@ def variants_table(plan, out_dir: "str | Path") -> dict:
     return table
 
 
-def write_dr_dataset(plan, raw_root: "str | Path", out_dir: "str | Path", depth_model=None, depth_profile=None,
-                     depth_scale_mm: Optional[float] = None, render_failures: Optional[list] = None,
-                     progress: Optional[Callable[[int, int], None]] = None) -> dict:
+def write_dr_dataset(plan, raw_root: str | Path, out_dir: str | Path, depth_model=None, depth_profile=None,
+                     depth_scale_mm: float | None = None, render_failures: list | None = None,
+                     progress: Callable[[int, int], None] | None = None) -> dict:
     """Annotate the raw frames of a :func:`pipeline.planning.dr.plan_dr` plan and write
     the BOP dataset (layout in the module docstring; arguments as
     :func:`~pipeline.bop.writer.write_benchmark_dataset`). Returns the report dict."""

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List, Optional
 
 import numpy as np
 
@@ -44,7 +43,7 @@ class GtInstance:
         return float(self.info.get("visib_fract", 1.0))
 
 
-def _int_keys(data: dict, path: Path) -> Dict[int, object]:
+def _int_keys(data: dict, path: Path) -> dict[int, object]:
     try:
         return {int(k): v for k, v in data.items()}
     except (ValueError, AttributeError):
@@ -62,7 +61,7 @@ class BopDataset:
     ``depth_dir``: the depth folder VSD reads (``depth``; poseforge datasets also have
     ``depth_gt``)."""
 
-    def __init__(self, root: "str | Path", split: Optional[str] = None, depth_dir: str = "depth"):
+    def __init__(self, root: str | Path, split: str | None = None, depth_dir: str = "depth"):
         self.root = Path(root)
         if not self.root.is_dir():
             raise InputError("dataset folder not found", self.root)
@@ -98,7 +97,7 @@ class BopDataset:
         return self._cache["camera"]
 
     @property
-    def models_info(self) -> Dict[int, dict]:
+    def models_info(self) -> dict[int, dict]:
         """``models_info.json`` keyed by int obj_id (diameters and symmetries in mm)."""
         if "models_info" not in self._cache:
             p = self.models_dir / "models_info.json"
@@ -137,7 +136,7 @@ class BopDataset:
         return np.asarray(self.model(obj_id).vertices, dtype=np.float64)
 
     # -- scenes --------------------------------------------------------------------
-    def scene_ids(self) -> List[int]:
+    def scene_ids(self) -> list[int]:
         ids = []
         for p in sorted(self.split_dir.iterdir()):
             if p.is_dir() and p.name.isdigit() and (p / "scene_gt.json").is_file():
@@ -147,7 +146,7 @@ class BopDataset:
     def scene_dir(self, scene_id: int) -> Path:
         return self.split_dir / f"{int(scene_id):06d}"
 
-    def _scene_json(self, scene_id: int, name: str, required: bool = True) -> Dict[int, object]:
+    def _scene_json(self, scene_id: int, name: str, required: bool = True) -> dict[int, object]:
         key = (name, int(scene_id))
         if key not in self._cache:
             p = self.scene_dir(scene_id) / name
@@ -159,7 +158,7 @@ class BopDataset:
                 self._cache[key] = _int_keys(read_json(p), p)
         return self._cache[key]
 
-    def image_ids(self, scene_id: int) -> List[int]:
+    def image_ids(self, scene_id: int) -> list[int]:
         return sorted(self._scene_json(scene_id, "scene_gt.json"))
 
     def camera_K(self, scene_id: int, im_id: int) -> np.ndarray:
@@ -180,7 +179,7 @@ class BopDataset:
         d = self.depth_mm(scene_id, im_id)
         return d.shape[1], d.shape[0]
 
-    def gt(self, scene_id: int, im_id: int) -> List[GtInstance]:
+    def gt(self, scene_id: int, im_id: int) -> list[GtInstance]:
         """GT instances of an image, in ``scene_gt`` order, with info and sidecar entries."""
         scene_dir = self.scene_dir(scene_id)
         entries = self._scene_json(scene_id, "scene_gt.json").get(int(im_id))
@@ -237,7 +236,7 @@ class BopDataset:
             self._cache[key] = pts.astype(np.float64)
         return self._cache[key]
 
-    def targets(self) -> Optional[list]:
+    def targets(self) -> list | None:
         """``test_targets_bop19.json`` entries, or ``None`` when the file is absent."""
         p = self.root / "test_targets_bop19.json"
         if not p.is_file():

@@ -7,9 +7,9 @@ and the line number; nothing is skipped silently.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, List
 
 import numpy as np
 
@@ -45,7 +45,7 @@ def _floats(text: str, n: int, what: str, path: Path, lineno: int) -> np.ndarray
     return vals
 
 
-def read_results_csv(path: "str | Path") -> List[BopEstimate]:
+def read_results_csv(path: str | Path) -> list[BopEstimate]:
     """All estimates of a BOP results file, in file order."""
     path = Path(path)
     try:
@@ -76,7 +76,7 @@ def read_results_csv(path: "str | Path") -> List[BopEstimate]:
     return out
 
 
-def write_results_csv(path: "str | Path", estimates: Iterable[BopEstimate]) -> None:
+def write_results_csv(path: str | Path, estimates: Iterable[BopEstimate]) -> None:
     """Write estimates atomically, with the header line."""
     lines = [HEADER]
     for e in estimates:

@@ -7,8 +7,8 @@ number of such instances, ``inst_count``.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable, List, Optional
 
 from ..errors import InputError
 from ..io_utils import write_json
@@ -17,7 +17,7 @@ VISIB_MIN = 0.1
 TARGETS_FILE = "test_targets_bop19.json"
 
 
-def targets_for_scene(scene_id: int, scene_gt: dict, scene_gt_info: dict, visib_min: float = VISIB_MIN) -> List[dict]:
+def targets_for_scene(scene_id: int, scene_gt: dict, scene_gt_info: dict, visib_min: float = VISIB_MIN) -> list[dict]:
     """Targets ``[{scene_id, im_id, obj_id, inst_count}]`` of one scene from its
     ``scene_gt`` and ``scene_gt_info`` (dicts keyed by image id, str or int)."""
     info_by_im = {int(k): v for k, v in scene_gt_info.items()}
@@ -34,7 +34,7 @@ def targets_for_scene(scene_id: int, scene_gt: dict, scene_gt_info: dict, visib_
     return out
 
 
-def make_targets(dataset, scene_ids: Optional[Iterable[int]] = None, visib_min: float = VISIB_MIN) -> List[dict]:
+def make_targets(dataset, scene_ids: Iterable[int] | None = None, visib_min: float = VISIB_MIN) -> list[dict]:
     """Targets of a :class:`~pipeline.bop.reader.BopDataset` (all scenes by default)."""
     out = []
     for scene_id in dataset.scene_ids() if scene_ids is None else scene_ids:
@@ -47,7 +47,7 @@ def make_targets(dataset, scene_ids: Optional[Iterable[int]] = None, visib_min: 
     return out
 
 
-def write_targets(dataset, path: "str | Path | None" = None, visib_min: float = VISIB_MIN) -> Path:
+def write_targets(dataset, path: str | Path | None = None, visib_min: float = VISIB_MIN) -> Path:
     """Write ``test_targets_bop19.json`` (default: in the dataset root) atomically."""
     path = Path(path) if path is not None else dataset.root / TARGETS_FILE
     write_json(path, make_targets(dataset, visib_min=visib_min), indent=None)

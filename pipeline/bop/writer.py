@@ -53,8 +53,8 @@ import json
 import platform
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, Optional
 
 import numpy as np
 
@@ -62,11 +62,11 @@ from .. import __version__
 from ..annotation import annotate_frame, cached_shape_points
 from ..errors import InputError, PoseforgeError
 from ..frames import M_TO_MM, invert_transform
-from .targets import targets_for_scene
 from ..io_utils import atomic_path, dumps_json, read_json, sha256_file, write_bytes, write_json
 from ..raw_frame import is_complete, read_raw_frame
 from ..sensors import get_depth_model
 from ..spec_geometry import load_canonical_mesh
+from .targets import targets_for_scene
 
 SIDECAR_FILE = "scene_objaversepose.json"
 MARKER_FILE = ".poseforge_scene.json"
@@ -136,7 +136,7 @@ def write_models(plan, out_dir: Path) -> dict:
             src = Path(o["ply_path"])
             if not dst.is_file() or not filecmp.cmp(src, dst, shallow=False):  # content, not size: an
                 _copy_atomic(src, dst)                                          # annotate keeps the size
-            cached_shape_points(lambda: load_canonical_mesh(str(o["glb_path"])), out_dir / shape_points_relpath(obj_id),
+            cached_shape_points(lambda glb=o["glb_path"]: load_canonical_mesh(str(glb)), out_dir / shape_points_relpath(obj_id),
                                 source_key=sha256_file(o["glb_path"]))
         except (OSError, PoseforgeError) as e:
             problems[obj_id] = str(e)
@@ -307,13 +307,13 @@ def _report_markdown(report: dict, title: str = "benchmark") -> str:
 
 def write_benchmark_dataset(
     plan,
-    raw_root: "str | Path",
-    out_dir: "str | Path",
-    depth_model: "str | object | None" = None,
+    raw_root: str | Path,
+    out_dir: str | Path,
+    depth_model: str | object | None = None,
     depth_profile=None,
-    depth_scale_mm: Optional[float] = None,
-    render_failures: Optional[list] = None,
-    progress: Optional[Callable[[int, int], None]] = None,
+    depth_scale_mm: float | None = None,
+    render_failures: list | None = None,
+    progress: Callable[[int, int], None] | None = None,
     report_title: str = "benchmark",
 ) -> dict:
     """Annotate the raw frames of a :class:`~pipeline.planning.benchmark.BenchmarkPlan`

@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 import os
 import sys
+from pathlib import Path
 
 from ..errors import InputError
 
@@ -56,7 +56,14 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..assets.ingest import IngestOptions, SourceItem, available_cores, collect_sources, ingest, load_category_map
+    from ..assets.ingest import (
+        IngestOptions,
+        SourceItem,
+        available_cores,
+        collect_sources,
+        ingest,
+        load_category_map,
+    )
     from ..assets.loading import DEFAULT_FACE_BUDGET
 
     if not args.sources and not args.objaverse_root:

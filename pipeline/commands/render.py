@@ -21,7 +21,6 @@ import shutil
 import sys
 import time
 from pathlib import Path
-from typing import Optional
 
 from ..errors import InputError
 from ..io_utils import write_json
@@ -232,7 +231,7 @@ def _merge_render_summaries(parts: list):
     return out
 
 
-def _scene_chunks(plan, chunk_images: Optional[int]) -> list:
+def _scene_chunks(plan, chunk_images: int | None) -> list:
     """The plan's specs in runs of whole scenes of about ``chunk_images`` (None: one run)."""
     if not chunk_images:
         return [plan.specs]
@@ -245,7 +244,7 @@ def _scene_chunks(plan, chunk_images: Optional[int]) -> list:
     return chunks + ([current] if current else [])
 
 
-def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_images: Optional[int] = None) -> tuple:
+def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_images: int | None = None) -> tuple:
     """Render every spec of ``plan`` (resumable), then ``writer(plan, raw_root, out, ...)``
     the BOP dataset. Returns ``(render summary, writer report, seconds writing)``.
     ``chunk_images``: render in successive jobs of whole scenes of about this many images,

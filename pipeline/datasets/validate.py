@@ -19,7 +19,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -191,7 +190,7 @@ def _check_rotation(rep, where, R_flat):
         rep.error(where, "rotation is not orthonormal with det +1")
 
 
-def _scene_dirs(root: Path, split: Optional[str]) -> list:
+def _scene_dirs(root: Path, split: str | None) -> list:
     splits = [root / split] if split else [p for p in sorted(root.iterdir())
                                             if p.is_dir() and p.name not in NOT_SPLITS and not p.name.startswith(".")]
     out = []
@@ -202,7 +201,7 @@ def _scene_dirs(root: Path, split: Optional[str]) -> list:
     return out
 
 
-def validate_dataset(root: "str | Path", split: Optional[str] = None, max_images_per_scene: Optional[int] = None,
+def validate_dataset(root: str | Path, split: str | None = None, max_images_per_scene: int | None = None,
                      iou_min: float = 0.98, depth_tol_mm: float = 1.0, visib_tol: float = 1e-3) -> ValidationReport:
     """Check the dataset at ``root`` (see the module docstring). ``max_images_per_scene``
     limits the geometric checks to the first images of each scene (all JSON is still

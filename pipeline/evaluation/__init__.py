@@ -5,7 +5,14 @@
 :func:`evaluate_files` runs several result files (one row each, named by file stem);
 :mod:`.report` prints and writes the tables and plots.
 """
-from .predictions import Prediction, RelativePair, read_pairs, read_predictions, write_pairs, write_predictions
+from .predictions import (
+    Prediction,
+    RelativePair,
+    read_pairs,
+    read_predictions,
+    write_pairs,
+    write_predictions,
+)
 from .protocols import PROTOCOLS, evaluate_bop19, evaluate_objaversepose, evaluate_relative_rotation
 from .report import build_tables, draw_plots, write_outputs
 from .run import evaluate_file, evaluate_files

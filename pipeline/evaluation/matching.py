@@ -10,7 +10,7 @@
 """
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -36,7 +36,7 @@ def match_bop19(errors: np.ndarray, scores: Sequence[float], threshold: float) -
     return out
 
 
-def assign_nearest(dist: np.ndarray, scores: Sequence[float], fixed: Optional[Sequence[Optional[int]]] = None) -> np.ndarray:
+def assign_nearest(dist: np.ndarray, scores: Sequence[float], fixed: Sequence[int | None] | None = None) -> np.ndarray:
     """GT index assigned to each prediction ``(n_pred,)`` (-1 = none).
 
     ``dist: (n_pred, n_gt)`` (e.g. translation distance); ``fixed``: an explicit GT

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import List, Optional
 
 import numpy as np
 
@@ -49,11 +48,11 @@ class Prediction:
     obj_id: int
     R: np.ndarray
     t: np.ndarray  # metres
-    size: Optional[np.ndarray] = None  # metres
+    size: np.ndarray | None = None  # metres
     score: float = 1.0
     time: float = -1.0
-    inst: Optional[int] = None
-    shape_points: Optional[np.ndarray] = None  # (n, 3) canonical, metres
+    inst: int | None = None
+    shape_points: np.ndarray | None = None  # (n, 3) canonical, metres
 
 
 @dataclass
@@ -63,7 +62,7 @@ class RelativePair:
     ref_im_id: int
     query_im_id: int
     R: np.ndarray
-    inst: Optional[int] = None
+    inst: int | None = None
 
 
 def _rotation(value, where: str, path: Path) -> np.ndarray:
@@ -86,7 +85,7 @@ def _vec3(value, name: str, where: str, path: Path) -> np.ndarray:
     return v
 
 
-def file_kind(path: "str | Path") -> str:
+def file_kind(path: str | Path) -> str:
     """``"bop_csv"``, ``"predictions"`` or ``"pairs"`` for a results file."""
     path = Path(path)
     if path.suffix.lower() == ".csv":
@@ -137,7 +136,7 @@ def prediction_from_dict(p, where: str, path: Path) -> Prediction:
     )
 
 
-def read_predictions(path: "str | Path") -> tuple[List[Prediction], Optional[str]]:
+def read_predictions(path: str | Path) -> tuple[list[Prediction], str | None]:
     """Predictions of a JSON file and its ``method`` name (``None`` if not given)."""
     path = Path(path)
     data = read_json(path)
@@ -168,7 +167,7 @@ def prediction_to_dict(p: Prediction) -> dict:
     return d
 
 
-def write_predictions(path: "str | Path", predictions: List[Prediction], method: Optional[str] = None) -> None:
+def write_predictions(path: str | Path, predictions: list[Prediction], method: str | None = None) -> None:
     """Write predictions in the schema above (atomically)."""
     items = [prediction_to_dict(p) for p in predictions]
     data = {"format": PREDICTIONS_FORMAT, "predictions": items}
@@ -177,7 +176,7 @@ def write_predictions(path: "str | Path", predictions: List[Prediction], method:
     write_json(path, data, indent=None)
 
 
-def read_pairs(path: "str | Path") -> tuple[List[RelativePair], Optional[str]]:
+def read_pairs(path: str | Path) -> tuple[list[RelativePair], str | None]:
     """Relative-rotation pairs of a JSON file and its ``method`` name."""
     path = Path(path)
     data = read_json(path)
@@ -198,7 +197,7 @@ def read_pairs(path: "str | Path") -> tuple[List[RelativePair], Optional[str]]:
     return out, data.get("method")
 
 
-def write_pairs(path: "str | Path", pairs: List[RelativePair], method: Optional[str] = None) -> None:
+def write_pairs(path: str | Path, pairs: list[RelativePair], method: str | None = None) -> None:
     items = []
     for p in pairs:
         d = {"scene_id": p.scene_id, "obj_id": p.obj_id, "ref_im_id": p.ref_im_id, "query_im_id": p.query_im_id,

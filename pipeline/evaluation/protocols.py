@@ -23,19 +23,35 @@ Conventions (stated once, here):
 from __future__ import annotations
 
 from collections import defaultdict
-from typing import Callable, Dict, List, Optional
+from collections.abc import Callable
 
 import numpy as np
 
-from ..bop.reader import BopDataset, occlusion_bin, OCCLUSION_LEVELS
+from ..bop.reader import OCCLUSION_LEVELS, BopDataset, occlusion_bin
 from ..bop.results import BopEstimate
 from ..bop.targets import VISIB_MIN, make_targets
 from ..errors import InputError
 from ..frames import M_TO_MM
 from ..metrics import (
-    MSPD_THRESHOLDS, MSSD_THRESHOLDS, VSD_TAUS, VSD_THRESHOLDS, VSD_DELTA_MM, ModelRenderer, adds_batch,
-    auc, chamfer, depth_to_distance, iou_3d_symmetric_batch, mspd_batch, mssd_batch, n_deg_m_cm, per_category_mean,
-    rotation_error_batch, symmetry_transforms, translation_error_batch, vsd_from_distances,
+    MSPD_THRESHOLDS,
+    MSSD_THRESHOLDS,
+    VSD_DELTA_MM,
+    VSD_TAUS,
+    VSD_THRESHOLDS,
+    ModelRenderer,
+    adds_batch,
+    auc,
+    chamfer,
+    depth_to_distance,
+    iou_3d_symmetric_batch,
+    mspd_batch,
+    mssd_batch,
+    n_deg_m_cm,
+    per_category_mean,
+    rotation_error_batch,
+    symmetry_transforms,
+    translation_error_batch,
+    vsd_from_distances,
 )
 from ..symmetry import SymmetryError, parse_symmetry
 from .matching import assign_nearest, match_bop19
@@ -98,11 +114,11 @@ def _object_symmetry(ds: BopDataset, scene_id: int, gt) -> object:
     return ds.model_info(gt.obj_id)
 
 
-def evaluate_objaversepose(ds: BopDataset, predictions: List[Prediction], progress: Optional[Callable] = None) -> dict:
+def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progress: Callable | None = None) -> dict:
     """ObjaversePose protocol for category-level predictions (pose, size, optional shape)."""
     if not ds.has_sidecar():
         raise InputError("no scene_objaversepose.json: not an ObjaversePose dataset (use --protocol bop19)", ds.split_dir)
-    by_image: Dict[tuple, List[Prediction]] = defaultdict(list)
+    by_image: dict[tuple, list[Prediction]] = defaultdict(list)
     for p in predictions:
         by_image[(p.scene_id, p.im_id)].append(p)
     records = []
@@ -111,7 +127,7 @@ def evaluate_objaversepose(ds: BopDataset, predictions: List[Prediction], progre
         for im_id in ds.image_ids(scene_id):
             gts = ds.gt(scene_id, im_id)
             preds = by_image.pop((scene_id, im_id), [])
-            assigned: Dict[int, Prediction] = {}
+            assigned: dict[int, Prediction] = {}
             for obj_id in sorted({g.obj_id for g in gts}):
                 g_idx = [g.index for g in gts if g.obj_id == obj_id]
                 p_obj = [p for p in preds if p.obj_id == obj_id]
@@ -244,20 +260,20 @@ def evaluate_objaversepose(ds: BopDataset, predictions: List[Prediction], progre
 
 
 def evaluate_bop19(
-    ds: BopDataset, estimates: List[BopEstimate], with_vsd: bool = True, max_step: float = 0.01,
-    progress: Optional[Callable] = None, vsd_delta_mm: float = VSD_DELTA_MM,
+    ds: BopDataset, estimates: list[BopEstimate], with_vsd: bool = True, max_step: float = 0.01,
+    progress: Callable | None = None, vsd_delta_mm: float = VSD_DELTA_MM,
 ) -> dict:
     """BOP19 protocol for a results CSV: AR_VSD, AR_MSSD, AR_MSPD, AR, plus ADD-S AUC.
     ``vsd_delta_mm``: VSD's misalignment tolerance δ (BOP19: 15 mm; bop_toolkit uses
     5 mm for ITODD)."""
     targets = ds.targets() or make_targets(ds)
-    groups: Dict[tuple, int] = {}
+    groups: dict[tuple, int] = {}
     for tg in targets:
         try:
             groups[(int(tg["scene_id"]), int(tg["im_id"]), int(tg["obj_id"]))] = int(tg.get("inst_count", 1))
         except (KeyError, ValueError, TypeError):
             raise InputError(f"bad target entry {tg!r}", ds.root / "test_targets_bop19.json") from None
-    by_key: Dict[tuple, List[BopEstimate]] = defaultdict(list)
+    by_key: dict[tuple, list[BopEstimate]] = defaultdict(list)
     for e in estimates:
         key = (e.scene_id, e.im_id, e.obj_id)
         if key in groups:
@@ -265,10 +281,10 @@ def evaluate_bop19(
     n_taus, n_th = len(VSD_TAUS), len(VSD_THRESHOLDS)
     tp = defaultdict(lambda: {"mssd": np.zeros(len(MSSD_THRESHOLDS)), "mspd": np.zeros(len(MSPD_THRESHOLDS)),
                               "vsd": np.zeros((n_taus, n_th)), "n": 0})
-    adds_err: Dict[int, list] = defaultdict(list)
-    renderers: Dict[int, ModelRenderer] = {}
+    adds_err: dict[int, list] = defaultdict(list)
+    renderers: dict[int, ModelRenderer] = {}
     test_dist_cache: dict = {}
-    times: Dict[tuple, float] = {}
+    times: dict[tuple, float] = {}
     for (scene_id, im_id, obj_id), n_inst in sorted(groups.items()):
         acc = tp[obj_id]
         gts = [g for g in ds.gt(scene_id, im_id) if g.obj_id == obj_id]
@@ -316,7 +332,7 @@ def evaluate_bop19(
             if d_test.shape != (height, width):
                 raise InputError(f"depth image {im_id} is {d_test.shape[1]}x{d_test.shape[0]}, camera says {width}x{height}", ds.scene_dir(scene_id))
 
-            def render(R, t):
+            def render(R, t, rend=rend, K=K, width=width, height=height):
                 roi = rend.roi(K, R, t, width, height)
                 if roi is None:
                     return None, np.zeros((height, width))
@@ -383,11 +399,11 @@ def evaluate_bop19(
             "n_targets": summary["n_targets"], "n_estimates": len(estimates), "vsd": with_vsd}
 
 
-def evaluate_relative_rotation(ds: BopDataset, pairs: List[RelativePair]) -> dict:
+def evaluate_relative_rotation(ds: BopDataset, pairs: list[RelativePair]) -> dict:
     """Relative-rotation protocol: symmetry-aware error of ``R_rel`` against
     ``R_query R_ref^T``, i.e. ``rotation_error(R_rel R_ref, R_query, symmetry)``."""
     errs, cats, recs = [], [], []
-    for k, p in enumerate(pairs):
+    for p in pairs:
         gr = _pick_instance(ds, p.scene_id, p.ref_im_id, p.obj_id, p.inst)
         gq = _pick_instance(ds, p.scene_id, p.query_im_id, p.obj_id, p.inst)
         sym = _object_symmetry(ds, p.scene_id, gq)
@@ -407,7 +423,7 @@ def evaluate_relative_rotation(ds: BopDataset, pairs: List[RelativePair]) -> dic
             "curves": {"rotation_errors_deg": errs}, "instances": recs}
 
 
-def _pick_instance(ds: BopDataset, scene_id: int, im_id: int, obj_id: int, inst: Optional[int]):
+def _pick_instance(ds: BopDataset, scene_id: int, im_id: int, obj_id: int, inst: int | None):
     gts = ds.gt(scene_id, im_id)
     if inst is not None:
         if not 0 <= inst < len(gts) or gts[inst].obj_id != obj_id:

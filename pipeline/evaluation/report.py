@@ -11,7 +11,6 @@ import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List
 
 import numpy as np
 
@@ -23,8 +22,8 @@ from .protocols import OCCLUSION_LEVELS, _level_key
 class Table:
     name: str  # file stem of its CSV
     title: str
-    headers: List[str]
-    rows: List[list]
+    headers: list[str]
+    rows: list[list]
 
     def text(self) -> str:
         cells = [[_fmt(v) for v in row] for row in self.rows]
@@ -80,12 +79,12 @@ def _rot_row(block: dict) -> list:
     return [block["mean_rot_err_deg"], block["median_rot_err_deg"], Pct(block["acc_15deg"]), Pct(block["acc_30deg"])]
 
 
-def build_tables(results: Dict[str, dict]) -> List[Table]:
+def build_tables(results: dict[str, dict]) -> list[Table]:
     """The tables of every protocol present in ``results``."""
-    by_proto: Dict[str, Dict[str, dict]] = {}
+    by_proto: dict[str, dict[str, dict]] = {}
     for method, res in results.items():
         by_proto.setdefault(res["protocol"], {})[method] = res
-    tables: List[Table] = []
+    tables: list[Table] = []
     ov = by_proto.get("objaversepose", {})
     if ov:
         tables.append(Table("iou_success", "3D IoU success rate (%) per occlusion level (ObjaversePose: IoU >= tau)",
@@ -137,7 +136,7 @@ def _csv_value(v):
     return v
 
 
-def write_outputs(out_dir: "str | Path", results: Dict[str, dict], tables: List[Table], plots: bool = True) -> List[Path]:
+def write_outputs(out_dir: str | Path, results: dict[str, dict], tables: list[Table], plots: bool = True) -> list[Path]:
     """Write ``results.json`` (everything but per-instance records), ``instances_<method>.json``,
     one CSV per table, ``tables.txt`` and the PNG plots. Returns the written paths."""
     out_dir = Path(out_dir)
@@ -174,7 +173,7 @@ def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
 
 
-def draw_plots(out_dir: Path, results: Dict[str, dict]) -> List[Path]:
+def draw_plots(out_dir: Path, results: dict[str, dict]) -> list[Path]:
     """``iou_success.png`` (success rate against IoU threshold, one panel per occlusion
     level, one line per method) and ``rotation_cdf.png`` (fraction of instances with
     rotation error <= x, per method)."""

@@ -2,13 +2,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
 
 from ..bop.reader import BopDataset
 from ..bop.results import read_results_csv
-from ..metrics.vsd import VSD_DELTA_MM
 from ..errors import InputError, PoseforgeError
 from ..frames import M_TO_MM
+from ..metrics.vsd import VSD_DELTA_MM
 from .predictions import Prediction, file_kind, read_pairs, read_predictions
 from .protocols import evaluate_bop19, evaluate_objaversepose, evaluate_relative_rotation
 
@@ -24,8 +23,8 @@ def default_protocol(ds: BopDataset, path: Path) -> str:
     return "objaversepose"
 
 
-def evaluate_file(ds: BopDataset, path: "str | Path", protocol: Optional[str] = None, with_vsd: bool = True,
-                  vsd_delta_mm: float = VSD_DELTA_MM) -> Tuple[str, dict]:
+def evaluate_file(ds: BopDataset, path: str | Path, protocol: str | None = None, with_vsd: bool = True,
+                  vsd_delta_mm: float = VSD_DELTA_MM) -> tuple[str, dict]:
     """``(method name, result)`` for one results file: the JSON's ``method`` when it names
     one (as the predictions schema documents), else the file stem."""
     path = Path(path)
@@ -52,11 +51,11 @@ def evaluate_file(ds: BopDataset, path: "str | Path", protocol: Optional[str] = 
     return name or method, evaluate_objaversepose(ds, preds)
 
 
-def evaluate_files(ds: BopDataset, paths: List["str | Path"], protocol: Optional[str] = None, with_vsd: bool = True,
-                   on_error=None, vsd_delta_mm: float = VSD_DELTA_MM) -> Dict[str, dict]:
+def evaluate_files(ds: BopDataset, paths: list[str | Path], protocol: str | None = None, with_vsd: bool = True,
+                   on_error=None, vsd_delta_mm: float = VSD_DELTA_MM) -> dict[str, dict]:
     """Results of several files, one entry per method; a broken file is reported through
     ``on_error(path, error)`` and skipped, never stopping the others."""
-    out: Dict[str, dict] = {}
+    out: dict[str, dict] = {}
     for p in paths:
         try:
             name, res = evaluate_file(ds, p, protocol, with_vsd, vsd_delta_mm)

@@ -6,7 +6,15 @@
 """
 from .backends import BACKENDS, LocalBackend, RayBackend, make_backend
 from .progress import Progress
-from .runner import FrameJob, FrameResult, RenderSummary, frame_dir_for, is_done, render_frame, render_frames
+from .runner import (
+    FrameJob,
+    FrameResult,
+    RenderSummary,
+    frame_dir_for,
+    is_done,
+    render_frame,
+    render_frames,
+)
 from .worker_process import WorkerDied, WorkerProcess, WorkerStartError, worker_command, worker_env
 
 __all__ = [

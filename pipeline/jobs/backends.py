@@ -11,7 +11,6 @@ import os
 import queue
 import threading
 from collections import deque
-from typing import Optional
 
 from ..errors import InputError
 from .worker_process import WorkerProcess
@@ -31,7 +30,7 @@ def available_cpus() -> list:
     return list(range(os.cpu_count() or 1))
 
 
-def cpu_slice(i: int, workers: int, cpus: Optional[list] = None) -> Optional[set]:
+def cpu_slice(i: int, workers: int, cpus: list | None = None) -> set | None:
     """The CPUs local worker ``i`` of ``workers`` is pinned to: disjoint, contiguous,
     near-equal slices; ``None`` (no pinning) for a single worker, where affinity cannot
     be set, or with fewer CPUs than workers.
@@ -58,8 +57,8 @@ class LocalBackend:
     def __init__(self, workers: int, make_worker, frame_fn):
         self.workers = max(1, int(workers))
         self.make_worker, self.frame_fn = make_worker, frame_fn
-        self._jobs: "queue.Queue" = queue.Queue()
-        self._results: "queue.Queue" = queue.Queue()
+        self._jobs: queue.Queue = queue.Queue()
+        self._results: queue.Queue = queue.Queue()
         self._threads = []
         self.rss = []  # (worker index, served, rss_mb) per answered frame
 
@@ -78,7 +77,7 @@ class LocalBackend:
                     return
                 try:
                     result = self.frame_fn(worker, job)
-                except BaseException as e:  # noqa: BLE001 — never lose a job silently
+                except BaseException as e:
                     from .runner import FrameResult
 
                     result = FrameResult(job.key, False, error=f"{type(e).__name__}: {e}")
@@ -124,8 +123,8 @@ class RayBackend:
 
     name = "ray"
 
-    def __init__(self, workers: int, make_worker, frame_fn, address: Optional[str] = None,
-                 num_cpus: Optional[float] = None, ray=None):
+    def __init__(self, workers: int, make_worker, frame_fn, address: str | None = None,
+                 num_cpus: float | None = None, ray=None):
         self.ray = ray or import_ray()
         self.workers = max(1, int(workers))
         self.make_worker, self.frame_fn, self.address = make_worker, frame_fn, address
@@ -164,7 +163,7 @@ class RayBackend:
         job, i, actor = self._inflight.pop(ref)
         try:
             result = self.ray.get(ref)
-        except Exception as e:  # noqa: BLE001 — the actor (or its node) died
+        except Exception as e:
             result = FrameResult(job.key, False, error=f"ray actor failed: {type(e).__name__}: {e}", died=True)
             actor = self._new_actor(i)
         result.worker = i
@@ -176,7 +175,7 @@ class RayBackend:
         for _, actor in self._idle:
             try:
                 self.ray.get(actor.close.remote())
-            except Exception:  # noqa: BLE001 — shutting down anyway
+            except Exception:
                 pass
 
 

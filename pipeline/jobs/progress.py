@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Optional, TextIO
+from typing import TextIO
 
 
 def format_duration(seconds: float) -> str:
@@ -23,7 +23,7 @@ class Progress:
     ``log_every_s`` seconds and at the end. ETA = elapsed / done × remaining.
     """
 
-    def __init__(self, total: int, label: str = "render", stream: Optional[TextIO] = None,
+    def __init__(self, total: int, label: str = "render", stream: TextIO | None = None,
                  log_every_s: float = 10.0, width: int = 30, enabled: bool = True, unit: str = "frames"):
         self.total, self.label, self.width, self.unit = int(total), label, width, unit
         self.stream = sys.stderr if stream is None else stream

@@ -24,9 +24,9 @@ import json
 import os
 import shutil
 import time
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Iterable, Optional
 
 from ..errors import InputError, PoseforgeError
 from ..io_utils import dumps_json
@@ -60,7 +60,7 @@ class FrameResult:
 
     key: str
     ok: bool
-    error: Optional[str] = None
+    error: str | None = None
     meta: dict = field(default_factory=dict)
     rss_mb: float = 0.0
     seconds: float = 0.0
@@ -101,7 +101,7 @@ class RenderSummary:
         return d
 
 
-def frame_dir_for(raw_root: "str | Path", spec: dict) -> Path:
+def frame_dir_for(raw_root: str | Path, spec: dict) -> Path:
     """Folder of a spec's raw frame: ``raw_root/<split>/<scene:06d>/<im:06d>``."""
     f = spec["frame"]
     return Path(raw_root) / str(f["split"]) / f"{int(f['scene_id']):06d}" / f"{int(f['im_id']):06d}"
@@ -111,7 +111,7 @@ def _normalized(spec: dict) -> dict:
     return json.loads(dumps_json(SceneSpec.from_dict(spec).to_dict(), indent=None))
 
 
-def is_done(frame_dir: "str | Path", spec: dict) -> bool:
+def is_done(frame_dir: str | Path, spec: dict) -> bool:
     """True when the frame is complete and was rendered from this very spec."""
     frame_dir = Path(frame_dir)
     if not (frame_dir / META_FILE).is_file():
@@ -164,16 +164,16 @@ def _make_worker(i: int, command: list, env: dict, log_dir: str, timeout_s: floa
 
 def render_frames(
     specs: Iterable[dict],
-    raw_root: "str | Path",
+    raw_root: str | Path,
     workers: int = 1,
-    blender: Optional[str] = None,
+    blender: str | None = None,
     backend: str = "local",
     retries: int = 1,
-    threads: Optional[int] = None,
+    threads: int | None = None,
     timeout_s: float = 1800.0,
     progress: bool = True,
-    env: Optional[dict] = None,
-    backend_options: Optional[dict] = None,
+    env: dict | None = None,
+    backend_options: dict | None = None,
 ) -> RenderSummary:
     """Render every spec dict into its raw frame folder under ``raw_root``.
 
@@ -264,5 +264,5 @@ def _key_guess(spec) -> str:
     try:
         f = spec["frame"]
         return f"{f['split']}/{int(f['scene_id']):06d}/{int(f['im_id']):06d}"
-    except Exception:  # noqa: BLE001 — only for naming a broken spec
+    except Exception:
         return "<unreadable spec>"

@@ -15,7 +15,6 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
-from typing import Optional
 
 from ..errors import PoseforgeError
 
@@ -25,7 +24,7 @@ BATCH_SCRIPT = REPO_ROOT / "blender_addon" / "batch.py"
 PREFIX = "@@poseforge "
 
 
-def worker_command(blender: Optional[str] = None, threads: Optional[int] = None) -> list:
+def worker_command(blender: str | None = None, threads: int | None = None) -> list:
     """argv of a worker: ``sys.executable batch.py worker`` (bpy wheel) or
     ``BLENDER -b --factory-startup -P batch.py -- worker``."""
     tail = ["worker"] + (["--threads", str(int(threads))] if threads else [])
@@ -34,7 +33,7 @@ def worker_command(blender: Optional[str] = None, threads: Optional[int] = None)
     return [sys.executable, str(BATCH_SCRIPT)] + tail
 
 
-def worker_env(blender: Optional[str] = None, extra: Optional[dict] = None) -> dict:
+def worker_env(blender: str | None = None, extra: dict | None = None) -> dict:
     """Environment of a worker: the repo importable; under a Blender binary, this
     Python's site-packages appended too (trimesh, OpenEXR for ``pipeline``)."""
     env = dict(os.environ)
@@ -62,16 +61,16 @@ class WorkerProcess:
     ``timeout_s``: longest wait for one answer before the worker is killed.
     """
 
-    def __init__(self, command: list, log_path: "str | Path", env: Optional[dict] = None,
-                 timeout_s: float = 1800.0, start_timeout_s: float = 300.0, cpus: Optional[set] = None):
+    def __init__(self, command: list, log_path: str | Path, env: dict | None = None,
+                 timeout_s: float = 1800.0, start_timeout_s: float = 300.0, cpus: set | None = None):
         self.command, self.env = list(command), env
         self.cpus = set(cpus) if cpus else None  # CPU affinity of the process (None: inherit)
         self.log_path = Path(log_path)
         self.timeout_s, self.start_timeout_s = float(timeout_s), float(start_timeout_s)
-        self.proc: Optional[subprocess.Popen] = None
+        self.proc: subprocess.Popen | None = None
         self.info: dict = {}
         self.served = 0
-        self._answers: "queue.Queue[Optional[dict]]" = queue.Queue()
+        self._answers: queue.Queue[dict | None] = queue.Queue()
         self._next_id = 0
 
     # --- life cycle -------------------------------------------------------------------
@@ -122,7 +121,7 @@ class WorkerProcess:
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
-    def request(self, spec: dict, out: "str | Path") -> dict:
+    def request(self, spec: dict, out: str | Path) -> dict:
         """Render ``spec`` into ``out``; the answer (``ok``, ``meta``, ``error``, ``rss_mb``).
 
         Raises :class:`WorkerDied` when the process dies or times out."""
@@ -139,7 +138,7 @@ class WorkerProcess:
         self.served += 1
         return answer
 
-    def close(self, timeout_s: float = 10.0) -> Optional[int]:
+    def close(self, timeout_s: float = 10.0) -> int | None:
         """Ask the worker to quit; kill it if it does not. Returns its exit code."""
         if self.proc is None:
             return None

@@ -19,12 +19,35 @@
 """
 from .iou import box_intersection_volume, iou_3d, iou_3d_batch, iou_3d_symmetric_batch
 from .pose import (
-    add, add_batch, adds, adds_batch, mspd, mspd_batch, mssd, mssd_batch, n_deg_m_cm,
-    rotation_error, rotation_error_batch, transform_points, translation_error, translation_error_batch,
+    add,
+    add_batch,
+    adds,
+    adds_batch,
+    mspd,
+    mspd_batch,
+    mssd,
+    mssd_batch,
+    n_deg_m_cm,
+    rotation_error,
+    rotation_error_batch,
+    transform_points,
+    translation_error,
+    translation_error_batch,
 )
 from .scores import (
-    AUC_CONVENTIONS, DEFAULT_AUC, MSPD_THRESHOLDS, MSSD_THRESHOLDS, VSD_THRESHOLDS, accuracy_below,
-    ar_bop19, ar_vsd, auc, average_recall, per_category_mean, recalls, success_rate,
+    AUC_CONVENTIONS,
+    DEFAULT_AUC,
+    MSPD_THRESHOLDS,
+    MSSD_THRESHOLDS,
+    VSD_THRESHOLDS,
+    accuracy_below,
+    ar_bop19,
+    ar_vsd,
+    auc,
+    average_recall,
+    per_category_mean,
+    recalls,
+    success_rate,
 )
 from .shape import CHAMFER_CONVENTIONS, DEFAULT_CHAMFER, chamfer
 from .symmetries import as_transforms, symmetry_transforms

@@ -27,7 +27,7 @@ boxes, and against Monte Carlo.
 """
 from __future__ import annotations
 
-from typing import Mapping, Union
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -254,7 +254,7 @@ def _box_coset_representatives(group: np.ndarray) -> np.ndarray:
     return np.array(reps)
 
 
-def iou_3d_symmetric_batch(size_e, T_e, size_g, T_g, symmetry: Union[str, Symmetry, None] = None) -> np.ndarray:
+def iou_3d_symmetric_batch(size_e, T_e, size_g, T_g, symmetry: str | Symmetry | None = None) -> np.ndarray:
     """Symmetry-aware IoU ``(n,)``: the best IoU over the GT object's symmetry group.
 
     ``size_e, size_g: (n, 3)``; ``T_e, T_g: (n, 4, 4)``; ``symmetry``: one label for all
@@ -299,7 +299,7 @@ def iou_3d_symmetric_batch(size_e, T_e, size_g, T_g, symmetry: Union[str, Symmet
     spacing = np.pi / CONTINUOUS_COARSE_STEPS
     best_val = np.full(n, -1.0)
     best_ang = np.zeros(n)
-    for round_ in range(CONTINUOUS_REFINE_ROUNDS + 1):
+    for _ in range(CONTINUOUS_REFINE_ROUNDS + 1):
         k = angles.shape[1]
         Rs = _axis_rotations(axis, angles)  # (n, k, 3, 3)
         Tg = np.repeat(T_g[:, None], k, axis=1) @ _rot4(Rs)
@@ -314,7 +314,7 @@ def iou_3d_symmetric_batch(size_e, T_e, size_g, T_g, symmetry: Union[str, Symmet
     return np.clip(best_val, 0.0, 1.0)
 
 
-def iou_3d(size_a, T_a, size_b, T_b, symmetry: Union[str, Symmetry, None] = None) -> float:
+def iou_3d(size_a, T_a, size_b, T_b, symmetry: str | Symmetry | None = None) -> float:
     """Exact IoU of two oriented boxes.
 
     ``size_a, size_b: (3,)`` full extents; ``T_a, T_b: (4, 4)`` box-centre poses (``a`` the

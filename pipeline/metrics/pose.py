@@ -7,7 +7,7 @@ return ``(m,)``. The estimate comes first, the ground truth second, as in bop_to
 """
 from __future__ import annotations
 
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -57,7 +57,7 @@ def add(R_e, t_e, R_g, t_g, pts) -> float:
     return float(add_batch(R_e, t_e, R_g, t_g, pts)[0])
 
 
-def adds_batch(R_e, t_e, R_g, t_g, pts, tree: Optional[cKDTree] = None) -> np.ndarray:
+def adds_batch(R_e, t_e, R_g, t_g, pts, tree: cKDTree | None = None) -> np.ndarray:
     """ADD-S ``(m,)``: for each GT-posed point, the distance to the nearest estimate-posed
     point, averaged (bop_toolkit ``adi``).
 
@@ -77,7 +77,7 @@ def adds_batch(R_e, t_e, R_g, t_g, pts, tree: Optional[cKDTree] = None) -> np.nd
     return dist.reshape(len(R_e), len(pts)).mean(axis=1)
 
 
-def adds(R_e, t_e, R_g, t_g, pts, tree: Optional[cKDTree] = None) -> float:
+def adds(R_e, t_e, R_g, t_g, pts, tree: cKDTree | None = None) -> float:
     """ADD-S / ADI (Hodaň et al. 2016): ``mean_{x1} min_{x2} ||(R_g x1 + t_g) - (R_e x2 + t_e)||``."""
     return float(adds_batch(R_e, t_e, R_g, t_g, pts, tree)[0])
 

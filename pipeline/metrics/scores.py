@@ -4,7 +4,7 @@ Every comparison treats NaN (a missing or failed estimate) as a failure.
 """
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -19,7 +19,7 @@ AUC_CONVENTIONS = ("foundationpose", "voc")
 DEFAULT_AUC = "foundationpose"
 
 
-def recalls(errors, thresholds, n_targets: Optional[int] = None, strict: bool = True) -> np.ndarray:
+def recalls(errors, thresholds, n_targets: int | None = None, strict: bool = True) -> np.ndarray:
     """Recall ``(len(thresholds),)``: the fraction of ``n_targets`` (default: the number of
     errors) whose error is ``< threshold`` (``<=`` when ``strict`` is False). ``errors``
     ``(n,)`` of matched or all targets; NaN never counts."""
@@ -32,13 +32,13 @@ def recalls(errors, thresholds, n_targets: Optional[int] = None, strict: bool = 
     return hits.sum(axis=1) / n
 
 
-def average_recall(errors, thresholds, n_targets: Optional[int] = None) -> float:
+def average_recall(errors, thresholds, n_targets: int | None = None) -> float:
     """Mean of :func:`recalls` over ``thresholds`` (BOP's AR_MSSD / AR_MSPD; for VSD pass
     the flattened errors of every tau, see :func:`ar_vsd`)."""
     return float(recalls(errors, thresholds, n_targets).mean())
 
 
-def ar_vsd(errors_per_tau, thresholds=VSD_THRESHOLDS, n_targets: Optional[int] = None) -> float:
+def ar_vsd(errors_per_tau, thresholds=VSD_THRESHOLDS, n_targets: int | None = None) -> float:
     """AR_VSD: mean recall over every (tau, threshold) pair. ``errors_per_tau:
     (n, n_taus)`` VSD errors of ``n`` targets (NaN or 1 for unmatched)."""
     E = np.asarray(errors_per_tau, dtype=np.float64)

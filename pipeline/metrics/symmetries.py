@@ -8,13 +8,13 @@ transforms; rotation error and IoU treat labelled continuous symmetry analytical
 """
 from __future__ import annotations
 
-from typing import Mapping, Optional, Sequence, Tuple, Union
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from ..symmetry import Symmetry, axis_rotation, parse_symmetry
 
-SymmetryLike = Union[None, str, Symmetry, Mapping, Sequence, np.ndarray]
+SymmetryLike = None | str | Symmetry | Mapping | Sequence | np.ndarray
 
 
 def symmetry_transforms(model_info: Mapping, max_step: float = 0.01) -> np.ndarray:
@@ -48,7 +48,7 @@ def symmetry_transforms(model_info: Mapping, max_step: float = 0.01) -> np.ndarr
     return np.array([C @ D for D in disc for C in cont])
 
 
-def as_transforms(syms: SymmetryLike, max_step: float = 0.01) -> Tuple[np.ndarray, np.ndarray]:
+def as_transforms(syms: SymmetryLike, max_step: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
     """Any accepted symmetry description → rotations ``(n, 3, 3)`` and translations
     ``(n, 3)``, identity included.
 
@@ -87,7 +87,7 @@ def as_transforms(syms: SymmetryLike, max_step: float = 0.01) -> Tuple[np.ndarra
     return np.array(Rs), np.array(ts)
 
 
-def continuous_structure(syms: SymmetryLike) -> Optional[Tuple[str, Optional[np.ndarray], np.ndarray]]:
+def continuous_structure(syms: SymmetryLike) -> tuple[str, np.ndarray | None, np.ndarray] | None:
     """The analytic form of a symmetry for rotation errors, or ``None`` when it is a
     plain finite set of transforms.
 

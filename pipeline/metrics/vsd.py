@@ -14,7 +14,7 @@ so every mask is too. Units: mm for BOP data (model, ``t``, depth, ``delta``).
 """
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import trimesh
@@ -26,7 +26,7 @@ VSD_TAUS = np.round(np.arange(1, 11) * 0.05, 10)
 VSD_DELTA_MM = 15.0
 
 
-def depth_to_distance(depth: np.ndarray, K: np.ndarray, roi: Optional[Sequence[int]] = None) -> np.ndarray:
+def depth_to_distance(depth: np.ndarray, K: np.ndarray, roi: Sequence[int] | None = None) -> np.ndarray:
     """Depth image ``(h, w)`` (z along the optical axis) → distance from the camera centre
     ``(h, w)``, same unit; ``roi = (x0, y0, x1, y1)`` when ``depth`` is that crop."""
     h, w = depth.shape
@@ -43,7 +43,7 @@ def visibility_mask(d_test: np.ndarray, d_model: np.ndarray, delta: float) -> np
     return (d_model > 0) & ((d_model - d_test <= delta) | (d_test == 0))
 
 
-def vsd_from_distances(d_test, d_est, d_gt, delta: float, taus, diameter: Optional[float] = None) -> np.ndarray:
+def vsd_from_distances(d_test, d_est, d_gt, delta: float, taus, diameter: float | None = None) -> np.ndarray:
     """VSD errors ``(len(taus),)`` from distance images ``(h, w)`` of the test scene, the
     posed estimate and the posed GT; ``taus`` in the depth unit, or in units of
     ``diameter`` when it is given (BOP19 normalizes by the diameter)."""
@@ -87,7 +87,7 @@ def _union_roi(a, b):
 
 def vsd(
     R_e, t_e, R_g, t_g, depth_test: np.ndarray, K, model, delta: float = VSD_DELTA_MM,
-    taus=VSD_TAUS, diameter: Optional[float] = None, normalized_by_diameter: bool = True,
+    taus=VSD_TAUS, diameter: float | None = None, normalized_by_diameter: bool = True,
 ) -> np.ndarray:
     """VSD errors ``(len(taus),)`` of one estimate (BOP19 definition).
 

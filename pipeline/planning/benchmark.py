@@ -28,7 +28,6 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import trimesh
@@ -55,7 +54,7 @@ PLAN_VERSION = 1
 
 
 # --- template -------------------------------------------------------------------------
-def load_template(path: "str | Path | None" = None) -> dict:
+def load_template(path: str | Path | None = None) -> dict:
     """The recipe as a dict (default: ``scene_templates/benchmark.yaml``)."""
     path = Path(path) if path else DEFAULT_TEMPLATE
     try:
@@ -69,7 +68,7 @@ def load_template(path: "str | Path | None" = None) -> dict:
     return data
 
 
-def apply_overrides(template: dict, overrides: Optional[dict]) -> dict:
+def apply_overrides(template: dict, overrides: dict | None) -> dict:
     """A copy of ``template`` with ``overrides`` applied: nested dicts merge, dotted keys
     (``"views.n_views": 4``) set one leaf. Unknown top-level sections are refused."""
     out = copy.deepcopy(template)
@@ -106,7 +105,7 @@ def derive_rng(seed: int, *keys: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *[int(k) for k in keys]]))
 
 
-def raw_frame_dir(raw_root: "str | Path", spec: SceneSpec) -> Path:
+def raw_frame_dir(raw_root: str | Path, spec: SceneSpec) -> Path:
     """Where the executor writes the raw frame of ``spec``: ``raw_root/<split>/<scene>/<im>``."""
     return Path(raw_root) / spec.key
 
@@ -155,17 +154,17 @@ class BenchmarkPlan:
                 "specs": [s.to_dict() for s in self.specs]}
 
     @classmethod
-    def from_dict(cls, data: dict) -> "BenchmarkPlan":
+    def from_dict(cls, data: dict) -> BenchmarkPlan:
         if data.get("plan_version") != PLAN_VERSION:
             raise InputError(f"unsupported benchmark plan version {data.get('plan_version')!r}")
         return cls([SceneSpec.from_dict(s) for s in data["specs"]], data["camera_plans"], data["objects"],
                    data["template"], data["metadata"], data.get("failures", []))
 
-    def save(self, path: "str | Path") -> None:
+    def save(self, path: str | Path) -> None:
         write_json(path, self.to_dict())
 
     @classmethod
-    def load(cls, path: "str | Path") -> "BenchmarkPlan":
+    def load(cls, path: str | Path) -> BenchmarkPlan:
         try:
             return cls.from_dict(read_json(path))
         except InputError as e:
@@ -282,8 +281,8 @@ def _add_sensor_passes(specs: list, output: dict) -> None:
             spec.passes.append("ir")
 
 
-def plan_benchmark(catalog: "Catalog | str | Path", template: Optional[dict] = None,
-                   overrides: Optional[dict] = None, record_ids: Optional[list] = None) -> BenchmarkPlan:
+def plan_benchmark(catalog: Catalog | str | Path, template: dict | None = None,
+                   overrides: dict | None = None, record_ids: list | None = None) -> BenchmarkPlan:
     """Plan the ObjaversePose benchmark of a catalog (see the module docstring).
 
     ``catalog``: a :class:`Catalog` or its folder; ``template``: the recipe dict

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import trimesh
@@ -51,8 +50,15 @@ from ..errors import InputError
 from ..frames import look_at_opencv
 from ..scene_spec import CameraSpec, MaterialSpec, ObjectSpec, RenderSpec, SceneSpec, SurfaceSpec
 from ..spec_geometry import load_canonical_mesh, primitive_mesh
-from .benchmark import (MAX_IMAGES_PER_SCENE, BenchmarkPlan, _add_sensor_passes, apply_overrides, camera_intrinsics,
-                        derive_rng, load_template)
+from .benchmark import (
+    MAX_IMAGES_PER_SCENE,
+    BenchmarkPlan,
+    _add_sensor_passes,
+    apply_overrides,
+    camera_intrinsics,
+    derive_rng,
+    load_template,
+)
 from .cameras import camera_distance
 from .lighting import plan_lights
 from .materials import sample_material
@@ -67,7 +73,7 @@ TEXTURED_MODELS_DIR = "models_textured"
 _RNG_VARIANT, _RNG_POOL, _RNG_LAYOUT, _RNG_FLOOR, _RNG_CAMERAS, _RNG_LIGHTS, _RNG_RENDER = 100, 101, 10, 11, 12, 13, 14
 
 
-def load_dr_template(path: "str | Path | None" = None) -> dict:
+def load_dr_template(path: str | Path | None = None) -> dict:
     """The DR recipe as a dict (default: ``scene_templates/dr.yaml``)."""
     return load_template(path or DEFAULT_TEMPLATE)
 
@@ -330,8 +336,8 @@ def _check_template(tpl: dict) -> None:
         raise InputError(f"views.elevation_band must lie inside (0, 90) degrees, got {[lo, hi]}")
 
 
-def plan_dr(catalog: "Catalog | str | Path", models_dir: "str | Path", template: Optional[dict] = None,
-            overrides: Optional[dict] = None, record_ids: Optional[list] = None) -> BenchmarkPlan:
+def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dict | None = None,
+            overrides: dict | None = None, record_ids: list | None = None) -> BenchmarkPlan:
     """Plan the DR fine-tuning set of a catalog (see the module docstring).
 
     ``models_dir``: where the targets' textured GLBs / coloured PLYs are written (the

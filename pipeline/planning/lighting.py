@@ -20,7 +20,7 @@ the centre ≥ ``min_key_value``. The key is placed on the camera's side of the 
 """
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -75,7 +75,7 @@ def color_temperature_to_linear_rgb(kelvin: float) -> np.ndarray:
     return rgb / rgb.max()
 
 
-def irradiance_at(light: LightSpec, points: np.ndarray, normals: Optional[np.ndarray] = None) -> np.ndarray:
+def irradiance_at(light: LightSpec, points: np.ndarray, normals: np.ndarray | None = None) -> np.ndarray:
     """Irradiance ``(n,)`` W/m² of one light at world ``points (n, 3)``, unshadowed.
 
     With ``normals (n, 3)`` the cosine at the surface is applied (back faces get 0);
@@ -154,7 +154,7 @@ def _direction(azimuth: float, elevation: float) -> np.ndarray:
     return np.array([np.cos(elevation) * np.cos(azimuth), np.sin(elevation), np.cos(elevation) * np.sin(azimuth)])
 
 
-def plan_lights(center, radius: float, camera_position, rng: np.random.Generator, params: Optional[dict] = None):
+def plan_lights(center, radius: float, camera_position, rng: np.random.Generator, params: dict | None = None):
     """Random lights around an object and a world background.
 
     ``center (3,)``: object centre (world, m); ``radius``: its bounding radius (m);

@@ -69,7 +69,6 @@ The values below are the sampling ranges (uniform); colours are drawn in HSV
 from __future__ import annotations
 
 import colorsys
-from typing import Optional
 
 import numpy as np
 
@@ -186,7 +185,7 @@ def sample_params(preset: str, rng: np.random.Generator) -> dict:
     return params
 
 
-def sample_material(rng: np.random.Generator, presets: Optional[list] = None) -> MaterialSpec:
+def sample_material(rng: np.random.Generator, presets: list | None = None) -> MaterialSpec:
     """A random procedural material: preset uniformly from ``presets`` (default all)."""
     names = list(presets or PRESET_NAMES)
     preset = names[int(rng.integers(len(names)))]

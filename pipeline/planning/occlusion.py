@@ -24,8 +24,8 @@ freely); after ``max_attempts`` the closest result is kept and the frame is flag
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Optional, Sequence
 
 import numpy as np
 import trimesh
@@ -77,9 +77,9 @@ class OccluderPlan:
     target: float
     planned: float
     reached: bool
-    obj: Optional[ObjectSpec] = None
+    obj: ObjectSpec | None = None
     mode: str = "none"
-    shape: Optional[str] = None
+    shape: str | None = None
     attempts: int = 0
     offset_m: float = 0.0
     info: dict = field(default_factory=dict)
@@ -92,7 +92,7 @@ class OccluderPlan:
 
 
 def target_view(target_mesh: trimesh.Trimesh, T_world_target, K, T_world_cam, width: int, height: int,
-                support: Optional[trimesh.Trimesh] = None) -> TargetView:
+                support: trimesh.Trimesh | None = None) -> TargetView:
     """Ray-cast the target (and the support, as an occluder) once for one camera."""
     from ..annotation.silhouette import full_silhouette
 
@@ -173,9 +173,9 @@ def _frame_facing(u: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.ndarray:
     return np.stack([a, y / np.linalg.norm(y), u], axis=1)
 
 
-def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground_y: Optional[float],
+def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground_y: float | None,
                      shape: str, growth: float, rng: np.random.Generator,
-                     catalog_mesh: Optional[trimesh.Trimesh], params: dict) -> _Family:
+                     catalog_mesh: trimesh.Trimesh | None, params: dict) -> _Family:
     """One occluder (shape, size, anchor pose) and its sideways slide.
 
     The occluder's far face keeps ``gap`` from the target's bounding sphere and its near
@@ -265,10 +265,10 @@ def plan_occluder(
     radius: float,
     rng: np.random.Generator,
     instance_id: int,
-    ground_y: Optional[float] = None,
+    ground_y: float | None = None,
     catalog_occluders: Sequence[tuple] = (),
-    material: Optional[MaterialSpec] = None,
-    params: Optional[dict] = None,
+    material: MaterialSpec | None = None,
+    params: dict | None = None,
 ) -> OccluderPlan:
     """Place one occluder so the target's visible fraction is ``target_visibility ± tol``.
 

@@ -49,7 +49,7 @@ DEPTH_MODELS = {
 }
 
 
-def get_depth_model(name: str, profile: "str | dict | None" = None, **options):
+def get_depth_model(name: str, profile: str | dict | None = None, **options):
     """Build a depth model by name with a sensor profile (a path to a YAML profile, a
     profile dict, or ``None`` for the default D415 profile)."""
     try:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import tempfile
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -19,7 +18,13 @@ from ..frames import invert_transform
 from ..scene_spec import IRSpec
 from .pattern import write_pattern_png
 from .profile import load_profile
-from .stereo import disparity_to_depth, num_disparities, refine_subpixel, register_depth, sgbm_disparity
+from .stereo import (
+    disparity_to_depth,
+    num_disparities,
+    refine_subpixel,
+    register_depth,
+    sgbm_disparity,
+)
 
 #: Default folder for pattern PNGs when the planner gives none (content-addressed names).
 PATTERN_CACHE = Path(tempfile.gettempdir()) / "poseforge_patterns"
@@ -60,8 +65,8 @@ class ActiveStereoDepth:
     name = "active-stereo"
     needs_passes: tuple = ("ir",)
 
-    def __init__(self, profile=None, ir_scale: Optional[float] = None, samples: Optional[int] = None,
-                 pattern_dir: "str | Path | None" = None, **_):
+    def __init__(self, profile=None, ir_scale: float | None = None, samples: int | None = None,
+                 pattern_dir: str | Path | None = None, **_):
         self.profile = load_profile(profile)
         act = self.profile["active_stereo"]
         self.ir_scale = float(act["ir_scale"] if ir_scale is None else ir_scale)
@@ -69,7 +74,7 @@ class ActiveStereoDepth:
         self.pattern_dir = Path(pattern_dir) if pattern_dir is not None else PATTERN_CACHE
 
     # --- planning ---------------------------------------------------------------------
-    def ir_spec(self, spec, pattern_dir: "str | Path | None" = None) -> IRSpec:
+    def ir_spec(self, spec, pattern_dir: str | Path | None = None) -> IRSpec:
         """The IR section for ``spec`` (a :class:`SceneSpec`): IR pair and projector from
         the profile, the depth camera registered to ``spec.camera`` via the profile's
         extrinsics, projector power scaled by the squared distance to the scene's targets

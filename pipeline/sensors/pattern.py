@@ -58,7 +58,7 @@ def pattern_key(profile) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
 
 
-def write_pattern_png(profile, directory: "str | Path") -> Path:
+def write_pattern_png(profile, directory: str | Path) -> Path:
     """Write the profile's pattern as an 8-bit grey PNG ``<directory>/pattern_<key>.png``
     (atomic; an existing file with that key is reused) and return its path."""
     from PIL import Image

@@ -28,7 +28,6 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -83,7 +82,7 @@ class SensorProfile:
     """A validated profile (``data`` is the raw mapping; ``path`` where it came from)."""
 
     data: dict
-    path: Optional[str] = None
+    path: str | None = None
 
     # --- sections ---------------------------------------------------------------
     def __getitem__(self, key):
@@ -206,7 +205,7 @@ def validate_profile(data: dict, path=None) -> None:
         raise InputError("sensor profile field parametric.flying_pixel_fraction must be in [0, 1]", path)
 
 
-def load_profile(profile: "str | Path | dict | SensorProfile | None" = None) -> SensorProfile:
+def load_profile(profile: str | Path | dict | SensorProfile | None = None) -> SensorProfile:
     """A validated :class:`SensorProfile` from a YAML path, a mapping, or ``None`` (D415)."""
     if isinstance(profile, SensorProfile):
         return profile

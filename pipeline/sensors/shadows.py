@@ -47,7 +47,7 @@ def near_nearer_surface(depth: np.ndarray, margin_px: int = 2, rel_tol: float = 
 
 
 def shadow_candidates(depth: np.ndarray, K: np.ndarray, offset_cam: np.ndarray, rel_tol: float = 0.01,
-                      margin_px: int = 2, steps: "np.ndarray | None" = None) -> np.ndarray:
+                      margin_px: int = 2, steps: np.ndarray | None = None) -> np.ndarray:
     """``(h, w) bool``: pixels of a depth map ``(h, w)`` m that *could* be hidden from a
     centre at ``offset_cam (3,)`` m (camera frame); everything else is certainly visible
     from it, so only candidates need rays. Occluders the camera itself cannot see are
