@@ -42,6 +42,7 @@ import numpy as np
 import trimesh
 
 from ..errors import InputError
+from ..resources import batch_script, import_root
 
 #: Read by trimesh directly.
 TRIMESH_FORMATS = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
@@ -59,8 +60,8 @@ ZERO_AREA_REL = 1e-14
 BLENDER_TIMEOUT_S = 600
 
 DRACO_EXTENSION = "KHR_draco_mesh_compression"
-REPO_ROOT = Path(__file__).resolve().parents[2]
-BATCH_SCRIPT = REPO_ROOT / "blender_addon" / "batch.py"
+REPO_ROOT = import_root()  # the folder holding the pipeline package (site-packages once installed)
+BATCH_SCRIPT = batch_script()
 
 
 @dataclass

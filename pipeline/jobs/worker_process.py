@@ -17,9 +17,12 @@ import threading
 from pathlib import Path
 
 from ..errors import PoseforgeError
+from ..resources import batch_script, import_root
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-BATCH_SCRIPT = REPO_ROOT / "blender_addon" / "batch.py"
+#: The folder holding the pipeline package (site-packages when installed): the
+#: workers' import root and working directory.
+REPO_ROOT = import_root()
+BATCH_SCRIPT = batch_script()
 #: Must equal ``blender_addon.worker.PREFIX`` (the pipeline never imports blender_addon).
 PREFIX = "@@poseforge "
 

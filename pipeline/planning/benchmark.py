@@ -38,6 +38,7 @@ from ..assets.catalog import Catalog, CatalogRecord
 from ..errors import InputError
 from ..frames import make_transform
 from ..io_utils import read_json, write_json
+from ..resources import data_file
 from ..scene_spec import CameraSpec, MaterialSpec, ObjectSpec, RenderSpec, SceneSpec, SurfaceSpec
 from ..spec_geometry import load_canonical_mesh
 from .cameras import benchmark_views
@@ -46,7 +47,7 @@ from .materials import sample_material
 from .occlusion import plan_occluder, target_view
 
 PROTOCOL = "objaversepose-benchmark"
-DEFAULT_TEMPLATE = Path(__file__).resolve().parents[2] / "scene_templates" / "benchmark.yaml"
+DEFAULT_TEMPLATE = data_file("scene_templates/benchmark.yaml")
 MAX_IMAGES_PER_SCENE = 1000
 TARGET_INSTANCE = 1
 OCCLUDER_INSTANCE = 2

@@ -48,6 +48,7 @@ from ..assets.catalog import Catalog, CatalogRecord
 from ..assets.variants import ensure_variant, plan_variants, probe_colors
 from ..errors import InputError
 from ..frames import look_at_opencv
+from ..resources import data_file
 from ..scene_spec import CameraSpec, MaterialSpec, ObjectSpec, RenderSpec, SceneSpec, SurfaceSpec
 from ..spec_geometry import load_canonical_mesh, primitive_mesh
 from .benchmark import (
@@ -65,7 +66,7 @@ from .materials import sample_material
 from .placement import Footprint, cached_stable_poses, footprint, place_on_floor, rest_transform
 
 PROTOCOL = "onepose-dr"
-DEFAULT_TEMPLATE = Path(__file__).resolve().parents[2] / "scene_templates" / "dr.yaml"
+DEFAULT_TEMPLATE = data_file("scene_templates/dr.yaml")
 #: Subdirectory of the dataset holding every target's textured GLB and coloured PLY.
 TEXTURED_MODELS_DIR = "models_textured"
 

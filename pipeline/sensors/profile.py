@@ -32,10 +32,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..resources import data_file
 
 SCHEMA_VERSION = 1
 #: The D415 profile shipped with poseforge.
-DEFAULT_PROFILE = Path(__file__).resolve().parents[2] / "configs" / "sensors" / "d415.yaml"
+DEFAULT_PROFILE = data_file("configs/sensors/d415.yaml")
 
 _CAMERA_KEYS = ("width", "height", "fx", "fy", "cx", "cy")
 #: section → (required numeric keys, optional sub-sections)
