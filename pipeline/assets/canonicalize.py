@@ -53,7 +53,11 @@ class CanonicalProposal:
     origin at the bounding-box centre in canonical axes; no scale.
     ``symmetry``: the proposed :class:`~pipeline.symmetry.Symmetry` (in canonical axes).
     ``up_source``, ``forward_source``: ``(3,)`` unit vectors in source coordinates.
-    ``scores``: figures behind each decision: ``up_method``, ``tipping_deg``, ``contact``,
+    ``scores``: figures behind each decision: ``up_origin`` (``"declared"``,
+    ``"stability"``, ``"orient-cmd"``), ``up_confidence`` (0-1), ``up_reason`` (text),
+    ``forward_origin``, ``forward_confidence`` (0-1), ``forward_sign_guess`` (bool: the
+    sign came from skewness or nothing, not from a declaration, and no turn about up makes
+    it moot), ``legs`` (the legs/wheels cue, or ``None``), ``up_method``, ``tipping_deg``, ``contact``,
     ``rest_score``, ``upright_confidence`` (0-1: 1 - score of the best *different* resting
     pose / best score; 0 means a tie the symmetry does not explain), ``n_mirrors``,
     ``horizontal_moment_ratio``, ``forward_method``, ``sign_method``, ``skew_forward``,
@@ -102,6 +106,30 @@ FLAT_COS = float(np.cos(np.radians(10.0)))
 CLUSTER_COS = float(np.cos(np.radians(3.0)))
 #: Points within this distance of a resting plane (relative to the diameter) touch it.
 CONTACT_TOL = 1e-2
+#: Soft floor of a declared up: hull points this close (relative to the diameter) to the
+#: lowest one support the model.
+DECLARED_CONTACT_TOL = 2e-2
+#: A declared up is a resting pose when it tips at this angle or more, or when a resting
+#: face lies within this angle of it.
+MIN_DECLARED_TIPPING_DEG = 2.0
+DECLARED_SETTLE_DEG = 20.0
+#: A declared up snaps to a resting face this close to it (a model authored a few degrees off).
+DECLARED_SNAP_DEG = 5.0
+#: Legs / wheels: at least this many separate contacts, spanning this share of the
+#: footprint, with flat contact below this; clustered at this distance (relative to the
+#: diameter); the pose lies within this angle of the reverse of the most stable one;
+#: surface share compared in the lowest / highest band of this fraction of the height.
+MIN_LEGS = 3
+MIN_LEGS_SPAN = 0.3
+MAX_LEGS_CONTACT = 0.25
+LEGS_CLUSTER_REL = 0.05
+LEGS_OPPOSITE_DEG = 15.0
+LEGS_BAND = 0.15
+#: The declared front (glTF: +z) signs the geometric forward axis when within this angle.
+DECLARED_FORWARD_DEG = 30.0
+#: Whether the declared front decides the forward sign (chosen by the held-out figures,
+#: see tests/test_heldout_canonical.py).
+USE_DECLARED_FORWARD_SIGN = True
 
 
 def surface_moments(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray, float]:
@@ -204,6 +232,135 @@ def _rest_candidates(hull_pts: np.ndarray, com: np.ndarray, scale: float, mesh: 
     return out
 
 
+def declared_stance(hull_pts: np.ndarray, com: np.ndarray, up: np.ndarray, scale: float,
+                    candidates: list[dict] | None = None) -> dict:
+    """Whether the model can stand with ``up (3,)`` (unit, source coordinates) up.
+
+    The support is the set of hull points within :data:`DECLARED_CONTACT_TOL` (relative
+    to the diameter ``scale``) of the lowest one along ``up`` — a soft floor, so a round
+    or finely tessellated bottom (a duck's belly, a bottle's punt) still has a support
+    polygon. Returns ``{"tipping_deg", "margin", "height", "plausible"}``: the tipping
+    angle of the centre of mass ``com (3,)`` over that polygon (negative: it topples),
+    plausible when at least :data:`MIN_DECLARED_TIPPING_DEG`, or when it settles: one of the
+    resting faces ``candidates`` (:func:`_rest_candidates`) within
+    :data:`DECLARED_SETTLE_DEG` of it stands at :data:`MIN_TIPPING_DEG` or more (a
+    sitting teddy leans back onto its seat and feet; ``"settles_deg"`` is that tilt).
+    """
+    h = hull_pts @ up
+    low = h.min()
+    contact = hull_pts[h <= low + DECLARED_CONTACT_TOL * scale]
+    b1, b2 = _plane_basis(up)
+    margin, _ = _margin_inside(np.column_stack([contact @ b1, contact @ b2]), np.array([com @ b1, com @ b2]))
+    height = float(com @ up - low)
+    if len(contact) < 3 or margin == 0.0:
+        margin = -float(np.min(np.linalg.norm(contact - com, axis=1))) if len(contact) else -1.0  # point/edge contact
+    tipping = float(np.degrees(np.arctan2(margin, max(height, 1e-300))))
+    settles = None
+    if tipping < MIN_DECLARED_TIPPING_DEG:
+        cos_settle = np.cos(np.radians(DECLARED_SETTLE_DEG))
+        near = [c for c in candidates or [] if -c["normal"] @ up >= cos_settle and c["tipping_deg"] >= MIN_TIPPING_DEG]
+        if near:
+            settles = float(min(np.degrees(np.arccos(np.clip(-c["normal"] @ up, -1.0, 1.0))) for c in near))
+    return {"tipping_deg": tipping, "margin": float(margin), "height": height, "settles_deg": settles,
+            "plausible": bool(tipping >= MIN_DECLARED_TIPPING_DEG or settles is not None)}
+
+
+def legged_stance(pool: list[dict], best: dict, points: np.ndarray, com: np.ndarray, scale: float) -> dict | None:
+    """The resting pose on legs or wheels, where stability alone would turn the model over.
+
+    A table, a chair, a car is most stable upside down (on its top or roof). The cue is
+    the pose opposite the most stable one (``best``'s normal reversed, within
+    :data:`LEGS_OPPOSITE_DEG`), among the candidates ``pool`` (see
+    :func:`_rest_candidates`): it must stand (tipping angle ≥ :data:`MIN_MIRROR_STAND_DEG`)
+    on at least :data:`MIN_LEGS` separate legs (the surface samples ``points (n, 3)`` in the
+    lowest :data:`LEGS_BAND` of the height, clustered at :data:`LEGS_CLUSTER_REL` of the
+    diameter ``scale``: stubs of legs or wheels come apart, a rim stays one ring) that make
+    little flat contact (< :data:`MAX_LEGS_CONTACT`), whose contacts span at least
+    :data:`MIN_LEGS_SPAN` of the footprint, and carry the mass high: less surface in that
+    lowest band than in the highest one (thin supports under a heavy top). Returns ``{"candidate", "n_contacts", "span", "low_band", "high_band"}``
+    or ``None``.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import ConvexHull, cKDTree
+
+    cos_opp = np.cos(np.radians(LEGS_OPPOSITE_DEG))
+    for c in pool:
+        n = c["normal"]
+        if n @ -best["normal"] < cos_opp or c["tipping_deg"] < MIN_MIRROR_STAND_DEG or c["contact"] >= MAX_LEGS_CONTACT:
+            continue
+        h = points @ n  # outward: larger is lower
+        top = h.max()
+        height = top - h.min()
+        touching = points[h >= top - max(CONTACT_TOL * scale, 0.02 * height)]
+        if len(touching) < MIN_LEGS:
+            continue
+        # the legs are what the lowest band of the height holds: separate stubs for legs
+        # and wheels, one connected ring for a rim
+        band = points[h >= top - LEGS_BAND * height]
+        pairs = cKDTree(band).query_pairs(LEGS_CLUSTER_REL * scale, output_type="ndarray")
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(band),) * 2)
+        _, labels = connected_components(graph, directed=False)
+        n_feet = int((np.bincount(labels) >= max(2, 0.02 * len(band))).sum())
+        if n_feet < MIN_LEGS:
+            continue
+        b1, b2 = _plane_basis(n)
+        try:
+            foot = ConvexHull(np.column_stack([points @ b1, points @ b2])).volume
+            support = ConvexHull(np.column_stack([touching @ b1, touching @ b2])).volume
+        except Exception:
+            continue
+        span = float(support / max(foot, 1e-300))
+        low = float(np.mean(h >= top - LEGS_BAND * height))
+        high = float(np.mean(h <= top - (1.0 - LEGS_BAND) * height))
+        if span >= MIN_LEGS_SPAN and low < high:
+            return {"candidate": c, "n_contacts": n_feet, "span": span, "low_band": low, "high_band": high}
+    return None
+
+
+def _up_confidence(origin: str, method: str, upright_confidence: float, declared: dict | None) -> float:
+    """0-1 confidence in the chosen up: a declared up the model stands on is strong
+    evidence (0.75-1 with its tipping angle; 0.7 where it only settles onto a face near
+    it); stability alone is as confident as its
+    margin over the next different resting pose, halved where it overrode a declared up
+    or fell back to a principal axis; a legs/wheels stance is a cue, not proof (0.6)."""
+    if origin == "declared":
+        if declared is not None and declared["settles_deg"] is not None:
+            return 0.7
+        tip = declared["tipping_deg"] if declared is not None else 0.0
+        return float(0.75 + 0.25 * np.clip(tip / 20.0, 0.0, 1.0))
+    conf = 0.6 if method == "legs" else float(upright_confidence)
+    if method == "principal-axis":
+        conf *= 0.5
+    if declared is not None:
+        conf *= 0.5
+    return float(np.clip(conf, 0.0, 1.0))
+
+
+def _forward_confidence(method: str, ratio: float, sign_method: str, skew_x: float, skew_z: float,
+                        sym: Symmetry, sign_moot: bool) -> float:
+    """0-1 confidence in forward: the axis (1 under a continuous symmetry about up; a
+    mirror plane 0.9; otherwise how far the horizontal moments are from a tie) times the
+    sign (1 where a turn about up makes it moot, 0.9 declared, else ``|skew| / 0.3``)."""
+    if "y" in sym.continuous_axes:
+        return 1.0
+    if method == "mirror-plane":
+        axis = 0.9
+    elif method == "principal-axis":
+        axis = float(np.clip((ratio - 1.0) / 0.5, 0.0, 1.0))
+    else:
+        axis = 0.5 if method == "bounding-rectangle" else 0.25
+    if sign_moot:
+        sign = 1.0
+    elif sign_method == "declared":
+        sign = 0.9
+    elif sign_method == "balanced":
+        sign = 0.0
+    else:
+        sign = float(np.clip(abs(skew_x if sign_method == "skew-forward" else skew_z) / 0.3, 0.0, 1.0))
+    return float(axis * sign)
+
+
 def _plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors spanning the plane perpendicular to the unit vector ``n``."""
     helper = np.eye(3)[int(np.argmin(np.abs(n)))]
@@ -237,14 +394,22 @@ def _up_explained_by_symmetry(u: np.ndarray, sym: Symmetry, atol_deg: float = 10
     return bool(np.any(ups @ u > np.cos(np.radians(atol_deg))))
 
 
-def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: float = 0.01) -> CanonicalProposal:
+def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: float = 0.01,
+                      declared_up: np.ndarray | None = None, declared_forward: np.ndarray | None = None,
+                      declared_by: str = "declared") -> CanonicalProposal:
     """Canonical frame and symmetry proposal for ``mesh`` (any units, any pose).
 
     mesh: the joined source scene (vertices ``(n, 3)``, any unit). colors: see
     :data:`ColorsLike` (used for the symmetry label only). tol: symmetry tolerance,
-    mean surface distance relative to the diameter. Deterministic; large meshes use a
-    bounded number of surface samples (moments and the hull use every vertex). Raises
-    :class:`pipeline.errors.InputError` for meshes without finite, non-degenerate faces.
+    mean surface distance relative to the diameter. declared_up: ``(3,)`` the up axis the
+    file declares, in source coordinates (glTF: ``+y``), or ``None`` (nothing trustworthy:
+    stability decides); it wins when the model can stand on it (see
+    :func:`declared_stance`). declared_forward: ``(3,)`` the front the file declares
+    (glTF: ``+z``), used only for the sign of the geometric forward axis when it lies
+    along it. declared_by: where the declaration comes from (for the reason text).
+    Deterministic; large meshes use a bounded number of surface samples (moments and the
+    hull use every vertex). Raises :class:`pipeline.errors.InputError` for meshes without
+    finite, non-degenerate faces.
     """
     from .symmetry_detect import (
         SurfaceSamples,
@@ -309,11 +474,44 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
     best = pool[0]
     up = -best["normal"]
     up_method = "resting-face"
+    up_reason = (f"most stable resting face (tipping angle {best['tipping_deg']:.1f} deg, "
+                 f"contact {best['contact']:.2f})")
+    legs = None
+    if not flat:
+        legs = legged_stance(pool, best, samples.points + com, com, scale)
+        if legs is not None:
+            best = legs["candidate"]
+            up = -best["normal"]
+            up_method = "legs"
+            up_reason = (f"stands on {legs['n_contacts']} separate feet/wheels spanning {legs['span']:.0%} of its "
+                         f"footprint (more stable upside down, but its mass is high above thin supports)")
     if best["tipping_deg"] < MIN_TIPPING_DEG:
         k = int(np.argmax(np.abs(evecs.T @ up)))
         up = evecs[:, k] * np.sign(evecs[:, k] @ up)
         up_method = "principal-axis"
+        up_reason = f"principal axis nearest the best resting face (no flat resting face: tipping {best['tipping_deg']:.1f} deg)"
         warnings.append(f"no flat resting face (best tipping angle {best['tipping_deg']:.1f} deg): up from the principal axis nearest it")
+    up_origin = "stability"
+    declared = None
+    if declared_up is not None:
+        d_up = np.asarray(declared_up, dtype=np.float64).reshape(3)
+        d_up = d_up / np.linalg.norm(d_up)
+        declared = declared_stance(hull_pts, com, d_up, scale, None if flat else candidates)
+        if flat or declared["plausible"] or (pool[0]["tipping_deg"] < MIN_TIPPING_DEG and up_method != "legs"):
+            # the author's up wins where the model can stand on it (or nothing stands better)
+            up, up_origin, up_method = d_up, "declared", "declared"
+            snap = [c for c in candidates if c["tipping_deg"] >= MIN_TIPPING_DEG
+                    and -c["normal"] @ d_up >= np.cos(np.radians(DECLARED_SNAP_DEG))] if not flat else []
+            if snap:  # it rests on that face: its normal is the physical up
+                up = -max(snap, key=lambda c: -c["normal"] @ d_up)["normal"]
+            up_reason = (f"declared by {declared_by}; it stands on that side "
+                         + (f"(tipping angle {declared['tipping_deg']:.1f} deg)" if declared["settles_deg"] is None
+                            else f"(leaning {declared['settles_deg']:.0f} deg onto a resting face)"))
+        else:
+            up_reason = (f"declared up ({declared_by}) would topple (tipping angle {declared['tipping_deg']:.1f} deg): "
+                         + up_reason)
+            warnings.append(f"declared up ({declared_by}) is not a resting pose (tipping angle "
+                            f"{declared['tipping_deg']:.1f} deg): up from stability instead")
     t2 = time.perf_counter()
     timings["upright"] = t2 - t1
 
@@ -324,7 +522,13 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
     ratio = float(l2[1] / max(l2[0], 1e-300))
     forward_method = "principal-axis"
     x = P @ v2[:, 1]
-    if ratio < MOMENT_TIE_RATIO:
+    # a single left-right mirror plane that contains up holds forward (Suzanne is wider
+    # than deep: her major horizontal axis runs ear to ear, across her mirror)
+    side_mirrors = [m for m in mirrors if abs(m @ up) < np.sin(np.radians(MIRROR_PLANE_DEG))]
+    if len(side_mirrors) == 1 and len(mirrors) == 1:
+        x = np.cross(up, side_mirrors[0])
+        forward_method = "mirror-plane"
+    elif ratio < MOMENT_TIE_RATIO:
         q = hull_pts @ P
         T2, ext = trimesh.bounds.oriented_bounds_2D(q)
         axes2 = T2[:2, :2]  # rows: rectangle axes in (b1, b2) coordinates
@@ -341,7 +545,15 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
     z = np.cross(x, up)
     skew_x, skew_z = surface_skewness(mesh, com, np.array([x, z]))
     sign_method = "skew-forward"
-    if abs(skew_x) >= MIN_SKEW:
+    d_fw = None
+    if declared_forward is not None:
+        d_fw = np.asarray(declared_forward, dtype=np.float64).reshape(3)
+        d_fw = d_fw - (d_fw @ up) * up
+        d_fw = d_fw / np.linalg.norm(d_fw) if np.linalg.norm(d_fw) > 1e-9 else None
+    if USE_DECLARED_FORWARD_SIGN and d_fw is not None and abs(d_fw @ x) >= np.cos(np.radians(DECLARED_FORWARD_DEG)):
+        x = x * np.sign(d_fw @ x)
+        sign_method = "declared"
+    elif abs(skew_x) >= MIN_SKEW:
         x = x * np.sign(skew_x)
     elif abs(skew_z) >= MIN_SKEW:
         z = z * np.sign(skew_z)
@@ -380,6 +592,10 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
             warnings.append(f"upright is a near-tie: another resting face is almost as stable "
                             f"({c['tipping_deg']:.1f} vs {best['tipping_deg']:.1f} deg tipping angle)")
         break
+    up_confidence = _up_confidence(up_origin, up_method, upright_confidence, declared)
+    sign_moot = sym.order_about["y"] >= 2  # a turn about up maps forward onto backward
+    forward_sign_guess = sign_method != "declared" and not sign_moot
+    forward_confidence = _forward_confidence(forward_method, ratio, sign_method, skew_x, skew_z, sym, sign_moot)
     if ratio < MOMENT_TIE_RATIO and not sym.continuous_axes and sym.y not in ("quarter",):
         warnings.append(f"horizontal principal moments nearly tie (ratio {ratio:.3f}): forward from the {forward_method}")
     if sign_method == "balanced" and sym.y == "none":
@@ -395,6 +611,14 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
         "mirror_distance": mirror_scores,
         "n_mirrors": len(mirrors),
         "horizontal_moment_ratio": ratio,
+        "up_origin": up_origin,
+        "forward_origin": "geometry",
+        "up_confidence": up_confidence,
+        "up_reason": up_reason,
+        "declared_up_tipping_deg": None if declared is None else declared["tipping_deg"],
+        "legs": None if legs is None else {k: v for k, v in legs.items() if k != "candidate"},
+        "forward_confidence": forward_confidence,
+        "forward_sign_guess": forward_sign_guess,
         "forward_method": forward_method,
         "sign_method": sign_method,
         "skew_forward": float(skew_x),  # along the final axes
@@ -404,3 +628,42 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
     }
     return CanonicalProposal(T=T, symmetry=sym, up_source=up, forward_source=x, scores=scores,
                              warnings=warnings, timings=timings)
+
+
+def reframe(mesh: trimesh.Trimesh, prop: CanonicalProposal, up: np.ndarray, forward: np.ndarray,
+            colors: ColorsLike = None, tol: float = 0.01, origin: str = "orient-cmd",
+            confidence: float | None = None, reason: str = "") -> CanonicalProposal:
+    """``prop`` with its axes replaced: ``up (3,)`` and ``forward (3,)`` in source
+    coordinates (forward is made perpendicular to up). The origin is re-centred on the
+    bounding box and the symmetry re-detected in the new axes; ``scores`` keep the
+    geometric figures and gain ``up_origin`` / ``forward_origin`` = ``origin``, the
+    ``confidence`` (0-1, for both) and the ``reason``. Raises :class:`ValueError` for
+    zero or parallel vectors."""
+    from .symmetry_detect import SurfaceSamples, detect_symmetry, transformed_samples
+
+    up = np.asarray(up, dtype=np.float64).reshape(3)
+    forward = np.asarray(forward, dtype=np.float64).reshape(3)
+    if not (np.isfinite(up).all() and np.isfinite(forward).all()) or np.linalg.norm(up) < 1e-9:
+        raise ValueError("up must be a finite, non-zero vector")
+    up = up / np.linalg.norm(up)
+    x = forward - (forward @ up) * up
+    if np.linalg.norm(x) < 1e-6 * max(np.linalg.norm(forward), 1e-300):
+        raise ValueError("forward is parallel to up")
+    x /= np.linalg.norm(x)
+    R = np.vstack([x, up, np.cross(x, up)])
+    verts = np.asarray(mesh.vertices, dtype=np.float64)
+    rotated = verts @ R.T
+    centre = 0.5 * (rotated.min(axis=0) + rotated.max(axis=0))
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = -centre
+    samples = SurfaceSamples(mesh, colors=colors, diameter=prop.scores.get("diameter"))
+    sym, sym_scores = detect_symmetry(None, tol=tol, samples=transformed_samples(samples, R, -centre))
+    scores = dict(prop.scores)
+    conf = float(np.clip(confidence if confidence is not None else 0.5, 0.0, 1.0))
+    scores.update({"up_origin": origin, "forward_origin": origin, "up_confidence": conf, "forward_confidence": conf,
+                   "forward_sign_guess": False, "up_reason": reason or f"proposed by {origin}", "symmetry": sym_scores,
+                   "geometric_up_source": np.asarray(prop.up_source).tolist(),
+                   "geometric_forward_source": np.asarray(prop.forward_source).tolist()})
+    return CanonicalProposal(T=T, symmetry=sym, up_source=up, forward_source=x, scores=scores,
+                             warnings=list(prop.warnings), timings=dict(prop.timings))

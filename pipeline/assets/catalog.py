@@ -60,6 +60,11 @@ class CatalogRecord:
     scale: dict = field(default_factory=lambda: {"factor": 1.0, "method": "as-is"})
     provenance: dict = field(default_factory=lambda: {"pose": "auto", "symmetry": "auto", "scale": "auto"})
     counts: dict = field(default_factory=dict)
+    #: how the canonical axes were found (see ``pipeline.assets.ingest.orientation_summary``):
+    #: ``up_source`` (declared / stability / orient-cmd / manual), ``up_confidence`` (0-1),
+    #: ``up_reason``, ``declared_up`` / ``declared_by``, ``forward_source``,
+    #: ``forward_confidence`` (0-1), ``forward_sign_guess`` (the sign is a guess)
+    orientation: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     proposal: dict = field(default_factory=dict)
     files: dict = field(default_factory=dict)

@@ -60,6 +60,11 @@ class SourceItem:
     record_id: str | None = None
     category: str | None = None
     split: str | None = None
+    #: ``"y"`` / ``"z"``: this source's up axis, overriding the format's declaration;
+    #: ``"auto"``: stability decides even where the format declares an up (a file known to
+    #: be mis-authored); ``None``: the format's declaration (glTF y, Blender formats as
+    #: imported; OBJ/STL/PLY/OFF declare nothing, so stability decides)
+    source_up: str | None = None
 
 
 @dataclass
@@ -68,7 +73,9 @@ class IngestOptions:
     ``blender``: Blender binary for FBX/Draco (``None``: the bpy wheel);
     ``symmetry_tol``: symmetry tolerance (mean surface distance / diameter);
     ``use_colors``: let textures and colours break symmetries;
-    ``scale_factor`` / ``size_m``: manual scale for every model of the batch."""
+    ``scale_factor`` / ``size_m``: manual scale for every model of the batch;
+    ``source_up``: ``"y"|"z"|"auto"|None``, see :class:`SourceItem`; ``orient_cmd``: an
+    external up/forward proposer command run over JSON lines (``None``: geometry only)."""
 
     face_budget: int = DEFAULT_FACE_BUDGET
     on_large: str = "decimate"
@@ -77,6 +84,11 @@ class IngestOptions:
     use_colors: bool = True
     scale_factor: float | None = None
     size_m: float | None = None
+    #: default up of every source without its own ``SourceItem.source_up`` (see there)
+    source_up: str | None = None
+    #: external orientation proposer (``--orient-cmd``), see :mod:`pipeline.assets.orient_cmd`
+    orient_cmd: str | None = None
+    orient_timeout_s: float = 600.0
 
 
 @dataclass
@@ -186,8 +198,15 @@ def canonical_record(
     timings: dict = {"load": loaded.timings.get("load", 0.0)}
     t0 = time.perf_counter()
     colors = joined_color_sampler(loaded.parts) if options.use_colors else None
+    declared = declared_axes(loaded, item.source_up or options.source_up)
     try:
-        prop = propose_canonical(loaded.mesh, colors=colors, tol=options.symmetry_tol)
+        prop = propose_canonical(loaded.mesh, colors=colors, tol=options.symmetry_tol, **declared)
+        if options.orient_cmd:
+            from .orient_cmd import refine_with_orient_cmd
+
+            first = _scale_decision(loaded, prop, item, options)
+            prop = refine_with_orient_cmd(prop, loaded, options, record_id=record_id, category=item.category,
+                                          scale_factor=first.factor, colors=colors)
     except PoseforgeError:
         raise
     except Exception as e:  # a proposal bug must not stop the batch: it fails this file
@@ -199,9 +218,7 @@ def canonical_record(
     t1 = time.perf_counter()
     T_rigid = np.asarray(prop.T, dtype=np.float64)
     verts_rigid = loaded.mesh.vertices @ T_rigid[:3, :3].T + T_rigid[:3, 3]
-    raw_size = float(np.max(verts_rigid.max(0) - verts_rigid.min(0)))
-    decision = decide_scale(raw_size, declared_unit=loaded.unit, category=item.category,
-                            factor=options.scale_factor, size_m=options.size_m)
+    decision = _scale_decision(loaded, prop, item, options)
     T = np.diag([decision.factor] * 3 + [1.0]) @ T_rigid
     extents, diameter = extents_and_diameter(verts_rigid * decision.factor)
     files = write_model_files(catalog_root / "models" / record_id, transform_parts(loaded.parts, T))
@@ -215,12 +232,71 @@ def canonical_record(
         scale=decision.to_dict(),
         provenance={"pose": "auto", "symmetry": "auto", "scale": "manual" if manual_scale else "auto"},
         counts=dict(loaded.counts),
+        orientation=orientation_summary(prop, declared),
         warnings=list(loaded.warnings) + list(prop.warnings) + list(decision.warnings),
         proposal={**prop.to_dict(), "ingest_timings": timings, "format": loaded.format,
                   "via_blender": loaded.via_blender, "decimated": loaded.decimated},
         files=files,
     )
     return record, timings
+
+
+#: ``--source-up`` choices.
+SOURCE_UP_CHOICES = ("y", "z", "auto")
+#: Unit vectors of the declarable up axes (mesh coordinates as loaded).
+_AXIS = {"y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+#: glTF 2.0: "the front of a glTF asset faces +Z" (coordinate system and units).
+GLTF_FRONT = (0.0, 0.0, 1.0)
+
+
+def declared_axes(loaded: LoadedModel, source_up: str | None) -> dict:
+    """Keyword arguments ``declared_up``, ``declared_forward``, ``declared_by`` of
+    :func:`pipeline.assets.canonicalize.propose_canonical` for a loaded model.
+
+    ``source_up`` ``"y"``/``"z"`` overrides the file (no forward: OBJ-family authoring
+    conventions disagree on it); ``"auto"`` declares nothing; ``None`` takes the format's
+    declaration (:attr:`LoadedModel.declared_up`) with glTF's front (+z) for formats read
+    as glTF (glTF files and Blender conversions).
+    """
+    if source_up not in (None, *SOURCE_UP_CHOICES):
+        raise InputError(f"source up must be one of {', '.join(SOURCE_UP_CHOICES)}, not {source_up!r}", loaded.path)
+    if source_up == "auto":
+        return {"declared_up": None, "declared_forward": None, "declared_by": "nothing (--source-up auto)"}
+    if source_up in _AXIS:
+        return {"declared_up": np.array(_AXIS[source_up]), "declared_forward": None,
+                "declared_by": f"--source-up {source_up}"}
+    if loaded.declared_up in _AXIS:
+        return {"declared_up": np.array(_AXIS[loaded.declared_up]), "declared_forward": np.array(GLTF_FRONT),
+                "declared_by": loaded.declared_by or f"{loaded.format} format"}
+    return {"declared_up": None, "declared_forward": None, "declared_by": f"nothing ({loaded.format} declares no up axis)"}
+
+
+def orientation_summary(prop, declared: dict) -> dict:
+    """The record's ``orientation``: where up and forward come from, how sure, and why."""
+    sc = prop.scores
+    d_up = declared.get("declared_up")
+    return {
+        "up_source": sc.get("up_origin", "stability"),
+        "up_confidence": float(sc.get("up_confidence", 0.0)),
+        "up_reason": sc.get("up_reason", ""),
+        "declared_up": None if d_up is None else [float(v) for v in d_up],
+        "declared_by": declared.get("declared_by"),
+        "forward_source": sc.get("forward_origin", "geometry"),
+        "forward_method": sc.get("forward_method"),
+        "forward_sign": sc.get("sign_method"),
+        "forward_confidence": float(sc.get("forward_confidence", 0.0)),
+        "forward_sign_guess": bool(sc.get("forward_sign_guess", True)),
+    }
+
+
+def _scale_decision(loaded: LoadedModel, prop, item: SourceItem, options: IngestOptions):
+    """The metric scale of a proposal's canonical model (:func:`.scale.decide_scale` on
+    its largest canonical extent, source units)."""
+    T_rigid = np.asarray(prop.T, dtype=np.float64)
+    verts_rigid = loaded.mesh.vertices @ T_rigid[:3, :3].T + T_rigid[:3, 3]
+    raw_size = float(np.max(verts_rigid.max(0) - verts_rigid.min(0)))
+    return decide_scale(raw_size, declared_unit=loaded.unit, category=item.category,
+                        factor=options.scale_factor, size_m=options.size_m)
 
 
 def process_item(item: SourceItem, sha256: str, record_id: str, catalog_root: str,
@@ -372,6 +448,10 @@ def ingest(
         commit_ready()
     finally:
         saver.flush()  # also on Ctrl-C: what was committed reaches catalog.json
+        if options.orient_cmd:
+            from .orient_cmd import close_proposers
+
+            close_proposers()
     report.wall_s = time.perf_counter() - t_start
     write_json(root / FAILURES_FILE, report.failures)
     return report

@@ -21,7 +21,10 @@ run as a subprocess, see :func:`convert_with_blender`), whose GLB is then read b
 Bad input raises :class:`pipeline.errors.InputError` naming the file (corrupt or truncated
 file, empty scene, points or lines only, nothing finite left, too many faces with
 ``on_large="reject"``); repairable problems become warnings: non-finite vertices and
-zero-area faces are removed, missing texture images are reported (geometry kept),
+zero-area faces are removed, every texture a file references that does not load
+(missing, unreadable) is a warning naming the path it was looked for at (MTL maps are
+resolved relative to their MTL, glTF URIs relative to the .gltf, percent-decoded; maps
+trimesh's reader misses are attached here), geometry kept,
 animations / skins are ignored (the rest pose is taken), meshes above ``face_budget``
 faces are decimated (pymeshlab quadric edge collapse per part, UV textures kept).
 """
@@ -59,6 +62,21 @@ ZERO_AREA_REL = 1e-14
 #: Seconds a Blender conversion may take.
 BLENDER_TIMEOUT_S = 600
 
+#: Up axis each format declares, and the source of that declaration (Blender formats:
+#: the importer converts the file's axes to Blender's z-up, the converter's glTF export
+#: turns that into y-up; ``blender_addon/convert.py`` reports the details).
+DECLARED_UP = {
+    ".glb": ("y", "glTF 2.0 spec (+y up)"),
+    ".gltf": ("y", "glTF 2.0 spec (+y up)"),
+    ".fbx": ("y", "FBX up axis (applied by Blender's importer)"),
+    ".usd": ("y", "USD stage upAxis (applied by Blender's importer)"),
+    ".usda": ("y", "USD stage upAxis (applied by Blender's importer)"),
+    ".usdc": ("y", "USD stage upAxis (applied by Blender's importer)"),
+    ".usdz": ("y", "USD stage upAxis (applied by Blender's importer)"),
+    ".abc": ("y", "Alembic y-up (applied by Blender's importer)"),
+    ".blend": ("y", ".blend z-up world"),
+}
+
 DRACO_EXTENSION = "KHR_draco_mesh_compression"
 REPO_ROOT = import_root()  # the folder holding the pipeline package (site-packages once installed)
 BATCH_SCRIPT = batch_script()
@@ -77,6 +95,12 @@ class LoadedModel:
     unit: str | None = None
     via_blender: bool = False
     decimated: bool = False
+    #: the up axis the file declares, in ``mesh`` coordinates (``"y"``: glTF by spec, and
+    #: every format converted through Blender, whose importers apply the file's own up
+    #: axis and whose glTF export is y-up), or ``None`` (OBJ, PLY, STL, OFF: nothing
+    #: trustworthy); ``declared_by`` says where it comes from
+    declared_up: str | None = None
+    declared_by: str | None = None
     timings: dict = field(default_factory=dict)
 
 
@@ -111,22 +135,29 @@ def load_model(
 
     warnings: list[str] = []
     gltf_json = None
+    obj_maps: dict = {}
     if ext in (".glb", ".gltf"):
         gltf_json = read_gltf_json(path)
         warnings += gltf_warnings(gltf_json, path)
     elif ext == ".obj":
-        warnings += obj_missing_textures(path)
+        obj_maps, obj_warnings = obj_texture_maps(path)
+        warnings += obj_warnings
 
     needs_blender = ext in BLENDER_FORMATS or (gltf_json is not None and uses_draco(gltf_json))
     unit = "m" if ext in (".glb", ".gltf") or ext in BLENDER_FORMATS else None
+    declared_up, declared_by = DECLARED_UP.get(ext, (None, None))
     if needs_blender:
         with tempfile.TemporaryDirectory(prefix="poseforge-convert-") as tmp:
             glb = Path(tmp) / "converted.glb"
             report = convert_with_blender(path, glb, blender=blender)
             warnings += report.get("warnings", [])
+            if report.get("declared_up"):
+                declared_by = str(report["declared_up"])
             scene = _trimesh_load(glb, path)
     else:
         scene = _trimesh_load(path, path)
+    if obj_maps:
+        warnings += attach_obj_textures(scene, obj_maps)
     t_read = time.perf_counter() - t0
 
     parts, n_instances = scene_parts(scene, path)
@@ -155,6 +186,7 @@ def load_model(
     return LoadedModel(
         path=str(path), format=ext.lstrip("."), mesh=mesh, parts=parts, counts=counts,
         warnings=warnings, unit=unit, via_blender=needs_blender, decimated=decimated,
+        declared_up=declared_up, declared_by=declared_by,
         timings={"read": t_read, "load": time.perf_counter() - t0},
     )
 
@@ -214,31 +246,120 @@ def gltf_warnings(gltf: dict, path: Path) -> list[str]:
         out.append("morph targets ignored: took the base shape")
     for img in gltf.get("images") or []:
         uri = img.get("uri")
-        if uri and not uri.startswith("data:") and not (path.parent / unquote(uri)).is_file():
-            out.append(f"missing texture image {uri!r}: geometry kept without it")
+        if not uri or uri.startswith("data:"):
+            continue
+        # URIs are relative to the .gltf and percent-encoded (glTF 2.0, 3.3)
+        problem = texture_problem(path.parent / unquote(uri))
+        if problem:
+            out.append(f"{problem} texture image {uri!r} ({path.parent / unquote(uri)}): geometry kept without it")
     return out
 
 
-def obj_missing_textures(path: Path) -> list[str]:
-    """Warnings for texture maps named in an OBJ's MTL files that do not exist."""
-    out = []
+def texture_problem(image: Path) -> str | None:
+    """Why ``image`` cannot be used as a texture: ``"missing"`` (no such file),
+    ``"unreadable"`` (not a decodable image), or ``None`` when it loads."""
+    if not image.is_file():
+        return "missing"
+    try:
+        from PIL import Image
+
+        with Image.open(image) as im:
+            im.load()
+    except Exception:  # PIL raises many types on bad images
+        return "unreadable"
+    return None
+
+
+#: OBJ/MTL texture-map options and how many arguments each takes (at most; numbers).
+MTL_MAP_OPTIONS = {"-blendu": 1, "-blendv": 1, "-bm": 1, "-boost": 1, "-cc": 1, "-clamp": 1, "-imfchan": 1,
+                   "-mm": 2, "-o": 3, "-s": 3, "-t": 3, "-texres": 1, "-type": 1}
+
+
+def mtl_map_name(words: list[str]) -> str:
+    """The file name of an MTL ``map_*`` statement ``words`` (after the keyword), with
+    options (``-s 1 1 1``, ``-bm 0.2`` ...) removed; names with spaces are kept whole."""
+    i = 0
+    while i < len(words) and words[i].lower() in MTL_MAP_OPTIONS:
+        n = MTL_MAP_OPTIONS[words[i].lower()]
+        i += 1
+        while n and i < len(words) - 1:
+            try:
+                float(words[i])
+            except ValueError:
+                if words[i].lower() not in ("on", "off", "r", "g", "b", "m", "l", "z"):
+                    break
+            i += 1
+            n -= 1
+    return " ".join(words[i:])
+
+
+def obj_texture_maps(path: Path) -> tuple[dict, list[str]]:
+    """Texture maps of an OBJ's material libraries, resolved as the format does: the
+    MTL relative to the OBJ, each map relative to its MTL (``..`` included, backslashes
+    as separators). Returns ``{material: {"map_kd": Path, ...}}`` for the maps that load,
+    and one warning per material library or map that does not (missing, unreadable),
+    naming the path."""
+    maps: dict = {}
+    out: list[str] = []
     try:
         lines = path.read_text(errors="replace").splitlines()
     except OSError:
-        return out
+        return maps, out
     for line in lines:
-        if not line.startswith("mtllib"):
+        words = line.split(None, 1)
+        if not words or words[0] != "mtllib":
             continue
-        mtl = path.parent / line.split(None, 1)[1].strip() if len(line.split(None, 1)) > 1 else None
-        if mtl is None or not mtl.is_file():
-            out.append(f"missing material library {line.split(None, 1)[-1].strip()!r}: geometry kept without materials")
+        ref = words[1].strip() if len(words) > 1 else ""
+        mtl = path.parent / ref.replace("\\", "/")
+        if not ref or not mtl.is_file():
+            out.append(f"missing material library {ref!r} ({mtl}): geometry kept without materials")
             continue
-        for mline in mtl.read_text(errors="replace").splitlines():
-            words = mline.split()
-            if words and words[0].lower().startswith("map_"):
-                name = words[-1]
-                if not (mtl.parent / name).is_file():
-                    out.append(f"missing texture image {name!r} (in {mtl.name}): geometry kept without it")
+        try:
+            mtl_lines = mtl.read_text(errors="replace").splitlines()
+        except OSError as e:
+            out.append(f"unreadable material library {ref!r} ({mtl}: {e.strerror or e}): geometry kept without materials")
+            continue
+        material = None
+        for mline in mtl_lines:
+            mwords = mline.split()
+            if not mwords:
+                continue
+            key = mwords[0].lower()
+            if key == "newmtl":
+                material = " ".join(mwords[1:])
+                continue
+            if not (key.startswith("map_") or key in ("bump", "disp", "decal", "refl", "norm")) or len(mwords) < 2:
+                continue
+            name = mtl_map_name(mwords[1:])
+            image = Path(os.path.normpath(mtl.parent / name.replace("\\", "/")))
+            problem = texture_problem(image)
+            if problem:
+                out.append(f"{problem} texture image {name!r} (in {mtl.name}, looked for {image}): geometry kept without it")
+            elif material is not None:
+                maps.setdefault(material, {})[key] = image
+    return maps, out
+
+
+def attach_obj_textures(scene: trimesh.Scene, maps: dict) -> list[str]:
+    """Give each OBJ part the diffuse texture its MTL names where trimesh's reader did not
+    find it (it looks beside the OBJ, not beside the MTL). Returns warnings for maps that
+    cannot be applied (a part without UVs)."""
+    from PIL import Image
+
+    out = []
+    for geom in scene.geometry.values():
+        mat = getattr(getattr(geom, "visual", None), "material", None)
+        if mat is None:
+            continue
+        image_path = maps.get(getattr(mat, "name", None), {}).get("map_kd")
+        if image_path is None:
+            continue
+        if getattr(geom.visual, "uv", None) is None:
+            out.append(f"texture image {str(image_path)!r} not applied to material {mat.name!r}: the part has no UVs")
+            continue
+        if getattr(mat, "image", None) is None:
+            with Image.open(image_path) as im:
+                mat.image = im.convert("RGBA" if im.mode in ("RGBA", "LA", "P") else "RGB")
     return out
 
 

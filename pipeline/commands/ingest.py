@@ -47,6 +47,16 @@ def add_parser(subparsers) -> None:
     p.add_argument("--symmetry-tol", type=float, default=0.01,
                    help="symmetry tolerance: mean surface distance relative to the diameter (default 0.01)")
     p.add_argument("--no-colors", action="store_true", help="ignore textures/colours when testing symmetries")
+    p.add_argument("--source-up", choices=("y", "z", "auto"), default=None,
+                   help="up axis of these sources: y or z (the file's coordinates; overrides the format), or auto "
+                        "(stability decides, also for glTF known to be mis-authored). Default: the format's own "
+                        "declaration (glTF/GLB +y, FBX/USD/Alembic/.blend as Blender imports them); OBJ/STL/PLY/OFF "
+                        "declare nothing, so auto. A declared up wins when the model can stand on it")
+    p.add_argument("--orient-cmd", metavar="CMD",
+                   help="external orientation proposer run in its own environment (e.g. an Orient-Anything-style "
+                        "network): one long-lived process, one JSON line per model in, one out (README: ingest)")
+    p.add_argument("--orient-timeout", type=float, default=600.0, metavar="S",
+                   help="seconds --orient-cmd may take per model (default 600)")
     sc = p.add_mutually_exclusive_group()
     sc.add_argument("--scale", type=float, metavar="M_PER_UNIT", help="manual scale for every model (e.g. 0.001 for mm files)")
     sc.add_argument("--size", type=float, metavar="M", help="manual largest extent (m) for every model")
@@ -68,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.sources and not args.objaverse_root:
         raise InputError("nothing to ingest: give SRC files/folders or --objaverse-root")
-    args.workers = available_cores() if args.workers is None else args.workers
+    # one proposer process per worker: a network loads its weights once per worker
+    args.workers = (1 if args.orient_cmd else available_cores()) if args.workers is None else args.workers
     if args.workers < 1:
         raise InputError(f"--workers must be at least 1, not {args.workers}")
     items, failures = collect_sources(args.sources)
@@ -100,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
     options = IngestOptions(
         face_budget=args.face_budget or DEFAULT_FACE_BUDGET, on_large=args.on_large, blender=args.blender,
         symmetry_tol=args.symmetry_tol, use_colors=not args.no_colors, scale_factor=args.scale, size_m=args.size,
+        source_up=args.source_up, orient_cmd=args.orient_cmd, orient_timeout_s=args.orient_timeout,
     )
     progress = None if args.quiet else (lambda line: print(line, file=sys.stderr))
     report = ingest(items, args.catalog, options, workers=args.workers, failures=failures, progress=progress)
