@@ -22,6 +22,8 @@ COMMAND_MODULES = (
     "pipeline.commands.render",
     "pipeline.commands.validate",
     "pipeline.commands.predict",
+    "pipeline.commands.export",
+    "pipeline.commands.import_results",
     "pipeline.commands.eval",
 )
 

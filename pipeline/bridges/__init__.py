@@ -1,0 +1,16 @@
+"""Bridges to published pose methods that run in their own environments.
+
+Each module names the public repository file its layout was taken from.
+
+* :mod:`.foundationpose` — demo folders out (``poseforge export foundationpose``),
+  ``ob_in_cam`` poses back (``poseforge import foundationpose``);
+* :mod:`.sam6d`, :mod:`.gigapose`, :mod:`.megapose` — what each BOP loader reads, written
+  by :mod:`.bop_method` (``poseforge export bop-method``); their BOP19 CSV is scored
+  directly by ``poseforge eval`` or converted with the model's size
+  (``poseforge import bop-csv``);
+* :mod:`.genpose` — GenPose++ / Omni6DPose ``detect_match.pkl`` → predictions;
+* :mod:`.nocs` — NOCS-style result pickles (``pred_RTs`` sRT, ``pred_scales``) →
+  predictions;
+* :mod:`.safe_pickle` — the restricted unpickler both pickle formats go through;
+* :mod:`.common` — RLE masks, file placement, GT look-ups.
+"""

@@ -1,0 +1,252 @@
+"""FoundationPose (NVlabs/FoundationPose): demo folders out, ``ob_in_cam`` poses back.
+
+Layout taken from the public repository **NVlabs/FoundationPose**, files
+``run_demo.py`` (``--mesh_file``, ``--test_scene_dir``, ``--debug_dir``; it writes
+``<debug_dir>/ob_in_cam/<id>.txt``, the 4x4 pose of the mesh *as loaded* by
+``trimesh.load(mesh_file)``, via ``np.savetxt``) and ``datareader.py``
+(``YcbineoatReader``: ``rgb/*.png`` sorted, the id is the file stem; ``cam_K.txt`` read by
+``np.loadtxt(...).reshape(3, 3)``; depth = ``cv2.imread(<rgb path with 'rgb'→'depth'>, -1)
+/ 1e3``, i.e. uint16 PNG in **millimetres** → metres; mask = ``cv2.imread(<rgb path with
+'rgb'→'masks'>, -1)``, any value > 0 is the object). The demo registers on frame 0's mask
+and tracks the later frames.
+
+Written by :func:`export_foundationpose` under ``out``::
+
+    meshes/obj_XXXXXX.ply              # the BOP model scaled to METRES, canonical frame
+    <folder>/rgb/<im:06d>.png          # the dataset's RGB
+    <folder>/depth/<im:06d>.png        # uint16, millimetres (0 = no data), from --depth-dir
+    <folder>/masks/<im:06d>.png        # 0/255, the instance's visible mask (mask_visib)
+    <folder>/cam_K.txt                 # 3x3 K
+    <folder>/mesh/obj_XXXXXX.ply       # relative symlink to meshes/ (a copy with copy=True)
+    run_foundationpose.sh              # run_demo.py on every folder, from the FoundationPose checkout
+    poseforge_foundationpose.json      # manifest: folders → (scene_id, obj_id, frames: im_id, inst)
+
+``per="frame"`` (default) makes one folder per GT instance and image (one frame: the demo
+*registers* it — right for a benchmark, whose views are independent); ``per="scene"`` one
+folder per (scene, obj_id) with all its images (the demo registers the first and tracks
+the rest — for video-like scenes). Instances with an empty visible mask are not exported
+(the demo cannot register them) and are listed under ``skipped`` in the manifest.
+
+Poses back (:func:`import_foundationpose`): ``x_cam = T x_mesh`` with the mesh in metres;
+``x_mesh = M x_canonical`` with ``M = T_canonical_to_mesh`` from the manifest (identity
+for the meshes written here) gives ``R, t`` of the canonical frame (metres), poseforge's
+convention. The size of each prediction is the model's (``models_info``): a model-based
+method is given the model.
+
+Note the reader replaces **every** ``rgb`` in the image path, so the export path must not
+contain ``rgb`` anywhere (refused here) and must keep that property if moved.
+"""
+from __future__ import annotations
+
+import json
+import shlex
+from pathlib import Path
+
+import numpy as np
+
+from ..bop.reader import BopDataset
+from ..bop.writer import encode_png
+from ..errors import InputError, PoseforgeError
+from ..evaluation.predictions import Prediction, check_rotation
+from ..frames import M_TO_MM
+from ..io_utils import atomic_path, read_json, write_bytes, write_json
+from .common import ImportReport, model_size_m, place_file, pose_in_canonical, refuse_rgb_in_path
+
+MANIFEST = "poseforge_foundationpose.json"
+MANIFEST_FORMAT = "poseforge.foundationpose-export/1"
+RUN_SCRIPT = "run_foundationpose.sh"
+POSES_SUBDIR = "fp_out/ob_in_cam"  # run_foundationpose.sh passes --debug_dir <folder>/fp_out
+PER_MODES = ("frame", "scene")
+
+
+def _rgb_path(ds: BopDataset, scene_id: int, im_id: int) -> Path:
+    folder = ds.scene_dir(scene_id) / "rgb"
+    for ext in (".png", ".jpg", ".jpeg"):
+        p = folder / f"{im_id:06d}{ext}"
+        if p.is_file():
+            return p
+    raise InputError(f"RGB image of image {im_id} not found", folder)
+
+
+def depth_mm_to_png(depth_mm: np.ndarray) -> np.ndarray:
+    """``(h, w)`` float mm → ``(h, w)`` uint16 mm, FoundationPose's depth PNG (rounded to
+    1 mm; beyond 65.535 m, negative or non-finite → 0 = no data)."""
+    d = np.rint(np.asarray(depth_mm, dtype=np.float64))
+    d[~np.isfinite(d) | (d < 0) | (d > 65535)] = 0
+    return d.astype(np.uint16)
+
+
+def _write_mesh_m(ds: BopDataset, obj_id: int, dst: Path) -> None:
+    mesh = ds.model(obj_id).copy()
+    mesh.apply_scale(1.0 / M_TO_MM)  # FoundationPose works in metres (depth / 1e3)
+    with atomic_path(dst) as tmp:
+        mesh.export(tmp, file_type="ply")
+
+
+def _frames_of(ds: BopDataset, scene_id: int, mask_dir: str):
+    """``[(im_id, inst, obj_id, mask path)]`` of a scene's GT instances, in image order."""
+    out = []
+    for im_id in ds.image_ids(scene_id):
+        for g in ds.gt(scene_id, im_id):
+            mask_path = ds.scene_dir(scene_id) / mask_dir / f"{im_id:06d}_{g.index:06d}.png"
+            out.append((im_id, g.index, g.obj_id, mask_path))
+    return out
+
+
+def export_foundationpose(ds: BopDataset, out: str | Path, per: str = "frame", mask_dir: str = "mask_visib",
+                          copy_meshes: bool = False) -> dict:
+    """Write ``ds`` as FoundationPose demo folders under ``out`` (layout above); returns
+    the manifest. ``ds.depth_dir`` chooses the depth written (``depth`` = sensor)."""
+    import cv2
+
+    if per not in PER_MODES:
+        raise PoseforgeError(f"per must be one of {PER_MODES}, got {per!r}")
+    out = Path(out)
+    refuse_rgb_in_path(out, "FoundationPose", "datareader.YcbineoatReader finds masks/ and depth/ by replacing "
+                                              "every 'rgb' in the image path")
+    out.mkdir(parents=True, exist_ok=True)
+    groups: dict[tuple, list] = {}  # folder → [(scene, im, inst, obj, mask)]
+    skipped = []
+    for scene_id in ds.scene_ids():
+        for im_id, inst, obj_id, mask_path in _frames_of(ds, scene_id, mask_dir):
+            if not mask_path.is_file():
+                raise InputError(f"mask of image {im_id} instance {inst} not found", mask_path)
+            mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
+            if mask is None:
+                raise InputError("cannot read mask", mask_path)
+            if not mask.any():
+                skipped.append({"scene_id": scene_id, "im_id": im_id, "inst": inst, "obj_id": obj_id,
+                                "reason": f"empty {mask_dir} mask"})
+                continue
+            if per == "frame":
+                name = f"scene{scene_id:06d}_im{im_id:06d}_inst{inst:03d}_obj{obj_id:06d}"
+            else:
+                name = f"scene{scene_id:06d}_obj{obj_id:06d}"
+            groups.setdefault((name, scene_id, obj_id), []).append((im_id, inst, mask_path))
+    folders = []
+    meshes: dict[int, Path] = {}
+    for (name, scene_id, obj_id), frames in sorted(groups.items()):
+        if per == "scene" and len({im for im, _, _ in frames}) != len(frames):
+            counts = sorted({im for im, _, _ in frames if sum(f[0] == im for f in frames) > 1})
+            raise InputError(f"scene {scene_id}: obj_id {obj_id} has several instances in images {counts[:5]}; "
+                             "use per='frame' (one folder per instance and image)", ds.scene_dir(scene_id))
+        if obj_id not in meshes:
+            meshes[obj_id] = out / "meshes" / f"obj_{obj_id:06d}.ply"
+            _write_mesh_m(ds, obj_id, meshes[obj_id])
+        folder = out / name
+        K = None
+        for im_id, _inst, mask_path in frames:
+            K_im = ds.camera_K(scene_id, im_id)
+            if K is not None and not np.allclose(K, K_im):
+                raise InputError(f"scene {scene_id}: cam_K changes between images; FoundationPose's demo reads one "
+                                 "cam_K.txt per folder (use per='frame')", ds.scene_dir(scene_id) / "scene_camera.json")
+            K = K_im
+            src_rgb = _rgb_path(ds, scene_id, im_id)
+            if src_rgb.suffix == ".png":
+                place_file(src_rgb, folder / "rgb" / f"{im_id:06d}.png", copy=True)
+            else:  # the demo globs *.png only
+                img = cv2.imread(str(src_rgb), cv2.IMREAD_COLOR)
+                write_bytes(folder / "rgb" / f"{im_id:06d}.png", encode_png(img[..., ::-1]))
+            write_bytes(folder / "depth" / f"{im_id:06d}.png", encode_png(depth_mm_to_png(ds.depth_mm(scene_id, im_id))))
+            mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
+            write_bytes(folder / "masks" / f"{im_id:06d}.png", encode_png(np.where(mask > 0, 255, 0).astype(np.uint8)))
+        with atomic_path(folder / "cam_K.txt") as tmp:
+            np.savetxt(tmp, K)
+        place_file(meshes[obj_id], folder / "mesh" / meshes[obj_id].name, copy=copy_meshes)
+        folders.append({"folder": name, "scene_id": scene_id, "obj_id": obj_id,
+                        "mesh": f"{name}/mesh/{meshes[obj_id].name}",
+                        "frames": [{"im_id": im, "inst": k} for im, k, _ in frames]})
+    manifest = {
+        "format": MANIFEST_FORMAT, "dataset": str(ds.root.resolve()), "split": ds.split, "depth_dir": ds.depth_dir,
+        "mask_dir": mask_dir, "per": per, "mesh_units": "m",
+        "T_canonical_to_mesh": np.eye(4).tolist(),  # x_mesh = M x_canonical (the meshes here: canonical, metres)
+        "poses_subdir": POSES_SUBDIR, "folders": folders, "skipped": skipped,
+    }
+    write_json(out / MANIFEST, manifest)
+    _write_run_script(out, folders)
+    return manifest
+
+
+def _write_run_script(out: Path, folders: list) -> None:
+    lines = [
+        "#!/usr/bin/env bash",
+        "# FoundationPose's run_demo.py, unchanged, on every exported folder. Run it from the",
+        "# FoundationPose checkout:  cd FoundationPose && bash /path/to/this/run_foundationpose.sh",
+        "# Poses land in <folder>/fp_out/ob_in_cam/<im_id>.txt; then: poseforge import foundationpose ...",
+        "set -u",
+        'HERE="$(cd "$(dirname "$0")" && pwd)"',
+        'EST_ITERS="${EST_ITERS:-5}"',
+        "run() {",
+        '  python run_demo.py --mesh_file "$HERE/$2" --test_scene_dir "$HERE/$1" --est_refine_iter "$EST_ITERS" \\',
+        '    --debug 0 --debug_dir "$HERE/$1/fp_out" || echo "poseforge: run_demo.py failed on $1" >&2',
+        "}",
+    ]
+    lines += [f"run {shlex.quote(f['folder'])} {shlex.quote(f['mesh'])}" for f in folders]
+    with atomic_path(out / RUN_SCRIPT) as tmp:
+        tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
+        tmp.chmod(0o755)
+
+
+def read_ob_in_cam(path: Path) -> np.ndarray:
+    """A FoundationPose pose file → ``(4, 4)`` float (``np.savetxt`` of a 4x4); an invalid
+    one (not 16 finite numbers, last row not ``0 0 0 1``, rotation block not a rotation)
+    is an :class:`InputError` naming the file."""
+    try:
+        T = np.loadtxt(path, dtype=np.float64)
+    except (OSError, ValueError) as e:
+        raise InputError(f"cannot read a 4x4 pose: {e}", path) from None
+    if T.size != 16:
+        raise InputError(f"expected a 4x4 pose (16 numbers), found {T.size}", path)
+    T = T.reshape(4, 4)
+    if not np.all(np.isfinite(T)):
+        raise InputError("pose has non-finite values", path)
+    if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6):
+        raise InputError(f"last row must be 0 0 0 1, found {T[3].tolist()}", path)
+    check_rotation(T[:3, :3], "ob_in_cam rotation", path)
+    return T
+
+
+def read_manifest(export_dir: str | Path) -> dict:
+    path = Path(export_dir) / MANIFEST
+    m = read_json(path)
+    if not isinstance(m, dict) or m.get("format") != MANIFEST_FORMAT or not isinstance(m.get("folders"), list):
+        raise InputError(f"not a poseforge FoundationPose export manifest ({MANIFEST_FORMAT})", path)
+    try:
+        M = np.asarray(m["T_canonical_to_mesh"], dtype=np.float64).reshape(4, 4)
+    except (KeyError, ValueError, TypeError):
+        raise InputError("T_canonical_to_mesh must be a 4x4 matrix", path) from None
+    m["T_canonical_to_mesh"] = M
+    return m
+
+
+def import_foundationpose(export_dir: str | Path, ds: BopDataset, poses_subdir: str | None = None
+                          ) -> tuple[list[Prediction], ImportReport]:
+    """Predictions (poseforge convention, size = model extents) from the ``ob_in_cam``
+    files of an export; missing files and invalid ones are reported, never fatal."""
+    export_dir = Path(export_dir)
+    manifest = read_manifest(export_dir)
+    M = manifest["T_canonical_to_mesh"]
+    subdir = poses_subdir or manifest.get("poses_subdir", POSES_SUBDIR)
+    report = ImportReport()
+    preds: list[Prediction] = []
+    for entry in manifest["folders"]:
+        try:
+            scene_id, obj_id, folder = int(entry["scene_id"]), int(entry["obj_id"]), str(entry["folder"])
+            frames = [(int(f["im_id"]), int(f["inst"])) for f in entry["frames"]]
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"malformed folder entry {json.dumps(entry)[:80]}", export_dir / MANIFEST) from None
+        size = model_size_m(ds, obj_id)
+        for im_id, inst in frames:
+            report.n_expected += 1
+            path = export_dir / folder / subdir / f"{im_id:06d}.txt"
+            if not path.is_file():
+                report.missing.append(str(path))
+                continue
+            try:
+                T = read_ob_in_cam(path)
+            except InputError as e:
+                report.problems.append(str(e))
+                continue
+            R, t = pose_in_canonical(T, M)
+            preds.append(Prediction(scene_id, im_id, obj_id, R, t, size=size.copy(), inst=inst))
+    return preds, report

@@ -1,0 +1,84 @@
+"""``poseforge export``: write a dataset in the layout a published method reads.
+
+::
+
+    poseforge export foundationpose DATASET OUT [--per frame|scene] [--depth-dir depth] [--split S]
+    poseforge export bop-method --method sam6d|gigapose|megapose DATASET OUT [--name tudl] [--copy]
+
+The method then runs unchanged in its own environment; ``poseforge import`` (or
+``poseforge eval`` for BOP CSV) brings its results back. See :mod:`pipeline.bridges`.
+"""
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "export", help="write a dataset in the layout FoundationPose, SAM-6D, GigaPose or MegaPose reads",
+        description=__doc__.split("::")[0].strip(),
+    )
+    sub = p.add_subparsers(dest="bridge", metavar="METHOD", required=True)
+
+    fp = sub.add_parser(
+        "foundationpose", help="FoundationPose demo folders (rgb/, depth/ mm, masks/, cam_K.txt, mesh/ in metres)",
+        description="One FoundationPose demo folder per GT instance and image (--per frame: the demo registers each "
+                    "view) or per scene and object (--per scene: it registers the first image and tracks the rest), "
+                    "a metre-scaled mesh per object, run_foundationpose.sh (run_demo.py on every folder, from the "
+                    "FoundationPose checkout) and a manifest for 'poseforge import foundationpose'.",
+    )
+    _dataset_args(fp)
+    fp.add_argument("--per", choices=("frame", "scene"), default="frame",
+                    help="one folder per instance and image (default) or per scene and object")
+    fp.add_argument("--mask-dir", default="mask_visib", help="instance masks handed to the method (default mask_visib)")
+    fp.add_argument("--copy-meshes", action="store_true", help="copy the mesh into every folder instead of a symlink")
+    fp.set_defaults(func=run_foundationpose)
+
+    bm = sub.add_parser(
+        "bop-method", help="a BOP dataset under the name and folders SAM-6D / GigaPose / MegaPose read",
+        description="Links (or copies) the BOP entries of DATASET under OUT/<name>/ with the model folders, split "
+                    "folder, camera.json and test_targets_bop19.json the method reads, ground-truth detections in "
+                    "CNOS format where it reads them, and OUT/HOWTO_<method>.txt with the steps to run it.",
+    )
+    bm.add_argument("--method", required=True, choices=("sam6d", "gigapose", "megapose"))
+    _dataset_args(bm)
+    bm.add_argument("--name", default=None,
+                    help="BOP dataset name to export under (the methods find datasets by name; default tudl)")
+    bm.add_argument("--copy", action="store_true", help="copy files instead of relative symlinks (to move the export)")
+    bm.set_defaults(func=run_bop_method)
+
+
+def _dataset_args(p) -> None:
+    p.add_argument("dataset", metavar="DATASET", help="poseforge / BOP dataset folder")
+    p.add_argument("out", metavar="OUT", help="output folder")
+    p.add_argument("--split", default=None, help="split folder (default: test, or the only one)")
+    p.add_argument("--depth-dir", default="depth", help="depth handed to the method: depth (sensor, default) or depth_gt")
+
+
+def run_foundationpose(args: argparse.Namespace) -> int:
+    from ..bop.reader import BopDataset
+    from ..bridges.foundationpose import MANIFEST, RUN_SCRIPT, export_foundationpose
+
+    ds = BopDataset(args.dataset, split=args.split, depth_dir=args.depth_dir)
+    m = export_foundationpose(ds, args.out, per=args.per, mask_dir=args.mask_dir, copy_meshes=args.copy_meshes)
+    n_frames = sum(len(f["frames"]) for f in m["folders"])
+    print(f"wrote {len(m['folders'])} FoundationPose folders ({n_frames} frames) to {args.out}/; "
+          f"run {RUN_SCRIPT} from the FoundationPose checkout, then 'poseforge import foundationpose {args.out} ...'")
+    for s in m["skipped"]:
+        print(f"  not exported: scene {s['scene_id']} image {s['im_id']} instance {s['inst']}: {s['reason']} "
+              "(scored as a failure)")
+    print(f"manifest: {args.out}/{MANIFEST}")
+    return 0
+
+
+def run_bop_method(args: argparse.Namespace) -> int:
+    from ..bop.reader import BopDataset
+    from ..bridges.bop_method import export_bop_method
+
+    ds = BopDataset(args.dataset, split=args.split, depth_dir=args.depth_dir)
+    m = export_bop_method(ds, args.out, args.method, name=args.name, copy=args.copy)
+    print(f"wrote {args.out}/{m['name']}/ for {args.method}" + (f" and {args.out}/{m['detections']}" if m["detections"] else ""))
+    for note in m["notes"]:
+        print(f"  note: {note}")
+    print(f"next steps: {args.out}/HOWTO_{args.method}.txt")
+    return 0
