@@ -351,11 +351,16 @@ def test_objaversepose_assignment_without_inst_and_csv_input(dataset, tmp_path):
     preds.reverse()  # file order must not matter: nearest instance wins
     res = evaluate_objaversepose(ds, preds)
     assert res["summary"]["iou"]["all"]["iou75"] == 1.0 and res["n_unassigned_predictions"] == 0
-    # a BOP CSV scored on the ObjaversePose protocol: box size from the GT
+    # a BOP CSV scored on the ObjaversePose protocol: no size, so every IoU threshold fails
+    # (issue 9: the GT size used to be filled in silently) ...
     write_results_csv(tmp_path / "six_d.csv", _bop_estimates(ds))
     from pipeline.evaluation import evaluate_file
 
     name, res = evaluate_file(ds, tmp_path / "six_d.csv", "objaversepose")
+    assert name == "six_d" and res["n_without_size"] == 6 and res["n_sizes_from_gt"] == 0
+    assert res["summary"]["iou"]["all"]["iou25"] == 0.0 and res["summary"]["acc_15deg"] == 1.0  # the pose still counts
+    # ... unless the GT size is asked for explicitly
+    name, res = evaluate_file(ds, tmp_path / "six_d.csv", "objaversepose", oracle_size=True)
     assert name == "six_d" and res["n_sizes_from_gt"] == 6 and res["summary"]["iou"]["all"]["iou75"] == 1.0
 
 

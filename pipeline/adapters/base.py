@@ -1,11 +1,12 @@
-"""What a method sees of one image, and the loop that runs a method over a dataset."""
+"""The loops that run a method over a dataset (image queries or relative-rotation
+pairs), resumable, and the protocols a method implements."""
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from pathlib import Path
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -13,90 +14,62 @@ from ..bop.reader import BopDataset
 from ..errors import InputError
 from ..evaluation.predictions import (
     Prediction,
+    RelativePair,
     prediction_from_dict,
     prediction_to_dict,
+    write_pairs,
     write_predictions,
 )
+from .queries import RELATIVE_ROTATION, ImageQuery, PairQuery, iter_pair_queries, iter_queries
 
 
-@dataclass
-class ImageQuery:
-    """One image of a dataset as a method receives it.
+@runtime_checkable
+class PoseMethod(Protocol):
+    """A pose method poseforge can run: a context manager (load weights / start a process
+    on enter, release on exit) answering one :class:`ImageQuery` at a time with
+    predictions (``R (3, 3)``, ``t (3,)`` m, ``size (3,)`` m or ``None``) for the asked
+    instances. ``failures``: optional list of ``{scene_id, im_id, reason}`` records."""
 
-    ``K``: ``(3, 3)``; ``rgb_path`` / ``depth_path``: files (depth PNG × ``depth_scale``
-    = mm, BOP convention); ``instances``: one dict per GT instance with ``obj_id``,
-    ``inst`` (index in scene_gt), ``mask_visib_path`` (or ``None``), ``category`` and
-    ``bbox_visib`` when the dataset has them — the detection a category-level method is
-    given, never the pose. ``gt`` holds the ground truth for the oracle adapter only.
-    """
+    name: str
 
-    scene_id: int
-    im_id: int
-    K: np.ndarray
-    width: int
-    height: int
-    rgb_path: str | None
-    depth_path: str | None
-    depth_scale: float
-    instances: list[dict] = field(default_factory=list)
-    gt: list = field(default_factory=list, repr=False)
+    def __enter__(self): ...
 
-    def to_request(self) -> dict:
-        """The JSON-serializable request (no ground truth)."""
-        return {
-            "scene_id": self.scene_id, "im_id": self.im_id, "K": self.K.tolist(),
-            "width": self.width, "height": self.height, "rgb_path": self.rgb_path,
-            "depth_path": self.depth_path, "depth_scale": self.depth_scale,
-            "instances": self.instances,
-        }
+    def __exit__(self, *exc): ...
+
+    def predict(self, query: ImageQuery) -> list[Prediction]: ...
 
 
-def _first_existing(folder: Path, stem: str, exts=(".png", ".jpg", ".tif")) -> str | None:
-    for ext in exts:
-        p = folder / f"{stem}{ext}"
-        if p.is_file():
-            return str(p)
-    return None
+@runtime_checkable
+class RelativeRotationMethod(Protocol):
+    """A pairwise method: ``predict_pair(PairQuery) -> R_rel (3, 3)`` with
+    ``R_query ≈ R_rel R_ref``, or ``None`` when it has no answer."""
 
+    name: str
 
-def iter_queries(ds: BopDataset, scene_ids: list[int] | None = None) -> Iterator[ImageQuery]:
-    """Every image of the dataset split as an :class:`ImageQuery`, in scene/image order."""
-    for scene_id in scene_ids or ds.scene_ids():
-        scene_dir = ds.scene_dir(scene_id)
-        for im_id in ds.image_ids(scene_id):
-            gts = ds.gt(scene_id, im_id)
-            w, h = ds.image_size(scene_id, im_id)
-            stem = f"{im_id:06d}"
-            instances = []
-            for g in gts:
-                inst = {"obj_id": g.obj_id, "inst": g.index,
-                        "mask_visib_path": _first_existing(scene_dir / "mask_visib", f"{stem}_{g.index:06d}")}
-                if "bbox_visib" in g.info:
-                    inst["bbox_visib"] = [int(v) for v in g.info["bbox_visib"]]
-                if g.extra.get("category") is not None:
-                    inst["category"] = g.extra["category"]
-                instances.append(inst)
-            yield ImageQuery(
-                scene_id=scene_id, im_id=im_id, K=ds.camera_K(scene_id, im_id), width=w, height=h,
-                rgb_path=_first_existing(scene_dir / "rgb", stem), depth_path=_first_existing(scene_dir / ds.depth_dir, stem),
-                depth_scale=ds.depth_scale(scene_id, im_id), instances=instances, gt=gts,
-            )
+    def __enter__(self): ...
+
+    def __exit__(self, *exc): ...
+
+    def predict_pair(self, query: PairQuery) -> np.ndarray | None: ...
 
 
 def _read_progress(path: Path) -> dict:
-    """``(scene_id, im_id) → list of predictions`` of images finished by an earlier,
-    interrupted run (a torn last line — the run died while writing it — is ignored)."""
+    """``key → list of records`` of items finished by an earlier, interrupted run (a torn
+    last line — the run died while writing it — is ignored)."""
     done: dict = {}
     if not path.is_file():
         return done
     for line in path.read_text(encoding="utf-8").splitlines():
         try:
             rec = json.loads(line)
-            done[(int(rec["scene_id"]), int(rec["im_id"]))] = [
-                prediction_from_dict(d, "resumed prediction", path) for d in rec["predictions"]]
-        except (ValueError, KeyError, TypeError, InputError):
+            done[tuple(rec["key"])] = rec["items"]
+        except (ValueError, KeyError, TypeError):
             continue
     return done
+
+
+def _progress_path(out_path: Path) -> Path:
+    return out_path.with_name(out_path.name + ".progress.jsonl")
 
 
 def run_method(
@@ -105,25 +78,36 @@ def run_method(
     out_path: str | Path,
     method_name: str | None = None,
     progress: Callable[[int], None] | None = None,
-) -> list[Prediction]:
-    """Run ``method.predict(query) -> list[Prediction]`` on every image and write the
-    predictions JSON (:mod:`pipeline.evaluation.predictions`). The time a method takes
-    per image is recorded in each prediction's ``time`` unless the method set it.
+    mode: str | None = None,
+    generated_models: dict | None = None,
+) -> list:
+    """Run a method on every query of ``mode`` and write its results: predictions JSON
+    for image modes (``method.predict(query) -> list[Prediction]``), a pairs JSON on the
+    canonical pair list for ``relative-rotation`` (``method.predict_pair``). The time a
+    method takes per query is recorded in each prediction's ``time`` unless it set it.
+    ``mode`` defaults to the method's ``query_mode`` (else category-level).
 
-    Resumable: each finished image is appended to ``<out>.progress.jsonl`` at once; a
-    re-run after an interruption skips those images, and the progress file is removed
-    once the predictions file is written."""
+    Resumable: each finished query is appended to ``<out>.progress.jsonl`` at once; a
+    re-run after an interruption skips those, and the progress file is removed once the
+    results file is written."""
     out_path = Path(out_path)
-    progress_path = out_path.with_name(out_path.name + ".progress.jsonl")
+    mode = mode or getattr(method, "query_mode", None) or "category-level"
+    name = method_name or getattr(method, "name", None)
+    progress_path = _progress_path(out_path)
     done = _read_progress(progress_path)
-    predictions: list[Prediction] = []
     progress_path.parent.mkdir(parents=True, exist_ok=True)
+    if mode == RELATIVE_ROTATION:
+        return _run_pairs(ds, method, out_path, name, progress, progress_path, done)
+    predictions: list[Prediction] = []
     with method, open(progress_path, "a", encoding="utf-8") as log:
-        for i, query in enumerate(iter_queries(ds)):
+        for i, query in enumerate(iter_queries(ds, mode=mode, generated_models=generated_models)):
             key = (query.scene_id, query.im_id)
             if key in done:
-                predictions.extend(done[key])
-                continue
+                try:
+                    predictions.extend(prediction_from_dict(d, "resumed prediction", progress_path) for d in done[key])
+                    continue
+                except InputError:
+                    pass  # a damaged record: ask again
             t0 = time.perf_counter()
             preds = method.predict(query)
             elapsed = time.perf_counter() - t0
@@ -131,11 +115,40 @@ def run_method(
                 if p.time < 0:
                     p.time = elapsed
             predictions.extend(preds)
-            log.write(json.dumps({"scene_id": key[0], "im_id": key[1],
-                                  "predictions": [prediction_to_dict(p) for p in preds]}) + "\n")
+            log.write(json.dumps({"key": list(key), "items": [prediction_to_dict(p) for p in preds]}) + "\n")
             log.flush()
             if progress:
                 progress(i + 1)
-    write_predictions(out_path, predictions, method=method_name or getattr(method, "name", None))
+    write_predictions(out_path, predictions, method=name, query_mode=mode)
     progress_path.unlink()
     return predictions
+
+
+def _run_pairs(ds, method, out_path, name, progress, progress_path, done) -> list[RelativePair]:
+    pairs: list[RelativePair] = []
+    times: list[float] = []
+    with method, open(progress_path, "a", encoding="utf-8") as log:
+        for i, pq in enumerate(iter_pair_queries(ds)):
+            key = pq.key
+            if key in done:
+                items = done[key]
+                if items:
+                    pairs.append(RelativePair(pq.scene_id, pq.obj_id, pq.ref.im_id, pq.query.im_id,
+                                              np.asarray(items[0]["R"], dtype=np.float64), time=float(items[0]["time"])))
+                continue
+            t0 = time.perf_counter()
+            R = method.predict_pair(pq)
+            elapsed = time.perf_counter() - t0
+            items = []
+            if R is not None:
+                R = np.asarray(R, dtype=np.float64).reshape(3, 3)
+                pairs.append(RelativePair(pq.scene_id, pq.obj_id, pq.ref.im_id, pq.query.im_id, R, time=elapsed))
+                items = [{"R": R.tolist(), "time": elapsed}]
+            times.append(elapsed)
+            log.write(json.dumps({"key": list(key), "items": items}) + "\n")
+            log.flush()
+            if progress:
+                progress(i + 1)
+    write_pairs(out_path, pairs, method=name, pair_list="canonical")
+    progress_path.unlink()
+    return pairs

@@ -41,7 +41,10 @@ class NoisyOracle:
 
     def predict(self, query) -> list:
         out = []
+        asked = {int(i["inst"]) for i in query.instances}  # anchor modes leave the anchor out
         for gt in query.gt:
+            if gt.index not in asked:
+                continue
             rng = np.random.default_rng([self.seed, query.scene_id, query.im_id, gt.index])
             if rng.random() < self.miss_rate:
                 continue

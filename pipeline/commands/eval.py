@@ -3,9 +3,12 @@
 ::
 
     poseforge eval --dataset D --results R [R ...] [--protocol objaversepose|bop19|relative-rotation]
-                   [--split test] [--out DIR] [--no-vsd] [--depth-dir depth] [--no-plots]
+                   [--split test] [--out DIR] [--no-vsd] [--depth-dir depth] [--no-plots] [--oracle-size]
 
-Several result files give one row each (method name = file stem). Writes
+Several result files give one row each (method name = the file's ``method``, else its
+stem). A prediction without a size fails every IoU threshold; ``--oracle-size`` gives
+such predictions (6D-only methods, BOP CSVs) the GT size and marks the method's rows
+"[GT size]" in every table. Writes
 ``results.json``, ``instances_<method>.json``, one CSV per table, ``tables.txt`` and
 ``iou_success.png`` / ``rotation_cdf.png`` into ``--out`` (default
 ``./eval-<dataset folder name>``; nothing is written into the dataset).
@@ -38,6 +41,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--vsd-delta", type=float, default=15.0, metavar="MM",
                    help="VSD misalignment tolerance delta in mm (BOP19: 15; bop_toolkit uses 5 for ITODD)")
     p.add_argument("--no-plots", action="store_true", help="do not draw PNG plots")
+    p.add_argument("--oracle-size", action="store_true",
+                   help="give predictions without a size the GT size (rows marked '[GT size]'); default: they fail IoU")
     p.set_defaults(func=run)
 
 
@@ -50,12 +55,22 @@ def run(args) -> int:
         print(f"poseforge eval: error: {err}", file=sys.stderr)
 
     results = evaluate_files(ds, args.results, args.protocol, with_vsd=not args.no_vsd, on_error=on_error,
-                             vsd_delta_mm=args.vsd_delta)
+                             vsd_delta_mm=args.vsd_delta, oracle_size=args.oracle_size)
     if not results:
         return 2
     tables = build_tables(results)
     out = Path(args.out) if args.out else Path(f"eval-{ds.root.resolve().name}")
     write_outputs(out, results, tables, plots=not args.no_plots)  # files first: a closed stdout loses nothing
     print("\n\n".join(t.text() for t in tables))
+    for name, res in results.items():
+        notes = []
+        if res.get("n_unassigned_predictions"):
+            notes.append(f"{res['n_unassigned_predictions']} predictions matched no GT instance")
+        if res.get("n_without_size") and not res.get("oracle_size"):
+            notes.append(f"{res['n_without_size']} predictions without a size failed IoU (--oracle-size gives the GT size)")
+        if res.get("n_pairs_not_in_list"):
+            notes.append(f"{res['n_pairs_not_in_list']} pairs outside the canonical pair list were not scored")
+        if notes:
+            print(f"note: {name}: " + "; ".join(notes), file=sys.stderr)
     print(f"\nwrote {out}/ (results.json, {len(tables)} CSV tables, tables.txt{'' if args.no_plots else ', plots'})")
     return 1 if failed else 0

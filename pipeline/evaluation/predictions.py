@@ -4,6 +4,7 @@ Predictions (pose, size, shape of each instance; the ObjaversePose protocol)::
 
     {"format": "poseforge.predictions/1",
      "method": "optional free text (tables name a method by the file stem)",
+     "query_mode": "category-level",    # optional: the setting it ran in (pipeline.adapters.queries)
      "predictions": [
        {"scene_id": 1, "im_id": 0, "obj_id": 3,
         "inst": 0,                      # optional: index of the GT instance in scene_gt
@@ -16,16 +17,21 @@ Predictions (pose, size, shape of each instance; the ObjaversePose protocol)::
         "shape_points_file": "a.npy"}       # optional alternative, relative to this file
      ]}
 
-A bare list of prediction objects is accepted too. Without ``inst``, predictions are
+A bare list of prediction objects is accepted too. ``R`` must be a rotation
+(‖RᵀR − I‖ ≤ 1e-3, det > 0) and ``size`` positive and finite: anything else is an
+:class:`~pipeline.errors.InputError` naming the file and the prediction, never scored. Without ``inst``, predictions are
 assigned to GT instances of the same ``obj_id`` greedily by score, each to the nearest
 unassigned instance (translation distance).
 
 Relative rotations (the relative-rotation protocol; RelPose++ / 3DAHV style)::
 
     {"format": "poseforge.relative-rotations/1",
+     "pair_list": "canonical",     # optional: the pairs are pipeline.adapters.queries.canonical_pairs
+                                   # (missing ones then fail); otherwise the pairs given are scored
      "pairs": [{"scene_id": 1, "obj_id": 3, "inst": 0 (optional),
                 "ref_im_id": 0, "query_im_id": 5,
-                "R": 3x3}]}       # R_query ≈ R @ R_ref (object rotation, camera frames)
+                "R": 3x3,          # R_query ≈ R @ R_ref (object rotation, camera frames)
+                "time": 0.1}]}     # optional, seconds
 """
 from __future__ import annotations
 
@@ -63,16 +69,41 @@ class RelativePair:
     query_im_id: int
     R: np.ndarray
     inst: int | None = None
+    time: float = -1.0
 
 
-def _rotation(value, where: str, path: Path) -> np.ndarray:
+ORTHONORMAL_TOL = 1e-3
+
+
+def check_rotation(R: np.ndarray, where: str, path: Path | str | None) -> np.ndarray:
+    """``R (3, 3)`` unchanged if it is a rotation (finite, ‖RᵀR − I‖_F ≤ 1e-3, det > 0);
+    otherwise an :class:`InputError` naming ``path`` and ``where`` (the prediction)."""
+    R = np.asarray(R, dtype=np.float64)
+    if not np.all(np.isfinite(R)):
+        raise InputError(f"{where}: R has non-finite values", path)
+    dev = float(np.linalg.norm(R.T @ R - np.eye(3)))
+    if dev > ORTHONORMAL_TOL:
+        raise InputError(f"{where}: R is not orthonormal (|R^T R - I| = {dev:.3g} > {ORTHONORMAL_TOL:g})", path)
+    det = float(np.linalg.det(R))
+    if det <= 0:
+        raise InputError(f"{where}: R is a reflection (det = {det:.3g})", path)
+    return R
+
+
+def check_size(size: np.ndarray, where: str, path: Path | str | None) -> np.ndarray:
+    """``size (3,)`` m unchanged if every extent is finite and > 0, else an :class:`InputError`."""
+    size = np.asarray(size, dtype=np.float64)
+    if not np.all(np.isfinite(size)) or np.any(size <= 0):
+        raise InputError(f"{where}: size must be 3 finite extents > 0, got {size.tolist()}", path)
+    return size
+
+
+def _rotation(value, where: str, path: Path, ids: str = "") -> np.ndarray:
     try:
         R = np.asarray(value, dtype=np.float64).reshape(3, 3)
     except (ValueError, TypeError):
         raise InputError(f"{where}: R must be 3x3 or 9 numbers", path) from None
-    if not np.all(np.isfinite(R)):
-        raise InputError(f"{where}: R has non-finite values", path)
-    return R
+    return check_rotation(R, f"{where}{ids}", path)
 
 
 def _vec3(value, name: str, where: str, path: Path) -> np.ndarray:
@@ -129,20 +160,28 @@ def prediction_from_dict(p, where: str, path: Path) -> Prediction:
         raise InputError(f"{where}: score and time must be numbers, inst an integer", path) from None
     if not np.isfinite(score):
         raise InputError(f"{where}: score is not finite", path)
+    ids = f" (scene {scene_id} image {im_id} obj_id {obj_id})"
+    size = check_size(_vec3(p["size"], "size", where, path), where + ids, path) if p.get("size") is not None else None
     return Prediction(
-        scene_id, im_id, obj_id, _rotation(p["R"], where, path), _vec3(p["t"], "t", where, path),
-        _vec3(p["size"], "size", where, path) if p.get("size") is not None else None,
-        score, elapsed, inst, pts,
+        scene_id, im_id, obj_id, _rotation(p["R"], where, path, ids), _vec3(p["t"], "t", where, path),
+        size, score, elapsed, inst, pts,
     )
 
 
 def read_predictions(path: str | Path) -> tuple[list[Prediction], str | None]:
     """Predictions of a JSON file and its ``method`` name (``None`` if not given)."""
+    preds, meta = read_prediction_file(path)
+    return preds, meta.get("method")
+
+
+def read_prediction_file(path: str | Path) -> tuple[list[Prediction], dict]:
+    """Predictions of a JSON file and its metadata: ``{"method": str | None,
+    "query_mode": str | None}``."""
     path = Path(path)
     data = read_json(path)
-    method = None
+    meta = {"method": None, "query_mode": None}
     if isinstance(data, dict):
-        method = data.get("method")
+        meta = {"method": data.get("method"), "query_mode": data.get("query_mode")}
         items = data.get("predictions")
         if not isinstance(items, list):
             raise InputError('expected {"predictions": [...]} or a list of predictions', path)
@@ -151,7 +190,7 @@ def read_predictions(path: str | Path) -> tuple[list[Prediction], str | None]:
     else:
         raise InputError('expected {"predictions": [...]} or a list of predictions', path)
     out = [prediction_from_dict(p, f"prediction {i}", path) for i, p in enumerate(items)]
-    return out, method
+    return out, meta
 
 
 def prediction_to_dict(p: Prediction) -> dict:
@@ -167,17 +206,26 @@ def prediction_to_dict(p: Prediction) -> dict:
     return d
 
 
-def write_predictions(path: str | Path, predictions: list[Prediction], method: str | None = None) -> None:
+def write_predictions(path: str | Path, predictions: list[Prediction], method: str | None = None,
+                      query_mode: str | None = None) -> None:
     """Write predictions in the schema above (atomically)."""
     items = [prediction_to_dict(p) for p in predictions]
     data = {"format": PREDICTIONS_FORMAT, "predictions": items}
     if method:
         data["method"] = method
+    if query_mode:
+        data["query_mode"] = query_mode
     write_json(path, data, indent=None)
 
 
 def read_pairs(path: str | Path) -> tuple[list[RelativePair], str | None]:
     """Relative-rotation pairs of a JSON file and its ``method`` name."""
+    pairs, meta = read_pairs_file(path)
+    return pairs, meta["method"]
+
+
+def read_pairs_file(path: str | Path) -> tuple[list[RelativePair], dict]:
+    """Pairs of a JSON file and its metadata ``{"method", "pair_list"}`` (``None`` when absent)."""
     path = Path(path)
     data = read_json(path)
     if not isinstance(data, dict) or not isinstance(data.get("pairs"), list):
@@ -189,23 +237,31 @@ def read_pairs(path: str | Path) -> tuple[list[RelativePair], str | None]:
             out.append(RelativePair(
                 int(p["scene_id"]), int(p["obj_id"]), int(p["ref_im_id"]), int(p["query_im_id"]),
                 _rotation(p["R"], where, path), int(p["inst"]) if p.get("inst") is not None else None,
+                float(p.get("time", -1.0)),
             ))
         except KeyError as e:
             raise InputError(f"{where}: missing {e.args[0]!r}", path) from None
         except (ValueError, TypeError):
-            raise InputError(f"{where}: ids must be integers", path) from None
-    return out, data.get("method")
+            raise InputError(f"{where}: ids must be integers, time a number", path) from None
+    return out, {"method": data.get("method"), "pair_list": data.get("pair_list")}
 
 
-def write_pairs(path: str | Path, pairs: list[RelativePair], method: str | None = None) -> None:
+def write_pairs(path: str | Path, pairs: list[RelativePair], method: str | None = None,
+                pair_list: str | None = None) -> None:
+    """Write pairs in the schema above (atomically); ``pair_list="canonical"`` says they
+    answer the dataset's canonical pair list."""
     items = []
     for p in pairs:
         d = {"scene_id": p.scene_id, "obj_id": p.obj_id, "ref_im_id": p.ref_im_id, "query_im_id": p.query_im_id,
              "R": np.asarray(p.R).tolist()}
         if p.inst is not None:
             d["inst"] = p.inst
+        if p.time >= 0:
+            d["time"] = p.time
         items.append(d)
     data = {"format": PAIRS_FORMAT, "pairs": items}
     if method:
         data["method"] = method
+    if pair_list:
+        data["pair_list"] = pair_list
     write_json(path, data, indent=None)

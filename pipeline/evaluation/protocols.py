@@ -12,9 +12,20 @@ Conventions (stated once, here):
   out of mean / median errors (``coverage`` says how many had one). IoU success counts
   ``IoU >= tau`` (``strict``: ``>``) at 0.25 / 0.50 / 0.75, per occlusion level (the
   sidecar's target occlusion rounded to 0 / 25 / 50 / 75 %) and per category.
-  Acc@15° / 30° are computed per category, then averaged (RelPose++ / 3DAHV). ADD-S uses
-  the GT's 2048 shape points (metres); AUC up to 0.1 m, FoundationPose convention (VOC
-  alongside).
+  A prediction without a size fails every IoU threshold (IoU 0) unless
+  ``oracle_size``, which gives it the GT size and counts it (``n_sizes_from_gt``;
+  :func:`~pipeline.evaluation.run.evaluate_files` then marks the row "[GT size]").
+  Predictions that match no target (no GT instance of their obj_id left in their
+  image, an image not in the split, an excluded anchor) are counted in
+  ``n_unassigned_predictions``. ``exclude``: ``(scene_id, im_id, inst)`` targets left
+  out (the anchors of the reference-based modes).
+  Acc@15° / 30° are computed per category, then averaged (RelPose++ / 3DAHV). ADD-S and
+  ADD use the GT's 2048 shape points (metres); AUC up to 0.1 m, FoundationPose
+  convention (VOC alongside).
+* Relative rotation: with ``expected`` (the canonical pair list) every listed pair is
+  a target — a missing answer fails every Acc threshold and is left out of the mean
+  error (``coverage`` says how many had one) — and pairs outside the list are counted
+  (``n_pairs_not_in_list``), not scored; without it the given pairs are scored.
 * BOP19: bop_toolkit's protocol -- targets from ``test_targets_bop19.json`` (made from
   ``scene_gt_info.json`` when absent), the top ``inst_count`` estimates per target
   group by score, greedy matching (:func:`~pipeline.evaluation.matching.match_bop19`),
@@ -39,6 +50,7 @@ from ..metrics import (
     VSD_TAUS,
     VSD_THRESHOLDS,
     ModelRenderer,
+    add_batch,
     adds_batch,
     auc,
     chamfer,
@@ -114,8 +126,11 @@ def _object_symmetry(ds: BopDataset, scene_id: int, gt) -> object:
     return ds.model_info(gt.obj_id)
 
 
-def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progress: Callable | None = None) -> dict:
-    """ObjaversePose protocol for category-level predictions (pose, size, optional shape)."""
+def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progress: Callable | None = None,
+                           oracle_size: bool = False, exclude: set | None = None) -> dict:
+    """ObjaversePose protocol for category-level predictions (pose, size, optional shape);
+    ``oracle_size`` and ``exclude`` as in the module docstring."""
+    exclude = exclude or set()
     if not ds.has_sidecar():
         raise InputError("no scene_objaversepose.json: not an ObjaversePose dataset (use --protocol bop19)", ds.split_dir)
     by_image: dict[tuple, list[Prediction]] = defaultdict(list)
@@ -125,15 +140,16 @@ def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progre
     used = 0
     for scene_id in ds.scene_ids():
         for im_id in ds.image_ids(scene_id):
-            gts = ds.gt(scene_id, im_id)
+            gts = [g for g in ds.gt(scene_id, im_id) if (scene_id, im_id, g.index) not in exclude]
             preds = by_image.pop((scene_id, im_id), [])
             assigned: dict[int, Prediction] = {}
+            by_index = {g.index: g for g in gts}
             for obj_id in sorted({g.obj_id for g in gts}):
                 g_idx = [g.index for g in gts if g.obj_id == obj_id]
                 p_obj = [p for p in preds if p.obj_id == obj_id]
                 if not p_obj:
                     continue
-                dist = np.array([[np.linalg.norm(p.t - gts[j].t / M_TO_MM) for j in g_idx] for p in p_obj])
+                dist = np.array([[np.linalg.norm(p.t - by_index[j].t / M_TO_MM) for j in g_idx] for p in p_obj])
                 fixed = [g_idx.index(p.inst) if p.inst in g_idx else None for p in p_obj]
                 match = assign_nearest(dist, [p.score for p in p_obj], fixed)
                 for p, m in zip(p_obj, match):
@@ -158,9 +174,10 @@ def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progre
     rot = np.full(n, np.nan)
     trans = np.full(n, np.nan)
     adds_m = np.full(n, np.inf)
+    add_m = np.full(n, np.inf)
     cd_l2 = np.full(n, np.nan)
     cd_sq = np.full(n, np.nan)
-    size_from_gt = 0
+    size_from_gt = without_size = 0
     has = np.array([r["pred"] is not None for r in records], bool)
     # Batched by symmetry label (IoU, rotation) and by object (ADD-S shape points).
     groups = defaultdict(list)
@@ -173,16 +190,20 @@ def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progre
         R_g = np.array([records[i]["gt"].R for i in idx])
         t_g = np.array([records[i]["gt"].t / M_TO_MM for i in idx])
         size_g = np.array([records[i]["size_g"] for i in idx])
-        size_e = []
+        size_e, sized = [], []
         for i in idx:
             s = records[i]["pred"].size
             if s is None:
-                size_from_gt += 1
-                s = records[i]["size_g"]
-            size_e.append(s)
-        size_e = np.array(size_e)
-        iou[idx] = iou_3d_symmetric_batch(size_e, np.array([_T(R, t) for R, t in zip(R_e, t_e)]), size_g,
-                                          np.array([_T(R, t) for R, t in zip(R_g, t_g)]), label)
+                without_size += 1
+                if oracle_size:
+                    size_from_gt += 1
+                    s = records[i]["size_g"]
+            sized.append(s is not None)
+            size_e.append(records[i]["size_g"] if s is None else s)  # placeholder where unsized: IoU set to 0 below
+        size_e, sized = np.array(size_e), np.array(sized)
+        box_iou = iou_3d_symmetric_batch(size_e, np.array([_T(R, t) for R, t in zip(R_e, t_e)]), size_g,
+                                         np.array([_T(R, t) for R, t in zip(R_g, t_g)]), label)
+        iou[idx] = np.where(sized, box_iou, 0.0)  # no size, no box: a failure at every threshold
         rot[idx] = rotation_error_batch(R_e, R_g, label)
         trans[idx] = translation_error_batch(t_e, t_g)
     by_shape = defaultdict(list)
@@ -192,10 +213,10 @@ def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progre
             by_shape[f].append(i)
     for f, idx in by_shape.items():
         pts = ds.shape_points(f)
-        adds_m[idx] = adds_batch(
-            np.array([records[i]["pred"].R for i in idx]), np.array([records[i]["pred"].t for i in idx]),
-            np.array([records[i]["gt"].R for i in idx]), np.array([records[i]["gt"].t / M_TO_MM for i in idx]), pts,
-        )
+        pose_args = (np.array([records[i]["pred"].R for i in idx]), np.array([records[i]["pred"].t for i in idx]),
+                     np.array([records[i]["gt"].R for i in idx]), np.array([records[i]["gt"].t / M_TO_MM for i in idx]), pts)
+        adds_m[idx] = adds_batch(*pose_args)
+        add_m[idx] = add_batch(*pose_args)
         for i in idx:
             sp = records[i]["pred"].shape_points
             if sp is not None:
@@ -221,6 +242,7 @@ def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progre
             out[f"{n_deg}deg{m_cm}cm"] = float(np.mean(n_deg_m_cm(rot[mask], trans[mask], n_deg, m_cm))) if mask.any() else float("nan")
         out["adds_auc"] = auc(np.where(np.isfinite(adds_m[mask]), adds_m[mask], np.nan), 0.1, "foundationpose")
         out["adds_auc_voc"] = auc(np.where(np.isfinite(adds_m[mask]), adds_m[mask], np.nan), 0.1, "voc")
+        out["add_auc"] = auc(np.where(np.isfinite(add_m[mask]), add_m[mask], np.nan), 0.1, "foundationpose")
         out["chamfer_l2_mean_m"] = _nanmean(cd_l2[mask])
         out["chamfer_sq_sum_m2"] = _nanmean(cd_sq[mask])
         out["coverage"] = float(np.mean(has[mask])) if mask.any() else float("nan")
@@ -250,13 +272,17 @@ def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progre
          "symmetry": r["symmetry"], "occlusion_level": r["occlusion_level"], "has_prediction": bool(has[i]),
          "iou": float(iou[i]), "rot_err_deg": float(rot[i]), "trans_err_m": float(trans[i]),
          "adds_m": float(adds_m[i]) if np.isfinite(adds_m[i]) else None,
+         "add_m": float(add_m[i]) if np.isfinite(add_m[i]) else None,
          "chamfer_l2_m": float(cd_l2[i]), "chamfer_sq_m2": float(cd_sq[i])}
         for i, r in enumerate(records)
     ]
     unmatched = len(predictions) - used
+    times: dict[tuple, float] = {(p.scene_id, p.im_id): p.time for p in predictions if p.time >= 0}
+    summary["mean_time_per_image_s"] = float(np.mean(list(times.values()))) if times else None
     return {"protocol": "objaversepose", "summary": summary, "per_category": per_category, "curves": curves,
             "instances": instances, "n_targets": n, "n_predictions": len(predictions), "n_unassigned_predictions": unmatched,
-            "n_sizes_from_gt": size_from_gt}
+            "n_without_size": without_size, "n_sizes_from_gt": size_from_gt, "oracle_size": bool(oracle_size),
+            "n_excluded_targets": len(exclude)}
 
 
 def evaluate_bop19(
@@ -399,15 +425,23 @@ def evaluate_bop19(
             "n_targets": summary["n_targets"], "n_estimates": len(estimates), "vsd": with_vsd}
 
 
-def evaluate_relative_rotation(ds: BopDataset, pairs: list[RelativePair]) -> dict:
+def evaluate_relative_rotation(ds: BopDataset, pairs: list[RelativePair], expected: list[tuple] | None = None) -> dict:
     """Relative-rotation protocol: symmetry-aware error of ``R_rel`` against
-    ``R_query R_ref^T``, i.e. ``rotation_error(R_rel R_ref, R_query, symmetry)``."""
+    ``R_query R_ref^T``, i.e. ``rotation_error(R_rel R_ref, R_query, symmetry)``.
+    ``expected``: the pair list ``[(scene_id, obj_id, ref_im_id, query_im_id)]`` every
+    method is scored on (missing pairs fail, others are counted, not scored)."""
     errs, cats, recs = [], [], []
+    not_listed = 0
+    if expected is not None:
+        given = {(p.scene_id, p.obj_id, p.ref_im_id, p.query_im_id): p for p in pairs}
+        not_listed = len(set(given) - set(expected))
+        pairs = [given.get(k) or RelativePair(*k, R=None) for k in expected]
+    times = [p.time for p in pairs if p.time >= 0]
     for p in pairs:
         gr = _pick_instance(ds, p.scene_id, p.ref_im_id, p.obj_id, p.inst)
         gq = _pick_instance(ds, p.scene_id, p.query_im_id, p.obj_id, p.inst)
         sym = _object_symmetry(ds, p.scene_id, gq)
-        e = float(rotation_error_batch((p.R @ gr.R)[None], gq.R[None], sym)[0])
+        e = float("nan") if p.R is None else float(rotation_error_batch((p.R @ gr.R)[None], gq.R[None], sym)[0])
         cat = gq.extra.get("category") or f"obj_{p.obj_id:06d}"
         errs.append(e)
         cats.append(cat)
@@ -415,12 +449,15 @@ def evaluate_relative_rotation(ds: BopDataset, pairs: list[RelativePair]) -> dic
                      "category": cat, "rot_err_deg": e})
     summary = _rotation_summary(errs, cats)
     summary["n_pairs"] = len(pairs)
+    summary["coverage"] = float(np.mean(np.isfinite(errs))) if errs else float("nan")
+    summary["mean_time_per_pair_s"] = float(np.mean(times)) if times else None
     per_category = {}
     for c in sorted(set(cats)):
         m = np.asarray(cats) == c
         per_category[c] = {**_rotation_summary(np.asarray(errs)[m], np.asarray(cats)[m]), "n_pairs": int(m.sum())}
     return {"protocol": "relative-rotation", "summary": summary, "per_category": per_category,
-            "curves": {"rotation_errors_deg": errs}, "instances": recs}
+            "curves": {"rotation_errors_deg": errs}, "instances": recs, "pair_list": "canonical" if expected else "file",
+            "n_pairs_not_in_list": not_listed}
 
 
 def _pick_instance(ds: BopDataset, scene_id: int, im_id: int, obj_id: int, inst: int | None):

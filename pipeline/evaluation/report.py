@@ -79,6 +79,13 @@ def _rot_row(block: dict) -> list:
     return [block["mean_rot_err_deg"], block["median_rot_err_deg"], Pct(block["acc_15deg"]), Pct(block["acc_30deg"])]
 
 
+_REL_HEADER = ["Mean Error (deg)", "Acc@30 (%)", "Acc@15 (%)"]  # the seed's column order
+
+
+def _rel_row(block: dict) -> list:
+    return [block["mean_rot_err_deg"], Pct(block["acc_30deg"]), Pct(block["acc_15deg"])]
+
+
 def build_tables(results: dict[str, dict]) -> list[Table]:
     """The tables of every protocol present in ``results``."""
     by_proto: dict[str, dict[str, dict]] = {}
@@ -94,10 +101,18 @@ def build_tables(results: dict[str, dict]) -> list[Table]:
                             [[m] + _rot_row(r["summary"]) + [r["summary"]["mean_trans_err_cm"], Pct(r["summary"]["5deg5cm"]),
                              Pct(r["summary"]["10deg5cm"]), Pct(r["summary"]["10deg10cm"]), Pct(r["summary"]["coverage"])]
                              for m, r in ov.items()]))
-        tables.append(Table("adds_shape", "ADD-S AUC up to 0.1 m (FoundationPose trapezoid; VOC) and shape Chamfer",
-                            ["Method", "ADD-S AUC (%)", "ADD-S AUC VOC (%)", "CD L2-mean (mm)", "CD sq-sum (mm^2)"],
-                            [[m, Pct(r["summary"]["adds_auc"]), Pct(r["summary"]["adds_auc_voc"]),
+        tables.append(Table("adds_shape", "ADD-S and ADD AUC up to 0.1 m (FoundationPose trapezoid; VOC) and shape Chamfer",
+                            ["Method", "ADD-S AUC (%)", "ADD AUC (%)", "ADD-S AUC VOC (%)", "CD L2-mean (mm)", "CD sq-sum (mm^2)"],
+                            [[m, Pct(r["summary"]["adds_auc"]), Pct(r["summary"].get("add_auc", float("nan"))),
+                              Pct(r["summary"]["adds_auc_voc"]),
                               r["summary"]["chamfer_l2_mean_m"] * 1e3, r["summary"]["chamfer_sq_sum_m2"] * 1e6] for m, r in ov.items()]))
+        tables.append(Table("predictions", "Predictions: targets scored, unmatched predictions (no GT instance left), "
+                            "predictions without a size (IoU 0 unless --oracle-size), time",
+                            ["Method", "Mode", "Targets", "Predictions", "Unmatched", "Without size", "GT size given",
+                             "Time/img (s)"],
+                            [[m, r.get("query_mode") or "-", r["n_targets"], r["n_predictions"], r["n_unassigned_predictions"],
+                              r.get("n_without_size", 0), r.get("n_sizes_from_gt", 0), r["summary"].get("mean_time_per_image_s")]
+                             for m, r in ov.items()]))
         tables.append(Table("iou_success_per_category", "3D IoU success rate (%) per category",
                             ["Method", "Category", "n"] + _iou_header(),
                             [[m, c, b["iou"]["all"]["n"]] + _iou_row(b) for m, r in ov.items() for c, b in r["per_category"].items()]))
@@ -117,12 +132,15 @@ def build_tables(results: dict[str, dict]) -> list[Table]:
                              for m, r in bop.items() for o, b in r["per_category"].items()]))
     rel = by_proto.get("relative-rotation", {})
     if rel:
-        tables.append(Table("relative_rotation", "Relative rotation error (symmetry-aware; Acc per category, then averaged)",
-                            ["Method"] + _ROT_HEADER + ["Pairs"],
-                            [[m] + _rot_row(r["summary"]) + [r["summary"]["n_pairs"]] for m, r in rel.items()]))
+        tables.append(Table("relative_rotation", "Relative rotation error (symmetry-aware; Acc per category, then averaged; "
+                            "missing pairs of the canonical list fail)",
+                            ["Method"] + _REL_HEADER + ["Median (deg)", "Coverage (%)", "Pairs", "Not in list", "Time/pair (s)"],
+                            [[m] + _rel_row(r["summary"]) + [r["summary"]["median_rot_err_deg"], Pct(r["summary"].get("coverage", float("nan"))),
+                                                             r["summary"]["n_pairs"], r.get("n_pairs_not_in_list", 0),
+                                                             r["summary"].get("mean_time_per_pair_s")] for m, r in rel.items()]))
         tables.append(Table("relative_rotation_per_category", "Relative rotation error per category",
-                            ["Method", "Category"] + _ROT_HEADER + ["Pairs"],
-                            [[m, c] + _rot_row(b) + [b["n_pairs"]] for m, r in rel.items() for c, b in r["per_category"].items()]))
+                            ["Method", "Category"] + _REL_HEADER + ["Pairs"],
+                            [[m, c] + _rel_row(b) + [b["n_pairs"]] for m, r in rel.items() for c, b in r["per_category"].items()]))
     return tables
 
 
