@@ -2,11 +2,17 @@
 # Read by pipeline.planning.benchmark.load_template; CLI flags override single keys
 # (--views → views.n_views, --candidates → views.n_candidates, --visibility →
 # visibility.levels, --resolution → camera.resolution, --samples → render.samples,
-# --seed → seed). Lengths in metres, angles in degrees.
+# --seed → seed, --split → records.split, --require-reviewed → records.require_reviewed,
+# --depth → output.depth_model). Lengths in metres, angles in degrees.
 protocol: objaversepose-benchmark
 template_version: 1
 seed: 0                      # every random draw derives from (seed, obj_id, view, level)
 split: test                  # BOP split folder
+
+records:                     # which catalog records are rendered as targets
+  split: test                # test (held-out, the open-set benchmark) | train | all
+  require_reviewed: false    # true: refuse models whose frame or symmetry provenance is
+                             # still auto (--require-reviewed)
 
 camera:
   resolution: [640, 480]     # width, height in pixels
@@ -30,17 +36,21 @@ views:
 visibility:
   levels: [1.0, 0.75, 0.5, 0.25]   # visible fraction per rendering of a view (BOP definition)
   tolerance: 0.05            # |measured - target| allowed; beyond it the frame is flagged
-  max_attempts: 4            # occluder placements (shapes / sizes) tried per frame
+  max_attempts: 6            # occluder placements (shapes / sizes) tried per frame: on the
+                             # support first, the last two floating on the line of sight
 
-occluders:
-  shapes: [box, cylinder, catalog]   # catalog = another object of the catalog, scaled
-  shape_weights: [0.4, 0.3, 0.3]
-  width_factor: [0.6, 1.1]   # width in target bounding diameters (grown when too small)
-  depth_factor: [0.1, 0.4]   # thickness along the view in bounding diameters
+occluders:                   # one per occluded frame, like a neighbouring object (clutter)
+  shapes: [catalog, box, cylinder]   # catalog = another object of the catalog, own textures
+  shape_weights: [0.6, 0.2, 0.2]
+  size_factor: [0.5, 1.0]    # size in target bounding diameters; a catalog object keeps its
+                             # natural size inside this band
+  max_size_factor: 1.8       # bounding diameter cap (only the last-resort box exceeds it)
+  aspect: [0.5, 1.0]         # a primitive's depth / width: blocks and cans, not slabs
+  growth: 1.3                # size factor after a placement that hid too little
   gap_factor: 0.1            # clearance to the target's bounding sphere, in radii
   camera_clearance: 0.3      # near face at least this share of the camera distance from it
   catalog_pool: 4            # other catalog objects available as occluders per target
-  materials: [plastic, wood, metal, paper, fabric, concrete]
+  materials: [wood, metal, fabric, tiles, concrete, marble, paper]   # textured presets
 
 support:
   extent_radii: 24.0         # side of the square support, in target bounding radii
@@ -71,7 +81,8 @@ render:
 passes: [rgb, depth, instance, amodal]
 
 output:
-  depth_model: ideal         # ideal | parametric | active-stereo (pipeline.sensors)
-  depth_profile: null        # sensor profile YAML for the non-ideal models
+  depth_model: parametric    # the protocol's RealSense D415 (parametric model of the
+                             # shipped profile); ideal | parametric | active-stereo
+  depth_profile: null        # sensor profile YAML (null: configs/sensors/d415.yaml)
   depth_scale_mm: 0.1        # BOP depth_scale: mm per uint16 unit (max 6.5535 m)
   rgb_format: png

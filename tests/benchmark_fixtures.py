@@ -92,8 +92,11 @@ def small_overrides(n_views: int = 2, resolution=(128, 96), **extra) -> dict:
             "views.min_distance_m": 0.0, **extra}
 
 
-def make_dataset(root: Path, names=("lpart", "mug"), n_views: int = 2, resolution=(128, 96), **extra):
-    """Catalog → plan → ray-cast raw frames → BOP dataset under ``root``.
+def make_dataset(root: Path, names=("lpart", "mug"), n_views: int = 2, resolution=(128, 96),
+                 depth_model: str = "ideal", **extra):
+    """Catalog → plan → ray-cast raw frames → BOP dataset under ``root`` (sensor depth
+    ``depth_model``: ideal here, so writer tests compare it with the ground truth; the
+    protocol's default is the parametric D415).
 
     Returns ``(catalog, plan, raw_root, out_dir, report)``.
     """
@@ -101,7 +104,7 @@ def make_dataset(root: Path, names=("lpart", "mug"), n_views: int = 2, resolutio
     from pipeline.planning.benchmark import plan_benchmark, raw_frame_dir
 
     cat = make_catalog(root / "catalog", names)
-    plan = plan_benchmark(cat, overrides=small_overrides(n_views, resolution, **extra))
+    plan = plan_benchmark(cat, overrides=small_overrides(n_views, resolution, **{"output.depth_model": depth_model, **extra}))
     raw_root = root / "raw"
     for spec in plan.specs:
         raycast_raw_frame(spec, raw_frame_dir(raw_root, spec))

@@ -165,8 +165,8 @@ def test_plan_round_trips_through_json(plan, tmp_path):
 
 def test_unreachable_targets_are_flagged(catalog):
     over = small_overrides(n_views=1, resolution=(160, 120), **{
-        "occluders.width_factor": [0.02, 0.03], "occluders.shapes": ["box"], "occluders.shape_weights": [1.0],
-        "occluders.depth_factor": [0.01, 0.02], "visibility.max_attempts": 1})
+        "occluders.size_factor": [0.02, 0.03], "occluders.shapes": ["box"], "occluders.shape_weights": [1.0],
+        "occluders.max_size_factor": 0.04, "visibility.max_attempts": 1})
     p = plan_benchmark(catalog, overrides=over, record_ids=["lpart"])
     flagged = [s for s in p.specs if not s.frame["tags"]["visibility_reached"]]
     assert flagged, "a sliver of an occluder cannot hide 75 % of the object"
@@ -193,3 +193,73 @@ def test_scenes_split_at_the_image_limit(catalog, monkeypatch):
     assert {k[1] for k in keys if k[0] == "mug"} == {3, 4}
     assert p.objects[0]["scene_ids"] == [1, 2] and p.objects[1]["scene_ids"] == [3, 4]
     assert all(len(v) <= 5 for v in p.scenes().values())
+
+
+def _occluder_scale(occ) -> float:
+    return float(np.linalg.svd(np.asarray(occ.T_world_object)[:3, :3], compute_uv=False)[0])
+
+
+def test_occluders_are_neighbours_near_the_target_not_walls_near_the_camera(plan):
+    """Clutter-like occlusion: the occluder stands right by the target (not near the
+    lens), is sized like a neighbouring object, and is preferably another catalog object;
+    primitives carry a textured material. Measured from the planned geometry."""
+    occ_cfg = plan.template["occluders"]
+    n_attempts = plan.template["visibility"]["max_attempts"]
+    kinds, checked = [], 0
+    for s in plan.specs:
+        if len(s.objects) < 2:
+            continue
+        target, occ = s.objects
+        tags = s.frame["tags"]
+        r = plan.camera_plans[target.catalog_id]["radius_m"]
+        c = np.asarray(target.T_world_object)[:3, 3]
+        mesh = object_mesh(occ).copy()
+        mesh.apply_transform(np.asarray(occ.T_world_object))
+        eye = np.asarray(s.camera.T_world_cam)[:3, 3]
+        # Distance to the target: the occluder's surface within one target radius of the
+        # target's bounding sphere (a neighbour), and its centre at about the target's
+        # distance from the camera (within half the view distance).
+        _, dist, _ = trimesh.proximity.closest_point(mesh, c[None])
+        assert r <= dist[0] <= 2.0 * r, (s.key, dist[0] / r)
+        lo, hi = mesh.bounds
+        ratio = np.linalg.norm((lo + hi) / 2.0 - eye) / np.linalg.norm(c - eye)
+        assert 0.5 <= ratio < 1.0, (s.key, ratio)
+        # Size relative to the target: its own bounding diagonal (uniform scale of a
+        # catalog pose included) within the neighbour band and under the cap; only the
+        # last-resort box may exceed it.
+        size = np.linalg.norm(object_mesh(occ).extents) * _occluder_scale(occ) / (2.0 * r)
+        assert size >= 0.5 * occ_cfg["size_factor"][0], (s.key, size)
+        if tags["occluder_attempts"] < n_attempts:
+            assert size <= occ_cfg["max_size_factor"] + 1e-6, (s.key, size)
+        if occ.source == "primitive":
+            w, h, d = occ.size
+            assert min(w, d) >= 0.5 * max(w, d) - 1e-9  # a block or can, not a slab
+            m = occ.material
+            assert m.kind == "procedural" and m.preset in occ_cfg["materials"] and m.preset != "plastic"
+            la, lb = (0.2126 * x[0] + 0.7152 * x[1] + 0.0722 * x[2] for x in (m.params["color_a"], m.params["color_b"]))
+            assert abs(la - lb) >= 0.35 * max(la, lb) - 1e-9  # a visible pattern, not a flat colour
+            if m.preset != "tiles":  # 2-6 pattern features across the object
+                assert 2.0 - 1e-6 <= m.params["scale"] * max(occ.size) <= 6.0 + 1e-6
+        kinds.append("catalog" if occ.source == "catalog" else occ.shape)
+        checked += 1
+    assert checked == 3 * 3 * 3  # every occluded frame (3 objects × 3 views × 3 levels < 1)
+    assert kinds.count("catalog") / len(kinds) >= 0.4, kinds  # other catalog objects first
+    modes = [s.frame["tags"]["occluder_mode"] for s in plan.specs if len(s.objects) == 2]
+    assert modes.count("grounded") / len(modes) >= 0.75, modes  # standing on the support, mostly
+
+
+def test_textured_material_fits_the_object_and_stays_within_the_schema():
+    from pipeline.planning.materials import check_params, fit_to_object, sample_material
+
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        m = sample_material(rng, ["wood", "metal", "fabric", "tiles", "concrete", "marble", "paper"])
+        fitted = fit_to_object(m, 0.08)
+        check_params(fitted.preset, fitted.params)
+        if fitted.preset == "tiles":
+            assert 0.15 * 0.08 - 1e-12 <= fitted.params["tile_size"] <= 0.4 * 0.08 + 1e-12
+        else:
+            assert 2.0 / 0.08 - 1e-9 <= fitted.params["scale"] <= 6.0 / 0.08 + 1e-9
+        # the drawn values keep their place: the same material fits the same way
+        assert fit_to_object(m, 0.08).params == fitted.params
+        assert m.params != fitted.params or m.preset == "tiles"

@@ -267,13 +267,26 @@ def _software() -> dict:
             "platform": platform.platform()}
 
 
+def _renderer_versions(renderers: list) -> dict:
+    """``{"blender": [...], "cycles": [...]}`` from renderer names like ``Blender 5.0.1``
+    (Cycles ships inside Blender: its version is Blender's)."""
+    blender = sorted(r.split(" ", 1)[1] for r in renderers if r.startswith("Blender "))
+    return {"blender": blender, "cycles": blender}
+
+
 def _report_markdown(report: dict, title: str = "benchmark") -> str:
     lines = [f"# poseforge {title} dataset report", "",
              f"- protocol: {report['protocol']}",
              f"- images written: {report['images_written']} of {report['images_planned']} planned "
              f"({report['scenes_complete']} of {report['scenes']} scenes complete, {report['scenes_skipped']} skipped as already written)",
              f"- depth model: {report['depth_model']}, depth_scale {report['depth_scale_mm']} mm/unit", ""]
+    if report.get("unreviewed_models"):
+        lines += [f"**Warning: {len(report['unreviewed_models'])} of the rendered models are not reviewed** (canonical "
+                  "frame or symmetry provenance still `auto`): their ground truth is only as right as the automatic "
+                  "proposal. Review them with `poseforge annotate`; `--require-reviewed` refuses to render them.", ""]
     sections = [
+        ("Models not reviewed (provenance auto)", report.get("unreviewed_models", []),
+         lambda u: f"{u['catalog_id']} (obj {u['obj_id']}): {', '.join(u['fields'])} auto"),
         ("Objects that could not be planned", report["planning_failures"], lambda f: f"{f['catalog_id']}: {f['reason']}"),
         ("Models that could not be written", report["model_failures"], lambda f: f"obj {f['obj_id']}: {f['reason']}"),
         ("Frames not rendered (no raw frame)", report["missing_frames"], lambda k: k),
@@ -396,7 +409,15 @@ def write_benchmark_dataset(
         "versions": {"poseforge": __version__, "plan": plan.metadata.get("poseforge_version"),
                      "scene_spec": plan.specs[0].spec_version},
         "software": {**_software(), "renderers": sorted({r for rep in scene_reports.values() for r in rep.get("renderers", [])})},
+        # Models whose canonical frame or symmetry nobody reviewed (provenance still auto).
+        "unreviewed_models": {"count": len(plan.metadata.get("unreviewed") or []),
+                              "models": list(plan.metadata.get("unreviewed") or [])},
+        # What `render benchmark --from-dataset` needs to re-render this set elsewhere:
+        # template (name, sha256), CLI overrides, seed, selection, assets (sha256 of every
+        # source and model file), occluder pools (pipeline.planning.benchmark).
+        "reproduce": plan.metadata.get("reproduce"),
     }
+    dataset["versions"].update(_renderer_versions(dataset["software"]["renderers"]))
     write_json(out_dir / "dataset.json", dataset)
     reps = list(scene_reports.values())
     report = {
@@ -410,6 +431,7 @@ def write_benchmark_dataset(
         "depth_model": model_name,
         "depth_scale_mm": scale,
         "planning_failures": list(plan.failures),
+        "unreviewed_models": dataset["unreviewed_models"]["models"],
         "model_failures": [{"obj_id": k, "reason": v} for k, v in sorted(model_problems.items())],
         "missing_frames": [k for r in reps for k in r["missing"]],
         "failed_frames": [f for r in reps for f in r["failed"]],

@@ -80,7 +80,7 @@ def _add_job_arguments(b) -> None:
     workers and backend, raw frames, quiet)."""
     b.add_argument("--denoiser", choices=("oidn", "none"), help="OpenImageDenoise or none (template: oidn)")
     b.add_argument("--seed", type=int, metavar="S", help="seed of every random draw (0)")
-    b.add_argument("--depth", choices=DEPTH_CHOICES, help="sensor depth model written to depth/ (ideal)")
+    b.add_argument("--depth", choices=DEPTH_CHOICES, help="sensor depth model written to depth/ (template: parametric D415 for benchmark, ideal for dr)")
     b.add_argument("--depth-profile", metavar="YAML", help="sensor profile of the depth model (default D415)")
     b.add_argument("--objects", metavar="IDS", help="comma-separated catalog ids to render (default: all)")
     b.add_argument("--workers", type=_positive_int, default=1, metavar="N", help="Blender worker processes (1)")
@@ -124,6 +124,15 @@ def add_parser(subparsers) -> None:
     b.add_argument("--views", type=_positive_int, metavar="N", help="kept views per object (template: 20)")
     b.add_argument("--candidates", type=_positive_int, metavar="N", help="camera candidates per object (500)")
     b.add_argument("--visibility", type=parse_levels, metavar="LIST", help="visible fractions, e.g. 1,0.75,0.5,0.25")
+    b.add_argument("--split", choices=("test", "train", "all"),
+                   help="catalog records to render: the held-out test records (template default), train, or all")
+    b.add_argument("--require-reviewed", action="store_true", default=None,
+                   help="refuse to render models whose canonical frame or symmetry is still auto (unreviewed)")
+    b.add_argument("--objects-file", metavar="LIST",
+                   help="objects to render, one per line: catalog id, source sha256 or Objaverse uid (# comments)")
+    b.add_argument("--from-dataset", metavar="DATASET_JSON",
+                   help="re-render the benchmark a dataset.json records (its recipe, seed, assets; every model must "
+                        "have the recorded sha256); recipe flags are refused with it")
     _add_image_arguments(b)
     _add_job_arguments(b)
     b.set_defaults(func=run)
@@ -147,6 +156,16 @@ def add_dr_parser(sub) -> None:
     d.add_argument("--views", type=_positive_int, metavar="N", help="camera poses per scene (100, at most 1000)")
     d.add_argument("--variants", type=_non_negative_int, metavar="N", help="texture variants per object (3)")
     d.add_argument("--distractors", type=_non_negative_int, metavar="N", help="distractors per scene (10)")
+    d.add_argument("--pool", type=_positive_int, metavar="N",
+                   help="generated texture variants per object, drawn from per scene (template: 8)")
+    d.add_argument("--variants-from", metavar="DIR",
+                   help="external textured variants: DIR/<catalog_id>/*.glb|*.obj (aligned, shape-checked)")
+    d.add_argument("--distractors-from", metavar="BOP_MODELS_DIR",
+                   help="a BOP dataset's models/ folder (models_info.json + obj_*.ply in mm) as distractors")
+    d.add_argument("--textures-from", metavar="DIR",
+                   help="CC-Textures/ambientCG PBR sets (DIR/<material>/*_Color, *_Roughness, *_NormalGL) for floor and walls")
+    d.add_argument("--placement", choices=("physics", "separated"),
+                   help="physics: dropped with rigid bodies (template default); separated: footprints apart")
     _add_image_arguments(d)
     _add_job_arguments(d)
     d.set_defaults(func=run_dr)
@@ -164,7 +183,55 @@ def template_overrides(args: argparse.Namespace) -> dict:
         "seed": args.seed,
         "output.depth_model": args.depth,
         "output.depth_profile": args.depth_profile,
+        "records.split": getattr(args, "split", None),
+        "records.require_reviewed": getattr(args, "require_reviewed", None),
     }
+
+
+#: Flags that choose the recipe or the objects: ``--from-dataset`` takes them from the
+#: recorded dataset, so giving them too is refused rather than silently ignored.
+RECIPE_FLAGS = ("template", "views", "candidates", "visibility", "resolution", "samples", "seed", "depth",
+                "depth_profile", "denoiser", "objects", "objects_file", "split", "require_reviewed")
+
+
+def _plan_benchmark_run(args: argparse.Namespace, record_ids: list | None):
+    """The plan of a ``render benchmark`` run, its reproduction record attached
+    (``plan.metadata["reproduce"]``, copied into ``dataset.json``)."""
+    from ..assets.catalog import Catalog
+    from ..planning.benchmark import (
+        DEFAULT_TEMPLATE,
+        load_template,
+        plan_benchmark,
+        plan_from_dataset,
+        read_objects_file,
+        reproduction_record,
+        template_sha256,
+    )
+
+    if args.from_dataset:
+        given = [f"--{f.replace('_', '-')}" for f in RECIPE_FLAGS if getattr(args, f, None) not in (None, False)]
+        if given:
+            raise InputError(f"--from-dataset re-renders the recorded recipe and objects; drop {', '.join(given)}",
+                             args.from_dataset)
+        plan, old = plan_from_dataset(args.from_dataset, args.catalog)
+        record = reproduction_record(plan, old["template"], old["cli_overrides"])
+        record["from_dataset"] = str(Path(args.from_dataset).resolve())
+        plan.metadata["reproduce"] = record
+        return plan
+    catalog = Catalog.load(args.catalog)
+    if args.objects_file:
+        if record_ids is not None:
+            raise InputError("give --objects or --objects-file, not both", args.objects_file)
+        record_ids = read_objects_file(args.objects_file, catalog)
+    template_path = Path(args.template) if args.template else DEFAULT_TEMPLATE
+    template = _with_denoiser(load_template(template_path), args)
+    overrides = template_overrides(args)
+    plan = plan_benchmark(catalog, template=template, overrides=overrides, record_ids=record_ids)
+    source = {"name": template_path.name, "path": str(template_path.resolve()), "sha256": template_sha256(template_path),
+              "shipped": not args.template}
+    cli = {**overrides, **({"render.denoiser": template["render"]["denoiser"]} if args.denoiser else {})}
+    plan.metadata["reproduce"] = reproduction_record(plan, source, cli)
+    return plan
 
 
 def _job_digest(summary) -> dict:
@@ -291,24 +358,30 @@ def _with_denoiser(template: dict, args: argparse.Namespace) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from ..bop.writer import write_benchmark_dataset
-    from ..planning.benchmark import load_template, plan_benchmark
 
     t_start = time.perf_counter()
     out = Path(args.out)
     state, raw_root, log, record_ids = _job_context(args, out)
 
     # --- plan -----------------------------------------------------------------------
-    template = _with_denoiser(load_template(args.template), args)
-    overrides = template_overrides(args)
     t0 = time.perf_counter()
-    plan = plan_benchmark(args.catalog, template=template, overrides=overrides, record_ids=record_ids)
+    plan = _plan_benchmark_run(args, record_ids)
     t_plan = time.perf_counter() - t0
+    selection = plan.metadata.get("selection") or {}
     if not plan.specs:
         reasons = "; ".join(f"{f['catalog_id']}: {f['reason']}" for f in plan.failures[:3])
-        raise InputError(f"nothing to render ({reasons or 'the catalog has no records'})", args.catalog)
+        split = selection.get("split", "test")
+        raise InputError(f"nothing to render ({reasons or f'no catalog record in split {split!r}; see --split'})",
+                         args.catalog)
     plan.save(state / "plan.json")
     log(f"planned {len(plan.specs)} images of {len(plan.objects)} objects in {t_plan:.1f} s"
         + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
+    if selection.get("excluded_by_split"):
+        log(f"warning: {len(selection['excluded_by_split'])} requested objects are not in split "
+            f"{selection['split']!r} and are not rendered: {', '.join(selection['excluded_by_split'][:10])} (see --split)")
+    if plan.metadata.get("unreviewed"):
+        log(f"warning: {len(plan.metadata['unreviewed'])} of {len(plan.objects)} models are not reviewed (frame or "
+            "symmetry provenance auto); listed in dataset.json and report.md (--require-reviewed refuses them)")
 
     summary, report, t_write_dataset = _render_and_write(args, plan, write_benchmark_dataset, out, raw_root, log)
 
@@ -335,6 +408,8 @@ def dr_template_overrides(args: argparse.Namespace) -> dict:
         "views.n_views": args.views,
         "variants.n": args.variants,
         "distractors.n": args.distractors,
+        "variants.pool": getattr(args, "pool", None),
+        "placement.mode": getattr(args, "placement", None),
         "camera.resolution": args.resolution,
         "render.samples": args.samples,
         "seed": args.seed,
@@ -354,7 +429,8 @@ def run_dr(args: argparse.Namespace) -> int:
     template = _with_denoiser(load_dr_template(args.template), args)
     t0 = time.perf_counter()
     plan = plan_dr(args.catalog, out / TEXTURED_MODELS_DIR, template=template, overrides=dr_template_overrides(args),
-                   record_ids=record_ids)
+                   record_ids=record_ids, variants_from=args.variants_from, distractors_from=args.distractors_from,
+                   textures_from=args.textures_from, state_dir=state, blender=args.blender)
     t_plan = time.perf_counter() - t0
     if not plan.specs:
         reasons = "; ".join(f"{f['catalog_id']}: {f['reason']}" for f in plan.failures[:3])

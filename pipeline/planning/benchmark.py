@@ -37,7 +37,7 @@ from .. import __version__
 from ..assets.catalog import Catalog, CatalogRecord
 from ..errors import InputError
 from ..frames import make_transform
-from ..io_utils import read_json, write_json
+from ..io_utils import read_json, sha256_file, write_json
 from ..resources import data_file
 from ..scene_spec import CameraSpec, MaterialSpec, ObjectSpec, RenderSpec, SceneSpec, SurfaceSpec
 from ..spec_geometry import load_canonical_mesh
@@ -52,6 +52,14 @@ MAX_IMAGES_PER_SCENE = 1000
 TARGET_INSTANCE = 1
 OCCLUDER_INSTANCE = 2
 PLAN_VERSION = 1
+#: Catalog splits ``records.split`` may name: the held-out ``test`` records (the
+#: benchmark is open-set), the ``train`` records, or ``all``.
+RECORD_SPLITS = ("test", "train", "all")
+#: Defaults of the template's ``records`` section (templates older than it get these).
+RECORDS_DEFAULTS = {"split": "test", "require_reviewed": False}
+#: Provenance fields a person must have reviewed (value other than ``auto``) for a model
+#: to count as reviewed: its canonical frame and its symmetry.
+REVIEWED_FIELDS = ("pose", "symmetry")
 
 
 # --- template -------------------------------------------------------------------------
@@ -67,6 +75,11 @@ def load_template(path: str | Path | None = None) -> dict:
     if not isinstance(data, dict):
         raise InputError("template must be a mapping", path)
     return data
+
+
+def template_sha256(path: str | Path | None = None) -> str:
+    """sha256 of a template file's bytes (default: the shipped benchmark recipe)."""
+    return sha256_file(Path(path) if path else DEFAULT_TEMPLATE)
 
 
 def apply_overrides(template: dict, overrides: dict | None) -> dict:
@@ -172,22 +185,51 @@ class BenchmarkPlan:
             raise InputError(e.problem, e.path or path) from None
 
 
-def _object_entry(catalog: Catalog, rec: CatalogRecord, scene_ids: list) -> dict:
+def unreviewed_fields(rec: CatalogRecord) -> list:
+    """The :data:`REVIEWED_FIELDS` of a record whose provenance is still ``auto``."""
+    prov = rec.provenance or {}
+    return [k for k in REVIEWED_FIELDS if prov.get(k, "auto") == "auto"]
+
+
+def asset_entry(catalog: Catalog, rec: CatalogRecord, role: str) -> dict:
+    """What pins one model of a benchmark: ids, the source file's sha256 and the sha256
+    of the catalog's model files (``model.glb`` renders, ``model.ply`` is evaluated).
+    ``role``: ``target`` or ``occluder``. A model file that cannot be read has ``None``."""
+    files = {}
+    for name, path in (("model.glb", catalog.glb_path(rec.id)), ("model.ply", catalog.ply_path(rec.id))):
+        try:
+            files[name] = sha256_file(path)
+        except OSError:
+            files[name] = None
+    return {"catalog_id": rec.id, "obj_id": int(rec.obj_id), "role": role, "split": rec.split,
+            "source_path": rec.source_path,
+            "source_sha256": rec.source_sha256, "files_sha256": files,
+            "provenance": dict(rec.provenance or {}), "unreviewed": unreviewed_fields(rec)}
+
+
+def _object_entry(catalog: Catalog, rec: CatalogRecord, scene_ids: list, occluder_pool: list) -> dict:
     return {"catalog_id": rec.id, "obj_id": int(rec.obj_id), "scene_ids": scene_ids, "category": rec.category,
             "symmetry": str(rec.symmetry_obj), "size": [float(v) for v in rec.size],
             "diameter": float(rec.diameter), "glb_path": str(catalog.glb_path(rec.id)),
-            "ply_path": str(catalog.ply_path(rec.id)), "models_info": rec.models_info()}
+            "ply_path": str(catalog.ply_path(rec.id)), "models_info": rec.models_info(),
+            "occluder_pool": list(occluder_pool), "unreviewed": unreviewed_fields(rec)}
 
 
-def _catalog_pool(catalog: Catalog, rec: CatalogRecord, n: int, rng: np.random.Generator) -> list:
-    """Up to ``n`` other catalog objects as ``(id, obj_id, glb_path, mesh)`` occluders."""
-    others = [r for r in catalog if r.id != rec.id]
-    if not others or n <= 0:
-        return []
-    picks = rng.permutation(len(others))[:n]
+def _catalog_pool(catalog: Catalog, rec: CatalogRecord, n: int, rng: np.random.Generator,
+                  pool_ids: list | None = None) -> list:
+    """Up to ``n`` other catalog objects as ``(id, obj_id, glb_path, mesh)`` occluders,
+    drawn from the whole catalog (whatever split), or exactly ``pool_ids`` when given (a
+    re-render of a recorded benchmark)."""
+    if pool_ids is not None:
+        chosen = [catalog.get(i) for i in pool_ids]
+    else:
+        others = [r for r in catalog if r.id != rec.id]
+        if not others or n <= 0:
+            return []
+        picks = rng.permutation(len(others))[:n]
+        chosen = [others[i] for i in sorted(int(k) for k in picks)]
     pool = []
-    for i in sorted(int(k) for k in picks):
-        r = others[i]
+    for r in chosen:
         try:
             pool.append((r.id, int(r.obj_id), str(catalog.glb_path(r.id)), load_canonical_mesh(str(catalog.glb_path(r.id)))))
         except InputError:
@@ -201,8 +243,10 @@ def _support_mesh(extent: float, thickness: float) -> trimesh.Trimesh:
     return m
 
 
-def plan_object(catalog: Catalog, rec: CatalogRecord, tpl: dict, scene_id_start: int) -> tuple:
-    """Specs and camera plan of one object: ``(specs, camera_plan, scene_ids)``."""
+def plan_object(catalog: Catalog, rec: CatalogRecord, tpl: dict, scene_id_start: int,
+                pool_ids: list | None = None) -> tuple:
+    """Specs and camera plan of one object: ``(specs, camera_plan, scene_ids, pool ids)``.
+    ``pool_ids``: the catalog ids of its occluder pool (default: drawn from the seed)."""
     seed = int(tpl["seed"])
     K, width, height = camera_intrinsics(tpl["camera"])
     vcfg, viscfg = tpl["views"], tpl["visibility"]
@@ -221,10 +265,10 @@ def plan_object(catalog: Catalog, rec: CatalogRecord, tpl: dict, scene_id_start:
     thickness = float(sup["thickness"])
     support_mesh = _support_mesh(extent, thickness)
     occ = tpl["occluders"]
-    occ_params = {k: occ[k] for k in ("shapes", "shape_weights", "width_factor", "depth_factor", "gap_factor",
-                                          "camera_clearance") if k in occ}
+    occ_params = {k: occ[k] for k in ("shapes", "shape_weights", "size_factor", "max_size_factor", "aspect",
+                                      "gap_factor", "camera_clearance", "growth") if k in occ}
     occ_params.update(tolerance=float(viscfg["tolerance"]), max_attempts=int(viscfg["max_attempts"]))
-    pool = _catalog_pool(catalog, rec, int(occ.get("catalog_pool", 4)), derive_rng(seed, rec.obj_id, 1))
+    pool = _catalog_pool(catalog, rec, int(occ.get("catalog_pool", 4)), derive_rng(seed, rec.obj_id, 1), pool_ids)
     rcfg = tpl["render"]
     target_tags = {"protocol": PROTOCOL, "catalog_id": rec.id, "obj_id": int(rec.obj_id), "category": rec.category,
                    "symmetry": str(rec.symmetry_obj)}
@@ -266,7 +310,7 @@ def plan_object(catalog: Catalog, rec: CatalogRecord, tpl: dict, scene_id_start:
             )
             specs.append(spec)
     n_scenes = max(1, -(-len(specs) // per_scene))
-    return specs, cams, list(range(scene_id_start, scene_id_start + n_scenes))
+    return specs, cams, list(range(scene_id_start, scene_id_start + n_scenes)), [e[0] for e in pool]
 
 
 def _add_sensor_passes(specs: list, output: dict) -> None:
@@ -282,39 +326,205 @@ def _add_sensor_passes(specs: list, output: dict) -> None:
             spec.passes.append("ir")
 
 
+def select_records(catalog: Catalog, split: str = "test", record_ids: list | None = None) -> tuple:
+    """The records a benchmark renders: ``(records, excluded)``.
+
+    ``split``: one of :data:`RECORD_SPLITS` (a record's ``split`` field; ``all`` keeps
+    every record); ``record_ids``: only these catalog ids (unknown ids raise
+    :class:`InputError` naming ``catalog.json``). ``excluded``: the requested ids the
+    split left out, so a caller can say so rather than drop them silently.
+    """
+    if split not in RECORD_SPLITS:
+        raise InputError(f"unknown split {split!r} (known: {', '.join(RECORD_SPLITS)})")
+    if record_ids is not None:
+        unknown = [i for i in record_ids if i not in catalog.records]
+        if unknown:
+            raise InputError(f"no record {', '.join(map(repr, unknown))} in the catalog", catalog.root / "catalog.json")
+    wanted = None if record_ids is None else set(record_ids)
+    chosen, excluded = [], []
+    for rec in catalog:
+        if wanted is not None and rec.id not in wanted:
+            continue
+        if split != "all" and rec.split != split:
+            if wanted is not None:
+                excluded.append(rec.id)
+            continue
+        chosen.append(rec)
+    return chosen, excluded
+
+
+def check_reviewed(catalog: Catalog, records: list) -> None:
+    """Raise :class:`InputError` listing every record whose frame or symmetry provenance
+    is still ``auto`` (``--require-reviewed``)."""
+    pending = [(r.id, unreviewed_fields(r)) for r in records if unreviewed_fields(r)]
+    if pending:
+        listed = "; ".join(f"{rid} ({', '.join(f)} auto)" for rid, f in pending[:20])
+        more = f"; and {len(pending) - 20} more" if len(pending) > 20 else ""
+        raise InputError(f"{len(pending)} of {len(records)} models are not reviewed: {listed}{more} "
+                         "(confirm them with `poseforge annotate --confirm`, or drop --require-reviewed)",
+                         catalog.root / "catalog.json")
+
+
 def plan_benchmark(catalog: Catalog | str | Path, template: dict | None = None,
-                   overrides: dict | None = None, record_ids: list | None = None) -> BenchmarkPlan:
+                   overrides: dict | None = None, record_ids: list | None = None,
+                   occluder_pools: dict | None = None) -> BenchmarkPlan:
     """Plan the ObjaversePose benchmark of a catalog (see the module docstring).
 
     ``catalog``: a :class:`Catalog` or its folder; ``template``: the recipe dict
     (default :func:`load_template`); ``overrides``: nested or dotted keys applied on top
-    (CLI flags); ``record_ids``: restrict to these catalog ids. An object whose model
-    cannot be loaded is recorded in ``plan.failures`` and the others are planned.
+    (CLI flags); ``record_ids``: restrict to these catalog ids (further filtered by the
+    template's ``records.split``: held-out ``test`` records by default);
+    ``occluder_pools``: catalog id → the catalog ids of its occluder pool (a re-render of
+    a recorded benchmark; default: drawn from the seed). With ``records.require_reviewed``
+    unreviewed models are refused (:func:`check_reviewed`). An object whose model cannot
+    be loaded is recorded in ``plan.failures`` and the others are planned.
     Deterministic: the same catalog, template and seed give the same plan.
     """
     if not isinstance(catalog, Catalog):
         catalog = Catalog.load(catalog)
-    tpl = apply_overrides(template if template is not None else load_template(), overrides)
+    base = copy.deepcopy(template if template is not None else load_template())
+    base["records"] = {**RECORDS_DEFAULTS, **(base.get("records") or {})}
+    tpl = apply_overrides(base, overrides)
+    records, excluded = select_records(catalog, str(tpl["records"]["split"]), record_ids)
+    if tpl["records"].get("require_reviewed"):
+        check_reviewed(catalog, records)
     specs, camera_plans, objects, failures = [], {}, [], []
     scene_id = 1
-    for rec in catalog:
-        if record_ids is not None and rec.id not in record_ids:
-            continue
+    for rec in records:
         try:
-            obj_specs, cams, scene_ids = plan_object(catalog, rec, tpl, scene_id)
+            pool_ids = None if occluder_pools is None else occluder_pools.get(rec.id, [])
+            obj_specs, cams, scene_ids, pool = plan_object(catalog, rec, tpl, scene_id, pool_ids)
         except InputError as e:
             failures.append({"catalog_id": rec.id, "obj_id": int(rec.obj_id), "reason": str(e)})
             continue
         specs.extend(obj_specs)
         camera_plans[rec.id] = cams
-        objects.append(_object_entry(catalog, rec, scene_ids))
+        objects.append(_object_entry(catalog, rec, scene_ids, pool))
         scene_id = scene_ids[-1] + 1
     _add_sensor_passes(specs, tpl.get("output", {}))
     unreachable = [{"key": s.key, "catalog_id": s.frame["tags"]["catalog_id"],
                     "target": s.frame["tags"]["visibility_target"], "planned": s.frame["tags"]["visibility_planned"]}
                    for s in specs if not s.frame["tags"]["visibility_reached"]]
+    target_ids = [o["catalog_id"] for o in objects]
+    occluder_ids = sorted({i for o in objects for i in o["occluder_pool"]} - set(target_ids))
+    assets = ([asset_entry(catalog, catalog.get(i), "target") for i in target_ids]
+              + [asset_entry(catalog, catalog.get(i), "occluder") for i in occluder_ids])
     metadata = {"protocol": PROTOCOL, "seed": int(tpl["seed"]), "catalog": str(catalog.root.resolve()),
                 "poseforge_version": __version__, "n_objects": len(objects), "n_images": len(specs),
                 "n_scenes": len({(s.frame["split"], s.frame["scene_id"]) for s in specs}),
-                "unreachable": unreachable}
+                "unreachable": unreachable,
+                "selection": {"split": str(tpl["records"]["split"]), "requested": record_ids,
+                              "excluded_by_split": excluded},
+                "unreviewed": [{"catalog_id": o["catalog_id"], "obj_id": o["obj_id"], "fields": o["unreviewed"]}
+                               for o in objects if o["unreviewed"]],
+                "assets": assets}
     return BenchmarkPlan(specs, camera_plans, objects, tpl, metadata, failures)
+
+
+# --- re-rendering a recorded benchmark ------------------------------------------------
+def reproduction_record(plan: BenchmarkPlan, template_source: dict, cli_overrides: dict) -> dict:
+    """What ``dataset.json`` must hold for :func:`plan_from_dataset` to re-plan ``plan``.
+
+    ``template_source``: ``{"name", "path", "sha256"}`` of the recipe file the run read;
+    ``cli_overrides``: the template keys the command line set (``None`` values dropped).
+    """
+    return {"version": 1, "template": template_source,
+            "cli_overrides": {k: v for k, v in (cli_overrides or {}).items() if v is not None},
+            "seed": int(plan.template["seed"]), "selection": plan.metadata.get("selection"),
+            "assets": plan.metadata.get("assets", []),
+            "occluder_pools": {o["catalog_id"]: list(o["occluder_pool"]) for o in plan.objects}}
+
+
+def _restricted_catalog(dataset_path: Path, catalog: Catalog, assets: list) -> tuple:
+    """``(catalog view, old id → new id)``: the recorded assets found in ``catalog`` (by
+    source sha256, else by catalog id), carrying the recorded obj_ids, after checking that
+    every model file has the recorded sha256. Raises :class:`InputError` listing every
+    asset that is missing or differs."""
+    view = Catalog(catalog.root)
+    id_map, problems = {}, []
+    for a in assets:
+        rec = catalog.by_sha256(a.get("source_sha256") or "") or catalog.records.get(a.get("catalog_id"))
+        if rec is None:
+            problems.append(f"{a.get('catalog_id')}: no record with source sha256 {str(a.get('source_sha256'))[:12]}…")
+            continue
+        for name, want in (a.get("files_sha256") or {}).items():
+            path = catalog.glb_path(rec.id) if name == "model.glb" else catalog.ply_path(rec.id)
+            try:
+                have = sha256_file(path)
+            except OSError:
+                have = None
+            if have != want:
+                problems.append(f"{rec.id}: {name} sha256 {str(have)[:12]}… differs from the recorded "
+                                f"{str(want)[:12]}… ({path})")
+        copy_rec = CatalogRecord.from_dict(rec.to_dict())
+        # The benchmark's object ids and splits, whatever this catalog numbered or split.
+        copy_rec.obj_id = int(a["obj_id"])
+        copy_rec.split = str(a.get("split", copy_rec.split))
+        view.records[rec.id] = copy_rec
+        id_map[a["catalog_id"]] = rec.id
+    if problems:
+        raise InputError(f"cannot re-render {dataset_path}: {len(problems)} asset(s) missing or different in "
+                         f"{catalog.root}: " + "; ".join(problems), dataset_path)
+    return view, id_map
+
+
+def plan_from_dataset(dataset_json: str | Path, catalog: Catalog | str | Path) -> tuple:
+    """Re-plan the benchmark a ``dataset.json`` records, from ``catalog``:
+    ``(plan, reproduction record)``.
+
+    The recorded resolved recipe, seed, target list, obj_ids and occluder pools are used
+    as they are; every model must be in ``catalog`` with the recorded sha256 (source and
+    model files), else :class:`InputError` names the dataset file and lists them.
+    """
+    dataset_json = Path(dataset_json)
+    if dataset_json.is_dir():
+        dataset_json = dataset_json / "dataset.json"
+    data = read_json(dataset_json)
+    rep = data.get("reproduce") if isinstance(data, dict) else None
+    if not isinstance(rep, dict) or not rep.get("assets") or not isinstance(data.get("parameters"), dict):
+        raise InputError("no reproduction record (assets, recipe) in this dataset.json: written by an older "
+                         "poseforge or not a benchmark", dataset_json)
+    if not isinstance(catalog, Catalog):
+        catalog = Catalog.load(catalog)
+    view, id_map = _restricted_catalog(dataset_json, catalog, rep["assets"])
+    targets = [id_map[a["catalog_id"]] for a in rep["assets"] if a.get("role") == "target"]
+    pools = {id_map[k]: [id_map[i] for i in v] for k, v in (rep.get("occluder_pools") or {}).items()}
+    plan = plan_benchmark(view, template=data["parameters"], record_ids=targets, occluder_pools=pools)
+    return plan, rep
+
+
+def read_objects_file(path: str | Path, catalog: Catalog) -> list:
+    """Catalog ids listed in an objects file, in file order, duplicates dropped.
+
+    One object per line: a catalog id, a source file's sha256 (64 hex digits) or an
+    Objaverse uid (the record id of an Objaverse ingest, or the stem of its source
+    file); ``#`` starts a comment; blank lines are skipped. Every line that names no
+    record is listed in one :class:`InputError` naming the file.
+    """
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except FileNotFoundError:
+        raise InputError("objects file not found", path) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read the objects file: {e}", path) from None
+    by_stem = {}
+    for rec in catalog:
+        by_stem.setdefault(Path(rec.source_path).stem, rec.id)
+    ids, unknown = [], []
+    for lineno, line in enumerate(lines, start=1):
+        token = line.split("#", 1)[0].strip()
+        if not token:
+            continue
+        rec = catalog.records.get(token) or catalog.by_sha256(token.lower())
+        rid = rec.id if rec is not None else by_stem.get(token)
+        if rid is None:
+            unknown.append(f"line {lineno}: {token!r}")
+        elif rid not in ids:
+            ids.append(rid)
+    if unknown:
+        raise InputError(f"{len(unknown)} entries match no record of {catalog.root / 'catalog.json'} "
+                         f"(by catalog id, source sha256 or Objaverse uid): " + "; ".join(unknown[:20]), path)
+    if not ids:
+        raise InputError("the objects file lists no object", path)
+    return ids

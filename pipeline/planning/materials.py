@@ -206,3 +206,42 @@ def check_params(preset: str, params: dict) -> None:
         shape = (3,) if key in VECTOR_KEYS else ()
         if arr.shape != shape or not np.all(np.isfinite(arr)):
             raise InputError(f"material preset {preset!r}: {key} must be a finite {shape or 'scalar'} value")
+
+
+def _luminance(rgb) -> float:
+    r, g, b = (float(v) for v in rgb)
+    return 0.2126 * r + 0.7152 * g + 0.0722 * b
+
+
+def fit_to_object(material: MaterialSpec, size_m: float, min_contrast: float = 0.35) -> MaterialSpec:
+    """A copy of a procedural material made to read as a texture on an object of about
+    ``size_m`` metres (its largest extent), not as a flat colour.
+
+    The presets' ranges suit a support a metre or more across; on a 0.1 m object their
+    noise and veins would be wider than the object. Here ``scale`` (features per metre)
+    becomes 2–6 features per object and ``tile_size`` 15–40 % of it, keeping the drawn
+    value's place in its range (no new draws: the spec stays a function of the seed);
+    and the two colours differ in linear luminance by at least ``min_contrast`` of the
+    brighter (the darker one is darkened). Other kinds are returned unchanged.
+    """
+    if material.kind != "procedural" or not material.preset or size_m <= 0:
+        return material
+    params = {k: (list(v) if isinstance(v, list) else v) for k, v in material.params.items()}
+    preset = material.preset
+
+    def place(key: str) -> float:
+        lo, hi = param_range(preset, key)
+        return float(np.clip((params[key] - lo) / (hi - lo), 0.0, 1.0)) if hi > lo else 0.5
+
+    if "scale" in params and preset != "tiles":
+        params["scale"] = (2.0 + 4.0 * place("scale")) / float(size_m)
+    if "tile_size" in params:
+        params["tile_size"] = float(size_m) * (0.15 + 0.25 * place("tile_size"))
+    la, lb = _luminance(params["color_a"]), _luminance(params["color_b"])
+    bright = max(la, lb)
+    if bright > 1e-6 and abs(la - lb) < min_contrast * bright:
+        key, dark = ("color_b", lb) if lb <= la else ("color_a", la)
+        factor = bright * (1.0 - min_contrast) / max(dark, 1e-6)
+        params[key] = [float(v) * factor for v in params[key]]
+    check_params(preset, params)
+    return MaterialSpec(kind="procedural", preset=preset, params=params)

@@ -5,22 +5,27 @@ Visibility is BOP's: visible pixels of the target / pixels of its full silhouett
 It is *measured* by ray casting the target's silhouette pixels against the occluder
 (and the support surface), never estimated.
 
-Placement (one occluder per occluded frame, BOP-like shapes: ``box``, ``cylinder``, or
-another ``catalog`` object):
+Placement: one occluder per occluded frame, like a neighbouring object in BOP clutter —
+preferably another ``catalog`` object (its own textures, its natural size when that is
+a neighbour's), else a ``box`` or ``cylinder`` block (depth 0.5–1 × its width, not a
+slab) with a textured procedural material (:func:`.materials.fit_to_object`). Sizes are
+relative to the target: ``size_factor`` (0.5–1 target bounding diameters by default),
+never above ``max_size_factor`` (1.8) but for the last resort below.
 
-* **grounded** (preferred): the occluder stands on the support surface between the
-  target and the camera's foot point, facing the camera, tall enough to cover the
-  target's top in the image, as wide as 0.6–1.1 target bounding diameters (grown when too small);
-* **floating**: when the camera is too steep for a standing occluder to fit between
-  the target and the camera's foot point, the occluder hovers on the line of sight,
-  facing the camera (lifted clear of the support if it would dip into it).
+* **grounded** (preferred): the occluder stands on the support right in front of the
+  target (its far face a ``gap`` from the target's bounding sphere), so it is at about
+  the target's distance from the camera; tall enough to hide the target's top if the
+  size cap allows;
+* **floating**: the last two tries, or when the camera is too steep for a block to
+  stand between the target and the camera's foot point: the occluder hovers on the
+  line of sight at the target's distance, facing the camera (lifted clear of the
+  support if it would dip into it); the very last try is a box grown past the cap.
 
 The occluder then slides sideways (perpendicular to the view, parallel to the ground)
 by ``s`` metres; visibility grows from ``vis(0)`` (centred) to the unoccluded value, and
 bisection on ``s`` finds the target within the tolerance. A too-small occluder grows
-(×1.5) and another shape is tried (the last try is always a box, which can widen
-freely); after ``max_attempts`` the closest result is kept and the frame is flagged
-``reached = False`` (the dataset report lists it).
+(× ``growth``) and another shape is tried; after ``max_attempts`` the closest result is
+kept and the frame is flagged ``reached = False`` (the dataset report lists it).
 """
 from __future__ import annotations
 
@@ -34,6 +39,7 @@ from ..frames import invert_transform, make_transform
 from ..raycast import RaycastScene
 from ..scene_spec import MaterialSpec, ObjectSpec
 from ..spec_geometry import primitive_mesh
+from .materials import fit_to_object
 
 SHAPES = ("box", "cylinder", "catalog")
 
@@ -173,57 +179,89 @@ def _frame_facing(u: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.ndarray:
     return np.stack([a, y / np.linalg.norm(y), u], axis=1)
 
 
-def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground_y: float | None,
-                     shape: str, growth: float, rng: np.random.Generator,
-                     catalog_mesh: trimesh.Trimesh | None, params: dict) -> _Family:
-    """One occluder (shape, size, anchor pose) and its sideways slide.
-
-    The occluder's far face keeps ``gap`` from the target's bounding sphere and its near
-    face stays at least ``camera_clearance`` × the camera distance away from the camera
-    (along the ground for grounded occluders), so it never swallows the camera.
-    """
+def _ground_room(view: TargetView, center: np.ndarray, radius: float, params: dict) -> float:
+    """Metres left, along the ground towards the camera, for an occluder standing in
+    front of the target beyond the minimal block depth (negative: too steep a view)."""
     eye = view.eye
-    gap = radius * params["gap_factor"]
-    width = 2.0 * radius * growth * rng.uniform(*params["width_factor"])
-    depth = 2.0 * radius * rng.uniform(*params["depth_factor"])
-    tall = rng.uniform(1.05, 1.3)
+    hv = eye - center
+    hv[1] = 0.0
+    dist = float(np.linalg.norm(eye - center))
+    room = float(np.linalg.norm(hv)) - radius * (1.0 + params["gap_factor"]) - params["camera_clearance"] * dist
+    return room - 2.0 * radius * params["size_factor"][0] * params["aspect"][0]
+
+
+def _sight_height(eye: np.ndarray, center: np.ndarray, radius: float, ground_dist: float) -> float:
+    """Height (world y) of the sight line from ``eye`` to the top of the target's
+    bounding sphere where it passes ``ground_dist`` metres (horizontally) in front of
+    the target: an occluder standing there must reach it to hide the target's top."""
     hv = eye - center
     hv[1] = 0.0
     dist_h = float(np.linalg.norm(hv))
+    frac = 1.0 - ground_dist / dist_h
+    return float(eye[1] + frac * (center[1] + radius - eye[1]))
+
+
+def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground_y: float | None,
+                     shape: str, growth: float, rng: np.random.Generator,
+                     catalog_mesh: trimesh.Trimesh | None, params: dict, grounded: bool,
+                     uncapped: bool = False) -> _Family:
+    """One occluder (shape, size, anchor pose) and its sideways slide.
+
+    Sizes are those of a neighbouring object: a primitive's width is ``size_factor`` ×
+    the target's bounding diameter (× ``growth``), its depth ``aspect`` × its width (a
+    block, not a slab), its height what hides the target's top from this camera; a
+    catalog object keeps its natural size when that lies in the ``size_factor`` band and
+    is scaled into it (or up to the height needed) otherwise. No occluder's bounding
+    diameter exceeds ``max_size_factor`` target diameters (× ``growth`` when ``uncapped``:
+    the last resort). ``grounded``: it stands on the support right in front of
+    the target (its far face ``gap`` from the target's bounding sphere), at about the
+    target's distance from the camera; else it floats on the line of sight at that same
+    distance, facing the camera.
+    """
+    eye = view.eye
+    diameter = 2.0 * radius
+    gap = radius * params["gap_factor"]
+    cap = float(params["max_size_factor"]) * diameter * (max(1.0, growth) if uncapped else 1.0)
+    width = diameter * growth * rng.uniform(*params["size_factor"])
+    depth = width * rng.uniform(*params["aspect"])
     dist = float(np.linalg.norm(eye - center))
-    clearance = float(params["camera_clearance"])
-    room_ground = dist_h - (radius + gap) - clearance * dist
-    grounded = ground_y is not None and room_ground >= 2.0 * radius * params["depth_factor"][0]
+    hv = eye - center
+    hv[1] = 0.0
+    dist_h = float(np.linalg.norm(hv))
     if grounded:
         u = hv / dist_h
-        # The sight line to the target's top crosses the occluder's far face (at ground
-        # distance radius + gap) at this height: that tall, the occluder can hide it all.
-        frac = 1.0 - (radius + gap) / dist_h
-        height = (eye[1] + frac * (center[1] + radius - eye[1]) - ground_y) * growth * tall
-        room = room_ground
+        room = dist_h - (radius + gap) - float(params["camera_clearance"]) * dist
     else:
         u = (eye - center) / dist
-        height = 2.0 * radius * growth * rng.uniform(*params["width_factor"])
-        room = dist - (radius + gap) - clearance * dist
+        room = dist - (radius + gap) - float(params["camera_clearance"]) * dist
     R = _frame_facing(u)
     scale = 1.0
-    if shape == "cylinder":
-        width = min(width, room)  # its depth is its diameter
-        size = [width, height, width]
-    elif shape == "catalog" and catalog_mesh is not None:
+    if shape == "catalog" and catalog_mesh is not None:
         ext = np.maximum(np.asarray(catalog_mesh.extents, dtype=np.float64), 1e-9)
-        scale = float(max(height / ext[1], width / ext[0]))
-        scale = min(scale, room / ext[2])
+        natural = float(np.linalg.norm(ext))
+        lo, hi = (f * diameter * growth for f in params["size_factor"])
+        scale = float(np.clip(natural, lo, hi)) / natural
+        if grounded:  # tall enough to hide the target's top, if the cap allows
+            need = _sight_height(eye, center, radius, radius + gap + ext[2] * scale) - ground_y
+            scale = max(scale, need / ext[1])
+        scale = min(scale, cap / natural, max(room, 1e-6) / ext[2])
         size = [float(v) for v in ext * scale]
     else:
-        shape = "box"
-        size = [width, height, min(depth, room)]
+        if shape == "cylinder":
+            depth = width  # its depth is its diameter
+        depth = min(depth, max(room, 1e-6))
+        if grounded:
+            height = (_sight_height(eye, center, radius, radius + gap + depth) - ground_y) * rng.uniform(1.05, 1.25)
+        else:
+            height = width * rng.uniform(0.8, 1.25)
+        # Within the size cap: the height gives way first (a block, not a tower).
+        height = max(min(height, float(np.sqrt(max(cap ** 2 - width ** 2 - depth ** 2, 0.0)))), 0.25 * width)
+        shape = shape if shape == "cylinder" else "box"
+        size = [width, height, depth]
     depth = size[2]
+    centre = center + u * (radius + gap + depth / 2.0)
     if grounded:
-        centre = center + u * (radius + gap + depth / 2.0)
         centre[1] = ground_y + size[1] / 2.0
-    else:
-        centre = center + u * (radius + gap + depth / 2.0)
     if shape == "catalog" and catalog_mesh is not None:
         mesh = catalog_mesh.copy()
         mesh.apply_scale(scale)
@@ -244,16 +282,18 @@ def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground
 
 
 OCCLUDER_DEFAULTS = {
-    "shapes": ["box", "cylinder", "catalog"],
-    "shape_weights": [0.4, 0.3, 0.3],
-    "width_factor": [0.6, 1.1],   # occluder width in target bounding diameters
-    "depth_factor": [0.1, 0.4],   # occluder depth (along the view) in bounding diameters
+    "shapes": ["catalog", "box", "cylinder"],
+    "shape_weights": [0.6, 0.2, 0.2],   # other catalog objects first: clutter, with their own textures
+    "size_factor": [0.6, 1.2],    # occluder size in target bounding diameters (a neighbour's)
+    "max_size_factor": 2.0,       # never larger than this (bounding diameter), but in the last resort
+    "aspect": [0.5, 1.0],         # a primitive's depth / width: blocks and cans, not slabs
     "gap_factor": 0.1,            # clearance to the target's bounding sphere, in radii
     "camera_clearance": 0.3,      # the occluder's near face stays this share of the
                                   # camera distance away from the camera
+    "growth": 1.3,                # size factor after a placement that hid too little
     "tolerance": 0.05,            # |measured - target| allowed (absolute)
     "aim": 0.02,                  # bisection stops inside this (tighter than tolerance)
-    "max_attempts": 4,
+    "max_attempts": 6,
     "bisection_steps": 14,
 }
 
@@ -288,24 +328,34 @@ def plan_occluder(
     shapes = [s for s in p["shapes"] if s != "catalog" or len(catalog_occluders)]
     weights = np.asarray([p["shape_weights"][list(p["shapes"]).index(s)] for s in shapes], dtype=np.float64)
     weights /= weights.sum()
+    n_attempts = int(p["max_attempts"])
+    # Standing on the support needs room between the target and the camera's foot point.
+    can_ground = ground_y is not None and _ground_room(view, center, radius, p) > 0.0
     best = None  # (error, vis, family, s, shape, catalog entry)
     growth = 1.0
     attempts = 0
-    for attempts in range(1, int(p["max_attempts"]) + 1):
+    for attempts in range(1, n_attempts + 1):
         shape = shapes[int(rng.choice(len(shapes), p=weights))]
-        if attempts == int(p["max_attempts"]) and attempts > 1:
-            shape = "box"  # the last try: a box can always be widened, whatever the room
+        # Neighbours on the support first; only the last tries float on the line of
+        # sight (steep views), and the very last is a box grown past the size cap,
+        # which can always hide enough.
+        last = attempts == n_attempts and attempts > 1
+        grounded = can_ground and attempts <= max(1, n_attempts - 2)
+        if not grounded and best is not None and best[2].mode == "grounded":
+            growth = 1.0  # a floating occluder starts from a neighbour's size again
+        if last:
+            shape, growth = "box", max(growth, 1.0) * float(p["growth"]) ** 2
         entry = None
         if shape == "catalog":
             entry = catalog_occluders[int(rng.integers(len(catalog_occluders)))]
         fam = _occluder_family(view, center, radius, ground_y, shape, growth, rng,
-                               entry[3] if entry else None, p)
+                               entry[3] if entry else None, p, grounded, uncapped=last)
         vis0 = visibility_with(view, fam.mesh, fam.at(0.0))
         cand = (abs(vis0 - target_visibility), vis0, fam, 0.0, shape, entry)
         if best is None or cand[0] < best[0]:
             best = cand
         if vis0 > target_visibility + aim:  # even centred it hides too little: grow
-            growth *= 1.5
+            growth *= float(p["growth"])
             continue
         lo, hi = 0.0, fam.s_max
         vis_hi = visibility_with(view, fam.mesh, fam.at(hi))
@@ -339,6 +389,6 @@ def plan_occluder(
                          material=MaterialSpec(kind="asset"))  # another object keeps its own look
     else:
         obj = ObjectSpec(instance_id=instance_id, role="occluder", source="primitive", T_world_object=T.tolist(),
-                         shape=shape, size=fam.size, material=material or MaterialSpec())
+                         shape=shape, size=fam.size, material=fit_to_object(material, max(fam.size)) if material else MaterialSpec())
     return OccluderPlan(target_visibility, vis, err <= tol, obj, fam.mode, shape, attempts, float(s),
                         info={"base": base, "size": fam.size, "scale": fam.scale})
