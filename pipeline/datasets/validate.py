@@ -13,7 +13,10 @@ pose with the image's ``cam_K``. Checks, per GT instance:
   the uncut ray-cast silhouette, ``bbox_visib`` is the visible mask's box;
 * every JSON field and file is present and typed right (``camera.json``,
   ``models_info.json``, models, ``scene_*.json``, the ObjaversePose sidecar and its
-  shape-point files, ``test_targets_bop19.json``, ``dataset.json``).
+  shape-point files, ``test_targets_bop19.json``, ``dataset.json``);
+* the models are the ones ``dataset.json`` records (``reproduce.assets``: each target's
+  ``models/obj_XXXXXX.ply`` has the recorded sha256), so a re-render elsewhere
+  (``render benchmark --from-dataset``) is confirmed to use the same models.
 """
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ import numpy as np
 
 from ..bop.targets import VISIB_MIN as TARGET_VISIB_MIN
 from ..errors import InputError
-from ..io_utils import read_json
+from ..io_utils import read_json, sha256_file
 from ..raycast import RaycastScene, render_model_depth
 
 SIDECAR_FILE = "scene_objaversepose.json"
@@ -201,6 +204,25 @@ def _scene_dirs(root: Path, split: str | None) -> list:
     return out
 
 
+def _check_recorded_assets(rep: ValidationReport, root: Path, dataset: dict) -> None:
+    """The models a benchmark's ``dataset.json`` records (``reproduce.assets``, targets)
+    are the ones in ``models/``: each ``obj_XXXXXX.ply`` has the recorded sha256, so a
+    re-render (``render benchmark --from-dataset``) is confirmed to use the same models."""
+    record = dataset.get("reproduce") if isinstance(dataset, dict) else None
+    if not isinstance(record, dict):
+        return
+    for a in record.get("assets") or []:
+        if not isinstance(a, dict) or a.get("role") != "target":
+            continue
+        ply = root / "models" / f"obj_{int(a.get('obj_id', 0)):06d}.ply"
+        want = (a.get("files_sha256") or {}).get("model.ply")
+        if not ply.is_file():
+            rep.error(ply, f"model of recorded asset {a.get('catalog_id')!r} missing")
+        elif want != sha256_file(ply):
+            rep.error(ply, f"sha256 differs from the one dataset.json records for {a.get('catalog_id')!r} "
+                           f"({str(want)[:12]}…)")
+
+
 def validate_dataset(root: str | Path, split: str | None = None, max_images_per_scene: int | None = None,
                      iou_min: float = 0.98, depth_tol_mm: float = 1.0, visib_tol: float = 1e-3) -> ValidationReport:
     """Check the dataset at ``root`` (see the module docstring). ``max_images_per_scene``
@@ -222,6 +244,7 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
         for key in ("parameters", "seed", "versions", "software"):
             if key not in dataset:
                 rep.error(root / "dataset.json", f"missing field {key!r}")
+        _check_recorded_assets(rep, root, dataset)
     models_info = _read_json_checked(rep, root / "models" / "models_info.json") or {}
     meshes = {}
     for key, info in models_info.items():
