@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 import trimesh
 from benchmark_fixtures import make_dataset
+from scipy.spatial.transform import Rotation
 
 from pipeline.bop.reader import BopDataset
 from pipeline.bridges.bop_method import LAYOUTS, export_bop_method, gt_detections, import_bop_csv
@@ -29,6 +30,7 @@ from pipeline.bridges.foundationpose import MANIFEST, export_foundationpose, imp
 from pipeline.bridges.genpose import import_genpose
 from pipeline.bridges.gigapose import CNOS_FILES
 from pipeline.bridges.nocs import image_ids_from_path, import_nocs
+from pipeline.bridges.omni6dpose import export_omni6dpose, mask_value
 from pipeline.bridges.safe_pickle import load_restricted
 from pipeline.cli import main
 from pipeline.errors import InputError, PoseforgeError
@@ -356,10 +358,61 @@ def fake_cutoop(monkeypatch):
     return DetectMatch, SymLabel, CameraIntrinsicsBase
 
 
+def _load_exr_like_cutoop(path: str, channel: int | None = None) -> np.ndarray:
+    """The toolkit's Dataset.load_depth / load_mask reads (cv2, ANYCOLOR | ANYDEPTH)."""
+    img = cv2.imread(path, cv2.IMREAD_ANYCOLOR | cv2.IMREAD_ANYDEPTH)
+    if img.ndim == 3:
+        img = img[:, :, 0 if channel is None else channel]
+    return img
+
+
+def test_omni6dpose_export_is_what_the_toolkit_reads(dataset, tmp_path):
+    assert all(int(np.array(mask_value(k) * np.float32(255), dtype=np.uint8)) == k for k in range(1, 256))
+    ds = BopDataset(dataset)
+    out = tmp_path / "omni"
+    assert main(["export", "omni6dpose", str(dataset), str(out)]) == 0
+    prefixes = sorted(p[:-9] for p in glob.glob(str(out / "**/*_color.png"), recursive=True))  # Dataset.glob_prefix
+    assert len(prefixes) == sum(len(ds.image_ids(s)) for s in ds.scene_ids())
+    obj_meta = json.loads((out / "obj_meta.json").read_text())
+    for prefix in prefixes:
+        scene_id, im_id = int(Path(prefix).parent.name), int(Path(prefix).name.rstrip("_"))
+        meta = json.loads(Path(prefix + "meta.json").read_text())
+        intr = meta["camera"]["intrinsics"]
+        K = ds.camera_K(scene_id, im_id)
+        assert [intr["fx"], intr["fy"], intr["cx"], intr["cy"]] == [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]
+        depth = _load_exr_like_cutoop(prefix + "depth.exr")
+        assert np.allclose(depth, ds.depth_mm(scene_id, im_id) / 1000.0, atol=1e-6)
+        mask = np.array(_load_exr_like_cutoop(prefix + "mask.exr", channel=2) * 255, dtype=np.uint8)
+        for key, obj in meta["objects"].items():
+            mask_id = int(key.split("_")[0])
+            g = ds.gt(scene_id, im_id)[mask_id - 1]
+            src = cv2.imread(str(ds.scene_dir(scene_id) / "mask_visib" / f"{im_id:06d}_{g.index:06d}.png"), -1) > 0
+            assert np.array_equal(mask == mask_id, src) and obj["is_valid"] == bool(src.any())
+            w, x, y, z = obj["quaternion_wxyz"]
+            assert np.allclose(Rotation.from_quat([x, y, z, w]).as_matrix(), g.R, atol=1e-9)
+            assert np.allclose(obj["translation"], g.t / 1000.0)
+            assert obj["meta"]["bbox_side_len"] == g.extra["size"]
+            info = obj_meta["instance_dict"][obj["meta"]["oid"]]
+            assert info["class_name"] == g.extra["category"] and info["dimensions"] == g.extra["size"]
+            assert info["tag"]["symmetry"] == {"any": False, "x": "none", "y": "none", "z": "none"}
+            labels = {c["name"]: c["label"] for c in obj_meta["class_list"]}
+            assert obj["meta"]["class_label"] == labels[g.extra["category"]] >= 1
+
+
 def test_genpose_detect_match_round_trip(dataset, tmp_path, fake_cutoop):
     DetectMatch, SymLabel, Intr = fake_cutoop
     ds = BopDataset(dataset)
-    rows = [(s, i, g) for s in ds.scene_ids() for i in ds.image_ids(s) for g in ds.gt(s, i)]
+    omni = tmp_path / "omni"
+    export_omni6dpose(ds, omni)
+    # GenPose2's evaluation: one row per valid object of each frame, image_path = prefix + 'color.png'
+    rows, image_paths = [], []
+    for prefix in sorted(p[:-9] for p in glob.glob(str(omni / "**/*_color.png"), recursive=True)):
+        meta = json.loads(Path(prefix + "meta.json").read_text())
+        scene_id, im_id = int(Path(prefix).parent.name), int(Path(prefix).name.rstrip("_"))
+        for key, obj in meta["objects"].items():
+            if obj["is_valid"]:
+                rows.append((scene_id, im_id, ds.gt(scene_id, im_id)[int(key.split("_")[0]) - 1]))
+                image_paths.append(prefix + "color.png")
     gt_affine = np.array([_gt_T(g) for _, _, g in rows])
     pred_affine = gt_affine.copy()
     pred_affine[0, 0, 3] += 0.03  # one estimate 3 cm off
@@ -369,7 +422,7 @@ def test_genpose_detect_match_round_trip(dataset, tmp_path, fake_cutoop):
         gt_affine=gt_affine, gt_size=pred_size.copy(),
         gt_sym_labels=np.array([SymLabel(False, "none", "none", "none")] * len(rows), dtype=object),
         gt_class_labels=np.zeros(len(rows), dtype=int), pred_affine=pred_affine, pred_size=pred_size,
-        image_path=[f"/data/omni6dpose_layout/{s:06d}/{i:06d}_color.png" for s, i, _ in rows],
+        image_path=image_paths,
         camera_intrinsics=[Intr(1.0, 1.0, 0.0, 0.0, 128, 96)] * len(rows),
         detect_scores=np.linspace(1.0, 0.5, len(rows)))
     path = tmp_path / "detect_match.pkl"

@@ -8,7 +8,8 @@ Each module names the public repository file its layout was taken from.
   by :mod:`.bop_method` (``poseforge export bop-method``); their BOP19 CSV is scored
   directly by ``poseforge eval`` or converted with the model's size
   (``poseforge import bop-csv``);
-* :mod:`.genpose` — GenPose++ / Omni6DPose ``detect_match.pkl`` → predictions;
+* :mod:`.omni6dpose` — Omni6DPose frames out (``poseforge export omni6dpose``) for
+  GenPose++; :mod:`.genpose` — its ``detect_match.pkl`` back (``poseforge import genpose``);
 * :mod:`.nocs` — NOCS-style result pickles (``pred_RTs`` sRT, ``pred_scales``) →
   predictions;
 * :mod:`.safe_pickle` — the restricted unpickler both pickle formats go through;

@@ -84,6 +84,32 @@ def place_dir(src: Path, dst: Path, copy: bool) -> None:
         dst.symlink_to(os.path.relpath(src.resolve(), dst.parent.resolve()))
 
 
+def rgb_path(ds: BopDataset, scene_id: int, im_id: int) -> Path:
+    """The RGB image of an image (``rgb/<im:06d>.png``, ``.jpg`` or ``.jpeg``)."""
+    folder = ds.scene_dir(scene_id) / "rgb"
+    for ext in (".png", ".jpg", ".jpeg"):
+        p = folder / f"{im_id:06d}{ext}"
+        if p.is_file():
+            return p
+    raise InputError(f"RGB image of image {im_id} not found", folder)
+
+
+def write_rgb_png(ds: BopDataset, scene_id: int, im_id: int, dst: Path) -> None:
+    """``dst`` (PNG) = the image's RGB: the file copied when it is a PNG, re-encoded otherwise."""
+    src = rgb_path(ds, scene_id, im_id)
+    if src.suffix == ".png":
+        place_file(src, dst, copy=True)
+        return
+    import cv2
+
+    img = cv2.imread(str(src), cv2.IMREAD_COLOR)
+    if img is None:
+        raise InputError("cannot read image", src)
+    with atomic_path(dst) as tmp:
+        if not cv2.imwrite(str(tmp), img):  # the temporary name keeps the .png suffix
+            raise InputError("cannot write PNG", dst)
+
+
 def refuse_rgb_in_path(path: Path, method: str, why: str) -> None:
     """Raise when ``path`` contains ``rgb`` in a folder name: ``why`` names the reader that
     finds sibling folders by replacing every ``rgb`` in the image path."""

@@ -50,22 +50,20 @@ from ..errors import InputError, PoseforgeError
 from ..evaluation.predictions import Prediction, check_rotation
 from ..frames import M_TO_MM
 from ..io_utils import atomic_path, read_json, write_bytes, write_json
-from .common import ImportReport, model_size_m, place_file, pose_in_canonical, refuse_rgb_in_path
+from .common import (
+    ImportReport,
+    model_size_m,
+    place_file,
+    pose_in_canonical,
+    refuse_rgb_in_path,
+    write_rgb_png,
+)
 
 MANIFEST = "poseforge_foundationpose.json"
 MANIFEST_FORMAT = "poseforge.foundationpose-export/1"
 RUN_SCRIPT = "run_foundationpose.sh"
 POSES_SUBDIR = "fp_out/ob_in_cam"  # run_foundationpose.sh passes --debug_dir <folder>/fp_out
 PER_MODES = ("frame", "scene")
-
-
-def _rgb_path(ds: BopDataset, scene_id: int, im_id: int) -> Path:
-    folder = ds.scene_dir(scene_id) / "rgb"
-    for ext in (".png", ".jpg", ".jpeg"):
-        p = folder / f"{im_id:06d}{ext}"
-        if p.is_file():
-            return p
-    raise InputError(f"RGB image of image {im_id} not found", folder)
 
 
 def depth_mm_to_png(depth_mm: np.ndarray) -> np.ndarray:
@@ -141,12 +139,7 @@ def export_foundationpose(ds: BopDataset, out: str | Path, per: str = "frame", m
                 raise InputError(f"scene {scene_id}: cam_K changes between images; FoundationPose's demo reads one "
                                  "cam_K.txt per folder (use per='frame')", ds.scene_dir(scene_id) / "scene_camera.json")
             K = K_im
-            src_rgb = _rgb_path(ds, scene_id, im_id)
-            if src_rgb.suffix == ".png":
-                place_file(src_rgb, folder / "rgb" / f"{im_id:06d}.png", copy=True)
-            else:  # the demo globs *.png only
-                img = cv2.imread(str(src_rgb), cv2.IMREAD_COLOR)
-                write_bytes(folder / "rgb" / f"{im_id:06d}.png", encode_png(img[..., ::-1]))
+            write_rgb_png(ds, scene_id, im_id, folder / "rgb" / f"{im_id:06d}.png")
             write_bytes(folder / "depth" / f"{im_id:06d}.png", encode_png(depth_mm_to_png(ds.depth_mm(scene_id, im_id))))
             mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
             write_bytes(folder / "masks" / f"{im_id:06d}.png", encode_png(np.where(mask > 0, 255, 0).astype(np.uint8)))

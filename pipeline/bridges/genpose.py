@@ -15,7 +15,7 @@ toolkit's classes (``DetectMatch``, ``DetectOutput``, ``SymLabel``,
 ``cutoop`` is imported or run, and any other class is refused.
 
 Mapping back: the image from ``image_path`` (``.../<scene digits>/<im digits>_color.png``,
-the Omni6DPose frame prefix ``<im>_`` inside a scene folder); the instance from
+the frame prefixes :mod:`pipeline.bridges.omni6dpose` writes); the instance from
 ``gt_affine``: the image's GT instance at that translation (within ``match_tol_m``, 5 mm
 by default — a larger gap means the file was made on other data and is reported).
 ``R = pred_affine[:3, :3]`` (must be a rotation), ``t = pred_affine[:3, 3]`` m,

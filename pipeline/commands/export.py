@@ -4,6 +4,7 @@
 
     poseforge export foundationpose DATASET OUT [--per frame|scene] [--depth-dir depth] [--split S]
     poseforge export bop-method --method sam6d|gigapose|megapose DATASET OUT [--name tudl] [--copy]
+    poseforge export omni6dpose DATASET OUT        # GenPose++ / Omni6DPose toolkit frames
 
 The method then runs unchanged in its own environment; ``poseforge import`` (or
 ``poseforge eval`` for BOP CSV) brings its results back. See :mod:`pipeline.bridges`.
@@ -15,7 +16,7 @@ import argparse
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
-        "export", help="write a dataset in the layout FoundationPose, SAM-6D, GigaPose or MegaPose reads",
+        "export", help="write a dataset in the layout FoundationPose, SAM-6D, GigaPose, MegaPose or GenPose++ reads",
         description=__doc__.split("::")[0].strip(),
     )
     sub = p.add_subparsers(dest="bridge", metavar="METHOD", required=True)
@@ -46,6 +47,15 @@ def add_parser(subparsers) -> None:
                     help="BOP dataset name to export under (the methods find datasets by name; default tudl)")
     bm.add_argument("--copy", action="store_true", help="copy files instead of relative symlinks (to move the export)")
     bm.set_defaults(func=run_bop_method)
+
+    om = sub.add_parser(
+        "omni6dpose", help="Omni6DPose frames (<im>_color.png, _depth.exr m, _mask.exr, _meta.json) for GenPose++",
+        description="Writes OUT/<scene>/<im>_{color.png,depth.exr,mask.exr,meta.json} and OUT/obj_meta.json (GenPose2 "
+                    "reads it as configs/real_obj_meta.json); results come back with 'poseforge import genpose'.",
+    )
+    _dataset_args(om)
+    om.add_argument("--mask-dir", default="mask_visib", help="instance masks written to _mask.exr (default mask_visib)")
+    om.set_defaults(func=run_omni6dpose)
 
 
 def _dataset_args(p) -> None:
@@ -81,4 +91,15 @@ def run_bop_method(args: argparse.Namespace) -> int:
     for note in m["notes"]:
         print(f"  note: {note}")
     print(f"next steps: {args.out}/HOWTO_{args.method}.txt")
+    return 0
+
+
+def run_omni6dpose(args: argparse.Namespace) -> int:
+    from ..bop.reader import BopDataset
+    from ..bridges.omni6dpose import export_omni6dpose
+
+    ds = BopDataset(args.dataset, split=args.split, depth_dir=args.depth_dir)
+    m = export_omni6dpose(ds, args.out, mask_dir=args.mask_dir)
+    print(f"wrote {m['n_frames']} Omni6DPose frames to {args.out}/ and {args.out}/obj_meta.json "
+          f"({len(m['classes'])} classes); GenPose++'s detect_match.pkl comes back with 'poseforge import genpose'")
     return 0
