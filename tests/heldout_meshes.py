@@ -33,7 +33,8 @@ class HeldOut:
     vectors in the native file axes (``forward`` ``None`` when the symmetry makes it
     moot); ``native_up``: the up axis the file was authored with (``"y"`` or ``"z"``);
     ``kind``: ``"tall"``, ``"legged"`` (legs or wheels), ``"object"`` or ``"round"``;
-    ``symmetry``: the true label (canonical axes)."""
+    ``symmetry``: the true label (canonical axes), ``None`` where it cannot be judged by
+    eye (near-symmetric robots)."""
 
     name: str
     source: str            # path under pybullet_data, "urdf:<path>" or "suzanne"
@@ -41,7 +42,7 @@ class HeldOut:
     up: tuple
     forward: tuple | None
     kind: str
-    symmetry: str
+    symmetry: str | None
 
 
 #: Hand labels (native file axes), from the depth renders of ``write_views``.
@@ -56,6 +57,9 @@ HELDOUT: tuple[HeldOut, ...] = (
     HeldOut("soccerball", "soccerball.obj", "y", (0, 1, 0), None, "round", "sphere"),
     HeldOut("table", "urdf:table/table.urdf", "z", (0, 0, 1), (1, 0, 0), "legged", "y-half"),
     HeldOut("racecar", "urdf:racecar/racecar.urdf", "z", (0, 0, 1), (1, 0, 0), "legged", "none"),
+    HeldOut("a1", "urdf:a1/a1.urdf", "z", (0, 0, 1), (1, 0, 0), "legged", "none"),
+    HeldOut("husky", "urdf:husky/husky.urdf", "z", (0, 0, 1), None, "legged", None),
+    HeldOut("r2d2", "urdf:r2d2.urdf", "z", (0, 0, 1), None, "legged", None),
     HeldOut("suzanne", "suzanne", "z", (0, 0, 1), (0, -1, 0), "object", "none"),
 )
 
@@ -105,25 +109,27 @@ SUZANNE_SCRIPT = r"""
 import sys, bpy
 bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.mesh.primitive_monkey_add(size=0.2)
-bpy.ops.wm.obj_export(filepath=sys.argv[-1], forward_axis="Y", up_axis="Z", export_materials=False)
+bpy.ops.wm.obj_export(filepath=sys.argv[-2], forward_axis="Y", up_axis="Z", export_materials=False)
+bpy.ops.export_scene.gltf(filepath=sys.argv[-1], export_format="GLB", export_yup=True)
 """
 
 
-def suzanne_obj(out: Path) -> Path:
-    """Blender's Suzanne written as an OBJ in Blender's own axes (z up, face towards
-    −y), by a bpy subprocess (pymeshlab's Embree breaks ``import bpy`` in a process that
-    loaded it)."""
-    out = Path(out)
-    if not out.is_file():
-        subprocess.run([sys.executable, "-c", SUZANNE_SCRIPT, str(out)], check=True, capture_output=True, timeout=120)
-    return out
+def suzanne_files(work: Path) -> tuple[Path, Path]:
+    """Blender's Suzanne as an OBJ in Blender's own axes (z up, face towards −y) and as
+    a GLB from Blender's glTF exporter (y up, face towards +z), written by a bpy
+    subprocess (pymeshlab's Embree breaks ``import bpy`` in a process that loaded it)."""
+    obj, glb = Path(work) / "suzanne_native.obj", Path(work) / "suzanne.glb"
+    if not (obj.is_file() and glb.is_file()):
+        subprocess.run([sys.executable, "-c", SUZANNE_SCRIPT, str(obj), str(glb)], check=True,
+                       capture_output=True, timeout=180)
+    return obj, glb
 
 
 def native_mesh(item: HeldOut, work: Path) -> trimesh.Trimesh:
     """The held-out mesh in its native file axes (geometry only)."""
     root = pybullet_data_path()
     if item.source == "suzanne":
-        path = suzanne_obj(Path(work) / "suzanne_native.obj")
+        path, _ = suzanne_files(work)
         return trimesh.load(str(path), force="mesh", process=False)
     if item.source.startswith("urdf:"):
         return urdf_mesh(root / item.source[5:])

@@ -130,6 +130,8 @@ DECLARED_FORWARD_DEG = 30.0
 #: Whether the declared front decides the forward sign (chosen by the held-out figures,
 #: see tests/test_heldout_canonical.py).
 USE_DECLARED_FORWARD_SIGN = True
+#: Most confidence a skewness-signed forward gets (a guess, see ``_forward_confidence``).
+MAX_SKEW_SIGN_CONFIDENCE = 0.5
 
 
 def surface_moments(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray, float]:
@@ -341,7 +343,8 @@ def _forward_confidence(method: str, ratio: float, sign_method: str, skew_x: flo
                         sym: Symmetry, sign_moot: bool) -> float:
     """0-1 confidence in forward: the axis (1 under a continuous symmetry about up; a
     mirror plane 0.9; otherwise how far the horizontal moments are from a tie) times the
-    sign (1 where a turn about up makes it moot, 0.9 declared, else ``|skew| / 0.3``)."""
+    sign (1 where a turn about up makes it moot, 0.9 declared, else ``|skew| / 0.3`` times
+    :data:`MAX_SKEW_SIGN_CONFIDENCE`)."""
     if "y" in sym.continuous_axes:
         return 1.0
     if method == "mirror-plane":
@@ -357,7 +360,9 @@ def _forward_confidence(method: str, ratio: float, sign_method: str, skew_x: flo
     elif sign_method == "balanced":
         sign = 0.0
     else:
-        sign = float(np.clip(abs(skew_x if sign_method == "skew-forward" else skew_z) / 0.3, 0.0, 1.0))
+        # at most even odds: on the held-out real meshes the long-tail rule picked the
+        # right sign for 2 of 7 (animals and vehicles carry their bulk forward)
+        sign = float(np.clip(abs(skew_x if sign_method == "skew-forward" else skew_z) / 0.3, 0.0, 1.0)) * MAX_SKEW_SIGN_CONFIDENCE
     return float(axis * sign)
 
 
