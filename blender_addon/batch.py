@@ -19,6 +19,7 @@ JOBS = {
     "worker": "blender_addon.worker",        # persistent scene-spec render worker
     "convert": "blender_addon.convert",      # any Blender-readable mesh → GLB
     "load-model": "blender_addon.catalog_import",  # load a catalog model (checks, dumps)
+    "physics": "blender_addon.physics",      # drop objects onto a floor (rigid bodies), settled poses
 }
 
 

@@ -39,7 +39,7 @@ from pipeline.scene_spec import SceneSpec
 from pipeline.spec_geometry import primitive_mesh, support_mesh
 
 from .catalog_import import _import_joined_mesh as import_joined_mesh
-from .materials import build_material
+from .materials import PROP_PROJECTED_UVS, add_projected_uvs, build_material
 
 #: Catalog models kept imported per worker (least recently used ones are dropped): plans
 #: render one object's views in a row, so a few models cover the occluder pool too.
@@ -204,6 +204,8 @@ class Executor:
     def _assign_material(obj, mat):
         if mat is None:
             return
+        if mat.get(PROP_PROJECTED_UVS):  # image textures need UVs (per-spec meshes only)
+            add_projected_uvs(obj)
         for slot in obj.material_slots:
             slot.link = "OBJECT"  # object-level: the (possibly shared) mesh keeps its own
             slot.material = mat

@@ -10,9 +10,25 @@
   mixing ``color_a``/``color_b`` and ``roughness``/``roughness_b`` and driving the bump.
   Every key has a default here so a partial ``params`` still renders.
 
+* ``textured`` — a CC0 PBR image set (CC-Textures / ambientCG layout, found by
+  :mod:`pipeline.assets.pbr_textures`): Image Texture nodes for ``color`` (sRGB),
+  ``roughness``, ``normal``, ``displacement``, ``ao``, ``metalness`` (all non-colour
+  data), a Normal Map node in tangent space (OpenGL convention; a DirectX map gets its
+  green channel inverted), AO multiplied into the base colour, displacement as bump.
+  Texture coordinates are the UV map :func:`add_projected_uvs` writes: object
+  coordinates in metres projected along each face's dominant axis, scaled by
+  1 / ``tile_m``, turned by ``rotation_deg`` and moved by ``offset``.
+
 Everything is decided by ``params``: nothing random happens here.
 """
+import math
+
 import bpy
+import numpy as np
+
+#: custom property marking a material whose objects need :func:`add_projected_uvs`
+PROP_PROJECTED_UVS = "pf_projected_uvs"
+PROJECTED_UV_MAP = "pf_projected"
 
 #: preset name → builder; see the builders' docstrings for their params.
 PRESETS = ("wood", "metal", "fabric", "tiles", "concrete", "marble", "plastic", "paper")
@@ -231,6 +247,94 @@ _BUILDERS = {
 }
 
 
+def _image_node(t, path, non_color, vector):
+    img = bpy.data.images.load(str(path), check_existing=True)
+    if non_color:
+        img.colorspace_settings.name = "Non-Color"
+    n = t.node("ShaderNodeTexImage", interpolation="Linear", extension="REPEAT")
+    n.image = img
+    t.link(vector, n.inputs["Vector"])
+    return n
+
+
+def _textured(t):
+    """The PBR image-set material (see the module docstring)."""
+    p = t.p
+    uv = t.node("ShaderNodeUVMap", uv_map=PROJECTED_UV_MAP)
+    mapping = t.node("ShaderNodeMapping", vector_type="POINT")
+    tile = max(t.f("tile_m", 1.0), 1e-6)
+    mapping.inputs["Scale"].default_value = (1.0 / tile, 1.0 / tile, 1.0)
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, math.radians(t.f("rotation_deg", 0.0)))
+    off = list(_get(p, "offset", (0.0, 0.0)))
+    mapping.inputs["Location"].default_value = (float(off[0]), float(off[1]), 0.0)
+    t.link(uv.outputs["UV"], mapping.inputs["Vector"])
+    vec = mapping.outputs["Vector"]
+    color = _image_node(t, p["color"], False, vec).outputs["Color"]
+    if p.get("ao"):
+        mix = t.node("ShaderNodeMix", data_type="RGBA", blend_type="MULTIPLY")
+        mix.inputs["Factor"].default_value = 1.0
+        t.link(color, mix.inputs["A"])
+        t.link(_image_node(t, p["ao"], True, vec).outputs["Color"], mix.inputs["B"])
+        color = mix.outputs["Result"]
+    t.link(color, t.bsdf.inputs["Base Color"])
+    t.link(_image_node(t, p["roughness"], True, vec).outputs["Color"], t.bsdf.inputs["Roughness"])
+    if p.get("metalness"):
+        t.link(_image_node(t, p["metalness"], True, vec).outputs["Color"], t.bsdf.inputs["Metallic"])
+    else:
+        t.bsdf.inputs["Metallic"].default_value = 0.0
+    normal = _image_node(t, p["normal"], True, vec).outputs["Color"]
+    if str(_get(p, "normal_convention", "GL")).upper() == "DX":  # DirectX: -y; flip green to OpenGL's +y
+        sep = t.node("ShaderNodeSeparateColor")
+        comb = t.node("ShaderNodeCombineColor")
+        t.link(normal, sep.inputs["Color"])
+        inv = t.math("SUBTRACT", 1.0, sep.outputs["Green"])
+        t.link(sep.outputs["Red"], comb.inputs["Red"])
+        t.link(inv, comb.inputs["Green"])
+        t.link(sep.outputs["Blue"], comb.inputs["Blue"])
+        normal = comb.outputs["Color"]
+    nmap = t.node("ShaderNodeNormalMap", space="TANGENT", uv_map=PROJECTED_UV_MAP)
+    nmap.inputs["Strength"].default_value = t.f("normal_strength", 1.0)
+    t.link(normal, nmap.inputs["Color"])
+    surface_normal = nmap.outputs["Normal"]
+    if p.get("displacement") and t.f("bump_strength", 0.0) > 0:
+        bump = t.node("ShaderNodeBump")
+        bump.inputs["Strength"].default_value = t.f("bump_strength", 0.0)
+        bump.inputs["Distance"].default_value = 0.002 * tile
+        t.link(_image_node(t, p["displacement"], True, vec).outputs["Color"], bump.inputs["Height"])
+        t.link(surface_normal, bump.inputs["Normal"])
+        surface_normal = bump.outputs["Normal"]
+    t.link(surface_normal, t.bsdf.inputs["Normal"])
+
+
+def add_projected_uvs(obj) -> None:
+    """Give a (per-spec, unshared) mesh object a UV map: each face's object-space
+    corners projected along the face's dominant normal axis, in metres (box mapping,
+    so walls and floor tiles keep their real size). Library meshes (fake user) are left
+    alone."""
+    me = obj.data
+    if me is None or me.use_fake_user or len(me.polygons) == 0:
+        return
+    co = np.zeros(len(me.vertices) * 3)
+    me.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    loop_vert = np.zeros(len(me.loops), dtype=np.int64)
+    me.loops.foreach_get("vertex_index", loop_vert)
+    normals = np.zeros(len(me.polygons) * 3)
+    me.polygons.foreach_get("normal", normals)
+    axis = np.abs(normals.reshape(-1, 3)).argmax(axis=1)
+    totals = np.zeros(len(me.polygons), dtype=np.int64)
+    me.polygons.foreach_get("loop_total", totals)
+    loop_axis = np.repeat(axis, totals)
+    p = co[loop_vert]
+    # drop the dominant axis: x → (y, z), y → (x, z), z → (x, y)
+    u = np.where(loop_axis == 0, p[:, 1], p[:, 0])
+    v = np.where(loop_axis == 2, p[:, 1], p[:, 2])
+    layer = me.uv_layers.get(PROJECTED_UV_MAP) or me.uv_layers.new(name=PROJECTED_UV_MAP)
+    layer.data.foreach_set("uv", np.column_stack([u, v]).ravel())
+    me.uv_layers.active = layer
+    layer.active_render = True
+
+
 def build_material(material, name: str):
     """A new ``bpy.types.Material`` for a spec material (a ``MaterialSpec`` or its dict),
     or ``None`` for ``kind == "asset"`` (the model keeps its own materials).
@@ -255,6 +359,14 @@ def build_material(material, name: str):
                 value = _rgba(value, (0.8, 0.8, 0.8))
             tree.set(socket, value if isinstance(value, tuple) else float(value))
         return mat
+    if kind == "textured":
+        for key in ("color", "roughness", "normal"):
+            if not params.get(key):
+                bpy.data.materials.remove(mat)
+                raise ValueError(f"textured material {preset!r} needs a {key} image")
+        _textured(tree)
+        mat[PROP_PROJECTED_UVS] = True
+        return mat
     if kind == "procedural":
         builder = _BUILDERS.get(preset)
         if builder is None:
@@ -263,4 +375,4 @@ def build_material(material, name: str):
         builder(tree)
         return mat
     bpy.data.materials.remove(mat)
-    raise ValueError(f"unknown material kind {kind!r} (asset | principled | procedural)")
+    raise ValueError(f"unknown material kind {kind!r} (asset | principled | procedural | textured)")

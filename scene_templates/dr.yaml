@@ -26,13 +26,20 @@ camera:
   clip_end: 100.0
 
 variants:
-  n: 3                       # texture variants per object besides the original (obj_id
-                             # of variant v = obj_id + v * 10000; see pipeline.assets.variants)
-  kinds: [hsv, palette, tint]  # cycled over v = 1, 2, 3, ...; pointwise recolourings
-                             # of the base colour, so geometry and symmetries are kept
-  min_difference: 0.15       # parameters are redrawn until each variant's mean colour differs
+  n: 3                       # variants per scene besides the original, drawn (seeded, per
+                             # scene) from the object's pool; obj_id of variant v = obj_id +
+                             # v * 10000 (any pool size; see pipeline.assets.variants)
+  pool: 8                    # generated variants per object (without --variants-from)
+  kinds: [baked, hsv, baked, palette, baked, tint]   # cycled over the generated pool:
+                             # baked = a new procedural PBR texture (xatlas UVs, numpy bake:
+                             # noise/stripes/checks + printed labels); hsv/palette/tint =
+                             # pointwise recolourings of the original texture
+  texture_size: 512          # baked texture side (pixels)
+  min_difference: 0.15       # recolourings are redrawn until each variant's mean colour differs
                              # from every earlier one (original included) by this in some
                              # sRGB channel (at most 20 draws)
+  tolerance: 0.02            # --variants-from: accepted shape error after alignment (symmetric
+                             # p95 surface distance / diameter); worse files are rejected (report)
 
 targets:
   spread: 1.6                # targets go into a disc of radius spread * sqrt(n) * mean footprint radius
@@ -40,18 +47,35 @@ targets:
 
 distractors:
   n: 10                      # per scene
+  bop_share: 1.0             # with --distractors-from: share of BOP models (own metric size)
   catalog_share: 0.5         # share of other catalog objects (the rest: BOP-like primitives);
                              # all primitives when the catalog holds no other object
   catalog_pool: 8            # other catalog objects drawn from per object (by seed)
   asset_material_share: 0.5  # catalog distractors keeping their own texture (else a procedural material)
   shapes: [box, cylinder, sphere]
-  size_factor: [0.4, 1.2]    # primitive extents in target diameters
+  size_factor: [0.3, 0.7]    # primitive extents in target diameters (about the targets' size)
   spread: 2.0                # distractor disc radius, in target disc radii (grows when full)
   materials: [plastic, wood, metal, paper, fabric, concrete, marble, tiles]
 
 placement:
-  gap_m: 0.005               # clearance between footprint circles (no two objects touch)
-  max_attempts: 200          # positions tried per object before the disc grows by 10%
+  mode: physics              # physics: dropped with Blender rigid bodies (touching, stacking);
+                             # separated: resting poses, footprint circles apart (no contact)
+  gap_m: 0.005               # separated: clearance between footprint circles
+  max_attempts: 200          # separated: positions tried per object before the disc grows by 10%
+  rest_tol_m: 0.002          # physics check: lowest point this near the floor or another object
+  penetration_tol_m: 0.001   # physics check: deepest allowed interpenetration
+  rest_speed_m_s: 0.01       # physics check: still moving faster at the end = not settled
+  retries: 2                 # re-drops of a scene failing the check, then `separated`
+  physics:                   # blender_addon/physics.py settings
+    fps: 120
+    substeps: 4
+    solver_iterations: 30
+    frames: 240              # 2 s of simulated time
+    friction: 0.6
+    restitution: 0.05
+    linear_damping: 0.1
+    angular_damping: 0.4
+    margin_m: 0.0005
 
 views:
   n_views: 100               # camera poses per scene
@@ -74,6 +98,10 @@ room:                        # the background: four walls (BlenderProc-style roo
   height_factor: 1.5         # wall height / highest camera
   thickness: 0.05
   materials: [concrete, tiles, wood, marble, fabric, paper, plastic, metal]   # one per scene
+
+textures:                    # with --textures-from (CC-Textures / ambientCG sets)
+  share: 1.0                 # floors and walls using a set (the rest: procedural presets)
+  tile_m: [0.5, 2.0]         # metres one texture repeat covers (drawn per surface)
 
 lights:                      # see pipeline/planning/lighting.py (units and exposure bound)
   kinds: [area, point]       # no sun: the walls would shade the targets from a low sun

@@ -20,7 +20,9 @@ from pipeline.planning.benchmark import load_template
 from pipeline.planning.dr import load_dr_template, plan_dr
 from pipeline.spec_geometry import load_canonical_mesh, object_mesh, raycast_scene_for_spec
 
-OVERRIDES = {"scenes_per_object": 3, "views.n_views": 12, "camera.resolution": [128, 96]}
+# separated placement: these tests need no Blender (physics placement: test_dr_physics.py)
+OVERRIDES = {"scenes_per_object": 3, "views.n_views": 12, "camera.resolution": [128, 96],
+             "placement.mode": "separated", "variants.texture_size": 128}
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +45,9 @@ def test_plan_layout(setup):
     cat, plan, _ = setup
     assert len(plan.specs) == 3 * 3 * 12 and plan.metadata["n_scenes"] == 9 and not plan.failures
     assert sorted(plan.scenes()) == list(range(1, 10))
-    assert {o["obj_id"] for o in plan.objects} == {b + v * VARIANT_ID_STRIDE for b in (1, 2, 3) for v in range(4)}
+    pool = plan.template["variants"]["pool"]
+    assert {o["obj_id"] for o in plan.objects} == {b + v * VARIANT_ID_STRIDE for b in (1, 2, 3) for v in range(pool + 1)}
+    drawn = {}
     for spec in plan.specs:
         assert spec.frame["split"] == "train_pbr"
         targets = spec.targets
@@ -51,7 +55,16 @@ def test_plan_layout(setup):
         assert len(targets) == 4 and spec.frame["tags"]["n_distractors"] == 10
         assert spec.frame["tags"]["wall_instance_ids"] == [15, 16, 17, 18]
         base = spec.frame["tags"]["obj_id"]
-        assert [t.obj_id for t in targets] == [base + v * VARIANT_ID_STRIDE for v in range(4)]
+        ids = [t.obj_id for t in targets]
+        # the original, then 3 distinct variants of the pool drawn for this scene
+        assert ids[0] == base and len(set(ids)) == 4 and ids == sorted(ids)
+        assert all((i - base) % VARIANT_ID_STRIDE == 0 and 1 <= (i - base) // VARIANT_ID_STRIDE <= pool for i in ids[1:])
+        assert spec.frame["tags"]["variant_obj_ids"] == ids
+        drawn.setdefault(spec.frame["scene_id"], ids)
+        assert drawn[spec.frame["scene_id"]] == ids  # one draw per scene, every view the same
+    # scenes draw different variants (seeded per scene): 3 scenes per object, pool of 8
+    for base in (1, 2, 3):
+        assert len({tuple(v) for v in drawn.values() if v[0] == base}) >= 2
         assert all(o.role == "distractor" for o in spec.objects[4:])
         assert all(o.catalog_id != targets[0].catalog_id for o in spec.objects[4:] if o.source == "catalog")
     sources = {o.source for s in _first_views(plan) for o in s.objects[4:]}
@@ -157,32 +170,51 @@ def _mean_color(path):
     return np.mean(cols, axis=0)
 
 
+def _corners(mesh):
+    """Triangle corner positions ``(k, 3, 3)``: geometry independent of vertex splits."""
+    return np.asarray(mesh.vertices)[np.asarray(mesh.faces)]
+
+
 def test_variants_differ_in_texture_not_geometry(setup):
     cat, plan, _ = setup
+    kinds = plan.template["variants"]["kinds"]
     for rid in ("crate", "mug"):
         entries = sorted((o for o in plan.objects if o["catalog_id"] == rid), key=lambda o: o["variant"])
-        assert [o["variant_kind"] for o in entries] == [None, "hsv", "palette", "tint"]
+        pool = len(entries) - 1
+        assert [o["variant_kind"] for o in entries] == [None] + [kinds[i % len(kinds)] for i in range(pool)]
         ref = load_canonical_mesh(str(cat.glb_path(rid)))
         ref_ply = trimesh.load(str(cat.ply_path(rid)), process=False)
         ply_colors = []
         for o in entries:
             assert o["models_info"] == cat.records[rid].models_info()
             m = load_canonical_mesh(o["glb_path"])
-            np.testing.assert_array_equal(m.vertices, ref.vertices)
-            np.testing.assert_array_equal(m.faces, ref.faces)
             ply = trimesh.load(o["ply_path"], process=False)
-            np.testing.assert_allclose(ply.vertices, ref_ply.vertices, atol=1e-3)  # mm
-            np.testing.assert_array_equal(ply.faces, ref_ply.faces)
+            if o["variant_kind"] == "baked":
+                # a new texture on new UVs: vertices split at chart seams, triangles unchanged
+                np.testing.assert_allclose(_corners(m), _corners(ref), atol=1e-6)
+                np.testing.assert_allclose(_corners(ply), _corners(ref_ply), atol=1e-3)  # mm
+                tex = m.visual.material.baseColorTexture
+                assert tex is not None and m.visual.uv.min() >= 0 and m.visual.uv.max() <= 1
+            else:
+                np.testing.assert_array_equal(m.vertices, ref.vertices)
+                np.testing.assert_array_equal(m.faces, ref.faces)
+                np.testing.assert_allclose(ply.vertices, ref_ply.vertices, atol=1e-3)  # mm
+                np.testing.assert_array_equal(ply.faces, ref_ply.faces)
             ply_colors.append(np.asarray(ply.visual.vertex_colors[:, :3], dtype=np.float64).mean(0) / 255)
         if rid == "crate":
             glb_colors = [_mean_color(o["glb_path"]) for o in entries]
             np.testing.assert_allclose(glb_colors[0], np.array([135, 40, 135]) / 255, atol=1e-6)  # the checker's mean
-        for i in range(4):
-            for j in range(i + 1, 4):
-                assert np.abs(ply_colors[i] - ply_colors[j]).max() > 0.08, (rid, i, j)
+        recoloured = [i for i, o in enumerate(entries) if o["variant_kind"] in (None, "hsv", "palette", "tint")]
+        for a in recoloured:
+            for b in recoloured:
+                if a < b:
+                    assert np.abs(ply_colors[a] - ply_colors[b]).max() > 0.08, (rid, a, b)
     assert variant_obj_id(7, 2) == 20007
+    assert variant_obj_id(7, 100) == 1000007  # pools past 99 variants: ids keep the scheme
     with pytest.raises(InputError):
         variant_obj_id(VARIANT_ID_STRIDE, 1)
+    with pytest.raises(InputError):
+        variant_obj_id(7, 10**6)  # past int32
 
 
 def test_recolourings_against_reference_values():
@@ -203,6 +235,7 @@ def test_recipe_defaults():
     assert tpl["protocol"] == "onepose-dr" and tpl["split"] == "train_pbr"
     assert tpl["scenes_per_object"] * tpl["views"]["n_views"] == 40000 and tpl["views"]["n_views"] == 100
     assert tpl["variants"]["n"] + 1 == 4 and tpl["distractors"]["n"] == 10
+    assert tpl["placement"]["mode"] == "physics" and "baked" in tpl["variants"]["kinds"]
     assert tpl["views"]["min_distance_m"] == load_template()["views"]["min_distance_m"]
 
 

@@ -22,7 +22,7 @@ from pipeline.raycast import render_model_depth
 from pipeline.spec_geometry import raycast_scene_for_spec
 
 ARGS = ["--objects", "crate", "--scenes", "1", "--views", "2", "--resolution", "96x72", "--samples", "1",
-        "--denoiser", "none", "--quiet"]
+        "--denoiser", "none", "--pool", "3", "--quiet"]
 
 
 def run_cli(argv) -> int:
@@ -62,7 +62,7 @@ def test_train_pbr_matches_geometry(dataset):
     models_info = json.loads((out / "models" / "models_info.json").read_text())
     assert sorted(models_info) == ["10003", "20003", "3", "30003"]
     variants = json.loads((out / "models" / "models_variants.json").read_text())
-    assert [variants[k]["kind"] for k in ("3", "10003", "20003", "30003")] == [None, "hsv", "palette", "tint"]
+    assert [variants[k]["kind"] for k in ("3", "10003", "20003", "30003")] == [None, "baked", "hsv", "baked"]
     assert all((out / v["glb"]).is_file() and v["glb"].startswith(TEXTURED_MODELS_DIR) for v in variants.values())
     meta = json.loads((out / "dataset.json").read_text())
     assert meta["variants"] == variants and meta["protocol"] == "onepose-dr" and meta["split"] == "train_pbr"
@@ -71,7 +71,8 @@ def test_train_pbr_matches_geometry(dataset):
     assert json.loads((out / "camera.json").read_text())["width"] == 96
     # the dataset re-planned: the same specs the render used
     plan = plan_dr(cat, out / TEXTURED_MODELS_DIR, overrides={"scenes_per_object": 1, "views.n_views": 2,
-                                                               "camera.resolution": [96, 72], "render.samples": 1},
+                                                               "camera.resolution": [96, 72], "render.samples": 1,
+                                                               "variants.pool": 3},
                    record_ids=["crate"])
     colours = {}
     for spec in plan.specs:

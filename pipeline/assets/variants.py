@@ -20,7 +20,20 @@ Kinds (``params`` recorded per variant; colours in sRGB [0, 1])
     multiplied by ``color`` (a saturated sRGB colour), then ``gain``, then gamma
     ``gamma`` (``c' = (c · color · gain) ^ gamma``).
 
-A model without a texture image (plain colours, vertex or face colours) gets one
+``baked``
+    a new texture, not a recolouring: the model is unwrapped (xatlas; its own UVs when
+    they do not overlap) and a randomized procedural PBR texture — noise, stripes or
+    checks, noise breakup, varying roughness and 0-3 printed-label patches with ink
+    lines — is baked to base-colour and metallic-roughness images in numpy
+    (:mod:`.texture_bake`). The triangles keep their positions (vertices are split at
+    chart seams), so geometry holds; symmetries of the *appearance* do not (the variant
+    keeps the original's ``models_info``: its geometric symmetries).
+``external``
+    a file of ``--variants-from`` (:mod:`.variant_import`), aligned to the model by a
+    similarity and written in its canonical frame; ``params`` hold ``source``,
+    ``T_canonical_variant`` and the measured shape error.
+
+A recoloured model without a texture image (plain colours, vertex or face colours) gets one
 ``baseColorFactor`` material whose colour is the recoloured *mean* base colour (vertex
 colours are not reliably used by Blender's glTF importer; a factor always is).
 
@@ -44,11 +57,19 @@ from ..errors import InputError
 from ..frames import canonical_points_to_bop_model
 from ..io_utils import write_bytes
 from .export import load_glb_parts
+from .texture_bake import bake_pattern, draw_pattern_params
+from .variant_import import aligned_variant_scene
 
-VARIANT_KINDS = ("hsv", "palette", "tint")
+#: Recolourings (pointwise, keep the texture's layout), the baked procedural texture, and
+#: ``external`` (a file of ``--variants-from``; never drawn from ``variants.kinds``).
+RECOLOR_KINDS = ("hsv", "palette", "tint")
+VARIANT_KINDS = (*RECOLOR_KINDS, "baked")
+EXTERNAL_KIND = "external"
 #: variant ``v`` of object ``o`` is BOP object ``o + v · VARIANT_ID_STRIDE``; catalog ids
-#: must stay below the stride (file names hold 6 digits: up to 99 variants).
+#: must stay below the stride. Any pool size: past v = 99 the file names simply have
+#: more than 6 digits (``obj_1000003.ply``; BOP's ``{:06d}`` is a minimum width).
 VARIANT_ID_STRIDE = 10000
+MAX_OBJ_ID = 2**31 - 1
 #: sRGB base colour trimesh gives an untextured mesh (and glTF's default is white).
 DEFAULT_BASE_SRGB = (0.8, 0.8, 0.8)
 
@@ -58,8 +79,8 @@ def variant_obj_id(obj_id: int, variant: int) -> int:
     obj_id, variant = int(obj_id), int(variant)
     if not 0 < obj_id < VARIANT_ID_STRIDE:
         raise InputError(f"obj_id {obj_id} is out of the range texture variants can number (1..{VARIANT_ID_STRIDE - 1})")
-    if not 0 <= variant < 100:
-        raise InputError(f"variant index {variant} must lie in 0..99")
+    if variant < 0 or obj_id + variant * VARIANT_ID_STRIDE > MAX_OBJ_ID:
+        raise InputError(f"variant index {variant} must lie in 0..{(MAX_OBJ_ID - obj_id) // VARIANT_ID_STRIDE}")
     return obj_id + variant * VARIANT_ID_STRIDE
 
 
@@ -67,8 +88,11 @@ def _srgb_hsv_color(rng: np.random.Generator, s=(0.5, 0.95), v=(0.35, 0.95)) -> 
     return [float(c) for c in colorsys.hsv_to_rgb(rng.uniform(0.0, 1.0), rng.uniform(*s), rng.uniform(*v))]
 
 
-def variant_params(kind: str, rng: np.random.Generator) -> dict:
-    """Draw the parameters of one variant of ``kind`` (see the module docstring)."""
+def variant_params(kind: str, rng: np.random.Generator, diameter: float = 0.1) -> dict:
+    """Draw the parameters of one variant of ``kind`` (see the module docstring);
+    ``diameter`` m scales the baked pattern."""
+    if kind == "baked":
+        return {"texture_size": 512, **draw_pattern_params(rng, diameter)}
     if kind == "hsv":
         return {"hue_shift": float(rng.uniform(0.2, 0.8)), "sat_scale": float(rng.uniform(0.7, 1.3)),
                 "sat_add": float(rng.uniform(0.3, 0.6)), "val_scale": float(rng.uniform(0.75, 1.1))}
@@ -210,7 +234,14 @@ def write_variant(src_glb: str | Path, kind: str | None, params: dict, glb_out: 
         scene = trimesh.load(str(src_glb), force="scene", process=False)
     except Exception as e:
         raise InputError(f"cannot load model: {e}", src_glb) from None
-    if kind is not None:
+    if kind == "baked":
+        parts = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh)]
+        joined = parts[0] if len(parts) == 1 else trimesh.util.concatenate(
+            [trimesh.Trimesh(p.vertices, p.faces, process=False) for p in parts])
+        scene = trimesh.Scene(bake_pattern(joined, params, int(params.get("texture_size", 512))))
+    elif kind == EXTERNAL_KIND:
+        scene = aligned_variant_scene(params["source"], params["T_canonical_variant"])
+    elif kind is not None:
         for name in list(scene.geometry):
             scene.geometry[name] = recolor_geometry(scene.geometry[name], kind, params)
     buf = scene.export(file_type="glb")
@@ -238,19 +269,35 @@ def probe_colors(src_glb: str | Path, size: int = 32) -> np.ndarray:
 
 
 def plan_variants(obj_id: int, n_variants: int, kinds, rng_for, probe: np.ndarray | None = None,
-                  min_difference: float = 0.15, max_draws: int = 20) -> list:
+                  min_difference: float = 0.15, max_draws: int = 20, first_variant: int = 1,
+                  diameter: float = 0.1, texture_size: int = 512) -> list:
     """Variant records of one object: ``[{variant, obj_id, kind, params}]``, variant 0
-    the original (kind None). ``rng_for(v)`` gives the generator of variant ``v``; kinds
+    the original (kind None), then ``n_variants`` generated ones numbered from
+    ``first_variant``. ``rng_for(v)`` gives the generator of variant ``v``; kinds
     cycle through ``kinds``. With ``probe`` (the model's colours, :func:`probe_colors`)
-    parameters are redrawn (up to ``max_draws``) until the variant's mean colour differs
-    from every earlier one's (the original's included) by ``min_difference`` in some
-    sRGB channel, so no two targets of a scene look alike."""
+    recolouring parameters are redrawn (up to ``max_draws``) until the variant's mean
+    colour differs from every earlier one's (the original's included) by
+    ``min_difference`` in some sRGB channel, so no two targets of a scene look alike.
+    ``baked`` variants (a new texture, :mod:`.texture_bake`; pattern scaled to
+    ``diameter`` m on ``texture_size``² images) are redrawn the same way, their mean
+    colour taken as the mean of the pattern's two colours."""
     kinds = list(kinds)
     out = [{"variant": 0, "obj_id": variant_obj_id(obj_id, 0), "kind": None, "params": {}}]
     means = [] if probe is None else [np.asarray(probe, dtype=np.float64).mean(axis=0)]
-    for v in range(1, int(n_variants) + 1):
-        kind = kinds[(v - 1) % len(kinds)]
+    for i in range(int(n_variants)):
+        v = int(first_variant) + i
+        kind = kinds[i % len(kinds)]
         rng = rng_for(v)
+        if kind == "baked":
+            for _ in range(int(max_draws)):
+                params = {**variant_params(kind, rng, diameter), "texture_size": int(texture_size)}
+                # the pattern's mean colour is about the mean of its two colours
+                mean = (np.asarray(params["color_a"]) + np.asarray(params["color_b"])) / 2.0
+                if all(np.abs(mean - m).max() >= min_difference for m in means):
+                    break
+            means.append(mean)
+            out.append({"variant": v, "obj_id": variant_obj_id(obj_id, v), "kind": kind, "params": params})
+            continue
         for _ in range(int(max_draws)):
             params = variant_params(kind, rng)
             if probe is None:
@@ -280,6 +327,8 @@ def ensure_variant(src_glb: str | Path, record: dict, root: str | Path) -> tuple
     stamp_path = glb.with_suffix(".json")
     stamp = {"source": str(src_glb), "source_sha256": sha256_file(src_glb), "kind": record["kind"],
              "params": record["params"], "variant": int(record["variant"])}
+    if record["kind"] == EXTERNAL_KIND:
+        stamp["external_sha256"] = sha256_file(record["params"]["source"])
     if glb.is_file() and ply.is_file() and stamp_path.is_file():
         try:
             if read_json(stamp_path) == stamp:

@@ -11,7 +11,13 @@ texture variants apart::
     models_textured/obj_XXXXXX.json  # what it was made from (source, sha256, kind, params)
     models/models_variants.json      # {"<obj_id>": {base_obj_id, catalog_id, variant,
                                      #   kind, params, glb}}  (variant 0 = the original)
-    dataset.json                     # + "variants" (the same) and "textured_models_dir"
+    dataset.json                     # + "variants" (the same), "textured_models_dir",
+                                     #   "variant_rejections" (external files not used, why),
+                                     #   "sources" (--variants-from / --distractors-from /
+                                     #   --textures-from and what was unusable in them),
+                                     #   "placement" (mode, per-scene physics check),
+                                     #   "target_visibility" (distribution per target and image)
+    report.md                        # + the same sections, in words
 
 In the sidecar ``scene_objaversepose.json`` ``occlusion_level`` is 0 (no occlusion is
 planned in DR sets; ``visib_fract_measured`` is the measured one) and
@@ -22,11 +28,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from ..io_utils import read_json, write_json
+import numpy as np
+
+from ..io_utils import read_json, write_bytes, write_json
 from ..planning.dr import TEXTURED_MODELS_DIR
 from .writer import write_benchmark_dataset
 
 VARIANTS_FILE = "models/models_variants.json"
+EXTRAS_HEADING = "## Targets' visibility (per target instance and image)"
 
 
 def variants_table(plan, out_dir: str | Path) -> dict:
@@ -59,7 +68,82 @@ def write_dr_dataset(plan, raw_root: str | Path, out_dir: str | Path, depth_mode
     table = variants_table(plan, out_dir)
     write_json(out_dir / VARIANTS_FILE, table)
     dataset = read_json(out_dir / "dataset.json")
+    md = plan.metadata
+    visibility = target_visibility(out_dir, str(plan.template.get("split", "train_pbr")))
+    placement = md.get("placement", {"mode": "separated", "scenes": []})
+    physics = [s for s in placement.get("scenes", []) if s]
+    placement_summary = {"mode": placement.get("mode"), "scenes_checked": len(physics),
+                         "scenes_ok": sum(1 for s in physics if s.get("ok")),
+                         "scenes_fallback_separated": sum(1 for s in physics if s.get("fallback")),
+                         "max_penetration_m": max((s.get("max_penetration_m", 0.0) for s in physics), default=0.0),
+                         "objects_stacked": sum(int(s.get("stacked", 0)) for s in physics), "scenes": physics}
+    extras = {"variant_rejections": md.get("variant_rejections", []),
+              "sources": {**md.get("sources", {}), "texture_problems": md.get("texture_problems", []),
+                          "distractor_problems": md.get("distractor_problems", [])},
+              "placement": placement_summary, "target_visibility": visibility}
     dataset.update(format="bop-scenewise", variants=table, textured_models_dir=TEXTURED_MODELS_DIR,
-                   n_novel_objects=int(plan.metadata.get("n_objects", 0)))
+                   n_novel_objects=int(md.get("n_objects", 0)), **extras)
     write_json(out_dir / "dataset.json", dataset)
+    report_md = out_dir / "report.md"
+    if report_md.is_file():
+        base = report_md.read_text(encoding="utf-8").split(EXTRAS_HEADING)[0].rstrip("\n")
+        write_bytes(report_md, (base + "\n\n" + _extras_markdown(extras)).encode("utf-8"))
+    report.update(extras)
     return report
+
+
+def _stats(values) -> dict:
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        return {"n": 0}
+    q = np.percentile(v, [10, 25, 50, 75, 90])
+    return {"n": int(v.size), "min": float(v.min()), "p10": float(q[0]), "p25": float(q[1]), "median": float(q[2]),
+            "p75": float(q[3]), "p90": float(q[4]), "max": float(v.max()), "mean": float(v.mean())}
+
+
+def target_visibility(out_dir: str | Path, split: str = "train_pbr") -> dict:
+    """Distribution of the targets' visibility over the written images, from each
+    scene's ``scene_gt_info.json``: ``visib_fract`` and ``px_count_visib`` per target
+    instance, the share of targets at least half visible, and per image the smallest
+    target ``visib_fract`` and the targets' mean visible pixel area."""
+    fracts, pixels, image_min, image_area = [], [], [], []
+    for info_path in sorted((Path(out_dir) / split).glob("*/scene_gt_info.json")):
+        for entries in read_json(info_path).values():
+            if not entries:
+                continue
+            f = [float(e.get("visib_fract", 0.0)) for e in entries]
+            p = [float(e.get("px_count_visib", 0)) for e in entries]
+            fracts += f
+            pixels += p
+            image_min.append(min(f))
+            image_area.append(float(np.mean(p)))
+    return {"visib_fract": _stats(fracts), "px_count_visib": _stats(pixels),
+            "share_visib_ge_0.5": float(np.mean(np.asarray(fracts) >= 0.5)) if fracts else None,
+            "share_visib_ge_0.1": float(np.mean(np.asarray(fracts) >= 0.1)) if fracts else None,
+            "per_image_min_visib_fract": _stats(image_min), "per_image_mean_px_count_visib": _stats(image_area)}
+
+
+def _extras_markdown(extras: dict) -> str:
+    lines = [EXTRAS_HEADING]
+    vis = extras["target_visibility"]
+    for key in ("visib_fract", "px_count_visib", "per_image_min_visib_fract", "per_image_mean_px_count_visib"):
+        s = vis[key]
+        if s.get("n"):
+            lines.append(f"- {key}: median {s['median']:.3g} (p10 {s['p10']:.3g}, p90 {s['p90']:.3g}, "
+                         f"min {s['min']:.3g}, max {s['max']:.3g}; n = {s['n']})")
+    if vis.get("share_visib_ge_0.5") is not None:
+        lines.append(f"- targets at least half visible: {100 * vis['share_visib_ge_0.5']:.1f} %")
+    pl = extras["placement"]
+    lines += ["", "## Placement", f"- mode: {pl['mode']}"]
+    if pl["scenes_checked"]:
+        lines.append(f"- physics: {pl['scenes_ok']} of {pl['scenes_checked']} scenes passed the settle check "
+                     f"(deepest interpenetration {1000 * pl['max_penetration_m']:.2f} mm, {pl['objects_stacked']} "
+                     f"objects resting on others, {pl['scenes_fallback_separated']} scenes fell back to separated)")
+    rej = extras["variant_rejections"]
+    lines += ["", f"## External variants rejected ({len(rej)})"]
+    lines += [f"- {r['catalog_id']}: {r['path']}: {r['reason']}" for r in rej] or ["- none"]
+    src = extras["sources"]
+    problems = src.get("texture_problems", []) + src.get("distractor_problems", [])
+    lines += ["", f"## Unusable texture sets / BOP models ({len(problems)})"]
+    lines += [f"- {p['path']}: {p['reason']}" for p in problems] or ["- none"]
+    return "\n".join(lines) + "\n"

@@ -44,8 +44,21 @@ import numpy as np
 import trimesh
 
 from .. import __version__
+from ..assets.bop_models import ensure_distractor_glb, has_colour, scan_bop_models
 from ..assets.catalog import Catalog, CatalogRecord
-from ..assets.variants import ensure_variant, plan_variants, probe_colors
+from ..assets.pbr_textures import scan_texture_library, texture_material_params
+from ..assets.variant_import import (
+    DEFAULT_TOLERANCE,
+    check_external_variant,
+    find_external_variants,
+)
+from ..assets.variants import (
+    EXTERNAL_KIND,
+    ensure_variant,
+    plan_variants,
+    probe_colors,
+    variant_obj_id,
+)
 from ..errors import InputError
 from ..frames import look_at_opencv
 from ..resources import data_file
@@ -63,6 +76,7 @@ from .benchmark import (
 from .cameras import camera_distance
 from .lighting import plan_lights
 from .materials import sample_material
+from .physics import check_settled, collision_parts, drop_poses, settle
 from .placement import Footprint, cached_stable_poses, footprint, place_on_floor, rest_transform
 
 PROTOCOL = "onepose-dr"
@@ -72,6 +86,9 @@ TEXTURED_MODELS_DIR = "models_textured"
 
 # derive_rng purposes (fixed: changing one would change every dataset)
 _RNG_VARIANT, _RNG_POOL, _RNG_LAYOUT, _RNG_FLOOR, _RNG_CAMERAS, _RNG_LIGHTS, _RNG_RENDER = 100, 101, 10, 11, 12, 13, 14
+_RNG_DRAW, _RNG_REDROP = 102, 15
+#: Subdirectory of the dataset holding the BOP distractor models converted to GLB (m).
+DISTRACTOR_MODELS_DIR = "models_distractors"
 
 
 def load_dr_template(path: str | Path | None = None) -> dict:
@@ -121,20 +138,49 @@ def shell_cameras(center, radius: float, K, width: int, height: int, n: int, rng
 
 
 # --- per object ------------------------------------------------------------------------
-def _variant_targets(catalog: Catalog, rec: CatalogRecord, tpl: dict, models_dir: Path) -> list:
-    """The original and its texture variants: ``[{variant, obj_id, kind, params, glb_path,
-    ply_path, render_path}]`` (files written under ``models_dir``)."""
+def _variant_targets(catalog: Catalog, rec: CatalogRecord, tpl: dict, models_dir: Path, sources: dict) -> tuple:
+    """The original and its variant pool: ``([{variant, obj_id, kind, params, glb_path,
+    ply_path, render_path}], rejections)`` (files written under ``models_dir``).
+
+    With ``sources["variants_from"]`` the pool is the accepted external files of the
+    object (variant index = position among its files, so ids stay put when a file is
+    rejected), topped up with generated variants to ``variants.n``; else
+    ``variants.pool`` (default ``variants.n``) generated variants, kinds cycled."""
     seed, vcfg = int(tpl["seed"]), tpl["variants"]
     src = catalog.glb_path(rec.id)
-    records = plan_variants(int(rec.obj_id), int(vcfg["n"]), vcfg["kinds"],
-                            lambda v: derive_rng(seed, rec.obj_id, _RNG_VARIANT, v), probe=probe_colors(src),
-                            min_difference=float(vcfg.get("min_difference", 0.15)))
+    n_draw = int(vcfg["n"])
+    records, rejections = [], []
+    ext_root = sources.get("variants_from")
+    if ext_root:
+        files = find_external_variants(ext_root, rec.id)
+        if files:
+            reference = load_canonical_mesh(str(Path(src).resolve()))
+            tol = float(vcfg.get("tolerance", DEFAULT_TOLERANCE))
+            for v, path in enumerate(files, start=1):
+                res = check_external_variant(path, reference, float(rec.diameter), tol)
+                if not res["accepted"]:
+                    rejections.append({"catalog_id": rec.id, "path": str(path), "reason": res["reason"],
+                                       "error": res["error"]})
+                    continue
+                records.append({"variant": v, "obj_id": variant_obj_id(rec.obj_id, v), "kind": EXTERNAL_KIND,
+                                "params": {"source": str(Path(path).resolve()),
+                                           "T_canonical_variant": res["T_canonical_variant"],
+                                           "scale": res["scale"], "shape_error": res["error"]}})
+        first = len(files) + 1
+        n_generated = max(0, n_draw - len(records))
+    else:
+        first, n_generated = 1, int(vcfg.get("pool") or n_draw)
+    generated = plan_variants(int(rec.obj_id), n_generated, vcfg["kinds"],
+                              lambda v: derive_rng(seed, rec.obj_id, _RNG_VARIANT, v), probe=probe_colors(src),
+                              min_difference=float(vcfg.get("min_difference", 0.15)), first_variant=first,
+                              diameter=float(rec.diameter), texture_size=int(vcfg.get("texture_size", 512)))
+    records = [generated[0], *records, *generated[1:]]
     for r in records:
         glb, ply = ensure_variant(src, r, models_dir)
         # the original renders from the catalog file itself (byte-identical to its copy)
         r.update(glb_path=str(glb.resolve()), ply_path=str(ply.resolve()),
                  render_path=str(Path(src).resolve()) if r["kind"] is None else str(glb.resolve()))
-    return records
+    return records, rejections
 
 
 def _distractor_pool(catalog: Catalog, rec: CatalogRecord, n: int, rng: np.random.Generator) -> list:
@@ -151,13 +197,30 @@ def _distractor_pool(catalog: Catalog, rec: CatalogRecord, n: int, rng: np.rando
     return pool
 
 
+def load_bop_distractors(models_dir: str | Path, out_root: str | Path) -> tuple:
+    """BOP models as distractors: ``([{"obj_id", "glb", "mesh", "own_colour"}], problems)``
+    (GLBs in metres written under ``out_root``; an unreadable model is a problem)."""
+    models, problems = scan_bop_models(models_dir)
+    pool = []
+    for m in models:
+        try:
+            glb = str(ensure_distractor_glb(m, out_root).resolve())
+            mesh = load_canonical_mesh(glb)
+            pool.append({"obj_id": int(m["obj_id"]), "glb": glb, "mesh": mesh,
+                         "own_colour": has_colour(trimesh.load(glb, force="mesh", process=False))})
+        except InputError as e:
+            problems.append({"path": m["ply"], "reason": str(e)})
+    return pool, problems
+
+
 def _choose_pose(key: str, mesh, rng: np.random.Generator, min_probability: float) -> np.ndarray:
     Ts, probs = cached_stable_poses(key, lambda: mesh, min_probability)
     return Ts[int(rng.choice(len(probs), p=probs))]
 
 
 def _primitive(shape: str, diameter: float, rng: np.random.Generator, size_factor) -> tuple:
-    """``(size [3] m, T_rest (4, 4), Footprint)`` of a primitive resting on the floor."""
+    """``(size [3] m, T_rest (4, 4), Footprint)`` of a primitive resting on the floor,
+    extents ``size_factor`` x the target ``diameter`` (so about the targets' size)."""
     if shape == "box":
         size = diameter * rng.uniform(*size_factor, size=3)
         radius = math.hypot(size[0], size[2]) / 2.0
@@ -176,62 +239,155 @@ def _primitive(shape: str, diameter: float, rng: np.random.Generator, size_facto
     return [float(v) for v in size], T, Footprint(float(radius), float(size[1]))
 
 
-def plan_scene(ctx: dict, scene_index: int, scene_id: int) -> list:
-    """The ``views.n_views`` specs of one scene (see the module docstring)."""
-    tpl, rec = ctx["tpl"], ctx["rec"]
-    seed, obj_id = int(tpl["seed"]), int(rec.obj_id)
-    rng = derive_rng(seed, obj_id, _RNG_LAYOUT, scene_index)
-    tcfg, dcfg, pcfg, vcfg = tpl["targets"], tpl["distractors"], tpl["placement"], tpl["views"]
-    min_p = float(tcfg.get("min_pose_probability", 0.05))
-    mesh = ctx["mesh"]
+def _draw_targets(ctx: dict, scene_index: int) -> list:
+    """The original and ``variants.n`` variants drawn from the pool for one scene
+    (seeded per scene, so scenes differ; in pool order)."""
+    pool = ctx["variants"]
+    n = min(int(ctx["tpl"]["variants"]["n"]), len(pool) - 1)
+    if n <= 0:
+        return pool[:1]
+    if n == len(pool) - 1:
+        return list(pool)
+    rng = derive_rng(int(ctx["tpl"]["seed"]), int(ctx["rec"].obj_id), _RNG_DRAW, scene_index)
+    return [pool[0]] + [pool[i] for i in sorted(int(k) for k in rng.choice(np.arange(1, len(pool)), n, replace=False))]
 
-    # targets: stable pose + yaw, footprint circles apart
-    t_rest = [_choose_pose(ctx["mesh_key"], mesh, rng, min_p) for _ in ctx["variants"]]
-    t_fp = [footprint(mesh, T) for T in t_rest]
-    r_mean = float(np.mean([f.radius for f in t_fp]))
-    area = float(tcfg.get("spread", 1.6)) * math.sqrt(len(t_fp)) * r_mean
-    gap = float(pcfg.get("gap_m", 0.005))
-    attempts = int(pcfg.get("max_attempts", 200))
-    xz, yaw, area = place_on_floor(t_fp, rng, gap, area, attempts)
-    objects = []
-    for k, (v, T_rest) in enumerate(zip(ctx["variants"], t_rest)):
-        T = rest_transform(T_rest, xz[k, 0], xz[k, 1], yaw[k])
-        objects.append(ObjectSpec(instance_id=k + 1, role="target", source="catalog", T_world_object=T.tolist(),
-                                  catalog_id=rec.id, obj_id=int(v["obj_id"]), mesh_path=v["render_path"],
-                                  material=MaterialSpec(kind="asset")))
-    fixed = [(xz[k, 0], xz[k, 1], t_fp[k].radius) for k in range(len(t_fp))]
 
-    # distractors: catalog objects and primitives around the targets
-    pool, n_d = ctx["pool"], int(dcfg["n"])
-    d_items = []  # (ObjectSpec fields, T_rest, footprint)
-    for _ in range(n_d):
-        if pool and rng.uniform() < float(dcfg.get("catalog_share", 0.5)):
+def _draw_distractors(ctx: dict, rng: np.random.Generator, min_p: float) -> list:
+    """``[(ObjectSpec fields, T_rest (4, 4), footprint, mesh)]`` of one scene's distractors:
+    BOP models (``--distractors-from``, own metric size), other catalog objects, primitives."""
+    dcfg = ctx["tpl"]["distractors"]
+    pool, bop = ctx["pool"], ctx["bop_pool"]
+    items = []
+    for _ in range(int(dcfg["n"])):
+        u = rng.uniform()
+        if bop and u < float(dcfg.get("bop_share", 1.0)):
+            b = bop[int(rng.integers(len(bop)))]
+            T_rest = _choose_pose(b["glb"], b["mesh"], rng, min_p)
+            material = (MaterialSpec(kind="asset") if b["own_colour"]
+                        else sample_material(rng, list(dcfg["materials"])))
+            items.append(({"source": "catalog", "catalog_id": f"bop:{b['obj_id']}", "mesh_path": b["glb"],
+                           "material": material}, T_rest, footprint(b["mesh"], T_rest), b["mesh"]))
+        elif pool and rng.uniform() < float(dcfg.get("catalog_share", 0.5)):
             r, path, m = pool[int(rng.integers(len(pool)))]
             T_rest = _choose_pose(path, m, rng, min_p)
             material = (MaterialSpec(kind="asset") if rng.uniform() < float(dcfg.get("asset_material_share", 0.5))
                         else sample_material(rng, list(dcfg["materials"])))
-            d_items.append(({"source": "catalog", "catalog_id": r.id, "obj_id": int(r.obj_id), "mesh_path": path,
-                             "material": material}, T_rest, footprint(m, T_rest)))
+            items.append(({"source": "catalog", "catalog_id": r.id, "obj_id": int(r.obj_id), "mesh_path": path,
+                           "material": material}, T_rest, footprint(m, T_rest), m))
         else:
             shapes = list(dcfg["shapes"])
             shape = shapes[int(rng.integers(len(shapes)))]
             size, T_rest, fp = _primitive(shape, ctx["diameter"], rng, dcfg["size_factor"])
-            d_items.append(({"source": "primitive", "shape": shape, "size": size,
-                             "material": sample_material(rng, list(dcfg["materials"]))}, T_rest, fp))
-    dxz, dyaw, _ = place_on_floor([it[2] for it in d_items], rng, gap, float(dcfg.get("spread", 2.0)) * area,
-                                  attempts, fixed=fixed)
-    for j, (fields, T_rest, _fp) in enumerate(d_items):
-        T = rest_transform(T_rest, dxz[j, 0], dxz[j, 1], dyaw[j])
-        objects.append(ObjectSpec(instance_id=len(ctx["variants"]) + j + 1, role="distractor",
-                                  T_world_object=T.tolist(), **fields))
+            items.append(({"source": "primitive", "shape": shape, "size": size,
+                           "material": sample_material(rng, list(dcfg["materials"]))}, T_rest, fp,
+                          primitive_mesh(shape, size)))
+    return items
 
+
+def layout_scene(ctx: dict, scene_index: int, mode: str | None = None) -> dict:
+    """Targets and distractors of one scene: ``{"targets", "objects" (ObjectSpecs in
+    instance order), "meshes", "n_distractors", "drop"}``. ``separated``: resting poses
+    with footprint circles apart (final). ``physics``: drop poses (``drop`` holds the
+    settle request; :func:`apply_settled` puts the settled poses in)."""
+    tpl, rec = ctx["tpl"], ctx["rec"]
+    seed, obj_id = int(tpl["seed"]), int(rec.obj_id)
+    rng = derive_rng(seed, obj_id, _RNG_LAYOUT, scene_index)
+    tcfg, pcfg = tpl["targets"], tpl["placement"]
+    mode = mode or str(pcfg.get("mode", "separated"))
+    min_p = float(tcfg.get("min_pose_probability", 0.05))
+    mesh = ctx["mesh"]
+    targets = _draw_targets(ctx, scene_index)
+
+    t_rest = [_choose_pose(ctx["mesh_key"], mesh, rng, min_p) for _ in targets]
+    t_fp = [footprint(mesh, T) for T in t_rest]
+    d_items = _draw_distractors(ctx, rng, min_p)
+    r_mean = float(np.mean([f.radius for f in t_fp]))
+    area = float(tcfg.get("spread", 1.6)) * math.sqrt(len(t_fp)) * r_mean
+    meshes = [mesh] * len(targets) + [it[3] for it in d_items]
+    if mode == "physics":
+        # targets dropped into the middle, distractors around and on them
+        starts = drop_poses(meshes[:len(targets)], rng, area)
+        starts += drop_poses(meshes[len(targets):], rng, float(tpl["distractors"].get("spread", 2.0)) * area) \
+            if d_items else []
+        poses = _stack_above(meshes, starts)
+    elif mode == "separated":
+        gap = float(pcfg.get("gap_m", 0.005))
+        attempts = int(pcfg.get("max_attempts", 200))
+        xz, yaw, area = place_on_floor(t_fp, rng, gap, area, attempts)
+        poses = [rest_transform(T_rest, xz[k, 0], xz[k, 1], yaw[k]) for k, T_rest in enumerate(t_rest)]
+        fixed = [(xz[k, 0], xz[k, 1], t_fp[k].radius) for k in range(len(t_fp))]
+        dxz, dyaw, _ = place_on_floor([it[2] for it in d_items], rng, gap,
+                                      float(tpl["distractors"].get("spread", 2.0)) * area, attempts, fixed=fixed)
+        poses += [rest_transform(it[1], dxz[j, 0], dxz[j, 1], dyaw[j]) for j, it in enumerate(d_items)]
+    else:
+        raise InputError(f"placement.mode must be separated or physics, got {mode!r}")
+    objects = []
+    for k, v in enumerate(targets):
+        objects.append(ObjectSpec(instance_id=k + 1, role="target", source="catalog",
+                                  T_world_object=np.asarray(poses[k]).tolist(), catalog_id=rec.id,
+                                  obj_id=int(v["obj_id"]), mesh_path=v["render_path"],
+                                  material=MaterialSpec(kind="asset")))
+    for j, it in enumerate(d_items):
+        objects.append(ObjectSpec(instance_id=len(targets) + j + 1, role="distractor",
+                                  T_world_object=np.asarray(poses[len(targets) + j]).tolist(), **it[0]))
+    out = {"targets": targets, "objects": objects, "meshes": meshes, "n_distractors": len(d_items), "mode": mode,
+           "drop": None}
+    if mode == "physics":
+        out["drop"] = {"key": f"{rec.id}/{scene_index}", "floor_half_m": 50.0,
+                       "objects": [{"id": o.instance_id, "T_start": o.T_world_object,
+                                    "parts": [np.round(p, 6).tolist() for p in ctx["parts"](o, m)]}
+                                   for o, m in zip(objects, meshes, strict=True)]}
+    return out
+
+
+def _stack_above(meshes: list, starts: list) -> list:
+    """Distractor start poses lifted above the targets' (two groups dropped apart would
+    overlap): every start's lowest point above the highest point of all earlier ones
+    whose footprint boxes overlap."""
+    out, boxes = [], []
+    for m, T in zip(meshes, starts, strict=True):
+        T = np.array(T, dtype=np.float64)
+        v = trimesh.transform_points(np.asarray(m.vertices), T)
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        lift = 0.0
+        for blo, bhi in boxes:
+            if np.all(lo[[0, 2]] <= bhi[[0, 2]]) and np.all(blo[[0, 2]] <= hi[[0, 2]]):
+                lift = max(lift, bhi[1] + 0.005 - lo[1])
+        T[1, 3] += lift
+        lo[1], hi[1] = lo[1] + lift, hi[1] + lift
+        boxes.append((lo, hi))
+        out.append(T)
+    return out
+
+
+def apply_settled(layout: dict, settled: dict, tol: dict) -> dict:
+    """Put a settle result's poses into a physics layout and check them with meshes
+    (:func:`.physics.check_settled`); returns the check (``ok`` False: do not use)."""
+    Ts = [np.asarray(settled["T"][str(o.instance_id)], dtype=np.float64) for o in layout["objects"]]
+    check = check_settled(layout["meshes"], Ts, rest_tol_m=float(tol.get("rest_tol_m", 0.002)),
+                          penetration_tol_m=float(tol.get("penetration_tol_m", 0.001)))
+    moving = [int(k) for k, v in settled.get("speed_m_s", {}).items() if v > float(tol.get("rest_speed_m_s", 0.01))]
+    check["moving"] = moving
+    check["ok"] = bool(check["ok"] and not moving)
+    if check["ok"]:
+        for o, T in zip(layout["objects"], Ts, strict=True):
+            o.T_world_object = T.tolist()
+    return check
+
+
+def scene_specs(ctx: dict, layout: dict, scene_index: int, scene_id: int, extra_tags: dict | None = None) -> list:
+    """The ``views.n_views`` specs of one laid-out scene: cameras, lights, room."""
+    tpl, rec = ctx["tpl"], ctx["rec"]
+    seed, obj_id = int(tpl["seed"]), int(rec.obj_id)
+    vcfg = tpl["views"]
+    objects, targets, n_d = list(layout["objects"]), layout["targets"], layout["n_distractors"]
+    hulls = _world_hulls(objects, layout["meshes"])
     # the targets' bounding sphere, every object's sphere as a camera obstacle
-    pts = np.concatenate([trimesh.transform_points(ctx["hull"], np.asarray(o.T_world_object)) for o in objects
-                          if o.role == "target"])
+    pts = np.concatenate([h for o, h in zip(objects, hulls, strict=True) if o.role == "target"])
     center = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
     radius = float(np.linalg.norm(pts - center, axis=1).max())
     obstacles = []
-    for p in _world_hulls(objects, ctx):
+    for p in hulls:
         c = (p.min(axis=0) + p.max(axis=0)) / 2.0
         obstacles.append((c, float(np.linalg.norm(p - c, axis=1).max())))
     K, width, height = ctx["K"], ctx["width"], ctx["height"]
@@ -252,26 +408,27 @@ def plan_scene(ctx: dict, scene_index: int, scene_id: int) -> list:
     eyes = cams["T_world_cam"][:, :3, 3]
     light_pos = np.array([np.asarray(l.T_world_light)[:3, 3] for ls, _ in lights_worlds for l in ls if l.kind != "sun"]
                          ).reshape(-1, 3)
-    obj_pts = np.concatenate([p for p in _world_hulls(objects, ctx)])
+    obj_pts = np.concatenate(hulls)
     far = max(float(np.max(np.hypot(p[:, 0], p[:, 2]))) for p in (eyes, light_pos, obj_pts) if len(p))
-    floor_material = sample_material(frng, list(scfg["materials"]))
+    floor_material = _surface_material(ctx, frng, list(scfg["materials"]))
     walls = bool(room.get("walls", False))
     half = float(room.get("margin", 1.15)) * far
     extent = max(float(frng.uniform(*scfg["extent_m"])), 2.0 * half + 0.5 if walls else 4.0 * far)
     thickness = float(scfg.get("thickness", 0.02))
     support = SurfaceSpec(size=[extent, thickness, extent], height=0.0, material=floor_material)
     if walls:
-        wall_material = sample_material(frng, list(room.get("materials", scfg["materials"])))
+        wall_material = _surface_material(ctx, frng, list(room.get("materials", scfg["materials"])))
         wall_height = float(room.get("height_factor", 1.5)) * float(eyes[:, 1].max())
         objects = objects + _walls(half, wall_height, float(room.get("thickness", 0.05)), len(objects) + 1, wall_material)
 
     rcfg, cam_cfg = tpl["render"], tpl["camera"]
     tags = {"protocol": PROTOCOL, "catalog_id": rec.id, "obj_id": obj_id,
-            "variant_obj_ids": [int(v["obj_id"]) for v in ctx["variants"]], "scene_index": int(scene_index),
-            # the recolourings are in the spec so a changed variant re-renders (the GLB path stays)
-            "variants": [{"obj_id": int(v["obj_id"]), "kind": v["kind"], "params": v["params"]}
-                         for v in ctx["variants"]],
-            "n_distractors": n_d, "wall_instance_ids": [o.instance_id for o in objects[len(ctx["variants"]) + n_d:]]}
+            "variant_obj_ids": [int(v["obj_id"]) for v in targets], "scene_index": int(scene_index),
+            # the variants are in the spec so a changed variant re-renders (the GLB path stays)
+            "variants": [{"obj_id": int(v["obj_id"]), "variant": int(v["variant"]), "kind": v["kind"],
+                          "params": v["params"]} for v in targets],
+            "n_distractors": n_d, "wall_instance_ids": [o.instance_id for o in objects[len(targets) + n_d:]],
+            "placement": layout["mode"], **(extra_tags or {})}
     specs = []
     for k in range(int(vcfg["n_views"])):
         T_world_cam = cams["T_world_cam"][k]
@@ -296,18 +453,27 @@ def plan_scene(ctx: dict, scene_index: int, scene_id: int) -> list:
     return specs
 
 
-def _hull_of(obj: ObjectSpec, ctx: dict) -> np.ndarray:
-    """Convex-hull vertices ``(n, 3)`` m of a scene object in its own frame."""
-    if obj.role == "target":
-        return ctx["hull"]
-    if obj.source == "catalog":
-        return load_canonical_mesh(str(obj.mesh_path)).convex_hull.vertices
-    return primitive_mesh(obj.shape, obj.size).vertices
+def _surface_material(ctx: dict, rng: np.random.Generator, presets: list) -> MaterialSpec:
+    """A floor/wall material: a PBR set of ``--textures-from`` (share ``textures.share``),
+    else a procedural preset."""
+    lib = ctx["textures"]
+    tcfg = ctx["tpl"].get("textures") or {}
+    if lib and rng.uniform() < float(tcfg.get("share", 1.0)):
+        m = lib[int(rng.integers(len(lib)))]
+        return MaterialSpec(kind="textured", preset=m["name"],
+                            params=texture_material_params(m, rng, tuple(tcfg.get("tile_m", (0.5, 2.0)))))
+    return sample_material(rng, presets)
 
 
-def _world_hulls(objects: list, ctx: dict) -> list:
+def plan_scene(ctx: dict, scene_index: int, scene_id: int) -> list:
+    """The ``views.n_views`` specs of one scene placed ``separated`` (no physics)."""
+    return scene_specs(ctx, layout_scene(ctx, scene_index, "separated"), scene_index, scene_id)
+
+
+def _world_hulls(objects: list, meshes: list) -> list:
     """Hull vertices ``[(n, 3)]`` m of each object in the world."""
-    return [trimesh.transform_points(_hull_of(o, ctx), np.asarray(o.T_world_object)) for o in objects]
+    return [trimesh.transform_points(np.asarray(m.convex_hull.vertices), np.asarray(o.T_world_object))
+            for o, m in zip(objects, meshes, strict=True)]
 
 
 def _walls(half: float, height: float, thickness: float, first_id: int, material: MaterialSpec) -> list:
@@ -338,42 +504,72 @@ def _check_template(tpl: dict) -> None:
 
 
 def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dict | None = None,
-            overrides: dict | None = None, record_ids: list | None = None) -> BenchmarkPlan:
+            overrides: dict | None = None, record_ids: list | None = None, variants_from: str | Path | None = None,
+            distractors_from: str | Path | None = None, textures_from: str | Path | None = None,
+            state_dir: str | Path | None = None, blender: str | None = None) -> BenchmarkPlan:
     """Plan the DR fine-tuning set of a catalog (see the module docstring).
 
     ``models_dir``: where the targets' textured GLBs / coloured PLYs are written (the
     dataset's :data:`TEXTURED_MODELS_DIR`; kept when their parameters are unchanged);
     ``template`` / ``overrides`` / ``record_ids`` as :func:`.benchmark.plan_benchmark`.
+    ``variants_from``: folder of external variants (``<catalog_id>/*.glb|*.obj``);
+    ``distractors_from``: a BOP ``models/`` folder (converted GLBs go beside
+    ``models_dir`` in :data:`DISTRACTOR_MODELS_DIR`); ``textures_from``: CC-Textures
+    folder for floor and walls. ``state_dir``: where settled physics layouts are cached
+    (default ``models_dir/../.poseforge``); ``blender``: binary for the physics job.
     Returns a :class:`~.benchmark.BenchmarkPlan` (the writer's interface): ``objects``
-    has one entry per target model (original and variants, with ``variant``,
-    ``base_obj_id``, ``variant_kind``, ``variant_params``), ``camera_plans`` is empty
-    (the cameras are in ``scene_camera.json``). An object that cannot be planned is
-    recorded in ``plan.failures`` and the others are planned.
+    has one entry per target model (original and the whole variant pool, with
+    ``variant``, ``base_obj_id``, ``variant_kind``, ``variant_params``),
+    ``camera_plans`` is empty (the cameras are in ``scene_camera.json``). An object
+    that cannot be planned is recorded in ``plan.failures`` and the others are
+    planned; rejected external variants, unusable texture sets / BOP models and scenes
+    whose physics check failed are listed in ``plan.metadata``.
     """
     if not isinstance(catalog, Catalog):
         catalog = Catalog.load(catalog)
     tpl = apply_overrides(template if template is not None else load_dr_template(), overrides)
     _check_template(tpl)
     models_dir = Path(models_dir)
+    state_dir = Path(state_dir) if state_dir else models_dir.parent / ".poseforge"
     K, width, height = camera_intrinsics(tpl["camera"])
     seed = int(tpl["seed"])
-    specs, objects, failures = [], [], []
+    textures, texture_problems = scan_texture_library(textures_from) if textures_from else ([], [])
+    bop_pool, bop_problems = (load_bop_distractors(distractors_from, models_dir.parent / DISTRACTOR_MODELS_DIR)
+                              if distractors_from else ([], []))
+    if distractors_from and not bop_pool:
+        raise InputError("no usable BOP model for distractors", distractors_from)
+    pcfg = tpl["placement"]
+    mode = str(pcfg.get("mode", "separated"))
+    specs, objects, failures, rejections, placement_log = [], [], [], [], []
     scene_id = 1
     n_scenes = int(tpl["scenes_per_object"])
+    parts_cache: dict = {}
+
+    def parts_of(obj, mesh):
+        key = obj.mesh_path or (obj.shape, tuple(obj.size))
+        if key not in parts_cache:
+            parts_cache[key] = collision_parts(mesh)
+        return parts_cache[key]
+
     for rec in catalog:
         if record_ids is not None and rec.id not in record_ids:
             continue
         try:
             mesh_key = str(Path(catalog.glb_path(rec.id)).resolve())
             mesh = load_canonical_mesh(mesh_key)
-            variants = _variant_targets(catalog, rec, tpl, models_dir)
-            ctx = {"tpl": tpl, "rec": rec, "mesh": mesh, "mesh_key": mesh_key, "hull": mesh.convex_hull.vertices,
+            variants, rejected = _variant_targets(catalog, rec, tpl, models_dir, {"variants_from": variants_from})
+            rejections.extend(rejected)
+            ctx = {"tpl": tpl, "rec": rec, "mesh": mesh, "mesh_key": mesh_key,
                    "diameter": float(rec.diameter), "variants": variants, "K": K, "width": width, "height": height,
                    "pool": _distractor_pool(catalog, rec, int(tpl["distractors"].get("catalog_pool", 8)),
-                                            derive_rng(seed, rec.obj_id, _RNG_POOL))}
+                                            derive_rng(seed, rec.obj_id, _RNG_POOL)),
+                   "bop_pool": bop_pool, "textures": textures, "parts": parts_of}
+            layouts = [layout_scene(ctx, s, mode) for s in range(n_scenes)]
+            if mode == "physics":
+                placement_log.extend(_settle_layouts(ctx, layouts, pcfg, state_dir / "physics", blender))
             obj_specs = []
-            for s in range(n_scenes):
-                obj_specs.extend(plan_scene(ctx, s, scene_id + s))
+            for s, layout in enumerate(layouts):
+                obj_specs.extend(scene_specs(ctx, layout, s, scene_id + s))
         except InputError as e:
             failures.append({"catalog_id": rec.id, "obj_id": int(rec.obj_id), "reason": str(e)})
             continue
@@ -391,5 +587,59 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dic
     metadata = {"protocol": PROTOCOL, "seed": seed, "catalog": str(catalog.root.resolve()),
                 "poseforge_version": __version__, "n_objects": len({o["base_obj_id"] for o in objects}),
                 "n_target_models": len(objects), "n_images": len(specs),
-                "n_scenes": len({(s.frame["split"], s.frame["scene_id"]) for s in specs}), "unreachable": []}
+                "n_scenes": len({(s.frame["split"], s.frame["scene_id"]) for s in specs}), "unreachable": [],
+                "variant_rejections": rejections, "texture_problems": texture_problems,
+                "distractor_problems": bop_problems, "placement": {"mode": mode, "scenes": placement_log},
+                "sources": {"variants_from": str(variants_from) if variants_from else None,
+                            "distractors_from": str(distractors_from) if distractors_from else None,
+                            "textures_from": str(textures_from) if textures_from else None,
+                            "n_texture_sets": len(textures), "n_bop_distractors": len(bop_pool)}}
     return BenchmarkPlan(specs, {}, objects, tpl, metadata, failures)
+
+
+def _settle_layouts(ctx: dict, layouts: list, pcfg: dict, cache_dir: Path, blender: str | None) -> list:
+    """Settle every physics layout of one object (one Blender job per round); a scene
+    failing the mesh check is dropped again from new start poses (``placement.retries``
+    rounds), then placed ``separated``. Returns one log entry per scene."""
+    tol = {k: pcfg[k] for k in ("rest_tol_m", "penetration_tol_m", "rest_speed_m_s") if k in pcfg}
+    settings = dict(pcfg.get("physics") or {})
+    log = [None] * len(layouts)
+    pending = list(range(len(layouts)))
+    for attempt in range(int(pcfg.get("retries", 2)) + 1):
+        if not pending:
+            break
+        if attempt:
+            for s in pending:  # new drop: other start poses, same objects
+                rng = derive_rng(int(ctx["tpl"]["seed"]), int(ctx["rec"].obj_id), _RNG_REDROP, s, attempt)
+                _redrop(layouts[s], rng, ctx)
+        results = settle([layouts[s]["drop"] for s in pending], cache_dir, settings, blender)
+        still = []
+        for s, res in zip(pending, results, strict=True):
+            check = apply_settled(layouts[s], res, tol)
+            history = (log[s] or {}).get("failed_attempts", [])
+            if not check["ok"]:
+                history = history + [{"not_resting": [o["index"] + 1 for o in check["objects"] if o["on"] is None],
+                                      "penetrations": check["penetrations"], "moving": check["moving"]}]
+            log[s] = {"failed_attempts": history, "scene_index": s, "attempts": attempt + 1, "ok": check["ok"], "seconds": res.get("seconds"),
+                      "max_penetration_m": check["max_penetration_m"],
+                      "not_resting": [o["index"] + 1 for o in check["objects"] if o["on"] is None],
+                      "penetrations": check["penetrations"], "moving": check["moving"],
+                      "stacked": sum(1 for o in check["objects"] if o["on"] not in (None, "floor"))}
+            if not check["ok"]:
+                still.append(s)
+        pending = still
+    for s in pending:  # physics never gave a clean layout: fall back, and say so
+        layouts[s] = layout_scene(ctx, s, "separated")
+        layouts[s]["mode"] = "separated-fallback"
+        log[s]["fallback"] = "separated"
+    return log
+
+
+def _redrop(layout: dict, rng: np.random.Generator, ctx: dict) -> None:
+    meshes = layout["meshes"]
+    n_t = len(layout["targets"])
+    spread = float(ctx["tpl"]["targets"].get("spread", 1.6)) * math.sqrt(n_t) * float(ctx["diameter"]) / 2.0
+    starts = drop_poses(meshes, rng, spread * float(ctx["tpl"]["distractors"].get("spread", 2.0)))
+    for o, d, T in zip(layout["objects"], layout["drop"]["objects"], starts, strict=True):
+        o.T_world_object = np.asarray(T).tolist()
+        d["T_start"] = o.T_world_object

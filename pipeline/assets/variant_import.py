@@ -1,0 +1,184 @@
+"""External texture variants: textured meshes an outside tool (a texturing or
+text-to-3D model such as Trellis) made from a catalog model's geometry, aligned to the
+model and checked to be the same shape.
+
+Layout read by :func:`find_external_variants` (``--variants-from DIR``)::
+
+    DIR/<catalog_id>/<name>.glb | <name>.gltf | <name>.obj   # any number, any frame/scale
+
+Each file is aligned to the catalog model's canonical mesh by a similarity transform
+(:func:`align_similarity`: principal axes under the 24 axis permutations/flips, then
+ICP with scale on surface samples, scipy ``cKDTree``), and accepted when the symmetric
+surface distance after alignment — the larger of the two directed 95th-percentile
+point-to-surface distances — is at most ``tolerance`` x the model's diameter. A file
+that cannot be loaded or is not the same shape is *rejected* with its reason (the
+dataset report lists it) and never used.
+"""
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from ..errors import InputError
+
+EXTERNAL_SUFFIXES = (".glb", ".gltf", ".obj")
+#: Accepted shape error: symmetric p95 surface distance / model diameter.
+DEFAULT_TOLERANCE = 0.02
+
+
+def find_external_variants(root: str | Path, catalog_id: str) -> list:
+    """Sorted variant files of one object under ``root/<catalog_id>/`` (none: ``[]``)."""
+    folder = Path(root) / str(catalog_id)
+    if not folder.is_dir():
+        return []
+    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in EXTERNAL_SUFFIXES)
+
+
+def load_variant_scene(path: str | Path) -> tuple:
+    """``(parts, mesh)``: the file's textured parts in its own frame (scene graph
+    applied) and their geometry joined. Raises :class:`InputError` naming the file."""
+    try:
+        scene = trimesh.load(str(path), force="scene", process=False)
+        parts = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh) and len(g.faces)]
+    except Exception as e:
+        raise InputError(f"cannot load variant mesh: {e}", path) from None
+    if not parts:
+        raise InputError("variant mesh has no triangles", path)
+    mesh = trimesh.util.concatenate([trimesh.Trimesh(p.vertices, p.faces, process=False) for p in parts])
+    return parts, mesh
+
+
+def _samples(mesh: trimesh.Trimesh, n: int, seed: int) -> np.ndarray:
+    pts, _ = trimesh.sample.sample_surface(mesh, int(n), seed=int(seed))
+    return np.asarray(pts, dtype=np.float64)
+
+
+def _umeyama(src: np.ndarray, dst: np.ndarray) -> tuple:
+    """Least-squares similarity ``dst ≈ s R src + t``: ``(s, R (3, 3), t (3,))``."""
+    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
+    a, b = src - mu_s, dst - mu_d
+    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
+    D = np.eye(3)
+    D[2, 2] = np.sign(np.linalg.det(U @ Vt)) or 1.0
+    R = U @ D @ Vt
+    s = float(np.trace(np.diag(S) @ D) / max((a ** 2).sum() / len(src), 1e-18))
+    return s, R, mu_d - s * R @ mu_s
+
+
+def _icp(src: np.ndarray, tree: cKDTree, dst_pts: np.ndarray, T: np.ndarray, iterations: int) -> tuple:
+    """Similarity ICP from ``T (4, 4)``; returns ``(T, rms)``."""
+    for _ in range(int(iterations)):
+        moved = src @ T[:3, :3].T + T[:3, 3]
+        _, idx = tree.query(moved)
+        s, R, t = _umeyama(src, dst_pts[idx])
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = s * R, t
+    moved = src @ T[:3, :3].T + T[:3, 3]
+    d, _ = tree.query(moved)
+    return T, float(np.sqrt(np.mean(d ** 2)))
+
+
+def _signed_permutations() -> list:
+    """The 24 proper rotations mapping coordinate axes to coordinate axes."""
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            P = np.zeros((3, 3))
+            P[np.arange(3), perm] = signs
+            if np.linalg.det(P) > 0:
+                out.append(P)
+    return out
+
+
+def _proper(E: np.ndarray) -> np.ndarray:
+    """Eigenvector matrix ``(3, 3)`` made a rotation (det +1)."""
+    E = E.copy()
+    if np.linalg.det(E) < 0:
+        E[:, 2] *= -1.0
+    return E
+
+
+def align_similarity(moving: trimesh.Trimesh, reference: trimesh.Trimesh, n_coarse: int = 600,
+                     n_fine: int = 3000, seed: int = 0) -> tuple:
+    """Similarity ``T (4, 4)`` (scale x rotation, translation) mapping ``moving``'s frame
+    onto ``reference``'s, and the final RMS sample distance (reference units).
+
+    Both are normalized (sample centroid, RMS radius); principal axes give 24 candidate
+    rotations (every axis permutation/flip, so near-equal eigenvalues or symmetric
+    shapes are covered); each candidate is refined by a short ICP on ``n_coarse``
+    samples, the best by a longer one on ``n_fine``."""
+    a_f, b_f = _samples(moving, n_fine, seed), _samples(reference, n_fine, seed + 1)
+    ca, cb = a_f.mean(axis=0), b_f.mean(axis=0)
+    sa = float(np.sqrt(((a_f - ca) ** 2).sum(axis=1).mean()))
+    sb = float(np.sqrt(((b_f - cb) ** 2).sum(axis=1).mean()))
+    if sa <= 0 or sb <= 0:
+        raise InputError("degenerate mesh (all samples at one point)")
+    Ea, Eb = (_proper(np.linalg.eigh(np.cov((x - c).T))[1]) for x, c in ((a_f, ca), (b_f, cb)))
+    tree = cKDTree(b_f)
+    a_c = a_f[:: max(1, n_fine // n_coarse)]
+    best = None
+    for P in _signed_permutations():
+        R = Eb @ P @ Ea.T
+        T = np.eye(4)
+        T[:3, :3] = (sb / sa) * R
+        T[:3, 3] = cb - T[:3, :3] @ ca
+        T, rms = _icp(a_c, tree, b_f, T, 8)
+        if best is None or rms < best[1]:
+            best = (T, rms)
+    return _icp(a_f, tree, b_f, best[0], 30)
+
+
+def shape_error(moving_aligned: trimesh.Trimesh, reference: trimesh.Trimesh, n: int = 4000, seed: int = 0) -> dict:
+    """Symmetric surface distance between two meshes in one frame: ``{"p95_m", "mean_m",
+    "max_m"}`` of the larger direction (samples of each to the other's surface)."""
+    out = {}
+    for name, src, dst in (("ab", moving_aligned, reference), ("ba", reference, moving_aligned)):
+        pts = _samples(src, n, seed)
+        _, d, _ = trimesh.proximity.closest_point(dst, pts)
+        out[name] = d
+    worst = max(out.values(), key=lambda d: np.percentile(d, 95))
+    return {"p95_m": float(np.percentile(worst, 95)), "mean_m": float(worst.mean()), "max_m": float(worst.max())}
+
+
+def check_external_variant(path: str | Path, reference: trimesh.Trimesh, diameter: float,
+                           tolerance: float = DEFAULT_TOLERANCE) -> dict:
+    """Align one external variant and check its shape.
+
+    Returns ``{"path", "accepted": bool, "T_canonical_variant": (4, 4) list, "scale",
+    "error": shape_error dict + "relative" (p95 / diameter), "reason"}``; never raises
+    for a bad file (``accepted`` False with ``reason``)."""
+    result = {"path": str(path), "accepted": False, "T_canonical_variant": None, "scale": None, "error": None,
+              "reason": None}
+    try:
+        _, mesh = load_variant_scene(path)
+        T, _ = align_similarity(mesh, reference)
+    except InputError as e:
+        result["reason"] = str(e)
+        return result
+    aligned = mesh.copy()
+    aligned.apply_transform(T)
+    err = shape_error(aligned, reference)
+    err["relative"] = err["p95_m"] / max(float(diameter), 1e-9)
+    result.update(T_canonical_variant=T.tolist(), scale=float(np.cbrt(abs(np.linalg.det(T[:3, :3])))), error=err)
+    if err["relative"] <= float(tolerance):
+        result["accepted"] = True
+    else:
+        result["reason"] = (f"not the same shape as the catalog model: surface distance p95 {err['p95_m'] * 1000:.2f} mm "
+                            f"= {err['relative']:.3f} x diameter > tolerance {float(tolerance):.3f}")
+    return result
+
+
+def aligned_variant_scene(path: str | Path, T_canonical_variant) -> trimesh.Scene:
+    """The variant's textured parts moved into the catalog model's canonical frame."""
+    parts, _ = load_variant_scene(path)
+    T = np.asarray(T_canonical_variant, dtype=np.float64)
+    scene = trimesh.Scene()
+    for k, p in enumerate(parts):
+        g = p.copy()
+        g.apply_transform(T)
+        scene.add_geometry(g, geom_name=f"part_{k}")
+    return scene

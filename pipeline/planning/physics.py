@@ -1,0 +1,196 @@
+"""Physics placement (``placement.mode: physics``): objects dropped onto the floor with
+Blender's rigid-body simulation, settled poses recorded in the scene specs, then
+checked here with meshes.
+
+* :func:`collision_parts` — convex pieces of a model (its connected components'
+  hulls, a convex decomposition for models built of convex parts; one hull otherwise).
+* :func:`drop_poses` — start poses: random orientations, bounding spheres stacked
+  without overlap over a disc (plain Python, seeded).
+* :func:`settle` — runs the ``physics`` batch job (:mod:`blender_addon.physics`) in a
+  Blender subprocess for many scenes at once; results are cached by the request's
+  hash, so re-planning (resume) never re-simulates and always gets the same poses.
+* :func:`check_settled` — every object resting (lowest point within ``rest_tol_m`` of
+  the floor, or its surface within ``rest_tol_m`` of another object), none below the
+  floor, and no two interpenetrating by more than ``penetration_tol_m`` (surface
+  samples of one inside a watertight component of the other, depth = distance to that
+  component's surface; Embree inside tests).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from ..errors import PoseforgeError
+from ..io_utils import read_json, write_json
+from ..jobs.worker_process import BATCH_SCRIPT, worker_env
+
+REST_TOL_M = 0.002
+PENETRATION_TOL_M = 0.001
+MAX_PARTS = 16
+
+
+def collision_parts(mesh: trimesh.Trimesh, max_parts: int = MAX_PARTS) -> list:
+    """Convex pieces ``[(k, 3) hull vertices]`` (mesh frame, m) for the simulation."""
+    parts = mesh.split(only_watertight=False) if len(mesh.faces) < 200000 else []
+    if 1 < len(parts) <= max_parts:
+        return [np.asarray(p.convex_hull.vertices, dtype=np.float64) for p in parts]
+    return [np.asarray(mesh.convex_hull.vertices, dtype=np.float64)]
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    return trimesh.transformations.quaternion_matrix(q)
+
+
+def drop_poses(meshes: list, rng: np.random.Generator, radius_m: float, fixed_orientation: list | None = None,
+               gap_m: float = 0.005) -> list:
+    """Start poses ``[(4, 4)]`` mesh → world (y up) above the floor: each object turned
+    at random (or by ``fixed_orientation[i]`` when not None), its bounding sphere centred
+    over a uniform point of the disc ``radius_m`` and as low as it goes without meeting
+    the floor or an earlier sphere (plus ``gap_m``)."""
+    placed, out = [], []
+    for i, m in enumerate(meshes):
+        T = _random_rotation(rng) if not fixed_orientation or fixed_orientation[i] is None else np.array(
+            fixed_orientation[i], dtype=np.float64)
+        c_local = np.asarray(m.bounding_sphere.primitive.center if len(m.vertices) > 3 else m.vertices.mean(0))
+        r = float(np.linalg.norm(np.asarray(m.vertices) - c_local, axis=1).max())
+        rr, a = radius_m * math.sqrt(float(rng.uniform())), float(rng.uniform(0.0, 2.0 * math.pi))
+        x, z = rr * math.cos(a), rr * math.sin(a)
+        y = r + gap_m
+        for px, py, pz, pr in placed:
+            dh = math.hypot(x - px, z - pz)
+            if dh < r + pr + gap_m:
+                y = max(y, py + math.sqrt((r + pr + gap_m) ** 2 - dh ** 2))
+        placed.append((x, y, z, r))
+        centre_world = T[:3, :3] @ c_local
+        T = T.copy()
+        T[:3, 3] = np.array([x, y, z]) - centre_world
+        out.append(T)
+    return out
+
+
+def _request_digest(scene_req: dict, settings: dict) -> str:
+    blob = json.dumps({"scene": scene_req, "settings": settings}, sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:32]
+
+
+def settle(scene_requests: list, cache_dir: str | Path, settings: dict | None = None, blender: str | None = None,
+           timeout_s: float = 1800.0) -> list:
+    """Settled poses of each scene request (``{"key", "floor_half_m", "objects": [{"id",
+    "T_start", "parts", "mass_kg"}]}``, see :mod:`blender_addon.physics`): results in
+    request order, ``{"key", "T": {"<id>": (4, 4) list}, "speed_m_s", "seconds"}``.
+    Uncached scenes are simulated in one Blender subprocess (the bpy module of this
+    Python, or ``blender`` binary); raises :class:`PoseforgeError` when it fails."""
+    settings = dict(settings or {})
+    cache_dir = Path(cache_dir)
+    digests = [_request_digest(r, settings) for r in scene_requests]
+    results, todo = {}, []
+    for d, r in zip(digests, scene_requests, strict=True):
+        path = cache_dir / f"{d}.json"
+        if path.is_file():
+            try:
+                results[d] = read_json(path)
+                continue
+            except Exception:
+                pass  # a damaged cache entry is simulated again
+        todo.append((d, r))
+    if todo:
+        with tempfile.TemporaryDirectory(prefix="pf_physics_") as tmp:
+            req, res = Path(tmp) / "request.json", Path(tmp) / "result.json"
+            req.write_text(json.dumps({"settings": settings, "scenes": [r for _, r in todo]}))
+            cmd = ([str(blender), "-b", "--factory-startup", "-P", str(BATCH_SCRIPT), "--"] if blender
+                   else [sys.executable, str(BATCH_SCRIPT)]) + ["physics", str(req), str(res)]
+            proc = subprocess.run(cmd, env=worker_env(blender), capture_output=True, text=True, timeout=timeout_s)
+            if proc.returncode != 0 or not res.is_file():
+                tail = (proc.stderr or "").strip().splitlines()[-3:]
+                raise PoseforgeError(f"physics job failed (exit {proc.returncode}): {' | '.join(tail)}")
+            out = json.loads(res.read_text())["scenes"]
+        for (d, _), r in zip(todo, out, strict=True):
+            write_json(cache_dir / f"{d}.json", r)
+            results[d] = r
+    return [results[d] for d in digests]
+
+
+def _components(mesh: trimesh.Trimesh) -> list:
+    parts = mesh.split(only_watertight=False)
+    return [p for p in (parts if len(parts) else [mesh]) if p.is_watertight] or ([mesh] if mesh.is_watertight else [])
+
+
+def _surface_points(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> np.ndarray:
+    pts, _ = trimesh.sample.sample_surface(mesh, int(n), seed=int(seed))
+    return np.concatenate([np.asarray(mesh.vertices), np.asarray(pts)])
+
+
+def penetration_depth(mesh_a, T_a, mesh_b, T_b, n_samples: int = 600) -> float:
+    """Depth (m) to which ``mesh_a`` at ``T_a`` enters ``mesh_b`` at ``T_b``: the largest
+    distance from a surface sample of A inside a watertight component of B to that
+    component's surface (0 when none is inside)."""
+    pts_w = trimesh.transform_points(_surface_points(mesh_a, n_samples), T_a)
+    pts_b = trimesh.transform_points(pts_w, np.linalg.inv(T_b))
+    depth = 0.0
+    for comp in _components(mesh_b):
+        lo, hi = comp.bounds
+        near = np.all((pts_b >= lo) & (pts_b <= hi), axis=1)
+        if not near.any():
+            continue
+        cand = pts_b[near]
+        inside = comp.contains(cand)
+        if inside.any():
+            _, d, _ = trimesh.proximity.closest_point(comp, cand[inside])
+            depth = max(depth, float(d.max()))
+    return depth
+
+
+def surface_gap(mesh_a, T_a, mesh_b, T_b, n_samples: int = 600) -> float:
+    """Smallest distance (m) from a surface sample of A to B's surface."""
+    pts_b = trimesh.transform_points(trimesh.transform_points(_surface_points(mesh_a, n_samples), T_a),
+                                     np.linalg.inv(T_b))
+    _, d, _ = trimesh.proximity.closest_point(mesh_b, pts_b)
+    return float(d.min())
+
+
+def check_settled(meshes: list, transforms: list, floor_y: float = 0.0, rest_tol_m: float = REST_TOL_M,
+                  penetration_tol_m: float = PENETRATION_TOL_M) -> dict:
+    """Mesh test of a settled layout (``meshes[i]`` at ``transforms[i] (4, 4)``, world y up).
+
+    Returns ``{"ok", "objects": [{"index", "lowest_m", "on": "floor" | index | None}],
+    "penetrations": [{"a", "b", "depth_m"}]`` (pairs deeper than the tolerance),
+    ``"max_penetration_m"}``; ``ok`` when every object rests and nothing interpenetrates."""
+    world = [trimesh.transform_points(np.asarray(m.vertices), np.asarray(T)) for m, T in zip(meshes, transforms, strict=True)]
+    boxes = [(w.min(axis=0), w.max(axis=0)) for w in world]
+    objects, penetrations, max_pen = [], [], 0.0
+    n = len(meshes)
+    touching = [[False] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1, n):
+            (lo_i, hi_i), (lo_j, hi_j) = boxes[i], boxes[j]
+            if np.any(lo_i > hi_j + rest_tol_m) or np.any(lo_j > hi_i + rest_tol_m):
+                continue
+            d = max(penetration_depth(meshes[i], transforms[i], meshes[j], transforms[j]),
+                    penetration_depth(meshes[j], transforms[j], meshes[i], transforms[i]))
+            max_pen = max(max_pen, d)
+            if d > penetration_tol_m:
+                penetrations.append({"a": i, "b": j, "depth_m": d})
+            if d > 0 or surface_gap(meshes[i], transforms[i], meshes[j], transforms[j]) <= rest_tol_m:
+                touching[i][j] = touching[j][i] = True
+    for i in range(n):
+        lowest = float(world[i][:, 1].min() - floor_y)
+        on = None
+        if -penetration_tol_m <= lowest <= rest_tol_m:
+            on = "floor"
+        else:
+            # resting on something: touching an object whose top is below this one's top
+            below = [j for j in range(n) if touching[i][j] and boxes[j][0][1] < boxes[i][0][1]]
+            on = below[0] if below and lowest > -penetration_tol_m else None
+        objects.append({"index": i, "lowest_m": lowest, "on": on})
+    ok = not penetrations and all(o["on"] is not None for o in objects)
+    return {"ok": ok, "objects": objects, "penetrations": penetrations, "max_penetration_m": max_pen}
