@@ -237,3 +237,104 @@ def test_vertices_used_by_no_face_are_dropped(tmp_path):
     assert m.counts["vertices"] == 8
     np.testing.assert_allclose(m.mesh.extents, (0.2, 0.1, 0.05))
     assert any("1 vertices used by no face removed" in w for w in m.warnings), m.warnings
+
+
+def _uv_quad_obj(path, mtllib: str, materials: list[str]) -> None:
+    """A two-triangle-per-material OBJ with UVs (one quad per material, side by side)."""
+    lines = [f"mtllib {mtllib}", "vt 0 0", "vt 1 0", "vt 1 1", "vt 0 1"]
+    for k, name in enumerate(materials):
+        x = float(k)
+        lines += [f"v {x} 0 0", f"v {x + 1} 0 0", f"v {x + 1} 1 0", f"v {x} 1 0", f"usemtl {name}"]
+        b = 4 * k
+        lines += [f"f {b + 1}/1 {b + 2}/2 {b + 3}/3", f"f {b + 1}/1 {b + 3}/3 {b + 4}/4"]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_obj_textures_resolve_relative_to_the_mtl_and_unloaded_ones_warn(tmp_path):
+    """An asset-pack layout: the MTL in a sub-folder names ``../../../textures/red.png``
+    (relative to the MTL, outside the model's folder) and a map with options beside it;
+    both load with their pixels. A missing and an unreadable map are warnings naming the
+    path looked at; the geometry stays."""
+    from PIL import Image
+
+    model_dir = tmp_path / "pack" / "models" / "duck"
+    (model_dir / "mtl").mkdir(parents=True)
+    (tmp_path / "pack" / "textures").mkdir()
+    Image.new("RGB", (4, 4), (250, 10, 10)).save(tmp_path / "pack" / "textures" / "red.png")
+    Image.new("RGB", (4, 4), (10, 240, 10)).save(model_dir / "mtl" / "green tex.png")
+    (model_dir / "mtl" / "broken.png").write_bytes(b"\x89PNG\r\n\x1a\n not really")
+    (model_dir / "mtl" / "duck.mtl").write_text(
+        "newmtl red\nKd 1 1 1\nmap_Kd ../../../textures/red.png\n"
+        "newmtl green\nmap_Kd -s 1 1 1 -bm 0.5 green tex.png\n"
+        "newmtl lost\nmap_Kd ..\\textures\\gone.png\n"
+        "newmtl bad\nmap_Kd broken.png\n")
+    _uv_quad_obj(model_dir / "duck.obj", "mtl/duck.mtl", ["red", "green", "lost", "bad"])
+    m = load_model(model_dir / "duck.obj")
+    assert m.counts["faces"] == 8 and m.counts["textures"] == 2
+    colours = {}
+    for part in m.parts:
+        img = getattr(part.visual.material, "image", None)
+        if img is not None:
+            colours[part.visual.material.name] = np.asarray(img.convert("RGB"))[0, 0].tolist()
+    assert colours == {"red": [250, 10, 10], "green": [10, 240, 10]}
+    gone = (model_dir / "textures" / "gone.png")
+    assert any(w.startswith("missing texture image") and str(gone) in w for w in m.warnings), m.warnings
+    assert any(w.startswith("unreadable texture image 'broken.png'") and str(model_dir / "mtl" / "broken.png") in w
+               for w in m.warnings), m.warnings
+    assert len([w for w in m.warnings if "texture" in w]) == 2
+    # a missing material library is a warning too, naming where it was looked for
+    _uv_quad_obj(model_dir / "nolib.obj", "nowhere/x.mtl", ["red"])
+    m = load_model(model_dir / "nolib.obj")
+    assert any(w.startswith("missing material library 'nowhere/x.mtl'") and str(model_dir / "nowhere" / "x.mtl") in w
+               for w in m.warnings)
+
+
+def test_obj_texture_survives_ingest_into_the_model_glb(tmp_path):
+    """The ``..`` texture reaches the catalog's textured GLB (re-read, pixel checked)."""
+    from PIL import Image
+
+    from pipeline.assets.catalog import Catalog
+    from pipeline.assets.ingest import collect_sources, ingest
+
+    (tmp_path / "src" / "obj" / "m").mkdir(parents=True)
+    (tmp_path / "src" / "tex").mkdir()
+    Image.new("RGB", (4, 4), (250, 10, 10)).save(tmp_path / "src" / "tex" / "red.png")
+    (tmp_path / "src" / "obj" / "m" / "a.mtl").write_text("newmtl red\nmap_Kd ../../tex/red.png\n")
+    _uv_quad_obj(tmp_path / "src" / "obj" / "a.obj", "m/a.mtl", ["red"])
+    items, _ = collect_sources([tmp_path / "src" / "obj" / "a.obj"])
+    report = ingest(items, tmp_path / "cat", workers=1)
+    rec = Catalog.load(tmp_path / "cat").get(report.added[0])
+    assert rec.counts["textures"] == 1 and not [w for w in rec.warnings if "texture" in w]
+    scene = trimesh.load(str(tmp_path / "cat" / rec.files["glb"]), force="scene")
+    (geom,) = scene.geometry.values()
+    tex = geom.visual.material.baseColorTexture
+    assert tex is not None and np.asarray(tex.convert("RGB"))[0, 0].tolist() == [250, 10, 10]
+
+
+def test_gltf_image_uris_percent_decoded_relative_to_the_gltf(tmp_path):
+    """A .gltf whose image URI is ``img/red%20tex.png`` loads that file; a missing and an
+    unreadable image are warnings naming the decoded path; the geometry stays."""
+    from PIL import Image
+
+    box = trimesh.creation.box((0.1, 0.1, 0.1))
+    files = trimesh.Scene(textured(box)).export(file_type="gltf")
+    gltf = json.loads(files["model.gltf"])
+    for name, data in files.items():
+        if name != "model.gltf":
+            (tmp_path / name).write_bytes(data)
+    (tmp_path / "img").mkdir()
+    Image.new("RGB", (4, 4), (250, 10, 10)).save(tmp_path / "img" / "red tex.png")
+    gltf["images"] = [{"uri": "img/red%20tex.png"}]
+    (tmp_path / "ok.gltf").write_text(json.dumps(gltf))
+    m = load_model(tmp_path / "ok.gltf")
+    assert m.counts["textures"] == 1 and not [w for w in m.warnings if "texture" in w], m.warnings
+    img = m.parts[0].visual.material.baseColorTexture
+    assert np.asarray(img.convert("RGB"))[0, 0].tolist() == [250, 10, 10]
+    (tmp_path / "img" / "bad.png").write_bytes(b"not an image")
+    for uri, problem, path in (("img/gone%21.png", "missing", tmp_path / "img" / "gone!.png"),
+                               ("img/bad.png", "unreadable", tmp_path / "img" / "bad.png")):
+        gltf["images"] = [{"uri": uri}]
+        (tmp_path / "t.gltf").write_text(json.dumps(gltf))
+        m = load_model(tmp_path / "t.gltf")
+        assert m.counts["faces"] == 12
+        assert any(w.startswith(f"{problem} texture image {uri!r}") and str(path) in w for w in m.warnings), m.warnings

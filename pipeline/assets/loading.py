@@ -176,6 +176,8 @@ def load_model(
             f"(face budget {face_budget}, quadric edge collapse per part; {kept})"
         )
         decimated = True
+    if gltf_json is not None and not needs_blender:
+        warnings += gltf_unloaded_textures(gltf_json, path, count_textures(parts))
     mesh = join_parts(parts)
     counts = {
         "vertices": int(len(mesh.vertices)),
@@ -192,9 +194,27 @@ def load_model(
 
 
 # --- reading ------------------------------------------------------------------------
+class RelativeResolver(trimesh.resolvers.FilePathResolver):
+    """Resolves the files a model references the way its format does: relative to the
+    model's folder, ``..`` allowed (trimesh's own resolver refuses names outside the
+    folder and falls back to the bare file name), glTF URIs percent-decoded."""
+
+    def __init__(self, source: Path, percent_encoded: bool):
+        super().__init__(str(source))
+        self.percent_encoded = percent_encoded
+
+    def get(self, name: str):
+        ref = unquote(name) if self.percent_encoded else name
+        path = Path(os.path.normpath(Path(self.parent) / ref.strip().replace("\\", "/")))
+        if not path.is_file():
+            raise FileNotFoundError(str(path))
+        return path.read_bytes()
+
+
 def _trimesh_load(path: Path, source: Path) -> trimesh.Scene:
+    resolver = RelativeResolver(path, percent_encoded=path.suffix.lower() in (".gltf", ".glb"))
     try:
-        loaded = trimesh.load(str(path), force="scene", process=False)
+        loaded = trimesh.load(str(path), force="scene", process=False, resolver=resolver)
     except Exception as e:  # trimesh raises many types on bad files
         raise InputError(f"cannot read ({type(e).__name__}: {_short(e)}); corrupt or truncated?", source) from None
     return loaded
@@ -253,6 +273,32 @@ def gltf_warnings(gltf: dict, path: Path) -> list[str]:
         if problem:
             out.append(f"{problem} texture image {uri!r} ({path.parent / unquote(uri)}): geometry kept without it")
     return out
+
+
+def gltf_unloaded_textures(gltf: dict, path: Path, n_loaded: int) -> list[str]:
+    """A warning when fewer distinct texture images were loaded than the glTF's
+    materials reference with a usable source (the reader dropped some): nothing is
+    dropped silently. Missing / unreadable images are already warned by
+    :func:`gltf_warnings`."""
+    images = gltf.get("images") or []
+    textures = gltf.get("textures") or []
+    used = set()
+    for mat in gltf.get("materials") or []:
+        pbr = mat.get("pbrMetallicRoughness") or {}
+        refs = [pbr.get("baseColorTexture"), pbr.get("metallicRoughnessTexture"), mat.get("normalTexture"),
+                mat.get("emissiveTexture"), mat.get("occlusionTexture")]
+        for ref in refs:
+            if isinstance(ref, dict) and isinstance(ref.get("index"), int) and ref["index"] < len(textures):
+                src = textures[ref["index"]].get("source")
+                if isinstance(src, int) and src < len(images):
+                    uri = images[src].get("uri")
+                    if uri and not uri.startswith("data:") and texture_problem(path.parent / unquote(uri)):
+                        continue  # warned already
+                    used.add(src)
+    if n_loaded < len(used):
+        return [f"texture images not loaded: {len(used) - n_loaded} of the {len(used)} the materials use "
+                f"were dropped by the reader: geometry kept without them"]
+    return []
 
 
 def texture_problem(image: Path) -> str | None:
