@@ -12,6 +12,7 @@ import dataclasses
 import glob
 import json
 import pickle
+import shutil
 import sys
 import types
 from pathlib import Path
@@ -537,7 +538,8 @@ def test_bop_method_names_and_depth_choice(dataset, tmp_path):
     back = BopDataset(tmp_path / "b" / "ycbv")
     assert not (tmp_path / "b" / "ycbv" / "test" / "000001" / "depth").is_symlink()
     assert np.array_equal(back.depth_mm(1, 0), ds_gt.depth_mm(1, 0))
-    assert len(gt_detections(ds_gt)) == sum(len(ds_gt.gt(s, i)) for s in ds_gt.scene_ids() for i in ds_gt.image_ids(s))
+    dets, problems = gt_detections(ds_gt)
+    assert problems == [] and len(dets) == sum(len(ds_gt.gt(s, i)) for s in ds_gt.scene_ids() for i in ds_gt.image_ids(s))
 
 
 def test_bop_csv_import_adds_model_size_and_scores_perfect(dataset, tmp_path):
@@ -559,3 +561,29 @@ def test_bop_csv_import_adds_model_size_and_scores_perfect(dataset, tmp_path):
     assert main(["import", "bop-csv", str(csv), "--dataset", str(dataset), "--out", str(out), "--method", "SAM-6D"]) == 1
     s = _eval(dataset, out, tmp_path / "eval")["summary"]
     assert s["iou"]["all"]["iou75"] == 1.0 and s["mean_rot_err_deg"] < 1e-3
+
+
+def test_exports_leave_out_broken_items_and_name_them(dataset, tmp_path):
+    broken = tmp_path / "ds"
+    shutil.copytree(dataset, broken)
+    lost_mask = broken / "test" / "000001" / "mask_visib" / "000001_000000.png"
+    lost_mask.unlink()
+    n_images = sum(len(BopDataset(broken).image_ids(s)) for s in BopDataset(broken).scene_ids())
+
+    assert main(["export", "foundationpose", str(broken), str(tmp_path / "fp")]) == 1
+    m = json.loads((tmp_path / "fp" / MANIFEST).read_text())
+    assert len(m["folders"]) == n_images - 1 and len(m["problems"]) == 1 and str(lost_mask) in m["problems"][0]
+
+    assert main(["export", "omni6dpose", str(broken), str(tmp_path / "omni")]) == 1
+    om = json.loads((tmp_path / "omni" / "poseforge_omni6dpose.json").read_text())
+    assert om["n_frames"] == n_images - 1 and str(lost_mask) in om["problems"][0]
+    assert not list((tmp_path / "omni" / "000001").glob("000001_*"))
+
+    (broken / "test" / "000002" / "scene_camera.json").unlink()
+    assert main(["export", "bop-method", "--method", "sam6d", str(broken), str(tmp_path / "sam6d")]) == 1
+    bm = json.loads((tmp_path / "sam6d" / "tudl" / "poseforge_export.json").read_text())
+    assert bm["scenes"] == [1] and not (tmp_path / "sam6d" / "tudl" / "test" / "000002").exists()
+    assert any("scene 2" in p and "scene_camera.json" in p for p in bm["problems"])
+    assert any(str(lost_mask) in p for p in bm["problems"])
+    targets = json.loads((tmp_path / "sam6d" / "tudl" / "test_targets_bop19.json").read_text())
+    assert targets and {t["scene_id"] for t in targets} == {1}

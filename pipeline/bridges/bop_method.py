@@ -63,12 +63,13 @@ def layout(method: str) -> BopMethodLayout:
         raise PoseforgeError(f"unknown method {method!r} (known: {', '.join(LAYOUTS)})") from None
 
 
-def gt_detections(ds: BopDataset, mask_dir: str = "mask_visib") -> list[dict]:
-    """Detections (format above) of every GT instance with a non-empty visible mask."""
+def gt_detections(ds: BopDataset, mask_dir: str = "mask_visib", scene_ids=None) -> tuple[list[dict], list[str]]:
+    """Detections (format above) of every GT instance with a non-empty visible mask, and
+    the problems met (an unreadable mask is named and left out)."""
     import cv2
 
-    out = []
-    for scene_id in ds.scene_ids():
+    out, problems = [], []
+    for scene_id in ds.scene_ids() if scene_ids is None else scene_ids:
         info_path = ds.scene_dir(scene_id) / "scene_gt_info.json"
         infos = read_json(info_path) if info_path.is_file() else {}
         for im_id in ds.image_ids(scene_id):
@@ -76,7 +77,8 @@ def gt_detections(ds: BopDataset, mask_dir: str = "mask_visib") -> list[dict]:
                 path = ds.scene_dir(scene_id) / mask_dir / f"{im_id:06d}_{g.index:06d}.png"
                 mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
                 if mask is None:
-                    raise InputError("visible mask missing or unreadable", path)
+                    problems.append(str(InputError("visible mask missing or unreadable", path)))
+                    continue
                 mask = mask > 0
                 if not mask.any():
                     continue
@@ -89,7 +91,7 @@ def gt_detections(ds: BopDataset, mask_dir: str = "mask_visib") -> list[dict]:
                     bbox = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
                 out.append({"scene_id": scene_id, "image_id": im_id, "category_id": g.obj_id, "score": 1.0,
                             "bbox": bbox, "time": 0.0, "segmentation": mask_to_rle(mask)})
-    return out
+    return out, problems
 
 
 def _camera_json(ds: BopDataset) -> dict:
@@ -101,6 +103,23 @@ def _camera_json(ds: BopDataset) -> dict:
     w, h = ds.image_size(scene_id, im_id)
     return {"cx": K[0, 2], "cy": K[1, 2], "fx": K[0, 0], "fy": K[1, 1], "width": w, "height": h,
             "depth_scale": ds.depth_scale(scene_id, im_id)}
+
+
+def _place_scene(src: Path, dst: Path, depth_dir: str, copy: bool) -> None:
+    """The BOP entries of one scene folder (``depth_dir`` as ``depth/``), checked first."""
+    if not (src / depth_dir).is_dir():
+        raise InputError(f"depth folder {depth_dir!r} not found", src / depth_dir)
+    for f in SCENE_FILES[:2]:
+        if not (src / f).is_file():
+            raise InputError(f"{f} not found", src / f)
+    dst.mkdir(parents=True, exist_ok=True)
+    for d in SCENE_DIRS:
+        if (src / d).is_dir():
+            place_dir(src / d, dst / d, copy)
+    place_dir(src / depth_dir, dst / "depth", copy)
+    for f in SCENE_FILES:
+        if (src / f).is_file():
+            place_file(src / f, dst / f, copy)
 
 
 def export_bop_method(ds: BopDataset, out: str | Path, method: str, name: str | None = None, copy: bool = False) -> dict:
@@ -120,7 +139,7 @@ def export_bop_method(ds: BopDataset, out: str | Path, method: str, name: str | 
     root = out / name
     if root.resolve().is_relative_to(ds.root.resolve()) or ds.root.resolve().is_relative_to(root.resolve()):
         raise PoseforgeError(f"the export folder {root} and the dataset {ds.root} must not contain each other")
-    notes = []
+    notes, problems = [], []  # notes: what the user should know; problems: input left out, named
     # models: every dir the method reads, the same files
     obj_ids = sorted(ds.models_info)
     info = {str(k): v for k, v in sorted(ds.models_info.items())}
@@ -144,30 +163,29 @@ def export_bop_method(ds: BopDataset, out: str | Path, method: str, name: str | 
                     stale.unlink()
                 else:
                     shutil.rmtree(stale)
+    exported = []
     for scene_id in ds.scene_ids():
         src, dst = ds.scene_dir(scene_id), split_dir / f"{scene_id:06d}"
-        dst.mkdir(parents=True, exist_ok=True)
-        for d in SCENE_DIRS:
-            if (src / d).is_dir():
-                place_dir(src / d, dst / d, copy)
-        if not (src / ds.depth_dir).is_dir():
-            raise InputError(f"depth folder {ds.depth_dir!r} not found", src / ds.depth_dir)
-        place_dir(src / ds.depth_dir, dst / "depth", copy)
-        for f in SCENE_FILES:
-            if (src / f).is_file():
-                place_file(src / f, dst / f, copy)
-            elif f != "scene_gt_info.json":
-                raise InputError(f"{f} not found", src / f)
+        try:
+            _place_scene(src, dst, ds.depth_dir, copy)
+        except InputError as e:  # one broken scene is left out, named, and never stops the others
+            problems.append(f"scene {scene_id} not exported: {e}")
+            shutil.rmtree(dst, ignore_errors=True)
+            continue
+        exported.append(scene_id)
     write_json(root / "camera.json", _camera_json(ds))
     targets = ds.targets()
-    write_json(root / TARGETS_FILE, targets if targets is not None else make_targets(ds), indent=None)
+    targets = make_targets(ds, exported) if targets is None else [t for t in targets if int(t["scene_id"]) in exported]
+    write_json(root / TARGETS_FILE, targets, indent=None)  # MegaPose asserts every target image exists
     detections_rel = None
     if lay.detections:
         detections_rel = lay.detections.format(name=name, cnos_file=gigapose.CNOS_FILES.get(name, ""))
-        write_json(out / detections_rel, gt_detections(ds), indent=None)
+        dets, det_problems = gt_detections(ds, scene_ids=exported)
+        problems += det_problems
+        write_json(out / detections_rel, dets, indent=None)
     manifest = {"format": "poseforge.bop-method-export/1", "method": method, "name": name,
                 "dataset": str(ds.root.resolve()), "split": ds.split, "depth_dir": ds.depth_dir, "copy": bool(copy),
-                "detections": detections_rel, "notes": notes}
+                "scenes": exported, "detections": detections_rel, "notes": notes, "problems": problems}
     write_json(root / EXPORT_MANIFEST, manifest)
     howto = lay.howto.format(root=str(out.resolve()), name=name,
                              cnos_file=gigapose.CNOS_FILES.get(name, ""))

@@ -25,7 +25,9 @@ Written by :func:`export_foundationpose` under ``out``::
 *registers* it — right for a benchmark, whose views are independent); ``per="scene"`` one
 folder per (scene, obj_id) with all its images (the demo registers the first and tracks
 the rest — for video-like scenes). Instances with an empty visible mask are not exported
-(the demo cannot register them) and are listed under ``skipped`` in the manifest.
+(the demo cannot register them) and are listed under ``skipped`` in the manifest; input
+that cannot be read (a missing mask, a broken scene file) is left out and named under
+``problems``, and the rest is exported.
 
 Poses back (:func:`import_foundationpose`): ``x_cam = T x_mesh`` with the mesh in metres;
 ``x_mesh = M x_canonical`` with ``M = T_canonical_to_mesh`` from the manifest (identity
@@ -103,15 +105,19 @@ def export_foundationpose(ds: BopDataset, out: str | Path, per: str = "frame", m
     refuse_rgb_in_path(out, "FoundationPose", "datareader.YcbineoatReader finds masks/ and depth/ by replacing "
                                               "every 'rgb' in the image path")
     out.mkdir(parents=True, exist_ok=True)
-    groups: dict[tuple, list] = {}  # folder → [(scene, im, inst, obj, mask)]
-    skipped = []
+    groups: dict[tuple, list] = {}  # (folder, scene, obj) → [(im, inst, mask path)]
+    skipped, problems = [], []  # skipped: nothing to register on; problems: broken input, named
     for scene_id in ds.scene_ids():
-        for im_id, inst, obj_id, mask_path in _frames_of(ds, scene_id, mask_dir):
-            if not mask_path.is_file():
-                raise InputError(f"mask of image {im_id} instance {inst} not found", mask_path)
-            mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
+        try:
+            scene_frames = _frames_of(ds, scene_id, mask_dir)
+        except InputError as e:
+            problems.append(str(e))
+            continue
+        for im_id, inst, obj_id, mask_path in scene_frames:
+            mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE) if mask_path.is_file() else None
             if mask is None:
-                raise InputError("cannot read mask", mask_path)
+                problems.append(str(InputError(f"mask of image {im_id} instance {inst} missing or unreadable", mask_path)))
+                continue
             if not mask.any():
                 skipped.append({"scene_id": scene_id, "im_id": im_id, "inst": inst, "obj_id": obj_id,
                                 "reason": f"empty {mask_dir} mask"})
@@ -124,40 +130,59 @@ def export_foundationpose(ds: BopDataset, out: str | Path, per: str = "frame", m
     folders = []
     meshes: dict[int, Path] = {}
     for (name, scene_id, obj_id), frames in sorted(groups.items()):
-        if per == "scene" and len({im for im, _, _ in frames}) != len(frames):
-            counts = sorted({im for im, _, _ in frames if sum(f[0] == im for f in frames) > 1})
-            raise InputError(f"scene {scene_id}: obj_id {obj_id} has several instances in images {counts[:5]}; "
-                             "use per='frame' (one folder per instance and image)", ds.scene_dir(scene_id))
-        if obj_id not in meshes:
-            meshes[obj_id] = out / "meshes" / f"obj_{obj_id:06d}.ply"
-            _write_mesh_m(ds, obj_id, meshes[obj_id])
-        folder = out / name
-        K = None
-        for im_id, _inst, mask_path in frames:
-            K_im = ds.camera_K(scene_id, im_id)
-            if K is not None and not np.allclose(K, K_im):
-                raise InputError(f"scene {scene_id}: cam_K changes between images; FoundationPose's demo reads one "
-                                 "cam_K.txt per folder (use per='frame')", ds.scene_dir(scene_id) / "scene_camera.json")
-            K = K_im
-            write_rgb_png(ds, scene_id, im_id, folder / "rgb" / f"{im_id:06d}.png")
-            write_bytes(folder / "depth" / f"{im_id:06d}.png", encode_png(depth_mm_to_png(ds.depth_mm(scene_id, im_id))))
-            mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
-            write_bytes(folder / "masks" / f"{im_id:06d}.png", encode_png(np.where(mask > 0, 255, 0).astype(np.uint8)))
-        with atomic_path(folder / "cam_K.txt") as tmp:
-            np.savetxt(tmp, K)
-        place_file(meshes[obj_id], folder / "mesh" / meshes[obj_id].name, copy=copy_meshes)
-        folders.append({"folder": name, "scene_id": scene_id, "obj_id": obj_id,
-                        "mesh": f"{name}/mesh/{meshes[obj_id].name}",
-                        "frames": [{"im_id": im, "inst": k} for im, k, _ in frames]})
+        try:
+            folders.append(_write_folder(ds, out, name, scene_id, obj_id, frames, meshes, copy_meshes, problems))
+        except InputError as e:  # one broken object or scene never stops the others
+            problems.append(str(e))
     manifest = {
         "format": MANIFEST_FORMAT, "dataset": str(ds.root.resolve()), "split": ds.split, "depth_dir": ds.depth_dir,
         "mask_dir": mask_dir, "per": per, "mesh_units": "m",
         "T_canonical_to_mesh": np.eye(4).tolist(),  # x_mesh = M x_canonical (the meshes here: canonical, metres)
-        "poses_subdir": POSES_SUBDIR, "folders": folders, "skipped": skipped,
+        "poses_subdir": POSES_SUBDIR, "folders": folders, "skipped": skipped, "problems": problems,
     }
     write_json(out / MANIFEST, manifest)
     _write_run_script(out, folders)
     return manifest
+
+
+def _write_folder(ds: BopDataset, out: Path, name: str, scene_id: int, obj_id: int, frames: list, meshes: dict,
+                  copy_meshes: bool, problems: list) -> dict:
+    """One demo folder; a frame that cannot be written is left out and named in ``problems``."""
+    import cv2
+
+    if len({im for im, _, _ in frames}) != len(frames):
+        twice = sorted({im for im, _, _ in frames if sum(f[0] == im for f in frames) > 1})
+        raise InputError(f"scene {scene_id}: obj_id {obj_id} has several instances in images {twice[:5]}; "
+                         "use per='frame' (one folder per instance and image)", ds.scene_dir(scene_id))
+    Ks = {im: ds.camera_K(scene_id, im) for im, _, _ in frames}
+    K = Ks[frames[0][0]]
+    if any(not np.allclose(K, K_im) for K_im in Ks.values()):
+        raise InputError(f"scene {scene_id}: cam_K changes between images; FoundationPose's demo reads one "
+                         "cam_K.txt per folder (use per='frame')", ds.scene_dir(scene_id) / "scene_camera.json")
+    if obj_id not in meshes:
+        dst = out / "meshes" / f"obj_{obj_id:06d}.ply"
+        _write_mesh_m(ds, obj_id, dst)
+        meshes[obj_id] = dst
+    folder = out / name
+    written = []
+    for im_id, inst, mask_path in frames:
+        try:
+            depth = depth_mm_to_png(ds.depth_mm(scene_id, im_id))
+            mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
+            write_rgb_png(ds, scene_id, im_id, folder / "rgb" / f"{im_id:06d}.png")
+        except InputError as e:
+            problems.append(str(e))
+            continue
+        write_bytes(folder / "depth" / f"{im_id:06d}.png", encode_png(depth))
+        write_bytes(folder / "masks" / f"{im_id:06d}.png", encode_png(np.where(mask > 0, 255, 0).astype(np.uint8)))
+        written.append({"im_id": im_id, "inst": inst})
+    if not written:
+        raise InputError(f"scene {scene_id} obj_id {obj_id}: no frame could be written", ds.scene_dir(scene_id))
+    with atomic_path(folder / "cam_K.txt") as tmp:
+        np.savetxt(tmp, K)
+    place_file(meshes[obj_id], folder / "mesh" / meshes[obj_id].name, copy=copy_meshes)
+    return {"folder": name, "scene_id": scene_id, "obj_id": obj_id, "mesh": f"{name}/mesh/{meshes[obj_id].name}",
+            "frames": written}
 
 
 def _write_run_script(out: Path, folders: list) -> None:

@@ -104,70 +104,87 @@ def _objects_and_classes(ds: BopDataset) -> tuple[dict, dict]:
     return objects, {c: i + 1 for i, c in enumerate(classes)}
 
 
-def export_omni6dpose(ds: BopDataset, out: str | Path, mask_dir: str = "mask_visib") -> dict:
-    """Write ``ds`` in the Omni6DPose frame layout under ``out`` (above); returns the manifest."""
+def _write_frame(ds: BopDataset, scene_id: int, im_id: int, prefix: Path, cam: dict, cam_path: Path, objects: dict,
+                 label_of: dict, mask_dir: str) -> None:
+    """The four files of one frame (see the module docstring)."""
     import cv2
 
+    K = ds.camera_K(scene_id, im_id)
+    w, h = ds.image_size(scene_id, im_id)
+    depth_m = ds.depth_mm(scene_id, im_id) / M_TO_MM
+    try:
+        T_cam_world = (make_transform(np.reshape(cam["cam_R_w2c"], (3, 3)), np.asarray(cam["cam_t_w2c"]) / M_TO_MM)
+                       if "cam_R_w2c" in cam else np.eye(4))
+    except (KeyError, ValueError, TypeError):
+        raise InputError(f"image {im_id}: cam_R_w2c / cam_t_w2c malformed", cam_path) from None
+    T_world_cam = invert_transform(T_cam_world)
+    mask_img = np.zeros(depth_m.shape, np.float32)
+    meta_objects = {}
+    for g in ds.gt(scene_id, im_id):
+        mask_id = g.index + 1
+        if mask_id > 255:
+            raise InputError(f"image {im_id}: more than 255 instances do not fit Omni6DPose's uint8 mask ids",
+                             ds.scene_dir(scene_id) / "scene_gt.json")
+        mpath = ds.scene_dir(scene_id) / mask_dir / f"{im_id:06d}_{g.index:06d}.png"
+        mask = cv2.imread(str(mpath), cv2.IMREAD_GRAYSCALE)
+        if mask is None:
+            raise InputError("mask missing or unreadable", mpath)
+        mask_img[mask > 0] = mask_value(mask_id)
+        oid = g.extra.get("catalog_id") or f"obj_{g.obj_id:06d}"
+        o = objects[oid]
+        R, t = g.R, g.t / M_TO_MM
+        T_world_obj = T_world_cam @ make_transform(R, t)
+        meta_objects[f"{mask_id}_{oid}"] = {
+            "meta": {"oid": oid, "class_name": o["class_name"], "class_label": label_of[o["class_name"]],
+                     "instance_path": str(ds.model_path(g.obj_id).resolve()), "scale": [1.0, 1.0, 1.0],
+                     "is_background": False, "bbox_side_len": o["size"]},
+            "quaternion_wxyz": quaternion_wxyz(R), "translation": [float(v) for v in t],
+            "is_valid": bool(mask.any()), "id": mask_id, "material": [],
+            "world_quaternion_wxyz": quaternion_wxyz(T_world_obj[:3, :3]),
+            "world_translation": [float(v) for v in T_world_obj[:3, 3]],
+        }
+    write_rgb_png(ds, scene_id, im_id, Path(f"{prefix}color.png"))
+    _write_exr(Path(f"{prefix}depth.exr"), depth_m.astype(np.float32))
+    _write_exr(Path(f"{prefix}mask.exr"), mask_img)
+    write_json(Path(f"{prefix}meta.json"), {  # written last: a frame with its meta is complete
+        "objects": meta_objects,
+        "camera": {"quaternion": quaternion_wxyz(T_world_cam[:3, :3]),
+                   "translation": [float(v) for v in T_world_cam[:3, 3]],
+                   "intrinsics": {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]),
+                                  "cy": float(K[1, 2]), "width": int(w), "height": int(h)},
+                   "scene_obj_path": "", "background_image_path": "", "background_depth_path": "",
+                   "distances": [], "kind": "poseforge"},
+        "scene_dataset": "poseforge", "env_param": {}, "face_up": True, "concentrated": False,
+        "comments": f"exported by poseforge from {ds.root.resolve()}", "runtime_seed": 0,
+        "baseline_dis": 0, "emitter_dist_l": 0,
+    })
+
+
+def export_omni6dpose(ds: BopDataset, out: str | Path, mask_dir: str = "mask_visib") -> dict:
+    """Write ``ds`` in the Omni6DPose frame layout under ``out`` (above); returns the
+    manifest. A frame that cannot be read is left out and named under ``problems``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     objects, label_of = _objects_and_classes(ds)
-    n_frames = 0
+    n_frames, problems = 0, []
     for scene_id in ds.scene_ids():
         cam_path = ds.scene_dir(scene_id) / "scene_camera.json"
-        scene_cams = read_json(cam_path)
-        for im_id in ds.image_ids(scene_id):
+        try:
+            scene_cams = read_json(cam_path)
+            im_ids = ds.image_ids(scene_id)
+        except InputError as e:
+            problems.append(str(e))
+            continue
+        for im_id in im_ids:
             prefix = out / f"{scene_id:06d}" / f"{im_id:06d}_"
-            K = ds.camera_K(scene_id, im_id)
-            w, h = ds.image_size(scene_id, im_id)
-            write_rgb_png(ds, scene_id, im_id, Path(f"{prefix}color.png"))
-            depth_m = ds.depth_mm(scene_id, im_id) / M_TO_MM
-            _write_exr(Path(f"{prefix}depth.exr"), depth_m.astype(np.float32))
-            cam = scene_cams.get(str(im_id), {})
             try:
-                T_cam_world = (make_transform(np.reshape(cam["cam_R_w2c"], (3, 3)), np.asarray(cam["cam_t_w2c"]) / M_TO_MM)
-                               if "cam_R_w2c" in cam else np.eye(4))
-            except (KeyError, ValueError, TypeError):
-                raise InputError(f"image {im_id}: cam_R_w2c / cam_t_w2c malformed", cam_path) from None
-            T_world_cam = invert_transform(T_cam_world)
-            mask_img = np.zeros(depth_m.shape, np.float32)
-            meta_objects = {}
-            for g in ds.gt(scene_id, im_id):
-                mask_id = g.index + 1
-                if mask_id > 255:
-                    raise InputError(f"image {im_id}: more than 255 instances do not fit Omni6DPose's uint8 mask ids",
-                                     ds.scene_dir(scene_id) / "scene_gt.json")
-                mpath = ds.scene_dir(scene_id) / mask_dir / f"{im_id:06d}_{g.index:06d}.png"
-                mask = cv2.imread(str(mpath), cv2.IMREAD_GRAYSCALE)
-                if mask is None:
-                    raise InputError("mask missing or unreadable", mpath)
-                mask_img[mask > 0] = mask_value(mask_id)
-                oid = g.extra.get("catalog_id") or f"obj_{g.obj_id:06d}"
-                o = objects[oid]
-                R, t = g.R, g.t / M_TO_MM
-                T_world_obj = T_world_cam @ make_transform(R, t)
-                meta_objects[f"{mask_id}_{oid}"] = {
-                    "meta": {"oid": oid, "class_name": o["class_name"], "class_label": label_of[o["class_name"]],
-                             "instance_path": str(ds.model_path(g.obj_id).resolve()), "scale": [1.0, 1.0, 1.0],
-                             "is_background": False, "bbox_side_len": o["size"]},
-                    "quaternion_wxyz": quaternion_wxyz(R), "translation": [float(v) for v in t],
-                    "is_valid": bool(mask.any()), "id": mask_id, "material": [],
-                    "world_quaternion_wxyz": quaternion_wxyz(T_world_obj[:3, :3]),
-                    "world_translation": [float(v) for v in T_world_obj[:3, 3]],
-                }
-            _write_exr(Path(f"{prefix}mask.exr"), mask_img)
-            write_json(Path(f"{prefix}meta.json"), {
-                "objects": meta_objects,
-                "camera": {"quaternion": quaternion_wxyz(T_world_cam[:3, :3]),
-                           "translation": [float(v) for v in T_world_cam[:3, 3]],
-                           "intrinsics": {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]),
-                                          "cy": float(K[1, 2]), "width": int(w), "height": int(h)},
-                           "scene_obj_path": "", "background_image_path": "", "background_depth_path": "",
-                           "distances": [], "kind": "poseforge"},
-                "scene_dataset": "poseforge", "env_param": {}, "face_up": True, "concentrated": False,
-                "comments": f"exported by poseforge from {ds.root.resolve()}", "runtime_seed": 0,
-                "baseline_dis": 0, "emitter_dist_l": 0,
-            })
-            n_frames += 1
+                _write_frame(ds, scene_id, im_id, prefix, scene_cams.get(str(im_id), {}), cam_path, objects, label_of,
+                             mask_dir)
+                n_frames += 1
+            except InputError as e:  # one broken frame is left out (its files removed) and named
+                problems.append(str(e))
+                for f in prefix.parent.glob(f"{prefix.name}*"):
+                    f.unlink()
     write_json(out / "obj_meta.json", {
         "class_list": [{"name": c, "label": label, "stat": {},
                         "instance_ids": sorted(k for k, o in objects.items() if o["class_name"] == c)}
@@ -181,6 +198,7 @@ def export_omni6dpose(ds: BopDataset, out: str | Path, mask_dir: str = "mask_vis
                           for oid, o in sorted(objects.items())},
     })
     manifest = {"format": "poseforge.omni6dpose-export/1", "dataset": str(ds.root.resolve()), "split": ds.split,
-                "depth_dir": ds.depth_dir, "mask_dir": mask_dir, "n_frames": n_frames, "classes": label_of}
+                "depth_dir": ds.depth_dir, "mask_dir": mask_dir, "n_frames": n_frames, "classes": label_of,
+                "problems": problems}
     write_json(out / MANIFEST, manifest)
     return manifest

@@ -12,6 +12,7 @@ The method then runs unchanged in its own environment; ``poseforge import`` (or
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def add_parser(subparsers) -> None:
@@ -77,8 +78,10 @@ def run_foundationpose(args: argparse.Namespace) -> int:
     for s in m["skipped"]:
         print(f"  not exported: scene {s['scene_id']} image {s['im_id']} instance {s['inst']}: {s['reason']} "
               "(scored as a failure)")
+    for problem in m["problems"]:
+        print(f"poseforge export: error: {problem}", file=sys.stderr)
     print(f"manifest: {args.out}/{MANIFEST}")
-    return 0
+    return 1 if m["problems"] else 0
 
 
 def run_bop_method(args: argparse.Namespace) -> int:
@@ -90,8 +93,10 @@ def run_bop_method(args: argparse.Namespace) -> int:
     print(f"wrote {args.out}/{m['name']}/ for {args.method}" + (f" and {args.out}/{m['detections']}" if m["detections"] else ""))
     for note in m["notes"]:
         print(f"  note: {note}")
+    for problem in m["problems"]:
+        print(f"poseforge export: error: {problem}", file=sys.stderr)
     print(f"next steps: {args.out}/HOWTO_{args.method}.txt")
-    return 0
+    return 1 if m["problems"] else 0
 
 
 def run_omni6dpose(args: argparse.Namespace) -> int:
@@ -102,4 +107,6 @@ def run_omni6dpose(args: argparse.Namespace) -> int:
     m = export_omni6dpose(ds, args.out, mask_dir=args.mask_dir)
     print(f"wrote {m['n_frames']} Omni6DPose frames to {args.out}/ and {args.out}/obj_meta.json "
           f"({len(m['classes'])} classes); GenPose++'s detect_match.pkl comes back with 'poseforge import genpose'")
-    return 0
+    for problem in m["problems"]:
+        print(f"poseforge export: error: {problem}", file=sys.stderr)
+    return 1 if m["problems"] else 0

@@ -78,6 +78,7 @@ def _parse_frame_fix(text: str | None):
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..adapters.queries import CATEGORY_LEVEL, MODEL_BASED
     from ..bop.reader import BopDataset
     from ..evaluation.predictions import write_predictions
 
@@ -99,7 +100,9 @@ def run(args: argparse.Namespace) -> int:
 
         names = [n.strip() for n in args.class_names.split(",")] if args.class_names else None
         preds, report = import_nocs(args.source, ds, class_names=names, frame_fix=_parse_frame_fix(args.frame_fix))
-    write_predictions(args.out, preds, method=args.method)
+    # FoundationPose and BOP CSV methods were given the model; GenPose++ / NOCS the category
+    mode = MODEL_BASED if args.bridge in ("foundationpose", "bop-csv") else CATEGORY_LEVEL
+    write_predictions(args.out, preds, method=args.method, query_mode=mode)
     for problem in report.problems:
         print(f"poseforge import: error: {problem}", file=sys.stderr)
     print(f"wrote {len(preds)} predictions to {args.out} ({report.n_expected} looked for, "
