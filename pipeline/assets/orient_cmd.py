@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError, PoseforgeError
 from ..subprocess_jsonl import JsonLinesProcess
 from .canonicalize import CanonicalProposal, reframe
 
@@ -47,7 +48,7 @@ def proposer(cmd: str, timeout_s: float) -> JsonLinesProcess:
     proc = _PROPOSERS.get(key)
     if proc is None or proc.proc is None or proc.proc.poll() is not None:
         proc = JsonLinesProcess(cmd, timeout_s=timeout_s, is_reply=lambda o: "up" in o or "error" in o,
-                                what="orientation command").start()
+                                what="orientation command", name="orient-cmd").start()
         _PROPOSERS[key] = proc
     return proc
 
@@ -102,15 +103,18 @@ def refine_with_orient_cmd(prop: CanonicalProposal, loaded, options, *, record_i
     with tempfile.TemporaryDirectory(prefix="poseforge-orient-") as tmp:
         glb = Path(tmp) / "model.glb"
         write_glb(glb, transform_parts(loaded.parts, T_metric))
-        proc = proposer(options.orient_cmd, options.orient_timeout_s)
-        reply = proc.ask(orient_request(record_id, loaded.path, category, str(glb), prop))
+        try:
+            proc = proposer(options.orient_cmd, options.orient_timeout_s)
+            reply = proc.ask(orient_request(record_id, loaded.path, category, str(glb), prop))
+        except PoseforgeError as e:  # this model fails; the failure line names the command
+            raise InputError(f"{e.problem} (--orient-cmd {options.orient_cmd!r})", loaded.path) from None
     try:
         up_c, fwd_c, conf = parse_orient_reply(reply)
         R = np.asarray(prop.T, dtype=np.float64)[:3, :3]
         # the GLB's axes are the proposal's canonical axes (a rotation and a scale of the source)
         return reframe(loaded.mesh, prop, R.T @ up_c, R.T @ fwd_c, colors=colors, tol=options.symmetry_tol,
                        origin="orient-cmd", confidence=conf,
-                       reason=f"proposed by --orient-cmd ({proc.name}, confidence {conf:.2f})")
+                       reason=f"proposed by --orient-cmd ({proc.command_line}, confidence {conf:.2f})")
     except ValueError as e:
         prop.warnings.append(f"orient-cmd: {e}; kept the geometric proposal")
         return prop
