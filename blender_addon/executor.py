@@ -7,7 +7,9 @@ rendered alone), the optional IR pair, and ``meta.json`` last.
 
 Ground truth comes from a Cycles render at 1 sample per pixel, box filter of width
 0.01 px and no bounces: the one camera ray per pixel goes through the pixel centre, so
-depth and ids are exact and match the ray-cast oracle (:mod:`pipeline.raycast`).
+depth and ids are exact and match the ray-cast oracle (:mod:`pipeline.raycast`). These
+passes always render on the CPU, whatever device renders RGB (``--device``,
+:mod:`.device`), so ground truth is the same on every machine.
 
 The executor decides nothing random: every value comes from the spec. It runs where
 ``pipeline`` is importable (the bpy wheel, or ``blender -b -P`` with the repo on
@@ -39,6 +41,7 @@ from pipeline.scene_spec import SceneSpec
 from pipeline.spec_geometry import primitive_mesh, support_mesh
 
 from .catalog_import import _import_joined_mesh as import_joined_mesh
+from .device import configure_device, use_cpu_for_ground_truth, use_render_device
 from .materials import PROP_PROJECTED_UVS, add_projected_uvs, build_material
 
 #: Catalog models kept imported per worker (least recently used ones are dropped): plans
@@ -80,14 +83,18 @@ def check_render_settings(render) -> None:
 class Executor:
     """Builds and renders scene specs in the current Blender session, one after the other.
 
-    ``threads``: Cycles CPU threads (``None`` = all cores). The executor owns the
-    session: it starts from factory settings, so it must be the only user of ``bpy``.
+    ``threads``: Cycles CPU threads (``None`` = all cores); ``device``: a
+    :data:`pipeline.jobs.devices.DEVICE_CHOICES` word for RGB and IR renders (ground
+    truth always renders on the CPU); ``gpu_index``: the one GPU of the backend this
+    executor uses (``None``: all it sees). The executor owns the session: it starts from
+    factory settings, so it must be the only user of ``bpy``.
     """
 
-    def __init__(self, threads=None, library_size: int = DEFAULT_LIBRARY_SIZE):
+    def __init__(self, threads=None, library_size: int = DEFAULT_LIBRARY_SIZE, device: str = "cpu", gpu_index=None):
         bpy.ops.wm.read_factory_settings(use_empty=True)
         self.scene = bpy.context.scene
         self.threads = threads
+        self.requested_device, self.gpu_index = device, gpu_index
         self.library_size = max(1, int(library_size))
         # absolute mesh_path → library mesh (fake user), least recently used first
         self._library = OrderedDict()
@@ -98,7 +105,8 @@ class Executor:
     def _setup_session(self):
         sc = self.scene
         sc.render.engine = "CYCLES"
-        sc.cycles.device = "CPU"
+        #: the device record of every frame's meta (``render_device``)
+        self.device = configure_device(sc, self.requested_device, self.gpu_index)
         sc.cycles.use_adaptive_sampling = False
         sc.cycles.use_animated_seed = False
         if self.threads:
@@ -287,7 +295,9 @@ class Executor:
         sc.cycles.filter_width = 1.5
         sc.cycles.use_denoising = bool(r.denoiser)
         if r.denoiser:
-            sc.cycles.denoiser = "OPENIMAGEDENOISE"  # the only CPU denoiser (checked above)
+            # OIDN: the only CPU denoiser (checked above); on the GPU where Cycles offers it
+            sc.cycles.denoiser = "OPENIMAGEDENOISE"
+        use_render_device(sc, self.device)
         sc.view_settings.exposure = float(r.exposure)
         t = self._render()
         # Blender stamps render times and dates into PNG text chunks; re-encode the pixels
@@ -305,6 +315,7 @@ class Executor:
 
     def _gt_settings(self, seed):
         sc = self.scene
+        use_cpu_for_ground_truth(sc)
         sc.render.use_compositing = True
         sc.cycles.samples = 1
         sc.cycles.seed = int(seed)
@@ -383,6 +394,7 @@ class Executor:
                 from .ir import render_ir_pair
 
                 t0 = time.perf_counter()
+                use_render_device(self.scene, self.device)
                 render_passes["ir"] = render_ir_pair(spec, out)["render"]
                 t_write += time.perf_counter() - t0 - render_passes["ir"]
             timings["render"] = sum(render_passes.values())
@@ -392,6 +404,7 @@ class Executor:
                 "key": spec.key,
                 "blender_version": bpy.app.version_string,
                 "engine": "CYCLES",
+                "render_device": self.device,
                 "passes": sorted(passes),
                 "instances": sorted(self.instances),
                 "targets": sorted(int(o.instance_id) for o in spec.targets),

@@ -19,7 +19,10 @@ Between specs the executor removes every per-spec object and purges orphan data,
 memory stays flat.
 
 Options: ``--threads N`` (Cycles threads), ``--library-size N`` (catalog models kept
-imported). For tests of the job runner,
+imported), ``--device WORD`` (``cpu`` | ``auto`` | ``optix`` | ``cuda`` | ``hip`` |
+``oneapi`` | ``metal``, :mod:`pipeline.jobs.devices`) and ``--gpu-index I`` (the one GPU
+this worker uses); the ready event carries the ``device`` record. ``--list-devices``
+answers ``{"devices": {backend: [GPU names]}}`` and exits (the job's probe). For tests of the job runner,
 ``POSEFORGE_WORKER_DIE_AFTER=N`` makes the worker exit abruptly (code 3, no answer)
 when request N+1 arrives — a crash in the middle of a job.
 """
@@ -62,6 +65,9 @@ def main(argv) -> int:
     parser.add_argument("--threads", type=int, default=None, help="Cycles CPU threads (default: all cores)")
     parser.add_argument("--library-size", type=int, default=None,
                         help="catalog models kept imported between specs (default: executor's)")
+    parser.add_argument("--device", default="cpu", help="render device: cpu | auto | optix | cuda | hip | oneapi | metal")
+    parser.add_argument("--gpu-index", type=int, default=None, help="use only this GPU of the backend")
+    parser.add_argument("--list-devices", action="store_true", help="print the GPUs Cycles reports and exit")
     args = parser.parse_args(argv)
     extra = os.environ.get("POSEFORGE_EXTRA_SYS_PATH")
     if extra:  # a Blender binary's own Python: reach the venv's trimesh & co (same CPython minor)
@@ -72,11 +78,18 @@ def main(argv) -> int:
     stdin = sys.stdin
     import bpy
 
+    if args.list_devices:
+        from .device import cycles_gpus
+
+        _answer(proto, {"event": "devices", "devices": cycles_gpus(), "blender_version": bpy.app.version_string})
+        return 0
+
     from .executor import DEFAULT_LIBRARY_SIZE, Executor
 
-    executor = Executor(threads=args.threads, library_size=args.library_size or DEFAULT_LIBRARY_SIZE)
+    executor = Executor(threads=args.threads, library_size=args.library_size or DEFAULT_LIBRARY_SIZE,
+                        device=args.device, gpu_index=args.gpu_index)
     _answer(proto, {"event": "ready", "pid": os.getpid(), "blender_version": bpy.app.version_string,
-                    "rss_mb": round(rss_mb(), 1)})
+                    "rss_mb": round(rss_mb(), 1), "device": executor.device})
     served = 0
     for line in stdin:
         line = line.strip()

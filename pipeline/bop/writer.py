@@ -168,7 +168,7 @@ def write_scene(plan, specs: list, raw_root: Path, scene_dir: Path, out_dir: Pat
 
     scene_gt, scene_camera, scene_info, sidecar = {}, {}, {}, {}
     missing, failed, missed_levels, overflow = [], [], [], 0
-    renderers = set()
+    renderers, devices = set(), set()
     levels: dict = {}  # target visibility → measured values
     objects = {int(o["obj_id"]): o for o in plan.objects}
     for spec in specs:
@@ -205,6 +205,8 @@ def write_scene(plan, specs: list, raw_root: Path, scene_dir: Path, out_dir: Pat
             continue
         renderers.add(str(frame.meta.get("blender_version") and f"Blender {frame.meta['blender_version']}"
                           or frame.meta.get("renderer", "unknown")))
+        device = frame.meta.get("render_device") or {}
+        devices.add(" ".join([str(device.get("type", "unknown")), *map(str, device.get("devices", []))]))
         timings["reading"] += t1 - t0
         timings["sensor"] += t2 - t1
         timings["annotating"] += t3 - t2
@@ -245,7 +247,7 @@ def write_scene(plan, specs: list, raw_root: Path, scene_dir: Path, out_dir: Pat
     write_json(scene_dir / SIDECAR_FILE, sidecar)
     return {"images": len(scene_gt), "expected": len(specs), "missing": missing, "failed": failed,
             "missed_visibility": missed_levels, "depth_overflow_px": overflow, "renderers": sorted(renderers),
-            "measured_visibility": levels}
+            "render_devices": sorted(devices), "measured_visibility": levels}
 
 
 def _test_targets(out_dir: Path, split: str, scene_ids: list) -> list:
@@ -328,6 +330,7 @@ def write_benchmark_dataset(
     render_failures: list | None = None,
     progress: Callable[[int, int], None] | None = None,
     report_title: str = "benchmark",
+    finalize: bool = True,
 ) -> dict:
     """Annotate the raw frames of a :class:`~pipeline.planning.benchmark.BenchmarkPlan`
     and write the BOP dataset (layout in the module docstring). Returns the report dict
@@ -340,7 +343,10 @@ def write_benchmark_dataset(
     (default template ``output.depth_scale_mm``, else 0.1); ``render_failures``:
     ``[{"key", "reason"}]`` from the executor, copied into the report; ``progress``:
     called as ``progress(scenes_done, scenes_total)``; ``report_title``: the kind of
-    dataset named in ``report.md``'s heading.
+    dataset named in ``report.md``'s heading; ``finalize=False``: write the scene
+    folders only (no models, root files or report) and return ``{"timing_s",
+    "scene_reports"}`` — what :mod:`pipeline.jobs.scene_writer` runs beside the
+    renderers; the final pass then skips those scenes and merges.
 
     Scenes already written with the same specs and settings are skipped (resume); the
     report still covers the whole dataset.
@@ -358,8 +364,9 @@ def write_benchmark_dataset(
     if not plan.specs:
         raise InputError("the benchmark plan has no scene specs (empty catalog or every object failed)")
     out_dir.mkdir(parents=True, exist_ok=True)
-    model_problems = write_models(plan, out_dir)
-    write_json(out_dir / "camera.json", _camera_json(plan, scale))
+    if finalize:
+        model_problems = write_models(plan, out_dir)
+        write_json(out_dir / "camera.json", _camera_json(plan, scale))
     settings = {"depth_model": model_name, "depth_profile": depth_profile if isinstance(depth_profile, (dict, str, type(None))) else str(depth_profile),
                 "depth_scale_mm": scale, "writer": 1}
     timings = {"reading": 0.0, "sensor": 0.0, "annotating": 0.0, "writing": 0.0, "images": 0}
@@ -392,6 +399,8 @@ def write_benchmark_dataset(
             marker.unlink()
         if progress:
             progress(n_done, len(scenes))
+    if not finalize:
+        return {"timing_s": timings, "scene_reports": {str(k): v for k, v in sorted(scene_reports.items())}}
     write_json(out_dir / "test_targets_bop19.json", _test_targets(out_dir, split, list(scenes)))
     tpl = plan.template
     dataset = {
@@ -409,6 +418,8 @@ def write_benchmark_dataset(
         "versions": {"poseforge": __version__, "plan": plan.metadata.get("poseforge_version"),
                      "scene_spec": plan.specs[0].spec_version},
         "software": {**_software(), "renderers": sorted({r for rep in scene_reports.values() for r in rep.get("renderers", [])})},
+        # "<backend> <device names>" of the frames (meta render_device), e.g. "OPTIX NVIDIA H100", "CPU AMD EPYC"
+        "render_device": sorted({d for rep in scene_reports.values() for d in rep.get("render_devices", [])}),
         # Models whose canonical frame or symmetry nobody reviewed (provenance still auto).
         "unreviewed_models": {"count": len(plan.metadata.get("unreviewed") or []),
                               "models": list(plan.metadata.get("unreviewed") or [])},

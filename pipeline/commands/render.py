@@ -24,6 +24,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..io_utils import write_json
+from ..jobs.devices import DEVICE_CHOICES
 
 STATE_DIR = ".poseforge"
 SUMMARY_FILE = "render_summary.json"
@@ -83,12 +84,21 @@ def _add_job_arguments(b) -> None:
     b.add_argument("--depth", choices=DEPTH_CHOICES, help="sensor depth model written to depth/ (template: parametric D415 for benchmark, ideal for dr)")
     b.add_argument("--depth-profile", metavar="YAML", help="sensor profile of the depth model (default D415)")
     b.add_argument("--objects", metavar="IDS", help="comma-separated catalog ids to render (default: all)")
-    b.add_argument("--workers", type=_positive_int, default=1, metavar="N", help="Blender worker processes (1)")
+    b.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                   help="Blender worker processes (default: 1 on the CPU, one per GPU on a GPU device)")
+    b.add_argument("--device", choices=DEVICE_CHOICES, default=None,
+                   help="Cycles device: auto = best GPU backend (optix > cuda > hip > oneapi > metal), else the CPU "
+                        "with a warning (template render.device, default cpu)")
+    b.add_argument("--writers", type=_non_negative_int, default=1, metavar="N",
+                   help="processes writing finished scenes while others render (1; 0 = write after rendering)")
     b.add_argument("--blender", metavar="PATH",
                    help="a Blender binary to run workers with (default: the bpy module of this Python)")
     b.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="local worker processes, or a Ray cluster (needs the ray package and a shared filesystem)")
     b.add_argument("--ray-address", metavar="ADDR", help="Ray cluster address (default: ray.init()'s)")
+    b.add_argument("--ray-num-cpus", type=float, metavar="N", help="CPUs Ray reserves per worker (Ray's default 1)")
+    b.add_argument("--ray-num-gpus", type=float, metavar="N",
+                   help="GPUs Ray reserves per worker (default: 1 on a GPU device, else 0)")
     b.add_argument("--raw", metavar="DIR", help=f"where raw frames go (default: OUT/{STATE_DIR}/raw)")
     b.add_argument("--discard-raw", action="store_true",
                    help="delete the raw frames once the dataset is complete (a later re-run renders again)")
@@ -274,8 +284,11 @@ def _run_summary(plan, summary, report: dict, args, t_plan: float, t_write_datas
         "wall_s": {"planning": round(t_plan, 3), "rendering": round(summary.wall_s, 3),
                    "dataset": round(t_write_dataset, 3), "total": round(time.perf_counter() - t_start, 3)},
         "render_job": _job_digest(summary),
-        "workers": args.workers,
+        "workers": summary.workers,
         "backend": args.backend,
+        "render_device": summary.device,
+        "warnings": summary.warnings,
+        "overlap": report.get("overlap"),
     }
     return result
 
@@ -294,6 +307,9 @@ def _merge_render_summaries(parts: list):
         out.frames += p.frames
         for k, v in p.seconds.items():
             out.seconds[k] = out.seconds.get(k, 0.0) + v
+        if p.rendered or p is parts[0]:  # the device of a chunk that rendered (skipped ones probe nothing)
+            out.device, out.workers = p.device, p.workers
+        out.warnings += [w for w in p.warnings if w not in out.warnings]
     out.failures.sort(key=lambda f: f["key"])
     return out
 
@@ -316,17 +332,34 @@ def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_
     the BOP dataset. Returns ``(render summary, writer report, seconds writing)``.
     ``chunk_images``: render in successive jobs of whole scenes of about this many images,
     so only one chunk's spec dicts are held at a time (large DR sets)."""
+    from ..bop.writer import write_benchmark_dataset
     from ..jobs import render_frames
     from ..jobs.progress import Progress, format_duration
+    from ..jobs.scene_writer import SceneWriterPool
 
-    # --- render ---------------------------------------------------------------------
-    options = {"address": args.ray_address} if args.backend == "ray" and args.ray_address else None
-    summary = _merge_render_summaries([
-        render_frames([s.to_dict() for s in chunk], raw_root, workers=args.workers, blender=args.blender,
-                      backend=args.backend, progress=not args.quiet, backend_options=options)
-        for chunk in _scene_chunks(plan, chunk_images)])
+    # --- render, and write each scene as soon as its frames are done ------------------
+    options = None
+    if args.backend == "ray":
+        options = {k: v for k, v in (("address", args.ray_address), ("num_cpus", args.ray_num_cpus),
+                                     ("num_gpus", args.ray_num_gpus)) if v is not None}
+    device = args.device or (plan.template.get("render") or {}).get("device") or "cpu"
+    # The scene folders are the benchmark writer's for DR sets too (dr adds root files only).
+    pool = SceneWriterPool(write_benchmark_dataset, plan, raw_root, out, processes=args.writers,
+                           options={"depth_model": args.depth, "depth_profile": args.depth_profile}) if args.writers else None
+    try:
+        summary = _merge_render_summaries([
+            render_frames([s.to_dict() for s in chunk], raw_root, workers=args.workers, blender=args.blender,
+                          backend=args.backend, progress=not args.quiet, backend_options=options, device=device,
+                          on_scene_done=pool.submit if pool else None)
+            for chunk in _scene_chunks(plan, chunk_images)])
+        overlap = pool.join() if pool else None
+    finally:
+        if pool:
+            pool.close()
+    for warning in summary.warnings:
+        log(f"warning: {warning}")
     log(f"rendered {summary.rendered} images, {summary.skipped} already done, {len(summary.failures)} failed "
-        f"({format_duration(summary.wall_s)})")
+        f"({format_duration(summary.wall_s)})" + (f"; {overlap['scenes_written']} scenes written meanwhile" if overlap else ""))
 
     # --- annotate + write -------------------------------------------------------------
     t0 = time.perf_counter()
@@ -337,6 +370,11 @@ def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_
         progress=lambda done, total: bar.update(done),
     )
     t_write_dataset = time.perf_counter() - t0
+    if overlap:  # scenes written beside the renderers: their work counts per image too
+        report["overlap"] = overlap
+        timing = report.setdefault("timing_s", {})
+        for k, v in overlap["timing_s"].items():
+            timing[k] = timing.get(k, 0) + v
     return summary, report, t_write_dataset
 
 

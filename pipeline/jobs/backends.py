@@ -119,16 +119,21 @@ class RayBackend:
     passed as a path) and every node must have this Python environment at the same path
     (the workers run ``sys.executable``, or ``--blender PATH``). ``address``: a Ray
     cluster address (``None``: ``ray.init()``'s default — an existing cluster or a local
-    one); ``num_cpus``: CPUs Ray reserves per actor (so actors do not crowd one node)."""
+    one); ``num_cpus``: CPUs Ray reserves per actor (so actors do not crowd one node);
+    ``num_gpus``: GPUs per actor (default: 1 for a GPU ``device``; for ``auto`` 1 when
+    the cluster has GPUs, else 0) — Ray then places at most one worker per GPU on a node
+    and sets ``CUDA_VISIBLE_DEVICES`` for it, which the worker process inherits;
+    ``workers`` 0: one worker per GPU of the cluster (at most ``max_workers``)."""
 
     name = "ray"
 
     def __init__(self, workers: int, make_worker, frame_fn, address: str | None = None,
-                 num_cpus: float | None = None, ray=None):
+                 num_cpus: float | None = None, ray=None, num_gpus: float | None = None,
+                 device: str = "cpu", max_workers: int | None = None):
         self.ray = ray or import_ray()
-        self.workers = max(1, int(workers))
+        self.workers = max(0, int(workers))
         self.make_worker, self.frame_fn, self.address = make_worker, frame_fn, address
-        self.num_cpus = num_cpus
+        self.num_cpus, self.num_gpus, self.device, self.max_workers = num_cpus, num_gpus, device, max_workers
         self._pending: deque = deque()
         self._idle: list = []
         self._inflight: dict = {}
@@ -136,13 +141,32 @@ class RayBackend:
 
     def _new_actor(self, i):
         actor_cls = self.ray.remote(_RayFrameActor)
+        options = {}
         if self.num_cpus:
-            actor_cls = actor_cls.options(num_cpus=float(self.num_cpus))
+            options["num_cpus"] = float(self.num_cpus)
+        if self.num_gpus:
+            options["num_gpus"] = float(self.num_gpus)
+        if options:
+            actor_cls = actor_cls.options(**options)
         return actor_cls.remote(i, self.make_worker, self.frame_fn)
 
+    def _cluster_gpus(self) -> float:
+        try:
+            return float(self.ray.cluster_resources().get("GPU", 0.0))
+        except Exception:
+            return 0.0
+
     def start(self):
+        from .devices import is_gpu_request, normalize_device
+
         if not self.ray.is_initialized():
             self.ray.init(address=self.address) if self.address else self.ray.init()
+        word = normalize_device(self.device)
+        if self.num_gpus is None:
+            self.num_gpus = 1.0 if is_gpu_request(word) or (word == "auto" and self._cluster_gpus() > 0) else 0.0
+        if self.workers == 0:  # one per GPU of the cluster (CPU devices: one)
+            gpus = int(self._cluster_gpus() // self.num_gpus) if self.num_gpus else 1
+            self.workers = max(1, min(gpus, self.max_workers or gpus))
         self._idle = [(i, self._new_actor(i)) for i in range(self.workers)]
 
     def _dispatch(self):

@@ -13,7 +13,14 @@ workers, and guarantees:
   workers that cannot start at all (a broken install) stop the job with a
   :class:`PoseforgeError` after :data:`MAX_START_FAILURES` tries;
 * **determinism** — every seed is in the spec, so results do not depend on the worker
-  count or on the order frames finish in (the summary is sorted by key).
+  count or on the order frames finish in (the summary is sorted by key);
+* **device** — ``device`` (:mod:`.devices`) picks the Cycles backend; with a GPU the
+  local pool holds one worker per GPU, each pinned to its own (``--gpu-index``), and
+  ``auto`` without a GPU falls back to the CPU with a warning in ``.logs/job.log`` and
+  in the summary; ground truth renders on the CPU whatever the device;
+* **overlap** — ``on_scene_done(split, scene_id)`` is called (from the driver thread) as
+  soon as every frame of a scene is finished (rendered, skipped as done, or failed for
+  good), so its dataset files can be written while other scenes still render.
 
 One job at a time per ``raw_root`` (leftovers in ``.tmp`` are removed at start).
 """
@@ -24,7 +31,7 @@ import json
 import os
 import shutil
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -33,6 +40,7 @@ from ..io_utils import dumps_json
 from ..raw_frame import META_FILE
 from ..scene_spec import SceneSpec
 from .backends import cpu_slice, default_threads, make_backend
+from .devices import DeviceChoice, choose_device, gpu_indices, normalize_device, probe_devices
 from .progress import Progress
 from .worker_process import WorkerDied, WorkerProcess, WorkerStartError, worker_command, worker_env
 
@@ -77,7 +85,9 @@ class RenderSummary:
     time; ``failures``: ``[{"key", "error", "attempts"}]`` sorted by key; ``rss``:
     ``[(worker, frames served, rss MiB)]`` per rendered frame, in completion order;
     ``frames``: per rendered frame ``{"key", "worker", "seconds"`` (request round trip)
-    ``, "build", "render", "write"}`` in completion order."""
+    ``, "build", "render", "write"}`` in completion order; ``device``: the
+    :class:`~.devices.DeviceChoice` dict the job rendered with; ``warnings``: lines also
+    logged to ``.logs/job.log`` (a CPU fallback)."""
 
     total: int = 0
     rendered: int = 0
@@ -90,6 +100,8 @@ class RenderSummary:
     seconds: dict = field(default_factory=lambda: {"build": 0.0, "render": 0.0, "write": 0.0})
     rss: list = field(default_factory=list)
     frames: list = field(default_factory=list)
+    device: dict = field(default_factory=lambda: DeviceChoice("cpu", "CPU").to_dict())
+    warnings: list = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -156,10 +168,34 @@ def render_frame(worker: WorkerProcess, job: FrameJob) -> FrameResult:
     return result
 
 
-def _make_worker(i: int, command: list, env: dict, log_dir: str, timeout_s: float, pin_workers: int = 1) -> WorkerProcess:
-    """Worker ``i``; with ``pin_workers`` > 1 local workers it is pinned to its own CPUs."""
+def _make_worker(i: int, command: list, env: dict, log_dir: str, timeout_s: float, pin_workers: int = 1,
+                 gpus: list | None = None) -> WorkerProcess:
+    """Worker ``i``; with ``pin_workers`` > 1 local workers it is pinned to its own CPUs;
+    with ``gpus`` (one GPU index per worker) it renders on GPU ``gpus[i]`` alone."""
+    if gpus and gpus[i] is not None:
+        command = list(command) + ["--gpu-index", str(int(gpus[i]))]
     return WorkerProcess(command, Path(log_dir) / f"worker-{i}.log", env=env, timeout_s=timeout_s,
                          cpus=cpu_slice(i, pin_workers))
+
+
+def _log_job(raw_root: Path, line: str) -> None:
+    """Append ``line`` to the job log ``.logs/job.log`` (warnings a user must see)."""
+    log = raw_root / LOG_DIR / "job.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "a", encoding="utf-8") as f:
+        f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {line}\n")
+
+
+def resolve_device(device: str | None, backend: str, command: list, env: dict) -> DeviceChoice:
+    """The device a job renders on. ``cpu``: no probe. Local GPU / ``auto``: a worker is
+    asked what Cycles reports (a second or two). Under Ray each node decides for itself
+    (the scheduler hands its GPUs to the actors), so the driver only records the request."""
+    word = normalize_device(device)
+    if word == "cpu":
+        return DeviceChoice(word, "CPU")
+    if backend != "local":
+        return DeviceChoice(word, "ray-node", warning=None)
+    return choose_device(word, probe_devices(command, env))
 
 
 def render_frames(
@@ -174,16 +210,22 @@ def render_frames(
     progress: bool = True,
     env: dict | None = None,
     backend_options: dict | None = None,
+    device: str = "cpu",
+    on_scene_done: Callable[[str, int], None] | None = None,
 ) -> RenderSummary:
     """Render every spec dict into its raw frame folder under ``raw_root``.
 
-    ``workers``: persistent Blender processes; ``blender``: a Blender binary (default:
+    ``workers``: persistent Blender processes (``None``: one per GPU on a GPU device,
+    else 1); ``blender``: a Blender binary (default:
     the bpy wheel under this Python); ``backend``: ``local`` | ``ray``; ``retries``:
     extra attempts for a failing frame; ``threads``: Cycles threads per worker (default:
     the local cores shared evenly; left to Blender under Ray); ``env``: extra environment
-    of the workers. Returns a :class:`RenderSummary`: frames that fail are recorded
-    there, never raised; only workers that cannot start at all raise
-    :class:`PoseforgeError`.
+    of the workers; ``device``: ``cpu`` | ``auto`` | ``optix`` | ``cuda`` | ``hip`` |
+    ``oneapi`` | ``metal`` (:mod:`.devices`; an explicit GPU backend Cycles does not
+    report is an :class:`InputError`); ``on_scene_done(split, scene_id)``: called once per
+    scene of ``specs`` when all its frames are finished (see the module docstring).
+    Returns a :class:`RenderSummary`: frames that fail are recorded there, never raised;
+    only workers that cannot start at all raise :class:`PoseforgeError`.
     """
     t0 = time.perf_counter()
     raw_root = Path(raw_root)
@@ -191,8 +233,9 @@ def render_frames(
     tmp_root = raw_root / TMP_DIR
     shutil.rmtree(tmp_root, ignore_errors=True)  # leftovers of a killed job
     tmp_root.mkdir()
-    summary = RenderSummary(workers=max(1, int(workers)))
+    summary = RenderSummary(workers=max(1, int(workers or 1)))
     jobs, seen = [], set()
+    scenes = _SceneTracker(on_scene_done)
     for spec in specs:
         try:
             key = SceneSpec.from_dict(spec).key
@@ -205,23 +248,42 @@ def render_frames(
         seen.add(key)
         summary.total += 1
         frame_dir = frame_dir_for(raw_root, spec)
+        scenes.add(key)
         if is_done(frame_dir, spec):
             summary.skipped += 1
             continue
         jobs.append(FrameJob(spec, key, str(frame_dir), str(tmp_root)))
+    for job in jobs:
+        scenes.pending(job.key)
+    scenes.release_finished()  # scenes rendered by an earlier run
     if jobs:
+        w_env = worker_env(blender, env)
+        choice = resolve_device(device, backend, worker_command(blender), w_env)
+        summary.device = choice.to_dict()
+        if choice.warning:
+            summary.warnings.append(choice.warning)
+            _log_job(raw_root, f"warning: {choice.warning}")
+        if workers is None:
+            summary.workers = len(choice.gpus) if choice.is_gpu and choice.gpus else 1
         n_workers = min(summary.workers, len(jobs))
         if threads is None and backend == "local":
             threads = default_threads(n_workers)
-        command = worker_command(blender, threads)
-        make_worker = functools.partial(_make_worker, command=command, env=worker_env(blender, env),
+        command = worker_command(blender, threads) + ["--device", choice.requested]
+        make_worker = functools.partial(_make_worker, command=command, env=w_env,
                                         log_dir=str(raw_root / LOG_DIR), timeout_s=timeout_s,
-                                        pin_workers=n_workers if backend == "local" else 1)
-        runner = make_backend(backend, n_workers, make_worker, render_frame, **(backend_options or {}))
+                                        pin_workers=n_workers if backend == "local" else 1,
+                                        gpus=gpu_indices(choice, n_workers) if backend == "local" else None)
+        options = dict(backend_options or {})
+        if backend == "ray":
+            options.setdefault("device", choice.requested)
+            options.setdefault("max_workers", len(jobs))
+            if workers is None and choice.requested != "cpu":
+                n_workers = 0  # one per GPU of the cluster, decided once Ray is up
+        runner = make_backend(backend, n_workers, make_worker, render_frame, **options)
         bar = Progress(len(jobs), enabled=progress)
         runner.start()
         try:
-            _drive(runner, jobs, retries, summary, bar)
+            _drive(runner, jobs, retries, summary, bar, scenes)
         finally:
             runner.close()
     summary.failures.sort(key=lambda f: f["key"])
@@ -230,7 +292,44 @@ def render_frames(
     return summary
 
 
-def _drive(runner, jobs, retries, summary, bar):
+class _SceneTracker:
+    """Counts unfinished frames per ``(split, scene_id)`` and calls ``callback(split,
+    scene_id)`` once a scene has none left."""
+
+    def __init__(self, callback):
+        self.callback = callback
+        self.open: dict = {}
+        self.released: set = set()
+
+    @staticmethod
+    def _scene(key: str) -> tuple:
+        split, scene, _ = key.rsplit("/", 2)
+        return split, int(scene)
+
+    def add(self, key: str) -> None:
+        self.open.setdefault(self._scene(key), 0)
+
+    def pending(self, key: str) -> None:
+        self.open[self._scene(key)] += 1
+
+    def finished(self, key: str) -> None:
+        scene = self._scene(key)
+        self.open[scene] -= 1
+        if self.open[scene] == 0:
+            self._release(scene)
+
+    def release_finished(self) -> None:
+        for scene, left in sorted(self.open.items()):
+            if left == 0:
+                self._release(scene)
+
+    def _release(self, scene) -> None:
+        if self.callback is not None and scene not in self.released:
+            self.released.add(scene)
+            self.callback(*scene)
+
+
+def _drive(runner, jobs, retries, summary, bar, scenes=None):
     for job in jobs:
         runner.submit(job)
     outstanding, failed, start_failures = len(jobs), 0, 0
@@ -258,6 +357,8 @@ def _drive(runner, jobs, retries, summary, bar):
             failed += 1
             summary.failures.append({"key": job.key, "error": result.error, "attempts": job.attempt + 1})
         bar.update(summary.rendered, failed)
+        if scenes is not None:
+            scenes.finished(job.key)
 
 
 def _key_guess(spec) -> str:

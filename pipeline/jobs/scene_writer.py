@@ -1,0 +1,107 @@
+"""Write BOP scenes beside the renderers: annotation, sensor depth and PNG/JSON writing
+of a scene start as soon as its last frame is rendered, in worker processes, so a job
+takes about max(render, write) instead of their sum.
+
+:class:`SceneWriterPool` is handed to :func:`pipeline.jobs.render_frames` as
+``on_scene_done``; each finished scene becomes one task that runs the dataset writer
+(:func:`pipeline.bop.writer.write_benchmark_dataset` with ``finalize=False``) on a plan
+holding that scene's specs alone. Those scene folders get their completion markers, so
+the final pass (the same writer, ``finalize=True``) skips them and only merges: models,
+``camera.json``, targets, ``dataset.json`` and the report. A task that fails loses
+nothing: its scene has no marker and the final pass writes it again.
+
+Processes are started with ``spawn`` (the driver holds threads; a forked child could
+inherit a held lock).
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import multiprocessing
+import threading
+import time
+
+#: Keys of the writer's ``timing_s`` summed over tasks.
+TIMING_KEYS = ("reading", "sensor", "annotating", "writing", "images")
+
+
+def _write_scene_task(writer, plan_part, raw_root: str, out_dir: str, options: dict) -> dict:
+    """Body of one task (runs in a pool process): the writer on one scene's plan."""
+    t0 = time.perf_counter()
+    rep = writer(plan_part, raw_root, out_dir, finalize=False, **options)
+    rep["seconds"] = time.perf_counter() - t0
+    return rep
+
+
+class SceneWriterPool:
+    """``processes`` writer processes for the scenes of ``plan``.
+
+    ``writer``: the dataset writer function (a module-level function, it is pickled by
+    name); ``options``: its keyword arguments (``depth_model``, ``depth_profile``...);
+    ``split``: only scenes of this split are taken (others are left to the final pass).
+    Call :meth:`submit` (``on_scene_done``) per finished scene and :meth:`join` at the
+    end; :attr:`written` lists ``(scene_id, seconds since the pool started)`` in
+    completion order, :attr:`errors` ``{"scene_id", "error"}`` of tasks that raised."""
+
+    def __init__(self, writer, plan, raw_root, out_dir, processes: int = 1, options: dict | None = None):
+        self.writer, self.plan = writer, plan
+        self.raw_root, self.out_dir = str(raw_root), str(out_dir)
+        self.options = dict(options or {})
+        self.processes = max(1, int(processes))
+        self._scenes = plan.scenes()
+        self._pool: cf.ProcessPoolExecutor | None = None
+        self._futures: dict = {}
+        self._lock = threading.Lock()
+        self.t0 = time.perf_counter()
+        self.written: list = []
+        self.errors: list = []
+        self.timing_s = dict.fromkeys(TIMING_KEYS, 0.0)
+        self.timing_s["images"] = 0
+        self.seconds = 0.0
+
+    def _ensure_pool(self):
+        if self._pool is None:
+            self._pool = cf.ProcessPoolExecutor(max_workers=self.processes,
+                                                mp_context=multiprocessing.get_context("spawn"))
+        return self._pool
+
+    def submit(self, split: str, scene_id: int) -> None:
+        """Queue scene ``scene_id`` of ``split`` for writing (returns at once)."""
+        if split != self.plan.split or int(scene_id) not in self._scenes:
+            return
+        # Only this scene's specs travel to the pool process (DR plans hold 40k specs).
+        part = dataclasses.replace(self.plan, specs=list(self._scenes[int(scene_id)]), camera_plans={})
+        with self._lock:
+            fut = self._ensure_pool().submit(_write_scene_task, self.writer, part, self.raw_root, self.out_dir,
+                                             self.options)
+            self._futures[fut] = int(scene_id)
+        fut.add_done_callback(self._done)
+
+    def _done(self, fut) -> None:
+        sid = self._futures[fut]
+        try:
+            rep = fut.result()
+        except BaseException as e:  # the final pass rewrites the scene: nothing is lost
+            with self._lock:
+                self.errors.append({"scene_id": sid, "error": f"{type(e).__name__}: {e}"})
+            return
+        with self._lock:
+            self.written.append((sid, round(time.perf_counter() - self.t0, 3)))
+            self.seconds += float(rep.get("seconds", 0.0))
+            for k in TIMING_KEYS:
+                self.timing_s[k] += rep.get("timing_s", {}).get(k, 0)
+
+    def join(self) -> dict:
+        """Wait for every queued scene; returns ``{"scenes_written", "seconds" (summed
+        task time), "timing_s", "errors"}``."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+        return {"scenes_written": len(self.written), "seconds": round(self.seconds, 3),
+                "timing_s": dict(self.timing_s), "errors": list(self.errors)}
+
+    def close(self) -> None:
+        """Stop without waiting for queued scenes (an interrupted job; they stay unmarked)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
