@@ -65,6 +65,12 @@ def _eval(dataset: Path, preds: Path, out: Path) -> dict:
     return res
 
 
+def _run_eval_json(dataset: Path, results: Path, out: Path) -> str:
+    assert main(["eval", "--dataset", str(dataset), "--results", str(results), "--out", str(out), "--no-vsd",
+                 "--no-plots"]) == 0
+    return (out / "results.json").read_text()
+
+
 def _instances(res: dict) -> dict:
     return {(r["scene_id"], r["im_id"], r["inst"]): r for r in res["instances"]}
 
@@ -111,6 +117,29 @@ def test_foundationpose_export_is_what_its_reader_reads(dataset, tmp_path):
         assert (mask & ~sil).sum() <= 0.02 * mask.sum()
     script = (out / "run_foundationpose.sh").read_text()
     assert script.count("\nrun ") == len(m["folders"]) and "--debug_dir" in script
+
+
+def test_foundationpose_prefers_a_matching_textured_model(dataset, tmp_path):
+    from PIL import Image
+
+    copy = tmp_path / "ds"
+    shutil.copytree(dataset, copy)
+    ds = BopDataset(copy)
+    for obj_id, scale in ((1, 1.0), (2, 1000.0)):  # obj 2's GLB is in mm: must not be used
+        mesh = ds.model(obj_id).copy()
+        mesh.apply_scale(scale / 1000.0)
+        rng = np.random.default_rng(obj_id)
+        mesh.visual = trimesh.visual.TextureVisuals(uv=rng.random((len(mesh.vertices), 2)),
+                                                    image=Image.fromarray(rng.integers(0, 255, (8, 8, 3), np.uint8)))
+        (copy / "models" / f"obj_{obj_id:06d}.glb").write_bytes(trimesh.Scene(mesh).export(file_type="glb"))
+    out = tmp_path / "fp"
+    m = export_foundationpose(ds, out)
+    by_obj = {f["obj_id"]: f for f in m["folders"]}
+    assert by_obj[1]["mesh"].endswith("obj_000001.obj") and by_obj[2]["mesh"].endswith("obj_000002.ply")
+    assert len(m["notes"]) == 1 and "obj_id 2" in m["notes"][0] and "differs" in m["notes"][0]
+    textured = trimesh.load(out / by_obj[1]["mesh"])  # as run_demo.py loads --mesh_file
+    assert isinstance(textured, trimesh.Trimesh) and textured.visual.kind == "texture"
+    assert np.allclose(textured.bounds, np.asarray(ds.model(1).bounds) / 1000.0, atol=1e-6)
 
 
 def _write_ob_in_cam(ds, out: Path, manifest: dict, pose_of) -> None:
@@ -561,6 +590,12 @@ def test_bop_csv_import_adds_model_size_and_scores_perfect(dataset, tmp_path):
     assert main(["import", "bop-csv", str(csv), "--dataset", str(dataset), "--out", str(out), "--method", "SAM-6D"]) == 1
     s = _eval(dataset, out, tmp_path / "eval")["summary"]
     assert s["iou"]["all"]["iou75"] == 1.0 and s["mean_rot_err_deg"] < 1e-3
+    # the CSV scored as BOP19 on the exported SAM-6D layout itself (a BOP dataset without the sidecar)
+    export_bop_method(ds, tmp_path / "sam6d_root", "sam6d")
+    csv.write_text("\n".join(lines[:-1]) + "\n")
+    res = json.loads(_run_eval_json(tmp_path / "sam6d_root" / "tudl", csv, tmp_path / "eval_bop"))
+    (bop,) = res.values()
+    assert bop["protocol"] == "bop19" and bop["summary"]["AR_MSSD"] == 1.0 and bop["summary"]["AR_MSPD"] == 1.0
 
 
 def test_exports_leave_out_broken_items_and_name_them(dataset, tmp_path):

@@ -12,12 +12,15 @@ and tracks the later frames.
 
 Written by :func:`export_foundationpose` under ``out``::
 
-    meshes/obj_XXXXXX.ply              # the BOP model scaled to METRES, canonical frame
+    meshes/obj_XXXXXX/obj_XXXXXX.obj   # the textured model (models_textured/ or models/obj_XXXXXX.glb,
+                                       #   canonical frame, metres) as OBJ + MTL + texture, when the
+                                       #   dataset has one whose extents match the PLY's;
+    meshes/obj_XXXXXX/obj_XXXXXX.ply   # otherwise the BOP model PLY scaled to METRES, canonical frame
     <folder>/rgb/<im:06d>.png          # the dataset's RGB
     <folder>/depth/<im:06d>.png        # uint16, millimetres (0 = no data), from --depth-dir
     <folder>/masks/<im:06d>.png        # 0/255, the instance's visible mask (mask_visib)
     <folder>/cam_K.txt                 # 3x3 K
-    <folder>/mesh/obj_XXXXXX.ply       # relative symlink to meshes/ (a copy with copy=True)
+    <folder>/mesh/                     # relative symlink to meshes/obj_XXXXXX/ (a copy with copy_meshes)
     run_foundationpose.sh              # run_demo.py on every folder, from the FoundationPose checkout
     poseforge_foundationpose.json      # manifest: folders → (scene_id, obj_id, frames: im_id, inst)
 
@@ -55,7 +58,7 @@ from ..io_utils import atomic_path, read_json, write_bytes, write_json
 from .common import (
     ImportReport,
     model_size_m,
-    place_file,
+    place_dir,
     pose_in_canonical,
     refuse_rgb_in_path,
     write_rgb_png,
@@ -76,11 +79,44 @@ def depth_mm_to_png(depth_mm: np.ndarray) -> np.ndarray:
     return d.astype(np.uint16)
 
 
-def _write_mesh_m(ds: BopDataset, obj_id: int, dst: Path) -> None:
-    mesh = ds.model(obj_id).copy()
+TEXTURED_MODEL_DIRS = ("models_textured", "models")  # <dir>/obj_XXXXXX.glb: canonical frame, metres
+TEXTURE_EXTENT_TOL_M = 1e-3
+
+
+def _write_fp_mesh(ds: BopDataset, obj_id: int, dst_dir: Path) -> tuple[str, str, str | None]:
+    """The object's mesh for FoundationPose in ``dst_dir``, metres, canonical frame:
+    ``(file name, source path, note)``. A textured GLB is preferred (FoundationPose
+    renders its texture) when its box matches the BOP model's; otherwise the PLY / 1000."""
+    import trimesh
+
+    model = ds.model(obj_id)
+    lo, hi = np.asarray(model.bounds) / M_TO_MM
+    note = None
+    for d in TEXTURED_MODEL_DIRS:
+        glb = ds.root / d / f"obj_{obj_id:06d}.glb"
+        if not glb.is_file():
+            continue
+        try:
+            mesh = trimesh.load(glb, force="mesh", process=False)
+        except Exception as e:  # trimesh raises many kinds
+            note = f"obj_id {obj_id}: textured model {glb} unreadable ({e}); the PLY is used"
+            break
+        off = max(np.abs(np.asarray(mesh.bounds) - np.stack([lo, hi])).max(), 0.0)
+        if off > TEXTURE_EXTENT_TOL_M or getattr(mesh.visual, "kind", None) != "texture":
+            note = (f"obj_id {obj_id}: textured model {glb} not used ("
+                    + (f"its box differs from the PLY's by {off * 1000:.1f} mm" if off > TEXTURE_EXTENT_TOL_M
+                       else "no texture") + "); the PLY is used")
+            break
+        dst_dir.mkdir(parents=True, exist_ok=True)
+        name = f"obj_{obj_id:06d}.obj"
+        mesh.export(dst_dir / name)  # writes the .mtl and texture image beside it
+        return name, str(glb), None
+    mesh = model.copy()
     mesh.apply_scale(1.0 / M_TO_MM)  # FoundationPose works in metres (depth / 1e3)
-    with atomic_path(dst) as tmp:
+    name = f"obj_{obj_id:06d}.ply"
+    with atomic_path(dst_dir / name) as tmp:
         mesh.export(tmp, file_type="ply")
+    return name, str(ds.model_path(obj_id)), note
 
 
 def _frames_of(ds: BopDataset, scene_id: int, mask_dir: str):
@@ -106,7 +142,7 @@ def export_foundationpose(ds: BopDataset, out: str | Path, per: str = "frame", m
                                               "every 'rgb' in the image path")
     out.mkdir(parents=True, exist_ok=True)
     groups: dict[tuple, list] = {}  # (folder, scene, obj) → [(im, inst, mask path)]
-    skipped, problems = [], []  # skipped: nothing to register on; problems: broken input, named
+    skipped, problems, notes = [], [], []  # skipped: nothing to register on; problems: broken input, named
     for scene_id in ds.scene_ids():
         try:
             scene_frames = _frames_of(ds, scene_id, mask_dir)
@@ -131,7 +167,7 @@ def export_foundationpose(ds: BopDataset, out: str | Path, per: str = "frame", m
     meshes: dict[int, Path] = {}
     for (name, scene_id, obj_id), frames in sorted(groups.items()):
         try:
-            folders.append(_write_folder(ds, out, name, scene_id, obj_id, frames, meshes, copy_meshes, problems))
+            folders.append(_write_folder(ds, out, name, scene_id, obj_id, frames, meshes, copy_meshes, problems, notes))
         except InputError as e:  # one broken object or scene never stops the others
             problems.append(str(e))
     manifest = {
@@ -139,6 +175,7 @@ def export_foundationpose(ds: BopDataset, out: str | Path, per: str = "frame", m
         "mask_dir": mask_dir, "per": per, "mesh_units": "m",
         "T_canonical_to_mesh": np.eye(4).tolist(),  # x_mesh = M x_canonical (the meshes here: canonical, metres)
         "poses_subdir": POSES_SUBDIR, "folders": folders, "skipped": skipped, "problems": problems,
+        "notes": notes,
     }
     write_json(out / MANIFEST, manifest)
     _write_run_script(out, folders)
@@ -146,7 +183,7 @@ def export_foundationpose(ds: BopDataset, out: str | Path, per: str = "frame", m
 
 
 def _write_folder(ds: BopDataset, out: Path, name: str, scene_id: int, obj_id: int, frames: list, meshes: dict,
-                  copy_meshes: bool, problems: list) -> dict:
+                  copy_meshes: bool, problems: list, notes: list) -> dict:
     """One demo folder; a frame that cannot be written is left out and named in ``problems``."""
     import cv2
 
@@ -160,9 +197,11 @@ def _write_folder(ds: BopDataset, out: Path, name: str, scene_id: int, obj_id: i
         raise InputError(f"scene {scene_id}: cam_K changes between images; FoundationPose's demo reads one "
                          "cam_K.txt per folder (use per='frame')", ds.scene_dir(scene_id) / "scene_camera.json")
     if obj_id not in meshes:
-        dst = out / "meshes" / f"obj_{obj_id:06d}.ply"
-        _write_mesh_m(ds, obj_id, dst)
-        meshes[obj_id] = dst
+        mesh_dir = out / "meshes" / f"obj_{obj_id:06d}"
+        file_name, source, note = _write_fp_mesh(ds, obj_id, mesh_dir)
+        meshes[obj_id] = (mesh_dir, file_name, source)
+        if note:
+            notes.append(note)
     folder = out / name
     written = []
     for im_id, inst, mask_path in frames:
@@ -180,9 +219,10 @@ def _write_folder(ds: BopDataset, out: Path, name: str, scene_id: int, obj_id: i
         raise InputError(f"scene {scene_id} obj_id {obj_id}: no frame could be written", ds.scene_dir(scene_id))
     with atomic_path(folder / "cam_K.txt") as tmp:
         np.savetxt(tmp, K)
-    place_file(meshes[obj_id], folder / "mesh" / meshes[obj_id].name, copy=copy_meshes)
-    return {"folder": name, "scene_id": scene_id, "obj_id": obj_id, "mesh": f"{name}/mesh/{meshes[obj_id].name}",
-            "frames": written}
+    mesh_dir, file_name, source = meshes[obj_id]
+    place_dir(mesh_dir, folder / "mesh", copy=copy_meshes)
+    return {"folder": name, "scene_id": scene_id, "obj_id": obj_id, "mesh": f"{name}/mesh/{file_name}",
+            "mesh_source": source, "frames": written}
 
 
 def _write_run_script(out: Path, folders: list) -> None:

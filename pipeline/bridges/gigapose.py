@@ -55,7 +55,7 @@ machine.root_dir at its parent or link the two folders into gigapose/datasets/.
    setting: every GT instance with a visible mask, score 1) under the file name GigaPose
    opens for '{name}'.
 4. Run GigaPose's test with test_dataset_name={name}; its CSV (BOP19) goes to
-    poseforge eval --dataset <the poseforge dataset> --results <csv>
+    poseforge eval --dataset <the poseforge dataset> --results <csv> --protocol bop19   # BOP AR table
    or poseforge import bop-csv <csv> --dataset <the poseforge dataset> --out gigapose.json
 """,
 )

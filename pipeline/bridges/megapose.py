@@ -43,7 +43,7 @@ category_id, bbox [x, y, w, h], score, time, segmentation RLE), for a MegaPose r
 with external detections.
 
 Results: MegaPose's BOP19 CSV goes to
-    poseforge eval --dataset <the poseforge dataset> --results <csv>
+    poseforge eval --dataset <the poseforge dataset> --results <csv> --protocol bop19   # BOP AR table
 or  poseforge import bop-csv <csv> --dataset <the poseforge dataset> --out megapose.json
 """,
 )

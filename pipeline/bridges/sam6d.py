@@ -59,7 +59,7 @@ LAYOUT = BopMethodLayout(
    (add --checkpoint_path ... as in SAM-6D's README). The CSV lands in
    log/<exp>/{name}_eval_iter000000/result_{name}.csv
 4. Back in poseforge:
-    poseforge eval --dataset <the poseforge dataset> --results result_{name}.csv
+    poseforge eval --dataset <the poseforge dataset> --results result_{name}.csv --protocol bop19   # BOP AR table
    or, for the ObjaversePose table with the model's box size:
     poseforge import bop-csv result_{name}.csv --dataset <the poseforge dataset> --out sam6d.json
 """,

@@ -78,6 +78,8 @@ def run_foundationpose(args: argparse.Namespace) -> int:
     for s in m["skipped"]:
         print(f"  not exported: scene {s['scene_id']} image {s['im_id']} instance {s['inst']}: {s['reason']} "
               "(scored as a failure)")
+    for note in m["notes"]:
+        print(f"  note: {note}")
     for problem in m["problems"]:
         print(f"poseforge export: error: {problem}", file=sys.stderr)
     print(f"manifest: {args.out}/{MANIFEST}")
