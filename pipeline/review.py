@@ -3,8 +3,9 @@
 The Blender side (``blender_addon/ui``) only reads properties, calls these functions and
 draws; everything that can be decided without Blender is decided here and tested headless:
 
-* **filtering and progress** — :class:`RecordFilter` (unreviewed, by category, by warning),
-  :func:`is_reviewed`, :class:`Progress`;
+* **filtering, order and progress** — :class:`RecordFilter` (unreviewed, by category, by
+  warning; least confident first, :func:`review_confidence`), :func:`is_reviewed`,
+  :class:`Progress`;
 * **pending edits** — :class:`PendingEdit` holds the user's unsaved correction of one model
   as a similarity ``delta`` in the canonical frame (``new canonical = delta @ old canonical``)
   plus a new symmetry label; pure functions compose rotations, flips, re-centring and scale
@@ -74,18 +75,42 @@ def warning_kinds(records: Iterable[CatalogRecord]) -> list[str]:
     return sorted({warning_kind(w) for r in records for w in (r.warnings or [])})
 
 
+def review_confidence(record: CatalogRecord) -> float:
+    """How sure the automatic frame of ``record`` is, 0-1: the lower of its
+    ``orientation`` ``up_confidence`` and ``forward_confidence`` (written by ingest);
+    1 once :func:`is_reviewed`; 0 for records without these figures (catalogs written
+    before them), so they are not skipped."""
+    if is_reviewed(record):
+        return 1.0
+    o = record.orientation or {}
+    values = [o.get(k) for k in ("up_confidence", "forward_confidence")]
+    values = [float(v) for v in values if isinstance(v, (int, float)) and np.isfinite(v)]
+    return min(values) if values else 0.0
+
+
 @dataclass(frozen=True)
 class RecordFilter:
-    """Which records a review session walks through; all set criteria must hold.
+    """Which records a review session walks through, and in which order; all set
+    criteria must hold.
 
     ``unreviewed``: only records not yet :func:`is_reviewed`; ``category``: exact category
     (case-insensitive); ``warning``: records with a warning whose kind or text contains this
-    (case-insensitive), ``"*"`` for any warning at all.
+    (case-insensitive), ``"*"`` for any warning at all; ``least_confident_first``: walk in
+    order of :func:`review_confidence`, least first (ties in catalog order), so a reviewer
+    spends time where the proposer is unsure; ``False``: catalog (``obj_id``) order.
     """
 
     unreviewed: bool = False
     category: str | None = None
     warning: str | None = None
+    least_confident_first: bool = True
+
+    def order(self, records: Iterable[CatalogRecord]) -> list[str]:
+        """Ids of the matching ``records`` (in catalog order) in walk order."""
+        shown = [r for r in records if self.matches(r)]
+        if self.least_confident_first:
+            shown = sorted(shown, key=review_confidence)  # stable: ties keep catalog order
+        return [r.id for r in shown]
 
     def matches(self, record: CatalogRecord) -> bool:
         if self.unreviewed and is_reviewed(record):
@@ -418,7 +443,7 @@ class ReviewSession:
         """Recompute the walk order; stay on the current record if it still matches."""
         current = self.current_id if self.order else None
         self.filter = record_filter
-        self.order = [r.id for r in self.catalog if record_filter.matches(r)]
+        self.order = record_filter.order(self.catalog)
         self.index = self.order.index(current) if current in self.order else 0
 
     @property
@@ -528,7 +553,7 @@ class ReviewSession:
         return {
             "catalog": str(self.root),
             "filter": {"unreviewed": self.filter.unreviewed, "category": self.filter.category,
-                       "warning": self.filter.warning},
+                       "warning": self.filter.warning, "least_confident_first": self.filter.least_confident_first},
             "current": self.current_id,
             "pending": {rid: e.to_dict() for rid, e in self.pending.items() if not e.is_empty},
             "loaded": {rid: {"record": s.record, "files": [list(f) for f in s.files]}

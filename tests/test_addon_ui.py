@@ -167,7 +167,8 @@ def test_set_symmetry_save_models_info(addon, catalog_root):
 def test_walk_filter_progress_and_unsaved_flags(addon, catalog_root):
     bpy = addon
     session, state = open_catalog(bpy, catalog_root, unreviewed=True)
-    ids = [r.id for r in Catalog.load(catalog_root)]
+    # least confident first (the walk order of a review; ties in catalog order)
+    ids = [r.id for r in sorted(Catalog.load(catalog_root), key=review.review_confidence)]
     assert session.order == ids and session.progress().reviewed == 0
     first = session.current_id
     bpy.ops.poseforge.rotate(axis="x", angle=-90.0)

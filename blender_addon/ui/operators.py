@@ -25,7 +25,8 @@ AXIS_ITEMS = [("x", "x (forward)", "canonical forward axis"), ("y", "y (up)", "c
 
 def record_filter(props) -> review.RecordFilter:
     return review.RecordFilter(unreviewed=props.filter_unreviewed, category=props.filter_category.strip() or None,
-                               warning=props.filter_warning.strip() or None)
+                               warning=props.filter_warning.strip() or None,
+                               least_confident_first=props.least_confident_first)
 
 
 class _SessionOperator:

@@ -48,6 +48,7 @@ class POSEFORGE_PT_review(_Panel, bpy.types.Panel):
         col.prop(props, "filter_unreviewed")
         col.prop(props, "filter_category")
         col.prop(props, "filter_warning")
+        col.prop(props, "least_confident_first")
         col.operator("poseforge.apply_filter", icon="FILTER")
         info = panel_summary(session, shown_delta=state.shown_delta(context.scene))
         progress = info["progress"]

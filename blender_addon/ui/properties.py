@@ -45,6 +45,8 @@ class POSEFORGE_PG_scene(bpy.types.PropertyGroup):
     filter_unreviewed: BoolProperty(name="Unreviewed only", description="walk only models whose pose and symmetry no person has confirmed")
     filter_category: StringProperty(name="Category", description="walk only this category (empty: all)", search=_search_categories)
     filter_warning: StringProperty(name="Warning", description="walk only models with this warning (* = any warning; empty: all)", search=_search_warnings)
+    least_confident_first: BoolProperty(name="Least confident first", default=True,
+                                        description="walk the models the proposer is least sure of first (else catalog order)")
     symmetry: EnumProperty(name="Symmetry", items=SYMMETRY_ITEMS, default="none")
     custom_symmetry: StringProperty(name="Custom", description="any per-axis label, e.g. x-half+y-quarter (overrides the list when set)")
     scale_size: FloatProperty(name="Size", unit="LENGTH", default=0.1, min=1e-4, soft_max=10.0, precision=4,
