@@ -316,11 +316,12 @@ class _CallsEval:
 def test_restricted_unpickler_refuses_code_and_never_runs_it(dataset, tmp_path):
     marker = tmp_path / "pwned"
     evil = tmp_path / "results_evil.pkl"
-    evil.write_bytes(pickle.dumps({"pred_RTs": _RunsShell(f"touch {marker}")}))
-    with pytest.raises(InputError) as err:
-        load_restricted(evil)
-    assert str(evil) in str(err.value) and "system" in str(err.value) and "refused" in str(err.value)
-    assert not marker.exists()
+    for protocol in (0, 2, pickle.HIGHEST_PROTOCOL):
+        evil.write_bytes(pickle.dumps({"pred_RTs": _RunsShell(f"touch {marker}")}, protocol=protocol))
+        with pytest.raises(InputError) as err:
+            load_restricted(evil)
+        assert str(evil) in str(err.value) and "system" in str(err.value) and "refused" in str(err.value)
+        assert not marker.exists()
     sneaky = tmp_path / "sneaky.pkl"
     sneaky.write_bytes(pickle.dumps([_CallsEval()]))
     with pytest.raises(InputError, match="builtins.eval"):
@@ -334,9 +335,13 @@ def test_restricted_unpickler_refuses_code_and_never_runs_it(dataset, tmp_path):
     assert not marker.exists()
     # numpy arrays, including 0-d scalars and object arrays of builtins, are data
     ok = tmp_path / "ok.pkl"
-    ok.write_bytes(pickle.dumps({"a": np.arange(3.0), "s": np.float32(2.5), "o": np.array([{"k": 1}], dtype=object)}))
-    back = load_restricted(ok)
-    assert np.array_equal(back["a"], np.arange(3.0)) and back["s"] == 2.5 and back["o"][0] == {"k": 1}
+    data = {"a": np.arange(6.0).reshape(2, 3), "s": np.float32(2.5), "o": np.array([{"k": 1}], dtype=object),
+            "set": {1, 2}, "b": b"\xff\x00", "c": 1 + 2j}
+    for protocol in range(pickle.HIGHEST_PROTOCOL + 1):  # Python 2-era protocols name __builtin__, _codecs
+        ok.write_bytes(pickle.dumps(data, protocol=protocol))
+        back = load_restricted(ok)
+        assert np.array_equal(back["a"], data["a"]) and back["s"] == 2.5 and back["o"][0] == {"k": 1}
+        assert back["set"] == {1, 2} and back["b"] == b"\xff\x00" and back["c"] == 1 + 2j
 
 
 # ---------------------------------------------------------------- GenPose++ / Omni6DPose

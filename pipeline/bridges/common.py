@@ -18,9 +18,6 @@ from ..errors import InputError
 from ..frames import M_TO_MM, similarity_scale
 from ..io_utils import atomic_path
 
-#: A model-based method is given the model; its box size is the model's extents.
-SIZE_SOURCE_NOTE = "size = the extents of the model the method was given (models_info size_x/y/z)"
-
 
 @dataclass
 class ImportReport:

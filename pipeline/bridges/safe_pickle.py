@@ -20,6 +20,7 @@ forbidden ``module.name``, before the callable is ever called.
 """
 from __future__ import annotations
 
+import _compat_pickle
 import importlib
 import pickle
 from pathlib import Path
@@ -75,11 +76,14 @@ class RestrictedUnpickler(pickle.Unpickler):
     """``find_class`` admits the allow-list above and the given stand-ins only."""
 
     def __init__(self, file, stand_ins: dict[str, type] | None = None):
-        super().__init__(file)
+        super().__init__(file, encoding="latin1")  # Python 2 str in numpy state is bytes (numpy's advice)
         self.stand_ins = dict(stand_ins or {})
         self.refused: str | None = None
 
     def find_class(self, module: str, name: str):
+        # Python 2 names (protocol 0-2 pickles say __builtin__), mapped as pickle's fix_imports does
+        module, name = _compat_pickle.NAME_MAPPING.get((module, name), (module, name))
+        module = _compat_pickle.IMPORT_MAPPING.get(module, module)
         qualified = f"{module}.{name}"
         if qualified in self.stand_ins:
             return self.stand_ins[qualified]
