@@ -19,7 +19,8 @@ texture variants apart::
                                      #   "target_visibility" (distribution per target and image)
     report.md                        # + the same sections, in words
 
-In the sidecar ``scene_objaversepose.json`` ``occlusion_level`` is 0 (no occlusion is
+In the sidecar ``scene_objaversepose.json`` each target also says which variant it is
+(``base_obj_id``, ``variant``, ``variant_kind``); ``occlusion_level`` is 0 (no occlusion is
 planned in DR sets; ``visib_fract_measured`` is the measured one) and
 ``test_targets_bop19.json`` lists the annotated instances with visib_fract >= 0.1.
 """
@@ -32,7 +33,7 @@ import numpy as np
 
 from ..io_utils import read_json, write_bytes, write_json
 from ..planning.dr import TEXTURED_MODELS_DIR
-from .writer import write_benchmark_dataset
+from .writer import SIDECAR_FILE, write_benchmark_dataset
 
 VARIANTS_FILE = "models/models_variants.json"
 EXTRAS_HEADING = "## Targets' visibility (per target instance and image)"
@@ -67,6 +68,7 @@ def write_dr_dataset(plan, raw_root: str | Path, out_dir: str | Path, depth_mode
                                      progress=progress, report_title="DR fine-tuning")
     table = variants_table(plan, out_dir)
     write_json(out_dir / VARIANTS_FILE, table)
+    annotate_sidecars(out_dir, str(plan.template.get("split", "train_pbr")), table)
     dataset = read_json(out_dir / "dataset.json")
     md = plan.metadata
     visibility = target_visibility(out_dir, str(plan.template.get("split", "train_pbr")))
@@ -90,6 +92,26 @@ def write_dr_dataset(plan, raw_root: str | Path, out_dir: str | Path, depth_mode
         write_bytes(report_md, (base + "\n\n" + _extras_markdown(extras)).encode("utf-8"))
     report.update(extras)
     return report
+
+
+def annotate_sidecars(out_dir: str | Path, split: str, table: dict) -> None:
+    """Add to every target entry of each scene's sidecar which variant it is
+    (``base_obj_id``, ``variant``, ``variant_kind``); files already annotated are left
+    untouched (resume rewrites nothing)."""
+    for path in sorted((Path(out_dir) / split).glob(f"*/{SIDECAR_FILE}")):
+        sidecar = read_json(path)
+        changed = False
+        for entries in sidecar.values():
+            for e in entries:
+                v = table.get(str(int(e.get("obj_id", -1))))
+                if v is None:
+                    continue
+                extra = {"base_obj_id": v["base_obj_id"], "variant": v["variant"], "variant_kind": v["kind"]}
+                if any(e.get(k) != x for k, x in extra.items()):
+                    e.update(extra)
+                    changed = True
+        if changed:
+            write_json(path, sidecar)
 
 
 def _stats(values) -> dict:

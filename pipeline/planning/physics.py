@@ -150,11 +150,21 @@ def penetration_depth(mesh_a, T_a, mesh_b, T_b, n_samples: int = 600) -> float:
     return depth
 
 
-def surface_gap(mesh_a, T_a, mesh_b, T_b, n_samples: int = 600) -> float:
-    """Smallest distance (m) from a surface sample of A to B's surface."""
+def surface_gap(mesh_a, T_a, mesh_b, T_b, n_samples: int = 600, near_m: float = REST_TOL_M) -> float:
+    """Smallest distance (m) from a surface sample of A to B's surface — exact for gaps
+    up to about ``near_m`` (a k-d tree on B's samples picks the candidates the exact
+    point-to-triangle query then measures; farther gaps are k-d tree upper bounds)."""
+    from scipy.spatial import cKDTree
+
     pts_b = trimesh.transform_points(trimesh.transform_points(_surface_points(mesh_a, n_samples), T_a),
                                      np.linalg.inv(T_b))
-    _, d, _ = trimesh.proximity.closest_point(mesh_b, pts_b)
+    dense = _surface_points(mesh_b, 4 * n_samples, seed=1)
+    spacing = 2.0 * math.sqrt(float(mesh_b.area) / len(dense))
+    d_kd, _ = cKDTree(dense).query(pts_b)
+    cand = d_kd < near_m + spacing
+    if not cand.any():
+        return float(d_kd.min())
+    _, d, _ = trimesh.proximity.closest_point(mesh_b, pts_b[cand])
     return float(d.min())
 
 
@@ -180,7 +190,7 @@ def check_settled(meshes: list, transforms: list, floor_y: float = 0.0, rest_tol
             max_pen = max(max_pen, d)
             if d > penetration_tol_m:
                 penetrations.append({"a": i, "b": j, "depth_m": d})
-            if d > 0 or surface_gap(meshes[i], transforms[i], meshes[j], transforms[j]) <= rest_tol_m:
+            if d > 0 or surface_gap(meshes[i], transforms[i], meshes[j], transforms[j], near_m=rest_tol_m) <= rest_tol_m:
                 touching[i][j] = touching[j][i] = True
     for i in range(n):
         lowest = float(world[i][:, 1].min() - floor_y)
