@@ -18,7 +18,9 @@ class BopMethodLayout:
     the dataset that must hold ``obj_XXXXXX.ply`` + ``models_info.json``;
     ``detections``: path (under the export root, ``{name}`` filled in) of the
     CNOS-format detections file, or ``None``; ``howto``: the steps to run the method,
-    ``{root}`` / ``{name}`` filled in.
+    ``{root}`` / ``{name}`` filled in; ``fixed_depth_scale``: ``(depth_scale mm, how to
+    change it)`` when the method ignores ``scene_camera.json``'s ``depth_scale`` and assumes
+    one (an export with another is noted).
     """
 
     method: str
@@ -28,3 +30,4 @@ class BopMethodLayout:
     model_dirs: tuple
     detections: str | None
     howto: str
+    fixed_depth_scale: tuple | None = None

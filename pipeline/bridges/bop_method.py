@@ -153,6 +153,16 @@ def export_bop_method(ds: BopDataset, out: str | Path, method: str, name: str | 
     if obj_ids != list(range(1, len(obj_ids) + 1)):
         notes.append(f"obj_ids are {obj_ids}, not 1..{len(obj_ids)}: SAM-6D's segmentation model (ISM) numbers objects "
                      "idx + 1; use the ground-truth detections or renumber")
+    if lay.fixed_depth_scale:
+        scales = set()
+        for s in ds.scene_ids():
+            try:
+                scales.update(ds.depth_scale(s, i) for i in ds.image_ids(s)[:1])
+            except InputError:
+                continue  # a broken scene is reported below, when it is placed
+        scales = sorted(scales)
+        if any(abs(v - lay.fixed_depth_scale[0]) > 1e-9 for v in scales):
+            notes.append(f"depth_scale {scales} mm, not {lay.fixed_depth_scale[0]}: {lay.fixed_depth_scale[1]}")
     # scenes
     split_dir = root / lay.split
     wanted = {f"{s:06d}" for s in ds.scene_ids()}

@@ -13,6 +13,9 @@ Taken from the public repository **nv-nguyen/gigapose**, files
   grouped by ``scene_id`` / ``image_id``, matched on ``category_id``, sorted by ``score``,
   with ``time``, ``bbox`` and ``segmentation`` (RLE, decoded by bop_toolkit's
   ``pycoco_utils.rle_to_binary_mask``); results saved as BOP19 CSV with a header;
+* ``src/custom_megapose/web_scene_dataset.py`` (``load_scene_ds_obs``): depth =
+  PNG / ``depth_scale`` of ``configs/data/bop.yaml`` (10.0, i.e. PNG units of 0.1 mm, as
+  poseforge's default ``depth_scale`` 0.1), not the per-image ``depth_scale``;
 * ``src/scripts/convert_scenewise_to_imagewise.py``: the scenewise → imagewise step
   (``--input``, ``--output``, ``--nprocs``) before the webdataset conversion.
 """
@@ -39,6 +42,8 @@ LAYOUT = BopMethodLayout(
     split="test",
     model_dirs=("models", "models_eval"),
     detections="cnos-fastsam/{cnos_file}",
+    fixed_depth_scale=(0.1, "GigaPose divides depth PNGs by data.test.dataloader.depth_scale (10.0 = 0.1 mm "
+                            "units); set it to 1 / depth_scale of this dataset"),
     howto="""GigaPose on a poseforge benchmark exported as '{name}'
 ======================================================
 {root} is laid out as GigaPose's datasets/ folder ({name}/ and cnos-fastsam/): point
