@@ -235,6 +235,26 @@ def test_foundationpose_per_scene_groups_frames_and_rgb_paths_are_refused(datase
         export_foundationpose(ds, tmp_path / "rgbd_exports" / "fp")
 
 
+def test_foundationpose_bop_runner_yaml(dataset, tmp_path):
+    import yaml
+
+    ds = BopDataset(dataset)
+    res = {}
+    for s in ds.scene_ids():
+        for i in ds.image_ids(s):
+            for g in ds.gt(s, i):
+                res.setdefault(s, {}).setdefault(f"{i:06d}", {})[g.obj_id] = _gt_T(g).tolist()
+    res[1]["000000"][1] = (2 * np.eye(4)).tolist()  # not a rotation: reported
+    path = tmp_path / "linemod_res.yml"
+    path.write_text(yaml.safe_dump(res))
+    out = tmp_path / "fp.json"
+    assert main(["import", "foundationpose-yml", str(path), "--dataset", str(dataset), "--out", str(out)]) == 1
+    res_eval = _eval(dataset, out, tmp_path / "eval")
+    inst = _instances(res_eval)
+    assert not inst[(1, 0, 0)]["has_prediction"]
+    assert all(r["rot_err_deg"] < 1e-3 and r["trans_err_m"] < 1e-9 for k, r in inst.items() if k != (1, 0, 0))
+
+
 # ---------------------------------------------------------------- NOCS-style pickles
 NOCS_CLASSES = ("BG", "bracket", "mug")  # class id = index, as NOCS's synset_names
 

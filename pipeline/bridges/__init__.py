@@ -3,7 +3,8 @@
 Each module names the public repository file its layout was taken from.
 
 * :mod:`.foundationpose` — demo folders out (``poseforge export foundationpose``),
-  ``ob_in_cam`` poses back (``poseforge import foundationpose``);
+  ``ob_in_cam`` poses back (``poseforge import foundationpose``), and the ``res.yml`` of
+  its BOP runners (``poseforge import foundationpose-yml``);
 * :mod:`.sam6d`, :mod:`.gigapose`, :mod:`.megapose` — what each BOP loader reads, written
   by :mod:`.bop_method` (``poseforge export bop-method``); their BOP19 CSV is scored
   directly by ``poseforge eval`` or converted with the model's size

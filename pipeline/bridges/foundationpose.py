@@ -308,3 +308,49 @@ def import_foundationpose(export_dir: str | Path, ds: BopDataset, poses_subdir: 
             R, t = pose_in_canonical(T, M)
             preds.append(Prediction(scene_id, im_id, obj_id, R, t, size=size.copy(), inst=inst))
     return preds, report
+
+
+def import_foundationpose_bop_yml(path: str | Path, ds: BopDataset) -> tuple[list[Prediction], ImportReport]:
+    """Predictions from the YAML FoundationPose's BOP runners write.
+
+    Format taken from **NVlabs/FoundationPose**, ``run_linemod.py`` / ``run_ycb_video.py``:
+    ``yaml.safe_dump`` of ``res[video_id][id_str][ob_id] = ob_in_cam (4, 4)``, one
+    registration per image (``video_id`` = the BOP scene id, ``id_str`` the image id
+    string, ``ob_id`` the obj_id), the mesh being the BOP model / 1000 (``get_gt_mesh``), so
+    the pose is already in the canonical frame, metres. Read with ``yaml.safe_load`` (data
+    only). Size = the model's extents.
+    """
+    import yaml
+
+    path = Path(path)
+    try:
+        res = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("file not found", path) from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
+        raise InputError(f"cannot read YAML: {e}", path) from None
+    if not isinstance(res, dict):
+        raise InputError("expected {video_id: {id_str: {ob_id: 4x4}}}", path)
+    report = ImportReport()
+    preds: list[Prediction] = []
+    for video_id, images in res.items():
+        for id_str, objects in (images or {}).items():
+            for ob_id, T in (objects or {}).items():
+                report.n_expected += 1
+                where = f"video {video_id} image {id_str} ob_id {ob_id}"
+                try:
+                    scene_id, im_id, obj_id = int(video_id), int(id_str), int(ob_id)
+                    T = np.asarray(T, dtype=np.float64).reshape(4, 4)
+                except (TypeError, ValueError):
+                    report.problems.append(str(InputError(f"{where}: ids must be integers and the pose a 4x4", path)))
+                    continue
+                try:
+                    if not np.all(np.isfinite(T)) or not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6):
+                        raise InputError(f"{where}: pose must be finite with last row 0 0 0 1", path)
+                    R = check_rotation(T[:3, :3], where, path)
+                    size = model_size_m(ds, obj_id)
+                except InputError as e:
+                    report.problems.append(str(e))
+                    continue
+                preds.append(Prediction(scene_id, im_id, obj_id, R, T[:3, 3].copy(), size=size))
+    return preds, report

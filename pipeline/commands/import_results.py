@@ -3,6 +3,7 @@
 ::
 
     poseforge import foundationpose EXPORT_DIR --dataset D --out predictions.json
+    poseforge import foundationpose-yml res.yml --dataset D --out predictions.json
     poseforge import bop-csv RESULTS.csv       --dataset D --out predictions.json
     poseforge import genpose detect_match.pkl  --dataset D --out predictions.json
     poseforge import nocs RESULTS.pkl|DIR ...  --dataset D --out predictions.json [--class-names a,b,...]
@@ -30,6 +31,10 @@ def add_parser(subparsers) -> None:
     fp.add_argument("--poses-subdir", default=None,
                     help="where each demo folder's poses are (default fp_out/ob_in_cam, as run_foundationpose.sh writes)")
     _common(fp, "foundationpose")
+
+    fy = sub.add_parser("foundationpose-yml", help="the res.yml of FoundationPose's BOP runners (run_linemod.py ...)")
+    fy.add_argument("source", metavar="RES_YML", help="res[video_id][id_str][ob_id] = 4x4, BOP model frame, metres")
+    _common(fy, "foundationpose")
 
     csv = sub.add_parser("bop-csv", help="a BOP19 results CSV (SAM-6D, GigaPose, MegaPose ...), size from the model")
     csv.add_argument("source", metavar="RESULTS_CSV")
@@ -87,6 +92,10 @@ def run(args: argparse.Namespace) -> int:
         from ..bridges.foundationpose import import_foundationpose
 
         preds, report = import_foundationpose(args.source, ds, poses_subdir=args.poses_subdir)
+    elif args.bridge == "foundationpose-yml":
+        from ..bridges.foundationpose import import_foundationpose_bop_yml
+
+        preds, report = import_foundationpose_bop_yml(args.source, ds)
     elif args.bridge == "bop-csv":
         from ..bridges.bop_method import import_bop_csv
 
@@ -101,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         names = [n.strip() for n in args.class_names.split(",")] if args.class_names else None
         preds, report = import_nocs(args.source, ds, class_names=names, frame_fix=_parse_frame_fix(args.frame_fix))
     # FoundationPose and BOP CSV methods were given the model; GenPose++ / NOCS the category
-    mode = MODEL_BASED if args.bridge in ("foundationpose", "bop-csv") else CATEGORY_LEVEL
+    mode = MODEL_BASED if args.bridge in ("foundationpose", "foundationpose-yml", "bop-csv") else CATEGORY_LEVEL
     write_predictions(args.out, preds, method=args.method, query_mode=mode)
     for problem in report.problems:
         print(f"poseforge import: error: {problem}", file=sys.stderr)
