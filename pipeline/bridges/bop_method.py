@@ -150,7 +150,7 @@ def export_bop_method(ds: BopDataset, out: str | Path, method: str, name: str | 
                 raise InputError(f"model of obj_id {obj_id} not found", src)
             place_file(src, root / d / src.name, copy)
         write_json(root / d / "models_info.json", info)
-    if obj_ids != list(range(1, len(obj_ids) + 1)):
+    if method == "sam6d" and obj_ids != list(range(1, len(obj_ids) + 1)):
         notes.append(f"obj_ids are {obj_ids}, not 1..{len(obj_ids)}: SAM-6D's segmentation model (ISM) numbers objects "
                      "idx + 1; use the ground-truth detections or renumber")
     if lay.fixed_depth_scale:
