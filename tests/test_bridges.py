@@ -221,6 +221,14 @@ def test_foundationpose_mesh_frame_is_accounted_for_and_bad_files_reported(datas
         g = ds.gt(p.scene_id, p.im_id)[p.inst]
         assert np.allclose(p.R, g.R, atol=1e-9) and np.allclose(p.t, g.t / 1000.0, atol=1e-9)
         assert np.allclose(p.size, np.array([ds.model_info(p.obj_id)[k] for k in ("size_x", "size_y", "size_z")]) / 1000)
+    # the same poses against a dataset whose scene 1 holds another object: every such frame is reported
+    other = tmp_path / "other"
+    shutil.copytree(dataset, other)
+    gt_path = other / "test" / "000001" / "scene_gt.json"
+    gt_path.write_text(gt_path.read_text().replace('"obj_id": 1', '"obj_id": 2'))
+    preds2, report2 = import_foundationpose(out, BopDataset(other))
+    n_scene1 = sum(len(f["frames"]) for f in folders if f["scene_id"] == 1)
+    assert sum("another dataset" in p for p in report2.problems) == n_scene1 - 1  # one of them is the missing file
 
 
 def test_foundationpose_per_scene_groups_frames_and_rgb_paths_are_refused(dataset, tmp_path):

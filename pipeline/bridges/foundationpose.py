@@ -301,6 +301,10 @@ def import_foundationpose(export_dir: str | Path, ds: BopDataset, poses_subdir: 
                 report.missing.append(str(path))
                 continue
             try:
+                gts = ds.gt(scene_id, im_id)
+                if inst >= len(gts) or gts[inst].obj_id != obj_id:
+                    raise InputError(f"scene {scene_id} image {im_id} instance {inst} is not obj_id {obj_id} in "
+                                     f"{ds.root}: the export was made from another dataset", export_dir / MANIFEST)
                 T = read_ob_in_cam(path)
             except InputError as e:
                 report.problems.append(str(e))
