@@ -5,7 +5,7 @@ VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 DEMO    ?= build/demo
 
-.PHONY: setup test lint demo bench addon clean
+.PHONY: setup test lint demo bench addon wheel-check clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "make: $(PY) not found (poseforge needs Python 3.11 for the bpy 5.0.1 wheel)"; exit 1; }
@@ -31,6 +31,10 @@ bench: $(STAMP)
 
 addon: $(STAMP)
 	$(VPY) -m blender_addon.build_extension --out build/addon
+
+# the wheel, installed in a fresh venv, runs ingest -> render -> validate -> eval outside the tree
+wheel-check: $(STAMP)
+	PY=$(PY) bash .ci/wheel_check.sh
 
 clean:
 	rm -rf build .pytest_cache

@@ -30,4 +30,5 @@ class BuildPyWithData(build_py):
                     self.copy_file(str(src), str(dst))
 
 
-setup(cmdclass={"build_py": BuildPyWithData})
+if __name__ == "__main__":  # setuptools' build backend runs this file as __main__ too
+    setup(cmdclass={"build_py": BuildPyWithData})

@@ -28,6 +28,7 @@ from pipeline.planning.benchmark import (
     reproduction_record,
     template_sha256,
 )
+from pipeline.resources import data_file
 
 TINY = small_overrides(n_views=1, resolution=(96, 72), **{"views.n_candidates": 40, "visibility.levels": [1.0, 0.5]})
 
@@ -171,7 +172,7 @@ def old(tmp_path_factory):
 def test_dataset_json_pins_assets_template_overrides_and_seed(old):
     cat, plan, ds = old
     rep = json.loads((ds / "dataset.json").read_text())["reproduce"]
-    assert rep["template"]["sha256"] == sha256_file(Path(render.__file__).parents[2] / "scene_templates" / "benchmark.yaml")
+    assert rep["template"]["sha256"] == sha256_file(data_file("scene_templates/benchmark.yaml"))
     assert rep["cli_overrides"]["views.n_views"] == 1 and rep["seed"] == 0
     by_id = {a["catalog_id"]: a for a in rep["assets"]}
     pools = {i for pool in rep["occluder_pools"].values() for i in pool}

@@ -614,7 +614,8 @@ def convert_with_blender(src: str | os.PathLike, out_glb: str | os.PathLike, ble
     (``{"warnings": [...], "objects": n, ...}``). Failures raise :class:`InputError`."""
     src, out_glb = Path(src), Path(out_glb)
     report = out_glb.with_suffix(".report.json")
-    cmd = blender_command(src, out_glb, report, blender)
+    # Absolute paths: the Blender job runs in the package's folder, not the caller's.
+    cmd = blender_command(src.resolve(), out_glb.resolve(), report.resolve(), blender)
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, cwd=str(REPO_ROOT))
     except FileNotFoundError:

@@ -381,7 +381,8 @@ def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_
 def _job_context(args: argparse.Namespace, out: Path) -> tuple:
     """``(state folder, raw frame root, log function, selected record ids or None)``."""
     state = out / STATE_DIR
-    raw_root = Path(args.raw) if args.raw else state / "raw"
+    # Absolute: Blender workers run in another working directory.
+    raw_root = Path(args.raw).resolve() if args.raw else state / "raw"
     log = (lambda *a: None) if args.quiet else (lambda msg: print(f"poseforge render: {msg}", file=sys.stderr))
     record_ids = [r.strip() for r in args.objects.split(",") if r.strip()] if args.objects else None
     return state, raw_root, log, record_ids
@@ -398,7 +399,7 @@ def run(args: argparse.Namespace) -> int:
     from ..bop.writer import write_benchmark_dataset
 
     t_start = time.perf_counter()
-    out = Path(args.out)
+    out = Path(args.out).resolve()  # absolute: the workers run in another working directory
     state, raw_root, log, record_ids = _job_context(args, out)
 
     # --- plan -----------------------------------------------------------------------

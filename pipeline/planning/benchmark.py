@@ -382,6 +382,11 @@ def plan_benchmark(catalog: Catalog | str | Path, template: dict | None = None,
     """
     if not isinstance(catalog, Catalog):
         catalog = Catalog.load(catalog)
+    if not catalog.root.is_absolute():
+        # Workers run in another folder: every model path the specs name is absolute.
+        resolved = Catalog(catalog.root.resolve())
+        resolved.records = catalog.records
+        catalog = resolved
     base = copy.deepcopy(template if template is not None else load_template())
     base["records"] = {**RECORDS_DEFAULTS, **(base.get("records") or {})}
     tpl = apply_overrides(base, overrides)
