@@ -84,3 +84,14 @@ print(json.dumps({{"pipeline": pipeline.__file__, "template": str(DEFAULT_TEMPLA
     for key in ("pipeline", "template", "dr", "profile", "batch"):
         assert found[key].startswith(str(site)), (key, found[key])
     assert found["argv"][1] == str(site / "blender_addon" / "batch.py")
+
+
+def test_the_blender_extension_bundles_the_data_too(tmp_path):
+    """The review UI's bundled pipeline wheel carries the recipes (the ring preview plans)."""
+    import zipfile
+
+    from blender_addon.build_extension import build_pipeline_wheel
+
+    names = set(zipfile.ZipFile(build_pipeline_wheel(tmp_path)).namelist())
+    assert {"pipeline/_data/scene_templates/benchmark.yaml", "pipeline/_data/configs/sensors/d415.yaml",
+            "pipeline/resources.py"} <= names
