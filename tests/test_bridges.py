@@ -307,6 +307,14 @@ def test_nocs_srt_is_split_into_rotation_translation_and_metric_size(dataset, tm
                  "--class-names", ",".join(NOCS_CLASSES)]) == 0
     s = _eval(dataset, out, tmp_path / "eval")["summary"]
     assert s["iou"]["all"]["iou75"] == 1.0 and s["mean_rot_err_deg"] < 1e-3
+    # the scale folded into sRT is the size: 10 % more scale, same scales → a box 1.1x larger, IoU 1/1.1^3
+    rec = _nocs_record(ds, 1, 0)
+    rec["pred_RTs"][0, :3, :3] *= 1.1
+    (folder / "results_0000.pkl").write_bytes(pickle.dumps(rec))
+    assert main(["import", "nocs", str(folder), "--dataset", str(dataset), "--out", str(out)]) == 0
+    inst = _instances(_eval(dataset, out, tmp_path / "eval2"))
+    assert inst[(1, 0, 0)]["iou"] == pytest.approx(1 / 1.1 ** 3, abs=1e-6)
+    assert inst[(1, 0, 0)]["rot_err_deg"] < 1e-3 and inst[(1, 0, 0)]["trans_err_m"] < 1e-12
 
 
 def test_nocs_image_path_and_invalid_predictions(dataset, tmp_path):
@@ -544,7 +552,9 @@ def test_rle_round_trip_and_malformed():
     for mask in (np.zeros((4, 5), bool), np.ones((4, 5), bool), rng.random((9, 7)) > 0.6):
         rle = mask_to_rle(mask)
         assert np.array_equal(rle_to_mask(rle), mask) and np.array_equal(_decode_rle_like_sam6d(rle), mask)
-        assert rle["counts"][0] == (0 if mask.ravel(order="F")[0] else rle["counts"][0])
+        flat = mask.ravel(order="F")
+        first_run = int(np.argmax(flat != flat[0])) if (flat != flat[0]).any() else flat.size
+        assert rle["counts"][0] == (0 if flat[0] else first_run) and sum(rle["counts"]) == mask.size
     with pytest.raises(InputError, match="add up"):
         rle_to_mask({"counts": [3, 4], "size": [2, 2]})
 
