@@ -85,7 +85,7 @@ def _score(src: ViewCloud, dst: ViewCloud, R: np.ndarray, t: np.ndarray, src_pts
     """Per hypothesis ``(m,)``: trimmed (70 %) mean NN distance / extent, plus 10 × the
     free-space violations both ways (moved src in dst's view, moved dst in src's)."""
     moved = np.einsum("kij,nj->kni", R, src_pts) + t[:, None]
-    d, _ = dst_tree.query(moved.reshape(-1, 3))
+    d, _ = dst_tree.query(moved.reshape(-1, 3), distance_upper_bound=extent)  # inf beyond: truncated anyway
     d = np.sort(d.reshape(len(R), -1), axis=1)[:, : max(1, int(0.7 * len(src_pts)))]
     fit = np.minimum(d, extent).mean(axis=1) / max(extent, 1e-9)
     margin = max(0.01, 0.1 * extent)
@@ -95,18 +95,18 @@ def _score(src: ViewCloud, dst: ViewCloud, R: np.ndarray, t: np.ndarray, src_pts
     return fit + 10.0 * viol
 
 
-def register_views(src: ViewCloud, dst: ViewCloud, n_views: int = 40, n_inplane: int = 12, top_k: int = 5,
-                   icp_iterations: int = 30, seed: int = 0) -> Alignment:
+def register_views(src: ViewCloud, dst: ViewCloud, n_views: int = 40, n_inplane: int = 12, top_k: int = 4,
+                   icp_iterations: int = 25, seed: int = 0) -> Alignment:
     """Rigid ``x_dst ≈ R x_src + t`` of two partial views of one object (hypotheses,
     scores and refinement as in the module docstring)."""
     tree = cKDTree(dst.points)
     extent = float(np.sqrt(np.mean(np.sum((dst.points - dst.points.mean(axis=0)) ** 2, axis=1))))
     Rs, ts = _hypotheses(src, dst, n_views, n_inplane)
-    src_coarse, dst_coarse = subsample(src.points, 150, seed), subsample(dst.points, 150, seed + 1)
+    src_coarse, dst_coarse = subsample(src.points, 100, seed), subsample(dst.points, 100, seed + 1)
     scores = _score(src, dst, Rs, ts, src_coarse, dst_coarse, tree, extent)
     order = np.argsort(scores, kind="stable")[:top_k]
     normals = estimate_normals(dst.points)
-    src_fine, dst_fine = subsample(src.points, 600, seed), subsample(dst.points, 600, seed + 1)
+    src_fine, dst_fine = subsample(src.points, 400, seed), subsample(dst.points, 400, seed + 1)
     cands = []
     for k in order:
         cands.append((Rs[k], ts[k]))
@@ -135,7 +135,7 @@ class DepthICPRelative:
 
     name = "depth-icp-relative"
 
-    def __init__(self, n_views: int | None = 40, n_inplane: int = 12, top_k: int = 5, icp_iterations: int = 30,
+    def __init__(self, n_views: int | None = 40, n_inplane: int = 12, top_k: int = 4, icp_iterations: int = 25,
                  seed: int = 0):
         self.n_views = int(n_views or 40)
         self.n_inplane = int(n_inplane)

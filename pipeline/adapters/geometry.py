@@ -214,6 +214,7 @@ def icp_point_to_plane(
     each step and ``t`` re-centred. ``inlier_m`` is in model units × scale (metres)."""
     tree = tree or cKDTree(model_pts)
     R, t, s = np.asarray(R, dtype=np.float64).copy(), np.asarray(t, dtype=np.float64).copy(), float(scale)
+    model_extent = float(np.max(np.ptp(model_pts, axis=0)))
     for _ in range(iterations):
         q_model = (observed - t) @ R / s
         d, idx = tree.query(q_model)
@@ -235,7 +236,8 @@ def icp_point_to_plane(
                 if s_new > 0:
                     s = s_new
                     t = q.mean(axis=0) - s * R @ p.mean(axis=0)
-        if np.linalg.norm(dt) < 1e-7 and abs(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))) < 1e-6:
+        # converged: the step moves points by less than 1e-4 of the model's extent
+        if np.linalg.norm(dt) < 1e-4 * model_extent and np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)) < 1e-4:
             break
     U, _, Vt = np.linalg.svd(R)  # re-orthonormalize accumulated steps
     R = U @ Vt

@@ -102,12 +102,12 @@ def _rms_radius(p: np.ndarray) -> float:
 
 
 def align_model(model: Model, observed: np.ndarray, depth: np.ndarray, mask: np.ndarray, K: np.ndarray,
-                n_inplane: int = 12, top_k: int = 5, icp_iterations: int = 30, estimate_scale: bool = False,
+                n_inplane: int = 12, top_k: int = 4, icp_iterations: int = 25, estimate_scale: bool = False,
                 seed: int = 0) -> Alignment:
     """Best ``x_cam = s R x_model + t`` of ``model`` to the ``observed (n, 3)`` points
     (camera frame, m) of a target with visible ``mask`` in ``depth`` (m); ``s = 1``
     unless ``estimate_scale``."""
-    coarse_obs = subsample(observed, 150, seed)
+    coarse_obs = subsample(observed, 100, seed)
     q_bar = coarse_obs.mean(axis=0)
     rms_obs = _rms_radius(observed)
     inplane = np.array([inplane_rotation(2 * np.pi * k / n_inplane) for k in range(n_inplane)])
@@ -118,15 +118,15 @@ def align_model(model: Model, observed: np.ndarray, depth: np.ndarray, mask: np.
         tpl = s * np.einsum("kij,nj->kni", Rh, vis)  # (k, n, 3) template points, camera, centred later
         th = q_bar - tpl.mean(axis=1)  # (k, 3)
         q_model = np.einsum("kji,knj->kni", Rh, coarse_obs[None] - th[:, None]) / s
-        d, _ = model.tree.query(q_model.reshape(-1, 3))
         tau = 0.3 * model.radius * s
+        d, _ = model.tree.query(q_model.reshape(-1, 3), distance_upper_bound=tau / s)  # inf beyond: truncated anyway
         fit = np.minimum(d.reshape(len(Rh), -1) * s, tau).mean(axis=1) / tau
         viol = free_space_violation(tpl + th[:, None], depth, mask, K, margin=max(0.01, 0.05 * model.radius * s))
         for k in range(len(Rh)):
             cands.append((float(fit[k] + viol[k]), Rh[k], th[k], s))
     cands.sort(key=lambda c: c[0])
     best, best_score = None, np.inf
-    obs = subsample(observed, 600, seed)
+    obs = subsample(observed, 400, seed)
     for _, R0, t0, s0 in cands[:top_k]:
         al = icp_point_to_plane(obs, model.points, model.normals, R0, t0, s0, iterations=icp_iterations,
                                 estimate_scale=estimate_scale, inlier_m=0.01, tree=model.tree)
@@ -150,7 +150,7 @@ class ModelICP:
 
     name = "model-icp"
 
-    def __init__(self, n_views: int | None = 60, n_inplane: int = 12, top_k: int = 5, icp_iterations: int = 30,
+    def __init__(self, n_views: int | None = 60, n_inplane: int = 12, top_k: int = 4, icp_iterations: int = 25,
                  seed: int = 0):
         self.n_views = int(n_views or 60)
         self.n_inplane = int(n_inplane)
