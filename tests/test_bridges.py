@@ -445,6 +445,7 @@ def test_omni6dpose_export_is_what_the_toolkit_reads(dataset, tmp_path):
     prefixes = sorted(p[:-9] for p in glob.glob(str(out / "**/*_color.png"), recursive=True))  # Dataset.glob_prefix
     assert len(prefixes) == sum(len(ds.image_ids(s)) for s in ds.scene_ids())
     obj_meta = json.loads((out / "obj_meta.json").read_text())
+    assert "--real_drop 1" in (out / "HOWTO_genpose.txt").read_text()
     for prefix in prefixes:
         scene_id, im_id = int(Path(prefix).parent.name), int(Path(prefix).name.rstrip("_"))
         meta = json.loads(Path(prefix + "meta.json").read_text())

@@ -25,6 +25,10 @@ Written by :func:`export_omni6dpose` under ``out``::
     <scene:06d>/<im:06d>_meta.json     # ImageMetaData; mask_id = GT index in scene_gt + 1
     obj_meta.json                      # ObjectMetaData (GenPose2 reads it as configs/real_obj_meta.json)
     poseforge_omni6dpose.json          # manifest
+    HOWTO_genpose.txt                  # running GenPose++'s evaluation on it
+
+GenPose2's ``scripts/eval_single.sh`` passes ``--real_drop 3`` (every third frame of a
+folder); the HOWTO says ``--real_drop 1``, since frames left out are scored as failures.
 
 The object frame is poseforge's canonical frame (Omni6DPose's per-axis symmetry labels
 use the same axis orders: poseforge's ``x/y/z: none|half|quarter|any`` map one to one).
@@ -47,6 +51,23 @@ from ..symmetry import SymmetryError, parse_symmetry
 from .common import model_size_m, write_rgb_png
 
 MANIFEST = "poseforge_omni6dpose.json"
+HOWTO = """GenPose++ (Omni6DPose/GenPose2) on a poseforge benchmark
+=======================================================
+{root} holds Omni6DPose frames (<scene>/<im>_color.png, _depth.exr, _mask.exr, _meta.json).
+
+1. GenPose2 reads the object meta of real data from configs/real_obj_meta.json: keep a copy
+   of it and put this export's there:
+    cp GenPose2/configs/real_obj_meta.json GenPose2/configs/real_obj_meta.omni6dpose.json
+    cp {root}/obj_meta.json GenPose2/configs/real_obj_meta.json
+   (class labels are this benchmark's categories, 1-indexed in sorted order: {classes})
+2. Evaluate as scripts/eval_single.sh does, with the data path and every frame:
+    python runners/evaluation_single.py --data_path {root} --real_drop 1 --result_dir poseforge \
+        --pretrained_score_model_path ... --pretrained_energy_model_path ... --pretrained_scale_model_path ...
+3. Back in poseforge:
+    poseforge import genpose results/evaluation_results/poseforge/detect_match.pkl \
+        --dataset {dataset} --out genpose.json
+    poseforge eval --dataset {dataset} --results genpose.json
+"""
 
 
 def quaternion_wxyz(R: np.ndarray) -> list[float]:
@@ -201,4 +222,6 @@ def export_omni6dpose(ds: BopDataset, out: str | Path, mask_dir: str = "mask_vis
                 "depth_dir": ds.depth_dir, "mask_dir": mask_dir, "n_frames": n_frames, "classes": label_of,
                 "problems": problems}
     write_json(out / MANIFEST, manifest)
+    with atomic_path(out / "HOWTO_genpose.txt") as tmp:
+        tmp.write_text(HOWTO.format(root=out.resolve(), classes=label_of, dataset=ds.root.resolve()), encoding="utf-8")
     return manifest
