@@ -317,6 +317,24 @@ def test_nocs_srt_is_split_into_rotation_translation_and_metric_size(dataset, tm
     assert inst[(1, 0, 0)]["rot_err_deg"] < 1e-3 and inst[(1, 0, 0)]["trans_err_m"] < 1e-12
 
 
+def test_nocs_frame_fix_maps_other_object_axes(dataset, tmp_path):
+    ds = BopDataset(dataset)
+    F = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])  # x_method = F x_canonical (90° about y)
+    rec = _nocs_record(ds, 1, 0)
+    (g,) = ds.gt(1, 0)
+    s_ = np.cbrt(np.linalg.det(rec["pred_RTs"][0, :3, :3]))
+    rec["pred_RTs"][0, :3, :3] = s_ * g.R @ F.T  # the method's rotation of its own axes
+    rec["pred_scales"][0] = np.abs(F) @ rec["pred_scales"][0]  # its extents along its axes
+    path = tmp_path / "r.pkl"
+    path.write_bytes(pickle.dumps(rec))
+    (p,), report = import_nocs([path], ds, frame_fix=F)
+    assert report.problems == [] and np.allclose(p.R, g.R) and np.allclose(p.size, g.extra["size"])
+    (p_raw,), _ = import_nocs([path], ds)
+    assert not np.allclose(p_raw.R, g.R)
+    with pytest.raises(InputError, match="signed axis permutation"):
+        import_nocs([path], ds, frame_fix=np.diag([1.0, 1.0, -1.0]))
+
+
 def test_nocs_image_path_and_invalid_predictions(dataset, tmp_path):
     assert image_ids_from_path("data/real_test/scene_1/0005") == (1, 5)
     assert image_ids_from_path("/x/000002/000007_color.png") == (2, 7)
