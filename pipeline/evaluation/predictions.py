@@ -161,7 +161,7 @@ def prediction_from_dict(p, where: str, path: Path) -> Prediction:
     if not np.isfinite(score):
         raise InputError(f"{where}: score is not finite", path)
     ids = f" (scene {scene_id} image {im_id} obj_id {obj_id})"
-    size = check_size(_vec3(p["size"], "size", where, path), where + ids, path) if p.get("size") is not None else None
+    size = check_size(_vec3(p["size"], "size", where + ids, path), where + ids, path) if p.get("size") is not None else None
     return Prediction(
         scene_id, im_id, obj_id, _rotation(p["R"], where, path, ids), _vec3(p["t"], "t", where, path),
         size, score, elapsed, inst, pts,
