@@ -25,6 +25,10 @@ N_RANDOM_POSES = 10
 NOISE_SIGMA = 0.002
 NOISY_AGREEMENT_BAR = 1.0
 N_NOISY_POSES = 5
+#: Random poses per sample written as GLBs declaring +y, and how many of those wrong
+#: declarations stability overrules (measured).
+N_MIS_AUTHORED = 5
+MIS_AUTHORED_OVERRULED_BAR = 29
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +94,9 @@ def test_geometry_alone_says_box_texture_says_y_half(stored):
 
 def test_random_rotations_offsets_scales(stored):
     """10 random similarity transforms per sample (fixed seed): recovered canonical mesh
-    vs true canonical mesh, up to the shape's symmetry, after normalizing scale."""
+    vs true canonical mesh, up to the shape's symmetry, after normalizing scale. These
+    are deliberately mis-authored files (a GLB of them would declare a wrong +y), so they
+    declare nothing: ``declared_up=None``, what ``--source-up auto`` passes."""
     rng = np.random.default_rng(2024)
     results = []
     for name in SAMPLE_NAMES:
@@ -279,3 +285,86 @@ def test_flat_sheet_lies_on_its_plane_visible_side_up():
     assert np.allclose(prop.up_source, R @ [0, 1, 0], atol=1e-9)
     assert abs(prop.forward_source @ (R @ [1, 0, 0])) > 1 - 1e-9
     assert any("flat mesh" in w for w in prop.warnings)
+
+
+def test_mis_authored_declared_up_is_kept_only_where_the_model_stands_on_it(stored):
+    """The same random rotations as GLBs that declare +y (wrong on purpose). A declared
+    up that is no resting pose is overruled by stability (which then recovers the truth,
+    as above); one the model can stand on is kept — that is the rule, and the price:
+    a box authored on its side stays on its side. Measured: 29 of 40 overruled (57 of 80
+    with 10 poses per sample)."""
+    from pipeline.assets.canonicalize import declared_stance
+
+    rng = np.random.default_rng(2024)
+    overruled = 0
+    for name in SAMPLE_NAMES:
+        mesh, truth, pts = stored[name]
+        T_true = np.asarray(truth["T_true_canonical"])
+        for _ in range(N_MIS_AUTHORED):
+            M = np.eye(4)
+            M[:3, :3] = Rotation.random(random_state=rng).as_matrix()
+            moved = mesh.copy()
+            moved.apply_transform(M)
+            prop = propose_canonical(moved, declared_up=[0.0, 1.0, 0.0], declared_forward=[0.0, 0.0, 1.0])
+            if prop.scores["up_origin"] == "declared":
+                assert prop.up_source @ [0.0, 1.0, 0.0] > np.cos(np.radians(5.0)) + 0.0, name
+                hull = trimesh.convex.convex_hull(moved).vertices
+                stance = declared_stance(hull, surface_moments(moved)[0], np.array([0.0, 1.0, 0.0]),
+                                         prop.scores["diameter"], None)
+                assert stance["tipping_deg"] >= 2.0 or prop.scores["up_confidence"] == 0.7, name
+            else:
+                overruled += 1
+                assert "would topple" in prop.scores["up_reason"] and prop.scores["up_confidence"] <= 0.5
+                err = canonical_error(np.asarray(prop.T), T_true @ np.linalg.inv(M), _apply(M, pts),
+                                      truth["geometric_symmetry"], _diameter_m(truth))
+                assert err < 0.01 or prop.scores["sign_method"] == "declared", (name, err)
+    print(f"\nmis-authored +y declarations overruled by stability: {overruled}/{len(SAMPLE_NAMES) * N_MIS_AUTHORED}")
+    assert overruled >= MIS_AUTHORED_OVERRULED_BAR
+
+
+def test_declared_up_makes_tall_objects_stand():
+    """A cereal box (0.2 x 0.3 x 0.07 m) and a milk carton lie flat by stability alone;
+    declared +y (their authored up) stands them, with a high confidence and the reason."""
+    box = trimesh.creation.box((0.2, 0.3, 0.07))
+    carton = trimesh.util.concatenate([trimesh.creation.box((0.07, 0.2, 0.07)),  # with its sealed fin on top
+                                       trimesh.creation.box((0.07, 0.02, 0.006)).apply_translation([0, 0.11, 0])])
+    for mesh in (box, carton):
+        auto = propose_canonical(mesh)
+        assert abs(auto.up_source @ [0.0, 1.0, 0.0]) < 0.1  # lying down
+        declared = propose_canonical(mesh, declared_up=[0.0, 1.0, 0.0])
+        assert np.allclose(declared.up_source, [0.0, 1.0, 0.0])
+        sc = declared.scores
+        assert sc["up_origin"] == "declared" and sc["up_confidence"] >= 0.75 and "stands on that side" in sc["up_reason"]
+    # upside down it still stands (a flat top): the declaration is kept
+    assert np.allclose(propose_canonical(box, declared_up=[0.0, -1.0, 0.0]).up_source, [0.0, -1.0, 0.0])
+
+
+def test_a_declared_up_that_topples_is_overruled_and_said_so():
+    """A cone declared standing on its tip: stability decides (on its base), the reason and
+    a warning say the declaration was overruled, and the confidence is halved."""
+    cone = trimesh.creation.cone(0.05, 0.15, sections=64)  # tip at +z
+    prop = propose_canonical(cone, declared_up=[0.0, 0.0, -1.0], declared_by="glTF 2.0 spec (+y up)")
+    assert prop.up_source @ [0.0, 0.0, 1.0] > 0.999
+    assert prop.scores["up_origin"] == "stability" and prop.scores["declared_up_tipping_deg"] < 0
+    assert "declared up (glTF 2.0 spec (+y up)) would topple" in prop.scores["up_reason"]
+    assert any("not a resting pose" in w for w in prop.warnings)
+    assert prop.scores["up_confidence"] <= 0.5
+
+
+def test_a_stool_stands_on_its_legs_without_a_declared_up():
+    """Four thin legs under a seat: stability alone puts the seat on the floor; the legs
+    cue stands it on its legs, in any pose, and tells the reason."""
+    seat = trimesh.creation.box((0.4, 0.04, 0.3)).apply_translation([0, 0.45, 0])
+    legs = [trimesh.creation.box((0.03, 0.43, 0.03)).apply_translation([sx * 0.18, 0.215, sz * 0.13])
+            for sx in (-1, 1) for sz in (-1, 1)]
+    stool = trimesh.util.concatenate([seat, *legs])
+    rng = np.random.default_rng(11)
+    for _ in range(4):
+        R = Rotation.random(random_state=rng).as_matrix()
+        moved = trimesh.Trimesh(stool.vertices @ R.T, stool.faces, process=False)
+        prop = propose_canonical(moved)
+        assert prop.up_source @ (R @ [0.0, 1.0, 0.0]) > 0.999
+        assert prop.scores["up_method"] == "legs" and prop.scores["legs"]["n_contacts"] == 4
+        assert "feet/wheels" in prop.scores["up_reason"]
+    # a box with a flat bottom is not mistaken for legs
+    assert propose_canonical(seat).scores["legs"] is None

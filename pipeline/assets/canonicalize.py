@@ -401,7 +401,7 @@ def _up_explained_by_symmetry(u: np.ndarray, sym: Symmetry, atol_deg: float = 10
 
 def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: float = 0.01,
                       declared_up: np.ndarray | None = None, declared_forward: np.ndarray | None = None,
-                      declared_by: str = "declared") -> CanonicalProposal:
+                      declared_by: str = "the file") -> CanonicalProposal:
     """Canonical frame and symmetry proposal for ``mesh`` (any units, any pose).
 
     mesh: the joined source scene (vertices ``(n, 3)``, any unit). colors: see
