@@ -260,6 +260,36 @@ def test_ingest_of_the_samples_matches_their_truth(tmp_path):
         pts = ours.sample(1500, seed=0)
         _, dist, _ = trimesh.proximity.closest_point(true_canonical, pts)
         assert dist.mean() < 0.01 * rec.diameter, (name, dist.mean() / rec.diameter)
+        # GLBs declare +y: kept where the sample stands on it; the drill is stored rotated
+        # on purpose, its declaration topples and stability decides (the record says so)
+        o = rec.orientation
+        assert o["declared_up"] == [0.0, 1.0, 0.0] and "glTF" in o["declared_by"]
+        assert o["up_source"] == ("stability" if name == "drill" else "declared"), name
+        assert ("would topple" in o["up_reason"]) == (name == "drill") and 0.0 <= o["up_confidence"] <= 1.0
+
+
+def test_source_up_option_per_batch_and_per_source(tmp_path, sources):
+    """``--source-up z`` declares the STL can's z axis (mm, z-up) as up; ``auto`` makes a
+    GLB's declaration count for nothing; a SourceItem's own ``source_up`` wins over the
+    batch option; without either an STL declares nothing."""
+    assert _cli([str(sources / "can_mm.stl"), "--catalog", str(tmp_path / "z"), "--source-up", "z", "-q"]) == 0
+    (rec,) = Catalog.load(tmp_path / "z")
+    assert rec.orientation["up_source"] == "declared" and rec.orientation["declared_by"] == "--source-up z"
+    assert np.allclose(rec.T[:3, :3] @ [0.0, 0.0, 1.0] / np.linalg.norm(rec.T[:3, 0]), [0.0, 1.0, 0.0], atol=1e-9)
+    assert np.allclose(rec.size, [0.066, 0.122, 0.066], atol=1e-3)  # standing, millimetres guessed
+    assert _cli([str(sources / "two_part.glb"), "--catalog", str(tmp_path / "auto"), "--source-up", "auto", "-q"]) == 0
+    (rec,) = Catalog.load(tmp_path / "auto")
+    assert rec.orientation["declared_up"] is None and rec.orientation["up_source"] == "stability"
+    assert "--source-up auto" in rec.orientation["declared_by"]
+    items = [SourceItem(str(sources / "can_mm.stl"), source_up="y")]
+    ingest(items, tmp_path / "item", IngestOptions(source_up="z"), workers=1)
+    (rec,) = Catalog.load(tmp_path / "item")
+    assert rec.orientation["declared_by"] == "--source-up y"
+    ingest([SourceItem(str(sources / "can_mm.stl"))], tmp_path / "plain", workers=1)
+    (rec,) = Catalog.load(tmp_path / "plain")
+    assert rec.orientation["declared_up"] is None and "stl declares no up axis" in rec.orientation["declared_by"]
+    bad = ingest([SourceItem(str(sources / "can_mm.stl"), source_up="x")], tmp_path / "bad", workers=1)
+    assert "source up must be one of y, z, auto" in bad.failures[0]["reason"]
 
 
 def test_diameter_exact_on_small_and_close_on_dense_meshes():
