@@ -24,14 +24,16 @@ from .errors import PoseforgeError
 class JsonLinesProcess:
     """One external process. ``cmd``: a shell-style string or an argv list;
     ``is_reply(obj) -> bool``: which JSON objects on stdout are replies (others are
-    logged); ``name``: prefix of its logged lines (default the last argv word)."""
+    logged); ``name``: prefix of its logged lines (default the last argv word); ``what``:
+    what it is in error messages (``"method"`` → "cannot start method command: ...",
+    "method exited (code 1) before answering")."""
 
     def __init__(self, cmd: str | list[str], timeout_s: float = 600.0, cwd: str | None = None,
                  name: str | None = None, is_reply: Callable[[dict], bool] = lambda obj: True,
-                 what: str = "command"):
+                 what: str = "external"):
         self.argv = shlex.split(cmd) if isinstance(cmd, str) else list(cmd)
         if not self.argv:
-            raise PoseforgeError(f"empty {what}")
+            raise PoseforgeError(f"empty {what} command")
         self.timeout_s = float(timeout_s)
         self.cwd = cwd
         self.name = name or self.argv[-1]
@@ -49,7 +51,7 @@ class JsonLinesProcess:
             self.proc = subprocess.Popen(self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                                          cwd=self.cwd, bufsize=1)
         except OSError as e:
-            raise PoseforgeError(f"cannot start {self.what}: {e}", self.argv[0]) from None
+            raise PoseforgeError(f"cannot start {self.what} command: {e}", self.argv[0]) from None
         threading.Thread(target=self._read_stdout, daemon=True).start()
         return self
 
@@ -66,8 +68,10 @@ class JsonLinesProcess:
         except (BrokenPipeError, OSError, ValueError):
             raise PoseforgeError(f"{self.what} closed its input", self.command_line) from None
 
-    def reply(self) -> dict:
-        """The next reply object (non-reply stdout lines are logged to stderr)."""
+    def reply(self, keys: tuple[str, ...] | None = None) -> dict:
+        """The next reply object (non-reply stdout lines are logged to stderr); ``keys``:
+        a reply is an object holding any of these (default: ``is_reply``)."""
+        is_reply = self.is_reply if keys is None else (lambda obj: any(k in obj for k in keys))
         while True:
             try:
                 line = self._lines.get(timeout=self.timeout_s)
@@ -82,7 +86,7 @@ class JsonLinesProcess:
                     obj = json.loads(text)
                 except json.JSONDecodeError:
                     obj = None
-                if isinstance(obj, dict) and self.is_reply(obj):
+                if isinstance(obj, dict) and is_reply(obj):
                     return obj
             print(f"[{self.name}] {line.rstrip()}", file=sys.stderr)
 

@@ -109,7 +109,7 @@ def test_a_proposer_that_dies_fails_its_model_and_names_the_command(tmp_path, se
     assert _cli([str(src), "--catalog", str(tmp_path / "cat"), "--orient-cmd", cmd, "-q"]) == 0
     failures = read_json(tmp_path / "cat" / "failures.json")
     (crash,) = failures
-    assert "b2_crash" in crash["file"] and "orientation command exited (code 3)" in crash["reason"]
+    assert "b2_crash" in crash["file"] and "orientation proposer exited (code 3) before answering" in crash["reason"]
     assert f"(--orient-cmd '{cmd}')" in crash["reason"]
     # the other models are in: the one after the crash was served by a fresh proposer
     cat = Catalog.load(tmp_path / "cat")

@@ -43,17 +43,13 @@ command.
 """
 from __future__ import annotations
 
-import json
-import queue
 import shlex
-import subprocess
-import sys
-import threading
 
 import numpy as np
 
 from ..errors import InputError, PoseforgeError
 from ..evaluation.predictions import Prediction, check_rotation, check_size
+from ..subprocess_jsonl import JsonLinesProcess
 
 
 class CommandMethod:
@@ -69,62 +65,22 @@ class CommandMethod:
         self.name = name or self.argv[-1]
         self.query_mode = query_mode
         self.failures: list[dict] = []
-        self._proc = None
-        self._lines: queue.Queue[str | None] = queue.Queue()
-
-    def _read_stdout(self):
-        for line in self._proc.stdout:
-            self._lines.put(line)
-        self._lines.put(None)
+        # process plumbing shared with the other JSON-lines commands (ingest --orient-cmd)
+        self._io = JsonLinesProcess(self.argv, timeout_s=self.timeout_s, cwd=cwd, name=self.name, what="method")
 
     def __enter__(self):
-        try:
-            self._proc = subprocess.Popen(self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                                          cwd=self.cwd, bufsize=1)
-        except OSError as e:
-            raise PoseforgeError(f"cannot start method command: {e}", self.argv[0]) from None
-        threading.Thread(target=self._read_stdout, daemon=True).start()
+        self._io.start()
         return self
 
     def __exit__(self, *exc):
-        if self._proc is None:
-            return False
-        try:
-            self._proc.stdin.write(json.dumps({"type": "end"}) + "\n")
-            self._proc.stdin.close()
-        except (BrokenPipeError, OSError):
-            pass
-        try:
-            self._proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
+        self._io.close({"type": "end"})
         return False
 
     def _reply(self, keys=("predictions", "error")) -> dict:
-        while True:
-            try:
-                line = self._lines.get(timeout=self.timeout_s)
-            except queue.Empty:
-                raise PoseforgeError(f"method gave no answer within {self.timeout_s:.0f} s", " ".join(self.argv)) from None
-            if line is None:
-                code = self._proc.wait()
-                raise PoseforgeError(f"method exited (code {code}) before answering", " ".join(self.argv))
-            text = line.strip()
-            if text.startswith("{"):
-                try:
-                    reply = json.loads(text)
-                except json.JSONDecodeError:
-                    reply = None
-                if isinstance(reply, dict) and any(k in reply for k in keys):
-                    return reply
-            print(f"[{self.name}] {line.rstrip()}", file=sys.stderr)
+        return self._io.reply(keys)
 
     def _send(self, message: dict) -> None:
-        try:
-            self._proc.stdin.write(json.dumps(message) + "\n")
-            self._proc.stdin.flush()
-        except (BrokenPipeError, OSError):
-            raise PoseforgeError("method closed its input", " ".join(self.argv)) from None
+        self._io.send(message)
 
     def predict_pair(self, query) -> np.ndarray | None:
         """``R_rel (3, 3)`` of a :class:`~pipeline.adapters.queries.PairQuery`, or ``None``."""

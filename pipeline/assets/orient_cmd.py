@@ -48,7 +48,7 @@ def proposer(cmd: str, timeout_s: float) -> JsonLinesProcess:
     proc = _PROPOSERS.get(key)
     if proc is None or proc.proc is None or proc.proc.poll() is not None:
         proc = JsonLinesProcess(cmd, timeout_s=timeout_s, is_reply=lambda o: "up" in o or "error" in o,
-                                what="orientation command", name="orient-cmd").start()
+                                what="orientation proposer", name="orient-cmd").start()
         _PROPOSERS[key] = proc
     return proc
 
