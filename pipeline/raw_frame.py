@@ -120,8 +120,29 @@ def _write_png(path: Path, arr: np.ndarray) -> None:
 
 
 # --- frames -----------------------------------------------------------------------------
-def read_raw_frame(frame_dir: str | Path) -> RawFrame:
-    """Read a complete raw frame folder (see the module docstring)."""
+#: PNG signature, then the IHDR chunk: length, type, width, height, bit depth, colour type.
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def rgb_png_bytes(frame_dir: str | Path) -> bytes | None:
+    """The frame's ``rgb.png`` as it can go into a dataset unchanged — its bytes when it
+    is an 8-bit RGB PNG (what the executor writes) — else ``None`` (absent, or another
+    kind of PNG: decode it with :func:`read_raw_frame` and re-encode). Copying instead
+    of decoding and re-encoding saves ≈ 30 ms per 640x480 image; pixels are the same."""
+    path = Path(frame_dir) / "rgb.png"
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    # IHDR at bytes 8..33: bit depth at 24, colour type at 25 (2 = truecolour RGB).
+    if len(data) < 33 or data[:8] != _PNG_SIGNATURE or data[12:16] != b"IHDR" or data[24] != 8 or data[25] != 2:
+        return None
+    return data
+
+
+def read_raw_frame(frame_dir: str | Path, rgb: bool = True) -> RawFrame:
+    """Read a complete raw frame folder (see the module docstring); ``rgb=False`` leaves
+    ``RawFrame.rgb`` ``None`` (a writer that copies :func:`rgb_png_bytes` needs no pixels)."""
     frame_dir = Path(frame_dir)
     if not is_complete(frame_dir):
         raise InputError("raw frame is incomplete (no meta.json)", frame_dir)
@@ -139,9 +160,9 @@ def read_raw_frame(frame_dir: str | Path) -> RawFrame:
                 amodal[int(p.stem)] = read_depth_exr(p) > 0
             elif p.suffix == ".png":
                 amodal[int(p.stem)] = _read_png(p) > 0
-    rgb = None
-    if (frame_dir / "rgb.png").exists():
-        rgb = _read_png(frame_dir / "rgb.png")[..., :3]
+    pixels = None
+    if rgb and (frame_dir / "rgb.png").exists():
+        pixels = _read_png(frame_dir / "rgb.png")[..., :3]
     ir = []
     for side in ("ir_left", "ir_right"):
         p = frame_dir / f"{side}.png"
@@ -154,7 +175,7 @@ def read_raw_frame(frame_dir: str | Path) -> RawFrame:
             ir.append(img / full_scale)
         else:
             ir.append(None)
-    return RawFrame(rgb, depth, instance, amodal, ir[0], ir[1], meta)
+    return RawFrame(pixels, depth, instance, amodal, ir[0], ir[1], meta)
 
 
 def write_raw_frame(frame_dir: str | Path, frame: RawFrame, spec: dict | None = None) -> None:
