@@ -9,7 +9,9 @@ Used by :func:`pipeline.assets.loading.convert_with_blender` for what trimesh ca
 read (FBX, USD, Alembic, .blend, Draco-compressed glTF). Armatures are put in their rest
 pose and every modifier is applied, animations and shape-key animation are dropped, all
 mesh objects are joined into one (materials kept as slots) and exported as GLB with y up.
-The report lists what was dropped, as warnings for the catalog record.
+The report lists what was dropped, as warnings for the catalog record, and where the up
+axis comes from (the FBX GlobalSettings axes, a text USD layer's ``upAxis``, ...): the
+importers apply the file's declared axes, so the GLB's +y is the file's declared up.
 """
 import argparse
 import json
@@ -104,8 +106,68 @@ def export_glb(path: str) -> None:
         raise ConvertError(f"glTF export failed: {sorted(result)}")
 
 
+AXIS_NAMES = "XYZ"
+
+
+def fbx_axes(path: str) -> str | None:
+    """``"up +Y, front +Z"`` from an FBX file's GlobalSettings (what Blender's importer
+    applies by default), or ``None`` where it cannot be read."""
+    try:
+        from io_scene_fbx import parse_fbx
+
+        root, _ = parse_fbx.parse(path)
+        settings = next(e for e in root.elems if e.id == b"GlobalSettings")
+        props = next(e for e in settings.elems if e.id == b"Properties70")
+        values = {p.props[0]: p.props[-1] for p in props.elems if p.props}
+        up, up_sign = int(values.get(b"UpAxis", 1)), int(values.get(b"UpAxisSign", 1))
+        front, front_sign = int(values.get(b"FrontAxis", 2)), int(values.get(b"FrontAxisSign", 1))
+        return (f"up {'+' if up_sign > 0 else '-'}{AXIS_NAMES[up]}, "
+                f"front {'+' if front_sign > 0 else '-'}{AXIS_NAMES[front]}")
+    except Exception:  # an exotic or ASCII FBX: the importer still applied its axes
+        return None
+
+
+def usda_up_axis(path: str) -> str | None:
+    """The ``upAxis`` of a text USD layer's metadata, or ``None`` (binary, or not set)."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            head = f.read(20000)
+    except OSError:
+        return None
+    if not head.startswith("#usda"):
+        return None
+    for line in head.splitlines():
+        words = line.replace("=", " ").replace('"', " ").split()
+        if len(words) >= 2 and words[0] == "upAxis":
+            return words[1]
+    return None
+
+
+def declared_up(src: str) -> str:
+    """Where the up axis of the converted GLB (always +y: the importers turn the file's
+    axes into Blender's z-up, the export into glTF's y-up) comes from, for the record."""
+    ext = os.path.splitext(src)[1].lower()
+    if ext == ".fbx":
+        axes = fbx_axes(src)
+        return f"FBX GlobalSettings ({axes}), applied by Blender's importer" if axes else \
+            "FBX GlobalSettings up axis, applied by Blender's importer"
+    if ext in (".usd", ".usda", ".usdc", ".usdz"):
+        axis = usda_up_axis(src)
+        return f"USD stage upAxis {axis}, applied by Blender's importer" if axis else \
+            "USD stage upAxis, applied by Blender's importer"
+    if ext == ".blend":
+        return ".blend scene (z up)"
+    if ext == ".abc":
+        return "Alembic (y up), applied by Blender's importer"
+    if ext in (".glb", ".gltf"):
+        return "glTF 2.0 spec (+y up)"
+    return f"{ext} as Blender imports it"
+
+
 def convert(src: str, out_glb: str) -> dict:
-    """Convert ``src`` to ``out_glb``; returns ``{"warnings", "objects", "vertices", "faces"}``."""
+    """Convert ``src`` to ``out_glb``; returns ``{"warnings", "objects", "vertices", "faces",
+    "declared_up"}`` (``declared_up``: where the GLB's +y up comes from, see
+    :func:`declared_up`)."""
     if not os.path.isfile(src):
         raise ConvertError(f"{src}: file not found")
     warnings: list = []
@@ -120,7 +182,8 @@ def convert(src: str, out_glb: str) -> dict:
     tmp = out_glb + ".part.glb"
     export_glb(tmp)
     os.replace(tmp, out_glb)
-    return {"warnings": warnings, "objects": n_objects, "vertices": len(joined.data.vertices), "faces": n_faces}
+    return {"warnings": warnings, "objects": n_objects, "vertices": len(joined.data.vertices), "faces": n_faces,
+            "declared_up": declared_up(src)}
 
 
 def main(argv) -> int:

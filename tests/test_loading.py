@@ -177,8 +177,10 @@ def test_fbx_and_draco_go_through_blender(tmp_path):
     # Blender z-up cube of 0.2 m at x=0.1 (rest pose, frame-1 armature at origin) → glTF axes
     lo, hi = m.mesh.vertices.min(0), m.mesh.vertices.max(0)
     assert np.allclose(lo, [0.0, -0.1, -0.1], atol=1e-5) and np.allclose(hi, [0.2, 0.1, 0.1], atol=1e-5)
+    # the FBX's own axes (Blender's exporter writes up +Y) were applied: the GLB's +y is declared up
+    assert m.declared_up == "y" and m.declared_by.startswith("FBX GlobalSettings (up +Y, front "), m.declared_by
     d = load_model(fx["draco"])
-    assert d.via_blender
+    assert d.via_blender and d.declared_up == "y" and d.declared_by == "glTF 2.0 spec (+y up)"
     lo, hi = d.mesh.vertices.min(0), d.mesh.vertices.max(0)
     # cube of 0.1 at the origin and a sphere of r=0.05 at Blender z=0.3 (glTF y=0.3)
     assert np.allclose(lo, [-0.05, -0.05, -0.05], atol=1e-3) and np.allclose(hi, [0.05, 0.35, 0.05], atol=1e-3)
