@@ -204,3 +204,18 @@ def test_ingest_records_orientation(tmp_path, results):
         model = trimesh.load(str(tmp_path / "cat" / rec.files["glb"]), force="mesh", process=False)
         top = model.vertices[:, 1] > model.bounds[1, 1] - 0.1 * rec.size[1]
         assert top.sum() > 0 and model.area_faces[np.all(top[model.faces], axis=1)].sum() > 0.3 * model.area / 2
+
+
+def test_legs_cue_fires_on_no_random_object():
+    """False positives of the legs cue: 30 of pybullet_data's random objects (rocks and
+    blobs, no legs); none is stood on "legs" (measured 0 of 60)."""
+    paths = sorted(p for p in (pybullet_data_path() / "random_urdfs").glob("*/*.obj")
+                   if "vhacd" not in p.name and "col" not in p.name)[:30]
+    assert len(paths) == 30
+    fired = []
+    for path in paths:
+        m = trimesh.load(str(path), force="mesh", process=False)
+        prop = propose_canonical(trimesh.Trimesh(m.vertices, m.faces, process=False))
+        if prop.scores["up_method"] == "legs":
+            fired.append(path.parent.name)
+    assert fired == []
