@@ -285,7 +285,7 @@ class Executor:
         bpy.ops.render.render(write_still=False)
         return time.perf_counter() - t0
 
-    def _render_rgb(self, spec, path: Path) -> float:
+    def _rgb_settings(self, spec):
         sc, r = self.scene, spec.render
         sc.render.use_compositing = False
         sc.cycles.samples = int(r.samples)
@@ -299,6 +299,10 @@ class Executor:
             sc.cycles.denoiser = "OPENIMAGEDENOISE"
         use_render_device(sc, self.device)
         sc.view_settings.exposure = float(r.exposure)
+
+    def _render_rgb(self, spec, path: Path) -> float:
+        sc = self.scene
+        self._rgb_settings(spec)
         t = self._render()
         # Blender stamps render times and dates into PNG text chunks; re-encode the pixels
         # alone so a re-render is byte-identical.
@@ -340,6 +344,25 @@ class Executor:
                 obj.visible_camera = obj in visible_objects
 
     # --- the whole spec ---------------------------------------------------------------------
+    def save_blend(self, spec_dict: dict, path) -> None:
+        """Build ``spec_dict`` with its RGB render settings and save the scene as a
+        ``.blend`` (images packed) at ``path``, rendering nothing: what plain Blender
+        renders from that file is the floor this executor is measured against
+        (``bench/bench_floor.py``)."""
+        spec = SceneSpec.from_dict(spec_dict)
+        check_render_settings(spec.render)
+        self.clear()
+        try:
+            self._build_camera(spec)
+            self._build_objects(spec)
+            self._build_world(spec)
+            self._build_lights(spec)
+            self._rgb_settings(spec)
+            bpy.ops.file.pack_all()
+            bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True, compress=False)
+        finally:
+            self.clear(keep_models={os.path.abspath(o.mesh_path) for o in spec.objects if o.source == "catalog"})
+
     def execute(self, spec_dict: dict, out_dir) -> dict:
         """Build, render and write one spec into ``out_dir``; returns the frame's meta.
 

@@ -4,8 +4,9 @@ Protocol (JSON lines)::
 
     stdin : {"id": any, "spec": {...SceneSpec dict...}, "out": "/path/frame_dir"}
             {"cmd": "quit"}                      (or end of input)
-    stdout: @@poseforge {"event": "ready", "pid": ..., "blender_version": "5.0.1"}
-            @@poseforge {"id": ..., "ok": true, "out": ..., "meta": {...}, "seconds": s, "rss_mb": m}
+    stdout: @@poseforge {"event": "ready", "pid": ..., "blender_version": "5.0.1", "device": {...}}
+            @@poseforge {"id": ..., "ok": true, "out": ..., "meta": {...}, "seconds": s, "rss_mb": m,
+                         "peak_rss_mb": p}
             @@poseforge {"id": ..., "ok": false, "error": "one line", "traceback": "...", "rss_mb": m}
 
 Protocol lines go to the process's original stdout, which is set aside at start-up;
@@ -43,6 +44,16 @@ def rss_mb() -> float:
             pages = int(f.read().split()[1])
         return pages * os.sysconf("SC_PAGE_SIZE") / (1024.0 * 1024.0)
     except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process so far in MiB (``getrusage``; 0 where unknown)."""
+    try:
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+    except (ImportError, OSError):
         return 0.0
 
 
@@ -113,7 +124,8 @@ def main(argv) -> int:
                 raise ValueError("a request needs 'spec' and 'out'")
             meta = executor.execute(request["spec"], request["out"])
             _answer(proto, {"id": rid, "ok": True, "out": request["out"], "meta": meta,
-                            "seconds": round(time.perf_counter() - t0, 6), "rss_mb": round(rss_mb(), 1)})
+                            "seconds": round(time.perf_counter() - t0, 6), "rss_mb": round(rss_mb(), 1),
+                            "peak_rss_mb": round(peak_rss_mb(), 1)})
         except Exception as e:
             _answer(proto, {"id": rid, "ok": False, "error": f"{type(e).__name__}: {e}".splitlines()[0],
                             "traceback": traceback.format_exc(), "seconds": round(time.perf_counter() - t0, 6),

@@ -310,6 +310,7 @@ def _merge_render_summaries(parts: list):
         if p.rendered or p is parts[0]:  # the device of a chunk that rendered (skipped ones probe nothing)
             out.device, out.workers = p.device, p.workers
         out.warnings += [w for w in p.warnings if w not in out.warnings]
+        out.peak_rss_mb = max(out.peak_rss_mb, p.peak_rss_mb)
     out.failures.sort(key=lambda f: f["key"])
     return out
 

@@ -71,6 +71,7 @@ class FrameResult:
     error: str | None = None
     meta: dict = field(default_factory=dict)
     rss_mb: float = 0.0
+    peak_rss_mb: float = 0.0
     seconds: float = 0.0
     died: bool = False
     start_failed: bool = False
@@ -84,6 +85,7 @@ class RenderSummary:
     (``build``, ``render`` = Blender's render calls, ``write``); ``wall_s`` the job's wall
     time; ``failures``: ``[{"key", "error", "attempts"}]`` sorted by key; ``rss``:
     ``[(worker, frames served, rss MiB)]`` per rendered frame, in completion order;
+    ``peak_rss_mb``: the highest peak RSS a worker reported (MiB, while rendering);
     ``frames``: per rendered frame ``{"key", "worker", "seconds"`` (request round trip)
     ``, "build", "render", "write"}`` in completion order; ``device``: the
     :class:`~.devices.DeviceChoice` dict the job rendered with; ``warnings``: lines also
@@ -100,6 +102,7 @@ class RenderSummary:
     seconds: dict = field(default_factory=lambda: {"build": 0.0, "render": 0.0, "write": 0.0})
     rss: list = field(default_factory=list)
     frames: list = field(default_factory=list)
+    peak_rss_mb: float = 0.0
     device: dict = field(default_factory=lambda: DeviceChoice("cpu", "CPU").to_dict())
     warnings: list = field(default_factory=list)
 
@@ -157,7 +160,8 @@ def render_frame(worker: WorkerProcess, job: FrameJob) -> FrameResult:
         return FrameResult(job.key, False, error=str(e), died=not isinstance(e, WorkerStartError),
                            start_failed=isinstance(e, WorkerStartError), seconds=time.perf_counter() - t0)
     result = FrameResult(job.key, bool(answer.get("ok")), error=answer.get("error"), meta=answer.get("meta") or {},
-                         rss_mb=float(answer.get("rss_mb") or 0.0), seconds=time.perf_counter() - t0,
+                         rss_mb=float(answer.get("rss_mb") or 0.0), peak_rss_mb=float(answer.get("peak_rss_mb") or 0.0),
+                         seconds=time.perf_counter() - t0,
                          served=worker.served)
     if result.ok and not (tmp / META_FILE).is_file():
         result.ok, result.error = False, "worker answered ok but wrote no meta.json"
@@ -345,6 +349,7 @@ def _drive(runner, jobs, retries, summary, bar, scenes=None):
             for k in summary.seconds:
                 summary.seconds[k] += float(result.meta.get("timings", {}).get(k, 0.0))
             summary.rss.append((result.worker, result.served, result.rss_mb))
+            summary.peak_rss_mb = max(summary.peak_rss_mb, result.peak_rss_mb)
             t = result.meta.get("timings", {})
             summary.frames.append({"key": job.key, "worker": result.worker, "seconds": round(result.seconds, 6),
                                    **{k: t.get(k, 0.0) for k in ("build", "render", "write")}})
