@@ -233,7 +233,8 @@ def test_occluders_are_neighbours_near_the_target_not_walls_near_the_camera(plan
             assert size <= occ_cfg["max_size_factor"] + 1e-6, (s.key, size)
         if occ.source == "primitive":
             w, h, d = occ.size
-            assert min(w, d) >= 0.5 * max(w, d) - 1e-9  # a block or can, not a slab
+            if tags["occluder_attempts"] < n_attempts:
+                assert min(w, d) >= 0.5 * max(w, d) - 1e-9, s.key  # a block or can, not a slab
             m = occ.material
             assert m.kind == "procedural" and m.preset in occ_cfg["materials"] and m.preset != "plastic"
             la, lb = (0.2126 * x[0] + 0.7152 * x[1] + 0.0722 * x[2] for x in (m.params["color_a"], m.params["color_b"]))

@@ -119,6 +119,20 @@ def derive_rng(seed: int, *keys: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *[int(k) for k in keys]]))
 
 
+def object_views(tpl: dict, size, diameter: float, obj_id: int) -> dict:
+    """The camera ring of object ``obj_id`` under template ``tpl``: :func:`.cameras.benchmark_views`
+    with the template's ``camera`` intrinsics, its ``views`` section and the per-object seed
+    ``derive_rng(seed, obj_id, 0)``; ``size (3,)`` m canonical box, ``diameter`` m. What
+    :func:`plan_object` renders and the review UI previews."""
+    K, width, height = camera_intrinsics(tpl["camera"])
+    vcfg = tpl["views"]
+    return benchmark_views(np.asarray(size, dtype=np.float64), diameter, K, width, height,
+                           n_candidates=int(vcfg["n_candidates"]), n_views=int(vcfg["n_views"]),
+                           elevation_band=tuple(vcfg["elevation_band"]), fill=float(vcfg["fill"]),
+                           seed=int(derive_rng(int(tpl["seed"]), obj_id, 0).integers(2**31)),
+                           min_distance_m=float(vcfg.get("min_distance_m") or 0.0))
+
+
 def raw_frame_dir(raw_root: str | Path, spec: SceneSpec) -> Path:
     """Where the executor writes the raw frame of ``spec``: ``raw_root/<split>/<scene>/<im>``."""
     return Path(raw_root) / spec.key
@@ -249,14 +263,11 @@ def plan_object(catalog: Catalog, rec: CatalogRecord, tpl: dict, scene_id_start:
     ``pool_ids``: the catalog ids of its occluder pool (default: drawn from the seed)."""
     seed = int(tpl["seed"])
     K, width, height = camera_intrinsics(tpl["camera"])
-    vcfg, viscfg = tpl["views"], tpl["visibility"]
+    viscfg = tpl["visibility"]
     levels = [float(v) for v in viscfg["levels"]]
     mesh = load_canonical_mesh(str(catalog.glb_path(rec.id)))
     size = np.asarray(rec.size, dtype=np.float64)
-    cams = benchmark_views(size, rec.diameter, K, width, height, n_candidates=int(vcfg["n_candidates"]),
-                           n_views=int(vcfg["n_views"]), elevation_band=tuple(vcfg["elevation_band"]),
-                           fill=float(vcfg["fill"]), seed=int(derive_rng(seed, rec.obj_id, 0).integers(2**31)),
-                           min_distance_m=float(vcfg.get("min_distance_m") or 0.0))
+    cams = object_views(tpl, size, rec.diameter, rec.obj_id)
     radius = cams["radius_m"]
     center = np.array([0.0, size[1] / 2.0, 0.0])
     T_world_obj = make_transform(np.eye(3), center)
@@ -265,7 +276,7 @@ def plan_object(catalog: Catalog, rec: CatalogRecord, tpl: dict, scene_id_start:
     thickness = float(sup["thickness"])
     support_mesh = _support_mesh(extent, thickness)
     occ = tpl["occluders"]
-    occ_params = {k: occ[k] for k in ("shapes", "shape_weights", "size_factor", "max_size_factor", "aspect",
+    occ_params = {k: occ[k] for k in ("shapes", "shape_weights", "size_factor", "max_size_factor", "aspect", "height_factor",
                                       "gap_factor", "camera_clearance", "growth") if k in occ}
     occ_params.update(tolerance=float(viscfg["tolerance"]), max_attempts=int(viscfg["max_attempts"]))
     pool = _catalog_pool(catalog, rec, int(occ.get("catalog_pool", 4)), derive_rng(seed, rec.obj_id, 1), pool_ids)

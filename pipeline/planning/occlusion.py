@@ -241,17 +241,16 @@ def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground
         natural = float(np.linalg.norm(ext))
         lo, hi = (f * diameter * growth for f in params["size_factor"])
         scale = float(np.clip(natural, lo, hi)) / natural
-        if grounded:  # tall enough to hide the target's top, if the cap allows
-            need = _sight_height(eye, center, radius, radius + gap + ext[2] * scale) - ground_y
-            scale = max(scale, need / ext[1])
         scale = min(scale, cap / natural, max(room, 1e-6) / ext[2])
         size = [float(v) for v in ext * scale]
     else:
         if shape == "cylinder":
             depth = width  # its depth is its diameter
         depth = min(depth, max(room, 1e-6))
-        if grounded:
-            height = (_sight_height(eye, center, radius, radius + gap + depth) - ground_y) * rng.uniform(1.05, 1.25)
+        # Little room towards the camera: narrower too, so it stays a block, not a slab.
+        width = min(width, depth / float(params["aspect"][0]))
+        if grounded:  # about the target's height: a neighbour, not a wall (grown if needed)
+            height = 2.0 * (center[1] - ground_y) * growth * rng.uniform(*params["height_factor"])
         else:
             height = width * rng.uniform(0.8, 1.25)
         # Within the size cap: the height gives way first (a block, not a tower).
@@ -281,12 +280,28 @@ def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground
                    size=[float(v) for v in size], scale=scale)
 
 
+def _pick_catalog_occluder(pool: Sequence[tuple], rng: np.random.Generator, center: np.ndarray, radius: float,
+                           ground_y: float | None, growth: float, params: dict) -> tuple:
+    """A random pool entry among those that, scaled into the size band, stand at least
+    ``height_factor[0]`` × the target's height (a flat tray cannot hide a bottle); any
+    entry when none does or there is no support."""
+    tall = list(pool)
+    if ground_y is not None:
+        target_height = 2.0 * (center[1] - ground_y)
+        hi = params["size_factor"][1] * 2.0 * radius * growth
+        # the tallest it can be: scaled to the band's upper end
+        tall = [e for e in pool if float(np.asarray(e[3].extents)[1]) * hi / max(np.linalg.norm(e[3].extents), 1e-9)
+                >= params["height_factor"][0] * target_height] or list(pool)
+    return tall[int(rng.integers(len(tall)))]
+
+
 OCCLUDER_DEFAULTS = {
     "shapes": ["catalog", "box", "cylinder"],
     "shape_weights": [0.6, 0.2, 0.2],   # other catalog objects first: clutter, with their own textures
     "size_factor": [0.6, 1.2],    # occluder size in target bounding diameters (a neighbour's)
     "max_size_factor": 2.0,       # never larger than this (bounding diameter), but in the last resort
     "aspect": [0.5, 1.0],         # a primitive's depth / width: blocks and cans, not slabs
+    "height_factor": [0.8, 1.3],  # a standing primitive's height in target heights
     "gap_factor": 0.1,            # clearance to the target's bounding sphere, in radii
     "camera_clearance": 0.3,      # the occluder's near face stays this share of the
                                   # camera distance away from the camera
@@ -332,27 +347,39 @@ def plan_occluder(
     # Standing on the support needs room between the target and the camera's foot point.
     can_ground = ground_y is not None and _ground_room(view, center, radius, p) > 0.0
     best = None  # (error, vis, family, s, shape, catalog entry)
+
+    def better(cand, old) -> bool:
+        """Within tolerance first, then standing on the support, then the smaller error."""
+        rank = lambda c: (c[0] > tol, c[2].mode != "grounded", c[0])
+        return old is None or rank(cand) < rank(old)
+
     growth = 1.0
     attempts = 0
     for attempts in range(1, n_attempts + 1):
-        shape = shapes[int(rng.choice(len(shapes), p=weights))]
-        # Neighbours on the support first; only the last tries float on the line of
-        # sight (steep views), and the very last is a box grown past the size cap,
-        # which can always hide enough.
+        drawn = shapes[int(rng.choice(len(shapes), p=weights))]
+        # Neighbours on the support first, of one kind per frame (a catalog neighbour that
+        # hid too little comes back larger rather than turning into a box); only the last
+        # tries float on the line of sight (steep views), and the very last is a box
+        # grown past the size cap, which can always hide enough.
         last = attempts == n_attempts and attempts > 1
-        grounded = can_ground and attempts <= max(1, n_attempts - 2)
+        grounded = can_ground and attempts <= max(1, n_attempts - 1)
+        if attempts == 1:
+            first_shape = drawn
+        shape = first_shape if grounded else drawn
         if not grounded and best is not None and best[2].mode == "grounded":
+            if best[0] <= tol:
+                break  # a neighbour on the support within tolerance beats any floating one
             growth = 1.0  # a floating occluder starts from a neighbour's size again
         if last:
             shape, growth = "box", max(growth, 1.0) * float(p["growth"]) ** 2
         entry = None
         if shape == "catalog":
-            entry = catalog_occluders[int(rng.integers(len(catalog_occluders)))]
+            entry = _pick_catalog_occluder(catalog_occluders, rng, center, radius, ground_y, growth, p)
         fam = _occluder_family(view, center, radius, ground_y, shape, growth, rng,
                                entry[3] if entry else None, p, grounded, uncapped=last)
         vis0 = visibility_with(view, fam.mesh, fam.at(0.0))
         cand = (abs(vis0 - target_visibility), vis0, fam, 0.0, shape, entry)
-        if best is None or cand[0] < best[0]:
+        if better(cand, best):
             best = cand
         if vis0 > target_visibility + aim:  # even centred it hides too little: grow
             growth *= float(p["growth"])
@@ -370,7 +397,7 @@ def plan_occluder(
             mid = 0.5 * (lo + hi)
             vis = visibility_with(view, fam.mesh, fam.at(mid))
             cand = (abs(vis - target_visibility), vis, fam, mid, shape, entry)
-            if cand[0] < best[0]:
+            if better(cand, best):
                 best = cand
             if abs(vis - target_visibility) <= aim:
                 break
