@@ -87,7 +87,8 @@ def catalog(tmp_path):
     (src / "bottle.glb").write_bytes(glb_bytes(cyl))
     lshape = textured(l_shape())
     (src / "drill.glb").write_bytes(glb_bytes(lshape))
-    items = [SourceItem(str(src / "bottle.glb"), record_id="bottle", category="bottle"),
+    # the cylinder's axis is z in a y-up GLB (lying, on purpose): geometry decides its up
+    items = [SourceItem(str(src / "bottle.glb"), record_id="bottle", category="bottle", source_up="auto"),
              SourceItem(str(src / "drill.glb"), record_id="drill", category="drill")]
     ingest(items, tmp_path / "cat", workers=1)
     return tmp_path / "cat"
