@@ -6,9 +6,9 @@ simulation (Bullet) and report where they settle.
 Plain data in, plain data out (the planner, :mod:`pipeline.planning.physics`, makes the
 request and checks the result; nothing random happens here)::
 
-    REQUEST {"settings": {"fps", "substeps", "solver_iterations", "frames", "friction",
-                          "restitution", "linear_damping", "angular_damping", "margin_m",
-                          "rest_speed_m_s"},
+    REQUEST {"settings": {"fps", "substeps", "solver_iterations", "frames", "max_frames",
+                          "friction", "restitution", "linear_damping", "angular_damping",
+                          "margin_m", "rest_speed_m_s", "sleep_linear_m_s", "sleep_angular_rad_s"},
              "scenes": [{"key": str, "floor_half_m": h,
                          "objects": [{"id": int, "T_start": 4x4 (y-up world),
                                       "parts": [[[x, y, z], ...], ...],   # convex pieces, object frame m
@@ -34,7 +34,7 @@ from pipeline import frames
 
 DEFAULTS = {"fps": 120, "substeps": 4, "solver_iterations": 30, "frames": 240, "max_frames": 1200, "friction": 0.6,
             "restitution": 0.05, "linear_damping": 0.1, "angular_damping": 0.4, "margin_m": 0.0005,
-            "rest_speed_m_s": 0.005}
+            "rest_speed_m_s": 0.005, "sleep_linear_m_s": 0.02, "sleep_angular_rad_s": 0.3}
 
 
 def _matrix(T) -> Matrix:
@@ -70,6 +70,11 @@ def _add_body(obj, kind, shape, s, mass=1.0):
         rb.mass = float(mass)
         rb.linear_damping = float(s["linear_damping"])
         rb.angular_damping = float(s["angular_damping"])
+        # Bullet's sleeping: a body this slow stops (no rolling friction in Blender, so
+        # cylinders and spheres on their side would otherwise roll on for seconds)
+        rb.use_deactivation = True
+        rb.deactivate_linear_velocity = float(s["sleep_linear_m_s"])
+        rb.deactivate_angular_velocity = float(s["sleep_angular_rad_s"])
     return rb
 
 

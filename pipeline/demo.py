@@ -2,7 +2,8 @@
 
 samples → ingest → render a small ObjaversePose benchmark (parametric D415 depth) →
 validate → a small domain-randomized fine-tuning set → validate → two noisy-oracle
-baselines → evaluate → contact sheet. Every step is the
+sanity rows and the CPU baselines (depth-box, model-icp, depth-icp-relative) → evaluate
+→ contact sheet. Every step is the
 public CLI, so the demo exercises exactly what users run. Re-running resumes: finished
 catalog records, rendered frames and written scenes are reused.
 """
@@ -25,6 +26,30 @@ def _step(title: str, argv: list) -> None:
         print(f"demo: step '{title}' failed (exit {code})", file=sys.stderr)
         sys.exit(code)
     print(f"   ({time.perf_counter() - t0:.1f} s)", flush=True)
+
+
+def _dr_inputs(root: Path, catalog: Path, record) -> list:
+    """Sample external inputs of ``render dr`` written by code (PBR sets, BOP models,
+    texture variants of ``record``), as its flags."""
+    from .assets.catalog import Catalog
+    from .assets.dr_samples import write_bop_models, write_texture_library, write_variant_samples
+    from .errors import InputError
+
+    flags = []
+    if not (root / "textures").is_dir():
+        write_texture_library(root / "textures")
+    flags += ["--textures-from", str(root / "textures")]
+    variants = root / "variants" / record.id
+    if not variants.is_dir():
+        write_variant_samples(Catalog.load(catalog).glb_path(record.id), variants, float(record.diameter))
+    flags += ["--variants-from", str(root / "variants")]
+    try:
+        if not (root / "bop_models" / "models_info.json").is_file():
+            write_bop_models(root / "bop_models")
+        flags += ["--distractors-from", str(root / "bop_models")]
+    except InputError as e:
+        print(f"demo: no BOP distractors ({e}); primitives and catalog objects instead")
+    return flags
 
 
 def main(argv=None) -> int:
@@ -53,11 +78,12 @@ def main(argv=None) -> int:
     _step("validate it against the models", ["validate", str(dataset)])
     from .assets.catalog import Catalog
 
-    first = next(iter(Catalog.load(catalog))).id
-    _step("render a small domain-randomized fine-tuning set", [
-        "render", "dr", "--catalog", str(catalog), "--out", str(out / "dr"), "--objects", first,
+    first = next(iter(Catalog.load(catalog)))
+    dr_inputs = _dr_inputs(out / "dr_inputs", catalog, first)
+    _step("render a small domain-randomized fine-tuning set (external variants, BOP distractors, PBR room, physics)", [
+        "render", "dr", "--catalog", str(catalog), "--out", str(out / "dr"), "--objects", first.id,
         "--scenes", "1", "--views", str(args.dr_views), "--resolution", args.resolution,
-        "--samples", str(args.samples), "--depth", "parametric", "--workers", str(args.workers),
+        "--samples", str(args.samples), "--depth", "parametric", "--workers", str(args.workers), *dr_inputs,
     ])
     _step("validate the fine-tuning set", ["validate", str(out / "dr")])
     results.mkdir(parents=True, exist_ok=True)
@@ -66,19 +92,28 @@ def main(argv=None) -> int:
             "predict", "--dataset", str(dataset), "--method", "noisy-oracle", "--name", name,
             "--rotation-noise", str(rot), "--translation-noise", str(trans), "--out", str(results / f"{name}.json"),
         ])
-    _step("evaluate (ObjaversePose protocol tables)", [
+    # CPU baselines (no weights): the real rows a learned method must beat
+    baselines = (("depth-box", ["--method", "depth-box"]), ("model-icp", ["--method", "model-icp"]),
+                 ("depth-icp-relative", ["--method", "depth-icp-relative"]))
+    for name, flags in baselines:
+        _step(f"baseline predictions: {name}", ["predict", "--dataset", str(dataset), *flags, "--name", name,
+                                                "--out", str(results / f"{name}.json")])
+    _step("evaluate (ObjaversePose and relative-rotation tables)", [
         "eval", "--dataset", str(dataset), "--results", str(results / "oracle-5deg-1cm.json"),
-        str(results / "oracle-20deg-3cm.json"), "--out", str(out / "eval"),
+        str(results / "oracle-20deg-3cm.json"), *(str(results / f"{name}.json") for name, _ in baselines),
+        "--out", str(out / "eval"),
     ])
     from .contact_sheet import make_contact_sheet
 
     sheet = make_contact_sheet(dataset, out / "contact_sheet.png")
+    dr_sheet = make_contact_sheet(out / "dr", out / "contact_sheet_dr.png", max_images=4)
     print(f"\ndemo finished in {time.perf_counter() - t0:.0f} s")
     print(f"  catalog:       {catalog / 'catalog.json'}")
     print(f"  dataset:       {dataset}  (report: {dataset / 'report.md'})")
     print(f"  fine-tuning:   {out / 'dr'}")
     print(f"  evaluation:    {out / 'eval'}")
     print(f"  contact sheet: {sheet}")
+    print(f"  DR sheet:      {dr_sheet}")
     return 0
 
 

@@ -64,17 +64,19 @@ placement:
   max_attempts: 200          # separated: positions tried per object before the disc grows by 10%
   rest_tol_m: 0.002          # physics check: lowest point this near the floor or another object
   penetration_tol_m: 0.001   # physics check: deepest allowed interpenetration
-  rest_speed_m_s: 0.01       # physics check: still moving faster at the end = not settled
+  rest_speed_m_s: 0.1        # physics check: still moving faster than this at the end = not
+                             # settled (slower residual rolling is fine: the mesh check holds)
   retries: 2                 # re-drops of a scene failing the check, then `separated`
   physics:                   # blender_addon/physics.py settings
     fps: 120
     substeps: 4
     solver_iterations: 30
-    frames: 240              # 2 s of simulated time
+    frames: 240              # at least 2 s of simulated time, then until all is still
+    max_frames: 720          # ... or 6 s
     friction: 0.6
     restitution: 0.05
     linear_damping: 0.1
-    angular_damping: 0.4
+    angular_damping: 0.6
     margin_m: 0.0005
 
 views:
@@ -85,6 +87,10 @@ views:
   min_distance_m: 0.5        # ... but never nearer (D415 minimum range, as the benchmark)
   look_jitter: 0.25          # look-at point jitter around the targets' centre, in their radii
   object_clearance_m: 0.05   # cameras stay this far outside every object's bounding sphere
+  min_target_visib: 0.3      # keep views where every target is at least this visible (ray-cast
+                             # at 1/visibility_downscale resolution), drawn from
+  candidates_per_view: 2     # ... this many candidate cameras per kept view (min_target_visib 0: off)
+  visibility_downscale: 8
 
 support:
   extent_m: [6.0, 10.0]      # floor side (drawn per scene); at least the room (walls), else

@@ -67,10 +67,10 @@ def load_bop_model(ply: str | Path) -> trimesh.Trimesh:
         mesh.visual = trimesh.visual.TextureVisuals(uv=vis.uv, material=mat)
         return mesh
     if vis.kind == "vertex":
-        return bake_vertex_colors(mesh)
+        return bake_vertex_colors(mesh, size=512)
     if vis.kind == "face":
         mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=vis.vertex_colors)
-        return bake_vertex_colors(mesh)
+        return bake_vertex_colors(mesh, size=512)
     return mesh  # no colour at all: the planner gives it a procedural material
 
 

@@ -132,13 +132,14 @@ def align_similarity(moving: trimesh.Trimesh, reference: trimesh.Trimesh, n_coar
     return _icp(a_f, tree, b_f, best[0], 30)
 
 
-def shape_error(moving_aligned: trimesh.Trimesh, reference: trimesh.Trimesh, n: int = 4000, seed: int = 0) -> dict:
+def shape_error(moving_aligned: trimesh.Trimesh, reference: trimesh.Trimesh, n: int = 3000, seed: int = 0) -> dict:
     """Symmetric surface distance between two meshes in one frame: ``{"p95_m", "mean_m",
-    "max_m"}`` of the larger direction (samples of each to the other's surface)."""
+    "max_m"}`` of the larger direction — ``n`` surface samples of each to the nearest of
+    ``8 n`` dense samples of the other (an upper bound of the point-to-surface distance,
+    within about the dense samples' spacing)."""
     out = {}
     for name, src, dst in (("ab", moving_aligned, reference), ("ba", reference, moving_aligned)):
-        pts = _samples(src, n, seed)
-        _, d, _ = trimesh.proximity.closest_point(dst, pts)
+        d, _ = cKDTree(_samples(dst, 8 * n, seed + 7)).query(_samples(src, n, seed))
         out[name] = d
     worst = max(out.values(), key=lambda d: np.percentile(d, 95))
     return {"p95_m": float(np.percentile(worst, 95)), "mean_m": float(worst.mean()), "max_m": float(worst.max())}

@@ -366,7 +366,7 @@ def apply_settled(layout: dict, settled: dict, tol: dict) -> dict:
     Ts = [np.asarray(settled["T"][str(o.instance_id)], dtype=np.float64) for o in layout["objects"]]
     check = check_settled(layout["meshes"], Ts, rest_tol_m=float(tol.get("rest_tol_m", 0.002)),
                           penetration_tol_m=float(tol.get("penetration_tol_m", 0.001)))
-    moving = [int(k) for k, v in settled.get("speed_m_s", {}).items() if v > float(tol.get("rest_speed_m_s", 0.01))]
+    moving = [int(k) for k, v in settled.get("speed_m_s", {}).items() if v > float(tol.get("rest_speed_m_s", 0.1))]
     check["moving"] = moving
     check["ok"] = bool(check["ok"] and not moving)
     if check["ok"]:
@@ -391,16 +391,24 @@ def scene_specs(ctx: dict, layout: dict, scene_index: int, scene_id: int, extra_
         c = (p.min(axis=0) + p.max(axis=0)) / 2.0
         obstacles.append((c, float(np.linalg.norm(p - c, axis=1).max())))
     K, width, height = ctx["K"], ctx["width"], ctx["height"]
-    cams = shell_cameras(center, radius, K, width, height, int(vcfg["n_views"]),
+    n_views = int(vcfg["n_views"])
+    min_visib = float(vcfg.get("min_target_visib") or 0.0)
+    n_cand = n_views * max(1, int(vcfg.get("candidates_per_view", 2))) if min_visib > 0 else n_views
+    cams = shell_cameras(center, radius, K, width, height, n_cand,
                          derive_rng(seed, obj_id, _RNG_CAMERAS, scene_index),
                          elevation_band=tuple(vcfg["elevation_band"]), fill=tuple(vcfg["fill"]),
                          min_distance_m=float(vcfg.get("min_distance_m") or 0.0),
                          look_jitter=float(vcfg.get("look_jitter", 0.25)), obstacles=obstacles,
                          clearance_m=float(vcfg.get("object_clearance_m", 0.05)))
+    planned_visib = None
+    if min_visib > 0:
+        keep, planned_visib = _select_visible_views(objects, layout["meshes"], cams["T_world_cam"], K, width, height,
+                                                    n_views, min_visib, int(vcfg.get("visibility_downscale", 8)))
+        cams = {k: v[keep] for k, v in cams.items()}
 
     lights_worlds = [plan_lights(center, radius, cams["T_world_cam"][k][:3, 3],
                                  derive_rng(seed, obj_id, _RNG_LIGHTS, scene_index, k), tpl.get("lights"))
-                     for k in range(int(vcfg["n_views"]))]
+                     for k in range(n_views)]
 
     # room: floor and (optionally) four walls beyond every camera, light and object
     scfg, room = tpl["support"], tpl.get("room") or {}
@@ -430,14 +438,17 @@ def scene_specs(ctx: dict, layout: dict, scene_index: int, scene_id: int, extra_
             "n_distractors": n_d, "wall_instance_ids": [o.instance_id for o in objects[len(targets) + n_d:]],
             "placement": layout["mode"], **(extra_tags or {})}
     specs = []
-    for k in range(int(vcfg["n_views"])):
+    for k in range(n_views):
         T_world_cam = cams["T_world_cam"][k]
         lights, world = lights_worlds[k]
+        view_tags = {"view": k, "elevation_deg": float(cams["elevation_deg"][k]),
+                     "azimuth_deg": float(cams["azimuth_deg"][k]), "distance_m": float(cams["distance_m"][k]),
+                     "fill": float(cams["fill"][k])}
+        if planned_visib is not None:
+            view_tags["min_target_visib_planned"] = float(planned_visib[k])
         specs.append(SceneSpec(
             frame={"split": str(tpl["split"]), "scene_id": int(scene_id), "im_id": k,
-                   "tags": {**tags, "view": k, "elevation_deg": float(cams["elevation_deg"][k]),
-                            "azimuth_deg": float(cams["azimuth_deg"][k]), "distance_m": float(cams["distance_m"][k]),
-                            "fill": float(cams["fill"][k])}},
+                   "tags": {**tags, **view_tags}},
             camera=CameraSpec(K=K.tolist(), width=width, height=height, T_world_cam=T_world_cam.tolist(),
                               clip_start=float(cam_cfg.get("clip_start", 0.01)),
                               clip_end=float(cam_cfg.get("clip_end", 100.0))),
@@ -451,6 +462,42 @@ def scene_specs(ctx: dict, layout: dict, scene_index: int, scene_id: int, extra_
             passes=list(tpl.get("passes", ["rgb", "depth", "instance", "amodal"])),
         ))
     return specs
+
+
+def _select_visible_views(objects: list, meshes: list, T_world_cams: np.ndarray, K, width: int, height: int,
+                          n_views: int, min_visib: float, downscale: int = 8) -> tuple:
+    """Pick ``n_views`` of the candidate cameras ``T_world_cams (m, 4, 4)`` in draw order,
+    those where every target is at least ``min_visib`` visible first (then the best of
+    the rest): the visible fraction of each target from Embree ray casts at
+    1/``downscale`` resolution (the scene without floor: the cameras are above it),
+    visible pixels over the pixels of the target rendered alone. Returns
+    ``(indices (n_views,), min visible fraction of each kept view (n_views,))``."""
+    from ..raycast import RaycastScene
+
+    s = 1.0 / max(1, int(downscale))
+    w, h = max(8, int(round(width * s))), max(6, int(round(height * s)))
+    Ks = np.asarray(K, dtype=np.float64).copy()
+    Ks[0] *= w / width
+    Ks[1] *= h / height
+    Ks[0, 2] = (Ks[0, 2] + 0.5) * w / width - 0.5
+    Ks[1, 2] = (Ks[1, 2] + 0.5) * h / height - 0.5
+    Ts = [np.asarray(o.T_world_object) for o in objects]
+    full = RaycastScene(meshes, Ts, [o.instance_id for o in objects])
+    targets = [(o.instance_id, RaycastScene([m], [T], [o.instance_id]))
+               for o, m, T in zip(objects, meshes, Ts, strict=True) if o.role == "target"]
+    scores = []
+    for T in T_world_cams:
+        inst = full.render(Ks, T, w, h).instance
+        fr = []
+        for iid, alone in targets:
+            amodal = int((alone.render(Ks, T, w, h).instance == iid).sum())
+            fr.append(int((inst == iid).sum()) / amodal if amodal else 0.0)
+        scores.append(min(fr) if fr else 1.0)
+    scores = np.asarray(scores)
+    good = [i for i in range(len(scores)) if scores[i] >= min_visib]
+    rest = sorted((i for i in range(len(scores)) if scores[i] < min_visib), key=lambda i: (-scores[i], i))
+    keep = np.asarray(sorted((good + rest)[:n_views]), dtype=np.int64)
+    return keep, scores[keep]
 
 
 def _surface_material(ctx: dict, rng: np.random.Generator, presets: list) -> MaterialSpec:

@@ -37,9 +37,28 @@ PENETRATION_TOL_M = 0.001
 MAX_PARTS = 16
 
 
+#: Meshes with more faces are not split into parts (one hull; splitting is slow).
+MAX_SPLIT_FACES = 50000
+_PARTS_CACHE: dict = {}
+
+
+def mesh_components(mesh: trimesh.Trimesh) -> list:
+    """Connected components of a mesh (memoised per mesh object; one piece when it has
+    more than :data:`MAX_SPLIT_FACES` faces)."""
+    key = id(mesh)
+    hit = _PARTS_CACHE.get(key)
+    if hit is None or hit[0] is not mesh:
+        parts = mesh.split(only_watertight=False) if len(mesh.faces) <= MAX_SPLIT_FACES else []
+        hit = (mesh, list(parts) if len(parts) else [mesh])
+        if len(_PARTS_CACHE) > 512:  # bounded: primitives are new meshes in every scene
+            _PARTS_CACHE.clear()
+        _PARTS_CACHE[key] = hit
+    return hit[1]
+
+
 def collision_parts(mesh: trimesh.Trimesh, max_parts: int = MAX_PARTS) -> list:
     """Convex pieces ``[(k, 3) hull vertices]`` (mesh frame, m) for the simulation."""
-    parts = mesh.split(only_watertight=False) if len(mesh.faces) < 200000 else []
+    parts = mesh_components(mesh)
     if 1 < len(parts) <= max_parts:
         return [np.asarray(p.convex_hull.vertices, dtype=np.float64) for p in parts]
     return [np.asarray(mesh.convex_hull.vertices, dtype=np.float64)]
@@ -121,8 +140,8 @@ def settle(scene_requests: list, cache_dir: str | Path, settings: dict | None = 
 
 
 def _components(mesh: trimesh.Trimesh) -> list:
-    parts = mesh.split(only_watertight=False)
-    return [p for p in (parts if len(parts) else [mesh]) if p.is_watertight] or ([mesh] if mesh.is_watertight else [])
+    """Watertight components (inside tests need closed surfaces)."""
+    return [p for p in mesh_components(mesh) if p.is_watertight] or ([mesh] if mesh.is_watertight else [])
 
 
 def _surface_points(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> np.ndarray:
