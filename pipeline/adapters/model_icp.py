@@ -13,7 +13,8 @@ template points the observed mask and depth contradict
 (:func:`~pipeline.adapters.geometry.free_space_violation`: the camera sees behind
 them). The ``top_k`` best are refined by point-to-plane ICP
 (:func:`~pipeline.adapters.geometry.icp_point_to_plane`; scale re-estimated in closed
-form at each step in generated-model mode) and the best refined pose is kept.
+form at each step in generated-model mode); the refined pose whose ray-cast depth best
+agrees with the observed mask and depth (:func:`render_and_compare`) is kept.
 
 Generated-model mode (the geometric core of OnePoseViaGen's alignment): the generated
 mesh has its own axes and no metric scale, so the anchor view (pose given) is aligned
@@ -31,7 +32,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..evaluation.predictions import Prediction
-from ..raycast import RaycastScene, render_model_depth
+from ..raycast import RaycastScene, projected_bbox, render_model_depth
 from .geometry import (
     Alignment,
     backproject,
@@ -63,6 +64,7 @@ class Model:
     view_R: np.ndarray          # (V, 3, 3) model → template camera
     visible: list               # V arrays (k, 3) of model-frame points seen by each template
     tree: cKDTree
+    scene: RaycastScene         # the mesh's BVH, for render-and-compare
 
 
 def load_model(path: str, unit_scale: float, n_views: int, n_points: int = 2500, seed: int = 0) -> Model:
@@ -94,7 +96,32 @@ def load_model(path: str, unit_scale: float, n_views: int, n_points: int = 2500,
         vis = (cam - t) @ Rv  # camera → model frame
         view_R.append(Rv)
         visible.append(subsample(vis, TEMPLATE_POINTS, seed + k) if len(vis) else pts[:TEMPLATE_POINTS])
-    return Model(pts, normals, verts, radius, np.array(view_R), visible, cKDTree(pts))
+    return Model(pts, normals, verts, radius, np.array(view_R), visible, cKDTree(pts), scene)
+
+
+def render_and_compare(model: Model, al: Alignment, depth: np.ndarray, mask: np.ndarray, K: np.ndarray) -> float:
+    """Disagreement in [0, 1] of the model ray cast at ``al`` with the observation, over
+    the pixels of the visible ``mask`` and of the render: a pixel counts its depth error
+    / tolerance (capped at 1) where both have the object, 1 where only one has it —
+    except render pixels the observation shows something in front of (occlusion) and
+    pixels without depth, which are no evidence. Tolerance: 10 % of the model radius, at
+    least 1 cm."""
+    h, w = depth.shape
+    s = al.scale
+    roi = projected_bbox(K, al.R, al.t, s * model.vertices, w, h)
+    if roi is None:
+        return 1.0
+    T = np.eye(4)  # camera in the model frame of x_cam = s R x + t (depth comes out in model units)
+    T[:3, :3], T[:3, 3] = al.R.T, -al.R.T @ al.t / s
+    rendered = model.scene.render(K, T, w, h, roi=roi).depth * s
+    tol = max(0.01, 0.1 * model.radius * s)
+    has_r, has_o = rendered > 0, depth > 0
+    both = has_r & mask & has_o
+    err = np.minimum(np.abs(rendered - depth) / tol, 1.0)
+    miss = mask & has_o & ~has_r
+    extra = has_r & ~mask & has_o & ~(depth < rendered - tol)  # seen through where the model should be
+    n = both.sum() + miss.sum() + extra.sum()
+    return float((err[both].sum() + miss.sum() + extra.sum()) / max(n, 1))
 
 
 def _rms_radius(p: np.ndarray) -> float:
@@ -130,10 +157,7 @@ def align_model(model: Model, observed: np.ndarray, depth: np.ndarray, mask: np.
     for _, R0, t0, s0 in cands[:top_k]:
         al = icp_point_to_plane(obs, model.points, model.normals, R0, t0, s0, iterations=icp_iterations,
                                 estimate_scale=estimate_scale, inlier_m=0.01, tree=model.tree)
-        front = model.points[(model.normals @ al.R.T)[:, 2] < 0]  # surface facing the camera
-        cam = al.scale * front @ al.R.T + al.t
-        viol = float(free_space_violation(cam[None], depth, mask, K, margin=max(0.01, 0.05 * model.radius * al.scale))[0])
-        score = al.residual / (0.1 * model.radius * al.scale) + viol
+        score = render_and_compare(model, al, depth, mask, K)
         if score < best_score:
             best, best_score = al, score
     return best
@@ -167,7 +191,8 @@ class ModelICP:
     def __exit__(self, *exc):
         return False
 
-    def _model(self, path: str, unit_scale: float) -> Model:
+    def model_for(self, path: str, unit_scale: float) -> Model:
+        """The matching model of a mesh file (templates built on first use, then cached)."""
         if path not in self._models:
             self._models[path] = load_model(path, unit_scale, self.n_views, seed=self.seed)
         return self._models[path]
@@ -206,7 +231,7 @@ class ModelICP:
             mask = read_mask(inst.get("mask_visib_path"), depth.shape, inst.get("bbox_visib"))
             where = {"scene_id": query.scene_id, "im_id": query.im_id}
             if query.mode == GENERATED_MODEL:
-                model = self._model(inst["generated_model_path"], 1.0)
+                model = self.model_for(inst["generated_model_path"], 1.0)
                 anchor = self._anchor_alignment(inst, model)
                 al = self._align(model, depth, query.K, mask, estimate_scale=True)
                 if anchor is None or al is None:
@@ -219,7 +244,7 @@ class ModelICP:
                 R = R_chain @ R_A
                 t = (al.scale / al_a.scale) * R_chain @ (R_A @ centre + t_A - al_a.t) + al.t
             elif "model_path" in inst:
-                model = self._model(inst["model_path"], 0.001)  # BOP PLY: mm
+                model = self.model_for(inst["model_path"], 0.001)  # BOP PLY: mm
                 al = self._align(model, depth, query.K, mask, estimate_scale=False)
                 if al is None:
                     self.failures.append({**where, "reason": f"instance {inst['inst']}: too few depth points"})

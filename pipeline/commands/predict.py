@@ -35,7 +35,8 @@ def add_parser(sub) -> None:
     p.add_argument("--mode", choices=QUERY_MODES, default=None,
                    help="query mode (default: the method's first; generated-model when --generator-cmd is given)")
     p.add_argument("--out", required=True, help="predictions (or pairs) JSON to write")
-    p.add_argument("--name", default=None, help="method name shown in tables (default: the method's)")
+    p.add_argument("--name", default=None,
+                   help="method name shown in tables (default: the method's, plus the mode when not its default)")
     p.add_argument("--cmd", default=None, help="command line of an external method (--method command)")
     p.add_argument("--timeout", type=float, default=600.0, help="seconds an external method may take per query")
     p.add_argument("--generator-cmd", default=None,
@@ -75,7 +76,9 @@ def run(args) -> int:
         print(f"generated models: {len(generated)} ready in {cache}" + (f"; {len(gen_failures)} failed" if gen_failures else ""))
         for f in gen_failures:
             print(f"  scene {f['scene_id']} obj_id {f['obj_id']}: {f['reason']}", file=sys.stderr)
-    results = run_method(ds, method, args.out, method_name=args.name, mode=mode, generated_models=generated)
+    # default row name: the method's, with the mode when it is not the method's usual one
+    name = args.name or (method.name if mode == entry.modes[0] else f"{method.name} ({mode})")
+    results = run_method(ds, method, args.out, method_name=name, mode=mode, generated_models=generated)
     failures = getattr(method, "failures", [])
     times = [r.time for r in results if r.time >= 0]
     what = "pairs" if mode == "relative-rotation" else "predictions"
