@@ -1,14 +1,18 @@
 # Domain-randomized fine-tuning sets (the OnePoseViaGen recipe): every default of
 # `poseforge render dr`. Read by pipeline.planning.dr.load_dr_template; CLI flags
 # override single keys (--scenes → scenes_per_object, --views → views.n_views,
-# --variants → variants.n, --distractors → distractors.n, --resolution →
-# camera.resolution, --samples → render.samples, --seed → seed, --depth →
-# output.depth_model). Lengths in metres, angles in degrees.
+# --variants → variants.n, --pool → variants.pool, --distractors → distractors.n,
+# --placement → placement.mode, --resolution → camera.resolution, --samples →
+# render.samples, --seed → seed, --depth → output.depth_model); --variants-from,
+# --distractors-from and --textures-from name external inputs. Lengths in metres,
+# angles in degrees.
 #
 # Per novel object: scenes_per_object scenes, each holding the original object and
-# variants.n texture variants of it (4 targets, each its own BOP obj_id), distractors.n
-# distractors on a floor inside four walls with random procedural (CC-Textures-like)
-# materials, random lights per view, views.n_views cameras per scene: 400 x 100 = 40 000 images per object.
+# variants.n texture variants of it drawn from a pool (4 targets, each its own BOP
+# obj_id), distractors.n distractors (BOP models, catalog objects, target-sized
+# primitives) dropped with rigid-body physics onto a floor inside four walls (CC-Textures
+# sets or procedural materials), random lights per view, views.n_views cameras per
+# scene: 400 x 100 = 40 000 images per object.
 protocol: onepose-dr
 template_version: 1
 seed: 0                      # every draw derives from (seed, obj_id, scene index, view, purpose)

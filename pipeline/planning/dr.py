@@ -2,38 +2,54 @@
 :func:`plan_dr`.
 
 Per novel catalog object, ``scenes_per_object`` BOP scenes (``scene_id`` sequential
-from 1, objects in catalog order, ``im_id`` = view index). A scene holds:
+from 1, objects in catalog order, ``im_id`` = view index). Per object, a **variant
+pool**: the original (variant 0) plus either the accepted files of ``--variants-from``
+(:mod:`pipeline.assets.variant_import`: aligned by a similarity, shape-checked; a
+rejected file is listed in ``plan.metadata["variant_rejections"]``, never used) topped
+up to ``variants.n``, or ``variants.pool`` generated variants
+(:mod:`pipeline.assets.variants`: ``baked`` procedural PBR textures and ``hsv`` /
+``palette`` / ``tint`` recolourings). Variant ``v`` is BOP object
+``obj_id + v · 10000`` (any pool size). A scene holds:
 
-* **targets** — the original model and ``variants.n`` texture variants of it
-  (:mod:`pipeline.assets.variants`: same geometry, recoloured base colour, each its own
-  BOP ``obj_id``), ``role="target"``, ``instance_id`` 1 … n, each resting on the floor
-  y = 0 in one of its stable poses (:mod:`.placement`, drawn by probability) turned by
-  a uniform yaw;
-* **distractors** — ``distractors.n`` other catalog objects (own texture or a random
-  procedural material) and BOP-like primitives (box, upright cylinder, sphere, sized
-  in target diameters, random procedural materials), ``role="distractor"``, instance
-  ids after the targets, resting on the floor around the targets;
-* no two objects intersect: every footprint's bounding circle clears the others by
-  ``placement.gap_m`` (conservative, so no mesh test is needed);
+* **targets** — the original and ``variants.n`` variants drawn from the pool for this
+  scene (seeded per scene), ``role="target"``, ``instance_id`` 1 … n;
+* **distractors** — ``distractors.n`` of: BOP models of ``--distractors-from``
+  (:mod:`pipeline.assets.bop_models`, at their own metric size, own texture or vertex
+  colours; share ``distractors.bop_share``), other catalog objects (own texture or a
+  procedural material), primitives (box, cylinder, sphere, extents
+  ``distractors.size_factor`` x the target diameter), ``role="distractor"``, instance
+  ids after the targets;
+* placement (``placement.mode``): ``physics`` (default) — targets dropped over a disc
+  in the middle, distractors around and above them, from random orientations, settled
+  by Blender's rigid-body simulation (:mod:`.physics`, a worker subprocess, results
+  cached under ``state_dir``), then checked with meshes (resting within
+  ``placement.rest_tol_m``, interpenetration at most ``placement.penetration_tol_m``);
+  a scene failing the check is dropped again (``placement.retries``) and finally placed
+  ``separated`` (recorded). ``separated`` — each object in one of its stable poses
+  (:mod:`.placement`) turned by a uniform yaw, footprint bounding circles
+  ``placement.gap_m`` apart (no contact);
 * a room: a floor (the spec ``support``, top at y = 0) and, with ``room.walls``, four
   wall boxes (``role="distractor"``, the last instance ids, listed in the tag
-  ``wall_instance_ids``) beyond every camera, light and object, each surface kind with
-  a random procedural material (:mod:`.materials`) per scene;
+  ``wall_instance_ids``) beyond every camera, light and object; floor and walls wear a
+  CC-Textures set of ``--textures-from`` (``textured`` material, share
+  ``textures.share``) or a random procedural material (:mod:`.materials`);
 * ``views.n_views`` cameras on a shell around the targets' bounding sphere: elevation
   uniform by area in ``views.elevation_band``, azimuth uniform, distance such that the
   sphere spans ``fill`` (drawn per view) of the shorter image side but never nearer than
   ``views.min_distance_m``, looking at the targets' centre plus a jitter, image up
-  along world up, and outside every object's bounding sphere;
+  along world up, and outside every object's bounding sphere; with
+  ``views.min_target_visib`` the views are picked from ``candidates_per_view`` times as
+  many candidates, those where every target is at least that visible first (ray cast);
 * lights and world ambient per view (:func:`.lighting.plan_lights`, exposure bounded
   over the targets' bounding sphere).
 
 Every draw comes from :func:`.benchmark.derive_rng` keyed by ``(seed, obj_id, purpose,
 scene index, view)``: a subset of objects, fewer scenes or another worker count plans
 the same scenes. Each spec's ``frame["tags"]`` records ``protocol``, ``catalog_id``,
-``obj_id`` (the original's), ``variant_obj_ids``, ``variants`` (obj_id, kind, params of
-each target model), ``scene_index``, ``view``,
-``elevation_deg``, ``azimuth_deg``, ``distance_m``, ``fill``, ``n_distractors``,
-``wall_instance_ids``.
+``obj_id`` (the original's), ``variant_obj_ids``, ``variants`` (obj_id, variant, kind,
+params of each target model), ``scene_index``, ``placement``, ``view``,
+``elevation_deg``, ``azimuth_deg``, ``distance_m``, ``fill``,
+``min_target_visib_planned``, ``n_distractors``, ``wall_instance_ids``.
 """
 from __future__ import annotations
 
