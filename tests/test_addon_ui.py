@@ -424,7 +424,10 @@ def test_extension_zip_layout(built_zip, tmp_path):
     assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
     assert sorted(manifest["wheels"]) == sorted("./" + n for n in wheel_names)
     assert build_extension.validate_manifest(manifest, built_zip["stage"]) == []
-    assert {"pipeline/review.py", "pipeline/assets/edits.py", "pipeline/frames.py"} <= wheel_files
+    review_modules = {f"pipeline/review/{m}.py" for m in ("__init__", "filters", "pending", "session", "overlay", "ring")}
+    assert review_modules | {"pipeline/assets/edits.py", "pipeline/frames.py", "pipeline/planning/benchmark.py"} <= wheel_files
+    assert "pipeline/review.py" not in wheel_files  # the package replaced the module
+    assert "pipeline/_data/scene_templates/benchmark.yaml" in wheel_files  # the ring preview's recipe
     assert any(n.endswith(".dist-info/RECORD") for n in wheel_files)
     assert any(n.startswith("wheels/trimesh-") for n in wheel_names)
 
@@ -469,6 +472,7 @@ def test_installed_extension_registers_from_zip(built_zip, tmp_path):
         ext = importlib.import_module("bl_ext_test.poseforge")
         ext.register()
         assert sys.modules["pipeline.review"].__file__.startswith(str(site))
+        assert sys.modules["pipeline.review.session"].__file__.startswith(str(site))
         assert hasattr(bpy.types.Scene, "poseforge")
         ext.unregister()
         assert not hasattr(bpy.types.Scene, "poseforge")

@@ -233,3 +233,56 @@ def test_confirm_marks_the_frame_checked_without_moving_it(tmp_path):
     mesh_before = trimesh.load(trimesh.util.wrap_as_stream(ply_before), file_type="ply", process=False, force="mesh")
     mesh_after = trimesh.load(tmp_path / "cat" / after.files["ply"], process=False, force="mesh")
     np.testing.assert_allclose(mesh_after.vertices, mesh_before.vertices, atol=1e-6)
+
+
+# --- apply_edit: the one edit API -----------------------------------------------------------
+def test_apply_edit_takes_a_similarity_delta(catalog):
+    """A delta with a move and a scale: rotation and scale kept, re-centred, scale recorded
+    as a factor set by hand; the request is logged as given."""
+    before = Catalog.load(catalog).get("drill")
+    v0 = _canonical_vertices(catalog, "drill")
+    R = edits.rotation_matrix("y", 90.0)
+    delta = make_similarity(R, scale=2.0, t=(0.5, -0.1, 0.2))
+    rec = edits.apply_edit(catalog, "drill", delta, provenance=edits.EditProvenance(request={"delta": delta}))
+    v1 = _canonical_vertices(catalog, "drill")
+    expected = v0 @ (2.0 * R).T
+    expected -= (expected.max(0) + expected.min(0)) / 2.0
+    assert np.allclose(v1, expected, atol=2e-6)
+    assert rec.scale["method"] == "manual-factor" and np.isclose(rec.scale["factor"], 2.0 * before.scale["factor"])
+    assert rec.provenance["pose"] == rec.provenance["scale"] == "manual" and rec.provenance["symmetry"] == "auto"
+    assert np.allclose(rec.edits[-1]["delta"], delta)
+    _check_consistent(catalog, rec)
+
+
+def test_apply_edit_refuses_bad_edits_and_writes_nothing(catalog):
+    ply = (catalog / "models" / "drill" / "model.ply").read_bytes()
+    cat_json = (catalog / "catalog.json").read_bytes()
+    with pytest.raises(InputError, match="mirrored") as err:
+        edits.apply_edit(catalog, "drill", np.diag([-1.0, 1.0, 1.0, 1.0]))
+    assert "catalog.json" in str(err.value)
+    with pytest.raises(InputError, match="non-uniformly"):
+        edits.apply_edit(catalog, "drill", np.diag([1.0, 2.0, 1.0, 1.0]))
+    with pytest.raises(InputError, match="last row"):
+        edits.apply_edit(catalog, "drill", np.vstack([np.eye(4)[:3], [0.1, 0.0, 0.0, 1.0]]))
+    with pytest.raises(InputError, match="scale provenance"):  # says 1 m per unit, the delta doubles it
+        edits.apply_edit(catalog, "drill", make_similarity(scale=2.0),
+                         provenance=edits.EditProvenance(scale=edits.ScaleChange("manual-factor", 1.0)))
+    with pytest.raises(InputError, match="cannot parse symmetry"):
+        edits.apply_edit(catalog, "drill", np.eye(4), symmetry="wobbly")
+    assert (catalog / "models" / "drill" / "model.ply").read_bytes() == ply
+    assert (catalog / "catalog.json").read_bytes() == cat_json
+
+
+def test_request_and_delta_paths_agree(catalog):
+    """annotate_record (flags) = edit_from_request + apply_edit: the delta it builds for
+    --up/--forward and --size is the rotation and scale the flags say."""
+    cat = Catalog.load(catalog)
+    rec = cat.get("drill")
+    points = edits.model_points(cat, "drill")
+    delta, label, prov = edits.edit_from_request(rec, points, up="z", forward="x", size=0.5, symmetry="none")
+    R = edits.frame_from_up_forward("z", "x")
+    k = 0.5 / np.ptp(points @ R.T, axis=0).max()
+    assert np.allclose(delta[:3, :3], k * R, atol=1e-12) and np.allclose(delta[:3, 3], 0.0)
+    assert label == "none" and prov.request == {"up": "z", "forward": "x", "symmetry": "none", "size": 0.5}
+    assert prov.scale.method == "manual-size" and prov.scale.size_m == 0.5
+    assert np.isclose(prov.scale.metres_per_unit, similarity_scale(rec.T) * k)

@@ -141,17 +141,36 @@ def test_pending_edit_symmetry_follows_quarter_rotations(catalog):
     assert any("cannot be saved" in line for line in mirrored.describe(can))
 
 
-def test_annotate_kwargs_reproduce_the_rotation(catalog):
+def test_apply_arguments_pass_the_delta_itself(catalog):
+    """The save hands the pending delta to apply_edit unchanged (no up/forward/size
+    re-derived from it); the edits log states the steps in annotate's vocabulary."""
     box = catalog.get("box-a")
-    delta = review.rotate_delta(review.rotate_delta(np.eye(4), "z", 90.0), "x", -90.0)
-    kwargs = review.annotate_kwargs(box, review.PendingEdit(delta=delta))
-    from pipeline.assets.edits import frame_from_up_forward
-
-    assert np.array_equal(frame_from_up_forward(kwargs["up"], kwargs["forward"]), delta[:3, :3])
-    assert kwargs["symmetry"] == "box"
-    scaled, _ = review.rescale_delta(np.eye(4), ply_points_m(catalog.root, "box-a"), 0.4, "max")
-    kw = review.annotate_kwargs(box, review.PendingEdit(delta=scaled, scale_method="manual-size"), ply_points_m(catalog.root, "box-a"))
-    assert kw["size"] == pytest.approx(0.4) and "up" not in kw
+    edit = review.PendingEdit()
+    edit.rotate("z", 90.0)
+    edit.rotate("x", -90.0)
+    args = review.apply_arguments(box, edit)
+    assert args["delta"] is edit.delta and args["confirm_pose"] is True
+    assert args["symmetry"] == "box" and args["provenance"].scale is None
+    assert args["provenance"].request == {"rotate": ["z:90", "x:-90"], "symmetry": "box"}
+    assert np.array_equal(edit.steps_rotation(), args["delta"][:3, :3])
+    # a free-hand turn (float32 in Blender) is saved as the matrix it is, not snapped
+    turned = args["delta"].copy()
+    turned[0, 1] += 1e-7
+    free = review.PendingEdit(delta=turned, steps=list(edit.steps))
+    free_args = review.apply_arguments(box, free)
+    assert free_args["provenance"].request["delta"] == free.delta.tolist()
+    # a typed size: the exact factor and the size as stated
+    points = ply_points_m(catalog.root, "box-a")
+    sized = review.PendingEdit()
+    k = sized.rescale(points, 0.4, "max")
+    sized_args = review.apply_arguments(box, sized)
+    assert k == pytest.approx(2.0) and sized_args["provenance"].scale.metres_per_unit == k * similarity_scale(box.T)
+    assert sized_args["provenance"].request == {"symmetry": "box", "size": 0.4}
+    assert sized_args["provenance"].scale.entry() == {"factor": k, "method": "manual-size", "size_m": 0.4}
+    # scaled by hand in the viewport afterwards: a factor, not the stale size
+    sized.delta = np.diag([3.0, 3.0, 3.0, 1.0])
+    hand = review.apply_arguments(box, sized)["provenance"]
+    assert hand.scale.method == "manual-factor" and hand.request["scale"] == pytest.approx(3.0)
 
 
 # --- saving through annotate_record ---------------------------------------------------
@@ -162,7 +181,7 @@ def test_save_rotation_moves_ply_and_record(catalog):
     session = review.ReviewSession(root)
     session.mark_loaded("box-a")
     session.update("box-a", lambda e: setattr(e, "delta", review.rotate_delta(e.delta, "z", 90.0)))
-    saved = session.save("box-a", points=before)
+    saved = session.save("box-a")
     Rz = review.quarter_turn("z", 1)
     Rz4 = np.eye(4)
     Rz4[:3, :3] = Rz
@@ -314,24 +333,27 @@ def test_symmetry_glyphs_per_order():
     assert labels["sphere"] == ["C∞ about x", "C∞ about y", "C∞ about z"]
 
 
-def test_ring_preview_is_the_benchmark_plan():
-    """The preview shows the views `render benchmark` renders for this object: same
-    template camera, same per-object seed; the planner-free fallback agrees."""
-    from pipeline.planning.benchmark import camera_intrinsics, derive_rng, load_template
-    from pipeline.planning.cameras import benchmark_views
+def test_ring_preview_is_the_planned_ring(catalog):
+    """The preview shows the views `render benchmark` renders for a record: the planner's
+    own specs (a template with 3 views, one visibility level) put their cameras exactly
+    where the preview's are; another object id gives another ring."""
+    from pipeline.planning.benchmark import apply_overrides, load_template, plan_object
 
-    tpl = load_template()
-    K, w, h = camera_intrinsics(tpl["camera"])
-    v = tpl["views"]
-    extents, diameter, obj_id = np.array([0.12, 0.2, 0.12]), 0.25, 7
-    want = benchmark_views(extents, diameter, K, w, h, n_candidates=int(v["n_candidates"]), n_views=int(v["n_views"]),
-                           elevation_band=tuple(v["elevation_band"]), fill=float(v["fill"]),
-                           seed=int(derive_rng(int(tpl["seed"]), obj_id, 0).integers(2**31)))
-    for use_planner in (True, False):
-        got = review.ring_preview(extents, diameter, obj_id, use_planner=use_planner)
-        assert np.array_equal(got["kept_indices"], want["kept_indices"])
-        assert np.allclose(got["T_object_cam"], want["T_object_cam"], atol=1e-12)
-    assert not np.array_equal(review.ring_preview(extents, diameter, 8)["kept_indices"], want["kept_indices"])
+    tpl = apply_overrides(load_template(), {"views.n_views": 3, "views.n_candidates": 60, "visibility.levels": [1.0]})
+    rec = catalog.get("mug-c")
+    specs, _, _, _ = plan_object(catalog, rec, tpl, 1)
+    preview = review.ring_preview(rec.size, rec.diameter, rec.obj_id, template=tpl)
+    assert len(specs) == len(preview["T_object_cam"]) == 3
+    T_world_obj = np.asarray(specs[0].objects[0].T_world_object)
+    for spec, T_obj_cam in zip(specs, preview["T_object_cam"]):
+        assert np.array_equal(np.asarray(spec.camera.T_world_cam), T_world_obj @ T_obj_cam)
+        assert spec.frame["tags"]["candidate_index"] in preview["kept_indices"]
+    assert [s.frame["tags"]["candidate_index"] for s in specs] == list(preview["kept_indices"])
+    other = review.ring_preview(rec.size, rec.diameter, rec.obj_id + 1, template=tpl)
+    assert not np.array_equal(other["kept_indices"], preview["kept_indices"])
+    # the shipped template is the default: 20 of 500 candidates
+    default = review.ring_preview(rec.size, rec.diameter, rec.obj_id)
+    assert default["T_object_cam"].shape == (20, 4, 4) and default["positions"].shape == (500, 3)
 
 
 def test_camera_ring_preview():

@@ -1,16 +1,18 @@
 """Review operators: read properties, call :mod:`pipeline.review`, report.
 
-Every edit goes into the session's pending edit of the current record and is shown on
-the model object; only ``poseforge.save`` writes, through
-:func:`pipeline.assets.edits.annotate_record` (the code ``poseforge annotate`` runs).
+Every edit goes into the session's pending edit of the current record
+(:class:`pipeline.review.pending.PendingEdit`) and is shown on the model object; only
+``poseforge.save`` writes, through :func:`pipeline.assets.edits.apply_edit` (the edit
+``poseforge annotate`` makes too).
 """
 from __future__ import annotations
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from pipeline import review
 from pipeline.errors import PoseforgeError
+from pipeline.review.filters import RecordFilter
+from pipeline.review.pending import category_size_target, propose_edit
 from pipeline.symmetry import SymmetryError, parse_symmetry
 
 from ..catalog_import import CatalogImportError
@@ -23,8 +25,8 @@ AXIS_ITEMS = [("x", "x (forward)", "canonical forward axis"), ("y", "y (up)", "c
               ("z", "z (side)", "canonical side axis (Blender -y)")]
 
 
-def record_filter(props) -> review.RecordFilter:
-    return review.RecordFilter(unreviewed=props.filter_unreviewed, category=props.filter_category.strip() or None,
+def record_filter(props) -> RecordFilter:
+    return RecordFilter(unreviewed=props.filter_unreviewed, category=props.filter_category.strip() or None,
                                warning=props.filter_warning.strip() or None,
                                least_confident_first=props.least_confident_first)
 
@@ -132,7 +134,7 @@ class POSEFORGE_OT_rotate(_SessionOperator, bpy.types.Operator):
     angle: FloatProperty(name="Angle", default=90.0, description="degrees, right-handed about the canonical axis")
 
     def run(self, context, session):
-        self.edit_current(context, session, lambda e: setattr(e, "delta", review.rotate_delta(e.delta, self.axis, self.angle)))
+        self.edit_current(context, session, lambda e: e.rotate(self.axis, self.angle))
 
 
 class POSEFORGE_OT_flip_forward(_SessionOperator, bpy.types.Operator):
@@ -142,7 +144,7 @@ class POSEFORGE_OT_flip_forward(_SessionOperator, bpy.types.Operator):
     bl_label = "Flip forward"
 
     def run(self, context, session):
-        self.edit_current(context, session, lambda e: setattr(e, "delta", review.flip_forward_delta(e.delta)))
+        self.edit_current(context, session, lambda e: e.flip_forward())
 
 
 class POSEFORGE_OT_recentre(_SessionOperator, bpy.types.Operator):
@@ -155,7 +157,7 @@ class POSEFORGE_OT_recentre(_SessionOperator, bpy.types.Operator):
         points = state.points_of(session.current_id)
         if points is None:
             raise PoseforgeError("no model loaded")
-        self.edit_current(context, session, lambda e: setattr(e, "delta", review.recentre_delta(e.delta, points)))
+        self.edit_current(context, session, lambda e: e.recentre(points))
 
 
 class POSEFORGE_OT_set_scale(_SessionOperator, bpy.types.Operator):
@@ -173,16 +175,13 @@ class POSEFORGE_OT_set_scale(_SessionOperator, bpy.types.Operator):
         if points is None:
             raise PoseforgeError("no model loaded")
         if self.source == "CATEGORY":
-            target, measure, method = review.category_size_target(session.current), "max", "category-prior"
+            target, measure, method = category_size_target(session.current), "max", "category-prior"
             if target is None:
                 raise PoseforgeError(f"no size prior for category {session.current.category!r}")
         else:
             target, measure, method = props.scale_size, props.scale_measure, "manual-size"
 
-        def apply(edit):
-            edit.delta, _ = review.rescale_delta(edit.delta, points, target, measure)
-            edit.scale_method = method
-        self.edit_current(context, session, apply)
+        self.edit_current(context, session, lambda e: e.rescale(points, target, measure, method))
         self.report({"INFO"}, f"{measure} = {target:.4g} m ({method})")
 
 
@@ -220,7 +219,7 @@ class POSEFORGE_OT_propose(_SessionOperator, bpy.types.Operator):
 
     def run(self, context, session):
         rid = state.sync_from_object(context.scene)
-        proposal = review.propose_edit(session.root, rid)
+        proposal = propose_edit(session.root, rid)
         session.pending[rid] = proposal
         obj = state.review_object(context.scene)
         if obj is not None:
@@ -267,7 +266,7 @@ class POSEFORGE_OT_save(_SessionOperator, bpy.types.Operator):
         rid = state.sync_from_object(context.scene)
         if rid is None:
             raise PoseforgeError("no model loaded")
-        record = session.save(rid, points=state.points_of(rid), force=self.force)
+        record = session.save(rid, force=self.force)
         if self.and_next:
             session.step(1)
         state.load_current(context.scene)

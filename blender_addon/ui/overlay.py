@@ -1,5 +1,5 @@
 """Viewport overlay of the review model: canonical axes, box with size, symmetry axes
-with their order glyphs, camera ring. The geometry is :func:`pipeline.review.overlay_geometry`;
+with their order glyphs, camera ring. The geometry is :func:`pipeline.review.overlay.overlay_geometry`;
 this module only hands it to ``gpu`` (lines, points) and ``blf`` (labels).
 
 Draw handlers are added only in interactive sessions: ``gpu`` drawing is unavailable in

@@ -1,10 +1,10 @@
 """Sidebar panels (View3D › Sidebar › poseforge). They only draw: data comes from
-:func:`pipeline.review.panel_summary`, actions are operators."""
+:func:`pipeline.review.session.panel_summary`, actions are operators."""
 from __future__ import annotations
 
 import bpy
 
-from pipeline.review import panel_summary
+from pipeline.review.session import panel_summary
 
 from . import state
 
@@ -142,6 +142,9 @@ class POSEFORGE_PT_overlay(_Panel, bpy.types.Panel):
         grid = self.layout.grid_flow(columns=2, align=True)
         for name in ("show_axes", "show_bbox", "show_symmetry", "show_labels", "show_ring", "show_candidates"):
             grid.prop(props, name)
+        error = state.ring_error() if (props.show_ring or props.show_candidates) else None
+        if error:
+            self.layout.label(text=f"Camera ring unavailable: {error}", icon="ERROR")
 
 
 CLASSES = (POSEFORGE_PT_review, POSEFORGE_PT_frame, POSEFORGE_PT_symmetry, POSEFORGE_PT_overlay)

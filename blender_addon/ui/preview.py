@@ -1,6 +1,6 @@
 """Render a model with its review overlay into a PNG, headless (review sheets, README).
 
-The overlay geometry (:func:`pipeline.review.overlay_geometry`) becomes real scene
+The overlay geometry (:func:`pipeline.review.overlay.overlay_geometry`) becomes real scene
 geometry here — bevelled curves per layer in the layer's colour, text objects for the
 labels — because ``gpu`` drawing is unavailable in background mode. Workbench renders it
 in a fraction of a second::
@@ -16,9 +16,10 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from pipeline import review
 from pipeline.assets.catalog import Catalog
 from pipeline.frames import look_at_opencv, opencv_camera_to_blender_matrix_world
+from pipeline.review.overlay import OverlayGeometry, overlay_geometry
+from pipeline.review.ring import ring_preview
 
 #: Preview camera: azimuth (from +x towards +z) and elevation of the view direction, degrees.
 VIEW_AZIMUTH_DEG, VIEW_ELEVATION_DEG = 35.0, 25.0
@@ -67,7 +68,7 @@ def _curve_object(name: str, segments: np.ndarray, radius: float, mat) -> bpy.ty
 LINE_RADIUS_PX = {"axis_x": 2.0, "axis_y": 2.0, "axis_z": 2.0, "bbox": 0.8, "symmetry": 1.2, "ring": 0.8}
 
 
-def build_overlay_objects(geometry: review.OverlayGeometry, scale: float, camera_obj, metres_per_px: float,
+def build_overlay_objects(geometry: OverlayGeometry, scale: float, camera_obj, metres_per_px: float,
                           layers=None) -> list:
     """Scene objects for ``geometry``: bevelled lines :data:`LINE_RADIUS_PX` thick
     (``metres_per_px`` at the model), labels ``scale``-relative in size, facing the camera."""
@@ -103,8 +104,8 @@ def render_preview(catalog_root: str, record_id: str, out_png: str, width: int =
     scene = bpy.context.scene
     record = Catalog.load(catalog_root).get(record_id)
     load_catalog_model(catalog_root, record_id, collection=scene.collection, reuse_mesh=False)
-    plan = review.ring_preview(record.size, record.diameter, record.obj_id) if ring else None
-    geometry = review.overlay_geometry(record.size, record.symmetry,
+    plan = ring_preview(record.size, record.diameter, record.obj_id) if ring else None
+    geometry = overlay_geometry(record.size, record.symmetry,
                                        plan["T_object_cam"] if ring else None, plan["positions"] if ring else None)
     K, T_world_cam = preview_camera(np.asarray(record.size), width, height, ring, plan["distance_m"] if ring else 0.0)
     cam_data = bpy.data.cameras.new("preview")

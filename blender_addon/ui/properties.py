@@ -4,7 +4,8 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
-from pipeline.review import SIZE_MEASURES, categories, warning_kinds
+from pipeline.assets.edits import SIZE_MEASURES
+from pipeline.review.filters import categories, warning_kinds
 from pipeline.symmetry import STANDARD_NAMES
 
 from . import state

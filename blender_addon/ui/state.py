@@ -1,6 +1,6 @@
 """The review session of this Blender process, and the glue between it and the scene.
 
-One :class:`pipeline.review.ReviewSession` per scene lives in :data:`_SESSIONS` (Blender
+One :class:`pipeline.review.session.ReviewSession` per scene lives in :data:`_SESSIONS` (Blender
 properties cannot hold Python objects). The loaded model object shows the pending edit
 of its record: its ``matrix_world`` is the edit's ``delta`` in Blender axes, so a
 free-hand rotate/grab in the viewport is an edit too; :func:`sync_from_object` reads it
@@ -18,7 +18,6 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from pipeline import review
 from pipeline.frames import (
     blender_to_gltf_points,
     blender_to_gltf_transform,
@@ -26,6 +25,11 @@ from pipeline.frames import (
     similarity_scale,
 )
 from pipeline.io_utils import read_json, write_json
+from pipeline.review.filters import RecordFilter
+from pipeline.review.overlay import OverlayGeometry, overlay_geometry
+from pipeline.review.pending import PendingEdit, apply_delta, box_of
+from pipeline.review.ring import RingUnavailable, ring_preview
+from pipeline.review.session import ReviewSession
 
 #: The extension's package (``bl_ext.<repo>.poseforge`` when installed, ``blender_addon``
 #: from the source tree).
@@ -60,28 +64,28 @@ def session_file(catalog_root: str | Path) -> Path:
     return user_dir() / "sessions" / f"{key}.json"
 
 
-def get_session(scene) -> review.ReviewSession | None:
+def get_session(scene) -> ReviewSession | None:
     return _SESSIONS.get(scene.name)
 
 
-def open_session(scene, catalog_root: str, record_filter: review.RecordFilter) -> review.ReviewSession:
+def open_session(scene, catalog_root: str, record_filter: RecordFilter) -> ReviewSession:
     """A session on ``catalog_root``; unsaved edits autosaved by an earlier Blender come back."""
     path = session_file(catalog_root)
     session = None
     if path.is_file():
         try:
-            session = review.ReviewSession.from_dict(read_json(path))
+            session = ReviewSession.from_dict(read_json(path))
             session.set_filter(record_filter)
         except Exception as e:  # a stale or broken autosave must never block opening
             print(f"poseforge: ignoring autosaved session {path}: {e}")
             session = None
     if session is None:
-        session = review.ReviewSession(catalog_root, record_filter)
+        session = ReviewSession(catalog_root, record_filter)
     _SESSIONS[scene.name] = session
     return session
 
 
-def autosave(session: review.ReviewSession) -> None:
+def autosave(session: ReviewSession) -> None:
     write_json(session_file(session.root), session.to_dict())
 
 
@@ -193,7 +197,7 @@ def points_of(record_id: str) -> np.ndarray | None:
     return _POINTS.get(record_id)
 
 
-def overlay_for(scene) -> review.OverlayGeometry | None:
+def overlay_for(scene) -> OverlayGeometry | None:
     """The overlay geometry of the current model, rebuilt only when its inputs change."""
     session = get_session(scene)
     if session is None or session.current is None:
@@ -206,7 +210,7 @@ def overlay_for(scene) -> review.OverlayGeometry | None:
     record = session.current
     props = scene.poseforge
     try:
-        label = review.PendingEdit(delta=delta, symmetry=edit.symmetry, symmetry_frame=edit.symmetry_frame).symmetry_new(record)
+        label = PendingEdit(delta=delta, symmetry=edit.symmetry, symmetry_frame=edit.symmetry_frame).symmetry_new(record)
     except ValueError:  # mirrored / sheared in the viewport: the panel says why it cannot be saved
         label = None
     key = (rid, delta.round(9).tobytes(), label, props.show_ring, props.show_candidates)
@@ -214,21 +218,30 @@ def overlay_for(scene) -> review.OverlayGeometry | None:
     if cached is not None and cached[0] == key:
         return cached[1]
     if points is not None and len(points):
-        centre, extents = review.box_of(review.apply_delta(delta, points))
+        centre, extents = box_of(apply_delta(delta, points))
     else:
         centre, extents = np.zeros(3), np.asarray(record.size, dtype=np.float64)
     poses = candidates = None
     if props.show_ring or props.show_candidates:
         ring_key = (rid, np.round(extents, 6).tobytes())
         if _RING.get("key") != ring_key:
-            _RING["key"], _RING["plan"] = ring_key, review.ring_preview(
-                extents, record.diameter * similarity_scale(delta), record.obj_id)
+            try:
+                plan, error = ring_preview(extents, record.diameter * similarity_scale(delta), record.obj_id), None
+            except RingUnavailable as e:  # drawn without the ring; the overlay panel says why
+                plan, error = None, str(e)
+            _RING.update(key=ring_key, plan=plan, error=error)
         plan = _RING["plan"]
-        poses = plan["T_object_cam"] if props.show_ring else None
-        candidates = plan["positions"] if props.show_candidates else None
-    geometry = review.overlay_geometry(extents, label, poses, candidates, box_centre=centre)
+        if plan is not None:
+            poses = plan["T_object_cam"] if props.show_ring else None
+            candidates = plan["positions"] if props.show_candidates else None
+    geometry = overlay_geometry(extents, label, poses, candidates, box_centre=centre)
     _OVERLAY[scene.name] = (key, geometry)
     return geometry
+
+
+def ring_error() -> str | None:
+    """Why the camera ring is not drawn (the planner cannot be imported), or ``None``."""
+    return _RING.get("error")
 
 
 def invalidate_overlay(scene) -> None:

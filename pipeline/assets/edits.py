@@ -1,26 +1,35 @@
 """Manual corrections of a catalog record's canonical frame, scale and symmetry.
 
-Pure edits on ``T_canonical`` (``(4, 4)`` similarity, source → canonical metres) are
-small functions here; :func:`annotate_record` applies any of them to a record, rewrites
-its model files and saves the record with provenance ``manual`` for what was edited.
-``poseforge annotate`` and the Blender review UI both call :func:`annotate_record`.
+One edit model: an edit is a **similarity delta** ``(4, 4)`` in the record's current
+canonical frame (metres; ``new canonical = delta @ old canonical``), a **symmetry** label
+in the new frame (or ``None``: carried along the rotation) and an :class:`EditProvenance`
+(what the person asked for and how a scale was decided). :func:`apply_edit` applies one
+to a record: it rewrites the model files and saves the record with provenance ``manual``
+for what was edited. Both front ends build such an edit and call :func:`apply_edit`:
 
-Directions are named **in the record's current canonical frame** (what the user sees
-when the model is loaded as it is): ``up="z"`` means "the object's real up is the current
-+z axis". Accepted forms: ``"x"``, ``"+x"``, ``"-z"`` or three numbers ``"0,0.7,0.7"``.
+* ``poseforge annotate`` states edits as flags; :func:`edit_from_request` turns them into
+  a delta (:func:`annotate_record` is that conversion plus :func:`apply_edit`);
+* the Blender review UI composes the delta directly (:mod:`pipeline.review.pending`).
 
-Every edit composes a similarity ``E`` (current canonical → new canonical) in this order:
-rotations (``up``/``forward``, then each ``rotate`` step, then ``flip_forward``), then
-scale, then re-centring on the bounding-box centre (the canonical origin). The model
-files are transformed by ``E`` (the source file is not needed); ``T_canonical`` becomes
-``E @ T_canonical``. An edit never changes the object's symmetry group, only its axes:
-a rotation by multiples of 90° maps the label exactly (``y-cone`` under ``rotate x:90``
-is ``z-cone``); after any other rotation an automatic label is detected again.
+Directions in a request are named **in the record's current canonical frame** (what the
+user sees when the model is loaded as it is): ``up="z"`` means "the object's real up is
+the current +z axis". Accepted forms: ``"x"``, ``"+x"``, ``"-z"`` or three numbers
+``"0,0.7,0.7"``. A request composes, in this order: rotations (``up``/``forward``, then
+each ``rotate`` step, then ``flip_forward``), then scale.
+
+:func:`apply_edit` keeps the delta's rotation and uniform scale and always re-centres on
+the bounding-box centre (the canonical origin), so a delta's translation is not kept.
+The model files are transformed by the resulting ``E`` (the source file is not needed);
+``T_canonical`` becomes ``E @ T_canonical``. An edit never changes the object's symmetry
+group, only its axes: a rotation by multiples of 90° maps the label exactly (``y-cone``
+under ``rotate x:90`` is ``z-cone``); after any other rotation an automatic label is
+detected again.
 """
 from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
@@ -28,9 +37,7 @@ import trimesh
 from ..errors import InputError
 from ..frames import make_similarity, similarity_scale
 from ..symmetry import AXES, Symmetry, SymmetryError, axis_rotation, parse_symmetry
-from .catalog import Catalog, CatalogRecord
-from .export import extents_and_diameter, load_glb_parts, transform_parts, write_model_files
-from .loading import join_parts
+from .catalog import CATALOG_FILE, Catalog, CatalogRecord
 from .scale import category_prior
 
 _UNIT = {"x": np.array([1.0, 0.0, 0.0]), "y": np.array([0.0, 1.0, 0.0]), "z": np.array([0.0, 0.0, 1.0])}
@@ -129,7 +136,288 @@ def rotate_symmetry(label, R: np.ndarray) -> Symmetry | None:
     return Symmetry.from_axes(new)
 
 
-# --- the record-level edit ----------------------------------------------------------
+#: Size measures a metric size can refer to.
+SIZE_MEASURES = ("max", "diagonal", "height")
+
+
+def size_measure(extents: np.ndarray, measure: str) -> float:
+    """One number for a box ``extents (3,)``: its longest side (``max``), its ``diagonal``,
+    or its ``height`` (canonical up, y)."""
+    extents = np.asarray(extents, dtype=np.float64)
+    if measure == "max":
+        return float(extents.max())
+    if measure == "diagonal":
+        return float(np.linalg.norm(extents))
+    if measure == "height":
+        return float(extents[1])
+    raise ValueError(f"size measure must be one of {SIZE_MEASURES}, not {measure!r}")
+
+
+def linear_part(E: np.ndarray) -> np.ndarray:
+    """``E (4, 4)`` without its translation: rotation and scale about the origin."""
+    out = np.array(E, dtype=np.float64).reshape(4, 4)
+    out[:3, 3] = 0.0
+    return out
+
+
+def scale_to_size(E: np.ndarray, points: np.ndarray, target_m: float, measure: str = "max") -> tuple[np.ndarray, float]:
+    """``E (4, 4)`` followed by the uniform scale ``k`` about the origin after which the box
+    of the edited model has ``measure`` (:data:`SIZE_MEASURES`) ``target_m`` metres.
+
+    points: ``(n, 3)`` m, the current canonical model; the box is measured on
+    ``linear_part(E)`` (a translation does not change the size). Returns ``(k E, k)``.
+    The one place a size becomes a scale, for ``annotate --size`` and the review UI alike.
+    """
+    if not target_m > 0:
+        raise ValueError(f"target size must be positive, not {target_m!r}")
+    current = size_measure(np.ptp(trimesh.transform_points(np.asarray(points, dtype=np.float64), linear_part(E)), axis=0),
+                           measure)
+    if not current > 0:
+        raise ValueError("the model has zero size along that measure")
+    k = float(target_m) / current
+    return make_similarity(scale=k) @ np.asarray(E, dtype=np.float64), k
+
+
+def similarity_rotation(delta: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(R (3, 3), scale)`` of a similarity ``delta (4, 4)``; ``ValueError`` for a mirror,
+    a non-uniform scale, a shear or a projective bottom row."""
+    delta = np.asarray(delta, dtype=np.float64)
+    if delta.shape != (4, 4) or not np.all(np.isfinite(delta)):
+        raise ValueError("the edit must be a finite 4x4 matrix")
+    if not np.array_equal(delta[3], [0.0, 0.0, 0.0, 1.0]):
+        raise ValueError("the edit's last row must be 0 0 0 1")
+    M = delta[:3, :3]
+    if np.linalg.det(M) <= 0:
+        raise ValueError("the model is mirrored (negative scale); only rotations, moves and uniform scale are edits")
+    k = similarity_scale(delta)
+    R = M / k
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+        raise ValueError("the model is scaled non-uniformly; only rotations, moves and uniform scale are edits")
+    return R, k
+
+
+@dataclass(frozen=True)
+class ScaleChange:
+    """How the scale of an edit was decided: the record's new ``scale`` entry.
+
+    method: ``"manual-factor"`` (metres per source unit given), ``"manual-size"`` (a
+    size given) or ``"category-prior"`` (the category's typical size); metres_per_unit:
+    the absolute scale after the edit (``scale["factor"]``), which must agree with the
+    delta's scale times the record's; size_m: the size the model was scaled to (m),
+    for the size methods; measure: what ``size_m`` measures (:data:`SIZE_MEASURES`).
+    """
+
+    method: str
+    metres_per_unit: float
+    size_m: float | None = None
+    measure: str = "max"
+
+    def entry(self) -> dict:
+        out = {"factor": float(self.metres_per_unit), "method": self.method}
+        if self.size_m is not None:
+            out["size_m"] = float(self.size_m)
+        if self.measure != "max":
+            out["measure"] = self.measure
+        return out
+
+
+@dataclass(frozen=True)
+class EditProvenance:
+    """Where an edit comes from, recorded with it.
+
+    request: the edit as the person stated it (``{"rotate": ["x:90"], "size": 0.3}``),
+    appended to the record's ``edits`` log for audit; scale: how a scale change was
+    decided (``None``: the delta's scale, if any, is a factor set by hand).
+    """
+
+    request: dict = field(default_factory=dict)
+    scale: ScaleChange | None = None
+
+
+def model_points(catalog: Catalog, record_id: str) -> np.ndarray:
+    """Vertices ``(n, 3)`` m of the record's canonical ``model.glb`` (parts joined)."""
+    from .export import load_glb_parts
+    from .loading import join_parts
+
+    return join_parts(load_glb_parts(_model_glb(catalog, catalog.get(record_id)))).vertices
+
+
+def _model_glb(catalog: Catalog, rec: CatalogRecord):
+    glb = catalog.root / rec.files.get("glb", f"models/{rec.id}/model.glb")
+    if not glb.is_file():
+        raise InputError(f"model file of record {rec.id!r} is missing (re-run ingest)", glb)
+    return glb
+
+
+# --- the request form (poseforge annotate) → a delta -----------------------------------
+def edit_from_request(
+    record: CatalogRecord,
+    points: np.ndarray,
+    *,
+    up: Direction | None = None,
+    forward: Direction | None = None,
+    rotate: Iterable[str | tuple] = (),
+    flip_forward: bool = False,
+    symmetry: str | None = None,
+    scale: float | None = None,
+    size: float | None = None,
+    scale_from_category: bool = False,
+    category: str | None = None,
+    split: str | None = None,
+) -> tuple[np.ndarray, str | None, EditProvenance]:
+    """The edit a request states, as ``(delta (4, 4), symmetry, provenance)`` for
+    :func:`apply_edit`; arguments as in :func:`annotate_record`, ``points (n, 3)`` m the
+    record's current canonical model (to turn a size into a scale). Raises
+    :class:`InputError` for bad values."""
+    n_scale = sum(v is not None and v is not False for v in (scale, size, scale_from_category or None))
+    if n_scale > 1:
+        raise InputError("give only one of scale, size and scale_from_category")
+    try:
+        steps = [parse_rotation(s) for s in rotate]
+        R = np.eye(3)
+        if up is not None or forward is not None:
+            R = frame_from_up_forward(up if up is not None else "y", forward)
+        for axis, deg in steps:
+            R = rotation_matrix(axis, deg) @ R
+        if flip_forward:
+            R = rotation_matrix("y", 180.0) @ R
+        label = parse_symmetry(symmetry).name if symmetry is not None else None
+    except (ValueError, SymmetryError) as e:
+        raise InputError(f"record {record.id}: {e}") from None
+    delta = make_similarity(R)
+    scale_change = None
+    if scale is not None:
+        if not scale > 0:
+            raise InputError(f"record {record.id}: scale must be positive, not {scale}")
+        delta = make_similarity(scale=float(scale) / similarity_scale(record.T)) @ delta
+        scale_change = ScaleChange("manual-factor", float(scale))
+    elif size is not None or scale_from_category:
+        target = size
+        if scale_from_category:
+            cat = category if category is not None else record.category
+            target = category_prior(cat)
+            if target is None:
+                raise InputError(f"record {record.id}: no size prior for category {cat!r}")
+        if not target > 0:
+            raise InputError(f"record {record.id}: size must be positive, not {target}")
+        delta, k = scale_to_size(delta, points, float(target))
+        scale_change = ScaleChange("category-prior" if scale_from_category else "manual-size",
+                                   similarity_scale(record.T) * k, size_m=float(target))
+    request = {k: v for k, v in dict(up=up, forward=forward, rotate=[f"{a}:{d:g}" for a, d in steps] or None,
+                                      flip_forward=flip_forward or None, symmetry=symmetry, scale=scale, size=size,
+                                      scale_from_category=scale_from_category or None, category=category,
+                                      split=split).items()
+               if v is not None}
+    return delta, label, EditProvenance(request=request, scale=scale_change)
+
+
+# --- the one record-level edit ------------------------------------------------------------
+def apply_edit(
+    catalog_root: str | os.PathLike,
+    record_id: str,
+    delta: np.ndarray,
+    *,
+    symmetry: str | None = None,
+    provenance: EditProvenance | None = None,
+    confirm_pose: bool = False,
+    category: str | None = None,
+    split: str | None = None,
+) -> CatalogRecord:
+    """Apply an edit to record ``record_id`` of the catalog at ``catalog_root``; returns the
+    saved record.
+
+    delta: ``(4, 4)`` similarity in the record's current canonical frame, metres (rotation
+    and uniform scale are kept, the result is re-centred on its bounding-box centre).
+    symmetry: a label of :mod:`pipeline.symmetry` in the *new* frame, or ``None``: the
+    saved label carried along a rotation that maps axes onto axes, else detected again
+    (colour-aware). provenance: the request (logged in ``record.edits``) and how a scale
+    was decided. confirm_pose: a person checked the canonical frame (provenance ``pose``
+    becomes ``manual`` even without a rotation). category, split: metadata.
+
+    Provenance becomes ``manual`` for what was edited (``pose``, ``symmetry``, ``scale``,
+    ``category``); the model files are rewritten before the record. Raises
+    :class:`pipeline.errors.InputError` for a bad delta or label, or an unknown record.
+    """
+    # model file I/O needs scipy (convex hulls): imported here, so that the pure edits above
+    # import in a Blender extension installed without binary dependencies
+    from .export import extents_and_diameter, load_glb_parts, transform_parts, write_model_files
+    from .loading import join_parts
+
+    provenance = provenance if provenance is not None else EditProvenance()
+    catalog = Catalog.load(catalog_root)
+    rec = catalog.get(record_id)
+    glb = _model_glb(catalog, rec)
+    try:
+        R, k = similarity_rotation(delta)
+        new_sym = parse_symmetry(symmetry) if symmetry is not None else None
+    except (ValueError, SymmetryError) as e:
+        raise InputError(f"record {record_id}: {e}", catalog.root / CATALOG_FILE) from None
+    rotated = not np.allclose(R, np.eye(3), atol=1e-12)
+    scale_info = None
+    if provenance.scale is not None:
+        scale_info = provenance.scale.entry()
+        implied = similarity_scale(rec.T) * k
+        if not abs(scale_info["factor"] - implied) <= 1e-6 * implied:
+            raise InputError(f"record {record_id}: the scale provenance says {scale_info['factor']:.9g} m per unit, "
+                             f"the edit gives {implied:.9g}", catalog.root / CATALOG_FILE)
+    elif abs(k - 1.0) > 1e-9:
+        scale_info = {"factor": similarity_scale(rec.T) * k, "method": "manual-factor"}
+
+    parts = load_glb_parts(glb)
+    E = recenter(linear_part(delta), join_parts(parts).vertices)
+
+    new_provenance = dict(rec.provenance or {})
+    warnings = []
+    if new_sym is not None:
+        sym_label = new_sym.name
+        new_provenance["symmetry"] = "manual"
+    elif rotated:
+        mapped = rotate_symmetry(rec.symmetry, R)
+        if mapped is not None:
+            sym_label = mapped.name
+        else:
+            from .symmetry_detect import detect_symmetry, joined_color_sampler
+
+            moved = transform_parts(parts, E)
+            # colour-aware, as at ingest: a print that breaks a symmetry keeps breaking it
+            detected, _ = detect_symmetry(join_parts(moved), colors=joined_color_sampler(moved))
+            sym_label = detected.name
+            if new_provenance.get("symmetry") == "manual":
+                warnings.append(f"manual symmetry {rec.symmetry!r} could not follow a non-axis rotation; re-detected as {sym_label!r}")
+            new_provenance["symmetry"] = "auto"
+    else:
+        sym_label = rec.symmetry
+    if rotated or confirm_pose:
+        new_provenance["pose"] = "manual"
+    if scale_info is not None:
+        new_provenance["scale"] = "manual"
+    if category is not None:
+        new_provenance["category"] = "manual"
+
+    new_parts = transform_parts(parts, E)
+    rec.files_version = int(rec.files_version) + 1
+    files = write_model_files(catalog.model_dir(record_id), new_parts, version=rec.files_version)
+    extents, diameter = extents_and_diameter(join_parts(new_parts).vertices)
+    rec.T_canonical = (E @ rec.T).tolist()
+    rec.size = [float(v) for v in extents]
+    rec.diameter = float(diameter)
+    rec.symmetry = sym_label
+    rec.provenance = new_provenance
+    rec.files = files
+    if scale_info is not None:
+        previous = {key: v for key, v in (rec.scale or {}).items() if key != "previous"}
+        rec.scale = {**scale_info, "previous": previous}
+    if category is not None:
+        rec.category = category
+    if split is not None:
+        rec.split = split
+    rec.warnings = list(rec.warnings) + warnings
+    rec.edits = list(rec.edits or []) + [{key: (np.asarray(v).tolist() if isinstance(v, (np.ndarray, tuple)) else v)
+                                          for key, v in provenance.request.items()}]
+    catalog.save()
+    return rec
+
+
 def annotate_record(
     catalog_root: str | os.PathLike,
     record_id: str,
@@ -146,7 +434,8 @@ def annotate_record(
     split: str | None = None,
     confirm_pose: bool = False,
 ) -> CatalogRecord:
-    """Edit record ``record_id`` of the catalog at ``catalog_root``; returns the saved record.
+    """Edit record ``record_id`` as a request states it (what ``poseforge annotate`` does):
+    :func:`edit_from_request`, then :func:`apply_edit`; returns the saved record.
 
     up, forward: the object's real up / forward as directions of the current canonical
     frame (see the module docstring). rotate: steps ``"x:90"`` or ``("x", 90)``, applied in
@@ -156,113 +445,13 @@ def annotate_record(
     (absolute, e.g. 0.001 for a millimetre file). size: the largest canonical extent in
     metres. scale_from_category: size from the category's prior
     (:data:`pipeline.assets.scale.CATEGORY_SIZE_PRIORS`). category, split: metadata.
-    confirm_pose: a person checked the canonical frame (provenance ``pose`` becomes
-    ``manual`` even without a rotation; the review UI's save and "accept as is").
-
-    Provenance becomes ``manual`` for what was edited (``pose``, ``symmetry``,
-    ``scale``, ``category``); the model files are rewritten before the record. Raises
-    :class:`pipeline.errors.InputError` for bad values or an unknown record.
+    confirm_pose: a person checked the canonical frame as it is.
     """
     catalog = Catalog.load(catalog_root)
-    rec = catalog.get(record_id)
-    glb = catalog.root / rec.files.get("glb", f"models/{record_id}/model.glb")
-    if not glb.is_file():
-        raise InputError(f"model file of record {record_id!r} is missing (re-run ingest)", glb)
-    n_scale = sum(v is not None and v is not False for v in (scale, size, scale_from_category or None))
-    if n_scale > 1:
-        raise InputError("give only one of scale, size and scale_from_category")
-    try:
-        steps = [parse_rotation(s) for s in rotate]
-        R = np.eye(3)
-        if up is not None or forward is not None:
-            R = frame_from_up_forward(up if up is not None else "y", forward)
-        for axis, deg in steps:
-            R = rotation_matrix(axis, deg) @ R
-        if flip_forward:
-            R = rotation_matrix("y", 180.0) @ R
-        new_sym = parse_symmetry(symmetry) if symmetry is not None else None
-    except (ValueError, SymmetryError) as e:
-        raise InputError(f"record {record_id}: {e}") from None
-    rotated = not np.allclose(R, np.eye(3), atol=1e-12)
-
-    parts = load_glb_parts(glb)
-    verts = join_parts(parts).vertices
-    E = make_similarity(R)
-    scale_info = None
-    if scale is not None or size is not None or scale_from_category:
-        extents_now = np.ptp(trimesh.transform_points(verts, E), axis=0)
-        cat = category if category is not None else rec.category
-        if scale is not None:
-            if not scale > 0:
-                raise InputError(f"record {record_id}: scale must be positive, not {scale}")
-            k = float(scale) / similarity_scale(rec.T)
-            scale_info = {"factor": float(scale), "method": "manual-factor"}
-        else:
-            target = size
-            if scale_from_category:
-                target = category_prior(cat)
-                if target is None:
-                    raise InputError(f"record {record_id}: no size prior for category {cat!r}")
-            if not target > 0:
-                raise InputError(f"record {record_id}: size must be positive, not {target}")
-            k = float(target) / float(extents_now.max())
-            scale_info = {"factor": similarity_scale(rec.T) * k, "method": "category-prior" if scale_from_category else "manual-size",
-                          "size_m": float(target)}
-        E = make_similarity(scale=k) @ E
-    E = recenter(E, verts)
-
-    provenance = dict(rec.provenance or {})
-    warnings = []
-    if new_sym is not None:
-        sym_label = new_sym.name
-        provenance["symmetry"] = "manual"
-    elif rotated:
-        mapped = rotate_symmetry(rec.symmetry, R)
-        if mapped is not None:
-            sym_label = mapped.name
-        else:
-            from .symmetry_detect import detect_symmetry, joined_color_sampler
-
-            moved = transform_parts(parts, E)
-            # colour-aware, as at ingest: a print that breaks a symmetry keeps breaking it
-            detected, _ = detect_symmetry(join_parts(moved), colors=joined_color_sampler(moved))
-            sym_label = detected.name
-            if provenance.get("symmetry") == "manual":
-                warnings.append(f"manual symmetry {rec.symmetry!r} could not follow a non-axis rotation; re-detected as {sym_label!r}")
-            provenance["symmetry"] = "auto"
-    else:
-        sym_label = rec.symmetry
-    if rotated or confirm_pose:
-        provenance["pose"] = "manual"
-    if scale_info is not None:
-        provenance["scale"] = "manual"
-    if category is not None:
-        provenance["category"] = "manual"
-
-    new_parts = transform_parts(parts, E)
-    rec.files_version = int(rec.files_version) + 1
-    files = write_model_files(catalog.model_dir(record_id), new_parts, version=rec.files_version)
-    extents, diameter = extents_and_diameter(join_parts(new_parts).vertices)
-    T_new = E @ rec.T
-    edit = {k: v for k, v in dict(up=up, forward=forward, rotate=[f"{a}:{d:g}" for a, d in steps] or None,
-                                   flip_forward=flip_forward or None, symmetry=symmetry, scale=scale, size=size,
-                                   scale_from_category=scale_from_category or None, category=category, split=split).items()
-            if v is not None}
-    rec.T_canonical = T_new.tolist()
-    rec.size = [float(v) for v in extents]
-    rec.diameter = float(diameter)
-    rec.symmetry = sym_label
-    rec.provenance = provenance
-    rec.files = files
-    if scale_info is not None:
-        previous = {k: v for k, v in (rec.scale or {}).items() if k != "previous"}
-        rec.scale = {**scale_info, "previous": previous}
-    if category is not None:
-        rec.category = category
-    if split is not None:
-        rec.split = split
-    rec.warnings = list(rec.warnings) + warnings
-    rec.edits = list(rec.edits or []) + [{k: (np.asarray(v).tolist() if isinstance(v, (np.ndarray, tuple)) else v)
-                                          for k, v in edit.items()}]
-    catalog.save()
-    return rec
+    record = catalog.get(record_id)
+    points = model_points(catalog, record_id)
+    delta, label, provenance = edit_from_request(
+        record, points, up=up, forward=forward, rotate=rotate, flip_forward=flip_forward, symmetry=symmetry,
+        scale=scale, size=size, scale_from_category=scale_from_category, category=category, split=split)
+    return apply_edit(catalog_root, record_id, delta, symmetry=label, provenance=provenance, confirm_pose=confirm_pose,
+                      category=category, split=split)
