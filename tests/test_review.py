@@ -171,6 +171,11 @@ def test_apply_arguments_pass_the_delta_itself(catalog):
     sized.delta = np.diag([3.0, 3.0, 3.0, 1.0])
     hand = review.apply_arguments(box, sized)["provenance"]
     assert hand.scale.method == "manual-factor" and hand.request["scale"] == pytest.approx(3.0)
+    # ... and a typed size after that free-hand scale is a size again, its factor the delta's
+    sized.rescale(points, 0.5, "max")
+    again = review.apply_arguments(box, sized)["provenance"]
+    assert again.scale.method == "manual-size" and again.request["size"] == 0.5
+    assert again.scale.metres_per_unit == pytest.approx(similarity_scale(sized.delta) * similarity_scale(box.T), rel=1e-12)
 
 
 # --- saving through annotate_record ---------------------------------------------------
@@ -354,6 +359,16 @@ def test_ring_preview_is_the_planned_ring(catalog):
     # the shipped template is the default: 20 of 500 candidates
     default = review.ring_preview(rec.size, rec.diameter, rec.obj_id)
     assert default["T_object_cam"].shape == (20, 4, 4) and default["positions"].shape == (500, 3)
+
+
+def test_ring_preview_without_the_planner_says_why(monkeypatch):
+    """In a Blender without PyYAML the planner does not import: the preview raises a
+    clear error (the UI draws no ring and says why) instead of using a copy of the recipe."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pipeline.planning.benchmark", None)  # import fails
+    with pytest.raises(review.RingUnavailable, match="PyYAML"):
+        review.ring_preview(np.array([0.1, 0.2, 0.1]), 0.25, 1)
 
 
 def test_camera_ring_preview():

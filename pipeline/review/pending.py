@@ -143,8 +143,9 @@ class PendingEdit:
         """Scale the edited model so that its box ``measure`` is ``target_m`` m
         (:func:`rescale_delta`); ``method``: ``"manual-size"`` or ``"category-prior"``.
         Returns the factor applied."""
+        before = self.scale()  # tracked, or the delta's own after a free-hand scale
         self.delta, k = rescale_delta(self.delta, points, target_m, measure)
-        self.scale_factor = k if self.scale_factor is None else self.scale_factor * k
+        self.scale_factor = before * k
         self.scale_method, self.scale_size_m, self.scale_measure = method, float(target_m), measure
         return k
 
