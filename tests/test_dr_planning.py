@@ -18,6 +18,7 @@ from pipeline.errors import InputError
 from pipeline.frames import invert_transform, project_points
 from pipeline.planning.benchmark import load_template
 from pipeline.planning.dr import load_dr_template, plan_dr
+from pipeline.raycast import RaycastScene
 from pipeline.spec_geometry import load_canonical_mesh, object_mesh, raycast_scene_for_spec
 
 # separated placement: these tests need no Blender (physics placement: test_dr_physics.py)
@@ -142,6 +143,30 @@ def test_cameras_see_the_targets_from_the_shell(setup):
         assert max(seen) > 0
         hidden += sum(s == 0 for s in seen)
     assert hidden <= 0.1 * 4 * len(plan.specs)  # distractors hide a target now and then, not often
+
+
+def test_views_are_chosen_so_every_target_is_visible(setup):
+    _, plan, _ = setup
+    thr = plan.template["views"]["min_target_visib"]
+    planned, measured = [], []
+    for spec in plan.specs:
+        K, T = np.asarray(spec.camera.K), np.asarray(spec.camera.T_world_cam)
+        w, h = spec.camera.width, spec.camera.height
+        objs = [o for o in spec.objects if o.instance_id not in spec.frame["tags"]["wall_instance_ids"]]
+        inst = RaycastScene([object_mesh(o) for o in objs], [np.asarray(o.T_world_object) for o in objs],
+                            [o.instance_id for o in objs]).render(K, T, w, h).instance
+        fr = []
+        for t in spec.targets:
+            alone = RaycastScene([object_mesh(t)], [np.asarray(t.T_world_object)], [t.instance_id]).render(K, T, w, h)
+            amodal = (alone.instance == t.instance_id).sum()
+            fr.append((inst == t.instance_id).sum() / amodal if amodal else 0.0)
+        planned.append(spec.frame["tags"]["min_target_visib_planned"])
+        measured.append(min(fr))
+    planned, measured = np.asarray(planned), np.asarray(measured)
+    # the planner's coarse estimate agrees with a full-resolution ray cast ...
+    assert np.median(np.abs(planned - measured)) < 0.05
+    # ... and almost every kept view shows every target at least min_target_visib visible
+    assert np.mean(measured >= thr - 0.05) >= 0.9, np.sort(measured)[:10]
 
 
 def test_planning_is_deterministic_and_independent_of_the_subset(setup):

@@ -490,8 +490,9 @@ def _select_visible_views(objects: list, meshes: list, T_world_cams: np.ndarray,
     ``(indices (n_views,), min visible fraction of each kept view (n_views,))``."""
     from ..raycast import RaycastScene
 
-    s = 1.0 / max(1, int(downscale))
-    w, h = max(8, int(round(width * s))), max(6, int(round(height * s)))
+    # 1/downscale of the image, but never under 80 px wide (small targets need pixels)
+    s = max(1.0 / max(1, int(downscale)), min(1.0, 80.0 / width))
+    w, h = max(1, int(round(width * s))), max(1, int(round(height * s)))
     Ks = np.asarray(K, dtype=np.float64).copy()
     Ks[0] *= w / width
     Ks[1] *= h / height
