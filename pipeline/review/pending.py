@@ -262,7 +262,8 @@ def apply_arguments(record: CatalogRecord, edit: PendingEdit) -> dict:
     k = edit.scale()
     metres_per_unit = similarity_scale(record.T) * k
     scale = None
-    if edit.scale_method is not None and k == edit.scale_factor:
+    tracked = edit.scale_method is not None and k == edit.scale_factor  # the delta still shows the sizes set
+    if tracked:
         scale = ScaleChange(edit.scale_method, metres_per_unit, size_m=edit.scale_size_m, measure=edit.scale_measure)
         if edit.scale_method == "category-prior":
             request["scale_from_category"] = True
