@@ -306,3 +306,24 @@ def test_diameter_exact_on_small_and_close_on_dense_meshes():
     assert 0.4 * (1 - 1e-4) <= d <= 0.4 + 1e-12
     flat = np.column_stack([rng.random(100), rng.random(100), np.zeros(100)])  # qhull fails on flat sets
     assert np.isclose(extents_and_diameter(flat)[1], pdist(flat).max())
+
+
+def test_per_source_up_from_the_categories_file(tmp_path, sources):
+    """``--categories`` carries a per-source ``source_up`` (JSON entry or third CSV column),
+    which overrides ``--source-up`` for that source only; a bad value names the file."""
+    from pipeline.errors import InputError
+
+    cats = tmp_path / "cats.json"
+    cats.write_text(json.dumps({"can_mm": {"category": "can", "source_up": "z"}, "two_part": "toy"}))
+    assert _cli([str(sources / "can_mm.stl"), str(sources / "two_part.glb"), "--catalog", str(tmp_path / "cat"),
+                 "--categories", str(cats), "--source-up", "auto", "-q"]) == 0
+    recs = {r.category: r for r in Catalog.load(tmp_path / "cat")}
+    assert recs["can"].orientation["declared_by"] == "--source-up z"
+    assert "--source-up auto" in recs["toy"].orientation["declared_by"]
+    csv_file = tmp_path / "cats.csv"
+    csv_file.write_text("stem,category,source_up\ncan_mm,can,y\ntwo_part,toy\n")
+    assert ingest_mod.load_source_up_map(csv_file) == {"can_mm": "y"}
+    csv_file.write_text("can_mm,can,up\n")
+    with pytest.raises(InputError, match="source_up must be one of y, z, auto, not 'up'") as err:
+        ingest_mod.load_source_up_map(csv_file)
+    assert str(csv_file) in str(err.value)

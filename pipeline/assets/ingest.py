@@ -176,6 +176,37 @@ def load_category_map(path: str | os.PathLike) -> dict:
     return out
 
 
+def load_source_up_map(path: str | os.PathLike) -> dict:
+    """Per-source up axes from the same file as :func:`load_category_map`: a JSON
+    ``{stem: {"category": ..., "source_up": "y"|"z"|"auto"}}`` or a CSV's optional third
+    column (``stem,category,source_up``). Returns ``{stem: source_up}`` for the entries
+    that have one; a value other than y, z, auto raises :class:`InputError` naming the file."""
+    import csv
+
+    path = Path(path)
+    out = {}
+    if path.suffix.lower() == ".csv":
+        try:
+            with open(path, newline="", encoding="utf-8") as f:
+                rows = [(n, r) for n, r in enumerate(csv.reader(f), 1) if len(r) >= 3 and r[2].strip()
+                        and not r[0].startswith("#") and not (n == 1 and r[:3] == ["stem", "category", "source_up"])]
+        except OSError as e:
+            raise InputError(f"cannot read: {e}", path) from None
+        entries = [(n, r[0].strip(), r[2].strip()) for n, r in rows]
+    else:
+        data = read_json(path)
+        if not isinstance(data, dict):
+            raise InputError("expected a JSON object {stem: category}", path)
+        entries = [(stem, stem, v.get("source_up")) for stem, v in data.items()
+                   if isinstance(v, dict) and v.get("source_up") is not None]
+    for where, stem, up in entries:
+        if up not in SOURCE_UP_CHOICES:
+            raise InputError(f"{'line' if isinstance(where, int) else 'entry'} {where!r}: source_up must be one of "
+                             f"{', '.join(SOURCE_UP_CHOICES)}, not {up!r}", path)
+        out[str(stem)] = up
+    return out
+
+
 def record_id_for(path: str | os.PathLike, sha256: str) -> str:
     """Stable id ``<stem>-<sha256[:8]>``; characters other than ``[A-Za-z0-9_-]`` → ``_``."""
     stem = re.sub(r"[^A-Za-z0-9_-]+", "_", Path(path).stem).strip("_") or "model"

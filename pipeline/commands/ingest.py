@@ -36,7 +36,9 @@ def add_parser(subparsers) -> None:
     obj.add_argument("--limit", type=int, metavar="N", help="ingest only the first N selected objects (by uid)")
     p.add_argument("--category", help="category of every SRC model (enables the size prior)")
     p.add_argument("--categories", metavar="FILE",
-                   help="categories by file stem: JSON {stem: category} (samples.json works) or CSV stem,category")
+                   help="categories by file stem: JSON {stem: category} (samples.json works) or CSV stem,category; "
+                        "per-source up axes as {stem: {\"category\": ..., \"source_up\": \"z\"}} or a third CSV "
+                        "column (overrides --source-up for that source)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="parallel worker processes (default: the number of cores)")
     p.add_argument("--face-budget", type=int, default=None, metavar="N",
@@ -73,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
         collect_sources,
         ingest,
         load_category_map,
+        load_source_up_map,
     )
     from ..assets.loading import DEFAULT_FACE_BUDGET
 
@@ -89,7 +92,9 @@ def run(args: argparse.Namespace) -> int:
         items = [SourceItem(it.path, category=args.category) for it in items]
     if args.categories:
         by_stem = load_category_map(args.categories)
-        items = [SourceItem(it.path, category=by_stem.get(Path(it.path).stem)) for it in items]
+        up_by_stem = load_source_up_map(args.categories)
+        items = [SourceItem(it.path, category=by_stem.get(Path(it.path).stem),
+                            source_up=up_by_stem.get(Path(it.path).stem)) for it in items]
     if args.objaverse_root:
         from ..assets import objaverse
 
