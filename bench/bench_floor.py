@@ -11,6 +11,9 @@
 4. Printed: seconds per image end to end and peak RSS (poseforge's worker vs the bare
    process), and their ratios poseforge / floor (target ≤ 1.05 on the CPU, and peak RSS
    ≤ floor + 100 MB).
+5. Ground-truth options on the same frames: what the executor's Cycles GT passes cost
+   (depth/ids at 1 spp + one amodal pass per target) against Embree ray casting of the
+   same meshes at pixel centres, and how far apart they are.
 
     .venv/bin/python bench/bench_floor.py [--images 3] [--device cpu] [--json out.json]
 
@@ -98,6 +101,47 @@ def run_poseforge(catalog: Path, out: Path, args, depth: str) -> dict:
             "slowest_frame_s": frames[0]["seconds"] if frames else None}
 
 
+def gt_options(out: Path) -> dict:
+    """Ground-truth cost of the Cycles passes the executor rendered (from the frames'
+    meta) against Embree ray casting of the same specs at pixel centres, and how far
+    apart their depth / ids / amodal masks are."""
+    import numpy as np
+
+    from pipeline.raw_frame import read_raw_frame
+    from pipeline.raycast import RaycastScene
+    from pipeline.scene_spec import SceneSpec
+    from pipeline.spec_geometry import object_mesh, raycast_scene_for_spec
+
+    cyc_gt = cyc_am = rgb = ray_s = 0.0
+    dz_all, inst_bad, am_bad, n = [], 0, 0, 0
+    for frame_dir in sorted((out / ".poseforge" / "raw").glob("*/*/*")):
+        meta = json.loads((frame_dir / "meta.json").read_text())
+        passes = meta["render_passes"]
+        cyc_gt += passes.get("gt", 0.0)
+        cyc_am += passes.get("amodal", 0.0)
+        rgb += passes.get("rgb", 0.0)
+        spec = SceneSpec.from_dict(json.loads((frame_dir / "spec.json").read_text()))
+        cam = spec.camera
+        K, T = np.asarray(cam.K), np.asarray(cam.T_world_cam)
+        t0 = time.process_time()
+        res = raycast_scene_for_spec(spec).render(K, T, cam.width, cam.height)
+        amodal = {o.instance_id: RaycastScene([object_mesh(o)], [np.asarray(o.T_world_object)], [o.instance_id])
+                  .render(K, T, cam.width, cam.height).depth > 0 for o in spec.targets}
+        ray_s += time.process_time() - t0
+        frame = read_raw_frame(frame_dir, rgb=False)
+        same = (frame.instance == res.instance) & (frame.depth > 0)  # edge pixels that differ are counted apart
+        dz_all.append(np.abs(frame.depth[same] - res.depth[same]).astype(np.float64) * 1e3)
+        inst_bad += int((frame.instance != res.instance).sum())
+        am_bad += sum(int((frame.amodal[k] != v).sum()) for k, v in amodal.items() if k in frame.amodal)
+        n += 1
+    n = max(1, n)
+    dz = np.concatenate(dz_all) if dz_all else np.zeros(1)
+    return {"images": n, "cycles_gt_s": (cyc_gt + cyc_am) / n, "cycles_depth_ids_s": cyc_gt / n,
+            "cycles_amodal_s": cyc_am / n, "rgb_s": rgb / n,
+            "cycles_share_of_frame": (cyc_gt + cyc_am) / max(1e-9, cyc_gt + cyc_am + rgb), "raycast_s": ray_s / n,
+            "median_depth_diff_mm": float(np.median(dz)), "max_depth_diff_mm": float(dz.max()), "instance_mismatch_px": inst_bad, "amodal_mismatch_px": am_bad}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--images", type=int, default=3, help="images per run (views x visibility levels of one object)")
@@ -163,6 +207,13 @@ def main(argv=None) -> int:
     if backend != "CPU":
         print(f"images per second on {backend}: poseforge {1.0 / figures['ideal']['s_per_image']:.2f}, "
               f"floor {1.0 / floor['s_per_image']:.2f}")
+    figures["ground_truth"] = gt_options(work / "pf_ideal")
+    g = figures["ground_truth"]
+    print(f"ground truth per image: Cycles passes {g['cycles_gt_s']:.3f} s (depth/ids {g['cycles_depth_ids_s']:.3f} + "
+          f"amodal {g['cycles_amodal_s']:.3f}; RGB render {g['rgb_s']:.2f} s, GT = {g['cycles_share_of_frame']:.1%} of the "
+          f"frame) vs Embree ray casting {g['raycast_s']:.3f} s on one core; depth |diff| median {g['median_depth_diff_mm']:.5f} / max {g['max_depth_diff_mm']:.4f} mm "
+          f"(pixels with the same id), "
+          f"instance mismatches {g['instance_mismatch_px']} px, amodal mismatches {g['amodal_mismatch_px']} px")
     print(f"load average at end: {figures['load_end']}")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))

@@ -205,7 +205,7 @@ def resolve_device(device: str | None, backend: str, command: list, env: dict) -
 def render_frames(
     specs: Iterable[dict],
     raw_root: str | Path,
-    workers: int = 1,
+    workers: int | None = 1,
     blender: str | None = None,
     backend: str = "local",
     retries: int = 1,
