@@ -327,3 +327,20 @@ def test_per_source_up_from_the_categories_file(tmp_path, sources):
     with pytest.raises(InputError, match="source_up must be one of y, z, auto, not 'up'") as err:
         ingest_mod.load_source_up_map(csv_file)
     assert str(csv_file) in str(err.value)
+
+
+def test_a_manual_edit_makes_the_orientation_manual(tmp_path, sources):
+    """annotate (and the review UI's save) set the axes by hand: the record's orientation
+    says ``manual`` with full confidence and keeps the proposal's figures under ``proposed``."""
+    from pipeline import review
+
+    ingest([SourceItem(str(sources / "drill.glb"), record_id="drill")], tmp_path / "cat", workers=1)
+    before = Catalog.load(tmp_path / "cat").get("drill").orientation
+    assert before["up_source"] in ("declared", "stability") and before["up_confidence"] < 1.0
+    annotate_record(tmp_path / "cat", "drill", rotate=["y:90"])
+    rec = Catalog.load(tmp_path / "cat").get("drill")
+    o = rec.orientation
+    assert o["up_source"] == "manual" and o["up_confidence"] == 1.0 and o["forward_sign_guess"] is False
+    assert o["proposed"] == before and review.review_confidence(rec) == 1.0
+    annotate_record(tmp_path / "cat", "drill", rotate=["y:90"])  # a second edit keeps the first proposal
+    assert Catalog.load(tmp_path / "cat").get("drill").orientation["proposed"] == before

@@ -403,6 +403,13 @@ def apply_edit(
     rec.diameter = float(diameter)
     rec.symmetry = sym_label
     rec.provenance = new_provenance
+    if rotated or confirm_pose:  # a person set or confirmed the axes: the proposal's figures move aside
+        old = rec.orientation or {}
+        proposed = old.get("proposed") if old.get("up_source") == "manual" else \
+            ({key: v for key, v in old.items() if key != "proposed"} or None)
+        rec.orientation = {"up_source": "manual", "forward_source": "manual", "up_confidence": 1.0,
+                           "forward_confidence": 1.0, "forward_sign_guess": False,
+                           "up_reason": "set or confirmed by a person (annotate / review UI)", "proposed": proposed}
     rec.files = files
     if scale_info is not None:
         previous = {key: v for key, v in (rec.scale or {}).items() if key != "previous"}
