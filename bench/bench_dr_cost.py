@@ -4,7 +4,10 @@ Plans real ``render dr`` scenes of the built-in sample catalog with every ingred
 (baked texture variants, BOP distractors from pybullet_data meshes, CC-Textures-layout
 floor and walls, physics placement, view selection) at ``--resolution`` (640x480) and
 ``--samples`` (16, OIDN as the template says), renders them with one single-threaded
-worker (one core) and annotates them, then projects:
+worker (one core) and annotates them. Figures are **CPU seconds** (the worker's
+and the physics jobs' user + system time, the planner's own process time): on a
+shared machine wall time says more about the neighbours than about poseforge, and a
+single-threaded process's CPU time is its wall time on an idle core. Then it projects:
 
 * images per hour per core (RGB + ground-truth passes + annotation + planning share);
 * the wall time of the recipe's 40k-image set (400 scenes x 100 views, one object) on
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import sys
 import tempfile
 import time
@@ -39,6 +43,11 @@ from pipeline.jobs import render_frames
 from pipeline.planning.dr import TEXTURED_MODELS_DIR, plan_dr
 
 RECIPE_IMAGES, RECIPE_SCENES = 40000, 400
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def main() -> int:
@@ -65,31 +74,34 @@ def main() -> int:
         except InputError:
             bop = None
         out = root / "ds"
-        t0 = time.perf_counter()
+        t0, c0, k0 = time.perf_counter(), time.process_time(), _children_cpu()
         plan = plan_dr(catalog, out / TEXTURED_MODELS_DIR, record_ids=[rec.id], textures_from=tex, distractors_from=bop,
                        overrides={"scenes_per_object": args.scenes, "views.n_views": args.views,
                                   "camera.resolution": [w, h], "render.samples": args.samples})
-        t_plan = time.perf_counter() - t0
+        t_plan_wall = time.perf_counter() - t0
+        t_plan = (time.process_time() - c0) + (_children_cpu() - k0)  # planner + physics jobs
         # planning = per-object variant pool (once) + per-scene layout, physics, cameras
         physics_s = sum(s.get("seconds") or 0.0 for s in plan.metadata["placement"]["scenes"] if s)
         raw = out / ".poseforge" / "raw"
-        t0 = time.perf_counter()
+        t0, k0 = time.perf_counter(), _children_cpu()
         summary = render_frames([s.to_dict() for s in plan.specs], raw, workers=1, threads=1, progress=False)
         t_render = time.perf_counter() - t0
+        cpu_render = _children_cpu() - k0  # the worker (exited): start-up included
         passes = {"rgb": [], "gt": [], "amodal": []}
         for meta in sorted(raw.rglob("meta.json")):
             rp = read_json(meta).get("render_passes", {})
             for k in passes:
                 passes[k].append(float(rp.get(k, 0.0)))
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         write_dr_dataset(plan, raw, out)
-        t_write = time.perf_counter() - t0
+        t_write = time.process_time() - t0
     n = summary.rendered
-    steady = summary.frames[1:] or summary.frames
-    s_frame = sum(f["seconds"] for f in steady) / len(steady)  # worker round trip per frame, start-up excluded
-    rgb = sum(passes["rgb"]) / n
-    gt_cpu = (sum(passes["gt"]) + sum(passes["amodal"])) / n
-    other = max(0.0, s_frame - rgb - gt_cpu)  # scene build, file writes
+    s_frame = cpu_render / n  # CPU per frame, worker start-up spread over the frames
+    # the per-pass split: each pass's share of the worker's wall time per request, applied to the CPU total
+    wall = sum(f["seconds"] for f in summary.frames)
+    rgb = s_frame * sum(passes["rgb"]) / wall if wall else 0.0
+    gt_cpu = s_frame * (sum(passes["gt"]) + sum(passes["amodal"])) / wall if wall else 0.0
+    other = max(0.0, s_frame - rgb - gt_cpu)
     plan_per_scene = t_plan / args.scenes
     annotate = t_write / n
     per_image_core = s_frame + annotate + plan_per_scene / 100.0  # a recipe scene has 100 views
@@ -99,7 +111,7 @@ def main() -> int:
                                  "build_and_write": round(other, 3), "annotate": round(annotate, 3),
                                  "planning_share": round(plan_per_scene / 100.0, 4)},
         "planning_s_per_scene": round(plan_per_scene, 2), "physics_s_per_scene": round(physics_s / args.scenes, 2),
-        "render_wall_s": round(t_render, 1),
+        "render_wall_s": round(t_render, 1), "plan_wall_s": round(t_plan_wall, 1),
         "images_per_hour_per_core": round(3600.0 / per_image_core, 1),
         "recipe_40k_hours": {
             f"{args.cores}_cores": round(RECIPE_IMAGES * per_image_core / args.cores / 3600.0, 1),
