@@ -20,6 +20,19 @@ target visibility), ``visibility_target``, ``visibility_planned`` (measured by r
 casting the planned scene), ``visibility_reached``, ``occluder_mode``,
 ``occluder_shape``, ``occluder_attempts``.
 
+Which records: the template's ``records`` section — ``split`` (the held-out ``test``
+records by default: the benchmark is open-set; ``train`` or ``all``) and
+``require_reviewed`` (refuse models whose frame or symmetry provenance is still
+``auto``, :func:`check_reviewed`); unreviewed models are listed in
+``metadata["unreviewed"]`` either way. Occluder pools are drawn from the whole catalog.
+
+Reproducing a benchmark elsewhere: ``metadata["assets"]`` pins every model used (targets
+and occluders: ids, split, source sha256, sha256 of ``model.glb`` / ``model.ply``);
+:func:`reproduction_record` adds the template's name and sha256, the CLI overrides, the
+seed and the occluder pools (``dataset.json["reproduce"]``); :func:`plan_from_dataset`
+re-plans exactly that benchmark from another catalog holding the same files (obj_ids
+and splits as recorded), refusing when a model's sha256 differs.
+
 The executor renders every ``plan.specs[i]`` into ``raw_frame_dir(raw_root, spec)``
 and then calls :func:`pipeline.bop.writer.write_benchmark_dataset`.
 """
