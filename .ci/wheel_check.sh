@@ -6,7 +6,8 @@
 #
 # Dependencies are installed offline from a wheel cache ($POSEFORGE_WHEELHOUSE, default
 # ~/.cache/poseforge/wheelhouse), filled by `pip download` only when something is missing
-# (the bpy wheel alone is ~350 MB), so a second run downloads nothing.
+# (the bpy wheel alone is ~350 MB), so a second run downloads nothing; no bytecode is
+# compiled at install (bpy and scipy hold thousands of modules; this run imports few).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO="$(pwd)"
@@ -28,11 +29,11 @@ echo "wheel check: installing $(basename "$WHEEL") into a fresh venv"
 "$PY" -m venv "$WORK/venv"
 VPIP=("$WORK/venv/bin/python" -m pip --disable-pip-version-check)
 mkdir -p "$WHEELHOUSE"
-if ! "${VPIP[@]}" install -q --no-index --find-links "$WHEELHOUSE" "$WHEEL[blender]" 2>"$WORK/offline.log"; then
+if ! "${VPIP[@]}" install -q --no-compile --no-index --find-links "$WHEELHOUSE" "$WHEEL[blender]" 2>"$WORK/offline.log"; then
     echo "wheel check: filling the wheel cache $WHEELHOUSE"
     "${VPIP[@]}" download -q -d "$WHEELHOUSE" "$WHEEL[blender]" 2>&1 | quiet_pip
     rm -f "$WHEELHOUSE"/poseforge-*.whl   # the package itself always comes from this build
-    "${VPIP[@]}" install -q --no-index --find-links "$WHEELHOUSE" "$WHEEL[blender]" 2>&1 | quiet_pip
+    "${VPIP[@]}" install -q --no-compile --no-index --find-links "$WHEELHOUSE" "$WHEEL[blender]" 2>&1 | quiet_pip
 fi
 "$WORK/venv/bin/python" -c "import pipeline" || { echo "wheel check: install failed"; cat "$WORK/offline.log"; exit 1; }
 echo "wheel check: installed in $((SECONDS - t0)) s"
