@@ -155,11 +155,15 @@ def add_dr_parser(sub) -> None:
     d = sub.add_parser(
         "dr",
         help="render domain-randomized BOP train_pbr fine-tuning sets (OnePoseViaGen recipe)",
-        description=("Per novel catalog object: scenes holding the original and texture variants of it (each its own "
-                     "BOP obj_id and model), random catalog and primitive distractors resting on a floor with a random "
-                     "procedural material, random lights, and cameras on a shell around the targets; rendered with "
-                     "Blender (RGB, depth, masks) into a BOP train_pbr split. Re-running resumes. Defaults come from "
-                     "scene_templates/dr.yaml (400 scenes x 100 views = 40k images per object)."),
+        description=("Per novel catalog object: scenes holding the original and texture variants of it drawn from a "
+                     "pool (baked procedural textures, recolourings, or external textured meshes from --variants-from, "
+                     "aligned and shape-checked; each its own BOP obj_id and model), distractors (BOP models from "
+                     "--distractors-from at their own size, catalog objects, target-sized primitives) dropped with "
+                     "rigid-body physics onto a floor inside walls (CC-Textures sets from --textures-from, else "
+                     "procedural materials), random lights, and cameras on a shell around the targets chosen so every "
+                     "target is visible; rendered with Blender (RGB, depth, masks) into a BOP train_pbr split. "
+                     "Re-running resumes. Defaults come from scene_templates/dr.yaml (400 scenes x 100 views = 40k "
+                     "images per object)."),
     )
     _add_io_arguments(d, "dr.yaml")
     d.add_argument("--scenes", type=_positive_int, metavar="N", help="scenes per object (template: 400)")
