@@ -44,12 +44,14 @@ occluders:                   # one per occluded frame, like a neighbouring objec
   shape_weights: [0.6, 0.2, 0.2]
   size_factor: [0.5, 1.0]    # size in target bounding diameters; a catalog object keeps its
                              # natural size inside this band
-  max_size_factor: 1.8       # bounding diameter cap (only the last-resort box exceeds it)
+  max_size_factor: 2.2       # bounding diameter cap (only the last-resort box exceeds it)
   aspect: [0.5, 1.0]         # a primitive's depth / width: blocks and cans, not slabs
   height_factor: [0.8, 1.3]  # a standing primitive's height in target heights
   growth: 1.3                # size factor after a placement that hid too little
   gap_factor: 0.1            # clearance to the target's bounding sphere, in radii
-  camera_clearance: 0.3      # near face at least this share of the camera distance from it
+  camera_clearance: 0.3      # a standing occluder keeps this share of the horizontal camera
+                             # distance short of the camera's foot point (floating: of the
+                             # camera distance from the camera)
   catalog_pool: 4            # other catalog objects available as occluders per target
   materials: [wood, metal, fabric, tiles, concrete, marble, paper]   # textured presets
 

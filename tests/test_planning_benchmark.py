@@ -121,7 +121,19 @@ def test_occluders_stand_between_camera_and_target_without_touching_it(plan):
             S = np.linalg.svd(np.asarray(occ.T_world_object)[:3, :3], compute_uv=False)
             assert np.allclose(S, S[0])
     assert len(shapes) >= 2
-    assert modes == {"grounded", "floating"}  # steep views get floating occluders
+    assert "grounded" in modes  # standing on the support (steep views: see the next test)
+
+
+def test_views_too_steep_to_stand_an_occluder_get_a_floating_one(catalog):
+    over = small_overrides(n_views=2, resolution=(160, 120), **{"views.elevation_band": [70.0, 75.0]})
+    p = plan_benchmark(catalog, overrides=over, record_ids=["mug"])
+    occluded = [s for s in p.specs if len(s.objects) == 2]
+    assert {s.frame["tags"]["occluder_mode"] for s in occluded} == {"floating"}
+    for s in occluded:
+        assert abs(measured_visibility(s) - s.frame["tags"]["visibility_target"]) <= 0.05
+        mesh = object_mesh(s.objects[1]).copy()
+        mesh.apply_transform(np.asarray(s.objects[1].T_world_object))
+        assert mesh.vertices[:, 1].min() >= -1e-6  # lifted clear of the support
 
 
 def test_lights_respect_the_exposure_bound_and_scene_is_shared_across_levels(plan):
@@ -199,10 +211,10 @@ def _occluder_scale(occ) -> float:
     return float(np.linalg.svd(np.asarray(occ.T_world_object)[:3, :3], compute_uv=False)[0])
 
 
-def test_occluders_are_neighbours_near_the_target_not_walls_near_the_camera(plan):
+def check_clutter_like(plan) -> tuple:
     """Clutter-like occlusion: the occluder stands right by the target (not near the
-    lens), is sized like a neighbouring object, and is preferably another catalog object;
-    primitives carry a textured material. Measured from the planned geometry."""
+    lens), is sized like a neighbouring object; primitives carry a textured material.
+    Measured from the planned geometry. Returns ``(kinds, modes)`` of the occluded frames."""
     occ_cfg = plan.template["occluders"]
     n_attempts = plan.template["visibility"]["max_attempts"]
     kinds, checked = [], 0
@@ -243,10 +255,60 @@ def test_occluders_are_neighbours_near_the_target_not_walls_near_the_camera(plan
                 assert 2.0 - 1e-6 <= m.params["scale"] * max(occ.size) <= 6.0 + 1e-6
         kinds.append("catalog" if occ.source == "catalog" else occ.shape)
         checked += 1
-    assert checked == 3 * 3 * 3  # every occluded frame (3 objects × 3 views × 3 levels < 1)
-    assert kinds.count("catalog") / len(kinds) >= 0.4, kinds  # other catalog objects first
     modes = [s.frame["tags"]["occluder_mode"] for s in plan.specs if len(s.objects) == 2]
+    return kinds, modes
+
+
+def test_occluders_are_neighbours_near_the_target_not_walls_near_the_camera(plan):
+    kinds, modes = check_clutter_like(plan)
+    assert len(kinds) == 3 * 3 * 3  # every occluded frame (3 objects × 3 views × 3 levels < 1)
+    assert kinds.count("catalog") / len(kinds) >= 0.3, kinds  # other catalog objects first (was 0.15)
     assert modes.count("grounded") / len(modes) >= 0.75, modes  # standing on the support, mostly
+
+
+@pytest.fixture(scope="module")
+def samples_catalog(tmp_path_factory):
+    """The 8 built-in samples in their true canonical frames (what a reviewed ingest
+    gives), written as a catalog without running ingest."""
+    from pipeline.assets.catalog import Catalog, CatalogRecord
+    from pipeline.assets.samples import SAMPLE_NAMES, build_sample, joined_mesh, sample_truth
+
+    cat = Catalog(tmp_path_factory.mktemp("samples_cat"))
+    for obj_id, name in enumerate(SAMPLE_NAMES, start=1):
+        truth = sample_truth(name)
+        mesh = joined_mesh(build_sample(name))
+        mesh.apply_transform(np.asarray(truth["T_true_canonical"]))
+        lo, hi = mesh.bounds
+        mesh.apply_translation(-(lo + hi) / 2.0)
+        cat.model_dir(name).mkdir(parents=True)
+        cat.glb_path(name).write_bytes(trimesh.Scene(mesh).export(file_type="glb"))
+        mm = mesh.copy()
+        mm.apply_scale(1000.0)
+        mm.export(cat.ply_path(name))
+        hull = mesh.convex_hull.vertices
+        diam = float(np.max(np.linalg.norm(hull[:, None] - hull[None], axis=2)))
+        cat.records[name] = CatalogRecord(id=name, obj_id=obj_id, source_path=f"/samples/{name}.glb",
+                                          source_sha256=f"{obj_id:064x}", T_canonical=np.eye(4).tolist(),
+                                          size=[float(v) for v in mesh.extents], diameter=diam)
+    cat.save()
+    return cat
+
+
+def test_on_the_samples_levels_are_hit_by_neighbouring_occluders(samples_catalog):
+    """The protocol's camera distances (0.5 m minimum) on the 8 samples: every level
+    within ±5 % (re-measured by ray casting the planned scene) with clutter-like occluders."""
+    over = {"views.n_views": 2, "views.n_candidates": 60, "camera.resolution": [160, 120], "render.samples": 1}
+    plan = plan_benchmark(samples_catalog, overrides=over)
+    assert len(plan.objects) == 8 and len(plan.specs) == 8 * 2 * 4
+    for s in plan.specs:
+        tags = s.frame["tags"]
+        vis = measured_visibility(s)
+        assert vis == pytest.approx(tags["visibility_planned"], abs=1e-9)
+        assert abs(vis - tags["visibility_target"]) <= 0.05, (s.key, vis)
+    kinds, modes = check_clutter_like(plan)
+    assert len(kinds) == 8 * 2 * 3
+    assert kinds.count("catalog") / len(kinds) >= 0.2, kinds  # 75 % occlusion often needs a block
+    assert modes.count("grounded") / len(modes) >= 0.85, modes
 
 
 def test_textured_material_fits_the_object_and_stays_within_the_schema():

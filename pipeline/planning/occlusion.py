@@ -10,7 +10,7 @@ preferably another ``catalog`` object (its own textures, its natural size when t
 a neighbour's), else a ``box`` or ``cylinder`` block (depth 0.5–1 × its width, not a
 slab) with a textured procedural material (:func:`.materials.fit_to_object`). Sizes are
 relative to the target: ``size_factor`` (0.5–1 target bounding diameters by default),
-never above ``max_size_factor`` (1.8) but for the last resort below.
+never above ``max_size_factor`` (2.2) but for the last resort below.
 
 * **grounded** (preferred): the occluder stands on the support right in front of the
   target (its far face a ``gap`` from the target's bounding sphere), so it is at about
@@ -185,20 +185,15 @@ def _ground_room(view: TargetView, center: np.ndarray, radius: float, params: di
     eye = view.eye
     hv = eye - center
     hv[1] = 0.0
-    dist = float(np.linalg.norm(eye - center))
-    room = float(np.linalg.norm(hv)) - radius * (1.0 + params["gap_factor"]) - params["camera_clearance"] * dist
-    return room - 2.0 * radius * params["size_factor"][0] * params["aspect"][0]
+    return _grounded_room(float(np.linalg.norm(hv)), radius, params) - 2.0 * radius * params["size_factor"][0] * params["aspect"][0]
 
 
-def _sight_height(eye: np.ndarray, center: np.ndarray, radius: float, ground_dist: float) -> float:
-    """Height (world y) of the sight line from ``eye`` to the top of the target's
-    bounding sphere where it passes ``ground_dist`` metres (horizontally) in front of
-    the target: an occluder standing there must reach it to hide the target's top."""
-    hv = eye - center
-    hv[1] = 0.0
-    dist_h = float(np.linalg.norm(hv))
-    frac = 1.0 - ground_dist / dist_h
-    return float(eye[1] + frac * (center[1] + radius - eye[1]))
+def _grounded_room(dist_h: float, radius: float, params: dict) -> float:
+    """Room (m, along the ground) for a standing occluder between the target's bounding
+    sphere (plus the gap) and the camera's foot point, kept ``camera_clearance`` × the
+    horizontal camera distance short of the foot point. Measured on the ground, since a
+    steep camera is high above anything standing there."""
+    return dist_h * (1.0 - float(params["camera_clearance"])) - radius * (1.0 + float(params["gap_factor"]))
 
 
 def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground_y: float | None,
@@ -230,7 +225,7 @@ def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground
     dist_h = float(np.linalg.norm(hv))
     if grounded:
         u = hv / dist_h
-        room = dist_h - (radius + gap) - float(params["camera_clearance"]) * dist
+        room = _grounded_room(dist_h, radius, params)
     else:
         u = (eye - center) / dist
         room = dist - (radius + gap) - float(params["camera_clearance"]) * dist
@@ -358,14 +353,15 @@ def plan_occluder(
     for attempts in range(1, n_attempts + 1):
         drawn = shapes[int(rng.choice(len(shapes), p=weights))]
         # Neighbours on the support first, of one kind per frame (a catalog neighbour that
-        # hid too little comes back larger rather than turning into a box); only the last
-        # tries float on the line of sight (steep views), and the very last is a box
-        # grown past the size cap, which can always hide enough.
+        # hid too little comes back larger rather than turning into a box), then blocks,
+        # which can be as tall as the size cap allows; only the last try floats on the
+        # line of sight (and every try, where the view is too steep for a standing one):
+        # a box grown past the cap, which can always hide enough.
         last = attempts == n_attempts and attempts > 1
         grounded = can_ground and attempts <= max(1, n_attempts - 1)
         if attempts == 1:
             first_shape = drawn
-        shape = first_shape if grounded else drawn
+        shape = drawn if not grounded else (first_shape if attempts <= max(1, n_attempts - 3) else "box")
         if not grounded and best is not None and best[2].mode == "grounded":
             if best[0] <= tol:
                 break  # a neighbour on the support within tolerance beats any floating one
