@@ -23,6 +23,8 @@ class BuildPyWithData(build_py):
         if getattr(self, "editable_mode", False):
             return  # the editable package reads the source folders directly
         for name in DATA_DIRS:
+            if not (ROOT / name).is_dir():  # e.g. an sdist built without MANIFEST.in
+                raise FileNotFoundError(f"{ROOT / name}: data folder missing; the wheel would ship without it")
             for src in sorted((ROOT / name).rglob("*")):
                 if src.is_file() and src.suffix in DATA_SUFFIXES:
                     dst = Path(self.build_lib) / "pipeline" / "_data" / src.relative_to(ROOT)
