@@ -3,6 +3,7 @@ pairs), resumable, and the protocols a method implements."""
 from __future__ import annotations
 
 import json
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -68,6 +69,14 @@ def _read_progress(path: Path) -> dict:
     return done
 
 
+def _record_failure(method, scene_id: int, im_id: int, reason: str) -> None:
+    failures = getattr(method, "failures", None)
+    if isinstance(failures, list):
+        failures.append({"scene_id": scene_id, "im_id": im_id, "reason": reason})
+    else:
+        print(f"scene {scene_id} image {im_id}: {reason}", file=sys.stderr)
+
+
 def _progress_path(out_path: Path) -> Path:
     return out_path.with_name(out_path.name + ".progress.jsonl")
 
@@ -87,7 +96,9 @@ def run_method(
     method takes per query is recorded in each prediction's ``time`` unless it set it.
     ``mode`` defaults to the method's ``query_mode`` (else category-level).
 
-    Resumable: each finished query is appended to ``<out>.progress.jsonl`` at once; a
+    A query whose inputs cannot be read or whose geometry degenerates (``InputError``,
+    ``ValueError``, ``LinAlgError``) is recorded in ``method.failures`` and skipped;
+    it is asked again by a re-run. Resumable: each finished query is appended to ``<out>.progress.jsonl`` at once; a
     re-run after an interruption skips those, and the progress file is removed once the
     results file is written."""
     out_path = Path(out_path)
@@ -109,7 +120,13 @@ def run_method(
                 except InputError:
                     pass  # a damaged record: ask again
             t0 = time.perf_counter()
-            preds = method.predict(query)
+            try:
+                preds = method.predict(query)
+            except (InputError, ValueError, np.linalg.LinAlgError) as e:
+                # one unreadable image or degenerate geometry costs that image only
+                # (a method process that died is a PoseforgeError and stops the run)
+                _record_failure(method, query.scene_id, query.im_id, f"{type(e).__name__}: {e}")
+                continue
             elapsed = time.perf_counter() - t0
             for p in preds:
                 if p.time < 0:
@@ -137,7 +154,11 @@ def _run_pairs(ds, method, out_path, name, progress, progress_path, done) -> lis
                                               np.asarray(items[0]["R"], dtype=np.float64), time=float(items[0]["time"])))
                 continue
             t0 = time.perf_counter()
-            R = method.predict_pair(pq)
+            try:
+                R = method.predict_pair(pq)
+            except (InputError, ValueError, np.linalg.LinAlgError) as e:
+                _record_failure(method, pq.scene_id, pq.query.im_id, f"pair with image {pq.ref.im_id}: {e}")
+                continue
             elapsed = time.perf_counter() - t0
             items = []
             if R is not None:

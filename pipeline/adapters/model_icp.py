@@ -108,8 +108,10 @@ def render_and_compare(model: Model, al: Alignment, depth: np.ndarray, mask: np.
     least 1 cm."""
     h, w = depth.shape
     s = al.scale
+    if not (np.all(np.isfinite(al.R)) and np.all(np.isfinite(al.t)) and np.isfinite(s) and s > 0):
+        return 1.0
     roi = projected_bbox(K, al.R, al.t, s * model.vertices, w, h)
-    if roi is None:
+    if roi is None or roi[2] <= roi[0] or roi[3] <= roi[1]:  # behind the camera or outside the image
         return 1.0
     T = np.eye(4)  # camera in the model frame of x_cam = s R x + t (depth comes out in model units)
     T[:3, :3], T[:3, 3] = al.R.T, -al.R.T @ al.t / s
