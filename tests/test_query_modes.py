@@ -144,3 +144,20 @@ def test_generator_runs_once_per_object_caches_and_survives_a_failure(dataset, t
     rc = main(["predict", "--dataset", str(dataset), "--method", "model-icp", "--mode", "generated-model",
                "--out", str(tmp_path / "x.json")])
     assert rc != 0 and "--generator-cmd goes with --mode generated-model" in capsys.readouterr().err
+
+
+def test_a_broken_image_costs_that_image_only(dataset, tmp_path):
+    """A corrupt mask makes depth-box fail on its image; the run goes on, names the
+    failure, and a re-run asks for that image again."""
+    import shutil
+
+    from pipeline.adapters import run_method
+
+    copy = tmp_path / "ds"
+    shutil.copytree(dataset, copy)
+    (copy / "test" / "000002" / "mask_visib" / "000001_000000.png").write_bytes(b"not a png")
+    method = make_method("depth-box")
+    preds = run_method(BopDataset(copy), method, tmp_path / "box.json", mode="category-level")
+    assert len(preds) == 23 and (2, 1) not in {(p.scene_id, p.im_id) for p in preds}
+    assert len(method.failures) == 1 and "000001_000000.png" in method.failures[0]["reason"]
+    assert method.failures[0]["scene_id"] == 2 and method.failures[0]["im_id"] == 1
