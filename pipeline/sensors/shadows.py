@@ -26,9 +26,6 @@ def visible_from(scene, centre: np.ndarray, points: np.ndarray, offset_m: float 
     dist = np.linalg.norm(to_c, axis=1)
     dirs = to_c / np.maximum(dist, 1e-12)[:, None]
     origins = points + dirs * offset_m
-    blocked = _occluded_embree(scene.mesh, origins, dirs, dist - offset_m)
-    if blocked is not None:
-        return ~blocked
     index_tri, index_ray, locations = scene.mesh.ray.intersects_id(
         origins, dirs, multiple_hits=False, return_locations=True)
     if len(index_ray):
@@ -36,21 +33,6 @@ def visible_from(scene, centre: np.ndarray, points: np.ndarray, offset_m: float 
         blocked = hit_dist < dist[index_ray] - offset_m
         visible[index_ray[blocked]] = False
     return visible
-
-
-def _occluded_embree(mesh, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray) -> np.ndarray | None:
-    """``(n,) bool``: whether a surface lies on each ray ``origins + s dirs`` (unit
-    ``dirs``), ``0 <= s <= tfar`` m — Embree's occlusion query, which stops at the first
-    hit and computes no hit point (≈ 3x faster than trimesh's ``intersects_id`` with
-    locations). ``None`` where trimesh's ray backend is not Embree's (the caller then
-    falls back to ``intersects_id``)."""
-    # trimesh's Embree intersector keeps its scene, shifted and scaled for precision, in
-    # ``_scene`` (``run`` applies the shift to origins; distances scale by ``scale``).
-    wrap = getattr(mesh.ray, "_scene", None)
-    if wrap is None or not hasattr(wrap, "run") or not hasattr(wrap, "scale"):
-        return None
-    tfar_scaled = (np.maximum(tfar, 0.0) * float(wrap.scale)).astype(np.float32)
-    return np.asarray(wrap.run(origins, dirs, dists=tfar_scaled, query="OCCLUDED")) != -1
 
 
 def near_nearer_surface(depth: np.ndarray, margin_px: int = 2, rel_tol: float = 0.01) -> np.ndarray:
