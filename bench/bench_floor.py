@@ -15,7 +15,8 @@
    (depth/ids at 1 spp + one amodal pass per target) against Embree ray casting of the
    same meshes at pixel centres, and how far apart they are.
 
-    .venv/bin/python bench/bench_floor.py [--images 3] [--device cpu] [--json out.json]
+    .venv/bin/python bench/bench_floor.py [--images 3] [--device cpu] [--ground-truth cycles|raycast]
+                                          [--json out.json]
 
 The machine's load average is printed: figures taken while other jobs run are noisy.
 """
@@ -86,7 +87,7 @@ def run_poseforge(catalog: Path, out: Path, args, depth: str) -> dict:
     argv = [sys.executable, "-m", "pipeline", "render", "benchmark", "--catalog", str(catalog), "--out", str(out),
             "--objects", args.objects, "--views", str(args.views), "--visibility", args.visibility,
             "--candidates", "100", "--resolution", args.resolution, "--samples", str(args.samples),
-            "--depth", depth, "--device", args.device, "--quiet"]
+            "--depth", depth, "--device", args.device, "--ground-truth", args.ground_truth, "--quiet"]
     t0 = time.perf_counter()
     subprocess.run(argv, cwd=str(REPO), check=True)
     wall = time.perf_counter() - t0
@@ -148,6 +149,8 @@ def main(argv=None) -> int:
     ap.add_argument("--resolution", default="640x480")
     ap.add_argument("--samples", type=int, default=16)
     ap.add_argument("--device", default="cpu", help="poseforge --device (the floor renders on the same backend)")
+    ap.add_argument("--ground-truth", choices=("cycles", "raycast"), default="cycles",
+                    help="poseforge --ground-truth (raycast: no GT renders in the worker)")
     ap.add_argument("--work", help="working folder (default: a temporary one)")
     ap.add_argument("--json", help="write the figures here too")
     args = ap.parse_args(argv)

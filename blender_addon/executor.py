@@ -50,6 +50,8 @@ DEFAULT_LIBRARY_SIZE = 16
 SCENE_COLLECTION = "pf_scene"
 #: The camera sensor width (mm); any value works, only lens / sensor_width matters.
 SENSOR_WIDTH_MM = 36.0
+#: How depth / instance / amodal passes are made (``Executor(ground_truth=...)``).
+GROUND_TRUTH_METHODS = ("cycles", "raycast")
 _BLENDER_LIGHT_TYPES = {"point": "POINT", "area": "AREA", "sun": "SUN", "spot": "SPOT"}
 
 
@@ -87,13 +89,19 @@ class Executor:
     :data:`pipeline.jobs.devices.DEVICE_CHOICES` word for RGB and IR renders (ground
     truth always renders on the CPU); ``gpu_index``: the one GPU of the backend this
     executor uses (``None``: all it sees). The executor owns the session: it starts from
-    factory settings, so it must be the only user of ``bpy``.
+    factory settings, so it must be the only user of ``bpy``. ``ground_truth``:
+    ``cycles`` (1-spp Cycles passes on the CPU) or ``raycast`` (Embree ray casting of the
+    spec's meshes, :func:`pipeline.annotation.raycast_ground_truth`; no GT renders).
     """
 
-    def __init__(self, threads=None, library_size: int = DEFAULT_LIBRARY_SIZE, device: str = "cpu", gpu_index=None):
+    def __init__(self, threads=None, library_size: int = DEFAULT_LIBRARY_SIZE, device: str = "cpu", gpu_index=None,
+                 ground_truth: str = "cycles"):
+        if ground_truth not in GROUND_TRUTH_METHODS:
+            raise ValueError(f"ground truth {ground_truth!r}: use one of {', '.join(GROUND_TRUTH_METHODS)}")
         bpy.ops.wm.read_factory_settings(use_empty=True)
         self.scene = bpy.context.scene
         self.threads = threads
+        self.ground_truth = ground_truth
         self.requested_device, self.gpu_index = device, gpu_index
         self.library_size = max(1, int(library_size))
         # absolute mesh_path → library mesh (fake user), least recently used first
@@ -343,6 +351,49 @@ class Executor:
             if obj.type == "MESH":
                 obj.visible_camera = obj in visible_objects
 
+    def _write_cycles_gt(self, spec, passes, out: Path, render_passes: dict) -> float:
+        """Ground truth by 1-spp Cycles renders on the CPU: ``gt.exr`` (depth + ids) and one
+        ``amodal/<inst>.exr`` per target (rendered alone). Returns the seconds spent
+        reading passes back and writing files (render calls go into ``render_passes``)."""
+        t_write = 0.0
+        with tempfile.TemporaryDirectory(prefix="pf_gt_", dir=_ram_dir()) as tmp:
+            tmp = Path(tmp)
+            self._gt_settings(spec.render.seed)
+            if passes & {"depth", "instance"}:
+                t0 = time.perf_counter()
+                depth, index, render_passes["gt"] = self._render_gt(tmp)
+                write_exr_channels(out / "gt.exr", {"depth": depth, "instance": index})
+                t_write += time.perf_counter() - t0 - render_passes["gt"]
+            if "amodal" in passes:
+                render_passes["amodal"] = 0.0
+                t0 = time.perf_counter()
+                for o in spec.targets:
+                    self._set_camera_visibility(set(self.instances[int(o.instance_id)]))
+                    depth, _, t = self._render_gt(tmp)
+                    render_passes["amodal"] += t
+                    write_exr_channels(out / "amodal" / f"{int(o.instance_id)}.exr", {"depth": depth})
+                self._set_camera_visibility(set(self.scene_coll.objects))
+                t_write += time.perf_counter() - t0 - render_passes["amodal"]
+        return t_write
+
+    @staticmethod
+    def _write_raycast_gt(spec, passes, out: Path, render_passes: dict) -> float:
+        """Ground truth by Embree ray casting (same files as :meth:`_write_cycles_gt`);
+        the casting time goes into ``render_passes["gt_raycast"]``, writing is returned."""
+        from pipeline.annotation.raycast_gt import raycast_ground_truth
+
+        if not passes & {"depth", "instance", "amodal"}:
+            return 0.0
+        t0 = time.perf_counter()
+        depth, index, amodal = raycast_ground_truth(spec, amodal="amodal" in passes)
+        render_passes["gt_raycast"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        if passes & {"depth", "instance"}:
+            write_exr_channels(out / "gt.exr", {"depth": depth, "instance": index})
+        for inst, d in amodal.items():
+            write_exr_channels(out / "amodal" / f"{int(inst)}.exr", {"depth": d})
+        return time.perf_counter() - t0
+
     # --- the whole spec ---------------------------------------------------------------------
     def save_blend(self, spec_dict: dict, path) -> None:
         """Build ``spec_dict`` with its RGB render settings and save the scene as a
@@ -395,24 +446,10 @@ class Executor:
                 t0 = time.perf_counter()
                 render_passes["rgb"] = self._render_rgb(spec, out / "rgb.png")
                 t_write += time.perf_counter() - t0 - render_passes["rgb"]
-            with tempfile.TemporaryDirectory(prefix="pf_gt_", dir=_ram_dir()) as tmp:
-                tmp = Path(tmp)
-                self._gt_settings(spec.render.seed)
-                if passes & {"depth", "instance"}:
-                    t0 = time.perf_counter()
-                    depth, index, render_passes["gt"] = self._render_gt(tmp)
-                    write_exr_channels(out / "gt.exr", {"depth": depth, "instance": index})
-                    t_write += time.perf_counter() - t0 - render_passes["gt"]
-                if "amodal" in passes:
-                    render_passes["amodal"] = 0.0
-                    t0 = time.perf_counter()
-                    for o in spec.targets:
-                        self._set_camera_visibility(set(self.instances[int(o.instance_id)]))
-                        depth, _, t = self._render_gt(tmp)
-                        render_passes["amodal"] += t
-                        write_exr_channels(out / "amodal" / f"{int(o.instance_id)}.exr", {"depth": depth})
-                    self._set_camera_visibility(set(self.scene_coll.objects))
-                    t_write += time.perf_counter() - t0 - render_passes["amodal"]
+            if self.ground_truth == "raycast":
+                t_write += self._write_raycast_gt(spec, passes, out, render_passes)
+            else:
+                t_write += self._write_cycles_gt(spec, passes, out, render_passes)
             if "ir" in passes:
                 from .ir import render_ir_pair
 
@@ -428,6 +465,7 @@ class Executor:
                 "blender_version": bpy.app.version_string,
                 "engine": "CYCLES",
                 "render_device": self.device,
+                "ground_truth": self.ground_truth,
                 "passes": sorted(passes),
                 "instances": sorted(self.instances),
                 "targets": sorted(int(o.instance_id) for o in spec.targets),

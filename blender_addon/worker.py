@@ -21,8 +21,8 @@ memory stays flat.
 
 Options: ``--threads N`` (Cycles threads), ``--library-size N`` (catalog models kept
 imported), ``--device WORD`` (``cpu`` | ``auto`` | ``optix`` | ``cuda`` | ``hip`` |
-``oneapi`` | ``metal``, :mod:`pipeline.jobs.devices`) and ``--gpu-index I`` (the one GPU
-this worker uses); the ready event carries the ``device`` record. ``--list-devices``
+``oneapi`` | ``metal``, :mod:`pipeline.jobs.devices`), ``--gpu-index I`` (the one GPU
+this worker uses) and ``--ground-truth cycles|raycast``; the ready event carries the ``device`` record. ``--list-devices``
 answers ``{"devices": {backend: [GPU names]}}`` and exits (the job's probe). For tests of the job runner,
 ``POSEFORGE_WORKER_DIE_AFTER=N`` makes the worker exit abruptly (code 3, no answer)
 when request N+1 arrives — a crash in the middle of a job.
@@ -79,6 +79,8 @@ def main(argv) -> int:
     parser.add_argument("--device", default="cpu", help="render device: cpu | auto | optix | cuda | hip | oneapi | metal")
     parser.add_argument("--gpu-index", type=int, default=None, help="use only this GPU of the backend")
     parser.add_argument("--list-devices", action="store_true", help="print the GPUs Cycles reports and exit")
+    parser.add_argument("--ground-truth", choices=("cycles", "raycast"), default="cycles",
+                        help="depth / ids / amodal by 1-spp Cycles renders or by Embree ray casting")
     args = parser.parse_args(argv)
     extra = os.environ.get("POSEFORGE_EXTRA_SYS_PATH")
     if extra:  # a Blender binary's own Python: reach the venv's trimesh & co (same CPython minor)
@@ -98,7 +100,7 @@ def main(argv) -> int:
     from .executor import DEFAULT_LIBRARY_SIZE, Executor
 
     executor = Executor(threads=args.threads, library_size=args.library_size or DEFAULT_LIBRARY_SIZE,
-                        device=args.device, gpu_index=args.gpu_index)
+                        device=args.device, gpu_index=args.gpu_index, ground_truth=args.ground_truth)
     _answer(proto, {"event": "ready", "pid": os.getpid(), "blender_version": bpy.app.version_string,
                     "rss_mb": round(rss_mb(), 1), "device": executor.device})
     served = 0

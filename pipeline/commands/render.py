@@ -89,6 +89,9 @@ def _add_job_arguments(b) -> None:
     b.add_argument("--device", choices=DEVICE_CHOICES, default=None,
                    help="Cycles device: auto = best GPU backend (optix > cuda > hip > oneapi > metal), else the CPU "
                         "with a warning (template render.device, default cpu)")
+    b.add_argument("--ground-truth", choices=("cycles", "raycast"), default="cycles",
+                   help="depth, masks and ids by 1-spp Cycles renders on the CPU (default) or by Embree ray casting "
+                        "of the same meshes (no ground-truth renders; equal within a micrometre)")
     b.add_argument("--writers", type=_non_negative_int, default=1, metavar="N",
                    help="processes writing finished scenes while others render (1; 0 = write after rendering)")
     b.add_argument("--blender", metavar="PATH",
@@ -355,7 +358,7 @@ def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_
         summary = _merge_render_summaries([
             render_frames([s.to_dict() for s in chunk], raw_root, workers=args.workers, blender=args.blender,
                           backend=args.backend, progress=not args.quiet, backend_options=options, device=device,
-                          on_scene_done=pool.submit if pool else None)
+                          on_scene_done=pool.submit if pool else None, ground_truth=args.ground_truth)
             for chunk in _scene_chunks(plan, chunk_images)])
         overlap = pool.join() if pool else None
     finally:

@@ -216,6 +216,7 @@ def render_frames(
     backend_options: dict | None = None,
     device: str = "cpu",
     on_scene_done: Callable[[str, int], None] | None = None,
+    ground_truth: str = "cycles",
 ) -> RenderSummary:
     """Render every spec dict into its raw frame folder under ``raw_root``.
 
@@ -227,7 +228,9 @@ def render_frames(
     of the workers; ``device``: ``cpu`` | ``auto`` | ``optix`` | ``cuda`` | ``hip`` |
     ``oneapi`` | ``metal`` (:mod:`.devices`; an explicit GPU backend Cycles does not
     report is an :class:`InputError`); ``on_scene_done(split, scene_id)``: called once per
-    scene of ``specs`` when all its frames are finished (see the module docstring).
+    scene of ``specs`` when all its frames are finished (see the module docstring);
+    ``ground_truth``: ``cycles`` (1-spp Cycles passes on the CPU) or ``raycast`` (Embree
+    ray casting in the worker, no ground-truth renders).
     Returns a :class:`RenderSummary`: frames that fail are recorded there, never raised;
     only workers that cannot start at all raise :class:`PoseforgeError`.
     """
@@ -273,6 +276,8 @@ def render_frames(
         if threads is None and backend == "local":
             threads = default_threads(n_workers)
         command = worker_command(blender, threads) + ["--device", choice.requested]
+        if ground_truth != "cycles":
+            command += ["--ground-truth", str(ground_truth)]
         make_worker = functools.partial(_make_worker, command=command, env=w_env,
                                         log_dir=str(raw_root / LOG_DIR), timeout_s=timeout_s,
                                         pin_workers=n_workers if backend == "local" else 1,
