@@ -83,7 +83,7 @@ def _add_job_arguments(b) -> None:
     b.add_argument("--seed", type=int, metavar="S", help="seed of every random draw (0)")
     b.add_argument("--depth", choices=DEPTH_CHOICES, help="sensor depth model written to depth/ (template: parametric D415 for benchmark, ideal for dr)")
     b.add_argument("--depth-profile", metavar="YAML", help="sensor profile of the depth model (default D415)")
-    b.add_argument("--objects", metavar="IDS", help="comma-separated catalog ids to render (default: all)")
+    b.add_argument("--objects", metavar="IDS", help="comma-separated catalog ids to render (default: every record; benchmark: of --split)")
     b.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                    help="Blender worker processes (default: 1 on the CPU, one per GPU on a GPU device)")
     b.add_argument("--device", choices=DEVICE_CHOICES, default=None,
