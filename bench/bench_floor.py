@@ -87,7 +87,7 @@ def run_poseforge(catalog: Path, out: Path, args, depth: str) -> dict:
     argv = [sys.executable, "-m", "pipeline", "render", "benchmark", "--catalog", str(catalog), "--out", str(out),
             "--objects", args.objects, "--views", str(args.views), "--visibility", args.visibility,
             "--candidates", "100", "--resolution", args.resolution, "--samples", str(args.samples),
-            "--depth", depth, "--device", args.device, "--ground-truth", args.ground_truth, "--quiet"]
+            "--depth", depth, "--split", "all", "--device", args.device, "--ground-truth", args.ground_truth, "--quiet"]
     t0 = time.perf_counter()
     subprocess.run(argv, cwd=str(REPO), check=True)
     wall = time.perf_counter() - t0

@@ -50,7 +50,7 @@ run() {  # run DEVICE OUT
   local t0 t1
   t0=$(date +%s.%N)
   "$PY" -m pipeline render benchmark --catalog "$WORK/catalog" --out "$2" --objects "$OBJ" --views 2 \
-    --visibility 1,0.75,0.5,0.25 --candidates 100 --resolution "$RES" --samples "$SAMPLES" --device "$1" --quiet
+    --visibility 1,0.75,0.5,0.25 --candidates 100 --resolution "$RES" --samples "$SAMPLES" --depth ideal --split all --device "$1" --quiet
   t1=$(date +%s.%N)
   echo "$1: $("$PY" -c "print(f'{($t1 - $t0) / 8:.3f}')") s/image end to end (8 images)"
 }
@@ -67,8 +67,9 @@ work = Path(sys.argv[1])
 gpu, cpu = work / "gpu", work / "cpu"
 gt_dirs = ("mask", "mask_visib", "depth_gt", "depth")
 same, differ = 0, []
-for p in sorted(cpu.glob("test/*/*")):
-    rel = p.relative_to(cpu)
+for p in sorted(cpu.glob("*/*/*")):
+    if p.relative_to(cpu).parts[0] in ("models", "camera_plans", ".poseforge"):
+        continue
     files = [p] if p.is_file() and p.suffix == ".json" else (sorted(p.iterdir()) if p.name in gt_dirs else [])
     for f in files:
         r = f.relative_to(cpu)
@@ -77,7 +78,7 @@ for p in sorted(cpu.glob("test/*/*")):
         else:
             differ.append(str(r))
 psnr = []
-for f in sorted(cpu.glob("test/*/rgb/*.png")):
+for f in sorted(cpu.glob("*/*/rgb/*.png")):
     a = np.asarray(Image.open(f), dtype=np.float64)
     b = np.asarray(Image.open(gpu / f.relative_to(cpu)), dtype=np.float64)
     mse = np.mean((a - b) ** 2)
