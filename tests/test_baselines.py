@@ -196,3 +196,24 @@ def test_baselines_through_predict_and_eval(predicted, capsys):
     assert rel[3].split()[0] == "depth-icp-relative"
     r = json.loads((out / "eval_rel" / "results.json").read_text())["depth-icp-relative"]
     assert r["pair_list"] == "canonical" and r["summary"]["n_pairs"] == 3
+
+
+@pytest.mark.blender
+def test_baselines_on_a_blender_rendered_benchmark(tmp_path, capsys):
+    """The same commands on a Cycles render (mug and crate, 2 views × 2 levels, 128 × 96,
+    2 spp, the default sensor depth): baselines must hold up on rendered, not ray-cast,
+    images. Measured when written: depth-box 100 % IoU@.25 unoccluded, model-icp ADD-S
+    AUC 97 %; the bounds leave room for sensor noise."""
+    from benchmark_fixtures import make_catalog
+
+    catalog = make_catalog(tmp_path / "catalog", names=("mug", "crate")).root
+    ds = tmp_path / "ds"
+    assert main(["render", "benchmark", "--catalog", str(catalog), "--out", str(ds), "--views", "2", "--candidates", "40",
+                 "--visibility", "1,0.5", "--resolution", "128x96", "--samples", "2", "--denoiser", "none", "--quiet"]) == 0
+    for method in ("depth-box", "model-icp"):
+        assert main(["predict", "--dataset", str(ds), "--method", method, "--out", str(tmp_path / f"{method}.json")]) == 0
+    assert main(["eval", "--dataset", str(ds), "--results", str(tmp_path / "depth-box.json"),
+                 str(tmp_path / "model-icp.json"), "--out", str(tmp_path / "eval"), "--no-plots"]) == 0
+    res = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert res["depth-box"]["summary"]["iou"]["0%"]["iou25"] >= 0.5
+    assert res["model-icp"]["summary"]["adds_auc"] >= 0.8 and res["model-icp"]["n_unassigned_predictions"] == 0
