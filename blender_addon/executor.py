@@ -9,7 +9,9 @@ Ground truth comes from a Cycles render at 1 sample per pixel, box filter of wid
 0.01 px and no bounces: the one camera ray per pixel goes through the pixel centre, so
 depth and ids are exact and match the ray-cast oracle (:mod:`pipeline.raycast`). These
 passes always render on the CPU, whatever device renders RGB (``--device``,
-:mod:`.device`), so ground truth is the same on every machine.
+:mod:`.device`), so ground truth is the same on every machine. With
+``ground_truth="raycast"`` the same files come from Embree ray casting of the spec's
+meshes instead (:func:`pipeline.annotation.raycast_ground_truth`: no GT renders).
 
 The executor decides nothing random: every value comes from the spec. It runs where
 ``pipeline`` is importable (the bpy wheel, or ``blender -b -P`` with the repo on

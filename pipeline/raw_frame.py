@@ -9,7 +9,11 @@ A raw frame is a folder (one per scene spec)::
     amodal/<inst>.exr    # per target instance: depth of the instance rendered alone
     ir_left.png          # optional: IR pair for active stereo (8- or 16-bit grey)
     ir_right.png
-    meta.json            # written last: its presence marks the frame complete
+    meta.json            # written last: its presence marks the frame complete; the
+                         # executor records key, blender_version, passes, timings,
+                         # render_device {requested, type, devices, denoise_on_gpu,
+                         # ground_truth: "CPU", warning} and ground_truth
+                         # ("cycles" | "raycast": how gt.exr / amodal were made)
 
 Channel names in ``gt.exr`` may be the plain ``depth`` / ``instance`` (as
 :func:`write_raw_frame` writes them) or Blender's multilayer names
