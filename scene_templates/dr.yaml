@@ -70,7 +70,10 @@ placement:
   penetration_tol_m: 0.001   # physics check: deepest allowed interpenetration
   rest_speed_m_s: 0.1        # physics check: still moving faster than this at the end = not
                              # settled (slower residual rolling is fine: the mesh check holds)
-  retries: 2                 # re-drops of a scene failing the check, then `separated`
+  max_target_spread: 2.5     # physics: the targets' bounding-sphere radius after settling, in
+                             # target diameters, at most this (else re-dropped: targets that
+                             # rolled apart would be small in every view)
+  retries: 3                 # re-drops of a scene failing the check, then `separated`
   physics:                   # blender_addon/physics.py settings
     fps: 120
     substeps: 4
@@ -79,8 +82,8 @@ placement:
     max_frames: 720          # ... or 6 s
     friction: 0.6
     restitution: 0.05
-    linear_damping: 0.1
-    angular_damping: 0.6
+    linear_damping: 0.3
+    angular_damping: 0.8     # high: Blender's Bullet has no rolling friction
     margin_m: 0.0005
 
 views:

@@ -384,7 +384,16 @@ def apply_settled(layout: dict, settled: dict, tol: dict) -> dict:
                           penetration_tol_m=float(tol.get("penetration_tol_m", 0.001)))
     moving = [int(k) for k, v in settled.get("speed_m_s", {}).items() if v > float(tol.get("rest_speed_m_s", 0.1))]
     check["moving"] = moving
-    check["ok"] = bool(check["ok"] and not moving)
+    # targets that rolled apart would be small in every view: their bounding sphere
+    # (radius, in target diameters) must stay within max_target_spread
+    n_t = len(layout["targets"])
+    hull = np.asarray(layout["meshes"][0].convex_hull.vertices)
+    pts = np.concatenate([trimesh.transform_points(hull, T) for T in Ts[:n_t]])
+    c = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
+    diameter = 2.0 * float(np.linalg.norm(hull - (hull.min(axis=0) + hull.max(axis=0)) / 2.0, axis=1).max())
+    check["target_spread"] = float(np.linalg.norm(pts - c, axis=1).max()) / max(diameter, 1e-9)
+    check["scattered"] = check["target_spread"] > float(tol.get("max_target_spread", float("inf")))
+    check["ok"] = bool(check["ok"] and not moving and not check["scattered"])
     if check["ok"]:
         for o, T in zip(layout["objects"], Ts, strict=True):
             o.T_world_object = T.tolist()
@@ -665,7 +674,7 @@ def _settle_layouts(ctx: dict, layouts: list, pcfg: dict, cache_dir: Path, blend
     """Settle every physics layout of one object (one Blender job per round); a scene
     failing the mesh check is dropped again from new start poses (``placement.retries``
     rounds), then placed ``separated``. Returns one log entry per scene."""
-    tol = {k: pcfg[k] for k in ("rest_tol_m", "penetration_tol_m", "rest_speed_m_s") if k in pcfg}
+    tol = {k: pcfg[k] for k in ("rest_tol_m", "penetration_tol_m", "rest_speed_m_s", "max_target_spread") if k in pcfg}
     settings = dict(pcfg.get("physics") or {})
     log = [None] * len(layouts)
     pending = list(range(len(layouts)))
@@ -683,12 +692,14 @@ def _settle_layouts(ctx: dict, layouts: list, pcfg: dict, cache_dir: Path, blend
             history = (log[s] or {}).get("failed_attempts", [])
             if not check["ok"]:
                 history = history + [{"not_resting": [o["index"] + 1 for o in check["objects"] if o["on"] is None],
-                                      "penetrations": check["penetrations"], "moving": check["moving"]}]
+                                      "penetrations": check["penetrations"], "moving": check["moving"],
+                                      "target_spread": round(check["target_spread"], 3)}]
             log[s] = {"failed_attempts": history, "scene_index": s, "attempts": attempt + 1, "ok": check["ok"], "seconds": res.get("seconds"),
                       "max_penetration_m": check["max_penetration_m"],
                       "not_resting": [o["index"] + 1 for o in check["objects"] if o["on"] is None],
                       "penetrations": check["penetrations"], "moving": check["moving"],
-                      "stacked": sum(1 for o in check["objects"] if o["on"] not in (None, "floor"))}
+                      "stacked": sum(1 for o in check["objects"] if o["on"] not in (None, "floor")),
+                      "target_spread": round(check["target_spread"], 3)}
             if not check["ok"]:
                 still.append(s)
         pending = still
@@ -700,10 +711,13 @@ def _settle_layouts(ctx: dict, layouts: list, pcfg: dict, cache_dir: Path, blend
 
 
 def _redrop(layout: dict, rng: np.random.Generator, ctx: dict) -> None:
-    meshes = layout["meshes"]
-    n_t = len(layout["targets"])
-    spread = float(ctx["tpl"]["targets"].get("spread", 1.6)) * math.sqrt(n_t) * float(ctx["diameter"]) / 2.0
-    starts = drop_poses(meshes, rng, spread * float(ctx["tpl"]["distractors"].get("spread", 2.0)))
-    for o, d, T in zip(layout["objects"], layout["drop"]["objects"], starts, strict=True):
+    """New start poses for a physics layout, as :func:`layout_scene` draws them."""
+    meshes, n_t = layout["meshes"], len(layout["targets"])
+    r_mean = float(np.mean([footprint(meshes[0], np.eye(4)).radius] * n_t))
+    area = float(ctx["tpl"]["targets"].get("spread", 1.6)) * math.sqrt(n_t) * r_mean
+    starts = drop_poses(meshes[:n_t], rng, area)
+    if len(meshes) > n_t:
+        starts += drop_poses(meshes[n_t:], rng, float(ctx["tpl"]["distractors"].get("spread", 2.0)) * area)
+    for o, d, T in zip(layout["objects"], layout["drop"]["objects"], _stack_above(meshes, starts), strict=True):
         o.T_world_object = np.asarray(T).tolist()
         d["T_start"] = o.T_world_object
