@@ -158,8 +158,8 @@ def predicted(tmp_path_factory):
     dataset = small_benchmark(tmp_path_factory)
     out = tmp_path_factory.mktemp("baseline_runs")
     runs = {"depth-box": ["--method", "depth-box"],
-            "model-icp": ["--method", "model-icp", "--templates", "24"],
-            "model-icp-gen": ["--method", "model-icp", "--templates", "24", "--generator-cmd",
+            "model-icp": ["--method", "model-icp", "--templates", "24", "--verify", "12"],
+            "model-icp-gen": ["--method", "model-icp", "--templates", "24", "--verify", "12", "--generator-cmd",
                               f"{sys.executable} tests/fake_generator.py"],
             "depth-icp-ref": ["--method", "depth-icp-relative", "--mode", "reference-based", "--templates", "24"],
             "depth-icp-relative": ["--method", "depth-icp-relative"]}

@@ -41,7 +41,7 @@ register(MethodEntry(
 register(MethodEntry(
     "model-icp", "pipeline.adapters.model_icp:ModelICP", ("model-based", "generated-model"),
     "ray-cast model templates + point-to-plane ICP (scale re-estimated on generated models)",
-    lambda a: {"n_views": a.templates},
+    lambda a: {"n_views": a.templates, **({} if a.verify is None else {"n_verify": a.verify})},
 ))
 register(MethodEntry(
     "depth-icp-relative", "pipeline.adapters.depth_icp_relative:DepthICPRelative",

@@ -11,7 +11,9 @@ generated-model mode the scale by the ratio of their RMS radii). A hypothesis sc
 its truncated mean distance of the observed points to the model plus the share of its
 template points the observed mask and depth contradict
 (:func:`~pipeline.adapters.geometry.free_space_violation`: the camera sees behind
-them). The ``top_k`` best are refined by point-to-plane ICP
+them). The ``n_verify`` best (48) get 5 ICP steps and a render-and-compare
+(:func:`render_and_compare`) that re-ranks them; the ``top_k`` best of those (4) are
+refined by point-to-plane ICP
 (:func:`~pipeline.adapters.geometry.icp_point_to_plane`; scale re-estimated in closed
 form at each step in generated-model mode); the refined pose whose ray-cast depth best
 agrees with the observed mask and depth (:func:`render_and_compare`) is kept.
@@ -132,10 +134,11 @@ def _rms_radius(p: np.ndarray) -> float:
 
 def align_model(model: Model, observed: np.ndarray, depth: np.ndarray, mask: np.ndarray, K: np.ndarray,
                 n_inplane: int = 12, top_k: int = 4, icp_iterations: int = 25, estimate_scale: bool = False,
-                seed: int = 0) -> Alignment:
+                seed: int = 0, n_verify: int = 0) -> Alignment:
     """Best ``x_cam = s R x_model + t`` of ``model`` to the ``observed (n, 3)`` points
     (camera frame, m) of a target with visible ``mask`` in ``depth`` (m); ``s = 1``
-    unless ``estimate_scale``."""
+    unless ``estimate_scale``; ``n_verify`` as in the module docstring (0: the coarse
+    score alone picks the ``top_k``)."""
     coarse_obs = subsample(observed, 100, seed)
     q_bar = coarse_obs.mean(axis=0)
     rms_obs = _rms_radius(observed)
@@ -156,6 +159,13 @@ def align_model(model: Model, observed: np.ndarray, depth: np.ndarray, mask: np.
     cands.sort(key=lambda c: c[0])
     best, best_score = None, np.inf
     obs = subsample(observed, 400, seed)
+    if n_verify > top_k:  # a short ICP and a render-and-compare pick the top_k of more coarse candidates
+        quick = []
+        for _, R0, t0, s0 in cands[:n_verify]:
+            al = icp_point_to_plane(coarse_obs, model.points, model.normals, R0, t0, s0, iterations=5,
+                                    estimate_scale=estimate_scale, tree=model.tree)
+            quick.append((render_and_compare(model, al, depth, mask, K), al.R, al.t, al.scale))
+        cands = sorted(quick, key=lambda c: c[0])
     for _, R0, t0, s0 in cands[:top_k]:
         al = icp_point_to_plane(obs, model.points, model.normals, R0, t0, s0, iterations=icp_iterations,
                                 estimate_scale=estimate_scale, inlier_m=0.01, tree=model.tree)
@@ -172,17 +182,19 @@ def observed_points(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, max_poin
 
 class ModelICP:
     """``n_views``: template viewpoints; ``n_inplane``: in-plane steps per template;
-    ``top_k``: hypotheses refined by ICP; ``icp_iterations`` per hypothesis."""
+    ``n_verify``: coarse hypotheses re-ranked by a short ICP and render-and-compare
+    (0: none); ``top_k``: hypotheses refined by ICP; ``icp_iterations`` per hypothesis."""
 
     name = "model-icp"
 
     def __init__(self, n_views: int | None = 60, n_inplane: int = 12, top_k: int = 4, icp_iterations: int = 25,
-                 seed: int = 0):
+                 seed: int = 0, n_verify: int = 48):
         self.n_views = int(n_views or 60)
         self.n_inplane = int(n_inplane)
         self.top_k = int(top_k)
         self.icp_iterations = int(icp_iterations)
         self.seed = int(seed)
+        self.n_verify = int(n_verify)
         self.failures: list[dict] = []
         self._models: dict = {}
         self._anchors: dict = {}
@@ -204,7 +216,7 @@ class ModelICP:
         if len(obs) < 20:
             return None
         return align_model(model, obs, depth, mask, K, self.n_inplane, self.top_k, self.icp_iterations,
-                           estimate_scale, self.seed)
+                           estimate_scale, self.seed, self.n_verify)
 
     def _anchor_alignment(self, inst: dict, model: Model):
         """``(alignment of the generated mesh in the anchor view, size (3,) m, centre (3,)

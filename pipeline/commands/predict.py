@@ -46,6 +46,8 @@ def add_parser(sub) -> None:
     p.add_argument("--generator-timeout", type=float, default=3600.0, help="seconds the generator may take per object")
     p.add_argument("--templates", type=int, default=None,
                    help="model-icp / depth-icp-relative: template viewpoints (default 60 / 40)")
+    p.add_argument("--verify", type=int, default=None,
+                   help="model-icp: coarse hypotheses re-ranked by a short ICP and render-and-compare (default 48; 0: none)")
     p.add_argument("--rotation-noise", type=float, default=5.0, help="noisy-oracle: rotation noise, degrees")
     p.add_argument("--translation-noise", type=float, default=0.01, help="noisy-oracle: translation noise, metres")
     p.add_argument("--size-noise", type=float, default=0.05, help="noisy-oracle: relative size noise")
