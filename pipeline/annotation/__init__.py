@@ -10,6 +10,7 @@
 
 The dataset writer that uses them is :func:`pipeline.bop.writer.write_benchmark_dataset`.
 """
+from ..silhouette import Silhouette, bbox_of_mask, full_silhouette
 from .gt import InstanceGT, annotate_frame
 from .raycast_gt import raycast_ground_truth
 from .shape_points import (
@@ -18,7 +19,6 @@ from .shape_points import (
     farthest_point_sampling,
     sample_shape_points,
 )
-from .silhouette import Silhouette, bbox_of_mask, full_silhouette
 
 __all__ = [
     "InstanceGT", "annotate_frame", "N_SHAPE_POINTS", "cached_shape_points", "farthest_point_sampling",

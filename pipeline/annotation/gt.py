@@ -22,8 +22,8 @@ from ..frames import object_pose_in_camera, pose_to_bop
 from ..raw_frame import RawFrame
 from ..raycast import RaycastScene
 from ..scene_spec import SceneSpec
+from ..silhouette import bbox_of_mask, full_silhouette
 from ..spec_geometry import object_mesh
-from .silhouette import bbox_of_mask, full_silhouette
 
 
 @dataclass

@@ -13,7 +13,7 @@ import numpy as np
 import trimesh
 
 from ..io_utils import atomic_path
-from ..planning.cameras import farthest_point_indices as farthest_point_sampling
+from ..sampling import farthest_point_indices as farthest_point_sampling
 
 N_SHAPE_POINTS = 2048
 

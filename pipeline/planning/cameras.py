@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from ..frames import look_at_opencv
+from ..sampling import farthest_point_indices
 
 
 # Transcendental functions go through ``math`` element by element: numpy's SIMD loops
@@ -41,30 +42,6 @@ def elevation_deg(directions: np.ndarray) -> np.ndarray:
 def azimuth_deg(directions: np.ndarray) -> np.ndarray:
     """Azimuth ``(n,)`` degrees in [0, 360) measured from +x towards +z."""
     return _map(lambda z, x: math.degrees(math.atan2(z, x)) % 360.0, directions[:, 2], directions[:, 0])
-
-
-def farthest_point_indices(points: np.ndarray, k: int, start: int = 0) -> np.ndarray:
-    """Indices ``(k,)`` of a farthest-point subset of ``points (n, d)`` (greedy, ties to
-    the lowest index). Distances in float32 with preallocated buffers: ~20x faster than
-    the naive loop, and still deterministic."""
-    P = np.asarray(points, dtype=np.float32)
-    k = min(int(k), len(P))
-    cols = [np.ascontiguousarray(P[:, a]) for a in range(P.shape[1])]
-    idx = np.empty(k, dtype=np.int64)
-    d2 = np.full(len(P), np.inf, dtype=np.float32)
-    acc = np.empty(len(P), dtype=np.float32)
-    tmp = np.empty(len(P), dtype=np.float32)
-    j = int(start)
-    for i in range(k):
-        idx[i] = j
-        acc.fill(0.0)
-        for c in cols:
-            np.subtract(c, c[j], out=tmp)
-            np.multiply(tmp, tmp, out=tmp)
-            acc += tmp
-        np.minimum(d2, acc, out=d2)
-        j = int(np.argmax(d2))
-    return idx
 
 
 def camera_distance(radius_m: float, K: np.ndarray, width: int, height: int, fill: float) -> float:

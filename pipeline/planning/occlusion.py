@@ -1,7 +1,7 @@
 """Occluders placed between camera and target until a visible fraction is measured.
 
 Visibility is BOP's: visible pixels of the target / pixels of its full silhouette
-(not cut by the image border, :func:`pipeline.annotation.silhouette.full_silhouette`).
+(not cut by the image border, :func:`pipeline.silhouette.full_silhouette`).
 It is *measured* by ray casting the target's silhouette pixels against the occluder
 (and the support surface), never estimated.
 
@@ -38,6 +38,7 @@ import trimesh
 from ..frames import invert_transform, make_transform
 from ..raycast import RaycastScene
 from ..scene_spec import MaterialSpec, ObjectSpec
+from ..silhouette import full_silhouette
 from ..spec_geometry import primitive_mesh
 from .materials import fit_to_object
 
@@ -100,8 +101,6 @@ class OccluderPlan:
 def target_view(target_mesh: trimesh.Trimesh, T_world_target, K, T_world_cam, width: int, height: int,
                 support: trimesh.Trimesh | None = None) -> TargetView:
     """Ray-cast the target (and the support, as an occluder) once for one camera."""
-    from ..annotation.silhouette import full_silhouette
-
     T_world_target = np.asarray(T_world_target, dtype=np.float64)
     T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
     T_cam_target = invert_transform(T_world_cam) @ T_world_target

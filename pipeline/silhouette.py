@@ -5,6 +5,9 @@ crosses the image border, the silhouette is rendered on a canvas padded around t
 image (same focal lengths, principal point shifted) so that pixels outside the image
 still count. This module does that with the Embree ray caster, restricted to the
 model's projected box.
+
+It sits below both :mod:`pipeline.annotation` (``px_count_all``, boxes) and
+:mod:`pipeline.planning` (occluder visibility), so neither package imports the other.
 """
 from __future__ import annotations
 
@@ -12,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..raycast import RaycastScene
+from .frames import invert_transform, make_transform
+from .raycast import RaycastScene
 
 
 @dataclass
@@ -56,8 +60,6 @@ def full_silhouette(
     ``max_pad`` caps the padding (pixels per side; default one image size), a bound on
     the work for objects that mostly leave the image.
     """
-    from ..frames import invert_transform, make_transform
-
     K = np.asarray(K, dtype=np.float64)
     T_world_cam = invert_transform(make_transform(R, t))  # model frame = scene frame
     box = _project_extent(K, R, t, vertices)
