@@ -158,6 +158,3 @@ def main(argv) -> int:
     print(json.dumps(summary))
     return 0
 
-
-#: Former private name, used by :mod:`.executor`; kept so that import keeps working.
-_import_joined_mesh = import_joined_mesh

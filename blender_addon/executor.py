@@ -34,7 +34,6 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from mathutils import Matrix
 
 from pipeline import frames
 from pipeline.io_utils import atomic_path, write_json
@@ -42,36 +41,18 @@ from pipeline.raw_frame import META_FILE, read_exr_channels, write_exr_channels
 from pipeline.scene_spec import SceneSpec
 from pipeline.spec_geometry import primitive_mesh, support_mesh
 
-from .catalog_import import _import_joined_mesh as import_joined_mesh
+from .catalog_import import import_joined_mesh
 from .device import configure_device, use_cpu_for_ground_truth, use_render_device
 from .materials import PROP_PROJECTED_UVS, add_projected_uvs, build_material
+from .scene_utils import blender_matrix, camera_from_K, ram_dir
 
 #: Catalog models kept imported per worker (least recently used ones are dropped): plans
 #: render one object's views in a row, so a few models cover the occluder pool too.
 DEFAULT_LIBRARY_SIZE = 16
 SCENE_COLLECTION = "pf_scene"
-#: The camera sensor width (mm); any value works, only lens / sensor_width matters.
-SENSOR_WIDTH_MM = 36.0
 #: How depth / instance / amodal passes are made (``Executor(ground_truth=...)``).
 GROUND_TRUTH_METHODS = ("cycles", "raycast")
 _BLENDER_LIGHT_TYPES = {"point": "POINT", "area": "AREA", "sun": "SUN", "spot": "SPOT"}
-
-
-def _matrix(T) -> Matrix:
-    return Matrix([list(map(float, row)) for row in np.asarray(T, dtype=np.float64)])
-
-
-def camera_from_K(cam_data, render, K, width: int, height: int) -> None:
-    """Set a Blender camera and the render resolution from an OpenCV ``K (3, 3)``
-    (pixels; fx != fy becomes a pixel aspect, an off-centre principal point a lens
-    shift — :func:`pipeline.frames.blender_camera_from_K`)."""
-    c = frames.blender_camera_from_K(K, width, height, SENSOR_WIDTH_MM)
-    render.resolution_x, render.resolution_y = int(width), int(height)
-    render.resolution_percentage = 100
-    render.pixel_aspect_x, render.pixel_aspect_y = c["pixel_aspect_x"], c["pixel_aspect_y"]
-    cam_data.type = "PERSP"
-    for key in ("sensor_fit", "sensor_width", "lens", "shift_x", "shift_y"):
-        setattr(cam_data, key, c[key])
 
 
 def check_render_settings(render) -> None:
@@ -236,13 +217,13 @@ class Executor:
             objs = []
             if o.source == "catalog":
                 obj = self._link(bpy.data.objects.new(f"pf_{o.instance_id}_{o.catalog_id}", self._library_mesh(o.mesh_path)))
-                obj.matrix_world = _matrix(M)
+                obj.matrix_world = blender_matrix(M)
                 objs.append(obj)
             else:
                 m = primitive_mesh(o.shape, o.size)
                 obj = self._mesh_object(f"pf_{o.instance_id}_{o.shape}", frames.gltf_to_blender_points(m.vertices),
                                         m.faces, smooth=o.shape != "box")
-                obj.matrix_world = _matrix(M)
+                obj.matrix_world = blender_matrix(M)
                 objs.append(obj)
             for obj in objs:
                 obj.pass_index = int(o.instance_id)
@@ -261,7 +242,7 @@ class Executor:
         data.clip_start, data.clip_end = float(cam.clip_start), float(cam.clip_end)
         camera_from_K(data, self.scene.render, cam.K, cam.width, cam.height)
         obj = self._link(bpy.data.objects.new("pf_camera", data))
-        obj.matrix_world = _matrix(frames.opencv_camera_to_blender_matrix_world(cam.T_world_cam))
+        obj.matrix_world = blender_matrix(frames.opencv_camera_to_blender_matrix_world(cam.T_world_cam))
         self.scene.camera = obj
 
     def _build_world(self, spec):
@@ -287,7 +268,7 @@ class Executor:
             else:
                 data.shadow_soft_size = float(light.size)
             obj = self._link(bpy.data.objects.new(f"pf_light_{i}", data))
-            obj.matrix_world = _matrix(frames.light_to_blender_matrix_world(light.T_world_light))
+            obj.matrix_world = blender_matrix(frames.light_to_blender_matrix_world(light.T_world_light))
 
     # --- render calls ----------------------------------------------------------------------
     def _render(self):
@@ -318,7 +299,7 @@ class Executor:
         # alone so a re-render is byte-identical.
         from PIL import Image
 
-        with tempfile.TemporaryDirectory(prefix="pf_rgb_", dir=_ram_dir()) as tmp_dir:
+        with tempfile.TemporaryDirectory(prefix="pf_rgb_", dir=ram_dir()) as tmp_dir:
             raw = os.path.join(tmp_dir, "rgb.png")
             bpy.data.images["Render Result"].save_render(raw, scene=sc)
             with Image.open(raw) as im:
@@ -358,7 +339,7 @@ class Executor:
         ``amodal/<inst>.exr`` per target (rendered alone). Returns the seconds spent
         reading passes back and writing files (render calls go into ``render_passes``)."""
         t_write = 0.0
-        with tempfile.TemporaryDirectory(prefix="pf_gt_", dir=_ram_dir()) as tmp:
+        with tempfile.TemporaryDirectory(prefix="pf_gt_", dir=ram_dir()) as tmp:
             tmp = Path(tmp)
             self._gt_settings(spec.render.seed)
             if passes & {"depth", "instance"}:
@@ -486,9 +467,4 @@ def _written(folder: Path, stem: str) -> Path:
     ``render.use_file_extension`` decides)."""
     plain = folder / stem
     return plain if plain.exists() else folder / f"{stem}.exr"
-
-
-def _ram_dir():
-    """A RAM-backed folder for passes read back at once (``/dev/shm`` where present)."""
-    return "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
 

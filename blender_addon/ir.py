@@ -22,7 +22,7 @@ from pipeline import frames
 from pipeline.io_utils import atomic_path
 from pipeline.scene_spec import SceneSpec
 
-from .executor import _matrix, _ram_dir, camera_from_K
+from .scene_utils import blender_matrix, camera_from_K, ram_dir
 
 _PREFIX = "pf_ir_"
 
@@ -80,7 +80,7 @@ def _projector_light(ir, T_world_projector):
     nt.links.new(uv.outputs[0], tex.inputs["Vector"])
     nt.links.new(tex.outputs["Color"], emission.inputs["Color"])
     obj = bpy.data.objects.new(_PREFIX + "projector", data)
-    obj.matrix_world = _matrix(frames.opencv_camera_to_blender_matrix_world(T_world_projector))
+    obj.matrix_world = blender_matrix(frames.opencv_camera_to_blender_matrix_world(T_world_projector))
     return obj
 
 
@@ -107,7 +107,7 @@ def _render_grey16(scene, path: Path) -> float:
     t0 = time.perf_counter()
     bpy.ops.render.render(write_still=False)
     t = time.perf_counter() - t0
-    with tempfile.TemporaryDirectory(prefix=_PREFIX, dir=_ram_dir()) as tmp:
+    with tempfile.TemporaryDirectory(prefix=_PREFIX, dir=ram_dir()) as tmp:
         raw = os.path.join(tmp, "ir.png")
         bpy.data.images["Render Result"].save_render(raw, scene=scene)
         with Image.open(raw) as im:
@@ -182,7 +182,7 @@ def render_ir_pair(spec, frame_dir):
             data = bpy.data.cameras.new(_PREFIX + side)
             data.clip_start, data.clip_end = float(spec.camera.clip_start), float(spec.camera.clip_end)
             obj = bpy.data.objects.new(_PREFIX + side, data)
-            obj.matrix_world = _matrix(frames.opencv_camera_to_blender_matrix_world(T))
+            obj.matrix_world = blender_matrix(frames.opencv_camera_to_blender_matrix_world(T))
             sc.collection.objects.link(obj)
             created.append(obj)
             cams[side] = obj

@@ -41,6 +41,7 @@ BLENDER_TO_GLTF = GLTF_TO_BLENDER.T.copy()
 #: (4, 4) float: OpenCV camera axes ↔ Blender camera axes (flip y and z; its own inverse).
 OPENCV_TO_BLENDER_CAMERA = np.diag([1.0, -1.0, -1.0, 1.0])
 
+#: Millimetres per metre (the BOP file boundary: poses, models, ``models_info``).
 M_TO_MM = 1000.0
 
 
@@ -50,12 +51,14 @@ def _apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def gltf_to_blender_points(points: np.ndarray) -> np.ndarray:
-    """Points ``(n, 3)`` in glTF axes (y up) → Blender axes (z up)."""
+    """Points ``(n, 3)`` in glTF axes (y up) → ``(n, 3) float64`` in Blender axes (z up),
+    same unit (metres in the pipeline)."""
     return _apply(GLTF_TO_BLENDER, points)
 
 
 def blender_to_gltf_points(points: np.ndarray) -> np.ndarray:
-    """Points ``(n, 3)`` in Blender axes (z up) → glTF axes (y up)."""
+    """Points ``(n, 3)`` in Blender axes (z up) → ``(n, 3) float64`` in glTF axes (y up),
+    same unit."""
     return _apply(BLENDER_TO_GLTF, points)
 
 
@@ -70,7 +73,8 @@ def gltf_to_blender_transform(T: np.ndarray) -> np.ndarray:
 
 
 def blender_to_gltf_transform(T: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`gltf_to_blender_transform`."""
+    """Inverse of :func:`gltf_to_blender_transform`: ``(4, 4)`` between z-up frames →
+    ``(4, 4) float64`` between y-up frames (translation unit unchanged)."""
     return BLENDER_TO_GLTF @ np.asarray(T, dtype=np.float64) @ GLTF_TO_BLENDER
 
 
@@ -83,7 +87,8 @@ def opencv_camera_to_blender_matrix_world(T_world_cam: np.ndarray) -> np.ndarray
 
 
 def blender_matrix_world_to_opencv_camera(matrix_world: np.ndarray) -> np.ndarray:
-    """Blender camera ``matrix_world`` → ``T_world_cam`` (y-up world, OpenCV camera axes)."""
+    """Blender camera ``matrix_world (4, 4)`` → ``T_world_cam (4, 4) float64`` (y-up world,
+    OpenCV camera axes, metres)."""
     return BLENDER_TO_GLTF @ np.asarray(matrix_world, dtype=np.float64) @ OPENCV_TO_BLENDER_CAMERA
 
 
@@ -116,7 +121,8 @@ def blender_camera_from_K(K: np.ndarray, width: int, height: int, sensor_width_m
 
 
 def invert_transform(T: np.ndarray) -> np.ndarray:
-    """Inverse of rigid transforms ``(4, 4)`` or ``(n, 4, 4)`` (rotation transposed)."""
+    """Inverse of rigid transforms ``(4, 4)`` or ``(n, 4, 4)`` (rotation transposed);
+    same shape, ``float64``, translation in the input's unit."""
     T = np.asarray(T, dtype=np.float64)
     R = T[..., :3, :3]
     t = T[..., :3, 3]
@@ -129,7 +135,8 @@ def invert_transform(T: np.ndarray) -> np.ndarray:
 
 
 def make_similarity(R: np.ndarray | None = None, scale: float = 1.0, t: np.ndarray | None = None) -> np.ndarray:
-    """``(4, 4)`` ``[scale R | t]`` (identity rotation / zero translation when omitted)."""
+    """``(4, 4) float64`` ``[scale R | t]`` from ``R (3, 3)``, a unitless ``scale`` and
+    ``t (3,)`` (identity rotation / zero translation when omitted)."""
     T = np.eye(4)
     T[:3, :3] = float(scale) * (np.eye(3) if R is None else np.asarray(R, dtype=np.float64))
     if t is not None:
@@ -138,12 +145,13 @@ def make_similarity(R: np.ndarray | None = None, scale: float = 1.0, t: np.ndarr
 
 
 def similarity_scale(T: np.ndarray) -> float:
-    """Uniform scale ``s`` of a similarity ``[s R | t]`` ``(4, 4)``."""
+    """Uniform scale ``s`` (float, unitless) of a similarity ``[s R | t]`` ``(4, 4)``."""
     return float(np.cbrt(abs(np.linalg.det(np.asarray(T, dtype=np.float64)[:3, :3]))))
 
 
 def invert_similarity(T: np.ndarray) -> np.ndarray:
-    """Inverse of a similarity ``[s R | t]`` ``(4, 4)`` (uniform scale ``s > 0``)."""
+    """Inverse ``(4, 4) float64`` of a similarity ``[s R | t]`` ``(4, 4)`` (uniform scale
+    ``s > 0``)."""
     T = np.asarray(T, dtype=np.float64)
     s = similarity_scale(T)
     R = T[:3, :3] / s
@@ -155,17 +163,19 @@ def invert_similarity(T: np.ndarray) -> np.ndarray:
 
 def source_to_canonical_points(points: np.ndarray, T_canonical: np.ndarray) -> np.ndarray:
     """Points ``(n, 3)`` of a source model (glTF axes, source units, parts joined) → the
-    canonical frame in metres, by the catalog record's ``T_canonical`` (a similarity)."""
+    canonical frame, ``(n, 3) float64`` metres, by the catalog record's ``T_canonical``
+    ``(4, 4)`` (a similarity)."""
     return _apply(np.asarray(T_canonical, dtype=np.float64), points)
 
 
 def canonical_to_source_points(points_m: np.ndarray, T_canonical: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`source_to_canonical_points`."""
+    """Inverse of :func:`source_to_canonical_points`: canonical points ``(n, 3)`` m →
+    ``(n, 3) float64`` in the source model's axes and units."""
     return _apply(invert_similarity(T_canonical), points_m)
 
 
 def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """``R (3, 3)``, ``t (3,)`` → ``(4, 4)``."""
+    """``R (3, 3)``, ``t (3,)`` → ``(4, 4) float64`` (translation unit unchanged)."""
     T = np.eye(4)
     T[:3, :3] = np.asarray(R, dtype=np.float64)
     T[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
@@ -173,7 +183,8 @@ def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def object_pose_in_camera(T_world_cam: np.ndarray, T_world_object: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pose of an object in the OpenCV camera frame: ``R (3, 3)``, ``t (3,)`` metres.
+    """Pose of an object in the OpenCV camera frame: ``R (3, 3) float64``, ``t (3,) float64``
+    metres, from ``T_world_cam (4, 4)`` and ``T_world_object (4, 4)`` (metres).
 
     ``x_cam = R @ x_object + t`` — the BOP ``cam_R_m2c`` / ``cam_t_m2c`` convention
     (before the mm conversion of :func:`pose_to_bop`).
@@ -192,14 +203,14 @@ def pose_to_bop(R: np.ndarray, t_m: np.ndarray) -> tuple[list[float], list[float
 
 def pose_from_bop(R_flat, t_mm) -> tuple[np.ndarray, np.ndarray]:
     """BOP ``cam_R_m2c`` (9 floats, row-major) and ``cam_t_m2c`` (3 floats, mm) →
-    ``R (3, 3)``, ``t (3,)`` metres."""
+    ``R (3, 3) float64``, ``t (3,) float64`` metres."""
     R = np.asarray(R_flat, dtype=np.float64).reshape(3, 3)
     t = np.asarray(t_mm, dtype=np.float64).reshape(3) / M_TO_MM
     return R, t
 
 
 def canonical_points_to_bop_model(points_m: np.ndarray) -> np.ndarray:
-    """Canonical-frame points ``(n, 3)`` in metres → BOP model points in millimetres.
+    """Canonical-frame points ``(n, 3)`` in metres → BOP model points ``(n, 3) float64`` mm.
 
     BOP models share the canonical axes (the model frame *is* the canonical frame);
     only the unit changes.
@@ -208,12 +219,13 @@ def canonical_points_to_bop_model(points_m: np.ndarray) -> np.ndarray:
 
 
 def bop_model_points_to_canonical(points_mm: np.ndarray) -> np.ndarray:
-    """BOP model points ``(n, 3)`` mm → canonical frame metres."""
+    """BOP model points ``(n, 3)`` mm → canonical-frame points ``(n, 3) float64`` metres."""
     return np.asarray(points_mm, dtype=np.float64) / M_TO_MM
 
 
 def look_at_opencv(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 1.0, 0.0)) -> np.ndarray:
-    """``T_world_cam`` ``(4, 4)`` of an OpenCV camera at ``eye`` looking at ``target``.
+    """``T_world_cam`` ``(4, 4) float64`` of an OpenCV camera at ``eye (3,)`` looking at
+    ``target (3,)`` (world metres); ``up (3,)``: a world direction (default +y).
 
     The image's "up" (−y of the camera) is as close to ``up`` as the view direction
     allows; when looking straight along ``up`` the world +x/−z is used instead so the
@@ -236,7 +248,8 @@ def look_at_opencv(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 1
 
 
 def project_points(K: np.ndarray, points_cam: np.ndarray) -> np.ndarray:
-    """OpenCV pinhole projection of camera-frame points ``(n, 3)`` → pixels ``(n, 2)``.
+    """OpenCV pinhole projection of camera-frame points ``(n, 3)`` (any unit, z > 0) with
+    ``K (3, 3)`` px → pixels ``(n, 2) float64``.
 
     Pixel centres are at integer coordinates (BOP and OpenCV convention).
     """

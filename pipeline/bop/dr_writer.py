@@ -33,7 +33,8 @@ import numpy as np
 
 from ..io_utils import read_json, write_bytes, write_json
 from ..planning.dr import TEXTURED_MODELS_DIR
-from .writer import SIDECAR_FILE, write_benchmark_dataset
+from .schema import SIDECAR_FILE
+from .writer import write_benchmark_dataset
 
 VARIANTS_FILE = "models/models_variants.json"
 EXTRAS_HEADING = "## Targets' visibility (per target instance and image)"

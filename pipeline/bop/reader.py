@@ -21,8 +21,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..io_utils import read_json
+from . import schema
+from .schema import SIDECAR_FILE
 
-SIDECAR_FILE = "scene_objaversepose.json"
 OCCLUSION_LEVELS = (0.0, 0.25, 0.5, 0.75)
 
 
@@ -70,13 +71,14 @@ class BopDataset:
         if not self.split_dir.is_dir():
             raise InputError(f"split {self.split!r} not found", self.split_dir)
         self.depth_dir = depth_dir
-        self.models_dir = self.root / "models_eval" if (self.root / "models_eval" / "models_info.json").is_file() else self.root / "models"
+        eval_models = self.root / "models_eval"
+        self.models_dir = eval_models if (eval_models / schema.MODELS_INFO_FILE).is_file() else self.root / "models"
         self._cache: dict = {}
 
     def _default_split(self) -> str:
         candidates = sorted(
             p.name for p in self.root.iterdir()
-            if p.is_dir() and any((s / "scene_gt.json").is_file() for s in p.iterdir() if s.is_dir())
+            if p.is_dir() and any((s / schema.SCENE_GT_FILE).is_file() for s in p.iterdir() if s.is_dir())
         )
         if "test" in candidates:
             return "test"
@@ -92,7 +94,7 @@ class BopDataset:
     def camera(self) -> dict:
         """``camera.json`` (``{}`` when absent)."""
         if "camera" not in self._cache:
-            p = self.root / "camera.json"
+            p = self.root / schema.CAMERA_FILE
             self._cache["camera"] = read_json(p) if p.is_file() else {}
         return self._cache["camera"]
 
@@ -100,14 +102,14 @@ class BopDataset:
     def models_info(self) -> dict[int, dict]:
         """``models_info.json`` keyed by int obj_id (diameters and symmetries in mm)."""
         if "models_info" not in self._cache:
-            p = self.models_dir / "models_info.json"
+            p = self.models_dir / schema.MODELS_INFO_FILE
             self._cache["models_info"] = _int_keys(read_json(p), p)
         return self._cache["models_info"]
 
     def model_info(self, obj_id: int) -> dict:
         info = self.models_info.get(int(obj_id))
         if info is None:
-            raise InputError(f"no entry for obj_id {obj_id}", self.models_dir / "models_info.json")
+            raise InputError(f"no entry for obj_id {obj_id}", self.models_dir / schema.MODELS_INFO_FILE)
         return info
 
     def model_path(self, obj_id: int) -> Path:
@@ -139,7 +141,7 @@ class BopDataset:
     def scene_ids(self) -> list[int]:
         ids = []
         for p in sorted(self.split_dir.iterdir()):
-            if p.is_dir() and p.name.isdigit() and (p / "scene_gt.json").is_file():
+            if p.is_dir() and p.name.isdigit() and (p / schema.SCENE_GT_FILE).is_file():
                 ids.append(int(p.name))
         return ids
 
@@ -159,17 +161,18 @@ class BopDataset:
         return self._cache[key]
 
     def image_ids(self, scene_id: int) -> list[int]:
-        return sorted(self._scene_json(scene_id, "scene_gt.json"))
+        return sorted(self._scene_json(scene_id, schema.SCENE_GT_FILE))
 
     def camera_K(self, scene_id: int, im_id: int) -> np.ndarray:
-        cam = self._scene_json(scene_id, "scene_camera.json").get(int(im_id))
-        path = self.scene_dir(scene_id) / "scene_camera.json"
-        if cam is None or "cam_K" not in cam:
-            raise InputError(f"no cam_K for image {im_id}", path)
-        return np.asarray(cam["cam_K"], dtype=np.float64).reshape(3, 3)
+        cam = self._scene_json(scene_id, schema.SCENE_CAMERA_FILE).get(int(im_id))
+        path = self.scene_dir(scene_id) / schema.SCENE_CAMERA_FILE
+        try:
+            return schema.camera_K(cam)
+        except (KeyError, TypeError):
+            raise InputError(f"no cam_K for image {im_id}", path) from None
 
     def depth_scale(self, scene_id: int, im_id: int) -> float:
-        cam = self._scene_json(scene_id, "scene_camera.json").get(int(im_id), {})
+        cam = self._scene_json(scene_id, schema.SCENE_CAMERA_FILE).get(int(im_id), {})
         return float(cam.get("depth_scale", self.camera.get("depth_scale", 1.0)))
 
     def image_size(self, scene_id: int, im_id: int) -> tuple:
@@ -182,19 +185,18 @@ class BopDataset:
     def gt(self, scene_id: int, im_id: int) -> list[GtInstance]:
         """GT instances of an image, in ``scene_gt`` order, with info and sidecar entries."""
         scene_dir = self.scene_dir(scene_id)
-        entries = self._scene_json(scene_id, "scene_gt.json").get(int(im_id))
+        entries = self._scene_json(scene_id, schema.SCENE_GT_FILE).get(int(im_id))
         if entries is None:
-            raise InputError(f"no image {im_id}", scene_dir / "scene_gt.json")
-        infos = self._scene_json(scene_id, "scene_gt_info.json", required=False).get(int(im_id), [])
+            raise InputError(f"no image {im_id}", scene_dir / schema.SCENE_GT_FILE)
+        infos = self._scene_json(scene_id, schema.SCENE_GT_INFO_FILE, required=False).get(int(im_id), [])
         extras = self._scene_json(scene_id, SIDECAR_FILE, required=False).get(int(im_id), [])
         out = []
         for i, e in enumerate(entries):
             try:
-                R = np.asarray(e["cam_R_m2c"], dtype=np.float64).reshape(3, 3)
-                t = np.asarray(e["cam_t_m2c"], dtype=np.float64).reshape(3)
-                obj_id = int(e["obj_id"])
+                R, t, obj_id = schema.parse_scene_gt_entry(e)
             except (KeyError, ValueError, TypeError) as err:
-                raise InputError(f"image {im_id} instance {i}: bad GT entry ({err})", scene_dir / "scene_gt.json") from None
+                raise InputError(f"image {im_id} instance {i}: bad GT entry ({err})",
+                                 scene_dir / schema.SCENE_GT_FILE) from None
             out.append(GtInstance(obj_id, R, t, i, infos[i] if i < len(infos) else {}, extras[i] if i < len(extras) else {}))
         return out
 
@@ -238,7 +240,7 @@ class BopDataset:
 
     def targets(self) -> list | None:
         """``test_targets_bop19.json`` entries, or ``None`` when the file is absent."""
-        p = self.root / "test_targets_bop19.json"
+        p = self.root / schema.TARGETS_FILE
         if not p.is_file():
             return None
         data = read_json(p)

@@ -66,10 +66,11 @@ from ..io_utils import atomic_path, dumps_json, read_json, sha256_file, write_by
 from ..raw_frame import is_complete, read_raw_frame, rgb_png_bytes
 from ..sensors import get_depth_model
 from ..spec_geometry import load_canonical_mesh
+from . import schema
 from .png import encode_png_fast
+from .schema import SIDECAR_FILE
 from .targets import targets_for_scene
 
-SIDECAR_FILE = "scene_objaversepose.json"
 MARKER_FILE = ".poseforge_scene.json"
 SHAPE_POINTS_DIR = "models/shape_points"
 DEFAULT_DEPTH_SCALE_MM = 0.1
@@ -149,9 +150,7 @@ def write_models(plan, out_dir: Path) -> dict:
 
 def _camera_json(plan, depth_scale_mm: float) -> dict:
     cam = plan.specs[0].camera
-    K = np.asarray(cam.K)
-    return {"cx": float(K[0, 2]), "cy": float(K[1, 2]), "fx": float(K[0, 0]), "fy": float(K[1, 1]),
-            "width": int(cam.width), "height": int(cam.height), "depth_scale": float(depth_scale_mm)}
+    return schema.camera_entry(cam.K, cam.width, cam.height, depth_scale_mm)
 
 
 def _frame_rng(spec) -> np.random.Generator:
@@ -214,12 +213,8 @@ def write_scene(plan, specs: list, raw_root: Path, scene_dir: Path, out_dir: Pat
         timings["writing"] += t4 - t3
         timings["images"] += 1
         T_cam_world = invert_transform(np.asarray(spec.camera.T_world_cam))
-        scene_camera[str(im_id)] = {
-            "cam_K": [float(v) for v in np.asarray(spec.camera.K).reshape(-1)],
-            "depth_scale": float(depth_scale_mm),
-            "cam_R_w2c": [float(v) for v in T_cam_world[:3, :3].reshape(-1)],
-            "cam_t_w2c": [float(v) for v in T_cam_world[:3, 3] * M_TO_MM],
-        }
+        scene_camera[str(im_id)] = schema.scene_camera_entry(spec.camera.K, depth_scale_mm, T_cam_world[:3, :3],
+                                                             T_cam_world[:3, 3] * M_TO_MM)
         scene_gt[str(im_id)] = [gt.scene_gt_entry() for gt in gts]
         scene_info[str(im_id)] = [gt.gt_info_entry() for gt in gts]
         tags = spec.frame.get("tags", {})
@@ -242,9 +237,9 @@ def write_scene(plan, specs: list, raw_root: Path, scene_dir: Path, out_dir: Pat
                                       "measured": float(gt.visib_fract),
                                       "planned": float(tags.get("visibility_planned", float("nan")))})
         sidecar[str(im_id)] = entries
-    write_json(scene_dir / "scene_camera.json", scene_camera)
-    write_json(scene_dir / "scene_gt.json", scene_gt)
-    write_json(scene_dir / "scene_gt_info.json", scene_info)
+    write_json(scene_dir / schema.SCENE_CAMERA_FILE, scene_camera)
+    write_json(scene_dir / schema.SCENE_GT_FILE, scene_gt)
+    write_json(scene_dir / schema.SCENE_GT_INFO_FILE, scene_info)
     write_json(scene_dir / SIDECAR_FILE, sidecar)
     return {"images": len(scene_gt), "expected": len(specs), "missing": missing, "failed": failed,
             "missed_visibility": missed_levels, "depth_overflow_px": overflow, "renderers": sorted(renderers),

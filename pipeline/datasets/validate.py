@@ -25,12 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bop import schema
+from ..bop.schema import SIDECAR_FILE
 from ..bop.targets import VISIB_MIN as TARGET_VISIB_MIN
 from ..errors import InputError
 from ..io_utils import read_json, sha256_file
 from ..raycast import RaycastScene, render_model_depth
 
-SIDECAR_FILE = "scene_objaversepose.json"
 #: Folders of a dataset root that are not BOP splits (hidden folders are skipped too).
 NOT_SPLITS = ("models", "camera_plans")
 MAX_ERRORS_KEPT = 500
@@ -77,38 +78,14 @@ class ValidationReport:
         return "\n".join(lines)
 
 
-# --- typed field checks -------------------------------------------------------------------
-def _is_num(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _check_fields(rep: ValidationReport, where, entry, spec: dict) -> bool:
-    """``spec``: key → ``"num"`` | ``"int"`` | ``"str"`` | ``"str?"`` | ``("num", n)`` | ``("int", n)``."""
-    if not isinstance(entry, dict):
-        rep.error(where, f"expected an object, got {type(entry).__name__}")
-        return False
-    ok = True
-    for key, kind in spec.items():
-        if key not in entry:
-            rep.error(where, f"missing field {key!r}")
-            ok = False
-            continue
-        v = entry[key]
-        if isinstance(kind, tuple):
-            base, n = kind
-            test = _is_int if base == "int" else _is_num
-            if not (isinstance(v, list) and len(v) == n and all(test(x) for x in v)):
-                rep.error(where, f"{key} must be a list of {n} {base}s")
-                ok = False
-        elif kind == "num" and not _is_num(v) or kind == "int" and not _is_int(v) \
-                or kind == "str" and not isinstance(v, str) or kind == "str?" and not (v is None or isinstance(v, str)):
-            rep.error(where, f"{key} must be {kind}, got {v!r}"[:200])
-            ok = False
-    return ok
+# --- typed field checks (the schema is pipeline.bop.schema) -------------------------------
+def _check_fields(rep: ValidationReport, where, entry, entry_schema: schema.EntrySchema) -> bool:
+    """Record every missing or mistyped field of ``entry`` against ``entry_schema``;
+    ``True`` when there was none."""
+    problems = entry_schema.problems(entry)
+    for p in problems:
+        rep.error(where, p)
+    return not problems
 
 
 def _read_json_checked(rep: ValidationReport, path: Path):
@@ -176,17 +153,6 @@ def _uncut_silhouette(scene: RaycastScene, vertices, K, R, t, w, h):
 
 
 # --- the validator ------------------------------------------------------------------------
-SCENE_GT_FIELDS = {"cam_R_m2c": ("num", 9), "cam_t_m2c": ("num", 3), "obj_id": "int"}
-SCENE_CAMERA_FIELDS = {"cam_K": ("num", 9), "depth_scale": "num", "cam_R_w2c": ("num", 9), "cam_t_w2c": ("num", 3)}
-GT_INFO_FIELDS = {"bbox_obj": ("int", 4), "bbox_visib": ("int", 4), "px_count_all": "int", "px_count_valid": "int",
-                  "px_count_visib": "int", "visib_fract": "num"}
-SIDECAR_FIELDS = {"obj_id": "int", "catalog_id": "str", "category": "str?", "symmetry": "str", "size": ("num", 3),
-                  "occlusion_level": "num", "visib_fract_measured": "num", "shape_points_file": "str"}
-CAMERA_FIELDS = {"fx": "num", "fy": "num", "cx": "num", "cy": "num", "width": "int", "height": "int", "depth_scale": "num"}
-MODEL_INFO_FIELDS = {"diameter": "num", "min_x": "num", "min_y": "num", "min_z": "num",
-                     "size_x": "num", "size_y": "num", "size_z": "num"}
-
-
 def _check_rotation(rep, where, R_flat):
     R = np.asarray(R_flat, dtype=np.float64).reshape(3, 3)
     if not (np.allclose(R @ R.T, np.eye(3), atol=1e-5) and np.linalg.det(R) > 0):
@@ -235,29 +201,30 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
     stats = {"scenes": 0, "images": 0, "instances": 0, "iou": [], "depth_median_mm": [], "border_instances": 0}
     rep.stats = stats
 
-    camera = _read_json_checked(rep, root / "camera.json")
+    camera = _read_json_checked(rep, root / schema.CAMERA_FILE)
     if camera is not None:
-        _check_fields(rep, root / "camera.json", camera, CAMERA_FIELDS)
-    dataset = _read_json_checked(rep, root / "dataset.json")
+        _check_fields(rep, root / schema.CAMERA_FILE, camera, schema.CAMERA)
+    dataset = _read_json_checked(rep, root / schema.DATASET_FILE)
     if dataset is not None:
-        _check_fields(rep, root / "dataset.json", dataset, {"protocol": "str"})
-        for key in ("parameters", "seed", "versions", "software"):
+        _check_fields(rep, root / schema.DATASET_FILE, dataset, schema.DATASET)
+        for key in schema.DATASET_KEYS:
             if key not in dataset:
-                rep.error(root / "dataset.json", f"missing field {key!r}")
+                rep.error(root / schema.DATASET_FILE, f"missing field {key!r}")
         _check_recorded_assets(rep, root, dataset)
-    models_info = _read_json_checked(rep, root / "models" / "models_info.json") or {}
+    models_info = _read_json_checked(rep, root / "models" / schema.MODELS_INFO_FILE) or {}
     meshes = {}
     for key, info in models_info.items():
-        where = root / "models" / "models_info.json"
+        where = root / "models" / schema.MODELS_INFO_FILE
         if not key.isdigit():
             rep.error(where, f"key {key!r} is not an obj_id")
             continue
-        _check_fields(rep, f"{where} [{key}]", info, MODEL_INFO_FIELDS)
-        for s in info.get("symmetries_discrete", []):
-            if not (isinstance(s, list) and len(s) == 16 and all(_is_num(v) for v in s)):
-                rep.error(f"{where} [{key}]", "symmetries_discrete entries must be 16 numbers")
-        for s in info.get("symmetries_continuous", []):
-            _check_fields(rep, f"{where} [{key}] symmetries_continuous", s, {"axis": ("num", 3), "offset": ("num", 3)})
+        _check_fields(rep, f"{where} [{key}]", info, schema.MODEL_INFO)
+        n_sym = schema.SYMMETRY_DISCRETE_LENGTH
+        for s in info.get(schema.SYMMETRIES_DISCRETE, []):
+            if not (isinstance(s, list) and len(s) == n_sym and all(schema.is_num(v) for v in s)):
+                rep.error(f"{where} [{key}]", f"{schema.SYMMETRIES_DISCRETE} entries must be {n_sym} numbers")
+        for s in info.get(schema.SYMMETRIES_CONTINUOUS, []):
+            _check_fields(rep, f"{where} [{key}] {schema.SYMMETRIES_CONTINUOUS}", s, schema.CONTINUOUS_SYMMETRY)
         ply = root / "models" / f"obj_{int(key):06d}.ply"
         if not ply.is_file():
             rep.error(ply, "model file missing")
@@ -273,15 +240,15 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
             rep.error(ply, f"extents {np.round(ext, 2).tolist()} mm disagree with models_info size {want.tolist()}")
         meshes[int(key)] = (RaycastScene([mesh]), np.asarray(mesh.vertices, dtype=np.float64))
 
-    targets = _read_json_checked(rep, root / "test_targets_bop19.json")
+    targets_path = root / schema.TARGETS_FILE
+    targets = _read_json_checked(rep, targets_path)
     target_set = set()
     if targets is not None:
         if not isinstance(targets, list):
-            rep.error(root / "test_targets_bop19.json", "must be a list")
+            rep.error(targets_path, "must be a list")
         else:
             for i, t in enumerate(targets):
-                if _check_fields(rep, f"{root / 'test_targets_bop19.json'} [{i}]", t,
-                                 {"scene_id": "int", "im_id": "int", "obj_id": "int", "inst_count": "int"}):
+                if _check_fields(rep, f"{targets_path} [{i}]", t, schema.TARGET):
                     target_set.add((t["scene_id"], t["im_id"], t["obj_id"], t["inst_count"]))
 
     shape_ok: dict = {}
@@ -289,16 +256,15 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
     for sdir in _scene_dirs(root, split):
         stats["scenes"] += 1
         sid = int(sdir.name)
-        files = {n: _read_json_checked(rep, sdir / n) for n in
-                 ("scene_gt.json", "scene_camera.json", "scene_gt_info.json", SIDECAR_FILE)}
+        files = {n: _read_json_checked(rep, sdir / n) for n in schema.SCENE_FILES}
         if any(v is None for v in files.values()):
             continue
-        gt_all, cam_all, info_all, side_all = (files[n] for n in
-                                               ("scene_gt.json", "scene_camera.json", "scene_gt_info.json", SIDECAR_FILE))
+        gt_all, cam_all, info_all, side_all = (files[n] for n in schema.SCENE_FILES)
         keys = set(gt_all)
-        for name, data in (("scene_camera.json", cam_all), ("scene_gt_info.json", info_all), (SIDECAR_FILE, side_all)):
+        for name, data in ((schema.SCENE_CAMERA_FILE, cam_all), (schema.SCENE_GT_INFO_FILE, info_all),
+                           (SIDECAR_FILE, side_all)):
             if set(data) != keys:
-                rep.error(sdir / name, f"image ids differ from scene_gt.json ({len(set(data) ^ keys)} differ)")
+                rep.error(sdir / name, f"image ids differ from {schema.SCENE_GT_FILE} ({len(set(data) ^ keys)} differ)")
         if len(keys) > 1000:
             rep.error(sdir, f"{len(keys)} images in one scene folder (BOP allows at most 1000)")
         for n_img, im_key in enumerate(sorted(keys, key=lambda k: int(k) if k.isdigit() else -1)):
@@ -311,7 +277,7 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
                          side_all.get(im_key), meshes, models_info, root, shape_ok, seen_targets, geometric,
                          iou_min, depth_tol_mm, visib_tol)
     if targets is not None and isinstance(targets, list) and target_set != seen_targets:
-        rep.error(root / "test_targets_bop19.json",
+        rep.error(targets_path,
                   f"{len(target_set - seen_targets)} targets without GT, {len(seen_targets - target_set)} GT instances not listed")
     if stats["images"] == 0:
         rep.error(root, "no images found (expected <split>/<scene:06d>/scene_gt.json)")
@@ -329,10 +295,10 @@ def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, mo
     if not (len(gts) == len(infos) == len(side)):
         rep.error(where, f"{len(gts)} GT, {len(infos)} gt_info and {len(side)} sidecar entries")
         return
-    if not _check_fields(rep, f"{sdir}/scene_camera.json [{im_id}]", cam, SCENE_CAMERA_FIELDS):
+    if not _check_fields(rep, f"{sdir}/scene_camera.json [{im_id}]", cam, schema.SCENE_CAMERA):
         return
     _check_rotation(rep, f"{sdir}/scene_camera.json [{im_id}] cam_R_w2c", cam["cam_R_w2c"])
-    K = np.asarray(cam["cam_K"], dtype=np.float64).reshape(3, 3)
+    K = schema.camera_K(cam)
     depth_scale = float(cam["depth_scale"])
     if depth_scale <= 0:
         rep.error(f"{sdir}/scene_camera.json [{im_id}]", "depth_scale must be positive")
@@ -350,9 +316,9 @@ def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, mo
     counts: dict = {}
     for k, (gt, info, extra) in enumerate(zip(gts, infos, side)):
         iw = f"{where} instance {k}"
-        ok = _check_fields(rep, iw, gt, SCENE_GT_FIELDS)
-        ok &= _check_fields(rep, f"{sdir}/scene_gt_info.json [{im_id}] instance {k}", info, GT_INFO_FIELDS)
-        ok &= _check_fields(rep, f"{sdir}/{SIDECAR_FILE} [{im_id}] instance {k}", extra, SIDECAR_FIELDS)
+        ok = _check_fields(rep, iw, gt, schema.SCENE_GT)
+        ok &= _check_fields(rep, f"{sdir}/scene_gt_info.json [{im_id}] instance {k}", info, schema.SCENE_GT_INFO)
+        ok &= _check_fields(rep, f"{sdir}/{SIDECAR_FILE} [{im_id}] instance {k}", extra, schema.SIDECAR)
         if not ok:
             continue
         stats["instances"] += 1

@@ -42,41 +42,13 @@ from ..scene_spec import SceneSpec
 from .backends import cpu_slice, default_threads, make_backend
 from .devices import DeviceChoice, choose_device, gpu_indices, normalize_device, probe_devices
 from .progress import Progress
+from .records import FrameJob, FrameResult
 from .worker_process import WorkerDied, WorkerProcess, WorkerStartError, worker_command, worker_env
 
 TMP_DIR = ".tmp"
 LOG_DIR = ".logs"
 #: Consecutive failed worker starts after which the job stops (a broken install, not a bad frame).
 MAX_START_FAILURES = 3
-
-
-@dataclass
-class FrameJob:
-    """One frame to render: its spec dict, key, final folder and attempt number (0-based)."""
-
-    spec: dict
-    key: str
-    frame_dir: str
-    tmp_root: str
-    attempt: int = 0
-
-
-@dataclass
-class FrameResult:
-    """Outcome of one attempt. ``meta``: the frame's meta (timings) when ``ok``;
-    ``died``: the worker process died during the attempt."""
-
-    key: str
-    ok: bool
-    error: str | None = None
-    meta: dict = field(default_factory=dict)
-    rss_mb: float = 0.0
-    peak_rss_mb: float = 0.0
-    seconds: float = 0.0
-    died: bool = False
-    start_failed: bool = False
-    worker: int = -1
-    served: int = 0
 
 
 @dataclass

@@ -2,10 +2,8 @@
 depth a sensor would measure.
 
 Masks and visibility always come from ground truth; a depth model only produces the
-*measured* depth, written separately. Models register in :data:`DEPTH_MODELS` and are
-built with :func:`get_depth_model`.
-
-Interface of a model (``DepthModel``)::
+*measured* depth, written separately. Models follow
+:class:`~pipeline.sensors.base.DepthModel`::
 
     model.simulate(frame, spec, rng) -> (h, w) float32 metres, 0 = invalid
 
@@ -14,51 +12,32 @@ the spec asked for one), ``spec`` its :class:`pipeline.scene_spec.SceneSpec`, ``
 ``numpy.random.Generator`` seeded by the caller. ``model.needs_passes`` lists raw passes
 it needs beyond ``depth`` (``"ir"`` for active stereo); ``model.ir_spec(spec)`` may
 return the IR section a planner should add to a spec.
+
+Models register in :data:`DEPTH_MODELS` (a :class:`pipeline.registry.Registry`) and are
+built with :func:`get_depth_model`. Adding one is a module with a class whose
+constructor follows :class:`~pipeline.sensors.base.DepthModelFactory` and one
+``DEPTH_MODELS.register`` line below.
 """
 from __future__ import annotations
 
-import importlib
+from ..registry import Registry
+from .base import DepthModel, DepthModelFactory
+from .ideal import IdealDepth
 
-import numpy as np
+__all__ = ["DEPTH_MODELS", "DepthModel", "DepthModelFactory", "IdealDepth", "get_depth_model"]
 
-from ..errors import InputError
-
-
-class IdealDepth:
-    """Ground-truth depth quantized to the output unit (``unit_m``, default 1 mm)."""
-
-    name = "ideal"
-    needs_passes: tuple = ()
-
-    def __init__(self, unit_m: float = 0.001, **_):
-        self.unit_m = float(unit_m)
-
-    def ir_spec(self, spec):
-        return None
-
-    def simulate(self, frame, spec, rng: np.random.Generator) -> np.ndarray:
-        depth = np.asarray(frame.depth, dtype=np.float64)
-        return (np.rint(depth / self.unit_m) * self.unit_m).astype(np.float32)
+#: Depth models by name (targets load lazily: listing them imports no model).
+DEPTH_MODELS: Registry[DepthModelFactory] = Registry("depth model")
+DEPTH_MODELS.register("ideal", "pipeline.sensors.ideal:IdealDepth", "ground truth quantized to 1 mm")
+DEPTH_MODELS.register("parametric", "pipeline.sensors.parametric:ParametricStereoDepth",
+                      "numpy model of a D4xx-like stereo camera (noise, shadows, edges; no extra render)")
+DEPTH_MODELS.register("active-stereo", "pipeline.sensors.active_stereo:ActiveStereoDepth",
+                      "rendered IR pair with a dot pattern, matched by SGBM")
 
 
-#: name → "module:Class" (modules under pipeline.sensors), or the class itself.
-DEPTH_MODELS = {
-    "ideal": IdealDepth,
-    "parametric": "pipeline.sensors.parametric:ParametricStereoDepth",
-    "active-stereo": "pipeline.sensors.active_stereo:ActiveStereoDepth",
-}
-
-
-def get_depth_model(name: str, profile: str | dict | None = None, **options):
-    """Build a depth model by name with a sensor profile (a path to a YAML profile, a
-    profile dict, or ``None`` for the default D415 profile)."""
-    try:
-        target = DEPTH_MODELS[name]
-    except KeyError:
-        raise InputError(f"unknown depth model {name!r} (known: {', '.join(DEPTH_MODELS)})") from None
-    if isinstance(target, str):
-        mod, _, cls = target.partition(":")
-        target = getattr(importlib.import_module(mod), cls)
-    if target is IdealDepth:
-        return IdealDepth(**options)
-    return target(profile=profile, **options)
+def get_depth_model(name: str, profile: str | dict | None = None, **options) -> DepthModel:
+    """Build a depth model by name (a key of :data:`DEPTH_MODELS`; unknown names are an
+    :class:`~pipeline.errors.InputError`) with a sensor profile (a path to a YAML
+    profile, a profile dict, or ``None`` for the default D415 profile; ``ideal`` ignores
+    it) and model-specific ``options``."""
+    return DEPTH_MODELS.load(name)(profile=profile, **options)

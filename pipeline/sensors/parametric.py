@@ -132,6 +132,7 @@ class ParametricStereoDepth:
         self.shadows = bool(shadows)
 
     def ir_spec(self, spec):
+        """``None``: the parametric model computes from ground truth, no IR pair rendered."""
         return None
 
     def _left_ray_factors(self, K: np.ndarray, h: int, w: int) -> np.ndarray:

@@ -87,15 +87,18 @@ class SensorProfile:
 
     # --- sections ---------------------------------------------------------------
     def __getitem__(self, key):
+        """A raw profile section (``"ir"``, ``"depth"``, ``"active_stereo"`` ...) as a dict."""
         return self.data[key]
 
     @property
     def name(self) -> str:
+        """The profile's ``name`` (``"sensor"`` when it has none)."""
         return str(self.data.get("name", "sensor"))
 
     # --- geometry ---------------------------------------------------------------
     @property
     def baseline_m(self) -> float:
+        """Stereo baseline ``B`` in metres (left → right IR camera, along +x)."""
         return float(self.data["ir"]["baseline_m"])
 
     @property
@@ -110,40 +113,47 @@ class SensorProfile:
 
     @property
     def max_depth_m(self) -> float:
+        """Farthest valid depth in metres (farther pixels are invalid, 0)."""
         return float(self.data["depth"]["max_depth_m"])
 
     def K_rgb(self, scale: float = 1.0) -> np.ndarray:
+        """Colour camera ``K (3, 3) float64`` px for the image scaled by ``scale``."""
         return _K(self.data["rgb"], scale)
 
     def K_ir(self, scale: float = 1.0) -> np.ndarray:
+        """IR camera ``K (3, 3) float64`` px (both IR cameras, rectified) at ``scale``."""
         return _K(self.data["ir"], scale)
 
     def K_projector(self) -> np.ndarray:
+        """Projector ``K (3, 3) float64`` in pattern pixels."""
         return _K(self.data["projector"])
 
     def ir_size(self, scale: float = 1.0) -> tuple[int, int]:
-        """``(width, height)`` of the IR images at ``scale``."""
+        """``(width, height)`` px of the IR images at ``scale``."""
         ir = self.data["ir"]
         return int(round(ir["width"] * scale)), int(round(ir["height"] * scale))
 
     def rgb_size(self, scale: float = 1.0) -> tuple[int, int]:
+        """``(width, height)`` px of the colour image at ``scale``."""
         rgb = self.data["rgb"]
         return int(round(rgb["width"] * scale)), int(round(rgb["height"] * scale))
 
     @property
     def T_left_rgb(self) -> np.ndarray:
-        """``(4, 4)``: colour camera → depth (left IR) frame."""
+        """``(4, 4) float64``, metres: colour camera → depth (left IR) frame."""
         rgb = self.data["rgb"]
         return _pose(rgb.get("translation_m", [0.0, 0.0, 0.0]), rgb.get("rotation"))
 
     @property
     def T_left_right(self) -> np.ndarray:
-        """``(4, 4)``: right IR camera → left IR frame (rectified: +baseline along x)."""
+        """``(4, 4) float64``, metres: right IR camera → left IR frame (rectified:
+        +baseline along x)."""
         return _pose([self.baseline_m, 0.0, 0.0])
 
     @property
     def T_left_projector(self) -> np.ndarray:
-        """``(4, 4)``: projector → left IR frame (projector looks along +z like the cameras)."""
+        """``(4, 4) float64``, metres: projector → left IR frame (projector looks along
+        +z like the cameras)."""
         proj = self.data["projector"]
         return _pose(proj["translation_m"], proj.get("rotation"))
 

@@ -1,0 +1,38 @@
+"""bpy helpers shared by the executor (:mod:`.executor`) and the IR renderer (:mod:`.ir`).
+
+This module sits below both (it imports neither), so the executor can call the IR
+renderer and the IR renderer can set up cameras the same way without an import circle.
+"""
+import os
+
+import numpy as np
+from mathutils import Matrix
+
+from pipeline import frames
+
+#: The camera sensor width (mm); any value works, only lens / sensor_width matters.
+SENSOR_WIDTH_MM = 36.0
+
+
+def blender_matrix(T) -> Matrix:
+    """A ``mathutils.Matrix`` of ``T: (4, 4)`` (any array-like of floats, metres)."""
+    return Matrix([list(map(float, row)) for row in np.asarray(T, dtype=np.float64)])
+
+
+def camera_from_K(cam_data, render, K, width: int, height: int) -> None:
+    """Set a Blender camera and the render resolution from an OpenCV ``K (3, 3)``
+    (pixels; fx != fy becomes a pixel aspect, an off-centre principal point a lens
+    shift — :func:`pipeline.frames.blender_camera_from_K`)."""
+    c = frames.blender_camera_from_K(K, width, height, SENSOR_WIDTH_MM)
+    render.resolution_x, render.resolution_y = int(width), int(height)
+    render.resolution_percentage = 100
+    render.pixel_aspect_x, render.pixel_aspect_y = c["pixel_aspect_x"], c["pixel_aspect_y"]
+    cam_data.type = "PERSP"
+    for key in ("sensor_fit", "sensor_width", "lens", "shift_x", "shift_y"):
+        setattr(cam_data, key, c[key])
+
+
+def ram_dir() -> "str | None":
+    """A RAM-backed folder for passes read back at once (``/dev/shm`` where present,
+    else ``None``: the system's temporary folder)."""
+    return "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None

@@ -1,0 +1,63 @@
+"""The ``local`` job backend: worker processes on this machine (:data:`.backends.BACKENDS`)."""
+from __future__ import annotations
+
+import queue
+import threading
+
+from .records import FrameResult
+
+
+class LocalBackend:
+    """``workers`` worker processes on this machine, one driver thread each.
+
+    ``make_worker(i) -> WorkerProcess`` builds worker ``i`` (started lazily by its first
+    request and restarted the same way after it dies)."""
+
+    name = "local"
+
+    def __init__(self, workers: int, make_worker, frame_fn):
+        self.workers = max(1, int(workers))
+        self.make_worker, self.frame_fn = make_worker, frame_fn
+        self._jobs: queue.Queue = queue.Queue()
+        self._results: queue.Queue = queue.Queue()
+        self._threads = []
+        self.rss = []  # (worker index, served, rss_mb) per answered frame
+
+    def start(self):
+        for i in range(self.workers):
+            t = threading.Thread(target=self._loop, args=(i,), daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def _loop(self, i):
+        worker = self.make_worker(i)
+        try:
+            while True:
+                job = self._jobs.get()
+                if job is None:
+                    return
+                try:
+                    result = self.frame_fn(worker, job)
+                except BaseException as e:
+                    result = FrameResult(job.key, False, error=f"{type(e).__name__}: {e}")
+                result.worker = i
+                self._results.put((job, result))
+        finally:
+            worker.close()
+
+    def submit(self, job):
+        self._jobs.put(job)
+
+    def next_result(self):
+        return self._results.get()
+
+    def close(self):
+        while True:  # cancel what was not started (the driver stopped early)
+            try:
+                self._jobs.get_nowait()
+            except queue.Empty:
+                break
+        for _ in self._threads:
+            self._jobs.put(None)
+        for t in self._threads:
+            t.join()

@@ -1,0 +1,110 @@
+"""The ``ray`` job backend: one Ray actor per worker (:data:`.backends.BACKENDS`)."""
+from __future__ import annotations
+
+from collections import deque
+
+from .backends import import_ray
+from .devices import is_gpu_request, normalize_device
+from .records import FrameResult
+from .worker_process import WorkerProcess
+
+
+class RayBackend:
+    """One Ray actor per worker, each holding a persistent :class:`WorkerProcess` on its
+    node. Frame folders must be on a filesystem every node sees (the output folder is
+    passed as a path) and every node must have this Python environment at the same path
+    (the workers run ``sys.executable``, or ``--blender PATH``). ``address``: a Ray
+    cluster address (``None``: ``ray.init()``'s default — an existing cluster or a local
+    one); ``num_cpus``: CPUs Ray reserves per actor (so actors do not crowd one node);
+    ``num_gpus``: GPUs per actor (default: 1 for a GPU ``device``; for ``auto`` 1 when
+    the cluster has GPUs, else 0) — Ray then places at most one worker per GPU on a node
+    and sets ``CUDA_VISIBLE_DEVICES`` for it, which the worker process inherits;
+    ``workers`` 0: one worker per GPU of the cluster (at most ``max_workers``)."""
+
+    name = "ray"
+
+    def __init__(self, workers: int, make_worker, frame_fn, address: str | None = None,
+                 num_cpus: float | None = None, ray=None, num_gpus: float | None = None,
+                 device: str = "cpu", max_workers: int | None = None):
+        self.ray = ray or import_ray()
+        self.workers = max(0, int(workers))
+        self.make_worker, self.frame_fn, self.address = make_worker, frame_fn, address
+        self.num_cpus, self.num_gpus, self.device, self.max_workers = num_cpus, num_gpus, device, max_workers
+        self._pending: deque = deque()
+        self._idle: list = []
+        self._inflight: dict = {}
+        self.rss = []
+
+    def _new_actor(self, i):
+        actor_cls = self.ray.remote(_RayFrameActor)
+        options = {}
+        if self.num_cpus:
+            options["num_cpus"] = float(self.num_cpus)
+        if self.num_gpus:
+            options["num_gpus"] = float(self.num_gpus)
+        if options:
+            actor_cls = actor_cls.options(**options)
+        return actor_cls.remote(i, self.make_worker, self.frame_fn)
+
+    def _cluster_gpus(self) -> float:
+        try:
+            return float(self.ray.cluster_resources().get("GPU", 0.0))
+        except Exception:
+            return 0.0
+
+    def start(self):
+        if not self.ray.is_initialized():
+            self.ray.init(address=self.address) if self.address else self.ray.init()
+        word = normalize_device(self.device)
+        if self.num_gpus is None:
+            self.num_gpus = 1.0 if is_gpu_request(word) or (word == "auto" and self._cluster_gpus() > 0) else 0.0
+        if self.workers == 0:  # one per GPU of the cluster (CPU devices: one)
+            gpus = int(self._cluster_gpus() // self.num_gpus) if self.num_gpus else 1
+            self.workers = max(1, min(gpus, self.max_workers or gpus))
+        self._idle = [(i, self._new_actor(i)) for i in range(self.workers)]
+
+    def _dispatch(self):
+        while self._pending and self._idle:
+            job = self._pending.popleft()
+            i, actor = self._idle.pop()
+            self._inflight[actor.render.remote(job)] = (job, i, actor)
+
+    def submit(self, job):
+        self._pending.append(job)
+        self._dispatch()
+
+    def next_result(self):
+        ready, _ = self.ray.wait(list(self._inflight), num_returns=1)
+        ref = ready[0]
+        job, i, actor = self._inflight.pop(ref)
+        try:
+            result = self.ray.get(ref)
+        except Exception as e:
+            result = FrameResult(job.key, False, error=f"ray actor failed: {type(e).__name__}: {e}", died=True)
+            actor = self._new_actor(i)
+        result.worker = i
+        self._idle.append((i, actor))
+        self._dispatch()
+        return job, result
+
+    def close(self):
+        for _, actor in self._idle:
+            try:
+                self.ray.get(actor.close.remote())
+            except Exception:
+                pass
+
+
+class _RayFrameActor:
+    """Body of a Ray actor: one persistent worker process on the actor's node."""
+
+    def __init__(self, i, make_worker, frame_fn):
+        self.worker: WorkerProcess = make_worker(i)
+        self.frame_fn = frame_fn
+
+    def render(self, job):
+        return self.frame_fn(self.worker, job)
+
+    def close(self):
+        self.worker.close()
+        return True
