@@ -160,11 +160,15 @@ def align_model(model: Model, observed: np.ndarray, depth: np.ndarray, mask: np.
     best, best_score = None, np.inf
     obs = subsample(observed, 400, seed)
     if n_verify > top_k:  # a short ICP and a render-and-compare pick the top_k of more coarse candidates
+        # every other pixel above 200 px width: the ranking needs the silhouette, not every pixel
+        step = 2 if depth.shape[1] >= 200 else 1
+        K_v = np.array([[K[0, 0] / step, 0, K[0, 2] / step], [0, K[1, 1] / step, K[1, 2] / step], [0, 0, 1]])
+        depth_v, mask_v = depth[::step, ::step], mask[::step, ::step]
         quick = []
         for _, R0, t0, s0 in cands[:n_verify]:
             al = icp_point_to_plane(coarse_obs, model.points, model.normals, R0, t0, s0, iterations=5,
                                     estimate_scale=estimate_scale, tree=model.tree)
-            quick.append((render_and_compare(model, al, depth, mask, K), al.R, al.t, al.scale))
+            quick.append((render_and_compare(model, al, depth_v, mask_v, K_v), al.R, al.t, al.scale))
         cands = sorted(quick, key=lambda c: c[0])
     for _, R0, t0, s0 in cands[:top_k]:
         al = icp_point_to_plane(obs, model.points, model.normals, R0, t0, s0, iterations=icp_iterations,
