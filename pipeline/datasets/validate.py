@@ -38,6 +38,37 @@ MAX_ERRORS_KEPT = 500
 
 
 @dataclass
+class ValidationStats:
+    """What a validation run checked and measured. ``scenes``, ``images``,
+    ``instances``: counts checked; ``iou``: amodal-mask IoU vs the ray-cast model per
+    instance inside the image (unitless); ``depth_median_mm``: per instance, the median
+    |GT depth − model depth| on the visible mask (mm); ``border_instances``: instances
+    whose silhouette the image border cuts (reported, not IoU-checked).
+
+    Read like the dict it replaces (``stats["iou"]``, ``stats.get("scenes", 0)``);
+    :meth:`to_dict` is what ``--json`` writes."""
+
+    scenes: int = 0
+    images: int = 0
+    instances: int = 0
+    iou: list[float] = field(default_factory=list)
+    depth_median_mm: list[float] = field(default_factory=list)
+    border_instances: int = 0
+
+    def __getitem__(self, key: str):
+        if key not in self.__dataclass_fields__:
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def get(self, key: str, default=None):
+        return getattr(self, key) if key in self.__dataclass_fields__ else default
+
+    def to_dict(self) -> dict:
+        return {"scenes": self.scenes, "images": self.images, "instances": self.instances, "iou": self.iou,
+                "depth_median_mm": self.depth_median_mm, "border_instances": self.border_instances}
+
+
+@dataclass
 class ValidationReport:
     """``errors``: failed checks (one line each, naming the file); ``warnings``: facts
     worth knowing that are not failures; ``stats``: counts and measured figures."""
@@ -45,7 +76,7 @@ class ValidationReport:
     root: str
     errors: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
-    stats: dict = field(default_factory=dict)
+    stats: ValidationStats = field(default_factory=ValidationStats)
     n_errors: int = 0
 
     @property
@@ -59,16 +90,16 @@ class ValidationReport:
 
     def to_dict(self) -> dict:
         return {"root": self.root, "ok": self.ok, "n_errors": self.n_errors, "errors": self.errors,
-                "warnings": self.warnings, "stats": self.stats}
+                "warnings": self.warnings, "stats": self.stats.to_dict()}
 
     def summary(self) -> str:
         s = self.stats
         lines = [f"poseforge validate {self.root}: {'OK' if self.ok else 'FAILED'}",
-                 f"  {s.get('scenes', 0)} scenes, {s.get('images', 0)} images, {s.get('instances', 0)} instances checked"]
-        if s.get("iou"):
-            lines.append(f"  amodal mask IoU vs ray cast: min {min(s['iou']):.4f}, median {np.median(s['iou']):.4f}")
-        if s.get("depth_median_mm"):
-            lines.append(f"  GT depth vs model depth on visible masks: worst median |d| {max(s['depth_median_mm']):.3f} mm")
+                 f"  {s.scenes} scenes, {s.images} images, {s.instances} instances checked"]
+        if s.iou:
+            lines.append(f"  amodal mask IoU vs ray cast: min {min(s.iou):.4f}, median {np.median(s.iou):.4f}")
+        if s.depth_median_mm:
+            lines.append(f"  GT depth vs model depth on visible masks: worst median |d| {max(s.depth_median_mm):.3f} mm")
         for w in self.warnings[:20]:
             lines.append(f"  warning: {w}")
         for e in self.errors[:50]:
@@ -198,8 +229,7 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
     if not root.is_dir():
         raise InputError("dataset folder not found", root)
     rep = ValidationReport(str(root))
-    stats = {"scenes": 0, "images": 0, "instances": 0, "iou": [], "depth_median_mm": [], "border_instances": 0}
-    rep.stats = stats
+    stats = rep.stats
 
     camera = _read_json_checked(rep, root / schema.CAMERA_FILE)
     if camera is not None:
@@ -254,7 +284,7 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
     shape_ok: dict = {}
     seen_targets = set()
     for sdir in _scene_dirs(root, split):
-        stats["scenes"] += 1
+        stats.scenes += 1
         sid = int(sdir.name)
         files = {n: _read_json_checked(rep, sdir / n) for n in schema.SCENE_FILES}
         if any(v is None for v in files.values()):
@@ -279,7 +309,7 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
     if targets is not None and isinstance(targets, list) and target_set != seen_targets:
         rep.error(targets_path,
                   f"{len(target_set - seen_targets)} targets without GT, {len(seen_targets - target_set)} GT instances not listed")
-    if stats["images"] == 0:
+    if stats.images == 0:
         rep.error(root, "no images found (expected <split>/<scene:06d>/scene_gt.json)")
     return rep
 
@@ -288,7 +318,7 @@ def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, mo
                  seen_targets, geometric, iou_min, depth_tol_mm, visib_tol):
     name = f"{im_id:06d}"
     where = f"{sdir}/scene_gt.json [{im_id}]"
-    stats["images"] += 1
+    stats.images += 1
     if not isinstance(gts, list) or not isinstance(infos, list) or not isinstance(side, list):
         rep.error(where, "scene_gt, scene_gt_info and the sidecar entries must be lists")
         return
@@ -321,7 +351,7 @@ def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, mo
         ok &= _check_fields(rep, f"{sdir}/{SIDECAR_FILE} [{im_id}] instance {k}", extra, schema.SIDECAR)
         if not ok:
             continue
-        stats["instances"] += 1
+        stats.instances += 1
         obj_id = gt["obj_id"]
         if float(info["visib_fract"]) >= TARGET_VISIB_MIN:  # BOP19 targets
             counts[obj_id] = counts.get(obj_id, 0) + 1
@@ -374,13 +404,13 @@ def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, mo
         bx = info["bbox_obj"]
         inside = bx[0] >= 0 and bx[1] >= 0 and bx[0] + bx[2] <= w and bx[1] + bx[3] <= h and count_all == model_mask.sum()
         if inside:
-            stats["iou"].append(iou)
+            stats.iou.append(iou)
             if iou < iou_min:
                 rep.error(sdir / "mask" / f"{name}_{k:06d}.png", f"IoU {iou:.4f} with the model ray cast at the GT pose (< {iou_min})")
             if abs(info["px_count_all"] - count_all) > max(3, 0.02 * count_all):
                 rep.error(iw_info, f"px_count_all {info['px_count_all']} but the model's silhouette has {count_all} pixels")
         else:
-            stats["border_instances"] += 1
+            stats.border_instances += 1
             if count_all and abs(info["px_count_all"] - count_all) > max(3, 0.03 * count_all):
                 rep.error(iw_info, f"px_count_all {info['px_count_all']} but the uncut model silhouette has {count_all} pixels")
         if any(abs(a - b) > 2 for a, b in zip(bx, bbox_all)) and bbox_all[0] != -1:
@@ -388,7 +418,7 @@ def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, mo
         on = visib & model_mask & (gt_depth_mm > 0)
         if on.sum() >= 10:
             med = float(np.median(np.abs(gt_depth_mm[on] - model_depth[on])))
-            stats["depth_median_mm"].append(med)
+            stats.depth_median_mm.append(med)
             if med >= depth_tol_mm:
                 rep.error(gt_depth_path, f"instance {k}: median |GT depth - model depth| {med:.3f} mm on the visible mask (>= {depth_tol_mm})")
         elif n_vis >= 10:
