@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .errors import InputError
+from .frame_key import frame_key_of
 
 SPEC_VERSION = 1
 
@@ -242,5 +243,4 @@ class SceneSpec:
     @property
     def key(self) -> str:
         """Stable name of the frame: ``<split>/<scene:06d>/<im:06d>``."""
-        f = self.frame
-        return f"{f['split']}/{int(f['scene_id']):06d}/{int(f['im_id']):06d}"
+        return frame_key_of(self.frame)

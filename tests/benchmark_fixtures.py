@@ -101,7 +101,8 @@ def make_dataset(root: Path, names=("lpart", "mug"), n_views: int = 2, resolutio
     Returns ``(catalog, plan, raw_root, out_dir, report)``.
     """
     from pipeline.bop.writer import write_benchmark_dataset
-    from pipeline.planning.benchmark import plan_benchmark, raw_frame_dir
+    from pipeline.frame_key import raw_frame_dir
+    from pipeline.planning.benchmark import plan_benchmark
 
     cat = make_catalog(root / "catalog", names)
     plan = plan_benchmark(cat, overrides=small_overrides(n_views, resolution, **{"output.depth_model": depth_model, **extra}))

@@ -18,12 +18,12 @@ from pipeline.bop.writer import write_benchmark_dataset
 from pipeline.commands import render
 from pipeline.datasets.validate import validate_dataset
 from pipeline.errors import InputError
+from pipeline.frame_key import raw_frame_dir
 from pipeline.io_utils import dumps_json, sha256_file
 from pipeline.planning.benchmark import (
     load_template,
     plan_benchmark,
     plan_from_dataset,
-    raw_frame_dir,
     read_objects_file,
     reproduction_record,
     template_sha256,

@@ -11,8 +11,8 @@ from benchmark_fixtures import make_dataset, raycast_raw_frame
 
 from pipeline.bop.writer import SIDECAR_FILE, depth_to_png_units, write_benchmark_dataset
 from pipeline.contact_sheet import make_contact_sheet
+from pipeline.frame_key import raw_frame_dir
 from pipeline.frames import invert_transform, object_pose_in_camera, pose_from_bop
-from pipeline.planning.benchmark import raw_frame_dir
 from pipeline.raw_frame import read_raw_frame
 
 

@@ -113,7 +113,8 @@ def test_not_a_dataset(tmp_path):
 
 _RENDER = """
 import sys
-from pipeline.planning.benchmark import BenchmarkPlan, raw_frame_dir
+from pipeline.frame_key import raw_frame_dir
+from pipeline.planning.benchmark import BenchmarkPlan
 from blender_addon.executor import Executor
 plan = BenchmarkPlan.load(sys.argv[1])
 ex = Executor()

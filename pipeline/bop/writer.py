@@ -61,6 +61,7 @@ import numpy as np
 from .. import __version__
 from ..annotation import annotate_frame, cached_shape_points
 from ..errors import InputError, PoseforgeError
+from ..frame_key import raw_frame_dir, scene_folder_name
 from ..frames import M_TO_MM, invert_transform
 from ..io_utils import atomic_path, dumps_json, read_json, sha256_file, write_bytes, write_json
 from ..raw_frame import is_complete, read_raw_frame, rgb_png_bytes
@@ -161,8 +162,6 @@ def _frame_rng(spec) -> np.random.Generator:
 def write_scene(plan, specs: list, raw_root: Path, scene_dir: Path, out_dir: Path, depth_model, depth_scale_mm: float,
                 tolerance: float, timings: dict) -> dict:
     """Annotate and write one BOP scene folder; returns its report entry."""
-    from ..planning.benchmark import raw_frame_dir
-
     scene_gt, scene_camera, scene_info, sidecar = {}, {}, {}, {}
     missing, failed, missed_levels, overflow = [], [], [], 0
     renderers, devices = set(), set()
@@ -250,7 +249,7 @@ def _test_targets(out_dir: Path, split: str, scene_ids: list) -> list:
     """BOP19 targets (instances with visib_fract >= 0.1) of the scenes written so far."""
     targets = []
     for sid in sorted(scene_ids):
-        scene_dir = out_dir / split / f"{sid:06d}"
+        scene_dir = out_dir / split / scene_folder_name(sid)
         if not (scene_dir / "scene_gt.json").is_file():
             continue
         targets.extend(targets_for_scene(sid, read_json(scene_dir / "scene_gt.json"),
@@ -370,7 +369,7 @@ def write_benchmark_dataset(
     split = plan.split
     scene_reports, skipped = {}, 0
     for n_done, (sid, specs) in enumerate(sorted(scenes.items()), start=1):
-        scene_dir = out_dir / split / f"{sid:06d}"
+        scene_dir = out_dir / split / scene_folder_name(sid)
         digest = _scene_digest(specs, settings)
         marker = scene_dir / MARKER_FILE
         if marker.is_file():

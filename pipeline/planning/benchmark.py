@@ -33,7 +33,8 @@ seed and the occluder pools (``dataset.json["reproduce"]``); :func:`plan_from_da
 re-plans exactly that benchmark from another catalog holding the same files (obj_ids
 and splits as recorded), refusing when a model's sha256 differs.
 
-The executor renders every ``plan.specs[i]`` into ``raw_frame_dir(raw_root, spec)``
+The executor renders every ``plan.specs[i]`` into
+:func:`pipeline.frame_key.raw_frame_dir` ``(raw_root, spec)``
 and then calls :func:`pipeline.bop.writer.write_benchmark_dataset`.
 """
 from __future__ import annotations
@@ -44,7 +45,6 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-import yaml
 
 from .. import __version__
 from ..assets.catalog import Catalog, CatalogRecord
@@ -58,10 +58,17 @@ from .cameras import benchmark_views
 from .lighting import plan_lights
 from .materials import sample_material
 from .occlusion import plan_occluder, target_view
+from .recipe import (
+    MAX_IMAGES_PER_SCENE,
+    add_sensor_passes,
+    apply_overrides,
+    camera_intrinsics,
+    derive_rng,
+    read_template,
+)
 
 PROTOCOL = "objaversepose-benchmark"
 DEFAULT_TEMPLATE = data_file("scene_templates/benchmark.yaml")
-MAX_IMAGES_PER_SCENE = 1000
 TARGET_INSTANCE = 1
 OCCLUDER_INSTANCE = 2
 PLAN_VERSION = 1
@@ -78,58 +85,12 @@ REVIEWED_FIELDS = ("pose", "symmetry")
 # --- template -------------------------------------------------------------------------
 def load_template(path: str | Path | None = None) -> dict:
     """The recipe as a dict (default: ``scene_templates/benchmark.yaml``)."""
-    path = Path(path) if path else DEFAULT_TEMPLATE
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError("template not found", path) from None
-    except yaml.YAMLError as e:
-        raise InputError(f"invalid YAML: {e}".splitlines()[0], path) from None
-    if not isinstance(data, dict):
-        raise InputError("template must be a mapping", path)
-    return data
+    return read_template(path or DEFAULT_TEMPLATE)
 
 
 def template_sha256(path: str | Path | None = None) -> str:
     """sha256 of a template file's bytes (default: the shipped benchmark recipe)."""
     return sha256_file(Path(path) if path else DEFAULT_TEMPLATE)
-
-
-def apply_overrides(template: dict, overrides: dict | None) -> dict:
-    """A copy of ``template`` with ``overrides`` applied: nested dicts merge, dotted keys
-    (``"views.n_views": 4``) set one leaf. Unknown top-level sections are refused."""
-    out = copy.deepcopy(template)
-    for key, value in (overrides or {}).items():
-        if value is None:
-            continue
-        parts = key.split(".")
-        if parts[0] not in out:
-            raise InputError(f"unknown template key {key!r}")
-        node = out
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-        if isinstance(value, dict) and isinstance(node.get(parts[-1]), dict):
-            node[parts[-1]] = apply_overrides(node[parts[-1]], value) if value else node[parts[-1]]
-        else:
-            node[parts[-1]] = value
-    return out
-
-
-def camera_intrinsics(cam: dict) -> tuple:
-    """``(K (3, 3), width, height)`` from the template's ``camera`` section."""
-    width, height = (int(v) for v in cam["resolution"])
-    fx = cam.get("fx") or (width / 2.0) / np.tan(np.radians(float(cam.get("hfov_deg", 60.0))) / 2.0)
-    fy = cam.get("fy") or fx
-    cx = cam.get("cx") if cam.get("cx") is not None else (width - 1) / 2.0
-    cy = cam.get("cy") if cam.get("cy") is not None else (height - 1) / 2.0
-    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=np.float64)
-    return K, width, height
-
-
-def derive_rng(seed: int, *keys: int) -> np.random.Generator:
-    """A generator for one purpose, independent of planning order (so any subset or
-    worker count draws the same values)."""
-    return np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *[int(k) for k in keys]]))
 
 
 def object_views(tpl: dict, size, diameter: float, obj_id: int) -> dict:
@@ -144,11 +105,6 @@ def object_views(tpl: dict, size, diameter: float, obj_id: int) -> dict:
                            elevation_band=tuple(vcfg["elevation_band"]), fill=float(vcfg["fill"]),
                            seed=int(derive_rng(int(tpl["seed"]), obj_id, 0).integers(2**31)),
                            min_distance_m=float(vcfg.get("min_distance_m") or 0.0))
-
-
-def raw_frame_dir(raw_root: str | Path, spec: SceneSpec) -> Path:
-    """Where the executor writes the raw frame of ``spec``: ``raw_root/<split>/<scene>/<im>``."""
-    return Path(raw_root) / spec.key
 
 
 # --- plan -----------------------------------------------------------------------------
@@ -337,19 +293,6 @@ def plan_object(catalog: Catalog, rec: CatalogRecord, tpl: dict, scene_id_start:
     return specs, cams, list(range(scene_id_start, scene_id_start + n_scenes)), [e[0] for e in pool]
 
 
-def _add_sensor_passes(specs: list, output: dict) -> None:
-    """Ask for the IR pair where the depth model needs one (active stereo)."""
-    from ..sensors import get_depth_model
-
-    model = get_depth_model(str(output.get("depth_model", "ideal")), output.get("depth_profile"))
-    if "ir" not in getattr(model, "needs_passes", ()):
-        return
-    for spec in specs:
-        spec.ir = model.ir_spec(spec)
-        if "ir" not in spec.passes:
-            spec.passes.append("ir")
-
-
 def select_records(catalog: Catalog, split: str = "test", record_ids: list | None = None) -> tuple:
     """The records a benchmark renders: ``(records, excluded)``.
 
@@ -430,7 +373,7 @@ def plan_benchmark(catalog: Catalog | str | Path, template: dict | None = None,
         camera_plans[rec.id] = cams
         objects.append(_object_entry(catalog, rec, scene_ids, pool))
         scene_id = scene_ids[-1] + 1
-    _add_sensor_passes(specs, tpl.get("output", {}))
+    add_sensor_passes(specs, tpl.get("output", {}))
     unreachable = [{"key": s.key, "catalog_id": s.frame["tags"]["catalog_id"],
                     "target": s.frame["tags"]["visibility_target"], "planned": s.frame["tags"]["visibility_planned"]}
                    for s in specs if not s.frame["tags"]["visibility_reached"]]

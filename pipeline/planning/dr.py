@@ -43,7 +43,7 @@ up to ``variants.n``, or ``variants.pool`` generated variants
 * lights and world ambient per view (:func:`.lighting.plan_lights`, exposure bounded
   over the targets' bounding sphere).
 
-Every draw comes from :func:`.benchmark.derive_rng` keyed by ``(seed, obj_id, purpose,
+Every draw comes from :func:`.recipe.derive_rng` keyed by ``(seed, obj_id, purpose,
 scene index, view)``: a subset of objects, fewer scenes or another worker count plans
 the same scenes. Each spec's ``frame["tags"]`` records ``protocol``, ``catalog_id``,
 ``obj_id`` (the original's), ``variant_obj_ids``, ``variants`` (obj_id, variant, kind,
@@ -80,20 +80,20 @@ from ..frames import look_at_opencv
 from ..resources import data_file
 from ..scene_spec import CameraSpec, MaterialSpec, ObjectSpec, RenderSpec, SceneSpec, SurfaceSpec
 from ..spec_geometry import load_canonical_mesh, primitive_mesh
-from .benchmark import (
-    MAX_IMAGES_PER_SCENE,
-    BenchmarkPlan,
-    _add_sensor_passes,
-    apply_overrides,
-    camera_intrinsics,
-    derive_rng,
-    load_template,
-)
+from .benchmark import BenchmarkPlan
 from .cameras import camera_distance
 from .lighting import plan_lights
 from .materials import sample_material
 from .physics import check_settled, collision_parts, drop_poses, settle
 from .placement import Footprint, cached_stable_poses, footprint, place_on_floor, rest_transform
+from .recipe import (
+    MAX_IMAGES_PER_SCENE,
+    add_sensor_passes,
+    apply_overrides,
+    camera_intrinsics,
+    derive_rng,
+    read_template,
+)
 
 PROTOCOL = "onepose-dr"
 DEFAULT_TEMPLATE = data_file("scene_templates/dr.yaml")
@@ -109,7 +109,7 @@ DISTRACTOR_MODELS_DIR = "models_distractors"
 
 def load_dr_template(path: str | Path | None = None) -> dict:
     """The DR recipe as a dict (default: ``scene_templates/dr.yaml``)."""
-    return load_template(path or DEFAULT_TEMPLATE)
+    return read_template(path or DEFAULT_TEMPLATE)
 
 
 # --- cameras ---------------------------------------------------------------------------
@@ -656,7 +656,7 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dic
                             "variant": int(v["variant"]), "base_obj_id": int(rec.obj_id),
                             "variant_kind": v["kind"], "variant_params": v["params"]})
         scene_id += n_scenes
-    _add_sensor_passes(specs, tpl.get("output", {}))
+    add_sensor_passes(specs, tpl.get("output", {}))
     metadata = {"protocol": PROTOCOL, "seed": seed, "catalog": str(catalog.root.resolve()),
                 "poseforge_version": __version__, "n_objects": len({o["base_obj_id"] for o in objects}),
                 "n_target_models": len(objects), "n_images": len(specs),
