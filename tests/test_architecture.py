@@ -183,7 +183,6 @@ def test_no_import_cycle_between_modules(project):
 #: issue 9's evaluation): each marked test flips to a failure once its area is clean,
 #: and then the mark is removed.
 KNOWN_PRIVATE = {
-    "pipeline.planning": "planning/dr.py imports benchmark._add_sensor_passes (the planning-core slice moves it)",
     "pipeline.evaluation": "evaluation/report.py imports protocols._level_key (issue 9 area)",
 }
 
