@@ -85,3 +85,9 @@ def test_schema_problems_name_missing_and_mistyped_fields():
             "occlusion_level": 0.0, "visib_fract_measured": 0.5, "shape_points_file": "models/x.npy"}
     assert schema.SIDECAR.problems(side) == []
     assert schema.SIDECAR.problems(dict(side, variant="2")) == ["variant must be int, got '2'"]
+
+
+def test_sidecar_builder_writes_the_schema_fields_in_order():
+    entry = schema.sidecar_entry(3, "mug-1", None, "y-cylinder", (0.1, 0.12, 0.1), 0.25, 0.61, "models/s/obj_000003.npy")
+    assert tuple(entry) == tuple(f.name for f in schema.SIDECAR.fields if f.required)
+    assert schema.SIDECAR.problems(entry) == [] and entry["size"] == [0.1, 0.12, 0.1]

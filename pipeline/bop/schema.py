@@ -175,6 +175,16 @@ def scene_camera_entry(K, depth_scale_mm: float, R_w2c, t_w2c_mm) -> dict:
     }
 
 
+def sidecar_entry(obj_id: int, catalog_id: str | None, category: str | None, symmetry: str, size_m,
+                  occlusion_level: float, visib_fract_measured: float, shape_points_file: str) -> dict:
+    """One GT instance of ``scene_objaversepose.json`` (:data:`SIDECAR`'s required fields,
+    in order): ``size_m (3,)`` canonical extents in metres; ``shape_points_file``
+    relative to the dataset root."""
+    return {"obj_id": int(obj_id), "catalog_id": catalog_id, "category": category, "symmetry": symmetry,
+            "size": [float(v) for v in size_m], "occlusion_level": float(occlusion_level),
+            "visib_fract_measured": float(visib_fract_measured), "shape_points_file": shape_points_file}
+
+
 def parse_scene_gt_entry(entry) -> tuple:
     """``(R (3, 3) float64, t (3,) float64 mm, obj_id int)`` of one ``scene_gt`` entry
     (model → camera); ``KeyError`` / ``ValueError`` / ``TypeError`` on a bad entry."""

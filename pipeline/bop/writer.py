@@ -220,14 +220,10 @@ def write_scene(plan, specs: list, raw_root: Path, scene_dir: Path, out_dir: Pat
         entries = []
         for gt in gts:
             o = objects.get(gt.obj_id, {})
-            entries.append({
-                "obj_id": int(gt.obj_id), "catalog_id": gt.catalog_id or o.get("catalog_id"),
-                "category": o.get("category"), "symmetry": o.get("symmetry", "none"),
-                "size": [float(v) for v in o.get("size", [0.0, 0.0, 0.0])],
-                "occlusion_level": float(tags.get("occlusion_level", 0.0)),
-                "visib_fract_measured": float(gt.visib_fract),
-                "shape_points_file": shape_points_relpath(gt.obj_id),
-            })
+            entries.append(schema.sidecar_entry(
+                gt.obj_id, gt.catalog_id or o.get("catalog_id"), o.get("category"), o.get("symmetry", "none"),
+                o.get("size", [0.0, 0.0, 0.0]), tags.get("occlusion_level", 0.0), gt.visib_fract,
+                shape_points_relpath(gt.obj_id)))
             target = tags.get("visibility_target")
             if target is not None:
                 levels.setdefault(f"{float(target):.4g}", []).append(round(float(gt.visib_fract), 6))
