@@ -289,6 +289,7 @@ def test_cli_flags_and_errors(setup, tmp_path):
 
 def test_render_chunks_hold_whole_scenes_and_summaries_add_up(setup):
     from pipeline.jobs.runner import RenderSummary
+    from pipeline.jobs.summary import merge_render_summaries
 
     _, plan, _ = setup
     chunks = render._scene_chunks(plan, 30)  # 12 images per scene → 3 scenes (36) per chunk
@@ -299,7 +300,7 @@ def test_render_chunks_hold_whole_scenes_and_summaries_add_up(setup):
                       seconds={"build": 1.0, "render": 2.0, "write": 0.5}, frames=[{"key": "x"}])
     b = RenderSummary(total=2, rendered=1, skipped=1, wall_s=0.5, workers=2, failures=[{"key": "a"}],
                       seconds={"build": 0.5, "render": 1.0, "write": 0.25}, frames=[{"key": "y"}])
-    m = render._merge_render_summaries([a, b])
+    m = merge_render_summaries([a, b])
     assert (m.total, m.rendered, m.skipped, m.wall_s, m.workers) == (5, 3, 2, 2.0, 2)
     assert m.seconds == {"build": 1.5, "render": 3.0, "write": 0.75} and [f["key"] for f in m.failures] == ["a", "b"]
     assert [f["key"] for f in m.frames] == ["x", "y"]

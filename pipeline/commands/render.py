@@ -20,6 +20,8 @@ import argparse
 import shutil
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import InputError
@@ -251,21 +253,14 @@ def _plan_benchmark_run(args: argparse.Namespace, record_ids: list | None):
     return plan
 
 
-def _job_digest(summary) -> dict:
-    """The job summary without its per-frame lists (they grow with the dataset)."""
-    d = summary.to_dict()
-    frames, rss = d.pop("frames"), d.pop("rss")
-    d["worker_rss_mb"] = {"first": rss[0][2], "last": rss[-1][2], "max": max(r[2] for r in rss)} if rss else {}
-    d["slowest_frames"] = sorted(frames, key=lambda f: -f["seconds"])[:10]
-    return d
-
-
 def _per_image(seconds: float, n: int) -> float:
     return seconds / n if n else 0.0
 
 
 def _run_summary(plan, summary, report: dict, args, t_plan: float, t_write_dataset: float, t_start: float) -> dict:
     """The ``render_summary.json`` of a render run (per-image seconds, wall times, job)."""
+    from ..jobs.summary import job_digest
+
     n_new = summary.rendered
     timing = report.get("timing_s", {})
     n_written = int(timing.get("images", 0))
@@ -290,7 +285,7 @@ def _run_summary(plan, summary, report: dict, args, t_plan: float, t_write_datas
         "seconds_per_image": {k: round(v, 4) for k, v in split.items()},
         "wall_s": {"planning": round(t_plan, 3), "rendering": round(summary.wall_s, 3),
                    "dataset": round(t_write_dataset, 3), "total": round(time.perf_counter() - t_start, 3)},
-        "render_job": _job_digest(summary),
+        "render_job": job_digest(summary),
         "workers": summary.workers,
         "backend": args.backend,
         "render_device": summary.device,
@@ -298,28 +293,6 @@ def _run_summary(plan, summary, report: dict, args, t_plan: float, t_write_datas
         "overlap": report.get("overlap"),
     }
     return result
-
-
-def _merge_render_summaries(parts: list):
-    """One :class:`~pipeline.jobs.runner.RenderSummary` of jobs run one after another."""
-    from ..jobs.runner import RenderSummary
-
-    out = RenderSummary(workers=parts[0].workers if parts else 1)
-    for p in parts:
-        for k in ("total", "rendered", "skipped", "retried", "worker_restarts"):
-            setattr(out, k, getattr(out, k) + getattr(p, k))
-        out.wall_s += p.wall_s
-        out.failures += p.failures
-        out.rss += p.rss
-        out.frames += p.frames
-        for k, v in p.seconds.items():
-            out.seconds[k] = out.seconds.get(k, 0.0) + v
-        if p.rendered or p is parts[0]:  # the device of a chunk that rendered (skipped ones probe nothing)
-            out.device, out.workers = p.device, p.workers
-        out.warnings += [w for w in p.warnings if w not in out.warnings]
-        out.peak_rss_mb = max(out.peak_rss_mb, p.peak_rss_mb)
-    out.failures.sort(key=lambda f: f["key"])
-    return out
 
 
 def _scene_chunks(plan, chunk_images: int | None) -> list:
@@ -344,6 +317,7 @@ def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_
     from ..jobs import render_frames
     from ..jobs.progress import Progress, format_duration
     from ..jobs.scene_writer import SceneWriterPool
+    from ..jobs.summary import merge_render_summaries
 
     # --- render, and write each scene as soon as its frames are done ------------------
     options = None
@@ -355,7 +329,7 @@ def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_
     pool = SceneWriterPool(write_benchmark_dataset, plan, raw_root, out, processes=args.writers,
                            options={"depth_model": args.depth, "depth_profile": args.depth_profile}) if args.writers else None
     try:
-        summary = _merge_render_summaries([
+        summary = merge_render_summaries([
             render_frames([s.to_dict() for s in chunk], raw_root, workers=args.workers, blender=args.blender,
                           backend=args.backend, progress=not args.quiet, backend_options=options, device=device,
                           on_scene_done=pool.submit if pool else None, ground_truth=args.ground_truth)
@@ -403,23 +377,65 @@ def _with_denoiser(template: dict, args: argparse.Namespace) -> dict:
     return template
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..bop.writer import write_benchmark_dataset
+# --- one driver for every recipe ------------------------------------------------------
+@dataclass(frozen=True)
+class RenderRecipe:
+    """What differs between the render kinds; :func:`drive` does the rest (context,
+    timed planning, the render job, the dataset writer, the summary, the outcome).
 
+    ``plan(args, out, state, record_ids)``: the plan (``specs``, ``failures``, ...);
+    ``nothing_selected(args, plan)``: why nothing was planned when no object failed;
+    ``keep(plan, state, t_plan, log)``: save what a resume needs and log the plan;
+    ``write(plan, raw_root, out, **options)``: the dataset writer (its report);
+    ``chunk_images``: render in jobs of whole scenes of about this many images (None: one
+    job); ``outcome(result)``: the recipe's extra counts for the closing line."""
+
+    name: str
+    plan: Callable
+    nothing_selected: Callable
+    keep: Callable
+    write: Callable
+    chunk_images: int | None = None
+    outcome: Callable = lambda result: ""
+
+
+def drive(args: argparse.Namespace, recipe: RenderRecipe) -> int:
+    """Plan, render (resumable), write and summarize one render run of ``recipe``.
+    Returns the exit status: 0 when every planned image was rendered and written."""
     t_start = time.perf_counter()
-    out = Path(args.out).resolve()  # absolute: the workers run in another working directory
+    # Absolute: the workers run in another working directory (and the DR specs name the
+    # variant models by path).
+    out = Path(args.out).resolve()
     state, raw_root, log, record_ids = _job_context(args, out)
 
-    # --- plan -----------------------------------------------------------------------
     t0 = time.perf_counter()
-    plan = _plan_benchmark_run(args, record_ids)
+    plan = recipe.plan(args, out, state, record_ids)
     t_plan = time.perf_counter() - t0
-    selection = plan.metadata.get("selection") or {}
     if not plan.specs:
         reasons = "; ".join(f"{f['catalog_id']}: {f['reason']}" for f in plan.failures[:3])
-        split = selection.get("split", "test")
-        raise InputError(f"nothing to render ({reasons or f'no catalog record in split {split!r}; see --split'})",
-                         args.catalog)
+        raise InputError(f"nothing to render ({reasons or recipe.nothing_selected(args, plan)})", args.catalog)
+    recipe.keep(plan, state, t_plan, log)
+
+    summary, report, t_write_dataset = _render_and_write(args, plan, recipe.write, out, raw_root, log,
+                                                         chunk_images=recipe.chunk_images)
+
+    result = _run_summary(plan, summary, report, args, t_plan, t_write_dataset, t_start)
+    write_json(out / SUMMARY_FILE, result)
+    complete = not summary.failures and not result["failed_frames"] and not result["missing_frames"]
+    if complete and args.discard_raw:
+        shutil.rmtree(raw_root, ignore_errors=True)
+    s = result["seconds_per_image"]
+    print(f"poseforge render {recipe.name}: {report.get('images_written')} of {len(plan.specs)} images in {out} "
+          f"({len(summary.failures)} render failures, {len(result['failed_frames'])} annotation failures"
+          f"{recipe.outcome(result)} — see report.md)")
+    print(f"  seconds per image: planning {s['planning']:.3f}, rendering {s['rendering']:.3f} "
+          f"(wall x workers {s['rendering_wall']:.3f}), annotating {s['annotating']:.3f}, writing {s['writing']:.3f}")
+    return 0 if complete else 1
+
+
+# --- render benchmark -----------------------------------------------------------------
+def _keep_benchmark_plan(plan, state: Path, t_plan: float, log) -> None:
+    selection = plan.metadata.get("selection") or {}
     plan.save(state / "plan.json")
     log(f"planned {len(plan.specs)} images of {len(plan.objects)} objects in {t_plan:.1f} s"
         + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
@@ -430,24 +446,39 @@ def run(args: argparse.Namespace) -> int:
         log(f"warning: {len(plan.metadata['unreviewed'])} of {len(plan.objects)} models are not reviewed (frame or "
             "symmetry provenance auto); listed in dataset.json and report.md (--require-reviewed refuses them)")
 
-    summary, report, t_write_dataset = _render_and_write(args, plan, write_benchmark_dataset, out, raw_root, log)
 
-    # --- summary ----------------------------------------------------------------------
-    result = _run_summary(plan, summary, report, args, t_plan, t_write_dataset, t_start)
-    write_json(out / SUMMARY_FILE, result)
-    complete = not summary.failures and not result["failed_frames"] and not result["missing_frames"]
-    if complete and args.discard_raw:
-        shutil.rmtree(raw_root, ignore_errors=True)
-    s = result["seconds_per_image"]
-    print(f"poseforge render benchmark: {report.get('images_written')} of {len(plan.specs)} images in {out} "
-          f"({len(summary.failures)} render failures, {len(result['failed_frames'])} annotation failures, "
-          f"{result['missed_visibility']} frames off their visibility level, "
-          f"{result['unreachable_visibility']} levels unreachable — see report.md)")
-    print(f"  seconds per image: planning {s['planning']:.3f}, rendering {s['rendering']:.3f} "
-          f"(wall x workers {s['rendering_wall']:.3f}), annotating {s['annotating']:.3f}, writing {s['writing']:.3f}")
-    return 0 if complete else 1
+def _no_benchmark_record(args: argparse.Namespace, plan) -> str:
+    split = (plan.metadata.get("selection") or {}).get("split", "test")
+    return f"no catalog record in split {split!r}; see --split"
 
 
+def _write_benchmark(plan, raw_root: Path, out: Path, **options) -> dict:
+    from ..bop.writer import write_benchmark_dataset
+
+    return write_benchmark_dataset(plan, raw_root, out, **options)
+
+
+def _benchmark_outcome(result: dict) -> str:
+    return (f", {result['missed_visibility']} frames off their visibility level, "
+            f"{result['unreachable_visibility']} levels unreachable")
+
+
+BENCHMARK_RECIPE = RenderRecipe(
+    name="benchmark",
+    plan=lambda args, out, state, record_ids: _plan_benchmark_run(args, record_ids),
+    nothing_selected=_no_benchmark_record,
+    keep=_keep_benchmark_plan,
+    write=_write_benchmark,
+    outcome=_benchmark_outcome,
+)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``poseforge render benchmark``."""
+    return drive(args, BENCHMARK_RECIPE)
+
+
+# --- render dr ------------------------------------------------------------------------
 def dr_template_overrides(args: argparse.Namespace) -> dict:
     """The dotted DR template keys the ``render dr`` flags set (``None`` left alone)."""
     return {
@@ -465,23 +496,16 @@ def dr_template_overrides(args: argparse.Namespace) -> dict:
     }
 
 
-def run_dr(args: argparse.Namespace) -> int:
-    from ..bop.dr_writer import write_dr_dataset
+def _plan_dr_run(args: argparse.Namespace, out: Path, state: Path, record_ids: list | None):
     from ..planning.dr import TEXTURED_MODELS_DIR, load_dr_template, plan_dr
 
-    t_start = time.perf_counter()
-    out = Path(args.out).resolve()  # absolute: the specs name the variant models by path
-    state, raw_root, log, record_ids = _job_context(args, out)
-
     template = _with_denoiser(load_dr_template(args.template), args)
-    t0 = time.perf_counter()
-    plan = plan_dr(args.catalog, out / TEXTURED_MODELS_DIR, template=template, overrides=dr_template_overrides(args),
+    return plan_dr(args.catalog, out / TEXTURED_MODELS_DIR, template=template, overrides=dr_template_overrides(args),
                    record_ids=record_ids, variants_from=args.variants_from, distractors_from=args.distractors_from,
                    textures_from=args.textures_from, state_dir=state, blender=args.blender)
-    t_plan = time.perf_counter() - t0
-    if not plan.specs:
-        reasons = "; ".join(f"{f['catalog_id']}: {f['reason']}" for f in plan.failures[:3])
-        raise InputError(f"nothing to render ({reasons or 'no catalog record selected'})", args.catalog)
+
+
+def _keep_dr_plan(plan, state: Path, t_plan: float, log) -> None:
     # The specs are re-planned deterministically on resume; only the recipe is kept (a
     # default set holds 40k specs per object).
     write_json(state / "plan_dr.json", {"metadata": plan.metadata, "template": plan.template,
@@ -490,16 +514,23 @@ def run_dr(args: argparse.Namespace) -> int:
         f"({len(plan.objects)} target models) in {t_plan:.1f} s"
         + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
 
-    summary, report, t_write_dataset = _render_and_write(args, plan, write_dr_dataset, out, raw_root, log,
-                                                         chunk_images=DR_RENDER_CHUNK_IMAGES)
-    result = _run_summary(plan, summary, report, args, t_plan, t_write_dataset, t_start)
-    write_json(out / SUMMARY_FILE, result)
-    complete = not summary.failures and not result["failed_frames"] and not result["missing_frames"]
-    if complete and args.discard_raw:
-        shutil.rmtree(raw_root, ignore_errors=True)
-    s = result["seconds_per_image"]
-    print(f"poseforge render dr: {report.get('images_written')} of {len(plan.specs)} images in {out} "
-          f"({len(summary.failures)} render failures, {len(result['failed_frames'])} annotation failures — see report.md)")
-    print(f"  seconds per image: planning {s['planning']:.3f}, rendering {s['rendering']:.3f} "
-          f"(wall x workers {s['rendering_wall']:.3f}), annotating {s['annotating']:.3f}, writing {s['writing']:.3f}")
-    return 0 if complete else 1
+
+def _write_dr(plan, raw_root: Path, out: Path, **options) -> dict:
+    from ..bop.dr_writer import write_dr_dataset
+
+    return write_dr_dataset(plan, raw_root, out, **options)
+
+
+DR_RECIPE = RenderRecipe(
+    name="dr",
+    plan=_plan_dr_run,
+    nothing_selected=lambda args, plan: "no catalog record selected",
+    keep=_keep_dr_plan,
+    write=_write_dr,
+    chunk_images=DR_RENDER_CHUNK_IMAGES,
+)
+
+
+def run_dr(args: argparse.Namespace) -> int:
+    """``poseforge render dr``."""
+    return drive(args, DR_RECIPE)
