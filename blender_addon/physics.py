@@ -32,13 +32,11 @@ from mathutils import Matrix
 
 from pipeline import frames
 
+from .scene_utils import blender_matrix
+
 DEFAULTS = {"fps": 120, "substeps": 4, "solver_iterations": 30, "frames": 240, "max_frames": 1200, "friction": 0.6,
             "restitution": 0.05, "linear_damping": 0.1, "angular_damping": 0.4, "margin_m": 0.0005,
             "rest_speed_m_s": 0.005, "sleep_linear_m_s": 0.02, "sleep_angular_rad_s": 0.3}
-
-
-def _matrix(T) -> Matrix:
-    return Matrix([list(map(float, row)) for row in np.asarray(T, dtype=np.float64)])
 
 
 def _mesh_object(name, verts_gltf, collection):
@@ -102,7 +100,7 @@ def settle_scene(scene_req: dict, s: dict) -> dict:
     bodies = {}
     for o in scene_req["objects"]:
         parts = o["parts"]
-        M = _matrix(frames.gltf_to_blender_transform(o["T_start"]))
+        M = blender_matrix(frames.gltf_to_blender_transform(o["T_start"]))
         if len(parts) == 1:
             obj = _mesh_object(f"pf_{o['id']}", parts[0], coll)
             obj.matrix_world = M

@@ -182,9 +182,7 @@ def test_no_import_cycle_between_modules(project):
 #: Private imports in areas other engineers are changing now (issue 13's planning slice,
 #: issue 9's evaluation): each marked test flips to a failure once its area is clean,
 #: and then the mark is removed.
-KNOWN_PRIVATE = {
-    "pipeline.evaluation": "evaluation/report.py imports protocols._level_key (issue 9 area)",
-}
+KNOWN_PRIVATE: dict = {}
 
 
 def _areas():

@@ -144,7 +144,7 @@ SIDECAR = EntrySchema(f"<split>/<scene:06d>/{SIDECAR_FILE}", (
     Field("shape_points_file", "str", doc="(2048, 3) float32 .npy, metres, relative to the dataset root"),
     Field("base_obj_id", "int", required=False, doc="DR sets: the model a variant derives from"),
     Field("variant", "int", required=False),
-    Field("variant_kind", "str", required=False),
+    Field("variant_kind", "str?", required=False, doc="None for the original model"),
 ))
 TARGET = EntrySchema(TARGETS_FILE, (
     Field("scene_id", "int"), Field("im_id", "int"), Field("obj_id", "int"), Field("inst_count", "int"),

@@ -26,11 +26,13 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..io_utils import write_json
+from ..jobs.backends import BACKENDS
 from ..jobs.devices import DEVICE_CHOICES
+from ..sensors import DEPTH_MODELS
 
 STATE_DIR = ".poseforge"
 SUMMARY_FILE = "render_summary.json"
-DEPTH_CHOICES = ("ideal", "parametric", "active-stereo")
+
 #: ``render dr`` renders in jobs of whole scenes of about this many images (memory: a
 #: default DR set holds 40k specs per object).
 DR_RENDER_CHUNK_IMAGES = 2000
@@ -83,7 +85,7 @@ def _add_job_arguments(b) -> None:
     workers and backend, raw frames, quiet)."""
     b.add_argument("--denoiser", choices=("oidn", "none"), help="OpenImageDenoise or none (template: oidn)")
     b.add_argument("--seed", type=int, metavar="S", help="seed of every random draw (0)")
-    b.add_argument("--depth", choices=DEPTH_CHOICES, help="sensor depth model written to depth/ (template: parametric D415 for benchmark, ideal for dr)")
+    b.add_argument("--depth", choices=DEPTH_MODELS.names(), help="sensor depth model written to depth/ (template: parametric D415 for benchmark, ideal for dr)")
     b.add_argument("--depth-profile", metavar="YAML", help="sensor profile of the depth model (default D415)")
     b.add_argument("--objects", metavar="IDS", help="comma-separated catalog ids to render (default: every record; benchmark: of --split)")
     b.add_argument("--workers", type=_positive_int, default=None, metavar="N",
@@ -98,7 +100,7 @@ def _add_job_arguments(b) -> None:
                    help="processes writing finished scenes while others render (1; 0 = write after rendering)")
     b.add_argument("--blender", metavar="PATH",
                    help="a Blender binary to run workers with (default: the bpy module of this Python)")
-    b.add_argument("--backend", choices=("local", "ray"), default="local",
+    b.add_argument("--backend", choices=BACKENDS.names(), default="local",
                    help="local worker processes, or a Ray cluster (needs the ray package and a shared filesystem)")
     b.add_argument("--ray-address", metavar="ADDR", help="Ray cluster address (default: ray.init()'s)")
     b.add_argument("--ray-num-cpus", type=float, metavar="N", help="CPUs Ray reserves per worker (Ray's default 1)")

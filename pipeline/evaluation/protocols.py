@@ -76,7 +76,7 @@ NDEG_MCM = ((5, 5), (10, 5), (10, 10))
 CURVE_IOU = np.round(np.linspace(0.0, 1.0, 101), 4)
 
 
-def _level_key(level: float) -> str:
+def level_key(level: float) -> str:
     return f"{int(round(level * 100))}%"
 
 
@@ -251,18 +251,18 @@ def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progre
     all_mask = np.ones(n, bool)
     summary = {"iou": {"all": iou_block(all_mask)}, **pose_block(all_mask)}
     for lv in OCCLUSION_LEVELS:
-        summary["iou"][_level_key(lv)] = iou_block(levels == lv)
+        summary["iou"][level_key(lv)] = iou_block(levels == lv)
     per_category = {}
     for c in sorted(set(cats)):
         m = np.asarray(cats) == c
         block = {"iou": {"all": iou_block(m)}, **pose_block(m)}
         for lv in OCCLUSION_LEVELS:
-            block["iou"][_level_key(lv)] = iou_block(m & (levels == lv))
+            block["iou"][level_key(lv)] = iou_block(m & (levels == lv))
         per_category[c] = block
     curves = {
         "iou_thresholds": CURVE_IOU.tolist(),
         "iou_success": {
-            _level_key(lv): [float(np.mean(iou[levels == lv] >= t)) if (levels == lv).any() else None for t in CURVE_IOU]
+            level_key(lv): [float(np.mean(iou[levels == lv] >= t)) if (levels == lv).any() else None for t in CURVE_IOU]
             for lv in OCCLUSION_LEVELS
         },
         "rotation_errors_deg": rot.tolist(),

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io_utils import atomic_path, write_json
-from .protocols import OCCLUSION_LEVELS, _level_key
+from .protocols import OCCLUSION_LEVELS, level_key
 
 
 @dataclass
@@ -59,7 +59,7 @@ def _fmt(v) -> str:
 
 
 def _iou_columns() -> list:
-    return [(thr, _level_key(lv)) for thr in (0.25, 0.5) for lv in OCCLUSION_LEVELS]
+    return [(thr, level_key(lv)) for thr in (0.25, 0.5) for lv in OCCLUSION_LEVELS]
 
 
 def _iou_header() -> list:
@@ -205,7 +205,7 @@ def draw_plots(out_dir: Path, results: dict[str, dict]) -> list[Path]:
     if ov:
         fig, axes = plt.subplots(1, len(OCCLUSION_LEVELS), figsize=(4 * len(OCCLUSION_LEVELS), 3.4), sharey=True)
         for ax, lv in zip(axes, OCCLUSION_LEVELS):
-            key = _level_key(lv)
+            key = level_key(lv)
             for m, r in ov.items():
                 ys = r["curves"]["iou_success"][key]
                 if ys and ys[0] is not None:

@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ..errors import InputError, PoseforgeError
+from ..frame_key import frame_key_of, raw_frame_dir
 from ..io_utils import dumps_json
 from ..raw_frame import META_FILE
 from ..scene_spec import SceneSpec
@@ -90,8 +91,7 @@ class RenderSummary:
 
 def frame_dir_for(raw_root: str | Path, spec: dict) -> Path:
     """Folder of a spec's raw frame: ``raw_root/<split>/<scene:06d>/<im:06d>``."""
-    f = spec["frame"]
-    return Path(raw_root) / str(f["split"]) / f"{int(f['scene_id']):06d}" / f"{int(f['im_id']):06d}"
+    return raw_frame_dir(raw_root, spec)
 
 
 def _normalized(spec: dict) -> dict:
@@ -345,7 +345,6 @@ def _drive(runner, jobs, retries, summary, bar, scenes=None):
 
 def _key_guess(spec) -> str:
     try:
-        f = spec["frame"]
-        return f"{f['split']}/{int(f['scene_id']):06d}/{int(f['im_id']):06d}"
+        return frame_key_of(spec["frame"])
     except Exception:
         return "<unreadable spec>"
