@@ -27,7 +27,9 @@ from pipeline.commands import render
 ray = pytest.importorskip("ray")
 
 RAY = str(Path(sys.executable).parent / "ray")
-ARGS = ["--views", "2", "--candidates", "40", "--visibility", "1,0.5", "--resolution", "96x72", "--samples", "1",
+# Enough samples that a frame takes about a second: the kill must land while the worker
+# node still has frames in flight (1-spp frames finish before a killed node is noticed).
+ARGS = ["--views", "2", "--candidates", "40", "--visibility", "1,0.5", "--resolution", "128x96", "--samples", "48",
         "--denoiser", "none", "--quiet"]
 N_IMAGES = 8
 #: Fast failure detection, so a killed node is noticed in about a second.

@@ -1,12 +1,16 @@
 """The ``ray`` job backend: one Ray actor per worker (:data:`.backends.BACKENDS`)."""
 from __future__ import annotations
 
+import sys
 from collections import deque
 
 from .backends import import_ray
 from .devices import is_gpu_request, normalize_device
 from .records import FrameResult
 from .worker_process import WorkerProcess
+
+#: How long ``start`` waits for every Ray worker to come up (Blender start-up, placement).
+READY_TIMEOUT_S = 120.0
 
 
 class RayBackend:
@@ -62,6 +66,20 @@ class RayBackend:
             gpus = int(self._cluster_gpus() // self.num_gpus) if self.num_gpus else 1
             self.workers = max(1, min(gpus, self.max_workers or gpus))
         self._idle = [(i, self._new_actor(i)) for i in range(self.workers)]
+        self._wait_ready()
+
+    def _wait_ready(self):
+        """Wait (bounded) until every actor's Blender worker is up: a worker that cannot
+        start fails the job now, not after its first frame, and the first frames are not
+        all taken by the node that started fastest. Actors the cluster has no room for
+        yet are reported and the job goes on with those that started."""
+        refs = [actor.ready.remote() for _, actor in self._idle]
+        ready, waiting = self.ray.wait(refs, num_returns=len(refs), timeout=READY_TIMEOUT_S)
+        self.ray.get(ready)  # a worker that failed to start raises here, naming its error
+        if waiting:
+            print(f"poseforge: {len(waiting)} of {len(refs)} Ray workers not placed after "
+                  f"{READY_TIMEOUT_S:.0f} s (cluster resources?); rendering with the others meanwhile",
+                  file=sys.stderr, flush=True)
 
     def _dispatch(self):
         while self._pending and self._idle:
@@ -101,6 +119,9 @@ class _RayFrameActor:
     def __init__(self, i, make_worker, frame_fn):
         self.worker: WorkerProcess = make_worker(i)
         self.frame_fn = frame_fn
+
+    def ready(self) -> bool:
+        return True
 
     def render(self, job):
         return self.frame_fn(self.worker, job)
