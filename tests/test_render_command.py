@@ -148,3 +148,20 @@ def test_overrides_map_flags_to_template_keys():
     o = render.template_overrides(args)
     assert o["views.n_views"] == 3 and o["visibility.levels"] == [1.0, 0.6] and o["camera.resolution"] == [320, 240]
     assert o["seed"] == 5 and o["output.depth_model"] == "parametric" and o["render.samples"] is None
+
+
+@pytest.mark.blender
+def test_benchmark_ships_the_canonical_pair_list(dataset):
+    """``relative_rotation_pairs.json`` beside the GT is the list ``eval`` scores on,
+    re-derived here from the files (every anchor/query is a real image of its object)."""
+    from pipeline.bop.reader import BopDataset
+    from pipeline.evaluation.references import PAIRS_FILE, canonical_pairs
+
+    shipped = json.loads((dataset / PAIRS_FILE).read_text())
+    pairs = [(p["scene_id"], p["obj_id"], p["ref_im_id"], p["query_im_id"]) for p in shipped["pairs"]]
+    ds = BopDataset(dataset)
+    assert pairs and pairs == canonical_pairs(ds)
+    for scene_id, obj_id, ref, query in pairs:
+        assert ref != query
+        for im in (ref, query):
+            assert obj_id in [g.obj_id for g in ds.gt(scene_id, im)]

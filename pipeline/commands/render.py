@@ -456,8 +456,12 @@ def _no_benchmark_record(args: argparse.Namespace, plan) -> str:
 
 def _write_benchmark(plan, raw_root: Path, out: Path, **options) -> dict:
     from ..bop.writer import write_benchmark_dataset
+    from ..evaluation.references import write_pair_list
 
-    return write_benchmark_dataset(plan, raw_root, out, **options)
+    result = write_benchmark_dataset(plan, raw_root, out, **options)
+    if options.get("finalize", True):
+        write_pair_list(out)  # the canonical relative-rotation pairs, for external pairwise methods
+    return result
 
 
 def _benchmark_outcome(result: dict) -> str:

@@ -107,3 +107,23 @@ def canonical_pairs(ds: BopDataset) -> list[tuple]:
             if im_id != a_im and angle > MIN_PAIR_ANGLE_DEG:
                 out.append((scene_id, obj_id, a_im, im_id))
     return out
+
+
+#: The pair list a benchmark ships beside its GT (read by external pairwise methods).
+PAIRS_FILE = "relative_rotation_pairs.json"
+
+
+def write_pair_list(dataset_dir) -> int:
+    """Write :func:`canonical_pairs` of the BOP dataset at ``dataset_dir`` to
+    ``dataset_dir/relative_rotation_pairs.json`` (atomic): ``{"rule", "pairs": [{scene_id,
+    obj_id, ref_im_id, query_im_id}]}``; returns the number of pairs."""
+    from pathlib import Path
+
+    from ..io_utils import write_json
+
+    pairs = canonical_pairs(BopDataset(dataset_dir))
+    write_json(Path(dataset_dir) / PAIRS_FILE, {
+        "rule": "per (scene, object): (anchor, q) for every other fully visible view more than "
+                f"{MIN_PAIR_ANGLE_DEG:g} deg from the anchor (pipeline/evaluation/references.py)",
+        "pairs": [{"scene_id": s, "obj_id": o, "ref_im_id": r, "query_im_id": q} for s, o, r, q in pairs]})
+    return len(pairs)
