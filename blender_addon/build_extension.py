@@ -10,7 +10,7 @@ What goes into the zip (``poseforge-<version>.zip``, manifest at its root, as Bl
   builder), imported relatively as extensions require;
 * ``wheels/poseforge-<version>-py3-none-any.whl`` — the ``pipeline`` package, built here
   from the source tree. The UI calls the same ``pipeline`` code as the CLI (``review``,
-  ``assets.edits.annotate_record``, ``planning.cameras``); Blender installs extension
+  ``assets.edits.apply_edit``, ``planning.cameras``); Blender installs extension
   wheels into its extension site-packages, so ``import pipeline`` works in the installed
   extension exactly as in the source tree;
 * pure-Python dependencies (:data:`PURE_DEPENDENCIES`: trimesh) repacked as wheels from this

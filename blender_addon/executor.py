@@ -378,6 +378,13 @@ class Executor:
         return time.perf_counter() - t0
 
     # --- the whole spec ---------------------------------------------------------------------
+    def _build_scene(self, spec: SceneSpec) -> None:
+        """Camera, objects, world and lights of ``spec`` (no render settings)."""
+        self._build_camera(spec)
+        self._build_objects(spec)
+        self._build_world(spec)
+        self._build_lights(spec)
+
     def save_blend(self, spec_dict: dict, path) -> None:
         """Build ``spec_dict`` with its RGB render settings and save the scene as a
         ``.blend`` (images packed) at ``path``, rendering nothing: what plain Blender
@@ -387,10 +394,7 @@ class Executor:
         check_render_settings(spec.render)
         self.clear()
         try:
-            self._build_camera(spec)
-            self._build_objects(spec)
-            self._build_world(spec)
-            self._build_lights(spec)
+            self._build_scene(spec)
             self._rgb_settings(spec)
             bpy.ops.file.pack_all()
             bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True, compress=False)
@@ -415,10 +419,7 @@ class Executor:
         imports_before = self.imports
         self.clear()
         try:
-            self._build_camera(spec)
-            self._build_objects(spec)
-            self._build_world(spec)
-            self._build_lights(spec)
+            self._build_scene(spec)
             timings["build"] = time.perf_counter() - t_start
             t_write = 0.0
 
