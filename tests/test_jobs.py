@@ -153,9 +153,11 @@ def _fake_ray_module():
     ray.remote = remote
     ray.is_initialized = lambda: ray._initialized
     ray.init = lambda **kw: setattr(ray, "_initialized", True)
-    ray.wait = lambda refs, num_returns=1: (refs[:num_returns], refs[num_returns:])
+    ray.wait = lambda refs, num_returns=1, timeout=None: (refs[:num_returns], refs[num_returns:])
 
     def get(ref):
+        if isinstance(ref, list):  # as Ray's: a list of refs gives a list of values
+            return [get(r) for r in ref]
         ray.calls.append(ref.fn.__name__)
         return ref.fn(*ref.args)
 

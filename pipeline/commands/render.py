@@ -248,7 +248,9 @@ def _plan_benchmark_run(args: argparse.Namespace, record_ids: list | None):
     template = _with_denoiser(load_template(template_path), args)
     overrides = template_overrides(args)
     plan = plan_benchmark(catalog, template=template, overrides=overrides, record_ids=record_ids)
-    source = {"name": template_path.name, "path": str(template_path.resolve()), "sha256": template_sha256(template_path),
+    # the shipped recipe is named as shipped (the same in every checkout or install); a user's by its path
+    path = str(template_path.resolve()) if args.template else f"scene_templates/{template_path.name}"
+    source = {"name": template_path.name, "path": path, "sha256": template_sha256(template_path),
               "shipped": not args.template}
     cli = {**overrides, **({"render.denoiser": template["render"]["denoiser"]} if args.denoiser else {})}
     plan.metadata["reproduce"] = reproduction_record(plan, source, cli)
