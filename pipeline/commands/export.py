@@ -66,6 +66,18 @@ def _dataset_args(p) -> None:
     p.add_argument("--depth-dir", default="depth", help="depth handed to the method: depth (sensor, default) or depth_gt")
 
 
+def _report(manifest: dict, last_line: str | None = None) -> int:
+    """Print an export manifest's notes and problems (stderr), then ``last_line``;
+    exit code 1 when anything was left out."""
+    for note in manifest.get("notes", []):
+        print(f"  note: {note}")
+    for problem in manifest["problems"]:
+        print(f"poseforge export: error: {problem}", file=sys.stderr)
+    if last_line:
+        print(last_line)
+    return 1 if manifest["problems"] else 0
+
+
 def run_foundationpose(args: argparse.Namespace) -> int:
     from ..bop.reader import BopDataset
     from ..bridges.foundationpose import MANIFEST, RUN_SCRIPT, export_foundationpose
@@ -78,12 +90,7 @@ def run_foundationpose(args: argparse.Namespace) -> int:
     for s in m["skipped"]:
         print(f"  not exported: scene {s['scene_id']} image {s['im_id']} instance {s['inst']}: {s['reason']} "
               "(scored as a failure)")
-    for note in m["notes"]:
-        print(f"  note: {note}")
-    for problem in m["problems"]:
-        print(f"poseforge export: error: {problem}", file=sys.stderr)
-    print(f"manifest: {args.out}/{MANIFEST}")
-    return 1 if m["problems"] else 0
+    return _report(m, f"manifest: {args.out}/{MANIFEST}")
 
 
 def run_bop_method(args: argparse.Namespace) -> int:
@@ -93,12 +100,7 @@ def run_bop_method(args: argparse.Namespace) -> int:
     ds = BopDataset(args.dataset, split=args.split, depth_dir=args.depth_dir)
     m = export_bop_method(ds, args.out, args.method, name=args.name, copy=args.copy)
     print(f"wrote {args.out}/{m['name']}/ for {args.method}" + (f" and {args.out}/{m['detections']}" if m["detections"] else ""))
-    for note in m["notes"]:
-        print(f"  note: {note}")
-    for problem in m["problems"]:
-        print(f"poseforge export: error: {problem}", file=sys.stderr)
-    print(f"next steps: {args.out}/HOWTO_{args.method}.txt")
-    return 1 if m["problems"] else 0
+    return _report(m, f"next steps: {args.out}/HOWTO_{args.method}.txt")
 
 
 def run_omni6dpose(args: argparse.Namespace) -> int:
@@ -109,6 +111,4 @@ def run_omni6dpose(args: argparse.Namespace) -> int:
     m = export_omni6dpose(ds, args.out, mask_dir=args.mask_dir)
     print(f"wrote {m['n_frames']} Omni6DPose frames to {args.out}/ and {args.out}/obj_meta.json "
           f"({len(m['classes'])} classes); GenPose++'s detect_match.pkl comes back with 'poseforge import genpose'")
-    for problem in m["problems"]:
-        print(f"poseforge export: error: {problem}", file=sys.stderr)
-    return 1 if m["problems"] else 0
+    return _report(m)
