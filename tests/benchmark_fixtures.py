@@ -8,6 +8,7 @@ spec, from Embree ray casts (depth, instance ids, amodal masks; a shaded RGB).
 """
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
@@ -112,3 +113,14 @@ def make_dataset(root: Path, names=("lpart", "mug"), n_views: int = 2, resolutio
     out = root / "dataset"
     report = write_benchmark_dataset(plan, raw_root, out)
     return cat, plan, raw_root, out, report
+
+
+def run_render_cli(argv) -> int:
+    """``poseforge render ...`` through the render subcommand alone (the full CLI needs
+    every other command's module); returns its exit code."""
+    from pipeline.commands import render
+
+    parser = argparse.ArgumentParser(prog="poseforge")
+    render.add_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    return args.func(args)

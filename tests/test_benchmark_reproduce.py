@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 from benchmark_fixtures import make_catalog, raycast_raw_frame, small_overrides
+from benchmark_fixtures import run_render_cli as run_cli
 
 from pipeline.assets.catalog import Catalog
 from pipeline.bop.writer import write_benchmark_dataset
@@ -234,13 +235,6 @@ def test_validate_confirms_the_recorded_models(old, tmp_path):
 # --- the CLI, rendered by Blender ------------------------------------------------------
 ARGS = ["--views", "1", "--candidates", "20", "--visibility", "1,0.5", "--resolution", "96x72", "--samples", "1",
         "--denoiser", "none", "--quiet"]
-
-
-def run_cli(argv) -> int:
-    parser = argparse.ArgumentParser(prog="poseforge")
-    render.add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
 
 
 @pytest.mark.blender

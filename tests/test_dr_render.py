@@ -4,13 +4,13 @@ GT poses and of the re-planned scene; the variants look different in the render;
 re-running resumes without rewriting anything."""
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
+from benchmark_fixtures import run_render_cli as run_cli
 from dr_fixtures import make_dr_catalog
 from PIL import Image
 
@@ -23,13 +23,6 @@ from pipeline.spec_geometry import raycast_scene_for_spec
 
 ARGS = ["--objects", "crate", "--scenes", "1", "--views", "2", "--resolution", "96x72", "--samples", "1",
         "--denoiser", "none", "--pool", "3", "--quiet"]
-
-
-def run_cli(argv) -> int:
-    parser = argparse.ArgumentParser(prog="poseforge")
-    render.add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
 
 
 def _png(p):

@@ -19,13 +19,13 @@ Regenerate the digests only for an intended behaviour change, and say why in the
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import os
 from pathlib import Path
 
 import pytest
+from benchmark_fixtures import run_render_cli as run_cli
 
 from pipeline.commands import render
 
@@ -40,14 +40,6 @@ DR_ARGS = ["--objects", "plain_box", "--scenes", "1", "--views", "2", "--variant
 GT_IMAGE_DIRS = ("depth_gt", "mask", "mask_visib", "rgb", "depth")
 #: Run-specific files: wall times, worker RSS (not ground truth).
 RUN_SPECIFIC = ("render_summary.json", "report.json")
-
-
-def run_cli(argv) -> int:
-    """The render subcommand alone (the full CLI needs every other command's module)."""
-    parser = argparse.ArgumentParser(prog="poseforge")
-    render.add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
 
 
 def _digest(path: Path, root: Path) -> str:

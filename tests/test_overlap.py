@@ -2,13 +2,13 @@
 scene is still rendering, and the dataset equals one written after rendering."""
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 import pytest
 from benchmark_fixtures import make_catalog
+from benchmark_fixtures import run_render_cli as run_cli
 
 from pipeline.bop.writer import MARKER_FILE
 from pipeline.commands import render
@@ -16,13 +16,6 @@ from pipeline.commands import render
 HERE = Path(__file__).resolve().parent
 ARGS = ["--views", "2", "--candidates", "40", "--visibility", "1,0.5", "--resolution", "96x72", "--samples", "1",
         "--denoiser", "none", "--quiet"]
-
-
-def run_cli(argv) -> int:
-    parser = argparse.ArgumentParser(prog="poseforge")
-    render.add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
 
 
 def _stand_in_renderer(tmp_path: Path) -> str:

@@ -7,7 +7,6 @@ Only this test's own processes are stopped (their process groups are killed): a 
 """
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import signal
@@ -21,6 +20,7 @@ from pathlib import Path
 
 import pytest
 from benchmark_fixtures import make_catalog
+from benchmark_fixtures import run_render_cli as run_cli
 
 from pipeline.commands import render
 
@@ -35,13 +35,6 @@ N_IMAGES = 8
 #: Fast failure detection, so a killed node is noticed in about a second.
 RAY_ENV = {"RAY_USAGE_STATS_ENABLED": "0", "RAY_health_check_period_ms": "500",
            "RAY_health_check_failure_threshold": "3", "RAY_health_check_timeout_ms": "500"}
-
-
-def run_cli(argv) -> int:
-    parser = argparse.ArgumentParser(prog="poseforge")
-    render.add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
 
 
 def _free_port() -> int:

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import trimesh
 from benchmark_fixtures import make_catalog
+from benchmark_fixtures import run_render_cli as run_cli
 from kill_helpers import run_and_kill
 from PIL import Image
 
@@ -24,14 +25,6 @@ REPO = Path(__file__).resolve().parents[1]
 ARGS = ["--views", "2", "--candidates", "40", "--visibility", "1,0.5", "--resolution", "96x72", "--samples", "1",
         "--denoiser", "none", "--quiet"]
 N_IMAGES = 2 * 2 * 2  # objects × views × levels
-
-
-def run_cli(argv) -> int:
-    """The render subcommand alone (the full CLI needs every other command's module)."""
-    parser = argparse.ArgumentParser(prog="poseforge")
-    render.add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
 
 
 def _gt_bytes(out: Path) -> dict:
