@@ -38,7 +38,7 @@ from bench_render import make_catalog
 
 _SAVE_BLENDS = r"""
 import json, sys
-import bpy  # noqa
+import bpy
 sys.path.insert(0, {repo!r})
 from blender_addon.executor import Executor
 plan = json.load(open({plan!r}))

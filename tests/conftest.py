@@ -7,4 +7,4 @@ import importlib.util
 # runs in worker subprocesses or inside Blender), but the test session does, in an order
 # pytest decides, so bpy is imported first here when it is installed.
 if importlib.util.find_spec("bpy") is not None:
-    import bpy  # noqa: F401
+    import bpy  # noqa: F401  (imported for its side effect: the load order above)
