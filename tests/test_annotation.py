@@ -6,6 +6,7 @@ import trimesh
 from benchmark_fixtures import MODELS, make_catalog, raycast_raw_frame
 
 from pipeline.annotation import annotate_frame, cached_shape_points, sample_shape_points
+from pipeline.bop.writer import bop_gt_entries
 from pipeline.frames import look_at_opencv, make_transform, object_pose_in_camera
 from pipeline.raw_frame import read_raw_frame
 from pipeline.raycast import RaycastScene
@@ -53,8 +54,10 @@ def test_gt_inside_the_image(catalog, tmp_path):
         R, t = object_pose_in_camera(np.asarray(spec.camera.T_world_cam), np.asarray(obj.T_world_object))
         np.testing.assert_allclose(g.R, R, atol=1e-12)
         np.testing.assert_allclose(g.t, t, atol=1e-12)
-        e = g.scene_gt_entry()
+        e, info = bop_gt_entries(g)
         np.testing.assert_allclose(e["cam_t_m2c"], t * 1000.0)
+        np.testing.assert_allclose(np.reshape(e["cam_R_m2c"], (3, 3)), R, atol=1e-12)
+        assert e["obj_id"] == obj.obj_id and info["px_count_visib"] == g.px_count_visib
         assert g.px_count_all == frame.amodal[obj.instance_id].sum()
         assert g.px_count_visib == (frame.instance == obj.instance_id).sum()
         assert g.visib_fract == pytest.approx(g.px_count_visib / g.px_count_all)

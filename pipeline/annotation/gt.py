@@ -1,7 +1,7 @@
 """Raw frame → BOP ground truth per target instance (BOP's definitions).
 
 * ``R, t``: pose in the OpenCV camera frame (``x_cam = R x_obj + t``, metres here,
-  millimetres only in :meth:`InstanceGT.scene_gt_entry`).
+  millimetres only in the BOP files: :func:`pipeline.bop.writer.bop_gt_entries`).
 * ``mask``: amodal silhouette inside the image (the executor's ``amodal`` pass);
   ``mask_visib``: pixels where the instance is the first surface (``instance`` pass).
 * ``px_count_all``: pixels of the *full* silhouette, not cut by the image border —
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..frames import object_pose_in_camera, pose_to_bop
+from ..frames import object_pose_in_camera
 from ..raw_frame import RawFrame
 from ..raycast import RaycastScene
 from ..scene_spec import SceneSpec
@@ -43,15 +43,6 @@ class InstanceGT:
     visib_fract: float
     bbox_obj: list
     bbox_visib: list
-
-    def scene_gt_entry(self) -> dict:
-        R, t = pose_to_bop(self.R, self.t)
-        return {"cam_R_m2c": R, "cam_t_m2c": t, "obj_id": int(self.obj_id)}
-
-    def gt_info_entry(self) -> dict:
-        return {"bbox_obj": [int(v) for v in self.bbox_obj], "bbox_visib": [int(v) for v in self.bbox_visib],
-                "px_count_all": int(self.px_count_all), "px_count_valid": int(self.px_count_valid),
-                "px_count_visib": int(self.px_count_visib), "visib_fract": float(self.visib_fract)}
 
 
 def _touches_border(mask: np.ndarray) -> bool:

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..io_utils import read_json, write_bytes, write_json
 from ..planning.dr import TEXTURED_MODELS_DIR
+from . import schema
 from .schema import SIDECAR_FILE
 from .writer import write_benchmark_dataset
 
@@ -70,7 +71,7 @@ def write_dr_dataset(plan, raw_root: str | Path, out_dir: str | Path, depth_mode
     table = variants_table(plan, out_dir)
     write_json(out_dir / VARIANTS_FILE, table)
     annotate_sidecars(out_dir, str(plan.template.get("split", "train_pbr")), table)
-    dataset = read_json(out_dir / "dataset.json")
+    dataset = read_json(out_dir / schema.DATASET_FILE)
     md = plan.metadata
     visibility = target_visibility(out_dir, str(plan.template.get("split", "train_pbr")))
     placement = md.get("placement", {"mode": "separated", "scenes": []})
@@ -86,7 +87,7 @@ def write_dr_dataset(plan, raw_root: str | Path, out_dir: str | Path, depth_mode
               "placement": placement_summary, "target_visibility": visibility}
     dataset.update(format="bop-scenewise", variants=table, textured_models_dir=TEXTURED_MODELS_DIR,
                    n_novel_objects=int(md.get("n_objects", 0)), **extras)
-    write_json(out_dir / "dataset.json", dataset)
+    write_json(out_dir / schema.DATASET_FILE, dataset)
     report_md = out_dir / "report.md"
     if report_md.is_file():
         base = report_md.read_text(encoding="utf-8").split(EXTRAS_HEADING)[0].rstrip("\n")
@@ -104,10 +105,10 @@ def annotate_sidecars(out_dir: str | Path, split: str, table: dict) -> None:
         changed = False
         for entries in sidecar.values():
             for e in entries:
-                v = table.get(str(int(e.get("obj_id", -1))))
+                v = table.get(str(int(e.get(schema.OBJ_ID, -1))))
                 if v is None:
                     continue
-                extra = {"base_obj_id": v["base_obj_id"], "variant": v["variant"], "variant_kind": v["kind"]}
+                extra = schema.sidecar_variant_fields(v["base_obj_id"], v["variant"], v["kind"])
                 if any(e.get(k) != x for k, x in extra.items()):
                     e.update(extra)
                     changed = True
@@ -130,12 +131,12 @@ def target_visibility(out_dir: str | Path, split: str = "train_pbr") -> dict:
     instance, the share of targets at least half visible, and per image the smallest
     target ``visib_fract`` and the targets' mean visible pixel area."""
     fracts, pixels, image_min, image_area = [], [], [], []
-    for info_path in sorted((Path(out_dir) / split).glob("*/scene_gt_info.json")):
+    for info_path in sorted((Path(out_dir) / split).glob(f"*/{schema.SCENE_GT_INFO_FILE}")):
         for entries in read_json(info_path).values():
             if not entries:
                 continue
-            f = [float(e.get("visib_fract", 0.0)) for e in entries]
-            p = [float(e.get("px_count_visib", 0)) for e in entries]
+            f = [schema.visib_fract(e, 0.0) for e in entries]
+            p = [float(e.get(schema.PX_COUNT_VISIB, 0)) for e in entries]
             fracts += f
             pixels += p
             image_min.append(min(f))

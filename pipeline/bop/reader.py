@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +24,9 @@ from ..errors import InputError
 from ..io_utils import read_json
 from . import schema
 from .schema import SIDECAR_FILE
+
+if TYPE_CHECKING:
+    import trimesh
 
 OCCLUSION_LEVELS = (0.0, 0.25, 0.5, 0.75)
 
@@ -41,10 +45,10 @@ class GtInstance:
 
     @property
     def visib_fract(self) -> float:
-        return float(self.info.get("visib_fract", 1.0))
+        return schema.visib_fract(self.info, 1.0)
 
 
-def _int_keys(data: dict, path: Path) -> dict[int, object]:
+def _int_keys(data: Any, path: Path) -> dict[int, Any]:
     try:
         return {int(k): v for k, v in data.items()}
     except (ValueError, AttributeError):
@@ -115,7 +119,7 @@ class BopDataset:
     def model_path(self, obj_id: int) -> Path:
         return self.models_dir / f"obj_{int(obj_id):06d}.ply"
 
-    def model(self, obj_id: int):
+    def model(self, obj_id: int) -> trimesh.Trimesh:
         """The model mesh (trimesh, mm), cached."""
         key = ("model", int(obj_id))
         if key not in self._cache:
@@ -125,7 +129,8 @@ class BopDataset:
             if not path.is_file():
                 raise InputError("model file not found", path)
             try:
-                mesh = trimesh.load(path, force="mesh", process=False)
+                mesh: trimesh.Trimesh = trimesh.load(  # type: ignore[assignment]  # force="mesh": a Trimesh, stubs say Geometry
+                    path, force="mesh", process=False)
             except Exception as e:  # trimesh raises many kinds
                 raise InputError(f"cannot read PLY: {e}", path) from None
             if len(mesh.vertices) == 0:
@@ -148,7 +153,9 @@ class BopDataset:
     def scene_dir(self, scene_id: int) -> Path:
         return self.split_dir / f"{int(scene_id):06d}"
 
-    def _scene_json(self, scene_id: int, name: str, required: bool = True) -> dict[int, object]:
+    def scene_json(self, scene_id: int, name: str, required: bool = True) -> dict[int, Any]:
+        """One per-scene file (:data:`.schema.SCENE_FILES`) keyed by int image id, cached;
+        ``{}`` for a missing file that is not ``required``, else :class:`InputError`."""
         key = (name, int(scene_id))
         if key not in self._cache:
             p = self.scene_dir(scene_id) / name
@@ -161,10 +168,10 @@ class BopDataset:
         return self._cache[key]
 
     def image_ids(self, scene_id: int) -> list[int]:
-        return sorted(self._scene_json(scene_id, schema.SCENE_GT_FILE))
+        return sorted(self.scene_json(scene_id, schema.SCENE_GT_FILE))
 
     def camera_K(self, scene_id: int, im_id: int) -> np.ndarray:
-        cam = self._scene_json(scene_id, schema.SCENE_CAMERA_FILE).get(int(im_id))
+        cam = self.scene_json(scene_id, schema.SCENE_CAMERA_FILE).get(int(im_id))
         path = self.scene_dir(scene_id) / schema.SCENE_CAMERA_FILE
         try:
             return schema.camera_K(cam)
@@ -172,8 +179,8 @@ class BopDataset:
             raise InputError(f"no cam_K for image {im_id}", path) from None
 
     def depth_scale(self, scene_id: int, im_id: int) -> float:
-        cam = self._scene_json(scene_id, schema.SCENE_CAMERA_FILE).get(int(im_id), {})
-        return float(cam.get("depth_scale", self.camera.get("depth_scale", 1.0)))
+        cam = self.scene_json(scene_id, schema.SCENE_CAMERA_FILE).get(int(im_id), {})
+        return float(cam.get(schema.DEPTH_SCALE, self.camera.get(schema.DEPTH_SCALE, 1.0)))
 
     def image_size(self, scene_id: int, im_id: int) -> tuple:
         """``(width, height)`` from camera.json, else from the depth image."""
@@ -185,11 +192,11 @@ class BopDataset:
     def gt(self, scene_id: int, im_id: int) -> list[GtInstance]:
         """GT instances of an image, in ``scene_gt`` order, with info and sidecar entries."""
         scene_dir = self.scene_dir(scene_id)
-        entries = self._scene_json(scene_id, schema.SCENE_GT_FILE).get(int(im_id))
+        entries = self.scene_json(scene_id, schema.SCENE_GT_FILE).get(int(im_id))
         if entries is None:
             raise InputError(f"no image {im_id}", scene_dir / schema.SCENE_GT_FILE)
-        infos = self._scene_json(scene_id, schema.SCENE_GT_INFO_FILE, required=False).get(int(im_id), [])
-        extras = self._scene_json(scene_id, SIDECAR_FILE, required=False).get(int(im_id), [])
+        infos = self.scene_json(scene_id, schema.SCENE_GT_INFO_FILE, required=False).get(int(im_id), [])
+        extras = self.scene_json(scene_id, SIDECAR_FILE, required=False).get(int(im_id), [])
         out = []
         for i, e in enumerate(entries):
             try:
@@ -238,7 +245,7 @@ class BopDataset:
             self._cache[key] = pts.astype(np.float64)
         return self._cache[key]
 
-    def targets(self) -> list | None:
+    def targets(self) -> list[dict[str, Any]] | None:
         """``test_targets_bop19.json`` entries, or ``None`` when the file is absent."""
         p = self.root / schema.TARGETS_FILE
         if not p.is_file():

@@ -9,8 +9,9 @@ in pixels, ``depth_scale`` in mm per depth-PNG unit; the poseforge sidecar keeps
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -43,7 +44,7 @@ class Field:
     doc: str = ""
     required: bool = True
 
-    def problem(self, value) -> str | None:
+    def problem(self, value: Any) -> str | None:
         """Why ``value`` is not of this field's type (``None`` when it is)."""
         if self.length is not None:
             test = is_int if self.kind == "int" else is_num
@@ -67,7 +68,22 @@ class EntrySchema:
     def names(self) -> tuple[str, ...]:
         return tuple(f.name for f in self.fields)
 
-    def problems(self, entry) -> list[str]:
+    @property
+    def required_names(self) -> tuple[str, ...]:
+        """The fields a writer always writes, in order."""
+        return tuple(f.name for f in self.fields if f.required)
+
+    @property
+    def optional_names(self) -> tuple[str, ...]:
+        """The fields only some writers write, in order."""
+        return tuple(f.name for f in self.fields if not f.required)
+
+    def entry(self, *values: Any) -> dict[str, Any]:
+        """The JSON object of :attr:`required_names` ``= values`` (in this order): how
+        every builder below names its fields, so the names are spelled once."""
+        return dict(zip(self.required_names, values, strict=True))
+
+    def problems(self, entry: Any) -> list[str]:
         """Every missing or mistyped required field of ``entry`` (a parsed JSON value),
         one line each; ``[]`` when the entry is complete and typed right."""
         if not isinstance(entry, Mapping):
@@ -84,27 +100,34 @@ class EntrySchema:
         return out
 
 
-def is_num(v) -> bool:
+def is_num(v: Any) -> bool:
     """A finite JSON number (bools excluded)."""
     return isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))
 
 
-def is_int(v) -> bool:
+def is_int(v: Any) -> bool:
     """A JSON integer (bools excluded)."""
     return isinstance(v, int) and not isinstance(v, bool)
 
 
 # --- entries -----------------------------------------------------------------------------
+#: Field names code reads one by one (the rest are read through the typed records below).
+CAM_K, CAM_R_M2C, CAM_T_M2C, DEPTH_SCALE = "cam_K", "cam_R_m2c", "cam_t_m2c", "depth_scale"
+CAM_R_W2C = "cam_R_w2c"
+#: ``models_info`` extents (mm) along the model's x, y, z.
+MODEL_SIZE_FIELDS = ("size_x", "size_y", "size_z")
+OBJ_ID, VISIB_FRACT, PX_COUNT_VISIB = "obj_id", "visib_fract", "px_count_visib"
+
 CAMERA = EntrySchema(CAMERA_FILE, (
     Field("cx", "num", unit="px"), Field("cy", "num", unit="px"),
     Field("fx", "num", unit="px"), Field("fy", "num", unit="px"),
     Field("width", "int", unit="px"), Field("height", "int", unit="px"),
-    Field("depth_scale", "num", unit="mm/unit", doc="depth PNG value x depth_scale = mm"),
+    Field(DEPTH_SCALE, "num", unit="mm/unit", doc="depth PNG value x depth_scale = mm"),
 ))
 MODEL_INFO = EntrySchema(f"models/{MODELS_INFO_FILE}", (
     Field("diameter", "num", unit="mm"),
     Field("min_x", "num", unit="mm"), Field("min_y", "num", unit="mm"), Field("min_z", "num", unit="mm"),
-    Field("size_x", "num", unit="mm"), Field("size_y", "num", unit="mm"), Field("size_z", "num", unit="mm"),
+    *(Field(name, "num", unit="mm") for name in MODEL_SIZE_FIELDS),
 ))
 #: Optional ``models_info`` lists: ``symmetries_discrete`` entries are row-major 4x4
 #: transforms (:data:`SYMMETRY_DISCRETE_LENGTH` numbers, translation mm),
@@ -115,14 +138,14 @@ CONTINUOUS_SYMMETRY = EntrySchema(f"models/{MODELS_INFO_FILE}", (
     Field("axis", "num", 3), Field("offset", "num", 3, unit="mm"),
 ))
 SCENE_GT = EntrySchema(f"<split>/<scene:06d>/{SCENE_GT_FILE}", (
-    Field("cam_R_m2c", "num", 9, doc="row-major R, model -> camera"),
-    Field("cam_t_m2c", "num", 3, unit="mm"),
-    Field("obj_id", "int"),
+    Field(CAM_R_M2C, "num", 9, doc="row-major R, model -> camera"),
+    Field(CAM_T_M2C, "num", 3, unit="mm"),
+    Field(OBJ_ID, "int"),
 ))
 SCENE_CAMERA = EntrySchema(f"<split>/<scene:06d>/{SCENE_CAMERA_FILE}", (
-    Field("cam_K", "num", 9, unit="px", doc="row-major K"),
-    Field("depth_scale", "num", unit="mm/unit"),
-    Field("cam_R_w2c", "num", 9, doc="row-major R, world -> camera"),
+    Field(CAM_K, "num", 9, unit="px", doc="row-major K"),
+    Field(DEPTH_SCALE, "num", unit="mm/unit"),
+    Field(CAM_R_W2C, "num", 9, doc="row-major R, world -> camera"),
     Field("cam_t_w2c", "num", 3, unit="mm"),
 ))
 SCENE_GT_INFO = EntrySchema(f"<split>/<scene:06d>/{SCENE_GT_INFO_FILE}", (
@@ -130,11 +153,11 @@ SCENE_GT_INFO = EntrySchema(f"<split>/<scene:06d>/{SCENE_GT_INFO_FILE}", (
     Field("bbox_visib", "int", 4, unit="px", doc="x, y, w, h of the visible mask"),
     Field("px_count_all", "int", unit="px"),
     Field("px_count_valid", "int", unit="px"),
-    Field("px_count_visib", "int", unit="px"),
-    Field("visib_fract", "num", doc="px_count_visib / px_count_all"),
+    Field(PX_COUNT_VISIB, "int", unit="px"),
+    Field(VISIB_FRACT, "num", doc="px_count_visib / px_count_all"),
 ))
 SIDECAR = EntrySchema(f"<split>/<scene:06d>/{SIDECAR_FILE}", (
-    Field("obj_id", "int"),
+    Field(OBJ_ID, "int"),
     Field("catalog_id", "str"),
     Field("category", "str?"),
     Field("symmetry", "str", doc="a pipeline.symmetry label"),
@@ -147,7 +170,7 @@ SIDECAR = EntrySchema(f"<split>/<scene:06d>/{SIDECAR_FILE}", (
     Field("variant_kind", "str?", required=False, doc="None for the original model"),
 ))
 TARGET = EntrySchema(TARGETS_FILE, (
-    Field("scene_id", "int"), Field("im_id", "int"), Field("obj_id", "int"), Field("inst_count", "int"),
+    Field("scene_id", "int"), Field("im_id", "int"), Field(OBJ_ID, "int"), Field("inst_count", "int"),
 ))
 DATASET = EntrySchema(DATASET_FILE, (
     Field("protocol", "str"),
@@ -157,42 +180,133 @@ DATASET_KEYS = ("parameters", "seed", "versions", "software")
 
 
 # --- builders and parsers (one spelling of the fields) -----------------------------------
-def camera_entry(K, width: int, height: int, depth_scale_mm: float) -> dict:
+def _floats(values: Any) -> list[float]:
+    return [float(v) for v in np.asarray(values).reshape(-1)]
+
+
+def camera_entry(K: Any, width: int, height: int, depth_scale_mm: float) -> dict[str, Any]:
     """``camera.json``: ``K (3, 3)`` px, image size px, ``depth_scale`` mm/unit."""
     K = np.asarray(K, dtype=np.float64)
-    return {"cx": float(K[0, 2]), "cy": float(K[1, 2]), "fx": float(K[0, 0]), "fy": float(K[1, 1]),
-            "width": int(width), "height": int(height), "depth_scale": float(depth_scale_mm)}
+    return CAMERA.entry(float(K[0, 2]), float(K[1, 2]), float(K[0, 0]), float(K[1, 1]),
+                        int(width), int(height), float(depth_scale_mm))
 
 
-def scene_camera_entry(K, depth_scale_mm: float, R_w2c, t_w2c_mm) -> dict:
+def scene_camera_entry(K: Any, depth_scale_mm: float, R_w2c: Any, t_w2c_mm: Any) -> dict[str, Any]:
     """One image of ``scene_camera.json``: ``K (3, 3)`` px, ``depth_scale`` mm/unit,
     ``R_w2c (3, 3)``, ``t_w2c_mm (3,)`` mm (world → camera)."""
-    return {
-        "cam_K": [float(v) for v in np.asarray(K).reshape(-1)],
-        "depth_scale": float(depth_scale_mm),
-        "cam_R_w2c": [float(v) for v in np.asarray(R_w2c).reshape(-1)],
-        "cam_t_w2c": [float(v) for v in np.asarray(t_w2c_mm).reshape(-1)],
-    }
+    return SCENE_CAMERA.entry(_floats(K), float(depth_scale_mm), _floats(R_w2c), _floats(t_w2c_mm))
 
 
-def sidecar_entry(obj_id: int, catalog_id: str | None, category: str | None, symmetry: str, size_m,
-                  occlusion_level: float, visib_fract_measured: float, shape_points_file: str) -> dict:
+def scene_gt_entry(R_m2c: Any, t_m2c_mm: Any, obj_id: int) -> dict[str, Any]:
+    """One GT instance of ``scene_gt.json``: ``R_m2c (3, 3)`` (or its 9 row-major
+    values), ``t_m2c_mm (3,)`` mm, model → camera (:func:`pipeline.frames.pose_to_bop`
+    converts from metres)."""
+    return SCENE_GT.entry(_floats(R_m2c), _floats(t_m2c_mm), int(obj_id))
+
+
+def gt_info_entry(bbox_obj: Sequence[int], bbox_visib: Sequence[int], px_count_all: int, px_count_valid: int,
+                  px_count_visib: int, visib_fract: float) -> dict[str, Any]:
+    """One GT instance of ``scene_gt_info.json``: boxes ``[x, y, w, h]`` px
+    (``[-1, -1, -1, -1]`` when empty), pixel counts, ``visib_fract`` in [0, 1]."""
+    return SCENE_GT_INFO.entry([int(v) for v in bbox_obj], [int(v) for v in bbox_visib], int(px_count_all),
+                               int(px_count_valid), int(px_count_visib), float(visib_fract))
+
+
+def sidecar_entry(obj_id: int, catalog_id: str | None, category: str | None, symmetry: str, size_m: Any,
+                  occlusion_level: float, visib_fract_measured: float, shape_points_file: str) -> dict[str, Any]:
     """One GT instance of ``scene_objaversepose.json`` (:data:`SIDECAR`'s required fields,
     in order): ``size_m (3,)`` canonical extents in metres; ``shape_points_file``
     relative to the dataset root."""
-    return {"obj_id": int(obj_id), "catalog_id": catalog_id, "category": category, "symmetry": symmetry,
-            "size": [float(v) for v in size_m], "occlusion_level": float(occlusion_level),
-            "visib_fract_measured": float(visib_fract_measured), "shape_points_file": shape_points_file}
+    return SIDECAR.entry(int(obj_id), catalog_id, category, symmetry, [float(v) for v in size_m],
+                         float(occlusion_level), float(visib_fract_measured), shape_points_file)
 
 
-def parse_scene_gt_entry(entry) -> tuple:
+def sidecar_variant_fields(base_obj_id: int, variant: int, variant_kind: str | None) -> dict[str, Any]:
+    """The optional :data:`SIDECAR` fields a DR set adds to a target's entry: the model
+    it derives from, its variant index (0 = the original) and kind (``None``: original)."""
+    return dict(zip(SIDECAR.optional_names, (int(base_obj_id), int(variant), variant_kind), strict=True))
+
+
+def target_entry(scene_id: int, im_id: int, obj_id: int, inst_count: int) -> dict[str, Any]:
+    """One entry of ``test_targets_bop19.json``: ``inst_count`` instances of ``obj_id``
+    in image ``im_id`` of scene ``scene_id`` are BOP19 targets."""
+    return TARGET.entry(int(scene_id), int(im_id), int(obj_id), int(inst_count))
+
+
+@dataclass(frozen=True)
+class GtInfo:
+    """One ``scene_gt_info`` entry, read (fields as :data:`SCENE_GT_INFO`): boxes
+    ``[x, y, w, h]`` px, pixel counts px, ``visib_fract`` unitless."""
+
+    bbox_obj: list[int]
+    bbox_visib: list[int]
+    px_count_all: int
+    px_count_valid: int
+    px_count_visib: int
+    visib_fract: float
+
+    @classmethod
+    def from_entry(cls, entry: Mapping[str, Any]) -> GtInfo:
+        """``KeyError`` on a missing field (check with :meth:`EntrySchema.problems` first)."""
+        return cls(*(entry[n] for n in SCENE_GT_INFO.names))
+
+    def to_entry(self) -> dict[str, Any]:
+        return gt_info_entry(self.bbox_obj, self.bbox_visib, self.px_count_all, self.px_count_valid,
+                             self.px_count_visib, self.visib_fract)
+
+
+@dataclass(frozen=True)
+class SidecarInstance:
+    """The required fields of one sidecar entry, read (as :data:`SIDECAR`): ``size``
+    (3,) m, ``shape_points_file`` relative to the dataset root."""
+
+    obj_id: int
+    catalog_id: str
+    category: str | None
+    symmetry: str
+    size: list[float]
+    occlusion_level: float
+    visib_fract_measured: float
+    shape_points_file: str
+
+    @classmethod
+    def from_entry(cls, entry: Mapping[str, Any]) -> SidecarInstance:
+        """``KeyError`` on a missing field (check with :meth:`EntrySchema.problems` first)."""
+        return cls(*(entry[n] for n in SIDECAR.required_names))
+
+
+@dataclass(frozen=True)
+class Target:
+    """One ``test_targets_bop19.json`` entry (hashable: a set of targets compares files)."""
+
+    scene_id: int
+    im_id: int
+    obj_id: int
+    inst_count: int
+
+    @classmethod
+    def from_entry(cls, entry: Mapping[str, Any]) -> Target:
+        """``KeyError`` on a missing field (check with :meth:`EntrySchema.problems` first)."""
+        return cls(*(entry[n] for n in TARGET.names))
+
+    def to_entry(self) -> dict[str, Any]:
+        return target_entry(self.scene_id, self.im_id, self.obj_id, self.inst_count)
+
+
+def parse_scene_gt_entry(entry: Any) -> tuple[np.ndarray, np.ndarray, int]:
     """``(R (3, 3) float64, t (3,) float64 mm, obj_id int)`` of one ``scene_gt`` entry
     (model → camera); ``KeyError`` / ``ValueError`` / ``TypeError`` on a bad entry."""
-    R = np.asarray(entry["cam_R_m2c"], dtype=np.float64).reshape(3, 3)
-    t = np.asarray(entry["cam_t_m2c"], dtype=np.float64).reshape(3)
-    return R, t, int(entry["obj_id"])
+    R = np.asarray(entry[CAM_R_M2C], dtype=np.float64).reshape(3, 3)
+    t = np.asarray(entry[CAM_T_M2C], dtype=np.float64).reshape(3)
+    return R, t, int(entry[OBJ_ID])
 
 
-def camera_K(entry) -> np.ndarray:
+def camera_K(entry: Any) -> np.ndarray:
     """``K (3, 3) float64`` px of a ``scene_camera`` entry (``KeyError`` without ``cam_K``)."""
-    return np.asarray(entry["cam_K"], dtype=np.float64).reshape(3, 3)
+    return np.asarray(entry[CAM_K], dtype=np.float64).reshape(3, 3)
+
+
+def visib_fract(info: Mapping[str, Any], default: float) -> float:
+    """``visib_fract`` of a ``scene_gt_info`` entry (``default`` when it has none: BOP
+    datasets without ``scene_gt_info``)."""
+    return float(info.get(VISIB_FRACT, default))

@@ -55,14 +55,15 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from .. import __version__
-from ..annotation import annotate_frame, cached_shape_points
+from ..annotation import InstanceGT, annotate_frame, cached_shape_points
 from ..errors import InputError, PoseforgeError
 from ..frame_key import raw_frame_dir, scene_folder_name
-from ..frames import M_TO_MM, invert_transform
+from ..frames import M_TO_MM, invert_transform, pose_to_bop
 from ..io_utils import atomic_path, dumps_json, read_json, sha256_file, write_bytes, write_json
 from ..raw_frame import is_complete, read_raw_frame, rgb_png_bytes
 from ..sensors import get_depth_model
@@ -140,13 +141,22 @@ def write_models(plan, out_dir: Path) -> dict:
                                 source_key=sha256_file(o["glb_path"]))
         except (OSError, PoseforgeError) as e:
             problems[obj_id] = str(e)
-    write_json(out_dir / "models" / "models_info.json", info)
+    write_json(out_dir / "models" / schema.MODELS_INFO_FILE, info)
     for o in plan.objects:
         cams = plan.camera_plans.get(o["catalog_id"])
         if cams is not None:
             write_json(out_dir / camera_plan_relpath(o["obj_id"]),
                        {"catalog_id": o["catalog_id"], "obj_id": int(o["obj_id"]), **cams}, indent=None)
     return problems
+
+
+def bop_gt_entries(gt: InstanceGT) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(scene_gt entry, scene_gt_info entry)`` of one annotated instance: its pose
+    converted to BOP's mm (:func:`pipeline.frames.pose_to_bop`), its counts and boxes."""
+    R, t_mm = pose_to_bop(gt.R, gt.t)
+    return (schema.scene_gt_entry(R, t_mm, gt.obj_id),
+            schema.gt_info_entry(gt.bbox_obj, gt.bbox_visib, gt.px_count_all, gt.px_count_valid, gt.px_count_visib,
+                                 gt.visib_fract))
 
 
 def _camera_json(plan, depth_scale_mm: float) -> dict:
@@ -214,8 +224,9 @@ def write_scene(plan, specs: list, raw_root: Path, scene_dir: Path, out_dir: Pat
         T_cam_world = invert_transform(np.asarray(spec.camera.T_world_cam))
         scene_camera[str(im_id)] = schema.scene_camera_entry(spec.camera.K, depth_scale_mm, T_cam_world[:3, :3],
                                                              T_cam_world[:3, 3] * M_TO_MM)
-        scene_gt[str(im_id)] = [gt.scene_gt_entry() for gt in gts]
-        scene_info[str(im_id)] = [gt.gt_info_entry() for gt in gts]
+        entries_gt = [bop_gt_entries(gt) for gt in gts]
+        scene_gt[str(im_id)] = [e for e, _ in entries_gt]
+        scene_info[str(im_id)] = [info for _, info in entries_gt]
         tags = spec.frame.get("tags", {})
         entries = []
         for gt in gts:
@@ -246,10 +257,10 @@ def _test_targets(out_dir: Path, split: str, scene_ids: list) -> list:
     targets = []
     for sid in sorted(scene_ids):
         scene_dir = out_dir / split / scene_folder_name(sid)
-        if not (scene_dir / "scene_gt.json").is_file():
+        if not (scene_dir / schema.SCENE_GT_FILE).is_file():
             continue
-        targets.extend(targets_for_scene(sid, read_json(scene_dir / "scene_gt.json"),
-                                         read_json(scene_dir / "scene_gt_info.json")))
+        targets.extend(targets_for_scene(sid, read_json(scene_dir / schema.SCENE_GT_FILE),
+                                         read_json(scene_dir / schema.SCENE_GT_INFO_FILE)))
     return targets
 
 
@@ -357,7 +368,7 @@ def write_benchmark_dataset(
     out_dir.mkdir(parents=True, exist_ok=True)
     if finalize:
         model_problems = write_models(plan, out_dir)
-        write_json(out_dir / "camera.json", _camera_json(plan, scale))
+        write_json(out_dir / schema.CAMERA_FILE, _camera_json(plan, scale))
     settings = {"depth_model": model_name, "depth_profile": depth_profile if isinstance(depth_profile, (dict, str, type(None))) else str(depth_profile),
                 "depth_scale_mm": scale, "writer": 1}
     timings = {"reading": 0.0, "sensor": 0.0, "annotating": 0.0, "writing": 0.0, "images": 0}
@@ -392,7 +403,7 @@ def write_benchmark_dataset(
             progress(n_done, len(scenes))
     if not finalize:
         return {"timing_s": timings, "scene_reports": {str(k): v for k, v in sorted(scene_reports.items())}}
-    write_json(out_dir / "test_targets_bop19.json", _test_targets(out_dir, split, list(scenes)))
+    write_json(out_dir / schema.TARGETS_FILE, _test_targets(out_dir, split, list(scenes)))
     tpl = plan.template
     dataset = {
         "protocol": plan.metadata.get("protocol"),
@@ -420,7 +431,7 @@ def write_benchmark_dataset(
         "reproduce": plan.metadata.get("reproduce"),
     }
     dataset["versions"].update(_renderer_versions(dataset["software"]["renderers"]))
-    write_json(out_dir / "dataset.json", dataset)
+    write_json(out_dir / schema.DATASET_FILE, dataset)
     reps = list(scene_reports.values())
     report = {
         "protocol": plan.metadata.get("protocol"),

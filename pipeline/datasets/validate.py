@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,6 +32,9 @@ from ..bop.targets import VISIB_MIN as TARGET_VISIB_MIN
 from ..errors import InputError
 from ..io_utils import read_json, sha256_file
 from ..raycast import RaycastScene, render_model_depth
+
+if TYPE_CHECKING:
+    import trimesh
 
 #: Folders of a dataset root that are not BOP splits (hidden folders are skipped too).
 NOT_SPLITS = ("models", "camera_plans")
@@ -150,11 +154,21 @@ def _bbox(mask: np.ndarray, offset=(0, 0)) -> list:
     return [int(xs.min()) + offset[0], int(ys.min()) + offset[1], int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
 
 
-def _load_ply_mm(path: Path):
+@dataclass(frozen=True)
+class _CastModel:
+    """A model ready to ray cast: its mesh (mm), Embree scene and vertices ``(n, 3)`` mm."""
+
+    mesh: trimesh.Trimesh
+    scene: RaycastScene
+    vertices: np.ndarray
+
+
+def _load_ply_mm(path: Path) -> trimesh.Trimesh:
     import trimesh
 
     try:
-        mesh = trimesh.load(str(path), force="mesh", process=False)
+        mesh: trimesh.Trimesh = trimesh.load(  # type: ignore[assignment]  # force="mesh": a Trimesh, stubs say Geometry
+            str(path), force="mesh", process=False)
     except Exception as e:  # trimesh raises many types for broken files
         raise InputError(f"cannot load model: {e}", path) from None
     if len(getattr(mesh, "faces", [])) == 0:
@@ -162,12 +176,15 @@ def _load_ply_mm(path: Path):
     return mesh
 
 
-def _uncut_silhouette(scene: RaycastScene, vertices, K, R, t, w, h):
-    """Amodal mask inside the image and the uncut silhouette's pixel count and box
-    (a canvas padded by up to one image size per side)."""
-    P = vertices @ R.T + t
+def _uncut_silhouette(model: _CastModel, K: np.ndarray, R: np.ndarray, t: np.ndarray,
+                      w: int, h: int) -> tuple[np.ndarray, int, list[int]]:
+    """``(depth (h, w) mm, pixel count, [x, y, w, h] box)`` of ``model`` at pose ``R``,
+    ``t`` (mm): depth inside the image, count and box of the uncut silhouette (a canvas
+    padded by up to one image size per side). ``K (3, 3)`` px."""
+    mesh, scene = model.mesh, model.scene
+    P = model.vertices @ R.T + t
     if np.any(P[:, 2] <= 1e-6):
-        d = render_model_depth(None, K, R, t, w, h, scene=scene)
+        d = render_model_depth(mesh, K, R, t, w, h, scene=scene)
         m = d > 0
         return d, int(m.sum()), _bbox(m)
     uv = P[:, :2] / P[:, 2:3] * np.array([K[0, 0], K[1, 1]]) + K[:2, 2]
@@ -178,7 +195,7 @@ def _uncut_silhouette(scene: RaycastScene, vertices, K, R, t, w, h):
     Kp = K.copy()
     Kp[0, 2] += pl
     Kp[1, 2] += pt
-    d = render_model_depth(None, Kp, R, t, w + pl + pr, h + pt + pb, roi=(x0 + pl, y0 + pt, x1 + pl, y1 + pt), scene=scene)
+    d = render_model_depth(mesh, Kp, R, t, w + pl + pr, h + pt + pb, roi=(x0 + pl, y0 + pt, x1 + pl, y1 + pt), scene=scene)
     m = d > 0
     return d[pt:pt + h, pl:pl + w], int(m.sum()), _bbox(m, offset=(-pl, -pt))
 
@@ -190,10 +207,10 @@ def _check_rotation(rep, where, R_flat):
         rep.error(where, "rotation is not orthonormal with det +1")
 
 
-def _scene_dirs(root: Path, split: str | None) -> list:
+def _scene_dirs(root: Path, split: str | None) -> list[Path]:
     splits = [root / split] if split else [p for p in sorted(root.iterdir())
                                             if p.is_dir() and p.name not in NOT_SPLITS and not p.name.startswith(".")]
-    out = []
+    out: list[Path] = []
     for sp in splits:
         if not sp.is_dir():
             continue
@@ -242,7 +259,7 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
                 rep.error(root / schema.DATASET_FILE, f"missing field {key!r}")
         _check_recorded_assets(rep, root, dataset)
     models_info = _read_json_checked(rep, root / "models" / schema.MODELS_INFO_FILE) or {}
-    meshes = {}
+    meshes: dict[int, _CastModel] = {}
     for key, info in models_info.items():
         where = root / "models" / schema.MODELS_INFO_FILE
         if not key.isdigit():
@@ -265,24 +282,24 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
             rep.error(ply, e.problem)
             continue
         ext = np.asarray(mesh.extents)
-        want = np.array([info.get("size_x", 0), info.get("size_y", 0), info.get("size_z", 0)], dtype=np.float64)
+        want = np.array([info.get(name, 0) for name in schema.MODEL_SIZE_FIELDS], dtype=np.float64)
         if np.any(np.abs(ext - want) > 0.01 * max(1.0, want.max())):
             rep.error(ply, f"extents {np.round(ext, 2).tolist()} mm disagree with models_info size {want.tolist()}")
-        meshes[int(key)] = (RaycastScene([mesh]), np.asarray(mesh.vertices, dtype=np.float64))
+        meshes[int(key)] = _CastModel(mesh, RaycastScene([mesh]), np.asarray(mesh.vertices, dtype=np.float64))
 
     targets_path = root / schema.TARGETS_FILE
     targets = _read_json_checked(rep, targets_path)
-    target_set = set()
+    target_set: set[schema.Target] = set()
     if targets is not None:
         if not isinstance(targets, list):
             rep.error(targets_path, "must be a list")
         else:
             for i, t in enumerate(targets):
                 if _check_fields(rep, f"{targets_path} [{i}]", t, schema.TARGET):
-                    target_set.add((t["scene_id"], t["im_id"], t["obj_id"], t["inst_count"]))
+                    target_set.add(schema.Target.from_entry(t))
 
     shape_ok: dict = {}
-    seen_targets = set()
+    seen_targets: set[schema.Target] = set()
     for sdir in _scene_dirs(root, split):
         stats.scenes += 1
         sid = int(sdir.name)
@@ -299,7 +316,7 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
             rep.error(sdir, f"{len(keys)} images in one scene folder (BOP allows at most 1000)")
         for n_img, im_key in enumerate(sorted(keys, key=lambda k: int(k) if k.isdigit() else -1)):
             if not im_key.isdigit():
-                rep.error(sdir / "scene_gt.json", f"image key {im_key!r} is not an integer")
+                rep.error(sdir / schema.SCENE_GT_FILE, f"image key {im_key!r} is not an integer")
                 continue
             im_id = int(im_key)
             geometric = max_images_per_scene is None or n_img < max_images_per_scene
@@ -310,14 +327,14 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
         rep.error(targets_path,
                   f"{len(target_set - seen_targets)} targets without GT, {len(seen_targets - target_set)} GT instances not listed")
     if stats.images == 0:
-        rep.error(root, "no images found (expected <split>/<scene:06d>/scene_gt.json)")
+        rep.error(root, f"no images found (expected <split>/<scene:06d>/{schema.SCENE_GT_FILE})")
     return rep
 
 
 def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, models_info, root, shape_ok,
                  seen_targets, geometric, iou_min, depth_tol_mm, visib_tol):
     name = f"{im_id:06d}"
-    where = f"{sdir}/scene_gt.json [{im_id}]"
+    where = f"{sdir}/{schema.SCENE_GT_FILE} [{im_id}]"
     stats.images += 1
     if not isinstance(gts, list) or not isinstance(infos, list) or not isinstance(side, list):
         rep.error(where, "scene_gt, scene_gt_info and the sidecar entries must be lists")
@@ -325,13 +342,14 @@ def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, mo
     if not (len(gts) == len(infos) == len(side)):
         rep.error(where, f"{len(gts)} GT, {len(infos)} gt_info and {len(side)} sidecar entries")
         return
-    if not _check_fields(rep, f"{sdir}/scene_camera.json [{im_id}]", cam, schema.SCENE_CAMERA):
+    cam_where = f"{sdir}/{schema.SCENE_CAMERA_FILE} [{im_id}]"
+    if not _check_fields(rep, cam_where, cam, schema.SCENE_CAMERA):
         return
-    _check_rotation(rep, f"{sdir}/scene_camera.json [{im_id}] cam_R_w2c", cam["cam_R_w2c"])
+    _check_rotation(rep, f"{cam_where} {schema.CAM_R_W2C}", cam[schema.CAM_R_W2C])
     K = schema.camera_K(cam)
-    depth_scale = float(cam["depth_scale"])
+    depth_scale = float(cam[schema.DEPTH_SCALE])
     if depth_scale <= 0:
-        rep.error(f"{sdir}/scene_camera.json [{im_id}]", "depth_scale must be positive")
+        rep.error(cam_where, f"{schema.DEPTH_SCALE} must be positive")
         return
     rgb = sdir / "rgb" / f"{name}.png"
     if not rgb.is_file() and not (sdir / "rgb" / f"{name}.jpg").is_file():
@@ -344,22 +362,27 @@ def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, mo
     h, w = gt_depth.shape[:2]
     gt_depth_mm = gt_depth.astype(np.float64) * depth_scale
     counts: dict = {}
-    for k, (gt, info, extra) in enumerate(zip(gts, infos, side)):
+    for k, (gt, info_entry, side_entry) in enumerate(zip(gts, infos, side)):
         iw = f"{where} instance {k}"
+        iw_info = f"{sdir}/{schema.SCENE_GT_INFO_FILE} [{im_id}] instance {k}"
+        iw_side = f"{sdir}/{SIDECAR_FILE} [{im_id}] instance {k}"
         ok = _check_fields(rep, iw, gt, schema.SCENE_GT)
-        ok &= _check_fields(rep, f"{sdir}/scene_gt_info.json [{im_id}] instance {k}", info, schema.SCENE_GT_INFO)
-        ok &= _check_fields(rep, f"{sdir}/{SIDECAR_FILE} [{im_id}] instance {k}", extra, schema.SIDECAR)
+        ok &= _check_fields(rep, iw_info, info_entry, schema.SCENE_GT_INFO)
+        ok &= _check_fields(rep, iw_side, side_entry, schema.SIDECAR)
         if not ok:
             continue
+        # typed records of the checked entries: the field names are the schema's
+        R, t, obj_id = schema.parse_scene_gt_entry(gt)
+        info = schema.GtInfo.from_entry(info_entry)
+        extra = schema.SidecarInstance.from_entry(side_entry)
         stats.instances += 1
-        obj_id = gt["obj_id"]
-        if float(info["visib_fract"]) >= TARGET_VISIB_MIN:  # BOP19 targets
+        if float(info.visib_fract) >= TARGET_VISIB_MIN:  # BOP19 targets
             counts[obj_id] = counts.get(obj_id, 0) + 1
-        if extra["obj_id"] != obj_id:
-            rep.error(f"{sdir}/{SIDECAR_FILE} [{im_id}] instance {k}", f"obj_id {extra['obj_id']} != scene_gt {obj_id}")
-        if abs(extra["visib_fract_measured"] - info["visib_fract"]) > 1e-6:
-            rep.error(f"{sdir}/{SIDECAR_FILE} [{im_id}] instance {k}", "visib_fract_measured differs from scene_gt_info")
-        sp = extra["shape_points_file"]
+        if extra.obj_id != obj_id:
+            rep.error(iw_side, f"obj_id {extra.obj_id} != scene_gt {obj_id}")
+        if abs(extra.visib_fract_measured - info.visib_fract) > 1e-6:
+            rep.error(iw_side, "visib_fract_measured differs from scene_gt_info")
+        sp = extra.shape_points_file
         if sp not in shape_ok:
             try:
                 arr = np.load(root / sp)
@@ -369,50 +392,46 @@ def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, mo
             if not shape_ok[sp]:
                 rep.error(root / sp, "shape points must be a (2048, 3) float32 .npy")
         if str(obj_id) not in models_info:
-            rep.error(iw, f"obj_id {obj_id} not in models/models_info.json")
-        _check_rotation(rep, iw, gt["cam_R_m2c"])
+            rep.error(iw, f"obj_id {obj_id} not in models/{schema.MODELS_INFO_FILE}")
+        _check_rotation(rep, iw, R)
         mask = _read_png(rep, sdir / "mask" / f"{name}_{k:06d}.png", np.uint8)
         visib = _read_png(rep, sdir / "mask_visib" / f"{name}_{k:06d}.png", np.uint8)
         if mask is None or visib is None:
             continue
         mask, visib = mask > 127, visib > 127
-        iw_info = f"{sdir}/scene_gt_info.json [{im_id}] instance {k}"
         n_vis = int(visib.sum())
-        if n_vis != info["px_count_visib"]:
-            rep.error(iw_info, f"px_count_visib {info['px_count_visib']} but mask_visib has {n_vis} pixels")
-        if info["px_count_all"] < int(mask.sum()):
-            rep.error(iw_info, f"px_count_all {info['px_count_all']} < amodal mask pixels {int(mask.sum())}")
-        want_fract = info["px_count_visib"] / info["px_count_all"] if info["px_count_all"] else 0.0
-        if abs(info["visib_fract"] - want_fract) > visib_tol:
-            rep.error(iw_info, f"visib_fract {info['visib_fract']:.4f} != px_count_visib / px_count_all = {want_fract:.4f}")
+        if n_vis != info.px_count_visib:
+            rep.error(iw_info, f"px_count_visib {info.px_count_visib} but mask_visib has {n_vis} pixels")
+        if info.px_count_all < int(mask.sum()):
+            rep.error(iw_info, f"px_count_all {info.px_count_all} < amodal mask pixels {int(mask.sum())}")
+        want_fract = info.px_count_visib / info.px_count_all if info.px_count_all else 0.0
+        if abs(info.visib_fract - want_fract) > visib_tol:
+            rep.error(iw_info, f"visib_fract {info.visib_fract:.4f} != px_count_visib / px_count_all = {want_fract:.4f}")
         outside = int((visib & ~mask).sum())
         if outside > max(2, 0.005 * n_vis):
             rep.error(iw_info, f"{outside} visible pixels outside the amodal mask")
-        if info["bbox_visib"] != _bbox(visib):
-            rep.error(iw_info, f"bbox_visib {info['bbox_visib']} != visible mask box {_bbox(visib)}")
-        if info["px_count_valid"] > int(mask.sum()):
+        if info.bbox_visib != _bbox(visib):
+            rep.error(iw_info, f"bbox_visib {info.bbox_visib} != visible mask box {_bbox(visib)}")
+        if info.px_count_valid > int(mask.sum()):
             rep.error(iw_info, "px_count_valid exceeds the amodal mask")
         if not geometric or obj_id not in meshes:
             continue
-        scene, verts = meshes[obj_id]
-        R = np.asarray(gt["cam_R_m2c"], dtype=np.float64).reshape(3, 3)
-        t = np.asarray(gt["cam_t_m2c"], dtype=np.float64)
-        model_depth, count_all, bbox_all = _uncut_silhouette(scene, verts, K, R, t, w, h)
+        model_depth, count_all, bbox_all = _uncut_silhouette(meshes[obj_id], K, R, t, w, h)
         model_mask = model_depth > 0
         union = int((model_mask | mask).sum())
         iou = float((model_mask & mask).sum() / union) if union else 1.0
-        bx = info["bbox_obj"]
+        bx = info.bbox_obj
         inside = bx[0] >= 0 and bx[1] >= 0 and bx[0] + bx[2] <= w and bx[1] + bx[3] <= h and count_all == model_mask.sum()
         if inside:
             stats.iou.append(iou)
             if iou < iou_min:
                 rep.error(sdir / "mask" / f"{name}_{k:06d}.png", f"IoU {iou:.4f} with the model ray cast at the GT pose (< {iou_min})")
-            if abs(info["px_count_all"] - count_all) > max(3, 0.02 * count_all):
-                rep.error(iw_info, f"px_count_all {info['px_count_all']} but the model's silhouette has {count_all} pixels")
+            if abs(info.px_count_all - count_all) > max(3, 0.02 * count_all):
+                rep.error(iw_info, f"px_count_all {info.px_count_all} but the model's silhouette has {count_all} pixels")
         else:
             stats.border_instances += 1
-            if count_all and abs(info["px_count_all"] - count_all) > max(3, 0.03 * count_all):
-                rep.error(iw_info, f"px_count_all {info['px_count_all']} but the uncut model silhouette has {count_all} pixels")
+            if count_all and abs(info.px_count_all - count_all) > max(3, 0.03 * count_all):
+                rep.error(iw_info, f"px_count_all {info.px_count_all} but the uncut model silhouette has {count_all} pixels")
         if any(abs(a - b) > 2 for a, b in zip(bx, bbox_all)) and bbox_all[0] != -1:
             rep.error(iw_info, f"bbox_obj {bx} differs from the model silhouette box {bbox_all}")
         on = visib & model_mask & (gt_depth_mm > 0)
@@ -424,4 +443,4 @@ def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, mo
         elif n_vis >= 10:
             rep.error(gt_depth_path, f"instance {k}: no GT depth on its visible mask")
     for obj_id, n in counts.items():
-        seen_targets.add((sid, im_id, obj_id, n))
+        seen_targets.add(schema.Target(sid, im_id, obj_id, n))
