@@ -311,7 +311,7 @@ def test_mis_authored_declared_up_is_kept_only_where_the_model_stands_on_it(stor
                 hull = trimesh.convex.convex_hull(moved).vertices
                 stance = declared_stance(hull, surface_moments(moved)[0], np.array([0.0, 1.0, 0.0]),
                                          prop.scores["diameter"], None)
-                assert stance["tipping_deg"] >= 2.0 or prop.scores["up_confidence"] == 0.7, name
+                assert stance.tipping_deg >= 2.0 or prop.scores["up_confidence"] == 0.7, name
             else:
                 overruled += 1
                 assert "would topple" in prop.scores["up_reason"] and prop.scores["up_confidence"] <= 0.5

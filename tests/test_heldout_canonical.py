@@ -77,7 +77,7 @@ def results(tmp_path_factory):
             trimesh.Trimesh(native.vertices, native.faces, process=False).apply_transform(files[mode][1]).export(files[mode][0])
         for mode, (path, A) in files.items():
             loaded = load_model(path)
-            prop = propose_canonical(loaded.mesh, **declared_axes(loaded, "z" if mode == "zobj" else None))
+            prop = propose_canonical(loaded.mesh, **declared_axes(loaded, "z" if mode == "zobj" else None).as_kwargs())
             out[mode].append((item, prop, judge(item, prop, A), loaded))
     return out
 

@@ -101,7 +101,7 @@ def test_strict_exit_code_and_cli_errors(tmp_path, sources):
     assert _cli([str(sources / "empty.obj"), "--catalog", str(tmp_path / "c"), "--workers", "1", "-q"]) == 0
     (tmp_path / "notes.txt").write_text("x")
     items, failures = collect_sources([tmp_path / "notes.txt", tmp_path / "missing_dir"])
-    assert items == [] and [f["reason"] for f in failures] == ["unsupported format .txt", "no such file or folder"]
+    assert items == [] and [f.reason for f in failures] == ["unsupported format .txt", "no such file or folder"]
 
 
 def test_rerun_reuses_records_and_does_no_work(tmp_path, sources, monkeypatch):
@@ -289,7 +289,7 @@ def test_source_up_option_per_batch_and_per_source(tmp_path, sources):
     (rec,) = Catalog.load(tmp_path / "plain")
     assert rec.orientation["declared_up"] is None and "stl declares no up axis" in rec.orientation["declared_by"]
     bad = ingest([SourceItem(str(sources / "can_mm.stl"), source_up="x")], tmp_path / "bad", workers=1)
-    assert "source up must be one of y, z, auto" in bad.failures[0]["reason"]
+    assert "source up must be one of y, z, auto" in bad.failures[0].reason
 
 
 def test_diameter_exact_on_small_and_close_on_dense_meshes():

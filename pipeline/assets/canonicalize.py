@@ -88,6 +88,64 @@ class CanonicalProposal:
         }
 
 
+@dataclass(frozen=True)
+class RestCandidate:
+    """One resting pose on the convex hull (see :func:`_rest_candidates`).
+
+    ``normal``: ``(3,)`` outward unit normal of the resting plane, source coordinates
+    (up is ``-normal``); ``tipping_deg``: tipping angle of the centre of mass over the
+    contact polygon (deg); ``margin``: distance of its projection inside that polygon and
+    ``height``: its height above the plane (source units); ``area``: the hull face's
+    area (source units squared); ``contact``: 0-1 share of the polygon the mesh covers
+    with flat faces; ``score``: ``tipping_deg * (0.5 + 0.5 * contact)`` (deg)."""
+
+    normal: np.ndarray
+    tipping_deg: float
+    margin: float
+    height: float
+    area: float
+    contact: float
+    score: float
+
+
+@dataclass(frozen=True)
+class DeclaredStance:
+    """Whether a model stands on a declared up (see :func:`declared_stance`).
+
+    ``tipping_deg``: tipping angle over the soft-floor support (deg; negative: it
+    topples); ``margin``, ``height``: source units; ``settles_deg``: tilt onto a nearby
+    resting face it settles on, else ``None``; ``plausible``: it can stand that way."""
+
+    tipping_deg: float
+    margin: float
+    height: float
+    settles_deg: float | None
+    plausible: bool
+
+    def to_dict(self) -> dict:
+        return {"tipping_deg": self.tipping_deg, "margin": self.margin, "height": self.height,
+                "settles_deg": self.settles_deg, "plausible": self.plausible}
+
+
+@dataclass(frozen=True)
+class LeggedStance:
+    """A resting pose on legs or wheels (see :func:`legged_stance`): the ``candidate``
+    it stands on, ``n_contacts`` separate feet, their ``span`` (0-1 share of the
+    footprint) and the surface shares of the lowest / highest height band
+    (``low_band`` / ``high_band``, 0-1)."""
+
+    candidate: RestCandidate
+    n_contacts: int
+    span: float
+    low_band: float
+    high_band: float
+
+    def to_dict(self) -> dict:
+        """The proposal's ``scores["legs"]`` (the candidate left out)."""
+        return {"n_contacts": self.n_contacts, "span": self.span, "low_band": self.low_band,
+                "high_band": self.high_band}
+
+
 #: Up candidates: this many hull planes (largest first) are examined.
 MAX_REST_CANDIDATES = 96
 #: A resting face counts as flat support below this tipping angle only as a fallback.
@@ -152,7 +210,8 @@ def surface_moments(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray, floa
     return centroid, cov, total
 
 
-def surface_skewness(mesh: trimesh.Trimesh, centroid: np.ndarray, directions: np.ndarray) -> np.ndarray:
+def surface_skewness(mesh: trimesh.Trimesh, centroid: np.ndarray,
+                     directions: np.ndarray) -> np.ndarray | float:
     """Normalized third moments ``E[p^3] / E[p^2]^1.5`` of the surface along each of
     ``directions (k, 3)`` (or one ``(3,)``), ``p = d . (x - centroid)``; exact per triangle:
     E[p^3] = (sum p_i^3 + sum_{i!=j} p_i^2 p_j + p_0 p_1 p_2) / 10. Returns ``(k,)`` (or a float)."""
@@ -172,15 +231,15 @@ def surface_skewness(mesh: trimesh.Trimesh, centroid: np.ndarray, directions: np
     return float(out[0]) if single else out
 
 
-def _rest_candidates(hull_pts: np.ndarray, com: np.ndarray, scale: float, mesh: trimesh.Trimesh) -> list[dict]:
+def _rest_candidates(hull_pts: np.ndarray, com: np.ndarray, scale: float,
+                     mesh: trimesh.Trimesh) -> list[RestCandidate]:
     """Resting poses on the convex hull: for each hull plane (largest first) the contact
     polygon (hull vertices within ``CONTACT_TOL`` of the plane), the height of the
     centre of mass above it, the stability margin of its projection inside the polygon
     and the contact fraction (area of mesh faces lying flat in the plane / polygon area:
     1 for a flat bottom, ~0 for a rim, an edge or a slanted hull plane).
 
-    Returns dicts ``{"normal" (3,) outward, "tipping_deg", "margin", "height", "area",
-    "contact", "score"}``; ``score = tipping_deg * (0.5 + 0.5 * contact)`` in degrees.
+    Returns :class:`RestCandidate` s, largest hull face first.
     """
     from scipy.spatial import ConvexHull
 
@@ -192,18 +251,19 @@ def _rest_candidates(hull_pts: np.ndarray, com: np.ndarray, scale: float, mesh: 
     # noise or tessellation split into tilted slivers is still one resting face
     order = np.argsort(-areas, kind="stable")
     unassigned = np.ones(len(areas), dtype=bool)
-    group_normal, group_area = [], []
+    normals_found: list[np.ndarray] = []
+    areas_found: list[float] = []
     for i in order:
         if not unassigned[i]:
             continue
         members = unassigned & (normals @ normals[i] > CLUSTER_COS)
         unassigned &= ~members
         n = (normals[members] * areas[members, None]).sum(axis=0)
-        group_normal.append(n / np.linalg.norm(n))
-        group_area.append(float(areas[members].sum()))
-        if len(group_area) >= 4 * MAX_REST_CANDIDATES:
+        normals_found.append(n / np.linalg.norm(n))
+        areas_found.append(float(areas[members].sum()))
+        if len(areas_found) >= 4 * MAX_REST_CANDIDATES:
             break
-    group_normal, group_area = np.asarray(group_normal), np.asarray(group_area)
+    group_normal, group_area = np.asarray(normals_found), np.asarray(areas_found)
     order = np.argsort(-group_area, kind="stable")[:MAX_REST_CANDIDATES]
     tol = CONTACT_TOL * scale
     face_normals = np.asarray(mesh.face_normals, dtype=np.float64)
@@ -227,26 +287,27 @@ def _rest_candidates(hull_pts: np.ndarray, com: np.ndarray, scale: float, mesh: 
         c2 = np.column_stack([contact @ b1, contact @ b2])
         p2 = np.array([com @ b1, com @ b2])
         margin, poly_area = _margin_inside(c2, p2)
-        contact = float(min(1.0, flat_area(n, top) / poly_area)) if poly_area > 0 else 0.0
+        flat_share = float(min(1.0, flat_area(n, top) / poly_area)) if poly_area > 0 else 0.0
         tipping = float(np.degrees(np.arctan2(margin, max(height, 1e-300))))
-        out.append({"normal": n, "tipping_deg": tipping, "margin": margin, "height": height,
-                    "area": float(group_area[g]), "contact": contact, "score": tipping * (0.5 + 0.5 * contact)})
+        out.append(RestCandidate(normal=n, tipping_deg=tipping, margin=margin, height=height,
+                                 area=float(group_area[g]), contact=flat_share,
+                                 score=tipping * (0.5 + 0.5 * flat_share)))
     return out
 
 
 def declared_stance(hull_pts: np.ndarray, com: np.ndarray, up: np.ndarray, scale: float,
-                    candidates: list[dict] | None = None) -> dict:
+                    candidates: list[RestCandidate] | None = None) -> DeclaredStance:
     """Whether the model can stand with ``up (3,)`` (unit, source coordinates) up.
 
     The support is the set of hull points within :data:`DECLARED_CONTACT_TOL` (relative
     to the diameter ``scale``) of the lowest one along ``up`` — a soft floor, so a round
     or finely tessellated bottom (a duck's belly, a bottle's punt) still has a support
-    polygon. Returns ``{"tipping_deg", "margin", "height", "plausible"}``: the tipping
+    polygon. Returns a :class:`DeclaredStance`: the tipping
     angle of the centre of mass ``com (3,)`` over that polygon (negative: it topples),
     plausible when at least :data:`MIN_DECLARED_TIPPING_DEG`, or when it settles: one of the
     resting faces ``candidates`` (:func:`_rest_candidates`) within
     :data:`DECLARED_SETTLE_DEG` of it stands at :data:`MIN_TIPPING_DEG` or more (a
-    sitting teddy leans back onto its seat and feet; ``"settles_deg"`` is that tilt).
+    sitting teddy leans back onto its seat and feet; ``settles_deg`` is that tilt).
     """
     h = hull_pts @ up
     low = h.min()
@@ -260,14 +321,15 @@ def declared_stance(hull_pts: np.ndarray, com: np.ndarray, up: np.ndarray, scale
     settles = None
     if tipping < MIN_DECLARED_TIPPING_DEG:
         cos_settle = np.cos(np.radians(DECLARED_SETTLE_DEG))
-        near = [c for c in candidates or [] if -c["normal"] @ up >= cos_settle and c["tipping_deg"] >= MIN_TIPPING_DEG]
+        near = [c for c in candidates or [] if -c.normal @ up >= cos_settle and c.tipping_deg >= MIN_TIPPING_DEG]
         if near:
-            settles = float(min(np.degrees(np.arccos(np.clip(-c["normal"] @ up, -1.0, 1.0))) for c in near))
-    return {"tipping_deg": tipping, "margin": float(margin), "height": height, "settles_deg": settles,
-            "plausible": bool(tipping >= MIN_DECLARED_TIPPING_DEG or settles is not None)}
+            settles = float(min(np.degrees(np.arccos(np.clip(-c.normal @ up, -1.0, 1.0))) for c in near))
+    return DeclaredStance(tipping_deg=tipping, margin=float(margin), height=height, settles_deg=settles,
+                          plausible=bool(tipping >= MIN_DECLARED_TIPPING_DEG or settles is not None))
 
 
-def legged_stance(pool: list[dict], best: dict, points: np.ndarray, com: np.ndarray, scale: float) -> dict | None:
+def legged_stance(pool: list[RestCandidate], best: RestCandidate, points: np.ndarray, com: np.ndarray,
+                  scale: float) -> LeggedStance | None:
     """The resting pose on legs or wheels, where stability alone would turn the model over.
 
     A table, a chair, a car is most stable upside down (on its top or roof). The cue is
@@ -279,8 +341,8 @@ def legged_stance(pool: list[dict], best: dict, points: np.ndarray, com: np.ndar
     diameter ``scale``: stubs of legs or wheels come apart, a rim stays one ring) that make
     little flat contact (< :data:`MAX_LEGS_CONTACT`), whose contacts span at least
     :data:`MIN_LEGS_SPAN` of the footprint, and carry the mass high: less surface in that
-    lowest band than in the highest one (thin supports under a heavy top). Returns ``{"candidate", "n_contacts", "span", "low_band", "high_band"}``
-    or ``None``.
+    lowest band than in the highest one (thin supports under a heavy top). Returns a
+    :class:`LeggedStance` or ``None``.
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
@@ -288,8 +350,8 @@ def legged_stance(pool: list[dict], best: dict, points: np.ndarray, com: np.ndar
 
     cos_opp = np.cos(np.radians(LEGS_OPPOSITE_DEG))
     for c in pool:
-        n = c["normal"]
-        if n @ -best["normal"] < cos_opp or c["tipping_deg"] < MIN_MIRROR_STAND_DEG or c["contact"] >= MAX_LEGS_CONTACT:
+        n = c.normal
+        if n @ -best.normal < cos_opp or c.tipping_deg < MIN_MIRROR_STAND_DEG or c.contact >= MAX_LEGS_CONTACT:
             continue
         h = points @ n  # outward: larger is lower
         top = h.max()
@@ -316,20 +378,20 @@ def legged_stance(pool: list[dict], best: dict, points: np.ndarray, com: np.ndar
         low = float(np.mean(h >= top - LEGS_BAND * height))
         high = float(np.mean(h <= top - (1.0 - LEGS_BAND) * height))
         if span >= MIN_LEGS_SPAN and low < high:
-            return {"candidate": c, "n_contacts": n_feet, "span": span, "low_band": low, "high_band": high}
+            return LeggedStance(candidate=c, n_contacts=n_feet, span=span, low_band=low, high_band=high)
     return None
 
 
-def _up_confidence(origin: str, method: str, upright_confidence: float, declared: dict | None) -> float:
+def _up_confidence(origin: str, method: str, upright_confidence: float, declared: DeclaredStance | None) -> float:
     """0-1 confidence in the chosen up: a declared up the model stands on is strong
     evidence (0.75-1 with its tipping angle; 0.7 where it only settles onto a face near
     it); stability alone is as confident as its
     margin over the next different resting pose, halved where it overrode a declared up
     or fell back to a principal axis; a legs/wheels stance is a cue, not proof (0.6)."""
     if origin == "declared":
-        if declared is not None and declared["settles_deg"] is not None:
+        if declared is not None and declared.settles_deg is not None:
             return 0.7
-        tip = declared["tipping_deg"] if declared is not None else 0.0
+        tip = declared.tipping_deg if declared is not None else 0.0
         return float(0.75 + 0.25 * np.clip(tip / 20.0, 0.0, 1.0))
     conf = 0.6 if method == "legs" else float(upright_confidence)
     if method == "principal-axis":
@@ -465,58 +527,58 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
         n = evecs[:, 0]
         facing = float(np.asarray(mesh.area_faces) @ (np.asarray(mesh.face_normals) @ n))
         n = n if facing >= 0 else -n
-        candidates = [{"normal": -n, "tipping_deg": 90.0, "margin": 0.0, "height": 0.0, "area": float(mesh.area),
-                       "contact": 1.0, "score": 90.0}]
+        candidates = [RestCandidate(normal=-n, tipping_deg=90.0, margin=0.0, height=0.0, area=float(mesh.area),
+                                    contact=1.0, score=90.0)]
         warnings.append("flat mesh (all vertices in one plane): up is the plane normal on the side the faces face")
     else:
         candidates = _rest_candidates(hull_pts, com, scale, mesh)
     in_mirror = [c for c in candidates
-                 if any(abs(c["normal"] @ m) < np.sin(np.radians(MIRROR_PLANE_DEG)) for m in mirrors)]
+                 if any(abs(c.normal @ m) < np.sin(np.radians(MIRROR_PLANE_DEG)) for m in mirrors)]
     # the mirror rule only where it leaves a real stand (a flat wrench's mirror plane is
     # its mid-plane: it lies flat, across its mirror)
-    pool = in_mirror if in_mirror and max(c["tipping_deg"] for c in in_mirror) >= MIN_MIRROR_STAND_DEG else candidates
-    pool = sorted(pool, key=lambda c: (-round(c["score"], 6), -c["area"]))
+    pool = in_mirror if in_mirror and max(c.tipping_deg for c in in_mirror) >= MIN_MIRROR_STAND_DEG else candidates
+    pool = sorted(pool, key=lambda c: (-round(c.score, 6), -c.area))
     best = pool[0]
-    up = -best["normal"]
+    up = -best.normal
     up_method = "resting-face"
-    up_reason = (f"most stable resting face (tipping angle {best['tipping_deg']:.1f} deg, "
-                 f"contact {best['contact']:.2f})")
+    up_reason = (f"most stable resting face (tipping angle {best.tipping_deg:.1f} deg, "
+                 f"contact {best.contact:.2f})")
     legs = None
     if not flat:
         legs = legged_stance(pool, best, samples.points + com, com, scale)
         if legs is not None:
-            best = legs["candidate"]
-            up = -best["normal"]
+            best = legs.candidate
+            up = -best.normal
             up_method = "legs"
-            up_reason = (f"stands on {legs['n_contacts']} separate feet/wheels spanning {legs['span']:.0%} of its "
+            up_reason = (f"stands on {legs.n_contacts} separate feet/wheels spanning {legs.span:.0%} of its "
                          f"footprint (more stable upside down, but its mass is high above thin supports)")
-    if best["tipping_deg"] < MIN_TIPPING_DEG:
+    if best.tipping_deg < MIN_TIPPING_DEG:
         k = int(np.argmax(np.abs(evecs.T @ up)))
         up = evecs[:, k] * np.sign(evecs[:, k] @ up)
         up_method = "principal-axis"
-        up_reason = f"principal axis nearest the best resting face (no flat resting face: tipping {best['tipping_deg']:.1f} deg)"
-        warnings.append(f"no flat resting face (best tipping angle {best['tipping_deg']:.1f} deg): up from the principal axis nearest it")
+        up_reason = f"principal axis nearest the best resting face (no flat resting face: tipping {best.tipping_deg:.1f} deg)"
+        warnings.append(f"no flat resting face (best tipping angle {best.tipping_deg:.1f} deg): up from the principal axis nearest it")
     up_origin = "stability"
     declared = None
     if declared_up is not None:
         d_up = np.asarray(declared_up, dtype=np.float64).reshape(3)
         d_up = d_up / np.linalg.norm(d_up)
         declared = declared_stance(hull_pts, com, d_up, scale, None if flat else candidates)
-        if flat or declared["plausible"] or (pool[0]["tipping_deg"] < MIN_TIPPING_DEG and up_method != "legs"):
+        if flat or declared.plausible or (pool[0].tipping_deg < MIN_TIPPING_DEG and up_method != "legs"):
             # the author's up wins where the model can stand on it (or nothing stands better)
             up, up_origin, up_method = d_up, "declared", "declared"
-            snap = [c for c in candidates if c["tipping_deg"] >= MIN_TIPPING_DEG
-                    and -c["normal"] @ d_up >= np.cos(np.radians(DECLARED_SNAP_DEG))] if not flat else []
+            snap = [c for c in candidates if c.tipping_deg >= MIN_TIPPING_DEG
+                    and -c.normal @ d_up >= np.cos(np.radians(DECLARED_SNAP_DEG))] if not flat else []
             if snap:  # it rests on that face: its normal is the physical up
-                up = -max(snap, key=lambda c: -c["normal"] @ d_up)["normal"]
+                up = -max(snap, key=lambda c: float(-c.normal @ d_up)).normal
             up_reason = (f"declared by {declared_by}; it stands on that side "
-                         + (f"(tipping angle {declared['tipping_deg']:.1f} deg)" if declared["settles_deg"] is None
-                            else f"(leaning {declared['settles_deg']:.0f} deg onto a resting face)"))
+                         + (f"(tipping angle {declared.tipping_deg:.1f} deg)" if declared.settles_deg is None
+                            else f"(leaning {declared.settles_deg:.0f} deg onto a resting face)"))
         else:
-            up_reason = (f"declared up ({declared_by}) would topple (tipping angle {declared['tipping_deg']:.1f} deg): "
+            up_reason = (f"declared up ({declared_by}) would topple (tipping angle {declared.tipping_deg:.1f} deg): "
                          + up_reason)
             warnings.append(f"declared up ({declared_by}) is not a resting pose (tipping angle "
-                            f"{declared['tipping_deg']:.1f} deg): up from stability instead")
+                            f"{declared.tipping_deg:.1f} deg): up from stability instead")
     t2 = time.perf_counter()
     timings["upright"] = t2 - t1
 
@@ -548,7 +610,7 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
     x = x - (x @ up) * up
     x /= np.linalg.norm(x)
     z = np.cross(x, up)
-    skew_x, skew_z = surface_skewness(mesh, com, np.array([x, z]))
+    skew_x, skew_z = np.asarray(surface_skewness(mesh, com, np.array([x, z])))
     sign_method = "skew-forward"
     d_fw = None
     if declared_forward is not None:
@@ -568,7 +630,7 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
         sign_method = "balanced"
     z = np.cross(x, up)
     if sign_method != "balanced":
-        skew_x, skew_z = surface_skewness(mesh, com, np.array([x, z]))
+        skew_x, skew_z = np.asarray(surface_skewness(mesh, com, np.array([x, z])))
     R = np.vstack([x, up, z])
     rotated = verts @ R.T
     centre = 0.5 * (rotated.min(axis=0) + rotated.max(axis=0))
@@ -589,13 +651,13 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
     # of it): its score sets the upright confidence; near-ties are flagged for review
     upright_confidence = 1.0
     for c in pool[1:]:
-        u2 = R @ (-c["normal"])
+        u2 = R @ (-c.normal)
         if u2[1] > np.cos(np.radians(10.0)) or _up_explained_by_symmetry(u2, sym):
             continue
-        upright_confidence = float(np.clip(1.0 - c["score"] / max(best["score"], 1e-300), 0.0, 1.0))
+        upright_confidence = float(np.clip(1.0 - c.score / max(best.score, 1e-300), 0.0, 1.0))
         if upright_confidence < 0.05:
             warnings.append(f"upright is a near-tie: another resting face is almost as stable "
-                            f"({c['tipping_deg']:.1f} vs {best['tipping_deg']:.1f} deg tipping angle)")
+                            f"({c.tipping_deg:.1f} vs {best.tipping_deg:.1f} deg tipping angle)")
         break
     up_confidence = _up_confidence(up_origin, up_method, upright_confidence, declared)
     sign_moot = sym.order_about["y"] >= 2  # a turn about up maps forward onto backward
@@ -608,11 +670,11 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
 
     scores = {
         "up_method": up_method,
-        "tipping_deg": best["tipping_deg"],
-        "contact": best["contact"],
-        "rest_score": best["score"],
+        "tipping_deg": best.tipping_deg,
+        "contact": best.contact,
+        "rest_score": best.score,
         "upright_confidence": upright_confidence,
-        "second_tipping_deg": pool[1]["tipping_deg"] if len(pool) > 1 else None,
+        "second_tipping_deg": pool[1].tipping_deg if len(pool) > 1 else None,
         "mirror_distance": mirror_scores,
         "n_mirrors": len(mirrors),
         "horizontal_moment_ratio": ratio,
@@ -620,8 +682,8 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
         "forward_origin": "geometry",
         "up_confidence": up_confidence,
         "up_reason": up_reason,
-        "declared_up_tipping_deg": None if declared is None else declared["tipping_deg"],
-        "legs": None if legs is None else {k: v for k, v in legs.items() if k != "candidate"},
+        "declared_up_tipping_deg": None if declared is None else declared.tipping_deg,
+        "legs": None if legs is None else legs.to_dict(),
         "forward_confidence": forward_confidence,
         "forward_sign_guess": forward_sign_guess,
         "forward_method": forward_method,
@@ -652,7 +714,7 @@ def reframe(mesh: trimesh.Trimesh, prop: CanonicalProposal, up: np.ndarray, forw
         raise ValueError("up must be a finite, non-zero vector")
     up = up / np.linalg.norm(up)
     x = forward - (forward @ up) * up
-    if np.linalg.norm(x) < 1e-6 * max(np.linalg.norm(forward), 1e-300):
+    if np.linalg.norm(x) < 1e-6 * max(float(np.linalg.norm(forward)), 1e-300):
         raise ValueError("forward is parallel to up")
     x /= np.linalg.norm(x)
     R = np.vstack([x, up, np.cross(x, up)])

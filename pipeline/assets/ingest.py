@@ -13,8 +13,8 @@ Guarantees:
   (its model files must exist); identical files in one batch are ingested once;
 * **manual edits win** — a record with any ``manual`` provenance is never rewritten by
   ingest, even when its source changed (that becomes a line in ``failures.json``);
-* **one bad file never stops the batch** — every failure is one
-  ``{"file", "reason"}`` line in ``failures.json`` (rewritten after each failure), the
+* **one bad file never stops the batch** — every failure is one :class:`IngestFailure`,
+  a ``{"file", "reason"}`` line in ``failures.json`` (rewritten after each failure), the
   exit code stays 0 unless ``strict``; a worker process that crashes outright (a
   segfault in a native reader) is isolated by retrying the unfinished items one by one;
 * **no half-written record** — model files are written first, then a finished-model
@@ -38,6 +38,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -46,8 +47,11 @@ from ..io_utils import read_json, sha256_file, write_json
 from .catalog import FAILURES_FILE, Catalog, CatalogRecord
 from .export import extents_and_diameter, files_version_on_disk, transform_parts, write_model_files
 from .loading import DEFAULT_FACE_BUDGET, SUPPORTED_FORMATS, LoadedModel, load_model
-from .scale import decide_scale
+from .scale import ScaleDecision, decide_scale
 from .symmetry_detect import joined_color_sampler
+
+if TYPE_CHECKING:  # canonicalize is imported when the first model is proposed
+    from .canonicalize import CanonicalProposal
 
 
 @dataclass
@@ -91,16 +95,63 @@ class IngestOptions:
     orient_timeout_s: float = 600.0
 
 
+@dataclass(frozen=True)
+class IngestFailure:
+    """One source that was not ingested: ``file`` (the path as given) and the
+    ``reason``; one ``{"file", "reason"}`` line of ``failures.json``."""
+
+    file: str
+    reason: str
+
+    def to_dict(self) -> dict:
+        return {"file": self.file, "reason": self.reason}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> IngestFailure:
+        """From a failure line (e.g. :class:`pipeline.assets.objaverse.ObjaverseSelection` ``missing``)."""
+        return cls(file=str(data["file"]), reason=str(data["reason"]))
+
+
+@dataclass(frozen=True)
+class IngestTimings:
+    """Seconds one model spent per ingest stage: ``load`` (reading, conversion,
+    decimation), ``symmetry`` (symmetry detection), ``canonicalize`` (the rest of the
+    proposal, an ``--orient-cmd`` included), ``export`` (scale and model files)."""
+
+    load: float
+    symmetry: float
+    canonicalize: float
+    export: float
+
+    def to_dict(self) -> dict[str, float]:
+        """The record's ``proposal["ingest_timings"]``."""
+        return {"load": self.load, "symmetry": self.symmetry, "canonicalize": self.canonicalize,
+                "export": self.export}
+
+
+@dataclass(frozen=True)
+class FinishedModel:
+    """A model whose files and finished-model marker are on disk, ready to enter the
+    catalog: ``record`` is the marker's content (a :meth:`CatalogRecord.to_dict`);
+    ``timings`` are ``None`` for a model an interrupted ingest had finished."""
+
+    record: dict
+    timings: IngestTimings | None
+
+
 @dataclass
 class IngestReport:
-    """Outcome of one :func:`ingest` call (record ids, failures, summed stage seconds)."""
+    """Outcome of one :func:`ingest` call: record ids ``added`` / ``reused`` /
+    ``kept_manual``, source paths of ``duplicates``, the ``failures`` (as in
+    ``failures.json``), ``timings``: seconds per stage summed over the added models
+    (keys of :class:`IngestTimings`), ``wall_s``: the call's wall time."""
 
-    added: list = field(default_factory=list)
-    reused: list = field(default_factory=list)
-    kept_manual: list = field(default_factory=list)
-    duplicates: list = field(default_factory=list)
-    failures: list = field(default_factory=list)
-    timings: dict = field(default_factory=dict)
+    added: list[str] = field(default_factory=list)
+    reused: list[str] = field(default_factory=list)
+    kept_manual: list[str] = field(default_factory=list)
+    duplicates: list[str] = field(default_factory=list)
+    failures: list[IngestFailure] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
     wall_s: float = 0.0
 
     def summary(self) -> str:
@@ -117,22 +168,24 @@ def available_cores() -> int:
 
 
 # --- sources ------------------------------------------------------------------------
-def collect_sources(paths: Iterable[str | os.PathLike]) -> tuple[list[SourceItem], list[dict]]:
+def collect_sources(paths: Iterable[str | os.PathLike]) -> tuple[list[SourceItem], list[IngestFailure]]:
     """Mesh files under ``paths`` (files or folders, searched recursively), sorted, plus
-    failure lines for paths that do not exist or are not supported formats."""
-    items, failures, seen = [], [], set()
-    for p in paths:
-        p = Path(p)
+    failures for paths that do not exist or are not supported formats."""
+    items: list[SourceItem] = []
+    failures: list[IngestFailure] = []
+    seen: set[str] = set()
+    for given in paths:
+        p = Path(given)
         if p.is_dir():
             found = sorted(f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in SUPPORTED_FORMATS
                            and not any(part.startswith(".") for part in f.relative_to(p).parts))
         elif p.is_file():
             if p.suffix.lower() not in SUPPORTED_FORMATS:
-                failures.append({"file": str(p), "reason": f"unsupported format {p.suffix or '(none)'}"})
+                failures.append(IngestFailure(str(p), f"unsupported format {p.suffix or '(none)'}"))
                 continue
             found = [p]
         else:
-            failures.append({"file": str(p), "reason": "no such file or folder"})
+            failures.append(IngestFailure(str(p), "no such file or folder"))
             continue
         for f in found:
             key = str(f.resolve())
@@ -142,7 +195,7 @@ def collect_sources(paths: Iterable[str | os.PathLike]) -> tuple[list[SourceItem
     return items, failures
 
 
-def load_category_map(path: str | os.PathLike) -> dict:
+def load_category_map(path: str | os.PathLike) -> dict[str, str]:
     """Categories of source files by file stem: a JSON object ``{stem: category}`` or
     ``{stem: {"category": ...}}`` (so ``poseforge samples``' ``samples.json`` works as is),
     or a CSV of ``stem,category`` rows (an optional ``stem,category`` header is skipped)."""
@@ -151,8 +204,8 @@ def load_category_map(path: str | os.PathLike) -> dict:
     from ..io_utils import read_json
 
     path = Path(path)
+    out: dict[str, str] = {}
     if path.suffix.lower() == ".csv":
-        out = {}
         try:
             with open(path, newline="", encoding="utf-8") as f:
                 for lineno, row in enumerate(csv.reader(f), 1):
@@ -167,7 +220,6 @@ def load_category_map(path: str | os.PathLike) -> dict:
     data = read_json(path)
     if not isinstance(data, dict):
         raise InputError("expected a JSON object {stem: category}", path)
-    out = {}
     for stem, value in data.items():
         cat = value.get("category") if isinstance(value, dict) else value
         if not isinstance(cat, str) or not cat:
@@ -176,7 +228,7 @@ def load_category_map(path: str | os.PathLike) -> dict:
     return out
 
 
-def load_source_up_map(path: str | os.PathLike) -> dict:
+def load_source_up_map(path: str | os.PathLike) -> dict[str, str]:
     """Per-source up axes from the same file as :func:`load_category_map`: a JSON
     ``{stem: {"category": ..., "source_up": "y"|"z"|"auto"}}`` or a CSV's optional third
     column (``stem,category,source_up``). Returns ``{stem: source_up}`` for the entries
@@ -184,7 +236,9 @@ def load_source_up_map(path: str | os.PathLike) -> dict:
     import csv
 
     path = Path(path)
-    out = {}
+    out: dict[str, str] = {}
+    # (where: line number or JSON key, stem, up as given)
+    entries: list[tuple[int | str, str, Any]]
     if path.suffix.lower() == ".csv":
         try:
             with open(path, newline="", encoding="utf-8") as f:
@@ -221,17 +275,16 @@ def is_manual(record: CatalogRecord) -> bool:
 def canonical_record(
     loaded: LoadedModel, item: SourceItem, sha256: str, record_id: str, obj_id: int,
     catalog_root: Path, options: IngestOptions,
-) -> tuple[CatalogRecord, dict]:
+) -> tuple[CatalogRecord, IngestTimings]:
     """Canonicalize a loaded model, write its model files and return its record and the
-    stage timings (s). Raises :class:`InputError` when canonicalization fails."""
+    stage timings. Raises :class:`InputError` when canonicalization fails."""
     from .canonicalize import propose_canonical
 
-    timings: dict = {"load": loaded.timings.get("load", 0.0)}
     t0 = time.perf_counter()
     colors = joined_color_sampler(loaded.parts) if options.use_colors else None
     declared = declared_axes(loaded, item.source_up or options.source_up)
     try:
-        prop = propose_canonical(loaded.mesh, colors=colors, tol=options.symmetry_tol, **declared)
+        prop = propose_canonical(loaded.mesh, colors=colors, tol=options.symmetry_tol, **declared.as_kwargs())
         if options.orient_cmd:
             from .orient_cmd import refine_with_orient_cmd
 
@@ -243,8 +296,7 @@ def canonical_record(
     except Exception as e:  # a proposal bug must not stop the batch: it fails this file
         raise InputError(f"canonicalization failed ({type(e).__name__}: {e})", item.path) from None
     t_prop = time.perf_counter() - t0
-    timings["symmetry"] = float(prop.timings.get("symmetry", 0.0))
-    timings["canonicalize"] = max(0.0, t_prop - timings["symmetry"])
+    t_symmetry = float(prop.timings.get("symmetry", 0.0))
 
     t1 = time.perf_counter()
     T_rigid = np.asarray(prop.T, dtype=np.float64)
@@ -253,7 +305,8 @@ def canonical_record(
     T = np.diag([decision.factor] * 3 + [1.0]) @ T_rigid
     extents, diameter = extents_and_diameter(verts_rigid * decision.factor)
     files = write_model_files(catalog_root / "models" / record_id, transform_parts(loaded.parts, T))
-    timings["export"] = time.perf_counter() - t1
+    timings = IngestTimings(load=loaded.timings.get("load", 0.0), symmetry=t_symmetry,
+                            canonicalize=max(0.0, t_prop - t_symmetry), export=time.perf_counter() - t1)
 
     manual_scale = decision.method.startswith("manual")
     record = CatalogRecord(
@@ -263,9 +316,9 @@ def canonical_record(
         scale=decision.to_dict(),
         provenance={"pose": "auto", "symmetry": "auto", "scale": "manual" if manual_scale else "auto"},
         counts=dict(loaded.counts),
-        orientation=orientation_summary(prop, declared),
+        orientation=orientation_summary(prop, declared).to_dict(),
         warnings=list(loaded.warnings) + list(prop.warnings) + list(decision.warnings),
-        proposal={**prop.to_dict(), "ingest_timings": timings, "format": loaded.format,
+        proposal={**prop.to_dict(), "ingest_timings": timings.to_dict(), "format": loaded.format,
                   "via_blender": loaded.via_blender, "decimated": loaded.decimated},
         files=files,
     )
@@ -280,9 +333,25 @@ _AXIS = {"y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 GLTF_FRONT = (0.0, 0.0, 1.0)
 
 
-def declared_axes(loaded: LoadedModel, source_up: str | None) -> dict:
-    """Keyword arguments ``declared_up``, ``declared_forward``, ``declared_by`` of
-    :func:`pipeline.assets.canonicalize.propose_canonical` for a loaded model.
+@dataclass(frozen=True)
+class DeclaredAxes:
+    """What a source declares about its axes: ``up`` / ``forward`` ``(3,)`` unit vectors
+    in the file's coordinates (``None``: nothing trustworthy) and ``by``, where the
+    declaration comes from (for reason texts)."""
+
+    up: np.ndarray | None
+    forward: np.ndarray | None
+    by: str
+
+    def as_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments ``declared_up``, ``declared_forward``, ``declared_by`` of
+        :func:`pipeline.assets.canonicalize.propose_canonical`."""
+        return {"declared_up": self.up, "declared_forward": self.forward, "declared_by": self.by}
+
+
+def declared_axes(loaded: LoadedModel, source_up: str | None) -> DeclaredAxes:
+    """The axes a loaded model declares (:meth:`DeclaredAxes.as_kwargs` are the
+    keyword arguments of :func:`pipeline.assets.canonicalize.propose_canonical`).
 
     ``source_up`` ``"y"``/``"z"`` overrides the file (no forward: OBJ-family authoring
     conventions disagree on it); ``"auto"`` declares nothing; ``None`` takes the format's
@@ -292,35 +361,69 @@ def declared_axes(loaded: LoadedModel, source_up: str | None) -> dict:
     if source_up not in (None, *SOURCE_UP_CHOICES):
         raise InputError(f"source up must be one of {', '.join(SOURCE_UP_CHOICES)}, not {source_up!r}", loaded.path)
     if source_up == "auto":
-        return {"declared_up": None, "declared_forward": None, "declared_by": "nothing (--source-up auto)"}
-    if source_up in _AXIS:
-        return {"declared_up": np.array(_AXIS[source_up]), "declared_forward": None,
-                "declared_by": f"--source-up {source_up}"}
-    if loaded.declared_up in _AXIS:
-        return {"declared_up": np.array(_AXIS[loaded.declared_up]), "declared_forward": np.array(GLTF_FRONT),
-                "declared_by": loaded.declared_by or f"{loaded.format} format"}
-    return {"declared_up": None, "declared_forward": None, "declared_by": f"nothing ({loaded.format} declares no up axis)"}
+        return DeclaredAxes(None, None, "nothing (--source-up auto)")
+    if source_up is not None and source_up in _AXIS:
+        return DeclaredAxes(np.array(_AXIS[source_up]), None, f"--source-up {source_up}")
+    if loaded.declared_up is not None and loaded.declared_up in _AXIS:
+        return DeclaredAxes(np.array(_AXIS[loaded.declared_up]), np.array(GLTF_FRONT),
+                            loaded.declared_by or f"{loaded.format} format")
+    return DeclaredAxes(None, None, f"nothing ({loaded.format} declares no up axis)")
 
 
-def orientation_summary(prop, declared: dict) -> dict:
-    """The record's ``orientation``: where up and forward come from, how sure, and why."""
+@dataclass(frozen=True)
+class OrientationSummary:
+    """A record's ``orientation``: where up and forward come from, how sure (0-1) and
+    why. ``up_source`` / ``forward_source``: ``"declared"``, ``"stability"``,
+    ``"geometry"``, ``"orient-cmd"``...; ``declared_up``: the declared ``(3,)`` up in
+    source coordinates, or ``None``; ``forward_method`` / ``forward_sign``: how the
+    forward axis and its sign were found; ``forward_sign_guess``: the sign is a guess."""
+
+    up_source: str
+    up_confidence: float
+    up_reason: str
+    declared_up: list[float] | None
+    declared_by: str
+    forward_source: str
+    forward_method: str | None
+    forward_sign: str | None
+    forward_confidence: float
+    forward_sign_guess: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        """The catalog record's ``orientation`` field (see :class:`CatalogRecord`)."""
+        return {
+            "up_source": self.up_source,
+            "up_confidence": self.up_confidence,
+            "up_reason": self.up_reason,
+            "declared_up": self.declared_up,
+            "declared_by": self.declared_by,
+            "forward_source": self.forward_source,
+            "forward_method": self.forward_method,
+            "forward_sign": self.forward_sign,
+            "forward_confidence": self.forward_confidence,
+            "forward_sign_guess": self.forward_sign_guess,
+        }
+
+
+def orientation_summary(prop: CanonicalProposal, declared: DeclaredAxes) -> OrientationSummary:
+    """Where up and forward of ``prop`` come from, how sure, and why."""
     sc = prop.scores
-    d_up = declared.get("declared_up")
-    return {
-        "up_source": sc.get("up_origin", "stability"),
-        "up_confidence": float(sc.get("up_confidence", 0.0)),
-        "up_reason": sc.get("up_reason", ""),
-        "declared_up": None if d_up is None else [float(v) for v in d_up],
-        "declared_by": declared.get("declared_by"),
-        "forward_source": sc.get("forward_origin", "geometry"),
-        "forward_method": sc.get("forward_method"),
-        "forward_sign": sc.get("sign_method"),
-        "forward_confidence": float(sc.get("forward_confidence", 0.0)),
-        "forward_sign_guess": bool(sc.get("forward_sign_guess", True)),
-    }
+    return OrientationSummary(
+        up_source=sc.get("up_origin", "stability"),
+        up_confidence=float(sc.get("up_confidence", 0.0)),
+        up_reason=sc.get("up_reason", ""),
+        declared_up=None if declared.up is None else [float(v) for v in declared.up],
+        declared_by=declared.by,
+        forward_source=sc.get("forward_origin", "geometry"),
+        forward_method=sc.get("forward_method"),
+        forward_sign=sc.get("sign_method"),
+        forward_confidence=float(sc.get("forward_confidence", 0.0)),
+        forward_sign_guess=bool(sc.get("forward_sign_guess", True)),
+    )
 
 
-def _scale_decision(loaded: LoadedModel, prop, item: SourceItem, options: IngestOptions):
+def _scale_decision(loaded: LoadedModel, prop: CanonicalProposal, item: SourceItem,
+                    options: IngestOptions) -> ScaleDecision:
     """The metric scale of a proposal's canonical model (:func:`.scale.decide_scale` on
     its largest canonical extent, source units)."""
     T_rigid = np.asarray(prop.T, dtype=np.float64)
@@ -331,20 +434,21 @@ def _scale_decision(loaded: LoadedModel, prop, item: SourceItem, options: Ingest
 
 
 def process_item(item: SourceItem, sha256: str, record_id: str, catalog_root: str,
-                 options: IngestOptions) -> tuple[dict, dict]:
+                 options: IngestOptions) -> FinishedModel:
     """Worker entry: load + canonicalize + export one model, then write the finished-model
-    marker ``models/<id>/record.json`` (the record before it enters ``catalog.json``).
-    Returns (record dict, timings)."""
+    marker ``models/<id>/record.json`` (the record before it enters ``catalog.json``)."""
     loaded = load_model(item.path, face_budget=options.face_budget, on_large=options.on_large, blender=options.blender)
     record, timings = canonical_record(loaded, item, sha256, record_id, 0, Path(catalog_root), options)
     data = record.to_dict()
     write_json(Path(catalog_root) / "models" / record_id / FINISHED_MARKER, data)
-    return data, timings
+    return FinishedModel(data, timings)
 
 
-def rebuild_model_files(root: Path, record: CatalogRecord, source_path: str, options: IngestOptions) -> dict:
+def rebuild_model_files(root: Path, record: CatalogRecord, source_path: str,
+                        options: IngestOptions) -> dict[str, str]:
     """Rewrite the model files of ``record`` from its source with its own
-    ``T_canonical`` (no proposal); returns the ``files`` entry."""
+    ``T_canonical`` (no proposal); returns the record's ``files`` field
+    (``{"glb", "ply"}`` paths relative to the catalog root)."""
     loaded = load_model(source_path, face_budget=options.face_budget, on_large=options.on_large, blender=options.blender)
     return write_model_files(root / "models" / record.id, transform_parts(loaded.parts, record.T), version=record.files_version)
 
@@ -361,7 +465,7 @@ class _Task:
     sha256: str
     record_id: str
     obj_id: int | None   # kept from a record being replaced, else given at commit
-    result: tuple | None = None
+    result: FinishedModel | None = None
     error: BaseException | None = None
 
 
@@ -370,7 +474,7 @@ def ingest(
     catalog_root: str | os.PathLike,
     options: IngestOptions | None = None,
     workers: int | None = None,
-    failures: list | None = None,
+    failures: list[IngestFailure] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> IngestReport:
     """Ingest ``items`` into the catalog at ``catalog_root`` (created if missing).
@@ -390,14 +494,16 @@ def ingest(
     report = IngestReport(failures=list(failures or []))
     say = progress or (lambda line: None)
     t_start = time.perf_counter()
-    write_json(root / FAILURES_FILE, report.failures)
+    write_json(root / FAILURES_FILE, [f.to_dict() for f in report.failures])
 
     def fail(path: str, reason: str) -> None:
-        report.failures.append({"file": str(path), "reason": reason})
-        write_json(root / FAILURES_FILE, report.failures)
+        report.failures.append(IngestFailure(str(path), reason))
+        write_json(root / FAILURES_FILE, [f.to_dict() for f in report.failures])
         say(f"failed  {path}: {reason}")
 
-    tasks, seen_sha, changed = [], {}, False
+    tasks: list[_Task] = []
+    seen_sha: dict[str, str] = {}  # sha256 → the first source path with that content
+    changed = False
     by_sha = {r.source_sha256: r for r in catalog.records.values()}
     for item in sorted(items, key=lambda it: str(it.path)):
         try:
@@ -452,7 +558,8 @@ def ingest(
                 err = task.error
                 fail(task.item.path, err.problem if isinstance(err, PoseforgeError) else f"{type(err).__name__}: {err}")
                 continue
-            record_dict, timings = task.result
+            assert task.result is not None  # the loop condition: a result or an error
+            record_dict, timings = task.result.record, task.result.timings
             record = CatalogRecord.from_dict(record_dict)
             record.obj_id = task.obj_id if task.obj_id is not None else catalog.next_obj_id()
             catalog.records[task.record_id] = record
@@ -462,7 +569,7 @@ def ingest(
                 say(f"resumed {task.item.path} -> {task.record_id} (finished before the interruption)")
                 continue
             report.added.append(task.record_id)
-            for k, v in timings.items():
+            for k, v in timings.to_dict().items():
                 report.timings[k] = report.timings.get(k, 0.0) + float(v)
             say(f"ok      {task.item.path} -> {task.record_id} ({record_dict['symmetry']})")
 
@@ -484,7 +591,7 @@ def ingest(
 
             close_proposers()
     report.wall_s = time.perf_counter() - t_start
-    write_json(root / FAILURES_FILE, report.failures)
+    write_json(root / FAILURES_FILE, [f.to_dict() for f in report.failures])
     return report
 
 
@@ -541,13 +648,14 @@ def _limit_native_threads(n: int) -> None:
     threadpool_limits(limits=max(1, int(n)))
 
 
-def _run_parallel(todo: list, root: Path, options: IngestOptions, workers: int, commit_ready: Callable) -> None:
+def _run_parallel(todo: list[_Task], root: Path, options: IngestOptions, workers: int,
+                  commit_ready: Callable[[], None]) -> None:
     """Run tasks in a process pool; after a worker crash, retry the unfinished tasks one
     per fresh single-process pool so that only the crashing file fails."""
     # fork: workers need no re-import of the caller's main module (scripts without a
     # __main__ guard work) and start at once; pipeline/ never loads bpy or GUI threads.
     ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-    crashed = []
+    crashed: list[_Task] = []
     threads = max(1, (os.cpu_count() or 1) // workers)
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_limit_native_threads,
                                 initargs=(threads,)) as pool:
@@ -579,8 +687,8 @@ def _run_parallel(todo: list, root: Path, options: IngestOptions, workers: int, 
         commit_ready()
 
 
-def _finished_marker(root: Path, task: _Task) -> tuple | None:
-    """``(record dict, None)`` when an earlier, interrupted ingest finished this model
+def _finished_marker(root: Path, task: _Task) -> FinishedModel | None:
+    """The model (without timings) when an earlier, interrupted ingest finished it
     (marker with the same sha256 and every model file present), else ``None``."""
     marker = root / "models" / task.record_id / FINISHED_MARKER
     if not marker.is_file():
@@ -592,7 +700,7 @@ def _finished_marker(root: Path, task: _Task) -> tuple | None:
         return None
     if rec.source_sha256 != task.sha256 or not _files_exist(root, rec):
         return None
-    return data, None
+    return FinishedModel(data, None)
 
 
 def _files_exist(root: Path, record: CatalogRecord) -> bool:

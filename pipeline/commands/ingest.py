@@ -69,6 +69,7 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..assets.ingest import (
+        IngestFailure,
         IngestOptions,
         SourceItem,
         available_cores,
@@ -106,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         )
         chosen = sel.items[: args.limit] if args.limit else sel.items
         items += chosen
-        failures += sel.missing
+        failures += [IngestFailure.from_dict(m) for m in sel.missing]
         if not args.quiet:
             print(f"objaverse: {len(chosen)} objects in {len(sel.categories)} categories"
                   + (f" ({len(sel.dropped_categories)} categories under {args.min_per_category} dropped)" if sel.dropped_categories else "")
