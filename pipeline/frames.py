@@ -27,6 +27,7 @@ mapping points of the frame after ``from`` into the frame before it:
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 #: (4, 4) float: glTF/world/canonical (y up) → Blender (z up). A rotation of +90° about x.
 GLTF_TO_BLENDER = np.array(
@@ -134,7 +135,7 @@ def invert_transform(T: np.ndarray) -> np.ndarray:
     return out
 
 
-def make_similarity(R: np.ndarray | None = None, scale: float = 1.0, t: np.ndarray | None = None) -> np.ndarray:
+def make_similarity(R: ArrayLike | None = None, scale: float = 1.0, t: ArrayLike | None = None) -> np.ndarray:
     """``(4, 4) float64`` ``[scale R | t]`` from ``R (3, 3)``, a unitless ``scale`` and
     ``t (3,)`` (identity rotation / zero translation when omitted)."""
     T = np.eye(4)
@@ -223,7 +224,9 @@ def bop_model_points_to_canonical(points_mm: np.ndarray) -> np.ndarray:
     return np.asarray(points_mm, dtype=np.float64) / M_TO_MM
 
 
-def look_at_opencv(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 1.0, 0.0)) -> np.ndarray:
+def look_at_opencv(
+    eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 1.0, 0.0)
+) -> np.ndarray:
     """``T_world_cam`` ``(4, 4) float64`` of an OpenCV camera at ``eye (3,)`` looking at
     ``target (3,)`` (world metres); ``up (3,)``: a world direction (default +y).
 

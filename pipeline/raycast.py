@@ -111,7 +111,7 @@ class RaycastScene:
             pts_cam = (locations - c) @ R  # world → camera: R^T (p - c)
             depth[rows[index_ray], cols[index_ray]] = pts_cam[:, 2]
             inst[rows[index_ray], cols[index_ray]] = self.face_ids[index_tri]
-            if with_normals:
+            if normals is not None:  # allocated exactly when with_normals
                 n_cam = self.mesh.face_normals[index_tri] @ R
                 normals[rows[index_ray], cols[index_ray]] = n_cam
         return RaycastResult(depth, inst, normals)

@@ -75,7 +75,7 @@ def load_model(path: str, unit_scale: float, n_views: int, n_points: int = 2500,
     import trimesh
 
     try:
-        mesh = trimesh.load(path, force="mesh", process=False)
+        mesh = trimesh.load_mesh(path, process=False)
     except Exception as e:  # trimesh raises many kinds
         raise InputError(f"cannot read model: {e}", path) from None
     if len(getattr(mesh, "faces", [])) == 0:
@@ -134,11 +134,12 @@ def _rms_radius(p: np.ndarray) -> float:
 
 def align_model(model: Model, observed: np.ndarray, depth: np.ndarray, mask: np.ndarray, K: np.ndarray,
                 n_inplane: int = 12, top_k: int = 4, icp_iterations: int = 25, estimate_scale: bool = False,
-                seed: int = 0, n_verify: int = 0) -> Alignment:
+                seed: int = 0, n_verify: int = 0) -> Alignment | None:
     """Best ``x_cam = s R x_model + t`` of ``model`` to the ``observed (n, 3)`` points
     (camera frame, m) of a target with visible ``mask`` in ``depth`` (m); ``s = 1``
     unless ``estimate_scale``; ``n_verify`` as in the module docstring (0: the coarse
-    score alone picks the ``top_k``)."""
+    score alone picks the ``top_k``). ``None`` when no hypothesis was scored (no
+    templates, ``top_k`` 0)."""
     coarse_obs = subsample(observed, 100, seed)
     q_bar = coarse_obs.mean(axis=0)
     rms_obs = _rms_radius(observed)

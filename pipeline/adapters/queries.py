@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -185,7 +186,7 @@ def iter_queries(ds: BopDataset, scene_ids: list[int] | None = None, mode: str =
                 if (scene_id, im_id, g.index) in anchor_set:
                     continue
                 v = _view(ds, scene_id, im_id, g)
-                inst = {"obj_id": g.obj_id, "inst": g.index, "mask_visib_path": v.mask_visib_path}
+                inst: dict[str, Any] = {"obj_id": g.obj_id, "inst": g.index, "mask_visib_path": v.mask_visib_path}
                 if v.bbox_visib is not None:
                     inst["bbox_visib"] = v.bbox_visib
                 if mode == CATEGORY_LEVEL and g.extra.get("category") is not None:
@@ -201,7 +202,8 @@ def iter_queries(ds: BopDataset, scene_ids: list[int] | None = None, mode: str =
                         continue
                     key = (a.scene_id, a.obj_id)
                     if mode == GENERATED_MODEL:
-                        if key not in (generated_models or {}):  # the generator failed on it: not asked
+                        # the generator failed on it: not asked
+                        if generated_models is None or key not in generated_models:
                             continue
                         inst["generated_model_path"] = str(generated_models[key])
                     if key not in anchor_requests:

@@ -66,6 +66,8 @@ def load_bop_model(ply: str | Path) -> trimesh.Trimesh:
         mat = vis.material.to_pbr() if not isinstance(vis.material, trimesh.visual.material.PBRMaterial) else vis.material
         mesh.visual = trimesh.visual.TextureVisuals(uv=vis.uv, material=mat)
         return mesh
+    if not isinstance(vis, trimesh.visual.ColorVisuals):  # a texture without an image
+        return mesh
     if vis.kind == "vertex":
         return bake_vertex_colors(mesh, size=512)
     if vis.kind == "face":
@@ -98,4 +100,4 @@ def has_colour(mesh: trimesh.Trimesh) -> bool:
     vis = mesh.visual
     if isinstance(vis, trimesh.visual.TextureVisuals):
         return getattr(vis.material, "baseColorTexture", None) is not None or getattr(vis.material, "image", None) is not None
-    return vis.kind is not None and not np.all(np.asarray(vis.vertex_colors)[:, :3] == np.asarray(vis.vertex_colors)[0, :3])
+    return vis is not None and vis.kind is not None and not np.all(np.asarray(vis.vertex_colors)[:, :3] == np.asarray(vis.vertex_colors)[0, :3])

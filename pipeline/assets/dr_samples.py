@@ -15,6 +15,7 @@ from PIL import Image
 
 from ..errors import InputError
 from ..io_utils import write_bytes
+from .loading import concatenate_meshes
 from .texture_bake import bake_pattern, draw_pattern_params, value_noise
 
 #: pybullet_data meshes used as BOP models: (file, longest side m)
@@ -71,7 +72,7 @@ def write_bop_models(root: str | Path) -> Path:
     root.mkdir(parents=True, exist_ok=True)
     info = {}
     for obj_id, (name, longest) in enumerate(PYBULLET_MODELS, start=1):
-        mesh = trimesh.load(str(src / name), force="mesh", process=False)
+        mesh = trimesh.load_mesh(str(src / name), process=False)
         if isinstance(mesh.visual, trimesh.visual.TextureVisuals) and mesh.visual.uv is not None:
             mesh.visual = mesh.visual.to_color()
         else:  # plain meshes get a colour of their own
@@ -97,8 +98,9 @@ def write_variant_samples(model_glb: str | Path, folder: str | Path, diameter: f
     ``zz_wrong_shape.glb`` (stretched 1.5x: must be rejected). Returns the paths."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    scene = trimesh.load(str(model_glb), force="scene", process=False)
-    base = trimesh.util.concatenate([trimesh.Trimesh(g.vertices, g.faces, process=False) for g in scene.dump()])
+    scene = trimesh.load_scene(str(model_glb), process=False)
+    base = concatenate_meshes([trimesh.Trimesh(g.vertices, g.faces, process=False) for g in scene.dump()
+                                if isinstance(g, trimesh.Trimesh)])
     rng = np.random.default_rng(seed)
     paths = []
     for k in range(int(n)):

@@ -30,6 +30,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -298,6 +299,7 @@ def edit_from_request(
             target = category_prior(cat)
             if target is None:
                 raise InputError(f"record {record.id}: no size prior for category {cat!r}")
+        assert target is not None  # this branch has a size when it has no category prior
         if not target > 0:
             raise InputError(f"record {record.id}: size must be positive, not {target}")
         delta, k = scale_to_size(delta, points, float(target))
@@ -344,7 +346,7 @@ def apply_edit(
     from .loading import join_parts
 
     provenance = provenance if provenance is not None else EditProvenance()
-    catalog = Catalog.load(catalog_root)
+    catalog = Catalog.load(Path(catalog_root))
     rec = catalog.get(record_id)
     glb = _model_glb(catalog, rec)
     try:
@@ -454,7 +456,7 @@ def annotate_record(
     (:data:`pipeline.assets.scale.CATEGORY_SIZE_PRIORS`). category, split: metadata.
     confirm_pose: a person checked the canonical frame as it is.
     """
-    catalog = Catalog.load(catalog_root)
+    catalog = Catalog.load(Path(catalog_root))
     record = catalog.get(record_id)
     points = model_points(catalog, record_id)
     delta, label, provenance = edit_from_request(

@@ -214,7 +214,7 @@ class RelativeResolver(trimesh.resolvers.FilePathResolver):
 def _trimesh_load(path: Path, source: Path) -> trimesh.Scene:
     resolver = RelativeResolver(path, percent_encoded=path.suffix.lower() in (".gltf", ".glb"))
     try:
-        loaded = trimesh.load(str(path), force="scene", process=False, resolver=resolver)
+        loaded = trimesh.load_scene(str(path), process=False, resolver=resolver)
     except Exception as e:  # trimesh raises many types on bad files
         raise InputError(f"cannot read ({type(e).__name__}: {_short(e)}); corrupt or truncated?", source) from None
     return loaded
@@ -489,6 +489,16 @@ def join_parts(parts: list[trimesh.Trimesh]) -> trimesh.Trimesh:
     return trimesh.Trimesh(np.vstack(verts), np.vstack(faces), process=False)
 
 
+def concatenate_meshes(meshes: list[trimesh.Trimesh]) -> trimesh.Trimesh:
+    """``trimesh.util.concatenate`` of triangle meshes (vertices in order, visuals merged)
+    as the one :class:`trimesh.Trimesh` it returns for them (trimesh declares any
+    ``Geometry``)."""
+    joined = trimesh.util.concatenate(meshes)
+    if not isinstance(joined, trimesh.Trimesh):
+        raise TypeError(f"concatenating triangle meshes gave a {type(joined).__name__}")
+    return joined
+
+
 def count_textures(parts: list[trimesh.Trimesh]) -> int:
     """Distinct texture images over the parts' materials."""
     seen = set()
@@ -548,8 +558,11 @@ def _decimate_textured(part: trimesh.Trimesh, target_faces: int) -> trimesh.Trim
     keeps the seams; corners are split again by (vertex, UV) afterwards."""
     import pymeshlab
 
+    vis = part.visual
+    if not isinstance(vis, trimesh.visual.TextureVisuals) or vis.uv is None:
+        raise ValueError("part has no UV coordinates")  # the caller decimates its geometry only
     faces = np.asarray(part.faces, dtype=np.int64)
-    wedge_uv = np.asarray(part.visual.uv, dtype=np.float64)[faces].reshape(-1, 6)
+    wedge_uv = np.asarray(vis.uv, dtype=np.float64)[faces].reshape(-1, 6)
     welded, inverse = np.unique(np.round(np.asarray(part.vertices), 9), axis=0, return_inverse=True)
     # pymeshlab's textured collapse needs a texture index per face, which only its file
     # readers set: hand the mesh over as a PLY with per-face texcoords and a TextureFile
@@ -575,7 +588,7 @@ def _decimate_textured(part: trimesh.Trimesh, target_faces: int) -> trimesh.Trim
     corners = np.column_stack([F.reshape(-1), W])
     unique, corner_to_vertex = np.unique(corners, axis=0, return_inverse=True)
     result = trimesh.Trimesh(V[unique[:, 0].astype(np.int64)], corner_to_vertex.reshape(-1, 3), process=False)
-    result.visual = trimesh.visual.TextureVisuals(uv=unique[:, 1:], material=part.visual.material)
+    result.visual = trimesh.visual.TextureVisuals(uv=unique[:, 1:], material=vis.material)
     return result
 
 

@@ -137,10 +137,10 @@ def select_objects(
         uids &= lgm
     category_of: dict[str, str | None] = {}
     if lvis is not None:
-        for cat in sorted(lvis):
-            for uid in lvis[cat]:
+        for name in sorted(lvis):
+            for uid in lvis[name]:
                 if uid in uids and uid not in category_of:
-                    category_of[uid] = cat
+                    category_of[uid] = name
     else:
         category_of = {u: None for u in uids}
 

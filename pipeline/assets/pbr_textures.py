@@ -28,8 +28,8 @@ MAP_SUFFIXES = {"color": "Color", "roughness": "Roughness", "normal_gl": "Normal
 REQUIRED_MAPS = ("color", "roughness")
 
 
-def _maps_of(folder: Path) -> dict:
-    found = {}
+def _maps_of(folder: Path) -> dict[str, str]:
+    found: dict[str, str] = {}
     for p in sorted(folder.iterdir()):
         if not p.is_file() or p.suffix.lower() not in IMAGE_SUFFIXES:
             continue

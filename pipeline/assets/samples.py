@@ -40,6 +40,7 @@ from ..errors import InputError
 from ..frames import invert_similarity, make_similarity
 from ..io_utils import write_bytes, write_json
 from ..symmetry import axis_rotation
+from .loading import concatenate_meshes
 
 SAMPLE_NAMES: tuple[str, ...] = (
     "mug", "drill", "printed_box", "plain_box", "square_tin", "bottle", "can", "teapot",
@@ -169,7 +170,7 @@ def _centred(meshes) -> tuple[list, np.ndarray]:
 
 
 def _join(meshes) -> trimesh.Trimesh:
-    return trimesh.util.concatenate(meshes)
+    return concatenate_meshes(meshes)
 
 
 # --- the samples (canonical geometry + colour function) ----------------------------

@@ -172,16 +172,17 @@ class SurfaceSamples:
         cache = self.__dict__.setdefault("_scores", {})
         if key in cache:
             return dict(cache[key])
-        out = {"distance": 0.0, "outliers": 0.0, "color": None}
+        distance, outliers, color = 0.0, 0.0, None
         # R^T gives the reverse direction; for involutions (180° turns, mirrors) it is R
         for M in ((R,) if np.allclose(R, R.T, atol=1e-12) else (R, R.T)):
             q = slice(0, self.n_query)
             dist, cd = self.directed(self.points[q] @ M.T, None if self.colors is None else self.colors[q])
             rel = dist / self.diameter
-            out["distance"] = max(out["distance"], float(rel.mean()))
-            out["outliers"] = max(out["outliers"], float((rel > OUTLIER_DISTANCE).mean()))
+            distance = max(distance, float(rel.mean()))
+            outliers = max(outliers, float((rel > OUTLIER_DISTANCE).mean()))
             if cd is not None:
-                out["color"] = max(out["color"] or 0.0, float((cd > COLOR_THRESHOLD).mean()))
+                color = max(color or 0.0, float((cd > COLOR_THRESHOLD).mean()))
+        out = {"distance": distance, "outliers": outliers, "color": color}
         cache[key] = dict(out)
         return out
 

@@ -244,8 +244,11 @@ def bake_vertex_colors(mesh: trimesh.Trimesh, size: int = 1024) -> trimesh.Trime
     """A copy of a vertex-coloured ``mesh`` with its colours baked into a base-colour
     texture on an xatlas unwrap (barycentric interpolation, as a renderer shades vertex
     colours), so importers that ignore vertex colours still show them."""
+    vis = mesh.visual
+    if not isinstance(vis, trimesh.visual.ColorVisuals):
+        raise TypeError(f"bake_vertex_colors needs a vertex-coloured mesh, not {type(vis).__name__}")
     verts, faces = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
-    colors = np.asarray(mesh.visual.vertex_colors, dtype=np.float64)[:, :3] / 255.0
+    colors = np.asarray(vis.vertex_colors, dtype=np.float64)[:, :3] / 255.0
     vmap, new_faces, uv = unwrap(verts, faces)
     face_of, bary, _ = rasterize_uv(uv, new_faces, size)
     rows, cols = np.nonzero(face_of >= 0)

@@ -24,6 +24,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
+from .loading import concatenate_meshes
 
 EXTERNAL_SUFFIXES = (".glb", ".gltf", ".obj")
 #: Accepted shape error: symmetric p95 surface distance / model diameter.
@@ -42,13 +43,13 @@ def load_variant_scene(path: str | Path) -> tuple:
     """``(parts, mesh)``: the file's textured parts in its own frame (scene graph
     applied) and their geometry joined. Raises :class:`InputError` naming the file."""
     try:
-        scene = trimesh.load(str(path), force="scene", process=False)
+        scene = trimesh.load_scene(str(path), process=False)
         parts = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh) and len(g.faces)]
     except Exception as e:
         raise InputError(f"cannot load variant mesh: {e}", path) from None
     if not parts:
         raise InputError("variant mesh has no triangles", path)
-    mesh = trimesh.util.concatenate([trimesh.Trimesh(p.vertices, p.faces, process=False) for p in parts])
+    mesh = concatenate_meshes([trimesh.Trimesh(p.vertices, p.faces, process=False) for p in parts])
     return parts, mesh
 
 
@@ -129,6 +130,7 @@ def align_similarity(moving: trimesh.Trimesh, reference: trimesh.Trimesh, n_coar
         T, rms = _icp(a_c, tree, b_f, T, 8)
         if best is None or rms < best[1]:
             best = (T, rms)
+    assert best is not None  # there are 24 signed permutations
     return _icp(a_f, tree, b_f, best[0], 30)
 
 

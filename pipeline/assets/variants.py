@@ -57,6 +57,7 @@ from ..errors import InputError
 from ..frames import canonical_points_to_bop_model
 from ..io_utils import write_bytes
 from .export import load_glb_parts
+from .loading import concatenate_meshes
 from .texture_bake import bake_pattern, draw_pattern_params
 from .variant_import import aligned_variant_scene
 
@@ -166,7 +167,7 @@ def _mean_base_srgb(geom: trimesh.Trimesh) -> np.ndarray:
             return _linear_to_srgb(np.asarray(f, dtype=np.float64)[:3] / 255.0)
         diffuse = getattr(mat, "diffuse", None)
         return np.asarray(diffuse, dtype=np.float64)[:3] / 255.0 if diffuse is not None else np.array(DEFAULT_BASE_SRGB)
-    if vis.kind is None:
+    if vis is None or vis.kind is None:
         return np.array(DEFAULT_BASE_SRGB)
     return np.asarray(vis.vertex_colors, dtype=np.float64)[:, :3].mean(axis=0) / 255.0
 
@@ -206,7 +207,7 @@ def _vertex_colors(geom: trimesh.Trimesh) -> np.ndarray:
         f = getattr(mat, "baseColorFactor", None)
         srgb = _linear_to_srgb(np.asarray(f, dtype=np.float64)[:3] / 255.0) if f is not None else np.array(DEFAULT_BASE_SRGB)
         return np.tile(np.append(np.rint(srgb * 255), 255).astype(np.uint8), (n, 1))
-    if vis.kind is None:
+    if vis is None or vis.kind is None:
         return np.tile(np.array([*(np.rint(np.array(DEFAULT_BASE_SRGB) * 255)), 255], dtype=np.uint8), (n, 1))
     return np.asarray(vis.vertex_colors, dtype=np.uint8).reshape(n, 4)
 
@@ -231,33 +232,43 @@ def write_variant(src_glb: str | Path, kind: str | None, params: dict, glb_out: 
     """Write the variant (``kind`` None: the original unchanged) of a catalog GLB: the
     recoloured GLB (same scene graph) and its coloured BOP PLY (mm)."""
     try:
-        scene = trimesh.load(str(src_glb), force="scene", process=False)
+        scene = trimesh.load_scene(str(src_glb), process=False)
     except Exception as e:
         raise InputError(f"cannot load model: {e}", src_glb) from None
     if kind == "baked":
         parts = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh)]
-        joined = parts[0] if len(parts) == 1 else trimesh.util.concatenate(
+        joined = parts[0] if len(parts) == 1 else concatenate_meshes(
             [trimesh.Trimesh(p.vertices, p.faces, process=False) for p in parts])
         scene = trimesh.Scene(bake_pattern(joined, params, int(params.get("texture_size", 512))))
     elif kind == EXTERNAL_KIND:
         scene = aligned_variant_scene(params["source"], params["T_canonical_variant"])
     elif kind is not None:
         for name in list(scene.geometry):
-            scene.geometry[name] = recolor_geometry(scene.geometry[name], kind, params)
+            scene.geometry[name] = recolor_geometry(_mesh_part(scene, name, src_glb), kind, params)
     buf = scene.export(file_type="glb")
     write_bytes(glb_out, buf)
     write_colored_ply(load_glb_parts(glb_out), ply_out)
+
+
+def _mesh_part(scene: trimesh.Scene, name: str, path: str | Path) -> trimesh.Trimesh:
+    """Geometry ``name`` of a catalog model's scene; :class:`InputError` naming the file
+    when it is not a triangle mesh (catalog GLBs hold meshes only)."""
+    geom = scene.geometry[name]
+    if not isinstance(geom, trimesh.Trimesh):
+        raise InputError(f"part {name!r} is a {type(geom).__name__}, not a triangle mesh", path)
+    return geom
 
 
 def probe_colors(src_glb: str | Path, size: int = 32) -> np.ndarray:
     """Representative base colours ``(m, 3)`` sRGB [0, 1] of a model: each texture
     resized to ``size`` x ``size``, the mean base colour of untextured parts."""
     try:
-        scene = trimesh.load(str(src_glb), force="scene", process=False)
+        scene = trimesh.load_scene(str(src_glb), process=False)
     except Exception as e:
         raise InputError(f"cannot load model: {e}", src_glb) from None
     out = []
-    for g in scene.geometry.values():
+    for name in scene.geometry:
+        g = _mesh_part(scene, name, src_glb)
         vis = g.visual
         img = getattr(getattr(vis, "material", None), "baseColorTexture", None) if isinstance(
             vis, trimesh.visual.TextureVisuals) else None
@@ -282,7 +293,7 @@ def plan_variants(obj_id: int, n_variants: int, kinds, rng_for, probe: np.ndarra
     ``diameter`` m on ``texture_size``² images) are redrawn the same way, their mean
     colour taken as the mean of the pattern's two colours."""
     kinds = list(kinds)
-    out = [{"variant": 0, "obj_id": variant_obj_id(obj_id, 0), "kind": None, "params": {}}]
+    out: list[dict] = [{"variant": 0, "obj_id": variant_obj_id(obj_id, 0), "kind": None, "params": {}}]
     means = [] if probe is None else [np.asarray(probe, dtype=np.float64).mean(axis=0)]
     for i in range(int(n_variants)):
         v = int(first_variant) + i

@@ -68,18 +68,19 @@ def gt_detections(ds: BopDataset, mask_dir: str = "mask_visib", scene_ids=None) 
     the problems met (an unreadable mask is named and left out)."""
     import cv2
 
-    out, problems = [], []
+    out: list[dict] = []
+    problems: list[str] = []
     for scene_id in ds.scene_ids() if scene_ids is None else scene_ids:
         info_path = ds.scene_dir(scene_id) / "scene_gt_info.json"
         infos = read_json(info_path) if info_path.is_file() else {}
         for im_id in ds.image_ids(scene_id):
             for g in ds.gt(scene_id, im_id):
                 path = ds.scene_dir(scene_id) / mask_dir / f"{im_id:06d}_{g.index:06d}.png"
-                mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-                if mask is None:
+                mask_u8 = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+                if mask_u8 is None:
                     problems.append(str(InputError("visible mask missing or unreadable", path)))
                     continue
-                mask = mask > 0
+                mask = mask_u8 > 0
                 if not mask.any():
                     continue
                 bbox = None
@@ -154,13 +155,13 @@ def export_bop_method(ds: BopDataset, out: str | Path, method: str, name: str | 
         notes.append(f"obj_ids are {obj_ids}, not 1..{len(obj_ids)}: SAM-6D's segmentation model (ISM) numbers objects "
                      "idx + 1; use the ground-truth detections or renumber")
     if lay.fixed_depth_scale:
-        scales = set()
+        found: set[float] = set()
         for s in ds.scene_ids():
             try:
-                scales.update(ds.depth_scale(s, i) for i in ds.image_ids(s)[:1])
+                found.update(ds.depth_scale(s, i) for i in ds.image_ids(s)[:1])
             except InputError:
                 continue  # a broken scene is reported below, when it is placed
-        scales = sorted(scales)
+        scales = sorted(found)
         if any(abs(v - lay.fixed_depth_scale[0]) > 1e-9 for v in scales):
             notes.append(f"depth_scale {scales} mm, not {lay.fixed_depth_scale[0]}: {lay.fixed_depth_scale[1]}")
     # scenes

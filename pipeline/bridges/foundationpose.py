@@ -97,7 +97,7 @@ def _write_fp_mesh(ds: BopDataset, obj_id: int, dst_dir: Path) -> tuple[str, str
         if not glb.is_file():
             continue
         try:
-            mesh = trimesh.load(glb, force="mesh", process=False)
+            mesh = trimesh.load_mesh(glb, process=False)
         except Exception as e:  # trimesh raises many kinds
             note = f"obj_id {obj_id}: textured model {glb} unreadable ({e}); the PLY is used"
             break
@@ -142,7 +142,10 @@ def export_foundationpose(ds: BopDataset, out: str | Path, per: str = "frame", m
                                               "every 'rgb' in the image path")
     out.mkdir(parents=True, exist_ok=True)
     groups: dict[tuple, list] = {}  # (folder, scene, obj) → [(im, inst, mask path)]
-    skipped, problems, notes = [], [], []  # skipped: nothing to register on; problems: broken input, named
+    # skipped: nothing to register on; problems: broken input, named
+    skipped: list[dict] = []
+    problems: list[str] = []
+    notes: list[str] = []
     for scene_id in ds.scene_ids():
         try:
             scene_frames = _frames_of(ds, scene_id, mask_dir)

@@ -254,7 +254,9 @@ def _box_coset_representatives(group: np.ndarray) -> np.ndarray:
     return np.array(reps)
 
 
-def iou_3d_symmetric_batch(size_e, T_e, size_g, T_g, symmetry: str | Symmetry | None = None) -> np.ndarray:
+def iou_3d_symmetric_batch(
+    size_e, T_e, size_g, T_g, symmetry: str | Symmetry | Mapping | None = None
+) -> np.ndarray:
     """Symmetry-aware IoU ``(n,)``: the best IoU over the GT object's symmetry group.
 
     ``size_e, size_g: (n, 3)``; ``T_e, T_g: (n, 4, 4)``; ``symmetry``: one label for all
@@ -274,8 +276,10 @@ def iou_3d_symmetric_batch(size_e, T_e, size_g, T_g, symmetry: str | Symmetry | 
     """
     size_e, size_g = np.asarray(size_e, np.float64), np.asarray(size_g, np.float64)
     T_e, T_g = np.asarray(T_e, np.float64), np.asarray(T_g, np.float64)
-    is_bop = isinstance(symmetry, Mapping) and any(k.startswith("symmetries_") or k == "diameter" for k in symmetry)
-    sym = from_bop(symmetry) if is_bop else parse_symmetry(symmetry)
+    if isinstance(symmetry, Mapping) and any(k.startswith("symmetries_") or k == "diameter" for k in symmetry):
+        sym = from_bop(symmetry)
+    else:
+        sym = parse_symmetry(symmetry)
     if sym.is_none:
         return iou_3d_batch(size_e, T_e, size_g, T_g)
     cont = sym.continuous_axes
@@ -314,7 +318,7 @@ def iou_3d_symmetric_batch(size_e, T_e, size_g, T_g, symmetry: str | Symmetry | 
     return np.clip(best_val, 0.0, 1.0)
 
 
-def iou_3d(size_a, T_a, size_b, T_b, symmetry: str | Symmetry | None = None) -> float:
+def iou_3d(size_a, T_a, size_b, T_b, symmetry: str | Symmetry | Mapping | None = None) -> float:
     """Exact IoU of two oriented boxes.
 
     ``size_a, size_b: (3,)`` full extents; ``T_a, T_b: (4, 4)`` box-centre poses (``a`` the

@@ -281,8 +281,8 @@ def rotation_error_batch(R_e, R_g, symmetry: SymmetryLike = None, max_step: floa
         return np.where(np.isfinite(R_e).all(axis=(1, 2)) & np.isfinite(R_g).all(axis=(1, 2)), 0.0, np.nan)
     if kind == "axis":
         a_e = R_e @ axis
-        errs = [_angle_between_vectors(a_e, R_g @ (F @ axis)) for F in group]
-        return np.min(errs, axis=0)
+        axis_errs = [_angle_between_vectors(a_e, R_g @ (F @ axis)) for F in group]
+        return np.min(axis_errs, axis=0)
     errs = _angle_between_rotations(R_e[:, None], R_g[:, None] @ group[None])
     return errs.min(axis=1)
 

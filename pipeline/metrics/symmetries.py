@@ -110,11 +110,11 @@ def continuous_structure(syms: SymmetryLike) -> tuple[str, np.ndarray | None, np
         disc = [np.eye(3)] + [
             np.asarray(f, dtype=np.float64).reshape(4, 4)[:3, :3] for f in syms.get("symmetries_discrete", []) or []
         ]
-        cont = syms.get("symmetries_continuous", []) or []
-        if len(cont) >= 2:
+        cont_bop = syms.get("symmetries_continuous", []) or []
+        if len(cont_bop) >= 2:
             return ("sphere", None, np.eye(3)[None])
-        if len(cont) == 1:
-            a = np.asarray(cont[0]["axis"], dtype=np.float64)
+        if len(cont_bop) == 1:
+            a = np.asarray(cont_bop[0]["axis"], dtype=np.float64)
             return ("axis", a / np.linalg.norm(a), np.array(disc))
         return ("finite", None, np.array(disc))
     return None

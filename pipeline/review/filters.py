@@ -56,8 +56,8 @@ def review_confidence(record: CatalogRecord) -> float:
     if is_reviewed(record):
         return 1.0
     o = record.orientation or {}
-    values = [o.get(k) for k in ("up_confidence", "forward_confidence")]
-    values = [float(v) for v in values if isinstance(v, (int, float)) and np.isfinite(v)]
+    raw = [o.get(k) for k in ("up_confidence", "forward_confidence")]
+    values = [float(v) for v in raw if isinstance(v, (int, float)) and np.isfinite(v)]
     return min(values) if values else 0.0
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..frames import gltf_to_blender_points
 from ..symmetry import AXES, parse_symmetry
@@ -126,7 +127,7 @@ def camera_segments(T_obj_cam: np.ndarray, size: float) -> np.ndarray:
     return np.array(segs).reshape(-1, 2, 3)
 
 
-def size_text(extents: np.ndarray) -> str:
+def size_text(extents: ArrayLike) -> str:
     """``"0.120 × 0.080 × 0.050 m (x × y × z)"`` for ``extents (3,)`` m."""
     return " × ".join(f"{v:.3f}" for v in np.asarray(extents, dtype=np.float64)) + " m (x × y × z)"
 

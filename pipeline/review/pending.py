@@ -262,8 +262,7 @@ def apply_arguments(record: CatalogRecord, edit: PendingEdit) -> dict:
     k = edit.scale()
     metres_per_unit = similarity_scale(record.T) * k
     scale = None
-    tracked = edit.scale_method is not None and k == edit.scale_factor  # the delta still shows the sizes set
-    if tracked:
+    if edit.scale_method is not None and k == edit.scale_factor:  # the delta still shows the sizes set
         scale = ScaleChange(edit.scale_method, metres_per_unit, size_m=edit.scale_size_m, measure=edit.scale_measure)
         if edit.scale_method == "category-prior":
             request["scale_from_category"] = True
@@ -295,10 +294,12 @@ def propose_edit(catalog_root: str | Path, record_id: str, tol: float = 0.01) ->
 
     path = Catalog(catalog_root).glb_path(record_id)
     try:
-        loaded = trimesh.load(path, force="scene", process=False)
+        scene = trimesh.load_scene(path, process=False)
     except Exception as e:  # trimesh raises many types for bad files
         raise InputError(f"cannot load model: {e}", path) from None
-    mesh = loaded.to_geometry() if isinstance(loaded, trimesh.Scene) else loaded
+    mesh = scene.to_geometry()
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise InputError(f"model is a {type(mesh).__name__}, not a triangle mesh", path)
     proposal = propose_canonical(mesh, colors="auto", tol=tol)
     edit = PendingEdit(delta=np.asarray(proposal.T, dtype=np.float64))
     edit.set_symmetry(proposal.symmetry)  # the label is in the proposed frame

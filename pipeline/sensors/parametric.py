@@ -169,6 +169,7 @@ class ParametricStereoDepth:
             return shared[key]
 
         for i_view, (T_left_x, K_x, (w, h), rows) in enumerate(views):
+            z_key: float | tuple[str, int]  # a plain offset is shared between views, a rotation is not
             T = invert_transform(T_left_x)
             if np.allclose(T[:3, :3], np.eye(3)):    # the usual case: only a translation
                 X, Y, Z = (P_left[i] + f(T[i, 3]) if T[i, 3] else P_left[i] for i in range(3))

@@ -24,7 +24,7 @@ def sgbm_disparity(left: np.ndarray, right: np.ndarray, sgbm: dict, n_disp: int)
     import cv2
 
     bs = int(sgbm["block_size"])
-    matcher = cv2.StereoSGBM_create(
+    matcher = cv2.StereoSGBM.create(
         minDisparity=0,
         numDisparities=int(n_disp),
         blockSize=bs,
