@@ -11,14 +11,10 @@ from benchmark_fixtures import make_catalog, small_overrides
 from pipeline.annotation import full_silhouette
 from pipeline.frames import object_pose_in_camera
 from pipeline.io_utils import dumps_json
-from pipeline.planning.benchmark import (
-    BenchmarkPlan,
-    apply_overrides,
-    camera_intrinsics,
-    load_template,
-    plan_benchmark,
-)
+from pipeline.planning.benchmark import load_template, plan_benchmark
 from pipeline.planning.lighting import exposure_bounds
+from pipeline.planning.plan import RecipePlan
+from pipeline.planning.recipe import apply_overrides, camera_intrinsics
 from pipeline.raycast import RaycastScene
 from pipeline.scene_spec import SceneSpec
 from pipeline.spec_geometry import object_mesh, raycast_scene_for_spec
@@ -170,7 +166,7 @@ def test_deterministic_and_independent_of_planning_order(catalog, plan):
 
 def test_plan_round_trips_through_json(plan, tmp_path):
     plan.save(tmp_path / "plan.json")
-    back = BenchmarkPlan.load(tmp_path / "plan.json")
+    back = RecipePlan.load(tmp_path / "plan.json")
     assert [s.to_dict() for s in back.specs] == [json.loads(dumps_json(s.to_dict())) for s in plan.specs]
     assert back.objects == json.loads(dumps_json(plan.objects))
 

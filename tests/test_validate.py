@@ -114,9 +114,9 @@ def test_not_a_dataset(tmp_path):
 _RENDER = """
 import sys
 from pipeline.frame_key import raw_frame_dir
-from pipeline.planning.benchmark import BenchmarkPlan
+from pipeline.planning.plan import RecipePlan
 from blender_addon.executor import Executor
-plan = BenchmarkPlan.load(sys.argv[1])
+plan = RecipePlan.load(sys.argv[1])
 ex = Executor()
 for s in plan.specs:
     ex.execute(s.to_dict(), raw_frame_dir(sys.argv[2], s))

@@ -334,7 +334,7 @@ def write_benchmark_dataset(
     report_title: str = "benchmark",
     finalize: bool = True,
 ) -> dict:
-    """Annotate the raw frames of a :class:`~pipeline.planning.benchmark.BenchmarkPlan`
+    """Annotate the raw frames of a :class:`~pipeline.planning.plan.RecipePlan`
     and write the BOP dataset (layout in the module docstring). Returns the report dict
     (also written as ``report.json`` / ``report.md``).
 

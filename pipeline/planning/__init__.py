@@ -10,6 +10,7 @@ annotation both).
 * :mod:`.materials` — CC-Textures-like procedural PBR presets (the executor's contract).
 * :mod:`.recipe` — what both recipes share: templates and overrides, seeded generators,
   intrinsics, sensor passes, BOP's scene size.
+* :mod:`.plan` — :class:`RecipePlan`: what both recipes return and the writers read.
 * :mod:`.benchmark` — :func:`plan_benchmark`: the ObjaversePose benchmark protocol.
 * :mod:`.placement` — stable resting poses on the floor, non-overlapping positions.
 * :mod:`.dr` — :func:`plan_dr`: domain-randomized fine-tuning sets (OnePoseViaGen recipe).

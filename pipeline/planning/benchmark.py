@@ -40,7 +40,6 @@ and then calls :func:`pipeline.bop.writer.write_benchmark_dataset`.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +49,7 @@ from .. import __version__
 from ..assets.catalog import Catalog, CatalogRecord
 from ..errors import InputError
 from ..frames import make_transform
-from ..io_utils import read_json, sha256_file, write_json
+from ..io_utils import read_json, sha256_file
 from ..resources import data_file
 from ..scene_spec import CameraSpec, MaterialSpec, ObjectSpec, RenderSpec, SceneSpec, SurfaceSpec
 from ..spec_geometry import load_canonical_mesh
@@ -58,6 +57,7 @@ from .cameras import benchmark_views
 from .lighting import plan_lights
 from .materials import sample_material
 from .occlusion import plan_occluder, target_view
+from .plan import RecipePlan
 from .recipe import (
     MAX_IMAGES_PER_SCENE,
     add_sensor_passes,
@@ -71,7 +71,6 @@ PROTOCOL = "objaversepose-benchmark"
 DEFAULT_TEMPLATE = data_file("scene_templates/benchmark.yaml")
 TARGET_INSTANCE = 1
 OCCLUDER_INSTANCE = 2
-PLAN_VERSION = 1
 #: Catalog splits ``records.split`` may name: the held-out ``test`` records (the
 #: benchmark is open-set), the ``train`` records, or ``all``.
 RECORD_SPLITS = ("test", "train", "all")
@@ -105,67 +104,6 @@ def object_views(tpl: dict, size, diameter: float, obj_id: int) -> dict:
                            elevation_band=tuple(vcfg["elevation_band"]), fill=float(vcfg["fill"]),
                            seed=int(derive_rng(int(tpl["seed"]), obj_id, 0).integers(2**31)),
                            min_distance_m=float(vcfg.get("min_distance_m") or 0.0))
-
-
-# --- plan -----------------------------------------------------------------------------
-@dataclass
-class BenchmarkPlan:
-    """Everything a benchmark run needs, in plain data.
-
-    ``specs``: the :class:`SceneSpec` list (scene, then image order); ``camera_plans``:
-    catalog id → :func:`benchmark_views` dict; ``objects``: per planned target model
-    ``{catalog_id, obj_id, scene_ids, category, symmetry, size, diameter, glb_path,
-    ply_path, models_info}``; ``template``: the resolved recipe; ``metadata``:
-    protocol, seed, catalog root, versions, counts, ``unreachable`` (frames whose
-    visibility target was missed: key, target, planned); ``failures``:
-    ``[{catalog_id, reason}]`` of objects that could not be planned.
-    """
-
-    specs: list
-    camera_plans: dict
-    objects: list
-    template: dict
-    metadata: dict
-    failures: list = field(default_factory=list)
-
-    @property
-    def split(self) -> str:
-        return str(self.template.get("split", "test"))
-
-    def scenes(self) -> dict:
-        """``scene_id → [SceneSpec]`` in im_id order."""
-        out: dict = {}
-        for s in self.specs:
-            out.setdefault(int(s.frame["scene_id"]), []).append(s)
-        return out
-
-    def object_for(self, obj_id: int) -> dict:
-        for o in self.objects:
-            if int(o["obj_id"]) == int(obj_id):
-                return o
-        raise KeyError(obj_id)
-
-    def to_dict(self) -> dict:
-        return {"plan_version": PLAN_VERSION, "metadata": self.metadata, "template": self.template,
-                "objects": self.objects, "failures": self.failures, "camera_plans": self.camera_plans,
-                "specs": [s.to_dict() for s in self.specs]}
-
-    @classmethod
-    def from_dict(cls, data: dict) -> BenchmarkPlan:
-        if data.get("plan_version") != PLAN_VERSION:
-            raise InputError(f"unsupported benchmark plan version {data.get('plan_version')!r}")
-        return cls([SceneSpec.from_dict(s) for s in data["specs"]], data["camera_plans"], data["objects"],
-                   data["template"], data["metadata"], data.get("failures", []))
-
-    def save(self, path: str | Path) -> None:
-        write_json(path, self.to_dict())
-
-    @classmethod
-    def load(cls, path: str | Path) -> BenchmarkPlan:
-        try:
-            return cls.from_dict(read_json(path))
-        except InputError as e:
-            raise InputError(e.problem, e.path or path) from None
 
 
 def unreviewed_fields(rec: CatalogRecord) -> list:
@@ -334,7 +272,7 @@ def check_reviewed(catalog: Catalog, records: list) -> None:
 
 def plan_benchmark(catalog: Catalog | str | Path, template: dict | None = None,
                    overrides: dict | None = None, record_ids: list | None = None,
-                   occluder_pools: dict | None = None) -> BenchmarkPlan:
+                   occluder_pools: dict | None = None) -> RecipePlan:
     """Plan the ObjaversePose benchmark of a catalog (see the module docstring).
 
     ``catalog``: a :class:`Catalog` or its folder; ``template``: the recipe dict
@@ -390,11 +328,11 @@ def plan_benchmark(catalog: Catalog | str | Path, template: dict | None = None,
                 "unreviewed": [{"catalog_id": o["catalog_id"], "obj_id": o["obj_id"], "fields": o["unreviewed"]}
                                for o in objects if o["unreviewed"]],
                 "assets": assets}
-    return BenchmarkPlan(specs, camera_plans, objects, tpl, metadata, failures)
+    return RecipePlan(specs, camera_plans, objects, tpl, metadata, failures)
 
 
 # --- re-rendering a recorded benchmark ------------------------------------------------
-def reproduction_record(plan: BenchmarkPlan, template_source: dict, cli_overrides: dict) -> dict:
+def reproduction_record(plan: RecipePlan, template_source: dict, cli_overrides: dict) -> dict:
     """What ``dataset.json`` must hold for :func:`plan_from_dataset` to re-plan ``plan``.
 
     ``template_source``: ``{"name", "path", "sha256"}`` of the recipe file the run read;

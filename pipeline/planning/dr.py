@@ -80,12 +80,12 @@ from ..frames import look_at_opencv
 from ..resources import data_file
 from ..scene_spec import CameraSpec, MaterialSpec, ObjectSpec, RenderSpec, SceneSpec, SurfaceSpec
 from ..spec_geometry import load_canonical_mesh, primitive_mesh
-from .benchmark import BenchmarkPlan
 from .cameras import camera_distance
 from .lighting import plan_lights
 from .materials import sample_material
 from .physics import check_settled, collision_parts, drop_poses, settle
 from .placement import Footprint, cached_stable_poses, footprint, place_on_floor, rest_transform
+from .plan import RecipePlan
 from .recipe import (
     MAX_IMAGES_PER_SCENE,
     add_sensor_passes,
@@ -579,7 +579,7 @@ def _check_template(tpl: dict) -> None:
 def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dict | None = None,
             overrides: dict | None = None, record_ids: list | None = None, variants_from: str | Path | None = None,
             distractors_from: str | Path | None = None, textures_from: str | Path | None = None,
-            state_dir: str | Path | None = None, blender: str | None = None) -> BenchmarkPlan:
+            state_dir: str | Path | None = None, blender: str | None = None) -> RecipePlan:
     """Plan the DR fine-tuning set of a catalog (see the module docstring).
 
     ``models_dir``: where the targets' textured GLBs / coloured PLYs are written (the
@@ -590,7 +590,7 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dic
     ``models_dir`` in :data:`DISTRACTOR_MODELS_DIR`); ``textures_from``: CC-Textures
     folder for floor and walls. ``state_dir``: where settled physics layouts are cached
     (default ``models_dir/../.poseforge``); ``blender``: binary for the physics job.
-    Returns a :class:`~.benchmark.BenchmarkPlan` (the writer's interface): ``objects``
+    Returns a :class:`~.plan.RecipePlan` (the writer's interface): ``objects``
     has one entry per target model (original and the whole variant pool, with
     ``variant``, ``base_obj_id``, ``variant_kind``, ``variant_params``),
     ``camera_plans`` is empty (the cameras are in ``scene_camera.json``). An object
@@ -667,7 +667,7 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dic
                             "distractors_from": str(distractors_from) if distractors_from else None,
                             "textures_from": str(textures_from) if textures_from else None,
                             "n_texture_sets": len(textures), "n_bop_distractors": len(bop_pool)}}
-    return BenchmarkPlan(specs, {}, objects, tpl, metadata, failures)
+    return RecipePlan(specs, {}, objects, tpl, metadata, failures)
 
 
 def _settle_layouts(ctx: dict, layouts: list, pcfg: dict, cache_dir: Path, blender: str | None) -> list:
