@@ -167,7 +167,7 @@ def read_raw_frame(frame_dir: str | Path, rgb: bool = True) -> RawFrame:
     pixels = None
     if rgb and (frame_dir / "rgb.png").exists():
         pixels = _read_png(frame_dir / "rgb.png")[..., :3]
-    ir = []
+    ir: list[np.ndarray | None] = []
     for side in ("ir_left", "ir_right"):
         p = frame_dir / f"{side}.png"
         if p.exists():

@@ -7,7 +7,7 @@ masks and Blender's passes describe the same solids.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from functools import lru_cache
 
 import numpy as np
@@ -45,8 +45,9 @@ def _load_canonical_mesh(path: str, _version: tuple) -> trimesh.Trimesh:
     return mesh
 
 
-def primitive_mesh(shape: str, size) -> trimesh.Trimesh:
-    """Primitive of full extents ``size (3,)`` metres, centred at its origin."""
+def primitive_mesh(shape: str, size: Sequence[float]) -> trimesh.Trimesh:
+    """Primitive ``box`` / ``cylinder`` / ``sphere`` of full extents ``size (3,)``
+    metres, centred at its origin; :class:`InputError` for another shape."""
     sx, sy, sz = (float(v) for v in size)
     if shape == "box":
         return trimesh.creation.box(extents=(sx, sy, sz))
@@ -66,6 +67,8 @@ def object_mesh(obj: ObjectSpec) -> trimesh.Trimesh:
     """Mesh of one spec object in its own (canonical) frame."""
     if obj.source == "catalog":
         return load_canonical_mesh(str(obj.mesh_path))
+    if obj.shape is None or obj.size is None:  # SceneSpec.validate refuses these too
+        raise InputError(f"scene spec object {obj.instance_id}: primitive needs shape box|cylinder|sphere and size")
     return primitive_mesh(obj.shape, obj.size)
 
 
@@ -93,8 +96,9 @@ def raycast_scene_for_spec(
         meshes.append(object_mesh(obj))
         transforms.append(np.asarray(obj.T_world_object, dtype=np.float64))
         ids.append(obj.instance_id)
-    if include_support and spec.support is not None:
-        meshes.append(support_mesh(spec))
+    support = support_mesh(spec) if include_support else None
+    if support is not None:
+        meshes.append(support)
         transforms.append(np.eye(4))
         ids.append(0)
     return RaycastScene(meshes, transforms, ids)

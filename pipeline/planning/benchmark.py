@@ -116,7 +116,7 @@ def asset_entry(catalog: Catalog, rec: CatalogRecord, role: str) -> dict:
     """What pins one model of a benchmark: ids, the source file's sha256 and the sha256
     of the catalog's model files (``model.glb`` renders, ``model.ply`` is evaluated).
     ``role``: ``target`` or ``occluder``. A model file that cannot be read has ``None``."""
-    files = {}
+    files: dict[str, str | None] = {}
     for name, path in (("model.glb", catalog.glb_path(rec.id)), ("model.ply", catalog.ply_path(rec.id))):
         try:
             files[name] = sha256_file(path)
@@ -418,16 +418,17 @@ def read_objects_file(path: str | Path, catalog: Catalog) -> list:
         raise InputError("objects file not found", path) from None
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"cannot read the objects file: {e}", path) from None
-    by_stem = {}
+    by_stem: dict[str, str] = {}
     for rec in catalog:
         by_stem.setdefault(Path(rec.source_path).stem, rec.id)
-    ids, unknown = [], []
+    ids: list[str] = []
+    unknown: list[str] = []
     for lineno, line in enumerate(lines, start=1):
         token = line.split("#", 1)[0].strip()
         if not token:
             continue
-        rec = catalog.records.get(token) or catalog.by_sha256(token.lower())
-        rid = rec.id if rec is not None else by_stem.get(token)
+        found = catalog.records.get(token) or catalog.by_sha256(token.lower())
+        rid = found.id if found is not None else by_stem.get(token)
         if rid is None:
             unknown.append(f"line {lineno}: {token!r}")
         elif rid not in ids:

@@ -69,14 +69,27 @@ The values below are the sampling ranges (uniform); colours are drawn in HSV
 from __future__ import annotations
 
 import colorsys
+from typing import Any, TypedDict
 
 import numpy as np
 
 from ..errors import InputError
 from ..scene_spec import MaterialSpec
 
+#: A sampling range ``(lo, hi)``; a colour's ranges of hue (turns), saturation, value.
+Range = tuple[float, float]
+HsvRanges = tuple[Range, Range, Range]
+
+
+class PresetRanges(TypedDict):
+    """One preset's sampling ranges: ``colors`` key → HSV ranges, ``ranges`` key → range."""
+
+    colors: dict[str, HsvRanges]
+    ranges: dict[str, Range]
+
+
 #: Keys every preset has, with their sampling ranges when the preset doesn't override.
-_COMMON = {
+_COMMON: dict[str, Range] = {
     "scale": (2.0, 8.0),
     "roughness": (0.3, 0.8),
     "roughness_b": (0.4, 0.9),
@@ -90,7 +103,7 @@ _COMMON = {
 
 #: preset → {"colors": {key: ((h0, h1), (s0, s1), (v0, v1))}, "ranges": {key: (lo, hi)}}.
 #: ``ranges`` holds the preset-specific keys and overrides of :data:`_COMMON`.
-_PRESETS = {
+_PRESETS: dict[str, PresetRanges] = {
     "wood": {
         "colors": {"color_a": ((0.05, 0.10), (0.45, 0.75), (0.45, 0.80)),
                    "color_b": ((0.04, 0.09), (0.55, 0.85), (0.15, 0.40))},
@@ -152,10 +165,11 @@ SCHEMA = {
 }
 
 
-def param_range(preset: str, key: str) -> tuple:
-    """Sampling range ``(lo, hi)`` of a scalar key of a preset."""
-    p = _PRESETS[preset]
-    return p["ranges"].get(key, _COMMON.get(key))
+def param_range(preset: str, key: str) -> Range:
+    """Sampling range ``(lo, hi)`` of a scalar key of a preset (``KeyError`` for a key
+    that is not one: every scalar of :data:`SCHEMA` has one)."""
+    ranges = _PRESETS[preset]["ranges"]
+    return ranges[key] if key in ranges else _COMMON[key]
 
 
 def hsv_to_linear_rgb(h: float, s: float, v: float) -> list:
@@ -164,7 +178,7 @@ def hsv_to_linear_rgb(h: float, s: float, v: float) -> list:
     return [c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4 for c in srgb]  # scalar math: bit-stable
 
 
-def sample_params(preset: str, rng: np.random.Generator) -> dict:
+def sample_params(preset: str, rng: np.random.Generator) -> dict[str, Any]:
     """Draw the ``params`` of ``preset``: every key of ``SCHEMA[preset]``.
 
     Keys are drawn in sorted order, so the same generator state gives the same dict.
@@ -172,7 +186,7 @@ def sample_params(preset: str, rng: np.random.Generator) -> dict:
     if preset not in _PRESETS:
         raise InputError(f"unknown material preset {preset!r} (known: {', '.join(PRESET_NAMES)})")
     p = _PRESETS[preset]
-    params = {}
+    params: dict[str, Any] = {}
     for key in SCHEMA[preset]:
         if key in p["colors"]:
             (h0, h1), (s0, s1), (v0, v1) = p["colors"][key]
@@ -226,7 +240,7 @@ def fit_to_object(material: MaterialSpec, size_m: float, min_contrast: float = 0
     """
     if material.kind != "procedural" or not material.preset or size_m <= 0:
         return material
-    params = {k: (list(v) if isinstance(v, list) else v) for k, v in material.params.items()}
+    params: dict[str, Any] = {k: (list(v) if isinstance(v, list) else v) for k, v in material.params.items()}
     preset = material.preset
 
     def place(key: str) -> float:

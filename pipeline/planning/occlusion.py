@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
+from ..errors import InputError
 from ..frames import invert_transform, make_transform
 from ..raycast import RaycastScene
 from ..scene_spec import MaterialSpec, ObjectSpec
@@ -254,6 +255,7 @@ def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground
     depth = size[2]
     centre = center + u * (radius + gap + depth / 2.0)
     if grounded:
+        assert ground_y is not None  # plan_occluder grounds occluders only on a support
         centre[1] = ground_y + size[1] / 2.0
     if shape == "catalog" and catalog_mesh is not None:
         mesh = catalog_mesh.copy()
@@ -400,8 +402,10 @@ def plan_occluder(
                 lo = mid
             else:
                 hi = mid
-        if best[0] <= aim:
+        if best is not None and best[0] <= aim:  # (never None here: the first try sets it)
             break
+    if best is None:  # the loop above ran no attempt
+        raise InputError(f"occluder max_attempts must be at least 1, got {n_attempts}")
     err, vis, fam, s, shape, entry = best
     T = fam.at(s)
     if shape == "catalog" and entry is not None:

@@ -76,7 +76,8 @@ def drop_poses(meshes: list, rng: np.random.Generator, radius_m: float, fixed_or
     at random (or by ``fixed_orientation[i]`` when not None), its bounding sphere centred
     over a uniform point of the disc ``radius_m`` and as low as it goes without meeting
     the floor or an earlier sphere (plus ``gap_m``)."""
-    placed, out = [], []
+    placed: list[tuple[float, float, float, float]] = []  # bounding spheres: x, y, z, r
+    out: list[np.ndarray] = []
     for i, m in enumerate(meshes):
         T = _random_rotation(rng) if not fixed_orientation or fixed_orientation[i] is None else np.array(
             fixed_orientation[i], dtype=np.float64)
@@ -213,7 +214,7 @@ def check_settled(meshes: list, transforms: list, floor_y: float = 0.0, rest_tol
                 touching[i][j] = touching[j][i] = True
     for i in range(n):
         lowest = float(world[i][:, 1].min() - floor_y)
-        on = None
+        on: str | int | None = None
         if -penetration_tol_m <= lowest <= rest_tol_m:
             on = "floor"
         else:

@@ -12,6 +12,7 @@ overlaps, as plain data — no physics engine at render time.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,8 +79,9 @@ def footprint(mesh: trimesh.Trimesh, T_rest: np.ndarray) -> Footprint:
     return Footprint(float(np.sqrt((v[:, 0] ** 2 + v[:, 2] ** 2).max())), float(v[:, 1].max()))
 
 
-def place_on_floor(footprints: list, rng: np.random.Generator, gap: float, area_radius: float,
-                   max_attempts: int = 200, grow: float = 1.1, fixed: list = ()) -> tuple:
+def place_on_floor(footprints: Sequence[Footprint], rng: np.random.Generator, gap: float, area_radius: float,
+                   max_attempts: int = 200, grow: float = 1.1,
+                   fixed: Sequence[tuple[float, float, float]] = ()) -> tuple[np.ndarray, np.ndarray, float]:
     """Positions ``(n, 2)`` (x, z) m and yaws ``(n,)`` rad for ``footprints``, in order.
 
     Each item goes uniformly by area into the disc of radius ``area_radius``, retried up
