@@ -35,11 +35,11 @@ def test_exact_oracle_scores_perfectly(dataset, tmp_path):
     run_method(dataset, make_method("noisy-oracle", rotation_deg=0, translation_m=0, size_rel=0), out)
     name, res = evaluate_file(dataset, out, protocol="objaversepose")
     assert name == "noisy-oracle"
-    summary = res["summary"]
-    assert summary["mean_rot_err_deg"] == pytest.approx(0.0, abs=1e-6)
-    assert summary["acc_15deg"] == pytest.approx(1.0)
-    assert summary["iou"]["all"]["iou75"] == pytest.approx(1.0)
-    assert summary["adds_auc"] == pytest.approx(1.0, abs=0.005)  # float noise ~1e-19 m misses the 0 grid point
+    summary = res.summary
+    assert summary.rotation.mean_rot_err_deg == pytest.approx(0.0, abs=1e-6)
+    assert summary.rotation.acc_15deg == pytest.approx(1.0)
+    assert summary.iou["all"].iou75 == pytest.approx(1.0)
+    assert summary.adds_auc == pytest.approx(1.0, abs=0.005)  # float noise ~1e-19 m misses the 0 grid point
 
 
 def test_oracle_rotation_noise_is_the_injected_angle(dataset, tmp_path):

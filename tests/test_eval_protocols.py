@@ -194,21 +194,21 @@ def _bop_estimates(ds, shift_mm=None):
 def test_bop19_perfect_and_shifted(dataset):
     ds = BopDataset(dataset)
     res = evaluate_bop19(ds, _bop_estimates(ds))
-    s = res["summary"]
-    assert s["n_targets"] == 5
-    assert s["AR_MSSD"] == 1.0 and s["AR_MSPD"] == 1.0 and s["AR_VSD"] == 1.0 and s["AR"] == 1.0
-    assert s["adds_auc"] >= 0.995  # rounding-level errors (1e-13 m) miss only the x = 0 grid point
-    assert s["mean_time_per_image_s"] == 0.5
+    s = res.summary
+    assert s.n_targets == 5
+    assert s.ar_mssd == 1.0 and s.ar_mspd == 1.0 and s.ar_vsd == 1.0 and s.ar == 1.0
+    assert s.adds_auc >= 0.995  # rounding-level errors (1e-13 m) miss only the x = 0 grid point
+    assert s.mean_time_per_image_s == 0.5
     # a sideways shift of 0.12 diameters: normalized MSSD = 0.12 -> 8 of 10 thresholds pass
     diam = {o: ds.model_info(o)["diameter"] for o in (1, 2)}
     res = evaluate_bop19(ds, _bop_estimates(ds, lambda g: np.array([0.12 * diam[g.obj_id], 0, 0])), with_vsd=False)
-    assert res["summary"]["AR_MSSD"] == pytest.approx(0.8)
-    assert 0.0 < res["summary"]["AR_MSPD"] < 1.0
-    assert res["per_category"]["obj_000002"]["n_targets"] == 3
+    assert res.summary.ar_mssd == pytest.approx(0.8)
+    assert 0.0 < res.summary.ar_mspd < 1.0
+    assert res.per_category["obj_000002"].n_targets == 3
     # a missing estimate is a miss for every metric; extra estimates beyond inst_count are dropped
     ests = [e for e in _bop_estimates(ds) if not (e.im_id == 2)]
     res = evaluate_bop19(ds, ests, with_vsd=False)
-    assert res["summary"]["AR_MSSD"] == pytest.approx(4 / 5)
+    assert res.summary.ar_mssd == pytest.approx(4 / 5)
 
 
 def test_bop19_vsd_detects_depth_error(dataset):
@@ -216,49 +216,49 @@ def test_bop19_vsd_detects_depth_error(dataset):
     # 20 mm behind along the optical axis: MSSD 20 mm passes most thresholds, but VSD's
     # depth differences (>= 20 mm) fail its small taus
     res = evaluate_bop19(ds, _bop_estimates(ds, lambda g: g.t / np.linalg.norm(g.t) * 20.0))
-    s = res["summary"]
-    assert 0.0 < s["AR_VSD"] < 1.0
-    rec = np.array(s["recall_vsd"])  # (taus, thresholds)
+    s = res.summary
+    assert 0.0 < s.ar_vsd < 1.0
+    rec = np.array(s.recall_vsd)  # (taus, thresholds)
     assert (rec[0] <= rec[-1] + 1e-12).all()  # looser tau, higher recall
 
 
 def test_objaversepose_perfect_scaled_rotated_missing(dataset):
     ds = BopDataset(dataset)
     perfect = evaluate_objaversepose(ds, _gt_predictions(ds))
-    s = perfect["summary"]
-    assert perfect["n_targets"] == 6
+    s = perfect.summary
+    assert perfect.n_targets == 6
     for lv in ("0%", "25%", "50%", "75%"):
-        assert s["iou"][lv]["iou75"] == 1.0
-    assert s["mean_rot_err_deg"] == pytest.approx(0.0, abs=1e-6) and s["acc_15deg"] == 1.0
-    assert s["adds_auc"] >= 0.995 and s["5deg5cm"] == 1.0
-    assert s["chamfer_l2_mean_m"] < 0.01  # 256 of the GT's own 2048 points
+        assert s.iou[lv].iou75 == 1.0
+    assert s.rotation.mean_rot_err_deg == pytest.approx(0.0, abs=1e-6) and s.rotation.acc_15deg == 1.0
+    assert s.adds_auc >= 0.995 and s.acc_5deg5cm == 1.0
+    assert s.chamfer_l2_mean_m < 0.01  # 256 of the GT's own 2048 points
     # boxes 1.2x too large, same pose: IoU = 1 / 1.728 exactly
     scaled = evaluate_objaversepose(ds, _gt_predictions(ds, scale=1.2))
-    ious = [r["iou"] for r in scaled["instances"]]
+    ious = [r.iou for r in scaled.instances]
     np.testing.assert_allclose(ious, 1 / 1.728, atol=1e-9)
-    assert scaled["summary"]["iou"]["all"]["iou50"] == 1.0 and scaled["summary"]["iou"]["all"]["iou75"] == 0.0
+    assert scaled.summary.iou["all"].iou50 == 1.0 and scaled.summary.iou["all"].iou75 == 0.0
     # tilted 20° about x: 20° for the crate and for the can's axis
     rotated = evaluate_objaversepose(ds, _gt_predictions(ds, perturb=axis_rotation("x", np.radians(20))))
-    rs = rotated["summary"]
-    assert rs["mean_rot_err_deg"] == pytest.approx(20.0, abs=1e-6)
-    assert rs["acc_15deg"] == 0.0 and rs["acc_30deg"] == 1.0
-    r0 = rotated["instances"][0]
+    rs = rotated.summary
+    assert rs.rotation.mean_rot_err_deg == pytest.approx(20.0, abs=1e-6)
+    assert rs.rotation.acc_15deg == 0.0 and rs.rotation.acc_30deg == 1.0
+    r0 = rotated.instances[0]
     g0 = ds.gt(1, 0)[0]
     T_g = np.eye(4)
     T_g[:3, :3], T_g[:3, 3] = g0.R, g0.t / 1000
     T_e = T_g.copy()
     T_e[:3, :3] = g0.R @ axis_rotation("x", np.radians(20))
-    assert r0["iou"] == pytest.approx(iou_3d([0.1, 0.06, 0.04], T_e, [0.1, 0.06, 0.04], T_g), abs=1e-12)
+    assert r0.iou == pytest.approx(iou_3d([0.1, 0.06, 0.04], T_e, [0.1, 0.06, 0.04], T_g), abs=1e-12)
     # spinning the can about its axis is free
     spun = evaluate_objaversepose(ds, _gt_predictions(ds, perturb=axis_rotation("y", 1.0)))
-    cans = [r for r in spun["instances"] if r["category"] == "can"]
-    assert all(r["rot_err_deg"] < 1e-6 and r["iou"] > 0.999 for r in cans)
+    cans = [r for r in spun.instances if r.category == "can"]
+    assert all(r.rot_err_deg < 1e-6 and r.iou > 0.999 for r in cans)
     # a missing prediction fails at every threshold and leaves the mean error alone
     missing = evaluate_objaversepose(ds, _gt_predictions(ds, drop={(1, 0)}))
-    ms = missing["summary"]
-    assert ms["iou"]["all"]["iou25"] == pytest.approx(5 / 6) and ms["coverage"] == pytest.approx(5 / 6)
-    assert ms["mean_rot_err_deg"] == pytest.approx(0.0, abs=1e-6)
-    assert ms["acc_15deg"] == pytest.approx(0.5 * (2 / 3 + 1.0))  # per category: crate 2/3, can 3/3
+    ms = missing.summary
+    assert ms.iou["all"].iou25 == pytest.approx(5 / 6) and ms.coverage == pytest.approx(5 / 6)
+    assert ms.rotation.mean_rot_err_deg == pytest.approx(0.0, abs=1e-6)
+    assert ms.rotation.acc_15deg == pytest.approx(0.5 * (2 / 3 + 1.0))  # per category: crate 2/3, can 3/3
 
 
 def test_relative_rotation_protocol(dataset):
@@ -270,9 +270,9 @@ def test_relative_rotation_protocol(dataset):
              RelativePair(1, 2, 1, 2, R_true @ g_r.R @ axis_rotation("y", 0.7) @ g_r.R.T),  # spin about the can axis
              RelativePair(1, 2, 1, 2, R_true @ g_r.R @ axis_rotation("x", np.radians(40)) @ g_r.R.T)]
     res = evaluate_relative_rotation(ds, pairs)
-    errs = [r["rot_err_deg"] for r in res["instances"]]
+    errs = [r.rot_err_deg for r in res.instances]
     np.testing.assert_allclose(errs, [0.0, 0.0, 40.0], atol=1e-6)
-    assert res["summary"]["acc_15deg"] == pytest.approx(2 / 3)
+    assert res.summary.rotation.acc_15deg == pytest.approx(2 / 3)
     with pytest.raises(InputError, match="2 instances"):
         evaluate_relative_rotation(ds, [RelativePair(1, 1, 0, 1, np.eye(3))])
 
@@ -335,12 +335,12 @@ def test_bop19_top_n_and_invisible_gt(dataset):
     # the image has one target of obj 1 (inst_count 1): only the best-scored estimate is kept
     wrong_first = base + [BopEstimate(1, 0, 1, 0.9, visible.R, visible.t + [300.0, 0, 0]),
                           BopEstimate(1, 0, 1, 0.5, visible.R, visible.t)]
-    assert evaluate_bop19(ds, wrong_first, with_vsd=False)["summary"]["AR_MSSD"] == pytest.approx(4 / 5)
+    assert evaluate_bop19(ds, wrong_first, with_vsd=False).summary.ar_mssd == pytest.approx(4 / 5)
     right_first = base + [BopEstimate(1, 0, 1, 0.9, visible.R, visible.t), BopEstimate(1, 0, 1, 0.5, visible.R, visible.t + [300.0, 0, 0])]
-    assert evaluate_bop19(ds, right_first, with_vsd=False)["summary"]["AR_MSSD"] == pytest.approx(1.0)
+    assert evaluate_bop19(ds, right_first, with_vsd=False).summary.ar_mssd == pytest.approx(1.0)
     # an estimate on the hidden instance matches it, and that is no true positive
     on_hidden = base + [BopEstimate(1, 0, 1, 0.9, hidden.R, hidden.t)]
-    assert evaluate_bop19(ds, on_hidden, with_vsd=False)["summary"]["AR_MSSD"] == pytest.approx(4 / 5)
+    assert evaluate_bop19(ds, on_hidden, with_vsd=False).summary.ar_mssd == pytest.approx(4 / 5)
 
 
 def test_objaversepose_assignment_without_inst_and_csv_input(dataset, tmp_path):
@@ -350,18 +350,18 @@ def test_objaversepose_assignment_without_inst_and_csv_input(dataset, tmp_path):
         p.inst = None
     preds.reverse()  # file order must not matter: nearest instance wins
     res = evaluate_objaversepose(ds, preds)
-    assert res["summary"]["iou"]["all"]["iou75"] == 1.0 and res["n_unassigned_predictions"] == 0
+    assert res.summary.iou["all"].iou75 == 1.0 and res.n_unassigned_predictions == 0
     # a BOP CSV scored on the ObjaversePose protocol: no size, so every IoU threshold fails
     # (issue 9: the GT size used to be filled in silently) ...
     write_results_csv(tmp_path / "six_d.csv", _bop_estimates(ds))
     from pipeline.evaluation import evaluate_file
 
     name, res = evaluate_file(ds, tmp_path / "six_d.csv", "objaversepose")
-    assert name == "six_d" and res["n_without_size"] == 6 and res["n_sizes_from_gt"] == 0
-    assert res["summary"]["iou"]["all"]["iou25"] == 0.0 and res["summary"]["acc_15deg"] == 1.0  # the pose still counts
+    assert name == "six_d" and res.n_without_size == 6 and res.n_sizes_from_gt == 0
+    assert res.summary.iou["all"].iou25 == 0.0 and res.summary.rotation.acc_15deg == 1.0  # the pose still counts
     # ... unless the GT size is asked for explicitly
     name, res = evaluate_file(ds, tmp_path / "six_d.csv", "objaversepose", oracle_size=True)
-    assert name == "six_d" and res["n_sizes_from_gt"] == 6 and res["summary"]["iou"]["all"]["iou75"] == 1.0
+    assert name == "six_d" and res.n_sizes_from_gt == 6 and res.summary.iou["all"].iou75 == 1.0
 
 
 def test_predictions_json_errors_name_file_and_item(tmp_path):
@@ -395,6 +395,6 @@ def test_vsd_delta_is_configurable(dataset):
     δ makes the pixels of an estimate pushed behind the scene visible and costlier."""
     ds = BopDataset(dataset)
     ests = _bop_estimates(ds, lambda g: g.t / np.linalg.norm(g.t) * 40.0 + np.array([15.0, 0.0, 0.0]))
-    default = evaluate_bop19(ds, ests)["summary"]["AR_VSD"]
-    assert evaluate_bop19(ds, ests, vsd_delta_mm=15.0)["summary"]["AR_VSD"] == default
-    assert evaluate_bop19(ds, ests, vsd_delta_mm=100.0)["summary"]["AR_VSD"] < default
+    default = evaluate_bop19(ds, ests).summary.ar_vsd
+    assert evaluate_bop19(ds, ests, vsd_delta_mm=15.0).summary.ar_vsd == default
+    assert evaluate_bop19(ds, ests, vsd_delta_mm=100.0).summary.ar_vsd < default

@@ -84,10 +84,10 @@ def test_no_size_fails_iou_and_oracle_size_marks_every_table(dataset, tmp_path, 
     write_predictions(tmp_path / "sixd.json", _gt(ds, with_size=False), method="sixd")
     write_predictions(tmp_path / "full.json", _gt(ds), method="full")
     name, res = evaluate_file(ds, tmp_path / "sixd.json")
-    s = res["summary"]
-    assert name == "sixd" and res["n_without_size"] == 6 and res["n_sizes_from_gt"] == 0
-    assert all(s["iou"][lv]["iou25"] == 0.0 for lv in ("all", "0%", "25%", "50%", "75%"))
-    assert s["acc_15deg"] == 1.0 and s["adds_auc"] > 0.99  # the pose itself is still scored
+    s = res.summary
+    assert name == "sixd" and res.n_without_size == 6 and res.n_sizes_from_gt == 0
+    assert all(s.iou[lv].iou25 == 0.0 for lv in ("all", "0%", "25%", "50%", "75%"))
+    assert s.rotation.acc_15deg == 1.0 and s.adds_auc > 0.99  # the pose itself is still scored
     out = tmp_path / "out"
     rc = main(["eval", "--dataset", str(dataset), "--results", str(tmp_path / "sixd.json"), str(tmp_path / "full.json"),
                "--oracle-size", "--out", str(out), "--no-plots"])
@@ -131,17 +131,17 @@ def test_add_beside_adds_against_brute_force(dataset, tmp_path):
     spin = axis_rotation("y", 0.8)
     write_predictions(tmp_path / "spun.json", _gt(ds, perturb=lambda g: spin if g.obj_id == 2 else np.eye(3)))
     _, res = evaluate_file(ds, tmp_path / "spun.json")
-    for rec in res["instances"]:
-        g = ds.gt(1, rec["im_id"])[rec["inst"]]
+    for rec in res.instances:
+        g = ds.gt(1, rec.im_id)[rec.inst]
         pts = ds.shape_points(g.extra["shape_points_file"])
-        if rec["obj_id"] == 2:
+        if rec.obj_id == 2:
             expected = np.mean(np.linalg.norm(pts @ (g.R @ spin).T - pts @ g.R.T, axis=1))
-            assert rec["add_m"] == pytest.approx(expected, rel=1e-9) and rec["add_m"] > 0.01
-            assert rec["adds_m"] < 0.003  # the spun can still covers itself (2048 samples)
+            assert rec.add_m == pytest.approx(expected, rel=1e-9) and rec.add_m > 0.01
+            assert rec.adds_m < 0.003  # the spun can still covers itself (2048 samples)
         else:
-            assert rec["add_m"] == pytest.approx(0.0, abs=1e-9)
-    s = res["summary"]
-    assert s["adds_auc"] > 0.95 and s["add_auc"] < s["adds_auc"] - 0.05
+            assert rec.add_m == pytest.approx(0.0, abs=1e-9)
+    s = res.summary
+    assert s.adds_auc > 0.95 and s.add_auc < s.adds_auc - 0.05
 
 
 def test_relative_rotation_on_the_canonical_pair_list(tmp_path_factory, tmp_path):
@@ -159,13 +159,13 @@ def test_relative_rotation_on_the_canonical_pair_list(tmp_path_factory, tmp_path
     pairs.append(RelativePair(1, 1, 1, 5, g_b.R @ g_a.R.T))  # a valid pair, but not a listed one
     write_pairs(tmp_path / "two.json", pairs, method="two", pair_list="canonical")
     _, res = evaluate_file(ds, tmp_path / "two.json")
-    s = res["summary"]
-    assert s["n_pairs"] == 3 and res["n_pairs_not_in_list"] == 1 and s["coverage"] == pytest.approx(2 / 3)
-    assert s["acc_15deg"] == pytest.approx(2 / 3) and s["acc_30deg"] == pytest.approx(2 / 3)  # per category: 1, 1, 0
-    assert s["mean_rot_err_deg"] == pytest.approx(0.0, abs=1e-4)  # arccos near 1: ~1e-6 deg float noise
+    s = res.summary
+    assert s.n_pairs == 3 and res.n_pairs_not_in_list == 1 and s.coverage == pytest.approx(2 / 3)
+    assert s.rotation.acc_15deg == pytest.approx(2 / 3) and s.rotation.acc_30deg == pytest.approx(2 / 3)  # per category: 1, 1, 0
+    assert s.rotation.mean_rot_err_deg == pytest.approx(0.0, abs=1e-4)  # arccos near 1: ~1e-6 deg float noise
     write_pairs(tmp_path / "given.json", pairs, method="given")  # no pair_list: the pairs given are scored
     _, res = evaluate_file(ds, tmp_path / "given.json")
-    assert res["pair_list"] == "file" and res["summary"]["n_pairs"] == 3 and res["summary"]["acc_15deg"] == 1.0
+    assert res.pair_list == "file" and res.summary.n_pairs == 3 and res.summary.rotation.acc_15deg == 1.0
 
 
 def test_command_adapter_drops_impossible_rotations(dataset, tmp_path):

@@ -15,12 +15,15 @@ such predictions (6D-only methods, BOP CSVs) the GT size and marks the method's 
 """
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
 from ..bop.reader import BopDataset
+from ..errors import PoseforgeError
 from ..evaluation.protocols import PROTOCOLS
 from ..evaluation.report import build_tables, write_outputs
+from ..evaluation.results import EvaluationResult, ObjaversePoseResult, RelativeRotationResult
 from ..evaluation.run import evaluate_files
 
 
@@ -46,11 +49,11 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     ds = BopDataset(args.dataset, split=args.split, depth_dir=args.depth_dir)
-    failed = []
+    failed: list[Path] = []
 
-    def on_error(path, err):
+    def on_error(path: Path, err: PoseforgeError) -> None:
         failed.append(path)
         print(f"poseforge eval: error: {err}", file=sys.stderr)
 
@@ -63,14 +66,22 @@ def run(args) -> int:
     write_outputs(out, results, tables, plots=not args.no_plots)  # files first: a closed stdout loses nothing
     print("\n\n".join(t.text() for t in tables))
     for name, res in results.items():
-        notes = []
-        if res.get("n_unassigned_predictions"):
-            notes.append(f"{res['n_unassigned_predictions']} predictions matched no GT instance")
-        if res.get("n_without_size") and not res.get("oracle_size"):
-            notes.append(f"{res['n_without_size']} predictions without a size failed IoU (--oracle-size gives the GT size)")
-        if res.get("n_pairs_not_in_list"):
-            notes.append(f"{res['n_pairs_not_in_list']} pairs outside the canonical pair list were not scored")
+        notes = _notes(res)
         if notes:
             print(f"note: {name}: " + "; ".join(notes), file=sys.stderr)
     print(f"\nwrote {out}/ (results.json, {len(tables)} CSV tables, tables.txt{'' if args.no_plots else ', plots'})")
     return 1 if failed else 0
+
+
+def _notes(res: EvaluationResult) -> list[str]:
+    """What a reader of the tables should know about one method's result (unmatched
+    predictions, predictions without a size, pairs outside the canonical list)."""
+    notes = []
+    if isinstance(res, ObjaversePoseResult):
+        if res.n_unassigned_predictions:
+            notes.append(f"{res.n_unassigned_predictions} predictions matched no GT instance")
+        if res.n_without_size and not res.oracle_size:
+            notes.append(f"{res.n_without_size} predictions without a size failed IoU (--oracle-size gives the GT size)")
+    if isinstance(res, RelativeRotationResult) and res.n_pairs_not_in_list:
+        notes.append(f"{res.n_pairs_not_in_list} pairs outside the canonical pair list were not scored")
+    return notes

@@ -11,6 +11,7 @@ dataset's canonical pair list; ``poseforge eval`` reads both.
 """
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -55,7 +56,7 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from ..adapters.generator import generate_models
     from ..errors import PoseforgeError
 

@@ -98,7 +98,7 @@ def check_size(size: np.ndarray, where: str, path: Path | str | None) -> np.ndar
     return size
 
 
-def _rotation(value, where: str, path: Path, ids: str = "") -> np.ndarray:
+def _rotation(value: object, where: str, path: Path, ids: str = "") -> np.ndarray:
     try:
         R = np.asarray(value, dtype=np.float64).reshape(3, 3)
     except (ValueError, TypeError):
@@ -106,7 +106,7 @@ def _rotation(value, where: str, path: Path, ids: str = "") -> np.ndarray:
     return check_rotation(R, f"{where}{ids}", path)
 
 
-def _vec3(value, name: str, where: str, path: Path) -> np.ndarray:
+def _vec3(value: object, name: str, where: str, path: Path) -> np.ndarray:
     try:
         v = np.asarray(value, dtype=np.float64).reshape(3)
     except (ValueError, TypeError):
@@ -127,7 +127,7 @@ def file_kind(path: str | Path) -> str:
     return "predictions"
 
 
-def prediction_from_dict(p, where: str, path: Path) -> Prediction:
+def prediction_from_dict(p: object, where: str, path: Path) -> Prediction:
     """One prediction object of the schema above; ``where`` / ``path`` name it in errors."""
     if not isinstance(p, dict):
         raise InputError(f"{where}: expected an object", path)

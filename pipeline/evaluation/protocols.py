@@ -1,9 +1,10 @@
 """Evaluation protocols: ``objaversepose``, ``bop19`` and ``relative-rotation``.
 
 Each ``evaluate_*`` function takes a :class:`~pipeline.bop.reader.BopDataset` and one
-method's results and returns a JSON-ready dict: ``summary`` (the numbers tables print),
-``per_category`` (or per object), ``curves`` (data for plots) and ``instances`` (one
-record per scored instance, for re-analysis).
+method's results and returns a typed result (:mod:`.results`; ``to_dict()`` is the JSON
+``poseforge eval`` writes): ``summary`` (the numbers tables print), ``per_category`` (or
+per object), ``curves`` (data for plots) and ``instances`` (one record per scored
+instance, for re-analysis).
 
 Conventions (stated once, here):
 
@@ -34,11 +35,13 @@ Conventions (stated once, here):
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from ..bop.reader import OCCLUSION_LEVELS, BopDataset, occlusion_bin
+from ..bop.reader import OCCLUSION_LEVELS, BopDataset, GtInstance, occlusion_bin
 from ..bop.results import BopEstimate
 from ..bop.targets import VISIB_MIN, make_targets
 from ..errors import InputError
@@ -68,6 +71,24 @@ from ..metrics import (
 from ..symmetry import SymmetryError, parse_symmetry
 from .matching import assign_nearest, match_bop19
 from .predictions import Prediction, RelativePair
+from .results import (
+    BopCurves,
+    BopResult,
+    BopScores,
+    BopSummary,
+    InstanceScore,
+    IouBlock,
+    ObjaversePoseBlock,
+    ObjaversePoseCurves,
+    ObjaversePoseResult,
+    ObjaversePoseSummary,
+    PairScore,
+    RelativeRotationBlock,
+    RelativeRotationCurves,
+    RelativeRotationResult,
+    RelativeRotationSummary,
+    RotationSummary,
+)
 
 PROTOCOLS = ("objaversepose", "bop19", "relative-rotation")
 IOU_THRESHOLDS = (0.25, 0.5, 0.75)
@@ -80,38 +101,40 @@ def level_key(level: float) -> str:
     return f"{int(round(level * 100))}%"
 
 
-def _T(R, t) -> np.ndarray:
+def _T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``(4, 4)`` transform of ``R (3, 3)``, ``t (3,)``."""
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = t
     return T
 
 
-def _nanmean(x) -> float:
-    x = np.asarray(x, dtype=np.float64)
-    x = x[np.isfinite(x)]
-    return float(x.mean()) if len(x) else float("nan")
+def _nanmean(x: ArrayLike) -> float:
+    a = np.asarray(x, dtype=np.float64)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if len(a) else float("nan")
 
 
-def _nanmedian(x) -> float:
-    x = np.asarray(x, dtype=np.float64)
-    x = x[np.isfinite(x)]
-    return float(np.median(x)) if len(x) else float("nan")
+def _nanmedian(x: ArrayLike) -> float:
+    a = np.asarray(x, dtype=np.float64)
+    a = a[np.isfinite(a)]
+    return float(np.median(a)) if len(a) else float("nan")
 
 
-def _rotation_summary(errors, categories) -> dict:
+def _rotation_summary(errors: ArrayLike, categories: Sequence[str]) -> RotationSummary:
     """Mean / median error (instances with a prediction) and Acc@15°/30° (per category,
-    then averaged; missing predictions fail)."""
-    errors = np.asarray(errors, dtype=np.float64)
-    out = {"mean_rot_err_deg": _nanmean(errors), "median_rot_err_deg": _nanmedian(errors)}
+    then averaged; missing predictions fail). ``errors: (n,)`` degrees, NaN = missing;
+    ``categories: (n,)``."""
+    errs = np.asarray(errors, dtype=np.float64)
+    acc = []
     for thr in ACC_THRESHOLDS_DEG:
-        hits = (errors < thr).astype(np.float64)
-        avg, _ = per_category_mean(hits, categories)
-        out[f"acc_{int(thr)}deg"] = avg
-    return out
+        hits = (errs < thr).astype(np.float64)
+        avg, _ = per_category_mean(hits.tolist(), categories)
+        acc.append(avg)
+    return RotationSummary(_nanmean(errs), _nanmedian(errs), *acc)
 
 
-def _label(ds: BopDataset, scene_id: int, gt) -> str:
+def _label(ds: BopDataset, scene_id: int, gt: GtInstance) -> str:
     """The sidecar symmetry label of a GT instance, normalized; errors name the sidecar."""
     try:
         return str(parse_symmetry(gt.extra.get("symmetry", "none")))
@@ -119,24 +142,42 @@ def _label(ds: BopDataset, scene_id: int, gt) -> str:
         raise InputError(f"instance {gt.index}: {e}", ds.scene_dir(scene_id) / "scene_objaversepose.json") from None
 
 
-def _object_symmetry(ds: BopDataset, scene_id: int, gt) -> object:
+def _object_symmetry(ds: BopDataset, scene_id: int, gt: GtInstance) -> str | dict:
     """The GT's symmetry: the sidecar label when present, else the BOP model_info."""
     if gt.extra.get("symmetry") is not None:
         return _label(ds, scene_id, gt)
     return ds.model_info(gt.obj_id)
 
 
-def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progress: Callable | None = None,
-                           oracle_size: bool = False, exclude: set | None = None) -> dict:
+@dataclass
+class _Target:
+    """One ObjaversePose target (a GT instance of the split) and the prediction assigned
+    to it. ``size_g: (3,)`` m, the sidecar's; ``occlusion_level``: the sidecar's, binned."""
+
+    scene_id: int
+    im_id: int
+    inst: int
+    obj_id: int
+    category: str
+    symmetry: str
+    occlusion_level: float
+    gt: GtInstance
+    size_g: np.ndarray
+    pred: Prediction | None
+
+
+def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progress: Callable[[], None] | None = None,
+                           oracle_size: bool = False, exclude: set[tuple[int, int, int]] | None = None,
+                           ) -> ObjaversePoseResult:
     """ObjaversePose protocol for category-level predictions (pose, size, optional shape);
-    ``oracle_size`` and ``exclude`` as in the module docstring."""
+    ``oracle_size`` and ``exclude`` (``(scene_id, im_id, inst)``) as in the module docstring."""
     exclude = exclude or set()
     if not ds.has_sidecar():
         raise InputError("no scene_objaversepose.json: not an ObjaversePose dataset (use --protocol bop19)", ds.split_dir)
-    by_image: dict[tuple, list[Prediction]] = defaultdict(list)
+    by_image: dict[tuple[int, int], list[Prediction]] = defaultdict(list)
     for p in predictions:
         by_image[(p.scene_id, p.im_id)].append(p)
-    records = []
+    records: list[_Target] = []
     used = 0
     for scene_id in ds.scene_ids():
         for im_id in ds.image_ids(scene_id):
@@ -160,13 +201,13 @@ def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progre
                 size = g.extra.get("size")
                 if size is None:
                     raise InputError(f"image {im_id} instance {g.index}: sidecar entry without size", ds.scene_dir(scene_id))
-                records.append({
-                    "scene_id": scene_id, "im_id": im_id, "inst": g.index, "obj_id": g.obj_id,
-                    "category": g.extra.get("category") or f"obj_{g.obj_id:06d}",
-                    "symmetry": _label(ds, scene_id, g),
-                    "occlusion_level": occlusion_bin(g.extra.get("occlusion_level", 0.0)),
-                    "gt": g, "size_g": np.asarray(size, dtype=np.float64), "pred": assigned.get(g.index),
-                })
+                records.append(_Target(
+                    scene_id=scene_id, im_id=im_id, inst=g.index, obj_id=g.obj_id,
+                    category=g.extra.get("category") or f"obj_{g.obj_id:06d}",
+                    symmetry=_label(ds, scene_id, g),
+                    occlusion_level=occlusion_bin(g.extra.get("occlusion_level", 0.0)),
+                    gt=g, size_g=np.asarray(size, dtype=np.float64), pred=assigned.get(g.index),
+                ))
             if progress:
                 progress()
     n = len(records)
@@ -178,145 +219,146 @@ def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progre
     cd_l2 = np.full(n, np.nan)
     cd_sq = np.full(n, np.nan)
     size_from_gt = without_size = 0
-    has = np.array([r["pred"] is not None for r in records], bool)
+    has = np.array([r.pred is not None for r in records], bool)
     # Batched by symmetry label (IoU, rotation) and by object (ADD-S shape points).
-    groups = defaultdict(list)
+    groups: dict[str, list[int]] = defaultdict(list)
     for i, r in enumerate(records):
-        if r["pred"] is not None:
-            groups[r["symmetry"]].append(i)
+        if r.pred is not None:
+            groups[r.symmetry].append(i)
+    predicted = {i: r.pred for i, r in enumerate(records) if r.pred is not None}
     for label, idx in groups.items():
-        R_e = np.array([records[i]["pred"].R for i in idx])
-        t_e = np.array([records[i]["pred"].t for i in idx])
-        R_g = np.array([records[i]["gt"].R for i in idx])
-        t_g = np.array([records[i]["gt"].t / M_TO_MM for i in idx])
-        size_g = np.array([records[i]["size_g"] for i in idx])
-        size_e, sized = [], []
+        R_e = np.array([predicted[i].R for i in idx])
+        t_e = np.array([predicted[i].t for i in idx])
+        R_g = np.array([records[i].gt.R for i in idx])
+        t_g = np.array([records[i].gt.t / M_TO_MM for i in idx])
+        size_g = np.array([records[i].size_g for i in idx])
+        size_list, sized_list = [], []
         for i in idx:
-            s = records[i]["pred"].size
+            s = predicted[i].size
             if s is None:
                 without_size += 1
                 if oracle_size:
                     size_from_gt += 1
-                    s = records[i]["size_g"]
-            sized.append(s is not None)
-            size_e.append(records[i]["size_g"] if s is None else s)  # placeholder where unsized: IoU set to 0 below
-        size_e, sized = np.array(size_e), np.array(sized)
+                    s = records[i].size_g
+            sized_list.append(s is not None)
+            size_list.append(records[i].size_g if s is None else s)  # placeholder where unsized: IoU set to 0 below
+        size_e, sized = np.array(size_list), np.array(sized_list)
         box_iou = iou_3d_symmetric_batch(size_e, np.array([_T(R, t) for R, t in zip(R_e, t_e)]), size_g,
                                          np.array([_T(R, t) for R, t in zip(R_g, t_g)]), label)
         iou[idx] = np.where(sized, box_iou, 0.0)  # no size, no box: a failure at every threshold
         rot[idx] = rotation_error_batch(R_e, R_g, label)
         trans[idx] = translation_error_batch(t_e, t_g)
-    by_shape = defaultdict(list)
+    by_shape: dict[str, list[int]] = defaultdict(list)
     for i, r in enumerate(records):
-        f = r["gt"].extra.get("shape_points_file")
-        if r["pred"] is not None and f:
+        f = r.gt.extra.get("shape_points_file")
+        if r.pred is not None and f:
             by_shape[f].append(i)
     for f, idx in by_shape.items():
         pts = ds.shape_points(f)
-        pose_args = (np.array([records[i]["pred"].R for i in idx]), np.array([records[i]["pred"].t for i in idx]),
-                     np.array([records[i]["gt"].R for i in idx]), np.array([records[i]["gt"].t / M_TO_MM for i in idx]), pts)
+        pose_args = (np.array([predicted[i].R for i in idx]), np.array([predicted[i].t for i in idx]),
+                     np.array([records[i].gt.R for i in idx]), np.array([records[i].gt.t / M_TO_MM for i in idx]), pts)
         adds_m[idx] = adds_batch(*pose_args)
         add_m[idx] = add_batch(*pose_args)
         for i in idx:
-            sp = records[i]["pred"].shape_points
+            sp = predicted[i].shape_points
             if sp is not None:
                 cd_l2[i] = chamfer(sp, pts, "foundationpose")
                 cd_sq[i] = chamfer(sp, pts, "pytorch3d")
 
-    cats = [r["category"] for r in records]
-    levels = np.array([r["occlusion_level"] for r in records])
+    cats = np.asarray([r.category for r in records])
+    levels = np.array([r.occlusion_level for r in records])
 
-    def iou_block(mask) -> dict:
-        out = {}
+    def iou_block(mask: np.ndarray) -> IouBlock:
+        rates = {}
+        sel = iou[mask]
         for thr in IOU_THRESHOLDS:
-            sel = iou[mask]
-            out[f"iou{int(thr * 100)}"] = float(np.mean(sel >= thr)) if len(sel) else float("nan")
-            out[f"iou{int(thr * 100)}_strict"] = float(np.mean(sel > thr)) if len(sel) else float("nan")
-        out["n"] = int(mask.sum())
-        return out
+            rates[f"iou{int(thr * 100)}"] = float(np.mean(sel >= thr)) if len(sel) else float("nan")
+            rates[f"iou{int(thr * 100)}_strict"] = float(np.mean(sel > thr)) if len(sel) else float("nan")
+        return IouBlock(**rates, n=int(mask.sum()))
 
-    def pose_block(mask) -> dict:
-        out = _rotation_summary(rot[mask], np.asarray(cats)[mask])
-        out["mean_trans_err_cm"] = _nanmean(trans[mask] * 100.0)
-        for n_deg, m_cm in NDEG_MCM:
-            out[f"{n_deg}deg{m_cm}cm"] = float(np.mean(n_deg_m_cm(rot[mask], trans[mask], n_deg, m_cm))) if mask.any() else float("nan")
-        out["adds_auc"] = auc(np.where(np.isfinite(adds_m[mask]), adds_m[mask], np.nan), 0.1, "foundationpose")
-        out["adds_auc_voc"] = auc(np.where(np.isfinite(adds_m[mask]), adds_m[mask], np.nan), 0.1, "voc")
-        out["add_auc"] = auc(np.where(np.isfinite(add_m[mask]), add_m[mask], np.nan), 0.1, "foundationpose")
-        out["chamfer_l2_mean_m"] = _nanmean(cd_l2[mask])
-        out["chamfer_sq_sum_m2"] = _nanmean(cd_sq[mask])
-        out["coverage"] = float(np.mean(has[mask])) if mask.any() else float("nan")
-        return out
+    def iou_blocks(mask: np.ndarray) -> dict[str, IouBlock]:
+        """``{"all": ..., "0%": ..., "25%": ...}`` of the targets in ``mask``."""
+        return {"all": iou_block(mask), **{level_key(lv): iou_block(mask & (levels == lv)) for lv in OCCLUSION_LEVELS}}
+
+    def pose_fields(mask: np.ndarray) -> dict:
+        """The keyword arguments of an :class:`ObjaversePoseBlock` but ``iou``."""
+        ndeg = {f"acc_{n_deg}deg{m_cm}cm": float(np.mean(n_deg_m_cm(rot[mask], trans[mask], n_deg, m_cm)))
+                if mask.any() else float("nan") for n_deg, m_cm in NDEG_MCM}
+        adds = np.where(np.isfinite(adds_m[mask]), adds_m[mask], np.nan)
+        add = np.where(np.isfinite(add_m[mask]), add_m[mask], np.nan)
+        return {
+            "rotation": _rotation_summary(rot[mask], cats[mask].tolist()),
+            "mean_trans_err_cm": _nanmean(trans[mask] * 100.0), **ndeg,
+            "adds_auc": auc(adds, 0.1, "foundationpose"), "adds_auc_voc": auc(adds, 0.1, "voc"),
+            "add_auc": auc(add, 0.1, "foundationpose"),
+            "chamfer_l2_mean_m": _nanmean(cd_l2[mask]), "chamfer_sq_sum_m2": _nanmean(cd_sq[mask]),
+            "coverage": float(np.mean(has[mask])) if mask.any() else float("nan"),
+        }
 
     all_mask = np.ones(n, bool)
-    summary = {"iou": {"all": iou_block(all_mask)}, **pose_block(all_mask)}
-    for lv in OCCLUSION_LEVELS:
-        summary["iou"][level_key(lv)] = iou_block(levels == lv)
+    times: dict[tuple[int, int], float] = {(p.scene_id, p.im_id): p.time for p in predictions if p.time >= 0}
+    summary = ObjaversePoseSummary(iou=iou_blocks(all_mask), **pose_fields(all_mask),
+                                   mean_time_per_image_s=float(np.mean(list(times.values()))) if times else None)
     per_category = {}
-    for c in sorted(set(cats)):
-        m = np.asarray(cats) == c
-        block = {"iou": {"all": iou_block(m)}, **pose_block(m)}
-        for lv in OCCLUSION_LEVELS:
-            block["iou"][level_key(lv)] = iou_block(m & (levels == lv))
-        per_category[c] = block
-    curves = {
-        "iou_thresholds": CURVE_IOU.tolist(),
-        "iou_success": {
+    for c in sorted(set(cats.tolist())):
+        m = cats == c
+        per_category[c] = ObjaversePoseBlock(iou=iou_blocks(m), **pose_fields(m))
+    curves = ObjaversePoseCurves(
+        iou_thresholds=CURVE_IOU.tolist(),
+        iou_success={
             level_key(lv): [float(np.mean(iou[levels == lv] >= t)) if (levels == lv).any() else None for t in CURVE_IOU]
             for lv in OCCLUSION_LEVELS
         },
-        "rotation_errors_deg": rot.tolist(),
-    }
+        rotation_errors_deg=rot.tolist(),
+    )
     instances = [
-        {"scene_id": r["scene_id"], "im_id": r["im_id"], "inst": r["inst"], "obj_id": r["obj_id"], "category": r["category"],
-         "symmetry": r["symmetry"], "occlusion_level": r["occlusion_level"], "has_prediction": bool(has[i]),
-         "iou": float(iou[i]), "rot_err_deg": float(rot[i]), "trans_err_m": float(trans[i]),
-         "adds_m": float(adds_m[i]) if np.isfinite(adds_m[i]) else None,
-         "add_m": float(add_m[i]) if np.isfinite(add_m[i]) else None,
-         "chamfer_l2_m": float(cd_l2[i]), "chamfer_sq_m2": float(cd_sq[i])}
+        InstanceScore(
+            scene_id=r.scene_id, im_id=r.im_id, inst=r.inst, obj_id=r.obj_id, category=r.category,
+            symmetry=r.symmetry, occlusion_level=r.occlusion_level, has_prediction=bool(has[i]),
+            iou=float(iou[i]), rot_err_deg=float(rot[i]), trans_err_m=float(trans[i]),
+            adds_m=float(adds_m[i]) if np.isfinite(adds_m[i]) else None,
+            add_m=float(add_m[i]) if np.isfinite(add_m[i]) else None,
+            chamfer_l2_m=float(cd_l2[i]), chamfer_sq_m2=float(cd_sq[i]))
         for i, r in enumerate(records)
     ]
-    unmatched = len(predictions) - used
-    times: dict[tuple, float] = {(p.scene_id, p.im_id): p.time for p in predictions if p.time >= 0}
-    summary["mean_time_per_image_s"] = float(np.mean(list(times.values()))) if times else None
-    return {"protocol": "objaversepose", "summary": summary, "per_category": per_category, "curves": curves,
-            "instances": instances, "n_targets": n, "n_predictions": len(predictions), "n_unassigned_predictions": unmatched,
-            "n_without_size": without_size, "n_sizes_from_gt": size_from_gt, "oracle_size": bool(oracle_size),
-            "n_excluded_targets": len(exclude)}
+    return ObjaversePoseResult(
+        summary=summary, per_category=per_category, curves=curves, instances=instances, n_targets=n,
+        n_predictions=len(predictions), n_unassigned_predictions=len(predictions) - used, n_without_size=without_size,
+        n_sizes_from_gt=size_from_gt, oracle_size=bool(oracle_size), n_excluded_targets=len(exclude))
 
 
 def evaluate_bop19(
     ds: BopDataset, estimates: list[BopEstimate], with_vsd: bool = True, max_step: float = 0.01,
-    progress: Callable | None = None, vsd_delta_mm: float = VSD_DELTA_MM,
-) -> dict:
+    progress: Callable[[], None] | None = None, vsd_delta_mm: float = VSD_DELTA_MM,
+) -> BopResult:
     """BOP19 protocol for a results CSV: AR_VSD, AR_MSSD, AR_MSPD, AR, plus ADD-S AUC.
-    ``vsd_delta_mm``: VSD's misalignment tolerance δ (BOP19: 15 mm; bop_toolkit uses
-    5 mm for ITODD)."""
+    ``max_step``: rad, discretization of continuous symmetries; ``vsd_delta_mm``: VSD's
+    misalignment tolerance δ (BOP19: 15 mm; bop_toolkit uses 5 mm for ITODD)."""
     targets = ds.targets() or make_targets(ds)
-    groups: dict[tuple, int] = {}
+    groups: dict[tuple[int, int, int], int] = {}
     for tg in targets:
         try:
             groups[(int(tg["scene_id"]), int(tg["im_id"]), int(tg["obj_id"]))] = int(tg.get("inst_count", 1))
         except (KeyError, ValueError, TypeError):
             raise InputError(f"bad target entry {tg!r}", ds.root / "test_targets_bop19.json") from None
-    by_key: dict[tuple, list[BopEstimate]] = defaultdict(list)
+    by_key: dict[tuple[int, int, int], list[BopEstimate]] = defaultdict(list)
     for e in estimates:
         key = (e.scene_id, e.im_id, e.obj_id)
         if key in groups:
             by_key[key].append(e)
     n_taus, n_th = len(VSD_TAUS), len(VSD_THRESHOLDS)
-    tp = defaultdict(lambda: {"mssd": np.zeros(len(MSSD_THRESHOLDS)), "mspd": np.zeros(len(MSPD_THRESHOLDS)),
-                              "vsd": np.zeros((n_taus, n_th)), "n": 0})
-    adds_err: dict[int, list] = defaultdict(list)
+    tp: dict[int, _TruePositives] = defaultdict(lambda: _TruePositives(
+        np.zeros(len(MSSD_THRESHOLDS)), np.zeros(len(MSPD_THRESHOLDS)), np.zeros((n_taus, n_th))))
+    adds_err: dict[int, list[float]] = defaultdict(list)
     renderers: dict[int, ModelRenderer] = {}
-    test_dist_cache: dict = {}
-    times: dict[tuple, float] = {}
+    test_dist_cache: dict[tuple[int, int], np.ndarray] = {}
+    times: dict[tuple[int, int], float] = {}
     for (scene_id, im_id, obj_id), n_inst in sorted(groups.items()):
         acc = tp[obj_id]
         gts = [g for g in ds.gt(scene_id, im_id) if g.obj_id == obj_id]
         has_info = all("visib_fract" in g.info for g in gts)
         valid = np.array([g.visib_fract >= VISIB_MIN if has_info else True for g in gts], bool)
-        acc["n"] += n_inst
+        acc.n += n_inst
         ests = sorted(by_key.get((scene_id, im_id, obj_id), []), key=lambda e: -e.score)[:n_inst]
         if not ests or not gts:
             adds_err[obj_id].extend([np.inf] * int(valid.sum()))
@@ -342,23 +384,24 @@ def evaluate_bop19(
         e_adds = adds_batch(R_e, t_e, R_g, t_g, pts).reshape(n_e, n_g) / M_TO_MM
         for i, thr in enumerate(MSSD_THRESHOLDS):
             m = match_bop19(e_mssd, scores, thr)
-            acc["mssd"][i] += np.count_nonzero((m >= 0) & valid[np.maximum(m, 0)])
+            acc.mssd[i] += np.count_nonzero((m >= 0) & valid[np.maximum(m, 0)])
         for i, thr in enumerate(MSPD_THRESHOLDS):
             m = match_bop19(e_mspd, scores, thr)
-            acc["mspd"][i] += np.count_nonzero((m >= 0) & valid[np.maximum(m, 0)])
+            acc.mspd[i] += np.count_nonzero((m >= 0) & valid[np.maximum(m, 0)])
         if with_vsd:
             if obj_id not in renderers:
                 renderers[obj_id] = ModelRenderer(ds.model(obj_id))
             rend = renderers[obj_id]
-            key = (scene_id, im_id)
-            if key not in test_dist_cache:
+            image_key = (scene_id, im_id)
+            if image_key not in test_dist_cache:
                 test_dist_cache.clear()
-                test_dist_cache[key] = depth_to_distance(ds.depth_mm(scene_id, im_id), K)
-            d_test = test_dist_cache[key]
+                test_dist_cache[image_key] = depth_to_distance(ds.depth_mm(scene_id, im_id), K)
+            d_test = test_dist_cache[image_key]
             if d_test.shape != (height, width):
                 raise InputError(f"depth image {im_id} is {d_test.shape[1]}x{d_test.shape[0]}, camera says {width}x{height}", ds.scene_dir(scene_id))
 
-            def render(R, t, rend=rend, K=K, width=width, height=height):
+            def render(R: np.ndarray, t: np.ndarray, rend: ModelRenderer = rend, K: np.ndarray = K, width: int = width,
+                       height: int = height) -> tuple[tuple[int, int, int, int] | None, np.ndarray]:
                 roi = rend.roi(K, R, t, width, height)
                 if roi is None:
                     return None, np.zeros((height, width))
@@ -379,7 +422,7 @@ def evaluate_bop19(
             for ti in range(n_taus):
                 for hi, thr in enumerate(VSD_THRESHOLDS):
                     m = match_bop19(e_vsd[:, :, ti], scores, thr)
-                    acc["vsd"][ti, hi] += np.count_nonzero((m >= 0) & valid[np.maximum(m, 0)])
+                    acc.vsd[ti, hi] += np.count_nonzero((m >= 0) & valid[np.maximum(m, 0)])
         m = match_bop19(e_adds, scores, np.inf)
         per_gt = np.full(n_g, np.inf)
         for i, j in enumerate(m):
@@ -389,78 +432,96 @@ def evaluate_bop19(
         if progress:
             progress()
 
-    def scores_of(blocks) -> dict:
-        n = sum(b["n"] for b in blocks)
+    def scores_fields(blocks: list[_TruePositives]) -> dict:
+        """The keyword arguments of :class:`BopScores` but ``adds_auc``."""
+        n = sum(b.n for b in blocks)
         if n == 0:
-            return {"AR": float("nan"), "AR_VSD": float("nan"), "AR_MSSD": float("nan"), "AR_MSPD": float("nan"), "n_targets": 0}
-        mssd_rec = sum(b["mssd"] for b in blocks) / n
-        mspd_rec = sum(b["mspd"] for b in blocks) / n
-        vsd_rec = sum(b["vsd"] for b in blocks) / n
-        out = {"AR_MSSD": float(mssd_rec.mean()), "AR_MSPD": float(mspd_rec.mean()), "n_targets": int(n),
+            return {"ar": float("nan"), "ar_vsd": float("nan"), "ar_mssd": float("nan"), "ar_mspd": float("nan"),
+                    "n_targets": 0}
+        # true-positive counts: integers held as floats, so the sum is exact in any order
+        mssd_rec = np.sum([b.mssd for b in blocks], axis=0) / n
+        mspd_rec = np.sum([b.mspd for b in blocks], axis=0) / n
+        vsd_rec = np.sum([b.vsd for b in blocks], axis=0) / n
+        out = {"ar_mssd": float(mssd_rec.mean()), "ar_mspd": float(mspd_rec.mean()), "n_targets": int(n),
                "recall_mssd": mssd_rec.tolist(), "recall_mspd": mspd_rec.tolist()}
         if with_vsd:
-            out["AR_VSD"] = float(vsd_rec.mean())
+            out["ar_vsd"] = float(vsd_rec.mean())
             out["recall_vsd"] = vsd_rec.tolist()
-            out["AR"] = float((out["AR_VSD"] + out["AR_MSSD"] + out["AR_MSPD"]) / 3.0)
+            out["ar"] = float((out["ar_vsd"] + out["ar_mssd"] + out["ar_mspd"]) / 3.0)
         else:
-            out["AR_VSD"] = float("nan")
-            out["AR"] = float("nan")
+            out["ar_vsd"] = float("nan")
+            out["ar"] = float("nan")
         return out
 
-    summary = scores_of(list(tp.values()))
     all_adds = np.concatenate([np.asarray(v, dtype=np.float64) for v in adds_err.values()]) if adds_err else np.zeros(0)
     all_adds = np.where(np.isfinite(all_adds), all_adds, np.nan)
-    summary["adds_auc"] = auc(all_adds, 0.1, "foundationpose")
-    summary["adds_auc_voc"] = auc(all_adds, 0.1, "voc")
     valid_times = [t for t in times.values() if t >= 0]
-    summary["mean_time_per_image_s"] = float(np.mean(valid_times)) if valid_times else None
+    summary = BopSummary(**scores_fields(list(tp.values())), adds_auc=auc(all_adds, 0.1, "foundationpose"),
+                         adds_auc_voc=auc(all_adds, 0.1, "voc"),
+                         mean_time_per_image_s=float(np.mean(valid_times)) if valid_times else None)
     per_object = {}
     for obj_id in sorted(tp):
-        block = scores_of([tp[obj_id]])
         a = np.asarray(adds_err.get(obj_id, []), dtype=np.float64)
-        block["adds_auc"] = auc(np.where(np.isfinite(a), a, np.nan), 0.1, "foundationpose")
-        per_object[f"obj_{obj_id:06d}"] = block
-    return {"protocol": "bop19", "summary": summary, "per_category": per_object,
-            "curves": {"mssd_thresholds": MSSD_THRESHOLDS.tolist(), "mspd_thresholds": MSPD_THRESHOLDS.tolist()},
-            "n_targets": summary["n_targets"], "n_estimates": len(estimates), "vsd": with_vsd}
+        per_object[f"obj_{obj_id:06d}"] = BopScores(**scores_fields([tp[obj_id]]),
+                                                    adds_auc=auc(np.where(np.isfinite(a), a, np.nan), 0.1, "foundationpose"))
+    return BopResult(summary=summary, per_category=per_object,
+                     curves=BopCurves(MSSD_THRESHOLDS.tolist(), MSPD_THRESHOLDS.tolist()),
+                     n_targets=summary.n_targets, n_estimates=len(estimates), vsd=with_vsd)
 
 
-def evaluate_relative_rotation(ds: BopDataset, pairs: list[RelativePair], expected: list[tuple] | None = None) -> dict:
+@dataclass
+class _TruePositives:
+    """BOP19 true-positive counts of one object: per MSSD / MSPD threshold, per VSD
+    ``(tau, threshold)``; ``n``: targets (GT instances to find)."""
+
+    mssd: np.ndarray
+    mspd: np.ndarray
+    vsd: np.ndarray
+    n: int = 0
+
+
+def evaluate_relative_rotation(ds: BopDataset, pairs: list[RelativePair],
+                               expected: list[tuple[int, int, int, int]] | None = None) -> RelativeRotationResult:
     """Relative-rotation protocol: symmetry-aware error of ``R_rel`` against
     ``R_query R_ref^T``, i.e. ``rotation_error(R_rel R_ref, R_query, symmetry)``.
     ``expected``: the pair list ``[(scene_id, obj_id, ref_im_id, query_im_id)]`` every
     method is scored on (missing pairs fail, others are counted, not scored)."""
-    errs, cats, recs = [], [], []
+    errs: list[float] = []
+    cats: list[str] = []
+    recs: list[PairScore] = []
     not_listed = 0
+    keyed: list[tuple[tuple[int, int, int, int], RelativePair | None]] = [
+        ((p.scene_id, p.obj_id, p.ref_im_id, p.query_im_id), p) for p in pairs]
     if expected is not None:
-        given = {(p.scene_id, p.obj_id, p.ref_im_id, p.query_im_id): p for p in pairs}
+        given = dict(keyed)
         not_listed = len(set(given) - set(expected))
-        pairs = [given.get(k) or RelativePair(*k, R=None) for k in expected]
-    times = [p.time for p in pairs if p.time >= 0]
-    for p in pairs:
-        gr = _pick_instance(ds, p.scene_id, p.ref_im_id, p.obj_id, p.inst)
-        gq = _pick_instance(ds, p.scene_id, p.query_im_id, p.obj_id, p.inst)
-        sym = _object_symmetry(ds, p.scene_id, gq)
-        e = float("nan") if p.R is None else float(rotation_error_batch((p.R @ gr.R)[None], gq.R[None], sym)[0])
-        cat = gq.extra.get("category") or f"obj_{p.obj_id:06d}"
+        keyed = [(k, given.get(k)) for k in expected]  # None: no answer, a failure
+    times = [p.time for _, p in keyed if p is not None and p.time >= 0]
+    for (scene_id, obj_id, ref_im_id, query_im_id), p in keyed:
+        inst = p.inst if p is not None else None
+        gr = _pick_instance(ds, scene_id, ref_im_id, obj_id, inst)
+        gq = _pick_instance(ds, scene_id, query_im_id, obj_id, inst)
+        sym = _object_symmetry(ds, scene_id, gq)
+        e = float("nan") if p is None else float(rotation_error_batch((p.R @ gr.R)[None], gq.R[None], sym)[0])
+        cat = gq.extra.get("category") or f"obj_{obj_id:06d}"
         errs.append(e)
         cats.append(cat)
-        recs.append({"scene_id": p.scene_id, "obj_id": p.obj_id, "ref_im_id": p.ref_im_id, "query_im_id": p.query_im_id,
-                     "category": cat, "rot_err_deg": e})
-    summary = _rotation_summary(errs, cats)
-    summary["n_pairs"] = len(pairs)
-    summary["coverage"] = float(np.mean(np.isfinite(errs))) if errs else float("nan")
-    summary["mean_time_per_pair_s"] = float(np.mean(times)) if times else None
+        recs.append(PairScore(scene_id, obj_id, ref_im_id, query_im_id, cat, e))
+    summary = RelativeRotationSummary(
+        rotation=_rotation_summary(errs, cats), n_pairs=len(keyed),
+        coverage=float(np.mean(np.isfinite(errs))) if errs else float("nan"),
+        mean_time_per_pair_s=float(np.mean(times)) if times else None)
     per_category = {}
     for c in sorted(set(cats)):
         m = np.asarray(cats) == c
-        per_category[c] = {**_rotation_summary(np.asarray(errs)[m], np.asarray(cats)[m]), "n_pairs": int(m.sum())}
-    return {"protocol": "relative-rotation", "summary": summary, "per_category": per_category,
-            "curves": {"rotation_errors_deg": errs}, "instances": recs, "pair_list": "canonical" if expected else "file",
-            "n_pairs_not_in_list": not_listed}
+        per_category[c] = RelativeRotationBlock(rotation=_rotation_summary(np.asarray(errs)[m], np.asarray(cats)[m].tolist()),
+                                                n_pairs=int(m.sum()))
+    return RelativeRotationResult(summary=summary, per_category=per_category,
+                                  curves=RelativeRotationCurves(errs), instances=recs,
+                                  pair_list="canonical" if expected else "file", n_pairs_not_in_list=not_listed)
 
 
-def _pick_instance(ds: BopDataset, scene_id: int, im_id: int, obj_id: int, inst: int | None):
+def _pick_instance(ds: BopDataset, scene_id: int, im_id: int, obj_id: int, inst: int | None) -> GtInstance:
     gts = ds.gt(scene_id, im_id)
     if inst is not None:
         if not 0 <= inst < len(gts) or gts[inst].obj_id != obj_id:

@@ -21,10 +21,11 @@ of the dataset's GT files, so every method and ``poseforge eval`` see the same p
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from ..bop.reader import BopDataset
+from ..bop.reader import BopDataset, GtInstance
 
 REFERENCE_BASED = "reference-based"
 GENERATED_MODEL = "generated-model"
@@ -33,22 +34,26 @@ FULLY_VISIBLE_FRACT = 0.95
 MIN_PAIR_ANGLE_DEG = 1.0
 
 
-def camera_direction(g) -> np.ndarray:
-    """Unit direction from the object origin to the camera, object frame: −Rᵀ t."""
+def camera_direction(g: GtInstance) -> np.ndarray:
+    """Unit direction ``(3,)`` from the object origin to the camera, object frame: −Rᵀ t."""
     c = -np.asarray(g.R).T @ np.asarray(g.t, dtype=np.float64)
-    return c / max(np.linalg.norm(c), 1e-12)
+    return c / max(float(np.linalg.norm(c)), 1e-12)
 
 
-def _fully_visible(g) -> bool:
+def _fully_visible(g: GtInstance) -> bool:
     if g.extra.get("occlusion_level") is not None:
         return float(g.extra["occlusion_level"]) <= 1e-6
     return g.visib_fract >= FULLY_VISIBLE_FRACT
 
 
-def _candidates(ds: BopDataset) -> dict[tuple, list]:
+#: ``(im_id, gt)`` of one image where an object appears once.
+_View = tuple[int, GtInstance]
+
+
+def _candidates(ds: BopDataset) -> dict[tuple[int, int], list[_View]]:
     """``(scene_id, obj_id) → [(im_id, gt)]`` of images where the object appears once,
     in image order; the first entry of each list is the scene's first image of it."""
-    out: dict[tuple, list] = {}
+    out: dict[tuple[int, int], list[_View]] = {}
     for scene_id in ds.scene_ids():
         for im_id in ds.image_ids(scene_id):
             gts = ds.gt(scene_id, im_id)
@@ -69,7 +74,8 @@ class Anchor:
     inst: int
 
 
-def _anchor_and_candidates(entries: list) -> tuple:
+def _anchor_and_candidates(entries: list[_View]) -> tuple[_View, list[_View]]:
+    """The anchor view and the fully visible candidates (rule in the module docstring)."""
     ref_dir = camera_direction(entries[0][1])
     full = [(i, g) for i, g in entries if _fully_visible(g)]
     if not full:
@@ -80,7 +86,7 @@ def _anchor_and_candidates(entries: list) -> tuple:
     return full[k], full
 
 
-def anchor_views(ds: BopDataset) -> dict[tuple, Anchor]:
+def anchor_views(ds: BopDataset) -> dict[tuple[int, int], Anchor]:
     """The anchor of every ``(scene_id, obj_id)`` (rule in the module docstring)."""
     out = {}
     for (scene_id, obj_id), entries in _candidates(ds).items():
@@ -89,13 +95,13 @@ def anchor_views(ds: BopDataset) -> dict[tuple, Anchor]:
     return out
 
 
-def anchor_targets(ds: BopDataset) -> set[tuple]:
+def anchor_targets(ds: BopDataset) -> set[tuple[int, int, int]]:
     """``(scene_id, im_id, inst)`` of every anchor instance (left out of scoring in the
     anchor modes)."""
     return {(a.scene_id, a.im_id, a.inst) for a in anchor_views(ds).values()}
 
 
-def canonical_pairs(ds: BopDataset) -> list[tuple]:
+def canonical_pairs(ds: BopDataset) -> list[tuple[int, int, int, int]]:
     """The relative-rotation pair list: ``(scene_id, obj_id, ref_im_id, query_im_id)``
     (rule in the module docstring), sorted."""
     out = []
@@ -113,12 +119,10 @@ def canonical_pairs(ds: BopDataset) -> list[tuple]:
 PAIRS_FILE = "relative_rotation_pairs.json"
 
 
-def write_pair_list(dataset_dir) -> int:
+def write_pair_list(dataset_dir: str | Path) -> int:
     """Write :func:`canonical_pairs` of the BOP dataset at ``dataset_dir`` to
     ``dataset_dir/relative_rotation_pairs.json`` (atomic): ``{"rule", "pairs": [{scene_id,
     obj_id, ref_im_id, query_im_id}]}``; returns the number of pairs."""
-    from pathlib import Path
-
     from ..io_utils import write_json
 
     pairs = canonical_pairs(BopDataset(dataset_dir))

@@ -1,6 +1,8 @@
 """Evaluate result files: choose the protocol per file, convert units, collect errors."""
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 from ..bop.reader import BopDataset
@@ -17,6 +19,7 @@ from .predictions import (
 )
 from .protocols import evaluate_bop19, evaluate_objaversepose, evaluate_relative_rotation
 from .references import ANCHOR_MODES, anchor_targets, canonical_pairs
+from .results import EvaluationResult, ObjaversePoseResult
 
 ORACLE_SIZE_MARK = " [GT size]"
 
@@ -33,7 +36,7 @@ def default_protocol(ds: BopDataset, path: Path) -> str:
 
 
 def evaluate_file(ds: BopDataset, path: str | Path, protocol: str | None = None, with_vsd: bool = True,
-                  vsd_delta_mm: float = VSD_DELTA_MM, oracle_size: bool = False) -> tuple[str, dict]:
+                  vsd_delta_mm: float = VSD_DELTA_MM, oracle_size: bool = False) -> tuple[str, EvaluationResult]:
     """``(method name, result)`` for one results file: the JSON's ``method`` when it names
     one (as the predictions schema documents), else the file stem. ``oracle_size``: a
     prediction without a size gets the GT's (ObjaversePose protocol); otherwise it fails.
@@ -66,20 +69,20 @@ def evaluate_file(ds: BopDataset, path: str | Path, protocol: str | None = None,
     preds, meta = read_prediction_file(path)
     exclude = anchor_targets(ds) if meta.get("query_mode") in ANCHOR_MODES else None
     res = evaluate_objaversepose(ds, preds, oracle_size=oracle_size, exclude=exclude)
-    res["query_mode"] = meta.get("query_mode")
-    return meta["method"] or method, res
+    return meta["method"] or method, replace(res, query_mode=meta.get("query_mode"), query_mode_stated=True)
 
 
 def evaluate_files(ds: BopDataset, paths: list[str | Path], protocol: str | None = None, with_vsd: bool = True,
-                   on_error=None, vsd_delta_mm: float = VSD_DELTA_MM, oracle_size: bool = False) -> dict[str, dict]:
+                   on_error: Callable[[Path, PoseforgeError], None] | None = None, vsd_delta_mm: float = VSD_DELTA_MM,
+                   oracle_size: bool = False) -> dict[str, EvaluationResult]:
     """Results of several files, one entry per method; a broken file is reported through
     ``on_error(path, error)`` and skipped, never stopping the others. A method that got
     GT sizes (``oracle_size``) is named ``"<method> [GT size]"`` in every table."""
-    out: dict[str, dict] = {}
+    out: dict[str, EvaluationResult] = {}
     for p in paths:
         try:
             name, res = evaluate_file(ds, p, protocol, with_vsd, vsd_delta_mm, oracle_size)
-            if res.get("n_sizes_from_gt"):
+            if isinstance(res, ObjaversePoseResult) and res.n_sizes_from_gt:
                 name += ORACLE_SIZE_MARK
         except PoseforgeError as e:
             if on_error is None:
