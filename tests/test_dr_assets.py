@@ -106,14 +106,18 @@ def test_external_variants_aligned_and_wrong_shapes_rejected(catalog, tmp_path):
     diameter = catalog.records["crate"].diameter
     for path, T in zip(ok, transforms, strict=True):
         r = check_external_variant(path, ref, diameter)
-        assert r["accepted"] and r["error"]["relative"] < 0.01, r
-        assert r["scale"] == pytest.approx(1.0 / np.cbrt(np.linalg.det(T[:3, :3])), rel=0.01)
+        assert r.accepted and r.error is not None and r.error.relative < 0.01, r
+        assert r.error.relative == pytest.approx(r.error.p95_m / diameter) and r.reason is None
+        assert r.scale == pytest.approx(1.0 / np.cbrt(np.linalg.det(T[:3, :3])), rel=0.01)
+        assert list(r.to_dict()["error"]) == ["p95_m", "mean_m", "max_m", "relative"]  # the JSON of variant records
     r = check_external_variant(bad, ref, diameter)
-    assert not r["accepted"] and "not the same shape" in r["reason"] and r["error"]["relative"] > 0.05
+    assert not r.accepted and "not the same shape" in r.reason and r.error.relative > 0.05
     broken = tmp_path / "ext" / "crate" / "broken.glb"
     broken.write_bytes(b"not a glb")
     r = check_external_variant(broken, ref, diameter)
-    assert not r["accepted"] and "broken.glb" in r["reason"]
+    assert not r.accepted and "broken.glb" in r.reason
+    assert r.to_dict() == {"path": str(broken), "accepted": False, "T_canonical_variant": None, "scale": None,
+                           "error": None, "reason": r.reason}
 
 
 def test_alignment_recovers_the_similarity_of_an_asymmetric_model(catalog):
@@ -129,16 +133,17 @@ def test_alignment_recovers_the_similarity_of_an_asymmetric_model(catalog):
 def test_bop_models_folder(tmp_path):
     root = make_bop_models(tmp_path / "models")
     models, problems = scan_bop_models(root)
-    assert [m["obj_id"] for m in models] == [1, 2]
+    assert [m.obj_id for m in models] == [1, 2]
     assert len(problems) == 1 and "obj_000003.ply" in problems[0]["path"]
     info = json.loads((root / "models_info.json").read_text())
     for m in models:
-        mesh = load_bop_model(m["ply"])
-        ext = np.array([info[str(m["obj_id"])][k] for k in ("size_x", "size_y", "size_z")]) / 1000.0
+        assert m.diameter_m == pytest.approx(info[str(m.obj_id)]["diameter"] / 1000.0)
+        mesh = load_bop_model(m.ply)
+        ext = np.array([info[str(m.obj_id)][k] for k in ("size_x", "size_y", "size_z")]) / 1000.0
         np.testing.assert_allclose(mesh.extents, ext, atol=1e-6)  # mm → m, own metric size
         np.testing.assert_allclose(mesh.bounds.mean(axis=0), 0.0, atol=1e-9)  # bbox centre at the origin
         tex = np.asarray(mesh.visual.material.baseColorTexture.convert("RGB"))
-        if m["obj_id"] == 1:  # the PLY's own texture file, yellow with dark stripes
+        if m.obj_id == 1:  # the PLY's own texture file, yellow with dark stripes
             assert tex.reshape(-1, 3).max(axis=0).tolist() == [230, 200, 20]
         else:  # vertex colours baked: both colours present
             flat = tex.reshape(-1, 3).astype(int)

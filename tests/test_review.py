@@ -396,8 +396,15 @@ def test_panel_summary(catalog):
     session.mark_loaded("box-a")
     session.update("box-a", lambda e: setattr(e, "delta", review.rotate_delta(e.delta, "y", 90.0)))
     info = review.panel_summary(session, check_disk=True)
-    assert info["position"] == "1 / 3" and info["record"] == "box-a" and info["dirty"] and info["dirty_count"] == 1
-    assert info["pending"] == ["pose: rotated 90°"]  # box symmetry maps onto itself under 90° about y
-    assert info["warnings"] == ["missing-texture: lid.png"] and not info["reviewed"]
-    assert info["changed_on_disk"] == [] and info["size"].startswith("0.200 × 0.100 × 0.050")
-    assert str(info["progress"]) == "1 / 3 reviewed (1 / 3 in filter)"
+    assert info.position == "1 / 3" and info.record == "box-a" and info.dirty and info.dirty_count == 1
+    assert info.pending == ["pose: rotated 90°"]  # box symmetry maps onto itself under 90° about y
+    assert info.warnings == ["missing-texture: lid.png"] and not info.reviewed
+    assert info.changed_on_disk == [] and info.size.startswith("0.200 × 0.100 × 0.050")
+    assert str(info.progress) == "1 / 3 reviewed (1 / 3 in filter)"
+    assert list(info.to_dict()) == ["position", "progress", "filter", "record", "dirty_count", "category", "symmetry",
+                                    "pending", "dirty", "size", "scale", "provenance", "warnings", "reviewed",
+                                    "changed_on_disk"]
+    assert info.to_dict()["pending"] == info.pending
+    empty = review.panel_summary(review.ReviewSession(catalog.root, review.RecordFilter(category="no-such-category")))
+    assert empty.record is None and empty.pending == [] and not empty.dirty
+    assert list(empty.to_dict()) == ["position", "progress", "filter", "record", "dirty_count"]

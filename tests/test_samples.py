@@ -100,14 +100,14 @@ def test_true_label_holds_and_nothing_more(written, name):
     group = sym.group(max_step=0.3)
     for G in group[1:]:
         sc = s.rotation_score(G)
-        assert sc["distance"] < 0.005 and (sc["color"] is None or sc["color"] < 0.03), (name, G.round(3), sc)
+        assert sc.distance < 0.005 and (sc.color is None or sc.color < 0.03), (name, G.round(3), sc)
     for axis in "xyz":
         for angle in (np.pi, np.pi / 2):
             R = axis_rotation(axis, angle)
             if sym.order_about[axis] >= (2 if angle == np.pi else 4):
                 continue  # in the group
             sc = s.rotation_score(R)
-            broken = sc["distance"] > 0.01 or sc["outliers"] > 0.01 or (sc["color"] or 0.0) > 0.03
+            broken = sc.distance > 0.01 or sc.outliers > 0.01 or (sc.color or 0.0) > 0.03
             assert broken, (name, axis, angle, sc)
 
 

@@ -51,21 +51,21 @@ class POSEFORGE_PT_review(_Panel, bpy.types.Panel):
         col.prop(props, "least_confident_first")
         col.operator("poseforge.apply_filter", icon="FILTER")
         info = panel_summary(session, shown_delta=state.shown_delta(context.scene))
-        progress = info["progress"]
+        progress = info.progress
         layout.label(text=f"Reviewed {progress.reviewed} / {progress.total}  ·  filter {progress.reviewed_in_filter} / {progress.in_filter}")
         row = layout.row(align=True)
         row.operator("poseforge.step", text="Previous", icon="TRIA_LEFT").offset = -1
-        row.label(text=info["position"])
+        row.label(text=info.position)
         row.operator("poseforge.step", text="Next", icon="TRIA_RIGHT").offset = 1
-        if info["record"] is None:
-            layout.label(text=f"No model matches: {info['filter']}", icon="ERROR")
+        if info.record is None:
+            layout.label(text=f"No model matches: {info.filter}", icon="ERROR")
             return
         box = layout.box()
-        box.label(text=info["record"], icon="CHECKMARK" if info["reviewed"] else "OBJECT_DATA")
-        box.label(text=f"Category: {info['category']}")
-        box.label(text=f"Size: {info['size']}")
-        box.label(text=f"Scale: {info['scale']}  ·  {info['provenance']}")
-        for w in info["warnings"]:
+        box.label(text=info.record, icon="CHECKMARK" if info.reviewed else "OBJECT_DATA")
+        box.label(text=f"Category: {info.category}")
+        box.label(text=f"Size: {info.size}")
+        box.label(text=f"Scale: {info.scale}  ·  {info.provenance}")
+        for w in info.warnings:
             box.label(text=w, icon="ERROR")
         changed = state.changed_on_disk(context.scene)
         if changed:
@@ -74,13 +74,13 @@ class POSEFORGE_PT_review(_Panel, bpy.types.Panel):
             alert.label(text="Changed on disk: " + ", ".join(changed), icon="ERROR")
             alert.operator("poseforge.reload", icon="FILE_REFRESH")
             alert.operator("poseforge.save", text="Save anyway (my edit on top)").force = True
-        if info["dirty"]:
+        if info.dirty:
             pend = layout.box()
             pend.label(text="Unsaved:", icon="FILE_TICK")
-            for line in info["pending"]:
+            for line in info.pending:
                 pend.label(text=line)
-        if info["dirty_count"]:
-            layout.label(text=f"{info['dirty_count']} model(s) with unsaved edits", icon="INFO")
+        if info.dirty_count:
+            layout.label(text=f"{info.dirty_count} model(s) with unsaved edits", icon="INFO")
         row = layout.row(align=True)
         row.scale_y = 1.4
         row.operator("poseforge.save", icon="FILE_TICK").and_next = False
@@ -124,7 +124,7 @@ class POSEFORGE_PT_symmetry(_ModelPanel, bpy.types.Panel):
         layout = self.layout
         session = state.get_session(context.scene)
         info = panel_summary(session)
-        layout.label(text=f"Saved: {info['symmetry']}")
+        layout.label(text=f"Saved: {info.symmetry}")
         props = context.scene.poseforge
         layout.prop(props, "symmetry", expand=False)
         layout.prop(props, "custom_symmetry")

@@ -14,6 +14,7 @@ shows them. A model that cannot be read is reported and skipped.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,15 +27,27 @@ from .texture_bake import bake_vertex_colors
 M_PER_MM = 0.001
 
 
-def scan_bop_models(models_dir: str | Path) -> tuple:
-    """``(models, problems)``: ``[{"obj_id", "ply", "diameter_m"}]`` of the models listed in
-    ``models_info.json`` whose PLY exists (by obj_id), and ``[{"path", "reason"}]``.
-    Raises :class:`InputError` when ``models_info.json`` is missing or unreadable."""
+@dataclass(frozen=True)
+class BopModelFile:
+    """One model of a BOP ``models/`` folder: ``obj_id``, ``ply`` (absolute path of the
+    PLY, mm) and ``diameter_m`` (models_info's ``diameter`` in metres; ``None`` when
+    missing or 0)."""
+
+    obj_id: int
+    ply: str
+    diameter_m: float | None = None
+
+
+def scan_bop_models(models_dir: str | Path) -> tuple[list[BopModelFile], list[dict]]:
+    """``(models, problems)``: the :class:`BopModelFile` s listed in ``models_info.json``
+    whose PLY exists (by obj_id), and ``[{"path", "reason"}]``. Raises
+    :class:`InputError` when ``models_info.json`` is missing or unreadable."""
     models_dir = Path(models_dir)
     info = read_json(models_dir / "models_info.json")
     if not isinstance(info, dict) or not info:
         raise InputError("models_info.json must map obj_id to model info", models_dir / "models_info.json")
-    models, problems = [], []
+    models: list[BopModelFile] = []
+    problems: list[dict] = []
     for key in sorted(info, key=lambda k: int(k) if str(k).isdigit() else -1):
         if not str(key).isdigit():
             problems.append({"path": str(models_dir / "models_info.json"), "reason": f"obj_id {key!r} is not a number"})
@@ -44,8 +57,8 @@ def scan_bop_models(models_dir: str | Path) -> tuple:
             problems.append({"path": str(ply), "reason": "model file listed in models_info.json not found"})
             continue
         diameter = info[key].get("diameter") if isinstance(info[key], dict) else None
-        models.append({"obj_id": int(key), "ply": str(ply.resolve()),
-                       "diameter_m": float(diameter) * M_PER_MM if diameter else None})
+        models.append(BopModelFile(obj_id=int(key), ply=str(ply.resolve()),
+                                   diameter_m=float(diameter) * M_PER_MM if diameter else None))
     return models, problems
 
 
@@ -76,20 +89,20 @@ def load_bop_model(ply: str | Path) -> trimesh.Trimesh:
     return mesh  # no colour at all: the planner gives it a procedural material
 
 
-def ensure_distractor_glb(model: dict, root: str | Path) -> Path:
+def ensure_distractor_glb(model: BopModelFile, root: str | Path) -> Path:
     """The GLB of one scanned BOP model under ``root`` (``bop_obj_XXXXXX.glb``), written
     unless it exists for the same PLY (sha256 stamp beside it)."""
     root = Path(root)
-    glb = root / f"bop_obj_{int(model['obj_id']):06d}.glb"
+    glb = root / f"bop_obj_{model.obj_id:06d}.glb"
     stamp_path = glb.with_suffix(".json")
-    stamp = {"source": model["ply"], "source_sha256": sha256_file(model["ply"])}
+    stamp = {"source": model.ply, "source_sha256": sha256_file(model.ply)}
     if glb.is_file() and stamp_path.is_file():
         try:
             if read_json(stamp_path) == stamp:
                 return glb
         except InputError:
             pass
-    mesh = load_bop_model(model["ply"])
+    mesh = load_bop_model(model.ply)
     write_bytes(glb, trimesh.Scene(mesh).export(file_type="glb"))
     write_json(stamp_path, stamp)
     return glb

@@ -519,8 +519,8 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
         e = evecs[:, i]
         H = np.eye(3) - 2.0 * np.outer(e, e)
         sc = samples.rotation_score(H)
-        mirror_scores.append(sc["distance"])
-        if sc["distance"] < tol and sc["outliers"] < 0.01:
+        mirror_scores.append(sc.distance)
+        if sc.distance < tol and sc.outliers < 0.01:
             mirrors.append(e)
     if flat:
         # normal of the plane, pointing where the faces (area-weighted) face: the visible side up

@@ -11,7 +11,8 @@ verified again, so the label never claims more than was measured.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import trimesh
@@ -121,6 +122,28 @@ def resolve_colors(mesh: trimesh.Trimesh, colors) -> Callable | None:
 
 
 # --- distances --------------------------------------------------------------------
+@dataclass(frozen=True)
+class RotationScore:
+    """How well one rotation maps a surface onto itself (:meth:`SurfaceSamples.rotation_score`):
+    ``distance``: mean surface distance / diameter; ``outliers``: fraction of samples
+    farther than :data:`OUTLIER_DISTANCE`; ``color``: fraction of colour mismatches, or
+    ``None`` without colours (all unitless)."""
+
+    distance: float
+    outliers: float
+    color: float | None = None
+
+    @classmethod
+    def worst(cls, scores: Sequence[RotationScore]) -> RotationScore:
+        """The largest of each figure over ``scores`` (one surface, so all or none have colours)."""
+        return cls(distance=max(s.distance for s in scores), outliers=max(s.outliers for s in scores),
+                   color=None if scores[0].color is None else max(s.color or 0.0 for s in scores))
+
+    def to_dict(self) -> dict:
+        """``{"distance", "outliers", "color"}`` (the symmetry scores of a catalog record)."""
+        return {"distance": self.distance, "outliers": self.outliers, "color": self.color}
+
+
 class SurfaceSamples:
     """Samples of one surface for repeated self-comparisons under rotations.
 
@@ -160,18 +183,14 @@ class SurfaceSamples:
         cd = np.where(d <= 2.0 * self.spacing, cd, 1.0)  # only neighbours on the same spot count
         return dist, cd.min(axis=1)
 
-    def rotation_score(self, R: np.ndarray) -> dict:
-        """Symmetric self-distance under rotation ``R (3, 3)`` about the origin.
-
-        Returns ``{"distance": mean / diameter, "outliers": fraction farther than
-        OUTLIER_DISTANCE, "color": fraction of colour mismatches or None}`` (worst of the
-        two directions ``R`` and ``R^T``).
-        """
+    def rotation_score(self, R: np.ndarray) -> RotationScore:
+        """Symmetric self-distance under rotation ``R (3, 3)`` about the origin (worst of
+        the two directions ``R`` and ``R^T``)."""
         R = np.asarray(R, dtype=np.float64)
         key = np.round(R, 9).tobytes()
         cache = self.__dict__.setdefault("_scores", {})
         if key in cache:
-            return dict(cache[key])
+            return cache[key]
         distance, outliers, color = 0.0, 0.0, None
         # R^T gives the reverse direction; for involutions (180° turns, mirrors) it is R
         for M in ((R,) if np.allclose(R, R.T, atol=1e-12) else (R, R.T)):
@@ -182,8 +201,8 @@ class SurfaceSamples:
             outliers = max(outliers, float((rel > OUTLIER_DISTANCE).mean()))
             if cd is not None:
                 color = max(color or 0.0, float((cd > COLOR_THRESHOLD).mean()))
-        out = {"distance": distance, "outliers": outliers, "color": color}
-        cache[key] = dict(out)
+        out = RotationScore(distance=distance, outliers=outliers, color=color)
+        cache[key] = out
         return out
 
 
@@ -213,14 +232,14 @@ def points_diameter(pts: np.ndarray, max_points: int = 3000) -> float:
 
 
 # --- detection --------------------------------------------------------------------
-def _passes(score: dict, tol: float) -> bool:
-    ok = score["distance"] < tol and score["outliers"] < MAX_OUTLIER_FRACTION
-    if score.get("color") is not None:
-        ok = ok and score["color"] < MAX_COLOR_MISMATCH
+def _passes(score: RotationScore, tol: float) -> bool:
+    ok = score.distance < tol and score.outliers < MAX_OUTLIER_FRACTION
+    if score.color is not None:
+        ok = ok and score.color < MAX_COLOR_MISMATCH
     return ok
 
 
-def detect_symmetry(mesh_canonical: trimesh.Trimesh, colors=None, tol: float = 0.01,
+def detect_symmetry(mesh_canonical: trimesh.Trimesh | None, colors=None, tol: float = 0.01,
                     samples: SurfaceSamples | None = None) -> tuple[Symmetry, dict]:
     """Symmetry label of a mesh already in its canonical frame (axes and origin).
 
@@ -228,42 +247,44 @@ def detect_symmetry(mesh_canonical: trimesh.Trimesh, colors=None, tol: float = 0
     surface distance relative to the diameter for a rotation to count as a symmetry
     (also: < 1 % of points off by more than 4 % of the diameter, and with colours < 3 %
     of points changing colour). samples: precomputed :class:`SurfaceSamples` of
-    ``mesh_canonical`` (then ``colors`` is ignored).
+    ``mesh_canonical`` (then ``colors`` is ignored and the mesh may be ``None``).
     Returns the normalized :class:`Symmetry` (every element of its group verified) and
     scores ``{"x": {"half": {"distance", "outliers", "color", "ok"}, "quarter": ...,
     "any": ...}, "y": ..., "z": ..., "verified": group order checked, "diameter": D,
     "n_points": rotated samples, "n_reference": n, "colors": bool}`` ("quarter" and "any" only where "half" passed).
     """
-    s = samples if samples is not None else SurfaceSamples(mesh_canonical, colors=colors)
+    if samples is None:
+        if mesh_canonical is None:
+            raise ValueError("detect_symmetry needs the mesh or its samples")
+        samples = SurfaceSamples(mesh_canonical, colors=colors)
+    s = samples
     scores: dict = {"diameter": s.diameter, "n_points": int(s.n_query), "n_reference": int(len(s.points)),
                     "colors": s.colors is not None}
     found: dict = {}
     for axis in AXES:
         per: dict = {}
         half = s.rotation_score(axis_rotation(axis, np.pi))
-        half["ok"] = _passes(half, tol)
-        per["half"] = half
+        half_ok = _passes(half, tol)
+        per["half"] = {**half.to_dict(), "ok": half_ok}
         order = "none"
-        if half["ok"]:
+        if half_ok:
             order = "half"
             quarter = s.rotation_score(axis_rotation(axis, np.pi / 2))
-            quarter["ok"] = _passes(quarter, tol)
-            per["quarter"] = quarter
-            if quarter["ok"]:
+            quarter_ok = _passes(quarter, tol)
+            per["quarter"] = {**quarter.to_dict(), "ok": quarter_ok}
+            if quarter_ok:
                 order = "quarter"
         # continuous: only where the 180° turn holds (a surface of revolution has it);
         # stops at the first angle that fails
-        if half["ok"]:
+        if half_ok:
             cont = []
             for a in CONTINUOUS_TEST_DEG:
                 cont.append(s.rotation_score(axis_rotation(axis, np.radians(a))))
                 if not _passes(cont[-1], tol):
                     break
-            worst = {k: (max(c[k] for c in cont) if cont[0][k] is not None else None)
-                     for k in ("distance", "outliers", "color")}
-            worst["ok"] = len(cont) == len(CONTINUOUS_TEST_DEG) and all(_passes(c, tol) for c in cont)
-            per["any"] = worst
-            if worst["ok"]:
+            any_ok = len(cont) == len(CONTINUOUS_TEST_DEG) and all(_passes(c, tol) for c in cont)
+            per["any"] = {**RotationScore.worst(cont).to_dict(), "ok": any_ok}
+            if any_ok:
                 order = "any"
         scores[axis] = per
         found[axis] = order

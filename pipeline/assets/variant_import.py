@@ -17,6 +17,7 @@ dataset report lists it) and never used.
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -134,45 +135,85 @@ def align_similarity(moving: trimesh.Trimesh, reference: trimesh.Trimesh, n_coar
     return _icp(a_f, tree, b_f, best[0], 30)
 
 
-def shape_error(moving_aligned: trimesh.Trimesh, reference: trimesh.Trimesh, n: int = 3000, seed: int = 0) -> dict:
-    """Symmetric surface distance between two meshes in one frame: ``{"p95_m", "mean_m",
-    "max_m"}`` of the larger direction — ``n`` surface samples of each to the nearest of
-    ``8 n`` dense samples of the other (an upper bound of the point-to-surface distance,
-    within about the dense samples' spacing)."""
+@dataclass(frozen=True)
+class ShapeError:
+    """Symmetric surface distance (m) between two meshes in one frame, the larger
+    direction's; ``relative``: ``p95_m`` / the model's diameter (unitless), once compared
+    with one (:func:`check_external_variant`)."""
+
+    p95_m: float
+    mean_m: float
+    max_m: float
+    relative: float | None = None
+
+    def to_dict(self) -> dict:
+        """``{"p95_m", "mean_m", "max_m"[, "relative"]}`` (the variant record's
+        ``shape_error``, the rejection's ``error``)."""
+        out = {"p95_m": self.p95_m, "mean_m": self.mean_m, "max_m": self.max_m}
+        if self.relative is not None:
+            out["relative"] = self.relative
+        return out
+
+
+@dataclass(frozen=True)
+class VariantCheck:
+    """Outcome of :func:`check_external_variant` for the file ``path``: ``accepted``, or a
+    ``reason``. ``T_canonical_variant``: ``(4, 4)`` nested list, the similarity taking
+    the variant file's coordinates to the catalog model's canonical frame (metres);
+    ``scale``: its uniform scale; ``error``: the shape error after it. The last three
+    are ``None`` for a file that could not be loaded or aligned."""
+
+    path: str
+    accepted: bool
+    T_canonical_variant: list | None = None
+    scale: float | None = None
+    error: ShapeError | None = None
+    reason: str | None = None
+
+    def error_dict(self) -> dict | None:
+        """:meth:`ShapeError.to_dict` of ``error`` (``None`` when not measured)."""
+        return None if self.error is None else self.error.to_dict()
+
+    def to_dict(self) -> dict:
+        """``{"path", "accepted", "T_canonical_variant", "scale", "error", "reason"}``."""
+        return {"path": self.path, "accepted": self.accepted, "T_canonical_variant": self.T_canonical_variant,
+                "scale": self.scale, "error": self.error_dict(), "reason": self.reason}
+
+
+def shape_error(moving_aligned: trimesh.Trimesh, reference: trimesh.Trimesh, n: int = 3000, seed: int = 0) -> ShapeError:
+    """Symmetric surface distance between two meshes in one frame (of the larger
+    direction) — ``n`` surface samples of each to the nearest of ``8 n`` dense samples of
+    the other (an upper bound of the point-to-surface distance, within about the dense
+    samples' spacing)."""
     out = {}
     for name, src, dst in (("ab", moving_aligned, reference), ("ba", reference, moving_aligned)):
         d, _ = cKDTree(_samples(dst, 8 * n, seed + 7)).query(_samples(src, n, seed))
         out[name] = d
     worst = max(out.values(), key=lambda d: np.percentile(d, 95))
-    return {"p95_m": float(np.percentile(worst, 95)), "mean_m": float(worst.mean()), "max_m": float(worst.max())}
+    return ShapeError(p95_m=float(np.percentile(worst, 95)), mean_m=float(worst.mean()), max_m=float(worst.max()))
 
 
 def check_external_variant(path: str | Path, reference: trimesh.Trimesh, diameter: float,
-                           tolerance: float = DEFAULT_TOLERANCE) -> dict:
-    """Align one external variant and check its shape.
-
-    Returns ``{"path", "accepted": bool, "T_canonical_variant": (4, 4) list, "scale",
-    "error": shape_error dict + "relative" (p95 / diameter), "reason"}``; never raises
-    for a bad file (``accepted`` False with ``reason``)."""
-    result = {"path": str(path), "accepted": False, "T_canonical_variant": None, "scale": None, "error": None,
-              "reason": None}
+                           tolerance: float = DEFAULT_TOLERANCE) -> VariantCheck:
+    """Align one external variant and check its shape (``diameter``: the catalog model's,
+    m; ``tolerance``: largest accepted p95 surface distance / diameter). Never raises for a
+    bad file: ``accepted`` False with a ``reason``."""
     try:
         _, mesh = load_variant_scene(path)
         T, _ = align_similarity(mesh, reference)
     except InputError as e:
-        result["reason"] = str(e)
-        return result
+        return VariantCheck(path=str(path), accepted=False, reason=str(e))
     aligned = mesh.copy()
     aligned.apply_transform(T)
     err = shape_error(aligned, reference)
-    err["relative"] = err["p95_m"] / max(float(diameter), 1e-9)
-    result.update(T_canonical_variant=T.tolist(), scale=float(np.cbrt(abs(np.linalg.det(T[:3, :3])))), error=err)
-    if err["relative"] <= float(tolerance):
-        result["accepted"] = True
-    else:
-        result["reason"] = (f"not the same shape as the catalog model: surface distance p95 {err['p95_m'] * 1000:.2f} mm "
-                            f"= {err['relative']:.3f} x diameter > tolerance {float(tolerance):.3f}")
-    return result
+    relative = err.p95_m / max(float(diameter), 1e-9)
+    err = replace(err, relative=relative)
+    accepted = relative <= float(tolerance)
+    reason = None if accepted else (
+        f"not the same shape as the catalog model: surface distance p95 {err.p95_m * 1000:.2f} mm "
+        f"= {relative:.3f} x diameter > tolerance {float(tolerance):.3f}")
+    return VariantCheck(path=str(path), accepted=accepted, T_canonical_variant=T.tolist(),
+                        scale=float(np.cbrt(abs(np.linalg.det(T[:3, :3])))), error=err, reason=reason)
 
 
 def aligned_variant_scene(path: str | Path, T_canonical_variant) -> trimesh.Scene:

@@ -174,14 +174,14 @@ def _variant_targets(catalog: Catalog, rec: CatalogRecord, tpl: dict, models_dir
             tol = float(vcfg.get("tolerance", DEFAULT_TOLERANCE))
             for v, path in enumerate(files, start=1):
                 res = check_external_variant(path, reference, float(rec.diameter), tol)
-                if not res["accepted"]:
-                    rejections.append({"catalog_id": rec.id, "path": str(path), "reason": res["reason"],
-                                       "error": res["error"]})
+                if not res.accepted:
+                    rejections.append({"catalog_id": rec.id, "path": str(path), "reason": res.reason,
+                                       "error": res.error_dict()})
                     continue
                 records.append({"variant": v, "obj_id": variant_obj_id(rec.obj_id, v), "kind": EXTERNAL_KIND,
                                 "params": {"source": str(Path(path).resolve()),
-                                           "T_canonical_variant": res["T_canonical_variant"],
-                                           "scale": res["scale"], "shape_error": res["error"]}})
+                                           "T_canonical_variant": res.T_canonical_variant,
+                                           "scale": res.scale, "shape_error": res.error_dict()}})
         first = len(files) + 1
         n_generated = max(0, n_draw - len(records))
     else:
@@ -222,10 +222,10 @@ def load_bop_distractors(models_dir: str | Path, out_root: str | Path) -> tuple:
         try:
             glb = str(ensure_distractor_glb(m, out_root).resolve())
             mesh = load_canonical_mesh(glb)
-            pool.append({"obj_id": int(m["obj_id"]), "glb": glb, "mesh": mesh,
+            pool.append({"obj_id": m.obj_id, "glb": glb, "mesh": mesh,
                          "own_colour": has_colour(trimesh.load(glb, force="mesh", process=False))})
         except InputError as e:
-            problems.append({"path": m["ply"], "reason": str(e)})
+            problems.append({"path": m.ply, "reason": str(e)})
     return pool, problems
 
 

@@ -13,7 +13,7 @@ One module per concern:
   and :func:`apply_arguments` hands it to :func:`pipeline.assets.edits.apply_edit`, the
   edit ``poseforge annotate`` makes too;
 * :mod:`.session` — on-disk change detection (:class:`DiskState`) and the session
-  (:class:`ReviewSession`: walk, edit, save; :func:`panel_summary`);
+  (:class:`ReviewSession`: walk, edit, save; :func:`panel_summary` → :class:`PanelSummary`);
 * :mod:`.overlay` — overlay geometry: :func:`overlay_geometry` builds, as plain arrays in
   Blender axes, what the viewport overlay draws;
 * :mod:`.ring` — the benchmark camera ring, computed by the planner itself
@@ -70,6 +70,7 @@ from .session import (
     MODEL_FILES,
     ChangedOnDiskError,
     DiskState,
+    PanelSummary,
     ReviewSession,
     disk_state,
     panel_summary,
@@ -78,7 +79,7 @@ from .session import (
 
 __all__ = [
     "AXIS_LABELS", "MODEL_FILES", "ORDER_GLYPHS", "ORDER_TEXT", "OVERLAY_COLORS", "SIZE_MEASURES",
-    "ChangedOnDiskError", "DiskState", "OverlayGeometry", "PendingEdit", "Progress", "RecordFilter", "ReviewSession",
+    "ChangedOnDiskError", "DiskState", "OverlayGeometry", "PanelSummary", "PendingEdit", "Progress", "RecordFilter", "ReviewSession",
     "RingUnavailable", "apply_arguments", "apply_delta", "axes_segments", "box_of", "box_segments", "camera_segments",
     "categories", "category_size_target", "disk_state", "flip_forward_delta", "glyph_segments", "is_reviewed",
     "overlay_geometry", "panel_summary", "progress", "propose_edit", "quarter_turn", "recentre_delta",

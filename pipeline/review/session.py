@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -251,38 +251,76 @@ class ReviewSession:
         return session
 
 
-def panel_summary(session: ReviewSession, check_disk: bool = False, shown_delta: np.ndarray | None = None) -> dict:
-    """Plain data for the sidebar panel of ``session``'s current record.
+#: :class:`PanelSummary` fields that describe the current record (absent without one).
+_RECORD_FIELDS = ("category", "symmetry", "pending", "dirty", "size", "scale", "provenance", "warnings",
+                  "reviewed", "changed_on_disk")
 
-    Keys: ``position`` ("3 / 40"), ``progress`` (:class:`Progress`), ``filter`` (text),
-    ``record`` (id or ``None``), ``category``, ``symmetry`` (saved label), ``pending``
-    (lines of the unsaved edit), ``dirty`` (bool), ``dirty_count`` (records with unsaved
-    edits), ``size`` (saved extents text), ``scale`` (method), ``provenance`` (text),
-    ``warnings`` (list of str), ``reviewed`` (bool), ``changed_on_disk`` (file names;
-    only computed when ``check_disk``). ``shown_delta (4, 4)``: the edit the viewport
-    shows now (the model object may have been moved by hand since the last operator).
+
+@dataclass(frozen=True)
+class PanelSummary:
+    """What the sidebar panel shows (:func:`panel_summary`). All text is display text.
+
+    ``position`` ("3 / 40"), ``progress``, ``filter`` (the filter described), ``record``
+    (current id, ``None`` when no record matches) and ``dirty_count`` (records with
+    unsaved edits) are always set; the rest describe the current record: ``category``,
+    ``symmetry`` (saved label), ``pending`` (lines of the unsaved edit), ``dirty``,
+    ``size`` (saved extents), ``scale`` (method), ``provenance``, ``warnings``,
+    ``reviewed``, ``changed_on_disk`` (file names; empty unless checked).
     """
+
+    position: str
+    progress: Progress
+    filter: str
+    record: str | None
+    dirty_count: int
+    category: str = ""
+    symmetry: str = ""
+    pending: list[str] = field(default_factory=list)
+    dirty: bool = False
+    size: str = ""
+    scale: str = ""
+    provenance: str = ""
+    warnings: list[str] = field(default_factory=list)
+    reviewed: bool = False
+    changed_on_disk: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        """The summary as a dict; without a current record only its first five keys."""
+        out = {"position": self.position, "progress": self.progress, "filter": self.filter, "record": self.record,
+               "dirty_count": self.dirty_count}
+        if self.record is not None:
+            out.update({name: getattr(self, name) for name in _RECORD_FIELDS})
+        return out
+
+
+def panel_summary(session: ReviewSession, check_disk: bool = False,
+                  shown_delta: np.ndarray | None = None) -> PanelSummary:
+    """The sidebar panel's data for ``session``'s current record. ``check_disk``: also
+    list the record's files changed on disk since loading. ``shown_delta (4, 4)``: the
+    edit the viewport shows now (the model object may have been moved by hand since the
+    last operator)."""
     index, count = session.position()
-    out = {"position": f"{index} / {count}", "progress": session.progress(), "filter": session.filter.describe(),
-           "record": session.current_id, "dirty_count": len(session.dirty_ids())}
+    summary = PanelSummary(position=f"{index} / {count}", progress=session.progress(),
+                           filter=session.filter.describe(), record=session.current_id,
+                           dirty_count=len(session.dirty_ids()))
     record = session.current
     if record is None:
-        return out
+        return summary
     edit = session.pending.get(record.id, PendingEdit())
     if shown_delta is not None:
         edit = PendingEdit(delta=shown_delta, symmetry=edit.symmetry, scale_method=edit.scale_method,
                            accepted=edit.accepted, symmetry_frame=edit.symmetry_frame)
     prov = record.provenance or {}
-    out.update({
-        "category": record.category or "—",
-        "symmetry": parse_symmetry(record.symmetry).name,
-        "pending": edit.describe(record),
-        "dirty": not edit.is_empty,
-        "size": size_text(record.size),
-        "scale": str((record.scale or {}).get("method", "?")),
-        "provenance": ", ".join(f"{k} {v}" for k, v in prov.items()),
-        "warnings": [warning_text(w) for w in (record.warnings or [])],
-        "reviewed": is_reviewed(record),
-        "changed_on_disk": session.changed_on_disk(record.id) if check_disk else [],
-    })
-    return out
+    return replace(
+        summary,
+        category=record.category or "—",
+        symmetry=parse_symmetry(record.symmetry).name,
+        pending=edit.describe(record),
+        dirty=not edit.is_empty,
+        size=size_text(record.size),
+        scale=str((record.scale or {}).get("method", "?")),
+        provenance=", ".join(f"{k} {v}" for k, v in prov.items()),
+        warnings=[warning_text(w) for w in (record.warnings or [])],
+        reviewed=is_reviewed(record),
+        changed_on_disk=session.changed_on_disk(record.id) if check_disk else [],
+    )
