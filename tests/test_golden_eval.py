@@ -151,3 +151,13 @@ def test_eval_outputs_match_golden_digests(tmp_path, capsys):
     changed = sorted(k for k in set(golden) & set(digests) if golden[k] != digests[k])
     assert not (missing or extra or changed), (
         f"eval outputs differ from {GOLDEN.name}: changed {changed[:12]}, missing {missing[:8]}, new {extra[:8]}")
+
+
+def test_bop_scores_json_layout_without_targets():
+    """The one BOP19 layout the golden set cannot reach (a split without targets): NaN
+    recalls, no recall lists, the key order ``results.json`` has always had."""
+    from pipeline.evaluation.results import BopScores
+
+    nan = float("nan")
+    d = BopScores(ar=nan, ar_vsd=nan, ar_mssd=nan, ar_mspd=nan, n_targets=0, adds_auc=nan).to_dict()
+    assert list(d) == ["AR", "AR_VSD", "AR_MSSD", "AR_MSPD", "n_targets", "adds_auc"] and d["n_targets"] == 0
