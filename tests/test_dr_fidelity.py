@@ -139,5 +139,5 @@ def test_rendered_layout_is_physically_settled(dataset):
     assert spec.frame["tags"]["placement"] == "physics"
     objs = [o for o in spec.objects if o.instance_id not in spec.frame["tags"]["wall_instance_ids"]]
     check = check_settled([object_mesh(o) for o in objs], [np.asarray(o.T_world_object) for o in objs])
-    assert check["ok"], check
-    assert all(o["lowest_m"] >= -0.001 for o in check["objects"]) and check["max_penetration_m"] <= 0.001
+    assert check.ok, check
+    assert all(o.lowest_m >= -0.001 for o in check.objects) and check.max_penetration_m <= 0.001

@@ -5,6 +5,8 @@ below the floor, no two interpenetrating — and are cached (re-planning re-simu
 nothing and gives the same specs)."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import trimesh
@@ -40,18 +42,24 @@ def test_penetration_depth_of_overlapping_boxes():
 def test_settle_check_against_known_layouts():
     # side by side on the floor, touching: ok
     r = check_settled([BOX, BOX], [_at(0, 0.05), _at(0.1, 0.05)])
-    assert r["ok"] and [o["on"] for o in r["objects"]] == ["floor", "floor"] and r["max_penetration_m"] < 1e-4
+    assert r.ok and [o.on for o in r.objects] == ["floor", "floor"] and r.max_penetration_m < 1e-4
     # stacked: the top box rests on the bottom one (index 0)
     r = check_settled([BOX, BOX], [_at(0, 0.05), _at(0.02, 0.1505)])
-    assert r["ok"] and [o["on"] for o in r["objects"]] == ["floor", 0]
+    assert r.ok and [o.on for o in r.objects] == ["floor", 0] and r.stacked == 1 and r.not_resting == []
     # floating 5 mm above the floor: not resting
     r = check_settled([BOX], [_at(0, 0.055)])
-    assert not r["ok"] and r["objects"][0]["on"] is None and r["objects"][0]["lowest_m"] == pytest.approx(0.005)
+    assert not r.ok and r.objects[0].on is None and r.objects[0].lowest_m == pytest.approx(0.005)
+    assert r.not_resting == [0]
     # sunk 3 mm into the floor: not resting either
-    assert not check_settled([BOX], [_at(0, 0.047)])["ok"]
+    assert not check_settled([BOX], [_at(0, 0.047)]).ok
     # interpenetrating by 3 mm: reported with its depth
     r = check_settled([BOX, BOX], [_at(0, 0.05), _at(0.097, 0.05)])
-    assert not r["ok"] and r["penetrations"][0]["depth_m"] == pytest.approx(0.003, abs=2e-4)
+    assert not r.ok and r.penetrations[0].depth_m == pytest.approx(0.003, abs=2e-4)
+    # the JSON form keeps the dict layout the placement log had
+    d = json.loads(json.dumps(r.to_dict()))
+    assert list(d) == ["ok", "objects", "penetrations", "max_penetration_m"]
+    assert d["penetrations"] == [{"a": 0, "b": 1, "depth_m": r.penetrations[0].depth_m}]
+    assert list(d["objects"][0]) == ["index", "lowest_m", "on"] and d["objects"][1]["index"] == 1
 
 
 def test_collision_parts_and_drop_poses():
@@ -86,10 +94,10 @@ def test_physics_drop_settles_cleanly_and_is_cached(tmp_path):
         for m, T in zip(meshes, Ts, strict=True):  # rotations stay rotations
             np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-5)
         check = check_settled(meshes, Ts)
-        assert check["ok"], check
-        assert check["max_penetration_m"] <= 0.001
-        for o in check["objects"]:
-            assert -0.001 <= o["lowest_m"]  # nothing below the floor
+        assert check.ok, check
+        assert check.max_penetration_m <= 0.001
+        for o in check.objects:
+            assert -0.001 <= o.lowest_m  # nothing below the floor
         # contact happens (the separated layout never lets two objects touch)
         boxes = [(lambda v: (v.min(0) - 0.002, v.max(0) + 0.002))(trimesh.transform_points(m.vertices, T))
                  for m, T in zip(meshes, Ts, strict=True)]

@@ -54,7 +54,10 @@ params of each target model), ``scene_index``, ``placement``, ``view``,
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -83,7 +86,7 @@ from ..spec_geometry import load_canonical_mesh, primitive_mesh
 from .cameras import camera_distance
 from .lighting import plan_lights
 from .materials import sample_material
-from .physics import check_settled, collision_parts, drop_poses, settle
+from .physics import SettleCheck, check_settled, collision_parts, drop_poses, settle
 from .placement import Footprint, cached_stable_poses, footprint, place_on_floor, rest_transform
 from .plan import RecipePlan
 from .recipe import (
@@ -126,7 +129,7 @@ def shell_cameras(center, radius: float, K, width: int, height: int, n: int, rng
     """
     center = np.asarray(center, dtype=np.float64)
     lo, hi = (math.radians(float(v)) for v in elevation_band)
-    out = {k: [] for k in ("T_world_cam", "elevation_deg", "azimuth_deg", "distance_m", "fill", "look_at")}
+    out: dict[str, list] = {k: [] for k in ("T_world_cam", "elevation_deg", "azimuth_deg", "distance_m", "fill", "look_at")}
     for _ in range(int(n)):
         elev = math.asin(rng.uniform(math.sin(lo), math.sin(hi)))  # uniform by area on the zone
         azim = float(rng.uniform(0.0, 2.0 * math.pi))
@@ -223,7 +226,8 @@ def load_bop_distractors(models_dir: str | Path, out_root: str | Path) -> tuple:
             glb = str(ensure_distractor_glb(m, out_root).resolve())
             mesh = load_canonical_mesh(glb)
             pool.append({"obj_id": m.obj_id, "glb": glb, "mesh": mesh,
-                         "own_colour": has_colour(trimesh.load(glb, force="mesh", process=False))})
+                         "own_colour": has_colour(trimesh.load(  # type: ignore[arg-type]  # force="mesh": a Trimesh, stubs say Geometry
+                             glb, force="mesh", process=False))})
         except InputError as e:
             problems.append({"path": m.ply, "reason": str(e)})
     return pool, problems
@@ -234,18 +238,20 @@ def _choose_pose(key: str, mesh, rng: np.random.Generator, min_probability: floa
     return Ts[int(rng.choice(len(probs), p=probs))]
 
 
-def _primitive(shape: str, diameter: float, rng: np.random.Generator, size_factor) -> tuple:
+def _primitive(shape: str, diameter: float, rng: np.random.Generator,
+               size_factor: Sequence[float]) -> tuple[list[float], np.ndarray, Footprint]:
     """``(size [3] m, T_rest (4, 4), Footprint)`` of a primitive resting on the floor,
-    extents ``size_factor`` x the target ``diameter`` (so about the targets' size)."""
+    extents ``size_factor`` ``(lo, hi)`` x the target ``diameter`` (so about the targets' size)."""
+    lo, hi = size_factor
     if shape == "box":
-        size = diameter * rng.uniform(*size_factor, size=3)
+        size = diameter * rng.uniform(lo, hi, size=3)
         radius = math.hypot(size[0], size[2]) / 2.0
     elif shape == "cylinder":  # upright: the only resting pose that does not roll
-        d, h = diameter * rng.uniform(*size_factor, size=2)
+        d, h = diameter * rng.uniform(lo, hi, size=2)
         size = np.array([d, h, d])
         radius = d / 2.0
     elif shape == "sphere":
-        d = float(diameter * rng.uniform(*size_factor))
+        d = float(diameter * rng.uniform(lo, hi))
         size = np.array([d, d, d])
         radius = d / 2.0
     else:
@@ -360,7 +366,8 @@ def _stack_above(meshes: list, starts: list) -> list:
     """Distractor start poses lifted above the targets' (two groups dropped apart would
     overlap): every start's lowest point above the highest point of all earlier ones
     whose footprint boxes overlap."""
-    out, boxes = [], []
+    out: list[np.ndarray] = []
+    boxes: list[tuple[np.ndarray, np.ndarray]] = []  # world bounds (lo, hi) of the starts so far
     for m, T in zip(meshes, starts, strict=True):
         T = np.array(T, dtype=np.float64)
         v = trimesh.transform_points(np.asarray(m.vertices), T)
@@ -376,14 +383,33 @@ def _stack_above(meshes: list, starts: list) -> list:
     return out
 
 
-def apply_settled(layout: dict, settled: dict, tol: dict) -> dict:
+@dataclass(frozen=True)
+class LayoutCheck:
+    """A settled physics layout, checked (:func:`apply_settled`): ``settle`` the mesh
+    check (:class:`.physics.SettleCheck`); ``moving`` the instance ids still faster than
+    ``placement.rest_speed_m_s`` when the simulation stopped; ``target_spread`` the radius
+    of the targets' bounding sphere in target diameters; ``scattered`` whether it exceeds
+    ``placement.max_target_spread``."""
+
+    settle: SettleCheck
+    moving: list[int]
+    target_spread: float
+    scattered: bool
+
+    @property
+    def ok(self) -> bool:
+        """The layout is usable: resting, not interpenetrating, still, together."""
+        return bool(self.settle.ok and not self.moving and not self.scattered)
+
+
+def apply_settled(layout: dict, settled: dict, tol: dict) -> LayoutCheck:
     """Put a settle result's poses into a physics layout and check them with meshes
-    (:func:`.physics.check_settled`); returns the check (``ok`` False: do not use)."""
+    (:func:`.physics.check_settled`); returns the check (``ok`` False: do not use; the
+    layout keeps its start poses then)."""
     Ts = [np.asarray(settled["T"][str(o.instance_id)], dtype=np.float64) for o in layout["objects"]]
-    check = check_settled(layout["meshes"], Ts, rest_tol_m=float(tol.get("rest_tol_m", 0.002)),
-                          penetration_tol_m=float(tol.get("penetration_tol_m", 0.001)))
+    settle_check = check_settled(layout["meshes"], Ts, rest_tol_m=float(tol.get("rest_tol_m", 0.002)),
+                                 penetration_tol_m=float(tol.get("penetration_tol_m", 0.001)))
     moving = [int(k) for k, v in settled.get("speed_m_s", {}).items() if v > float(tol.get("rest_speed_m_s", 0.1))]
-    check["moving"] = moving
     # targets that rolled apart would be small in every view: their bounding sphere
     # (radius, in target diameters) must stay within max_target_spread
     n_t = len(layout["targets"])
@@ -391,10 +417,9 @@ def apply_settled(layout: dict, settled: dict, tol: dict) -> dict:
     pts = np.concatenate([trimesh.transform_points(hull, T) for T in Ts[:n_t]])
     c = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
     diameter = 2.0 * float(np.linalg.norm(hull - (hull.min(axis=0) + hull.max(axis=0)) / 2.0, axis=1).max())
-    check["target_spread"] = float(np.linalg.norm(pts - c, axis=1).max()) / max(diameter, 1e-9)
-    check["scattered"] = check["target_spread"] > float(tol.get("max_target_spread", float("inf")))
-    check["ok"] = bool(check["ok"] and not moving and not check["scattered"])
-    if check["ok"]:
+    spread = float(np.linalg.norm(pts - c, axis=1).max()) / max(diameter, 1e-9)
+    check = LayoutCheck(settle_check, moving, spread, spread > float(tol.get("max_target_spread", float("inf"))))
+    if check.ok:
         for o, T in zip(layout["objects"], Ts, strict=True):
             o.T_world_object = T.tolist()
     return check
@@ -511,15 +536,15 @@ def _select_visible_views(objects: list, meshes: list, T_world_cams: np.ndarray,
     full = RaycastScene(meshes, Ts, [o.instance_id for o in objects])
     targets = [(o.instance_id, RaycastScene([m], [T], [o.instance_id]))
                for o, m, T in zip(objects, meshes, Ts, strict=True) if o.role == "target"]
-    scores = []
+    min_visible: list[float] = []
     for T in T_world_cams:
         inst = full.render(Ks, T, w, h).instance
         fr = []
         for iid, alone in targets:
             amodal = int((alone.render(Ks, T, w, h).instance == iid).sum())
             fr.append(int((inst == iid).sum()) / amodal if amodal else 0.0)
-        scores.append(min(fr) if fr else 1.0)
-    scores = np.asarray(scores)
+        min_visible.append(min(fr) if fr else 1.0)
+    scores = np.asarray(min_visible)
     good = [i for i in range(len(scores)) if scores[i] >= min_visib]
     rest = sorted((i for i in range(len(scores)) if scores[i] < min_visib), key=lambda i: (-scores[i], i))
     keep = np.asarray(sorted((good + rest)[:n_views]), dtype=np.int64)
@@ -676,7 +701,7 @@ def _settle_layouts(ctx: dict, layouts: list, pcfg: dict, cache_dir: Path, blend
     rounds), then placed ``separated``. Returns one log entry per scene."""
     tol = {k: pcfg[k] for k in ("rest_tol_m", "penetration_tol_m", "rest_speed_m_s", "max_target_spread") if k in pcfg}
     settings = dict(pcfg.get("physics") or {})
-    log = [None] * len(layouts)
+    log: list[dict[str, Any] | None] = [None] * len(layouts)
     pending = list(range(len(layouts)))
     for attempt in range(int(pcfg.get("retries", 2)) + 1):
         if not pending:
@@ -689,24 +714,26 @@ def _settle_layouts(ctx: dict, layouts: list, pcfg: dict, cache_dir: Path, blend
         still = []
         for s, res in zip(pending, results, strict=True):
             check = apply_settled(layouts[s], res, tol)
+            # the log is JSON (dataset.json "placement"): instance ids, penetrations as dicts
+            not_resting = [i + 1 for i in check.settle.not_resting]
+            penetrations = [asdict(p) for p in check.settle.penetrations]
             history = (log[s] or {}).get("failed_attempts", [])
-            if not check["ok"]:
-                history = history + [{"not_resting": [o["index"] + 1 for o in check["objects"] if o["on"] is None],
-                                      "penetrations": check["penetrations"], "moving": check["moving"],
-                                      "target_spread": round(check["target_spread"], 3)}]
-            log[s] = {"failed_attempts": history, "scene_index": s, "attempts": attempt + 1, "ok": check["ok"], "seconds": res.get("seconds"),
-                      "max_penetration_m": check["max_penetration_m"],
-                      "not_resting": [o["index"] + 1 for o in check["objects"] if o["on"] is None],
-                      "penetrations": check["penetrations"], "moving": check["moving"],
-                      "stacked": sum(1 for o in check["objects"] if o["on"] not in (None, "floor")),
-                      "target_spread": round(check["target_spread"], 3)}
-            if not check["ok"]:
+            if not check.ok:
+                history = history + [{"not_resting": not_resting, "penetrations": penetrations, "moving": check.moving,
+                                      "target_spread": round(check.target_spread, 3)}]
+            log[s] = {"failed_attempts": history, "scene_index": s, "attempts": attempt + 1, "ok": check.ok,
+                      "seconds": res.get("seconds"), "max_penetration_m": check.settle.max_penetration_m,
+                      "not_resting": not_resting, "penetrations": penetrations, "moving": check.moving,
+                      "stacked": check.settle.stacked, "target_spread": round(check.target_spread, 3)}
+            if not check.ok:
                 still.append(s)
         pending = still
     for s in pending:  # physics never gave a clean layout: fall back, and say so
         layouts[s] = layout_scene(ctx, s, "separated")
         layouts[s]["mode"] = "separated-fallback"
-        log[s]["fallback"] = "separated"
+        entry = log[s]
+        assert entry is not None  # every pending scene was settled at least once
+        entry["fallback"] = "separated"
     return log
 
 

@@ -23,7 +23,9 @@ import math
 import subprocess
 import sys
 import tempfile
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -188,16 +190,64 @@ def surface_gap(mesh_a, T_a, mesh_b, T_b, n_samples: int = 600, near_m: float = 
     return float(d.min())
 
 
-def check_settled(meshes: list, transforms: list, floor_y: float = 0.0, rest_tol_m: float = REST_TOL_M,
-                  penetration_tol_m: float = PENETRATION_TOL_M) -> dict:
-    """Mesh test of a settled layout (``meshes[i]`` at ``transforms[i] (4, 4)``, world y up).
+@dataclass(frozen=True)
+class RestingObject:
+    """How object ``index`` of a settled layout rests: ``lowest_m`` its lowest point above
+    the floor (m, negative: below it); ``on`` ``"floor"``, the index of the object it
+    rests on, or ``None`` (not resting)."""
 
-    Returns ``{"ok", "objects": [{"index", "lowest_m", "on": "floor" | index | None}],
-    "penetrations": [{"a", "b", "depth_m"}]`` (pairs deeper than the tolerance),
-    ``"max_penetration_m"}``; ``ok`` when every object rests and nothing interpenetrates."""
+    index: int
+    lowest_m: float
+    on: str | int | None
+
+
+@dataclass(frozen=True)
+class Penetration:
+    """Objects ``a`` and ``b`` of a layout interpenetrate ``depth_m`` metres."""
+
+    a: int
+    b: int
+    depth_m: float
+
+
+@dataclass(frozen=True)
+class SettleCheck:
+    """Result of :func:`check_settled`: ``ok`` when every object rests and nothing
+    interpenetrates; ``objects`` one :class:`RestingObject` per object, in order;
+    ``penetrations`` the pairs deeper than the tolerance; ``max_penetration_m`` the
+    deepest of all pairs (m)."""
+
+    ok: bool
+    objects: list[RestingObject]
+    penetrations: list[Penetration]
+    max_penetration_m: float
+
+    @property
+    def not_resting(self) -> list[int]:
+        """Indices of the objects that rest on nothing."""
+        return [o.index for o in self.objects if o.on is None]
+
+    @property
+    def stacked(self) -> int:
+        """How many objects rest on another object."""
+        return sum(1 for o in self.objects if o.on not in (None, "floor"))
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"ok", "objects": [{"index", "lowest_m", "on"}], "penetrations": [{"a", "b",
+        "depth_m"}], "max_penetration_m"}``."""
+        return asdict(self)
+
+
+def check_settled(meshes: list, transforms: list, floor_y: float = 0.0, rest_tol_m: float = REST_TOL_M,
+                  penetration_tol_m: float = PENETRATION_TOL_M) -> SettleCheck:
+    """Mesh test of a settled layout (``meshes[i]`` at ``transforms[i] (4, 4)``, world y up):
+    every object rests (on the floor, lowest point within ``rest_tol_m``, or touching an
+    object below it) and no pair interpenetrates deeper than ``penetration_tol_m`` (m)."""
     world = [trimesh.transform_points(np.asarray(m.vertices), np.asarray(T)) for m, T in zip(meshes, transforms, strict=True)]
     boxes = [(w.min(axis=0), w.max(axis=0)) for w in world]
-    objects, penetrations, max_pen = [], [], 0.0
+    objects: list[RestingObject] = []
+    penetrations: list[Penetration] = []
+    max_pen = 0.0
     n = len(meshes)
     touching = [[False] * n for _ in range(n)]
     for i in range(n):
@@ -209,7 +259,7 @@ def check_settled(meshes: list, transforms: list, floor_y: float = 0.0, rest_tol
                     penetration_depth(meshes[j], transforms[j], meshes[i], transforms[i]))
             max_pen = max(max_pen, d)
             if d > penetration_tol_m:
-                penetrations.append({"a": i, "b": j, "depth_m": d})
+                penetrations.append(Penetration(i, j, d))
             if d > 0 or surface_gap(meshes[i], transforms[i], meshes[j], transforms[j], near_m=rest_tol_m) <= rest_tol_m:
                 touching[i][j] = touching[j][i] = True
     for i in range(n):
@@ -221,6 +271,6 @@ def check_settled(meshes: list, transforms: list, floor_y: float = 0.0, rest_tol
             # resting on something: touching an object whose top is below this one's top
             below = [j for j in range(n) if touching[i][j] and boxes[j][0][1] < boxes[i][0][1]]
             on = below[0] if below and lowest > -penetration_tol_m else None
-        objects.append({"index": i, "lowest_m": lowest, "on": on})
-    ok = not penetrations and all(o["on"] is not None for o in objects)
-    return {"ok": ok, "objects": objects, "penetrations": penetrations, "max_penetration_m": max_pen}
+        objects.append(RestingObject(i, lowest, on))
+    ok = not penetrations and all(o.on is not None for o in objects)
+    return SettleCheck(ok, objects, penetrations, max_pen)
