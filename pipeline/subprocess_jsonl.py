@@ -17,6 +17,7 @@ import subprocess
 import sys
 import threading
 from collections.abc import Callable
+from typing import Literal
 
 from .errors import PoseforgeError
 
@@ -56,12 +57,14 @@ class JsonLinesProcess:
         return self
 
     def _read_stdout(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None  # started with stdout=PIPE
         for line in self.proc.stdout:
             self._lines.put(line)
         self._lines.put(None)
 
     def send(self, obj: dict) -> None:
         """Write one request line; a process that closed its input raises."""
+        assert self.proc is not None and self.proc.stdin is not None, "send() before start()"
         try:
             self.proc.stdin.write(json.dumps(obj) + "\n")
             self.proc.stdin.flush()
@@ -77,7 +80,8 @@ class JsonLinesProcess:
                 line = self._lines.get(timeout=self.timeout_s)
             except queue.Empty:
                 raise PoseforgeError(f"{self.what} gave no answer within {self.timeout_s:.0f} s", self.command_line) from None
-            if line is None:
+            if line is None:  # the reader thread saw EOF: the process was started
+                assert self.proc is not None
                 code = self.proc.wait()
                 raise PoseforgeError(f"{self.what} exited (code {code}) before answering", self.command_line)
             text = line.strip()
@@ -98,6 +102,7 @@ class JsonLinesProcess:
     def close(self, end_message: dict | None = None, wait_s: float = 30.0) -> None:
         if self.proc is None:
             return
+        assert self.proc.stdin is not None  # started with stdin=PIPE
         try:
             if end_message is not None:
                 self.proc.stdin.write(json.dumps(end_message) + "\n")
@@ -113,6 +118,6 @@ class JsonLinesProcess:
     def __enter__(self) -> JsonLinesProcess:
         return self.start()
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc) -> Literal[False]:
         self.close({"type": "end"})
         return False

@@ -84,6 +84,6 @@ def test_a_failing_writer_task_is_reported_and_its_scene_left_unmarked(catalog, 
     pool.submit("test", 99)     # not a scene of the plan: ignored
     pool.submit("train", 2)     # another split: ignored
     res = pool.join()
-    assert res["scenes_written"] == 0 and [e["scene_id"] for e in res["errors"]] == [1]
-    assert "RuntimeError: boom" in res["errors"][0]["error"]
+    assert res.scenes_written == 0 and [e.scene_id for e in res.errors] == [1]
+    assert "RuntimeError: boom" in res.errors[0].error
     assert not (tmp_path / "out" / "test" / "000001" / MARKER_FILE).exists()

@@ -20,6 +20,7 @@ import trimesh
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.distance import cdist
 
+from ..errors import InputError
 from ..frames import canonical_points_to_bop_model
 from ..io_utils import atomic_path
 from .loading import join_parts
@@ -103,10 +104,12 @@ def _max_pair_distance(points: np.ndarray) -> tuple[float, np.ndarray]:
 VERSION_NAME = "model.version"
 
 
-def write_model_files(model_dir: str | os.PathLike, canonical_parts: list[trimesh.Trimesh], version: int = 0) -> dict:
+def write_model_files(model_dir: str | os.PathLike, canonical_parts: list[trimesh.Trimesh],
+                      version: int = 0) -> dict[str, str]:
     """Write ``model.glb`` (m) and ``model.ply`` (mm) for parts already in the canonical
     frame (metres), then ``model.version`` (the record's ``files_version``). Returns
-    ``{"glb": relpath, "ply": relpath}`` relative to the catalog root (``models/<id>/...``)."""
+    ``{"glb": relpath, "ply": relpath}`` relative to the catalog root (``models/<id>/...``):
+    a catalog record's ``files`` field as stored in ``catalog.json``."""
     model_dir = Path(model_dir)
     write_glb(model_dir / GLB_NAME, canonical_parts)
     write_ply_mm(model_dir / PLY_NAME, join_parts(canonical_parts))
@@ -164,14 +167,19 @@ def write_ply_mm(path: str | os.PathLike, mesh_m: trimesh.Trimesh) -> None:
 
 
 def read_ply_mm(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices ``(n, 3)`` mm and faces ``(m, 3)`` of a model PLY (any PLY trimesh reads)."""
+    """Vertices ``(n, 3)`` mm and faces ``(m, 3)`` of a model PLY (any PLY trimesh reads).
+    A file holding no triangle mesh (a point cloud) raises :class:`InputError`."""
     mesh = trimesh.load(str(path), process=False, force="mesh")
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise InputError(f"not a triangle mesh (trimesh read a {type(mesh).__name__})", path)
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
 
 
 def load_glb_parts(path: str | os.PathLike) -> list[trimesh.Trimesh]:
     """Parts of a catalog ``model.glb`` (node transforms baked), visuals kept."""
     scene = trimesh.load(str(path), force="scene", process=False)
+    if not isinstance(scene, trimesh.Scene):  # force="scene" promises one; the stubs say Geometry
+        raise InputError(f"not a scene (trimesh read a {type(scene).__name__})", path)
     parts = []
     # the GLB writer names nodes part_000, part_001 ...: sorted names keep the vertex order
     for node in sorted(scene.graph.nodes_geometry):

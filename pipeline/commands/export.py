@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
 
 
 def add_parser(subparsers) -> None:
@@ -66,16 +69,36 @@ def _dataset_args(p) -> None:
     p.add_argument("--depth-dir", default="depth", help="depth handed to the method: depth (sensor, default) or depth_gt")
 
 
-def _report(manifest: dict, last_line: str | None = None) -> int:
+@dataclass(frozen=True)
+class ExportReport:
+    """What an exporter tells the user: ``notes`` (one line each) and ``problems``
+    (what was left out, each naming its file); any problem makes the exit code 1."""
+
+    notes: tuple[str, ...]
+    problems: tuple[str, ...]
+
+    @classmethod
+    def from_manifest(cls, manifest: Mapping[str, Any]) -> ExportReport:
+        """From an exporter's manifest (the JSON file it writes: ``problems``, optional
+        ``notes``; see :mod:`pipeline.bridges`)."""
+        return cls(notes=tuple(manifest.get("notes", [])), problems=tuple(manifest["problems"]))
+
+    @property
+    def exit_code(self) -> int:
+        return 1 if self.problems else 0
+
+
+def _report(manifest: Mapping[str, Any], last_line: str | None = None) -> int:
     """Print an export manifest's notes and problems (stderr), then ``last_line``;
     exit code 1 when anything was left out."""
-    for note in manifest.get("notes", []):
+    report = ExportReport.from_manifest(manifest)
+    for note in report.notes:
         print(f"  note: {note}")
-    for problem in manifest["problems"]:
+    for problem in report.problems:
         print(f"poseforge export: error: {problem}", file=sys.stderr)
     if last_line:
         print(last_line)
-    return 1 if manifest["problems"] else 0
+    return report.exit_code
 
 
 def run_foundationpose(args: argparse.Namespace) -> int:

@@ -23,12 +23,17 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from ..errors import InputError
 from ..io_utils import write_json
 from ..jobs.backends import BACKENDS
 from ..jobs.devices import DEVICE_CHOICES
 from ..sensors import DEPTH_MODELS
+
+if TYPE_CHECKING:  # the job modules are imported when a run starts
+    from ..jobs.runner import RenderSummary
+    from ..jobs.summary import RunSummary
 
 STATE_DIR = ".poseforge"
 SUMMARY_FILE = "render_summary.json"
@@ -261,9 +266,12 @@ def _per_image(seconds: float, n: int) -> float:
     return seconds / n if n else 0.0
 
 
-def _run_summary(plan, summary, report: dict, args, t_plan: float, t_write_dataset: float, t_start: float) -> dict:
-    """The ``render_summary.json`` of a render run (per-image seconds, wall times, job)."""
-    from ..jobs.summary import job_digest
+def _run_summary(plan, summary: RenderSummary, report: dict[str, Any], args: argparse.Namespace, t_plan: float,
+                 t_write_dataset: float, t_start: float) -> RunSummary:
+    """The ``render_summary.json`` of a render run (per-image seconds, wall times, job)
+    from the merged job ``summary`` and the dataset writer's ``report`` (its
+    ``report.json``: a file format, read as a dict)."""
+    from ..jobs.summary import RunSummary, SecondsPerImage, WallTimes, job_digest
 
     n_new = summary.rendered
     timing = report.get("timing_s", {})
@@ -276,27 +284,26 @@ def _run_summary(plan, summary, report: dict, args, t_plan: float, t_write_datas
         "writing": _per_image(summary.seconds["write"], n_new)
                    + _per_image(timing.get("writing", 0.0) + timing.get("reading", 0.0), n_written),
     }
-    result = {
-        "images_planned": len(plan.specs),
-        "images_rendered": n_new,
-        "images_skipped": summary.skipped,
-        "images_written": report.get("images_written"),
-        "render_failures": summary.failures,
-        "failed_frames": report.get("failed_frames", []),
-        "missing_frames": report.get("missing_frames", []),
-        "unreachable_visibility": len(report.get("unreachable_visibility", [])),
-        "missed_visibility": len(report.get("missed_visibility", [])),
-        "seconds_per_image": {k: round(v, 4) for k, v in split.items()},
-        "wall_s": {"planning": round(t_plan, 3), "rendering": round(summary.wall_s, 3),
-                   "dataset": round(t_write_dataset, 3), "total": round(time.perf_counter() - t_start, 3)},
-        "render_job": job_digest(summary),
-        "workers": summary.workers,
-        "backend": args.backend,
-        "render_device": summary.device,
-        "warnings": summary.warnings,
-        "overlap": report.get("overlap"),
-    }
-    return result
+    return RunSummary(
+        images_planned=len(plan.specs),
+        images_rendered=n_new,
+        images_skipped=summary.skipped,
+        images_written=report.get("images_written"),
+        render_failures=summary.failures,
+        failed_frames=report.get("failed_frames", []),
+        missing_frames=report.get("missing_frames", []),
+        unreachable_visibility=len(report.get("unreachable_visibility", [])),
+        missed_visibility=len(report.get("missed_visibility", [])),
+        seconds_per_image=SecondsPerImage(**{k: round(v, 4) for k, v in split.items()}),
+        wall_s=WallTimes(planning=round(t_plan, 3), rendering=round(summary.wall_s, 3),
+                         dataset=round(t_write_dataset, 3), total=round(time.perf_counter() - t_start, 3)),
+        render_job=job_digest(summary),
+        workers=summary.workers,
+        backend=args.backend,
+        render_device=summary.device,
+        warnings=summary.warnings,
+        overlap=report.get("overlap"),
+    )
 
 
 def _scene_chunks(plan, chunk_images: int | None) -> list:
@@ -312,9 +319,13 @@ def _scene_chunks(plan, chunk_images: int | None) -> list:
     return chunks + ([current] if current else [])
 
 
-def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_images: int | None = None) -> tuple:
+def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log,
+                      chunk_images: int | None = None) -> tuple[RenderSummary, dict[str, Any], float]:
     """Render every spec of ``plan`` (resumable), then ``writer(plan, raw_root, out, ...)``
-    the BOP dataset. Returns ``(render summary, writer report, seconds writing)``.
+    the BOP dataset. Returns ``(render summary, writer report, seconds writing)``; the
+    report (the writer's ``report.json``) gains ``overlap``, the scenes written beside
+    the renderers (:class:`~pipeline.jobs.scene_writer.OverlapReport` as a dict), whose
+    timings are added to its ``timing_s``.
     ``chunk_images``: render in successive jobs of whole scenes of about this many images,
     so only one chunk's spec dicts are held at a time (large DR sets)."""
     from ..bop.writer import write_benchmark_dataset
@@ -338,14 +349,15 @@ def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_
                           backend=args.backend, progress=not args.quiet, backend_options=options, device=device,
                           on_scene_done=pool.submit if pool else None, ground_truth=args.ground_truth)
             for chunk in _scene_chunks(plan, chunk_images)])
-        overlap = pool.join() if pool else None
+        overlap = pool.join() if pool is not None else None
     finally:
         if pool:
             pool.close()
     for warning in summary.warnings:
         log(f"warning: {warning}")
     log(f"rendered {summary.rendered} images, {summary.skipped} already done, {len(summary.failures)} failed "
-        f"({format_duration(summary.wall_s)})" + (f"; {overlap['scenes_written']} scenes written meanwhile" if overlap else ""))
+        f"({format_duration(summary.wall_s)})"
+        + (f"; {overlap.scenes_written} scenes written meanwhile" if overlap is not None else ""))
 
     # --- annotate + write -------------------------------------------------------------
     t0 = time.perf_counter()
@@ -356,10 +368,10 @@ def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log, chunk_
         progress=lambda done, total: bar.update(done),
     )
     t_write_dataset = time.perf_counter() - t0
-    if overlap:  # scenes written beside the renderers: their work counts per image too
-        report["overlap"] = overlap
+    if overlap is not None:  # scenes written beside the renderers: their work counts per image too
+        report["overlap"] = overlap.to_dict()
         timing = report.setdefault("timing_s", {})
-        for k, v in overlap["timing_s"].items():
+        for k, v in overlap.timing_s.items():
             timing[k] = timing.get(k, 0) + v
     return summary, report, t_write_dataset
 
@@ -392,15 +404,16 @@ class RenderRecipe:
     ``keep(plan, state, t_plan, log)``: save what a resume needs and log the plan;
     ``write(plan, raw_root, out, **options)``: the dataset writer (its report);
     ``chunk_images``: render in jobs of whole scenes of about this many images (None: one
-    job); ``outcome(result)``: the recipe's extra counts for the closing line."""
+    job); ``outcome(result)``: the recipe's extra counts for the closing line (``result``:
+    the run's :class:`~pipeline.jobs.summary.RunSummary`)."""
 
     name: str
     plan: Callable
-    nothing_selected: Callable
+    nothing_selected: Callable[[argparse.Namespace, Any], str]
     keep: Callable
-    write: Callable
+    write: Callable[..., dict[str, Any]]
     chunk_images: int | None = None
-    outcome: Callable = lambda result: ""
+    outcome: Callable[[RunSummary], str] = lambda result: ""
 
 
 def drive(args: argparse.Namespace, recipe: RenderRecipe) -> int:
@@ -424,17 +437,16 @@ def drive(args: argparse.Namespace, recipe: RenderRecipe) -> int:
                                                          chunk_images=recipe.chunk_images)
 
     result = _run_summary(plan, summary, report, args, t_plan, t_write_dataset, t_start)
-    write_json(out / SUMMARY_FILE, result)
-    complete = not summary.failures and not result["failed_frames"] and not result["missing_frames"]
-    if complete and args.discard_raw:
+    write_json(out / SUMMARY_FILE, result.to_dict())
+    if result.complete and args.discard_raw:
         shutil.rmtree(raw_root, ignore_errors=True)
-    s = result["seconds_per_image"]
+    s = result.seconds_per_image
     print(f"poseforge render {recipe.name}: {report.get('images_written')} of {len(plan.specs)} images in {out} "
-          f"({len(summary.failures)} render failures, {len(result['failed_frames'])} annotation failures"
+          f"({len(summary.failures)} render failures, {len(result.failed_frames)} annotation failures"
           f"{recipe.outcome(result)} — see report.md)")
-    print(f"  seconds per image: planning {s['planning']:.3f}, rendering {s['rendering']:.3f} "
-          f"(wall x workers {s['rendering_wall']:.3f}), annotating {s['annotating']:.3f}, writing {s['writing']:.3f}")
-    return 0 if complete else 1
+    print(f"  seconds per image: planning {s.planning:.3f}, rendering {s.rendering:.3f} "
+          f"(wall x workers {s.rendering_wall:.3f}), annotating {s.annotating:.3f}, writing {s.writing:.3f}")
+    return 0 if result.complete else 1
 
 
 # --- render benchmark -----------------------------------------------------------------
@@ -456,7 +468,8 @@ def _no_benchmark_record(args: argparse.Namespace, plan) -> str:
     return f"no catalog record in split {split!r}; see --split"
 
 
-def _write_benchmark(plan, raw_root: Path, out: Path, **options) -> dict:
+def _write_benchmark(plan, raw_root: Path, out: Path, **options) -> dict[str, Any]:
+    """The benchmark writer and the canonical pair list; its report (``report.json``)."""
     from ..bop.writer import write_benchmark_dataset
     from ..evaluation.references import write_pair_list
 
@@ -466,9 +479,9 @@ def _write_benchmark(plan, raw_root: Path, out: Path, **options) -> dict:
     return result
 
 
-def _benchmark_outcome(result: dict) -> str:
-    return (f", {result['missed_visibility']} frames off their visibility level, "
-            f"{result['unreachable_visibility']} levels unreachable")
+def _benchmark_outcome(result: RunSummary) -> str:
+    return (f", {result.missed_visibility} frames off their visibility level, "
+            f"{result.unreachable_visibility} levels unreachable")
 
 
 BENCHMARK_RECIPE = RenderRecipe(
@@ -523,7 +536,8 @@ def _keep_dr_plan(plan, state: Path, t_plan: float, log) -> None:
         + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
 
 
-def _write_dr(plan, raw_root: Path, out: Path, **options) -> dict:
+def _write_dr(plan, raw_root: Path, out: Path, **options) -> dict[str, Any]:
+    """The DR writer; its report (``report.json``)."""
     from ..bop.dr_writer import write_dr_dataset
 
     return write_dr_dataset(plan, raw_root, out, **options)

@@ -31,7 +31,7 @@ class Backend(Protocol):
 
     name: str
     workers: int
-    rss: list
+    rss: list[tuple[int, int, float]]
 
     def start(self) -> None:
         """Bring the pool up (workers themselves may start lazily on their first job)."""

@@ -22,6 +22,10 @@ from dataclasses import asdict, dataclass, field
 from ..errors import InputError, PoseforgeError
 
 DEVICE_CHOICES = ("auto", "cpu", "cuda", "optix", "hip", "oneapi", "metal")
+#: What Cycles reports, as :func:`probe_devices` returns it: backend name (``"OPTIX"``,
+#: ``"CUDA"``...) → names of its GPUs. A mapping keyed by backend, not a record: the
+#: keys are whatever the installed Cycles knows.
+DeviceListing = dict[str, list[str]]
 #: Cycles GPU backends, best first (OptiX uses the RT cores CUDA leaves idle).
 GPU_BACKENDS = ("OPTIX", "CUDA", "HIP", "ONEAPI", "METAL")
 
@@ -34,7 +38,7 @@ class DeviceChoice:
 
     requested: str
     backend: str
-    gpus: list = field(default_factory=list)
+    gpus: list[str] = field(default_factory=list)
     warning: str | None = None
 
     @property
@@ -58,7 +62,7 @@ def is_gpu_request(requested: str | None) -> bool:
     return normalize_device(requested) not in ("cpu", "auto")
 
 
-def choose_device(requested: str | None, available: dict) -> DeviceChoice:
+def choose_device(requested: str | None, available: DeviceListing | None) -> DeviceChoice:
     """The device to render on.
 
     ``available``: backend name (``"OPTIX"``, ``"CUDA"``...) → list of GPU names Cycles
@@ -82,7 +86,7 @@ def choose_device(requested: str | None, available: dict) -> DeviceChoice:
     return DeviceChoice(word, backend, found[backend])
 
 
-def gpu_indices(choice: DeviceChoice, workers: int) -> list:
+def gpu_indices(choice: DeviceChoice, workers: int) -> list[int | None]:
     """GPU index of each of ``workers`` local workers (round robin over the GPUs of the
     chosen backend); ``[None] * workers`` on the CPU."""
     if not choice.is_gpu or not choice.gpus:
@@ -90,7 +94,7 @@ def gpu_indices(choice: DeviceChoice, workers: int) -> list:
     return [i % len(choice.gpus) for i in range(int(workers))]
 
 
-def probe_devices(command: list, env: dict | None = None, timeout_s: float = 120.0) -> dict:
+def probe_devices(command: list[str], env: dict[str, str] | None = None, timeout_s: float = 120.0) -> DeviceListing:
     """Ask a worker what Cycles reports: runs ``command + ["--list-devices"]`` (a worker
     command of :func:`~pipeline.jobs.worker_process.worker_command`) and returns
     backend → GPU names. A :class:`PoseforgeError` when the probe fails."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 import queue
 import threading
 
-from .records import FrameResult
+from .records import FrameJob, FrameResult
 
 
 class LocalBackend:
@@ -18,10 +18,10 @@ class LocalBackend:
     def __init__(self, workers: int, make_worker, frame_fn):
         self.workers = max(1, int(workers))
         self.make_worker, self.frame_fn = make_worker, frame_fn
-        self._jobs: queue.Queue = queue.Queue()
-        self._results: queue.Queue = queue.Queue()
-        self._threads = []
-        self.rss = []  # (worker index, served, rss_mb) per answered frame
+        self._jobs: queue.Queue[FrameJob | None] = queue.Queue()
+        self._results: queue.Queue[tuple[FrameJob, FrameResult]] = queue.Queue()
+        self._threads: list[threading.Thread] = []
+        self.rss: list[tuple[int, int, float]] = []  # (worker index, served, rss_mb) per answered frame
 
     def start(self):
         for i in range(self.workers):

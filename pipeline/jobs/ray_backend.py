@@ -37,7 +37,7 @@ class RayBackend:
         self._pending: deque = deque()
         self._idle: list = []
         self._inflight: dict = {}
-        self.rss = []
+        self.rss: list[tuple[int, int, float]] = []
 
     def _new_actor(self, i):
         actor_cls = self.ray.remote(_RayFrameActor)
@@ -116,7 +116,7 @@ class RayBackend:
 class _RayFrameActor:
     """Body of a Ray actor: one persistent worker process on the actor's node."""
 
-    def __init__(self, i, make_worker, frame_fn):
+    def __init__(self, i, make_worker, frame_fn) -> None:
         self.worker: WorkerProcess = make_worker(i)
         self.frame_fn = frame_fn
 

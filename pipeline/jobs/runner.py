@@ -277,13 +277,13 @@ class _SceneTracker:
     """Counts unfinished frames per ``(split, scene_id)`` and calls ``callback(split,
     scene_id)`` once a scene has none left."""
 
-    def __init__(self, callback):
+    def __init__(self, callback: Callable[[str, int], None] | None) -> None:
         self.callback = callback
-        self.open: dict = {}
-        self.released: set = set()
+        self.open: dict[tuple[str, int], int] = {}  # (split, scene_id) → unfinished frames
+        self.released: set[tuple[str, int]] = set()
 
     @staticmethod
-    def _scene(key: str) -> tuple:
+    def _scene(key: str) -> tuple[str, int]:
         split, scene, _ = key.rsplit("/", 2)
         return split, int(scene)
 
@@ -304,7 +304,7 @@ class _SceneTracker:
             if left == 0:
                 self._release(scene)
 
-    def _release(self, scene) -> None:
+    def _release(self, scene: tuple[str, int]) -> None:
         if self.callback is not None and scene not in self.released:
             self.released.add(scene)
             self.callback(*scene)

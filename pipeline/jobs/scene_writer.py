@@ -20,9 +20,39 @@ import dataclasses
 import multiprocessing
 import threading
 import time
+from dataclasses import dataclass, field
 
 #: Keys of the writer's ``timing_s`` summed over tasks.
 TIMING_KEYS = ("reading", "sensor", "annotating", "writing", "images")
+
+
+@dataclass(frozen=True)
+class SceneWriteError:
+    """A scene whose early write raised (``error``: ``"<type>: <message>"``); the final
+    pass writes it again."""
+
+    scene_id: int
+    error: str
+
+    def to_dict(self) -> dict:
+        return {"scene_id": self.scene_id, "error": self.error}
+
+
+@dataclass(frozen=True)
+class OverlapReport:
+    """What :class:`SceneWriterPool` wrote beside the renderers: ``scenes_written``,
+    ``seconds`` (task time summed over scenes, s, rounded to ms), ``timing_s`` (the
+    writer's :data:`TIMING_KEYS` summed: seconds, and ``images`` written) and the
+    ``errors``. :meth:`to_dict` is the ``overlap`` entry of ``render_summary.json``."""
+
+    scenes_written: int
+    seconds: float
+    timing_s: dict[str, float] = field(default_factory=dict)
+    errors: tuple[SceneWriteError, ...] = ()
+
+    def to_dict(self) -> dict:
+        return {"scenes_written": self.scenes_written, "seconds": self.seconds, "timing_s": dict(self.timing_s),
+                "errors": [e.to_dict() for e in self.errors]}
 
 
 def _write_scene_task(writer, plan_part, raw_root: str, out_dir: str, options: dict) -> dict:
@@ -41,7 +71,7 @@ class SceneWriterPool:
     ``split``: only scenes of this split are taken (others are left to the final pass).
     Call :meth:`submit` (``on_scene_done``) per finished scene and :meth:`join` at the
     end; :attr:`written` lists ``(scene_id, seconds since the pool started)`` in
-    completion order, :attr:`errors` ``{"scene_id", "error"}`` of tasks that raised."""
+    completion order, :attr:`errors` the :class:`SceneWriteError` s of tasks that raised."""
 
     def __init__(self, writer, plan, raw_root, out_dir, processes: int = 1, options: dict | None = None):
         self.writer, self.plan = writer, plan
@@ -50,12 +80,12 @@ class SceneWriterPool:
         self.processes = max(1, int(processes))
         self._scenes = plan.scenes()
         self._pool: cf.ProcessPoolExecutor | None = None
-        self._futures: dict = {}
+        self._futures: dict[cf.Future, int] = {}
         self._lock = threading.Lock()
         self.t0 = time.perf_counter()
-        self.written: list = []
-        self.errors: list = []
-        self.timing_s = dict.fromkeys(TIMING_KEYS, 0.0)
+        self.written: list[tuple[int, float]] = []
+        self.errors: list[SceneWriteError] = []
+        self.timing_s: dict[str, float] = dict.fromkeys(TIMING_KEYS, 0.0)
         self.timing_s["images"] = 0
         self.seconds = 0.0
 
@@ -83,7 +113,7 @@ class SceneWriterPool:
             rep = fut.result()
         except BaseException as e:  # the final pass rewrites the scene: nothing is lost
             with self._lock:
-                self.errors.append({"scene_id": sid, "error": f"{type(e).__name__}: {e}"})
+                self.errors.append(SceneWriteError(sid, f"{type(e).__name__}: {e}"))
             return
         with self._lock:
             self.written.append((sid, round(time.perf_counter() - self.t0, 3)))
@@ -91,14 +121,13 @@ class SceneWriterPool:
             for k in TIMING_KEYS:
                 self.timing_s[k] += rep.get("timing_s", {}).get(k, 0)
 
-    def join(self) -> dict:
-        """Wait for every queued scene; returns ``{"scenes_written", "seconds" (summed
-        task time), "timing_s", "errors"}``."""
+    def join(self) -> OverlapReport:
+        """Wait for every queued scene; what was written meanwhile."""
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
-        return {"scenes_written": len(self.written), "seconds": round(self.seconds, 3),
-                "timing_s": dict(self.timing_s), "errors": list(self.errors)}
+        return OverlapReport(scenes_written=len(self.written), seconds=round(self.seconds, 3),
+                             timing_s=dict(self.timing_s), errors=tuple(self.errors))
 
     def close(self) -> None:
         """Stop without waiting for queued scenes (an interrupted job; they stay unmarked)."""

@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
+from typing import Any, TypedDict
 
 from ..errors import PoseforgeError
 from ..resources import batch_script, import_root
@@ -49,6 +50,24 @@ def worker_env(blender: str | None = None, extra: dict | None = None) -> dict:
     return env
 
 
+class WorkerAnswer(TypedDict, total=False):
+    """One answer line of the worker protocol (JSON after :data:`PREFIX`; a wire format,
+    so a dict): ``event`` ``"ready"`` (with the worker's versions) on start; per request
+    ``id``, ``ok``, ``meta`` (the frame's meta: timings...), ``error`` (text),
+    ``rss_mb`` / ``peak_rss_mb`` (MiB); ``devices`` (backend → GPU names) answers
+    ``--list-devices``. :func:`pipeline.jobs.runner.render_frame` turns a request's
+    answer into a :class:`~pipeline.jobs.records.FrameResult`."""
+
+    event: str
+    id: int
+    ok: bool
+    meta: dict[str, Any]
+    error: str | None
+    rss_mb: float
+    peak_rss_mb: float
+    devices: dict[str, list[str]]
+
+
 class WorkerDied(PoseforgeError):
     """The worker process exited (or stopped answering) during a request."""
 
@@ -71,18 +90,19 @@ class WorkerProcess:
         self.log_path = Path(log_path)
         self.timeout_s, self.start_timeout_s = float(timeout_s), float(start_timeout_s)
         self.proc: subprocess.Popen | None = None
-        self.info: dict = {}
+        self.info: WorkerAnswer = {}
         self.served = 0
-        self._answers: queue.Queue[dict | None] = queue.Queue()
+        self._answers: queue.Queue[WorkerAnswer | None] = queue.Queue()
         self._next_id = 0
 
     # --- life cycle -------------------------------------------------------------------
-    def start(self) -> dict:
+    def start(self) -> WorkerAnswer:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, "ab")
         self._answers = queue.Queue()
         try:
-            pin = (lambda: os.sched_setaffinity(0, self.cpus)) if self.cpus else None
+            cpus = self.cpus
+            pin = (lambda: os.sched_setaffinity(0, cpus)) if cpus else None
             self.proc = subprocess.Popen(
                 self.command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log,
                 env=self.env, cwd=str(REPO_ROOT), text=True, encoding="utf-8", bufsize=1, preexec_fn=pin,
@@ -109,7 +129,7 @@ class WorkerProcess:
                     continue
         answers.put(None)  # EOF: the worker is gone
 
-    def _wait_answer(self, timeout_s: float) -> dict:
+    def _wait_answer(self, timeout_s: float) -> WorkerAnswer:
         try:
             answer = self._answers.get(timeout=timeout_s)
         except queue.Empty:
@@ -124,13 +144,15 @@ class WorkerProcess:
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
-    def request(self, spec: dict, out: str | Path) -> dict:
+    def request(self, spec: dict, out: str | Path) -> WorkerAnswer:
         """Render ``spec`` into ``out``; the answer (``ok``, ``meta``, ``error``, ``rss_mb``).
 
         Raises :class:`WorkerDied` when the process dies or times out."""
         if not self.alive:
             self.start()
         self._next_id += 1
+        # started above, with stdin=PIPE
+        assert self.proc is not None and self.proc.stdin is not None
         try:
             self.proc.stdin.write(json.dumps({"id": self._next_id, "spec": spec, "out": str(out)}) + "\n")
             self.proc.stdin.flush()
@@ -146,6 +168,7 @@ class WorkerProcess:
         if self.proc is None:
             return None
         if self.alive:
+            assert self.proc.stdin is not None  # started with stdin=PIPE
             try:
                 self.proc.stdin.write(json.dumps({"cmd": "quit"}) + "\n")
                 self.proc.stdin.close()
