@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -331,8 +331,13 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
     return rep
 
 
-def _check_image(rep, stats, sdir, sid, im_id, gts, cam, infos, side, meshes, models_info, root, shape_ok,
-                 seen_targets, geometric, iou_min, depth_tol_mm, visib_tol):
+def _check_image(rep: ValidationReport, stats: ValidationStats, sdir: Path, sid: int, im_id: int, gts: Any,
+                 cam: Any, infos: Any, side: Any, meshes: dict[int, _CastModel], models_info: dict[str, Any],
+                 root: Path, shape_ok: dict[str, bool], seen_targets: set[schema.Target], geometric: bool,
+                 iou_min: float, depth_tol_mm: float, visib_tol: float) -> None:
+    """Check one image's entries (``gts``, ``cam``, ``infos``, ``side``: the parsed JSON
+    of its four scene files, any type) and, when ``geometric``, its masks and depth
+    against the ray-cast models; adds its BOP19 targets to ``seen_targets``."""
     name = f"{im_id:06d}"
     where = f"{sdir}/{schema.SCENE_GT_FILE} [{im_id}]"
     stats.images += 1
