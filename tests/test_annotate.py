@@ -279,7 +279,9 @@ def test_request_and_delta_paths_agree(catalog):
     cat = Catalog.load(catalog)
     rec = cat.get("drill")
     points = edits.model_points(cat, "drill")
-    delta, label, prov = edits.edit_from_request(rec, points, up="z", forward="x", size=0.5, symmetry="none")
+    edit = edits.edit_from_request(rec, points, up="z", forward="x", size=0.5, symmetry="none")
+    delta, label, prov = edit.delta, edit.symmetry, edit.provenance
+    assert edit.confirm_pose is False  # --confirm is no part of the request
     R = edits.frame_from_up_forward("z", "x")
     k = 0.5 / np.ptp(points @ R.T, axis=0).max()
     assert np.allclose(delta[:3, :3], k * R, atol=1e-12) and np.allclose(delta[:3, 3], 0.0)

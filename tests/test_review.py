@@ -149,31 +149,31 @@ def test_apply_arguments_pass_the_delta_itself(catalog):
     edit.rotate("z", 90.0)
     edit.rotate("x", -90.0)
     args = review.apply_arguments(box, edit)
-    assert args["delta"] is edit.delta and args["confirm_pose"] is True
-    assert args["symmetry"] == "box" and args["provenance"].scale is None
-    assert args["provenance"].request == {"rotate": ["z:90", "x:-90"], "symmetry": "box"}
-    assert np.array_equal(edit.steps_rotation(), args["delta"][:3, :3])
+    assert args.delta is edit.delta and args.confirm_pose is True
+    assert args.symmetry == "box" and args.provenance.scale is None
+    assert args.provenance.request == {"rotate": ["z:90", "x:-90"], "symmetry": "box"}
+    assert np.array_equal(edit.steps_rotation(), args.delta[:3, :3])
     # a free-hand turn (float32 in Blender) is saved as the matrix it is, not snapped
-    turned = args["delta"].copy()
+    turned = args.delta.copy()
     turned[0, 1] += 1e-7
     free = review.PendingEdit(delta=turned, steps=list(edit.steps))
     free_args = review.apply_arguments(box, free)
-    assert free_args["provenance"].request["delta"] == free.delta.tolist()
+    assert free_args.provenance.request["delta"] == free.delta.tolist()
     # a typed size: the exact factor and the size as stated
     points = ply_points_m(catalog.root, "box-a")
     sized = review.PendingEdit()
     k = sized.rescale(points, 0.4, "max")
     sized_args = review.apply_arguments(box, sized)
-    assert k == pytest.approx(2.0) and sized_args["provenance"].scale.metres_per_unit == k * similarity_scale(box.T)
-    assert sized_args["provenance"].request == {"symmetry": "box", "size": 0.4}
-    assert sized_args["provenance"].scale.entry() == {"factor": k, "method": "manual-size", "size_m": 0.4}
+    assert k == pytest.approx(2.0) and sized_args.provenance.scale.metres_per_unit == k * similarity_scale(box.T)
+    assert sized_args.provenance.request == {"symmetry": "box", "size": 0.4}
+    assert sized_args.provenance.scale.entry() == {"factor": k, "method": "manual-size", "size_m": 0.4}
     # scaled by hand in the viewport afterwards: a factor, not the stale size
     sized.delta = np.diag([3.0, 3.0, 3.0, 1.0])
-    hand = review.apply_arguments(box, sized)["provenance"]
+    hand = review.apply_arguments(box, sized).provenance
     assert hand.scale.method == "manual-factor" and hand.request["scale"] == pytest.approx(3.0)
     # ... and a typed size after that free-hand scale is a size again, its factor the delta's
     sized.rescale(points, 0.5, "max")
-    again = review.apply_arguments(box, sized)["provenance"]
+    again = review.apply_arguments(box, sized).provenance
     assert again.scale.method == "manual-size" and again.request["size"] == 0.5
     assert again.scale.metres_per_unit == pytest.approx(similarity_scale(sized.delta) * similarity_scale(box.T), rel=1e-12)
 

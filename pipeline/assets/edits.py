@@ -235,6 +235,24 @@ class EditProvenance:
     scale: ScaleChange | None = None
 
 
+@dataclass(frozen=True)
+class CatalogEdit:
+    """One edit of a catalog record, as :func:`apply_edit` takes it; what both front ends
+    build (:func:`edit_from_request` for ``poseforge annotate``,
+    :func:`pipeline.review.apply_arguments` for the review UI).
+
+    ``delta``: ``(4, 4) float64`` similarity in the record's current canonical frame
+    (metres); ``symmetry``: label in the new frame, or ``None`` (carried along the
+    rotation, else detected again); ``provenance``: the request and how a scale was
+    decided; ``confirm_pose``: a person checked the canonical frame.
+    """
+
+    delta: np.ndarray
+    symmetry: str | None = None
+    provenance: EditProvenance = field(default_factory=EditProvenance)
+    confirm_pose: bool = False
+
+
 def model_points(catalog: Catalog, record_id: str) -> np.ndarray:
     """Vertices ``(n, 3)`` m of the record's canonical ``model.glb`` (parts joined)."""
     from .export import load_glb_parts
@@ -265,11 +283,11 @@ def edit_from_request(
     scale_from_category: bool = False,
     category: str | None = None,
     split: str | None = None,
-) -> tuple[np.ndarray, str | None, EditProvenance]:
-    """The edit a request states, as ``(delta (4, 4), symmetry, provenance)`` for
-    :func:`apply_edit`; arguments as in :func:`annotate_record`, ``points (n, 3)`` m the
-    record's current canonical model (to turn a size into a scale). Raises
-    :class:`InputError` for bad values."""
+) -> CatalogEdit:
+    """The edit a request states (``confirm_pose`` False: that is no part of the request);
+    arguments as in :func:`annotate_record`, ``points (n, 3)`` m the record's current
+    canonical model (to turn a size into a scale). Raises :class:`InputError` for bad
+    values."""
     n_scale = sum(v is not None and v is not False for v in (scale, size, scale_from_category or None))
     if n_scale > 1:
         raise InputError("give only one of scale, size and scale_from_category")
@@ -310,7 +328,7 @@ def edit_from_request(
                                       scale_from_category=scale_from_category or None, category=category,
                                       split=split).items()
                if v is not None}
-    return delta, label, EditProvenance(request=request, scale=scale_change)
+    return CatalogEdit(delta=delta, symmetry=label, provenance=EditProvenance(request=request, scale=scale_change))
 
 
 # --- the one record-level edit ------------------------------------------------------------
@@ -459,8 +477,8 @@ def annotate_record(
     catalog = Catalog.load(Path(catalog_root))
     record = catalog.get(record_id)
     points = model_points(catalog, record_id)
-    delta, label, provenance = edit_from_request(
+    edit = edit_from_request(
         record, points, up=up, forward=forward, rotate=rotate, flip_forward=flip_forward, symmetry=symmetry,
         scale=scale, size=size, scale_from_category=scale_from_category, category=category, split=split)
-    return apply_edit(catalog_root, record_id, delta, symmetry=label, provenance=provenance, confirm_pose=confirm_pose,
-                      category=category, split=split)
+    return apply_edit(catalog_root, record_id, edit.delta, symmetry=edit.symmetry, provenance=edit.provenance,
+                      confirm_pose=confirm_pose, category=category, split=split)

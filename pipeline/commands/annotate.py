@@ -39,23 +39,19 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..assets.catalog import Catalog
-    from ..assets.edits import apply_edit, edit_from_request, model_points
+    from ..assets.edits import annotate_record
 
     if not any([args.up, args.forward, args.rotate, args.flip_forward, args.symmetry, args.scale, args.size,
                 args.size_from_category, args.category, args.split, args.confirm]):
         raise InputError("nothing to change: give --up, --forward, --rotate, --flip-forward, --symmetry, --scale, --size, "
                          "--size-from-category, --category, --split or --confirm")
-    catalog = Catalog.load(args.catalog)
-    record = catalog.get(args.record_id)
     # the flags become one similarity delta in the current canonical frame, as the review UI's edits are
-    delta, symmetry, provenance = edit_from_request(
-        record, model_points(catalog, args.record_id), up=args.up, forward=args.forward, rotate=args.rotate,
+    rec = annotate_record(
+        args.catalog, args.record_id, up=args.up, forward=args.forward, rotate=args.rotate,
         flip_forward=args.flip_forward, symmetry=args.symmetry, scale=args.scale, size=args.size,
         scale_from_category=args.size_from_category, category=args.category, split=args.split,
+        confirm_pose=args.confirm,
     )
-    rec = apply_edit(args.catalog, args.record_id, delta, symmetry=symmetry, provenance=provenance,
-                     confirm_pose=args.confirm, category=args.category, split=args.split)
     size_mm = ", ".join(f"{v * 1000:.1f}" for v in rec.size)
     print(f"poseforge annotate: {rec.id}: symmetry {rec.symmetry}, size ({size_mm}) mm, scale {rec.scale['factor']:.6g} "
           f"({rec.scale['method']}), provenance {rec.provenance}")

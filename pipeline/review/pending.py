@@ -20,6 +20,7 @@ import numpy as np
 from ..assets.catalog import Catalog, CatalogRecord
 from ..assets.edits import (
     SIZE_MEASURES,
+    CatalogEdit,
     EditProvenance,
     ScaleChange,
     parse_rotation,
@@ -239,9 +240,10 @@ class PendingEdit:
                    scale_measure=data.get("scale_measure", "max"))
 
 
-def apply_arguments(record: CatalogRecord, edit: PendingEdit) -> dict:
-    """Keyword arguments of :func:`pipeline.assets.edits.apply_edit` that save ``edit`` of
-    ``record``: ``delta`` as it is; ``symmetry`` the label shown
+def apply_arguments(record: CatalogRecord, edit: PendingEdit) -> CatalogEdit:
+    """The :class:`~pipeline.assets.edits.CatalogEdit` that
+    :func:`pipeline.assets.edits.apply_edit` saves ``edit`` of ``record`` with: ``delta``
+    as it is; ``symmetry`` the label shown
     (:meth:`PendingEdit.symmetry_new`), always passed so a save confirms it (provenance
     ``manual``), ``None`` only after a free rotation; ``confirm_pose`` — a person looked at
     the frame and saved it, so "accept as is" confirms both; ``provenance`` — the request
@@ -273,8 +275,8 @@ def apply_arguments(record: CatalogRecord, edit: PendingEdit) -> dict:
     elif abs(k - 1.0) > 1e-9:  # scaled free-hand in the viewport
         scale = ScaleChange("manual-factor", metres_per_unit)
         request["scale"] = metres_per_unit
-    return {"delta": edit.delta, "symmetry": label, "provenance": EditProvenance(request=request, scale=scale),
-            "confirm_pose": True}
+    return CatalogEdit(delta=edit.delta, symmetry=label, provenance=EditProvenance(request=request, scale=scale),
+                       confirm_pose=True)
 
 
 # --- proposals and priors for the UI's "propose" and "category prior" buttons -------------

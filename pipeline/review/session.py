@@ -220,7 +220,8 @@ class ReviewSession:
             arguments = apply_arguments(record, edit)
         except ValueError as e:
             raise InputError(f"record {record_id}: {e}", self.root / CATALOG_FILE) from None
-        saved = (apply or apply_edit)(self.root, record_id, **arguments)
+        saved = (apply or apply_edit)(self.root, record_id, arguments.delta, symmetry=arguments.symmetry,
+                                      provenance=arguments.provenance, confirm_pose=arguments.confirm_pose)
         self.discard(record_id)
         self.catalog = Catalog.load(self.root)
         self.loaded[record_id] = disk_state(self.root, record_id)
