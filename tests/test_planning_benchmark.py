@@ -139,7 +139,7 @@ def test_lights_respect_the_exposure_bound_and_scene_is_shared_across_levels(pla
         c = np.asarray(target.T_world_object)[:3, 3]
         r = plan.camera_plans[target.catalog_id]["radius_m"]
         b = exposure_bounds(s.lights, s.world, c, r)
-        assert b["upper"] <= tpl["lights"]["max_value"] + 1e-9 and b["key_center"] >= 0.2
+        assert b.upper <= tpl["lights"]["max_value"] + 1e-9 and b.key_center >= 0.2
         assert s.support.material.kind == "procedural"
     by_view = {}
     for s in plan.specs:

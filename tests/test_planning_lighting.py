@@ -69,14 +69,14 @@ def test_planned_lights_never_over_or_under_expose():
         cam = center + 0.4 * np.array([np.cos(seed), 0.8, np.sin(seed)])
         lights, world = plan_lights(center, radius, cam, rng)
         b = exposure_bounds(lights, world, center, radius)
-        assert b["upper"] <= DEFAULTS["max_value"] + 1e-9
-        assert b["key_center"] >= DEFAULTS["min_key_value"]
+        assert b.upper <= DEFAULTS["max_value"] + 1e-9
+        assert b.key_center >= DEFAULTS["min_key_value"]
         # Brute force over the surface of any object inside the sphere (here the sphere
         # itself): white-diffuse value, brightest channel, no shadows.
         pts, normals = _sphere_points(center, radius, seed=seed)
-        value = sum(irradiance_at(l, pts, normals) * max(l.color) for l in lights) / np.pi + b["ambient"]
-        assert value.max() <= b["upper"] + 1e-9
-        assert value.max() >= 0.5 * b["upper"]  # the bound is not vacuous
+        value = sum(irradiance_at(l, pts, normals) * max(l.color) for l in lights) / np.pi + b.ambient
+        assert value.max() <= b.upper + 1e-9
+        assert value.max() >= 0.5 * b.upper  # the bound is not vacuous
         # The side the camera sees is lit: key light on the camera's side.
         facing = normals @ ((cam - center) / np.linalg.norm(cam - center)) > 0.5
         assert np.median(value[facing]) >= 0.1
@@ -187,6 +187,6 @@ def test_blender_units_and_a_planned_light_set(tmp_path):
         K, np.asarray(cases[3]["T_world_cam"]), 24, 24).depth > 0
     assert hit.sum() > 100
     lum = sphere.max(axis=-1)[hit]
-    assert lum.max() <= bound["upper"] * 1.05 and lum.max() < 1.0  # never clips
+    assert lum.max() <= bound.upper * 1.05 and lum.max() < 1.0  # never clips
     assert np.median(lum) > 0.1  # the visible side is lit, not dark
-    assert (lum > 2 * bound["ambient"]).mean() > 0.5
+    assert (lum > 2 * bound.ambient).mean() > 0.5

@@ -86,7 +86,7 @@ from ..spec_geometry import load_canonical_mesh, primitive_mesh
 from .cameras import camera_distance
 from .lighting import plan_lights
 from .materials import sample_material
-from .physics import SettleCheck, check_settled, collision_parts, drop_poses, settle
+from .physics import SettleCheck, SettleResult, check_settled, collision_parts, drop_poses, settle
 from .placement import Footprint, cached_stable_poses, footprint, place_on_floor, rest_transform
 from .plan import RecipePlan
 from .recipe import (
@@ -402,14 +402,14 @@ class LayoutCheck:
         return bool(self.settle.ok and not self.moving and not self.scattered)
 
 
-def apply_settled(layout: dict, settled: dict, tol: dict) -> LayoutCheck:
+def apply_settled(layout: dict, settled: SettleResult, tol: dict) -> LayoutCheck:
     """Put a settle result's poses into a physics layout and check them with meshes
     (:func:`.physics.check_settled`); returns the check (``ok`` False: do not use; the
     layout keeps its start poses then)."""
-    Ts = [np.asarray(settled["T"][str(o.instance_id)], dtype=np.float64) for o in layout["objects"]]
+    Ts = [np.asarray(settled.T[str(o.instance_id)], dtype=np.float64) for o in layout["objects"]]
     settle_check = check_settled(layout["meshes"], Ts, rest_tol_m=float(tol.get("rest_tol_m", 0.002)),
                                  penetration_tol_m=float(tol.get("penetration_tol_m", 0.001)))
-    moving = [int(k) for k, v in settled.get("speed_m_s", {}).items() if v > float(tol.get("rest_speed_m_s", 0.1))]
+    moving = [int(k) for k, v in settled.speed_m_s.items() if v > float(tol.get("rest_speed_m_s", 0.1))]
     # targets that rolled apart would be small in every view: their bounding sphere
     # (radius, in target diameters) must stay within max_target_spread
     n_t = len(layout["targets"])
@@ -722,7 +722,7 @@ def _settle_layouts(ctx: dict, layouts: list, pcfg: dict, cache_dir: Path, blend
                 history = history + [{"not_resting": not_resting, "penetrations": penetrations, "moving": check.moving,
                                       "target_spread": round(check.target_spread, 3)}]
             log[s] = {"failed_attempts": history, "scene_index": s, "attempts": attempt + 1, "ok": check.ok,
-                      "seconds": res.get("seconds"), "max_penetration_m": check.settle.max_penetration_m,
+                      "seconds": res.seconds, "max_penetration_m": check.settle.max_penetration_m,
                       "not_resting": not_resting, "penetrations": penetrations, "moving": check.moving,
                       "stacked": check.settle.stacked, "target_spread": round(check.target_spread, 3)}
             if not check.ok:

@@ -21,6 +21,7 @@ the centre ≥ ``min_key_value``. The key is placed on the camera's side of the 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -102,14 +103,24 @@ def irradiance_at(light: LightSpec, points: np.ndarray, normals: np.ndarray | No
     return E
 
 
-def exposure_bounds(lights: Sequence[LightSpec], world: dict, center, radius: float) -> dict:
-    """Analytic white-diffuse pixel values on an object inside the sphere (``center (3,)``,
-    ``radius`` m), without shadows, in the brightest colour channel.
+@dataclass(frozen=True)
+class ExposureBounds:
+    """Analytic white-diffuse pixel values (linear, 1 = white) of :func:`exposure_bounds`.
 
     ``upper``: every light at the sphere point nearest to it (or the full sun),
     perpendicular, plus the ambient — no surface point can be brighter. ``key_center``:
     the first light at the centre (facing it). ``ambient``: the world's contribution.
     """
+
+    upper: float
+    key_center: float
+    ambient: float
+
+
+def exposure_bounds(lights: Sequence[LightSpec], world: dict, center, radius: float) -> ExposureBounds:
+    """Analytic white-diffuse pixel values on an object inside the sphere (``center (3,)``,
+    ``radius`` m), without shadows, in the brightest colour channel
+    (:class:`ExposureBounds`)."""
     center = np.asarray(center, dtype=np.float64)
     upper = 0.0
     for light in lights:
@@ -131,7 +142,7 @@ def exposure_bounds(lights: Sequence[LightSpec], world: dict, center, radius: fl
     key_center = 0.0
     if key is not None:
         key_center = float(irradiance_at(key, center[None])[0]) * float(np.max(key.color)) / np.pi
-    return {"upper": upper + ambient, "key_center": key_center, "ambient": ambient}
+    return ExposureBounds(float(upper + ambient), key_center, ambient)
 
 
 def _power_for_value(kind: str, value: float, distance: float) -> float:
@@ -204,13 +215,13 @@ def plan_lights(center, radius: float, camera_position, rng: np.random.Generator
              "strength": float(rng.uniform(*p["world_value"])), "temperature_K": world_temp}
     # Fit the upper bound under max_value: shrink the fills (and the ambient) first so the
     # key keeps its drawn value; only a key too bright on its own is scaled itself.
-    base = exposure_bounds(lights[:1], world, center, radius)["upper"]
+    base = exposure_bounds(lights[:1], world, center, radius).upper
     if base > p["max_value"]:
         k = p["max_value"] / base
         lights[0].power *= k
         world["strength"] *= k
         base = p["max_value"]
-    fills = exposure_bounds(lights[1:], {"strength": 0.0}, center, radius)["upper"]
+    fills = exposure_bounds(lights[1:], {"strength": 0.0}, center, radius).upper
     if fills > 0 and base + fills > p["max_value"]:
         k = (p["max_value"] - base) / fills
         for light in lights[1:]:

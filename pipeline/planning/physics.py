@@ -105,13 +105,31 @@ def _request_digest(scene_req: dict, settings: dict) -> str:
     return hashlib.sha256(blob).hexdigest()[:32]
 
 
+@dataclass(frozen=True)
+class SettleResult:
+    """One simulated scene of :func:`settle`: ``key`` the request's; ``T`` instance id
+    (str) → settled ``(4, 4)`` mesh → world (y up, m, nested lists); ``speed_m_s``
+    instance id → speed when the simulation stopped; ``seconds`` its wall time (``None``
+    when the job did not say)."""
+
+    key: str
+    T: dict[str, list]
+    speed_m_s: dict[str, float]
+    seconds: float | None
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SettleResult:
+        """From the physics job's JSON (:mod:`blender_addon.physics`; extra keys ignored)."""
+        return cls(data.get("key", ""), data["T"], data.get("speed_m_s", {}), data.get("seconds"))
+
+
 def settle(scene_requests: list, cache_dir: str | Path, settings: dict | None = None, blender: str | None = None,
-           timeout_s: float = 1800.0) -> list:
+           timeout_s: float = 1800.0) -> list[SettleResult]:
     """Settled poses of each scene request (``{"key", "floor_half_m", "objects": [{"id",
     "T_start", "parts", "mass_kg"}]}``, see :mod:`blender_addon.physics`): results in
-    request order, ``{"key", "T": {"<id>": (4, 4) list}, "speed_m_s", "seconds"}``.
-    Uncached scenes are simulated in one Blender subprocess (the bpy module of this
-    Python, or ``blender`` binary); raises :class:`PoseforgeError` when it fails."""
+    request order. Uncached scenes are simulated in one Blender subprocess (the bpy
+    module of this Python, or ``blender`` binary; its JSON results are the cache
+    entries); raises :class:`PoseforgeError` when it fails."""
     settings = dict(settings or {})
     cache_dir = Path(cache_dir)
     digests = [_request_digest(r, settings) for r in scene_requests]
@@ -139,7 +157,7 @@ def settle(scene_requests: list, cache_dir: str | Path, settings: dict | None = 
         for (d, _), r in zip(todo, out, strict=True):
             write_json(cache_dir / f"{d}.json", r)
             results[d] = r
-    return [results[d] for d in digests]
+    return [SettleResult.from_dict(results[d]) for d in digests]
 
 
 def _components(mesh: trimesh.Trimesh) -> list:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import trimesh
@@ -79,15 +80,24 @@ def footprint(mesh: trimesh.Trimesh, T_rest: np.ndarray) -> Footprint:
     return Footprint(float(np.sqrt((v[:, 0] ** 2 + v[:, 2] ** 2).max())), float(v[:, 1].max()))
 
 
+class FloorPlacement(NamedTuple):
+    """Result of :func:`place_on_floor`: ``xz (n, 2)`` floor positions m, ``yaw (n,)``
+    rad about the vertical, ``area_radius`` m of the disc they ended up in."""
+
+    xz: np.ndarray
+    yaw: np.ndarray
+    area_radius: float
+
+
 def place_on_floor(footprints: Sequence[Footprint], rng: np.random.Generator, gap: float, area_radius: float,
                    max_attempts: int = 200, grow: float = 1.1,
-                   fixed: Sequence[tuple[float, float, float]] = ()) -> tuple[np.ndarray, np.ndarray, float]:
+                   fixed: Sequence[tuple[float, float, float]] = ()) -> FloorPlacement:
     """Positions ``(n, 2)`` (x, z) m and yaws ``(n,)`` rad for ``footprints``, in order.
 
     Each item goes uniformly by area into the disc of radius ``area_radius``, retried up
     to ``max_attempts`` times until its circle clears every earlier one (and the
     ``fixed`` circles ``[(x, z, r)]``) by ``gap``; after each failed round the disc grows
-    by ``grow``. Returns ``(xz, yaw, final_area_radius)``.
+    by ``grow``. Returns :class:`FloorPlacement` ``(xz, yaw, final_area_radius)``.
     """
     placed = [tuple(map(float, f)) for f in fixed]
     xz, yaws = [], []
@@ -107,7 +117,7 @@ def place_on_floor(footprints: Sequence[Footprint], rng: np.random.Generator, ga
         placed.append((x, z, fp.radius))
         xz.append((x, z))
         yaws.append(float(rng.uniform(0.0, 2.0 * math.pi)))
-    return np.asarray(xz, dtype=np.float64).reshape(-1, 2), np.asarray(yaws), R
+    return FloorPlacement(np.asarray(xz, dtype=np.float64).reshape(-1, 2), np.asarray(yaws), R)
 
 
 def rest_transform(T_rest: np.ndarray, x: float, z: float, yaw: float) -> np.ndarray:
