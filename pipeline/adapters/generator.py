@@ -56,7 +56,7 @@ def _load_mesh(path: Path):
     import trimesh
 
     try:
-        mesh = trimesh.load(path, force="mesh", process=False)
+        mesh = trimesh.load_mesh(path, process=False)
     except Exception as e:  # trimesh raises many kinds
         raise InputError(f"cannot read the generated mesh: {e}", path) from None
     if len(getattr(mesh, "vertices", [])) == 0 or len(getattr(mesh, "faces", [])) == 0:
