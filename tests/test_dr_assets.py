@@ -162,11 +162,11 @@ def test_bop_models_folder(tmp_path):
 def test_texture_library_layout(tmp_path):
     root = make_texture_library(tmp_path / "cc")
     mats, problems = scan_texture_library(root)
-    assert [m["name"] for m in mats] == ["Bricks001", "Planks002"]
+    assert [m.name for m in mats] == ["Bricks001", "Planks002"]
     bricks, planks = mats
-    assert bricks["normal"].endswith("Bricks001_1K_NormalGL.png") and bricks["normal_convention"] == "GL"
-    assert bricks["displacement"].endswith("_Displacement.png") and bricks["ao"].endswith("_AmbientOcclusion.png")
-    assert planks["normal_convention"] == "DX" and planks["color"].endswith(".jpg") and planks["ao"] is None
+    assert bricks.normal.endswith("Bricks001_1K_NormalGL.png") and bricks.normal_convention == "GL"
+    assert bricks.displacement.endswith("_Displacement.png") and bricks.ao.endswith("_AmbientOcclusion.png")
+    assert planks.normal_convention == "DX" and planks.color.endswith(".jpg") and planks.ao is None
     assert problems == [{"path": str(root / "Broken003"), "reason": "missing *_Roughness image(s)"}]
     empty = tmp_path / "empty"
     (empty / "Nothing").mkdir(parents=True)

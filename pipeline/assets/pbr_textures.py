@@ -17,6 +17,7 @@ flipped. A folder missing a required map is reported (never silently used).
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import InputError
@@ -39,17 +40,31 @@ def _maps_of(folder: Path) -> dict[str, str]:
     return found
 
 
-def scan_texture_library(root: str | Path) -> tuple:
-    """``(materials, problems)`` of a texture folder.
+@dataclass(frozen=True)
+class TextureSet:
+    """One PBR material set of a texture folder: its folder ``name`` and the absolute paths
+    of its maps; ``normal_convention``: ``"GL"`` (+y) or ``"DX"`` (-y, flipped when
+    used); the optional maps are ``None`` when the set has none."""
 
-    ``materials``: ``[{"name", "color", "roughness", "normal", "normal_convention": "GL" |
-    "DX", "displacement" | None, "ao" | None, "metalness" | None}]`` (absolute paths),
-    sorted by name; ``problems``: ``[{"path", "reason"}]`` of folders that cannot be used.
+    name: str
+    color: str
+    roughness: str
+    normal: str
+    normal_convention: str
+    displacement: str | None = None
+    ao: str | None = None
+    metalness: str | None = None
+
+
+def scan_texture_library(root: str | Path) -> tuple[list[TextureSet], list[dict]]:
+    """``(materials, problems)`` of a texture folder: the usable :class:`TextureSet` s,
+    sorted by name, and ``[{"path", "reason"}]`` of folders that cannot be used.
     Raises :class:`InputError` when ``root`` is not a folder or holds no usable set."""
     root = Path(root)
     if not root.is_dir():
         raise InputError("texture folder not found", root)
-    materials, problems = [], []
+    materials: list[TextureSet] = []
+    problems: list[dict] = []
     for folder in sorted(p for p in root.iterdir() if p.is_dir()):
         maps = _maps_of(folder)
         missing = [MAP_SUFFIXES[k] for k in REQUIRED_MAPS if k not in maps]
@@ -59,24 +74,24 @@ def scan_texture_library(root: str | Path) -> tuple:
             problems.append({"path": str(folder), "reason": f"missing *_{', *_'.join(missing)} image(s)"})
             continue
         gl = "normal_gl" in maps
-        materials.append({"name": folder.name, "color": maps["color"], "roughness": maps["roughness"],
-                          "normal": maps["normal_gl" if gl else "normal_dx"], "normal_convention": "GL" if gl else "DX",
-                          "displacement": maps.get("displacement"), "ao": maps.get("ao"),
-                          "metalness": maps.get("metalness")})
+        materials.append(TextureSet(name=folder.name, color=maps["color"], roughness=maps["roughness"],
+                                    normal=maps["normal_gl" if gl else "normal_dx"],
+                                    normal_convention="GL" if gl else "DX", displacement=maps.get("displacement"),
+                                    ao=maps.get("ao"), metalness=maps.get("metalness")))
     if not materials:
         reasons = "; ".join(f"{Path(p['path']).name}: {p['reason']}" for p in problems[:3])
         raise InputError(f"no usable PBR material set (CC-Textures layout){': ' + reasons if reasons else ''}", root)
     return materials, problems
 
 
-def texture_material_params(material: dict, rng, tile_m=(0.5, 2.0)) -> dict:
+def texture_material_params(material: TextureSet, rng, tile_m=(0.5, 2.0)) -> dict:
     """Params of a ``textured`` :class:`~pipeline.scene_spec.MaterialSpec` (the
-    executor's image-texture material): the set's maps plus a drawn tile size
+    executor's image-texture material; spec JSON): the set's maps plus a drawn tile size
     ``tile_m`` (metres one texture repeat covers), ``rotation_deg`` and ``offset``
     (texture units)."""
-    return {"color": material["color"], "roughness": material["roughness"], "normal": material["normal"],
-            "normal_convention": material["normal_convention"], "displacement": material.get("displacement"),
-            "ao": material.get("ao"), "metalness": material.get("metalness"),
+    return {"color": material.color, "roughness": material.roughness, "normal": material.normal,
+            "normal_convention": material.normal_convention, "displacement": material.displacement,
+            "ao": material.ao, "metalness": material.metalness,
             "tile_m": float(rng.uniform(*tile_m)), "rotation_deg": float(rng.uniform(0.0, 360.0)),
             "offset": [float(rng.uniform()), float(rng.uniform())], "normal_strength": float(rng.uniform(0.6, 1.0)),
             "bump_strength": float(rng.uniform(0.0, 0.3))}

@@ -558,7 +558,7 @@ def _surface_material(ctx: dict, rng: np.random.Generator, presets: list) -> Mat
     tcfg = ctx["tpl"].get("textures") or {}
     if lib and rng.uniform() < float(tcfg.get("share", 1.0)):
         m = lib[int(rng.integers(len(lib)))]
-        return MaterialSpec(kind="textured", preset=m["name"],
+        return MaterialSpec(kind="textured", preset=m.name,
                             params=texture_material_params(m, rng, tuple(tcfg.get("tile_m", (0.5, 2.0)))))
     return sample_material(rng, presets)
 
