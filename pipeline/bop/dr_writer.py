@@ -33,6 +33,7 @@ import numpy as np
 
 from ..io_utils import read_json, write_bytes, write_json
 from ..planning.dr import TEXTURED_MODELS_DIR
+from ..planning.plan import RecipePlan
 from . import schema
 from .schema import SIDECAR_FILE
 from .writer import write_benchmark_dataset
@@ -41,7 +42,7 @@ VARIANTS_FILE = "models/models_variants.json"
 EXTRAS_HEADING = "## Targets' visibility (per target instance and image)"
 
 
-def variants_table(plan, out_dir: str | Path) -> dict:
+def variants_table(plan: RecipePlan, out_dir: str | Path) -> dict[str, dict]:
     """``{"<obj_id>": {base_obj_id, catalog_id, variant, kind, params, glb}}`` of the
     plan's target models (``glb`` relative to ``out_dir`` when inside it)."""
     out_dir = Path(out_dir).resolve()
@@ -58,7 +59,7 @@ def variants_table(plan, out_dir: str | Path) -> dict:
     return table
 
 
-def write_dr_dataset(plan, raw_root: str | Path, out_dir: str | Path, depth_model=None, depth_profile=None,
+def write_dr_dataset(plan: RecipePlan, raw_root: str | Path, out_dir: str | Path, depth_model=None, depth_profile=None,
                      depth_scale_mm: float | None = None, render_failures: list | None = None,
                      progress: Callable[[int, int], None] | None = None) -> dict:
     """Annotate the raw frames of a :func:`pipeline.planning.dr.plan_dr` plan and write

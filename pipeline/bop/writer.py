@@ -65,7 +65,9 @@ from ..errors import InputError, PoseforgeError
 from ..frame_key import raw_frame_dir, scene_folder_name
 from ..frames import M_TO_MM, invert_transform, pose_to_bop
 from ..io_utils import atomic_path, dumps_json, read_json, sha256_file, write_bytes, write_json
+from ..planning.plan import RecipePlan
 from ..raw_frame import is_complete, read_raw_frame, rgb_png_bytes
+from ..scene_spec import SceneSpec
 from ..sensors import get_depth_model
 from ..spec_geometry import load_canonical_mesh
 from . import schema
@@ -123,12 +125,12 @@ def _copy_atomic(src: Path, dst: Path) -> None:
         shutil.copyfile(src, tmp)
 
 
-def write_models(plan, out_dir: Path) -> dict:
+def write_models(plan: RecipePlan, out_dir: Path) -> dict[int, str]:
     """``models/``: PLYs (mm) copied from the catalog, ``models_info.json`` and the
     shape points (cached per model file content: an edited model gets new ones).
     Returns obj_id → problem for models that could not be written."""
-    problems = {}
-    info = {}
+    problems: dict[int, str] = {}
+    info: dict[str, dict] = {}
     for o in sorted(plan.objects, key=lambda o: int(o["obj_id"])):
         obj_id = int(o["obj_id"])
         info[str(obj_id)] = o["models_info"]
@@ -159,17 +161,17 @@ def bop_gt_entries(gt: InstanceGT) -> tuple[dict[str, Any], dict[str, Any]]:
                                  gt.visib_fract))
 
 
-def _camera_json(plan, depth_scale_mm: float) -> dict:
+def _camera_json(plan: RecipePlan, depth_scale_mm: float) -> dict[str, Any]:
     cam = plan.specs[0].camera
     return schema.camera_entry(cam.K, cam.width, cam.height, depth_scale_mm)
 
 
-def _frame_rng(spec) -> np.random.Generator:
+def _frame_rng(spec: SceneSpec) -> np.random.Generator:
     f = spec.frame
     return np.random.default_rng(np.random.SeedSequence([int(spec.render.seed), int(f["scene_id"]), int(f["im_id"]), 11]))
 
 
-def write_scene(plan, specs: list, raw_root: Path, scene_dir: Path, out_dir: Path, depth_model, depth_scale_mm: float,
+def write_scene(plan: RecipePlan, specs: list[SceneSpec], raw_root: Path, scene_dir: Path, out_dir: Path, depth_model, depth_scale_mm: float,
                 tolerance: float, timings: dict) -> dict:
     """Annotate and write one BOP scene folder; returns its report entry."""
     scene_gt, scene_camera, scene_info, sidecar = {}, {}, {}, {}
@@ -323,7 +325,7 @@ def _report_markdown(report: dict, title: str = "benchmark") -> str:
 
 
 def write_benchmark_dataset(
-    plan,
+    plan: RecipePlan,
     raw_root: str | Path,
     out_dir: str | Path,
     depth_model: str | object | None = None,
@@ -405,7 +407,7 @@ def write_benchmark_dataset(
         return {"timing_s": timings, "scene_reports": {str(k): v for k, v in sorted(scene_reports.items())}}
     write_json(out_dir / schema.TARGETS_FILE, _test_targets(out_dir, split, list(scenes)))
     tpl = plan.template
-    dataset = {
+    dataset: dict[str, Any] = {
         "protocol": plan.metadata.get("protocol"),
         "format": "bop-scenewise",
         "split": split,
@@ -433,7 +435,7 @@ def write_benchmark_dataset(
     dataset["versions"].update(_renderer_versions(dataset["software"]["renderers"]))
     write_json(out_dir / schema.DATASET_FILE, dataset)
     reps = list(scene_reports.values())
-    report = {
+    report: dict[str, Any] = {
         "protocol": plan.metadata.get("protocol"),
         "created_unix": time.time(),
         "scenes": len(scenes),
