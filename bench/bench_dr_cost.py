@@ -98,7 +98,7 @@ def main() -> int:
     n = summary.rendered
     s_frame = cpu_render / n  # CPU per frame, worker start-up spread over the frames
     # the per-pass split: each pass's share of the worker's wall time per request, applied to the CPU total
-    wall = sum(f["seconds"] for f in summary.frames)
+    wall = sum(f.seconds for f in summary.frames)
     rgb = s_frame * sum(passes["rgb"]) / wall if wall else 0.0
     gt_cpu = s_frame * (sum(passes["gt"]) + sum(passes["amodal"])) / wall if wall else 0.0
     other = max(0.0, s_frame - rgb - gt_cpu)

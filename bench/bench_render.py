@@ -66,8 +66,8 @@ def job_figures(summary) -> dict:
     n = summary.rendered
     render = summary.seconds["render"]
     frames = summary.frames[1:] if len(summary.frames) > 1 else summary.frames  # steady state
-    rt = sum(f["seconds"] for f in frames)
-    rr = sum(f["render"] for f in frames)
+    rt = sum(f.seconds for f in frames)
+    rr = sum(f.render for f in frames)
     return {
         "images": n,
         "wall_s": round(summary.wall_s, 2),
@@ -77,7 +77,7 @@ def job_figures(summary) -> dict:
         "non_render_share_steady_frame": round(1.0 - rr / rt, 4),
         "build_s_per_image": round(summary.seconds["build"] / n, 4),
         "write_s_per_image": round(summary.seconds["write"] / n, 4),
-        "failures": summary.failures,
+        "failures": [f.to_dict() for f in summary.failures],
     }
 
 

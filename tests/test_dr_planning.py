@@ -288,7 +288,7 @@ def test_cli_flags_and_errors(setup, tmp_path):
 
 
 def test_render_chunks_hold_whole_scenes_and_summaries_add_up(setup):
-    from pipeline.jobs.runner import RenderSummary
+    from pipeline.jobs.runner import FrameFailure, FrameTiming, RenderSummary
     from pipeline.jobs.summary import merge_render_summaries
 
     _, plan, _ = setup
@@ -296,11 +296,11 @@ def test_render_chunks_hold_whole_scenes_and_summaries_add_up(setup):
     assert [len(c) for c in chunks] == [36, 36, 36]
     assert [s.key for c in chunks for s in c] == [s.key for s in plan.specs]
     assert render._scene_chunks(plan, None) == [plan.specs]
-    a = RenderSummary(total=3, rendered=2, skipped=1, wall_s=1.5, workers=2, failures=[{"key": "b"}],
-                      seconds={"build": 1.0, "render": 2.0, "write": 0.5}, frames=[{"key": "x"}])
-    b = RenderSummary(total=2, rendered=1, skipped=1, wall_s=0.5, workers=2, failures=[{"key": "a"}],
-                      seconds={"build": 0.5, "render": 1.0, "write": 0.25}, frames=[{"key": "y"}])
+    a = RenderSummary(total=3, rendered=2, skipped=1, wall_s=1.5, workers=2, failures=[FrameFailure("b", "e", 2)],
+                      seconds={"build": 1.0, "render": 2.0, "write": 0.5}, frames=[FrameTiming("x", 0, 1.0, 0, 0, 0)])
+    b = RenderSummary(total=2, rendered=1, skipped=1, wall_s=0.5, workers=2, failures=[FrameFailure("a", "e", 2)],
+                      seconds={"build": 0.5, "render": 1.0, "write": 0.25}, frames=[FrameTiming("y", 0, 1.0, 0, 0, 0)])
     m = merge_render_summaries([a, b])
     assert (m.total, m.rendered, m.skipped, m.wall_s, m.workers) == (5, 3, 2, 2.0, 2)
-    assert m.seconds == {"build": 1.5, "render": 3.0, "write": 0.75} and [f["key"] for f in m.failures] == ["a", "b"]
-    assert [f["key"] for f in m.frames] == ["x", "y"]
+    assert m.seconds == {"build": 1.5, "render": 3.0, "write": 0.75} and [f.key for f in m.failures] == ["a", "b"]
+    assert [f.key for f in m.frames] == ["x", "y"]

@@ -99,8 +99,9 @@ def test_failing_frame_retried_once_then_reported(glb, tmp_path):
     specs[1]["objects"][-1]["mesh_path"] = str(tmp_path / "gone.glb")
     summary = render_frames(specs, tmp_path / "raw", workers=2, progress=False)
     assert summary.rendered == 3 and summary.retried == 1
-    assert summary.failures == [{"key": "test/000001/000001", "attempts": 2,
-                                 "error": f"FileNotFoundError: {tmp_path / 'gone.glb'}: catalog model not found"}]
+    assert [f.to_dict() for f in summary.failures] == [
+        {"key": "test/000001/000001", "attempts": 2,
+         "error": f"FileNotFoundError: {tmp_path / 'gone.glb'}: catalog model not found"}]
     assert sorted(p.name for p in (tmp_path / "raw/test/000001").iterdir()) == ["000000", "000002", "000003"]
 
 
@@ -113,7 +114,7 @@ def test_dying_worker_is_restarted(reference, glb, tmp_path):
     assert summary.ok and summary.rendered == N_FRAMES
     assert summary.worker_restarts == 2 and summary.retried == 2
     assert _frame_bytes(tmp_path) == _frame_bytes(reference)
-    assert "exited with code 3" not in json.dumps(summary.failures)
+    assert "exited with code 3" not in json.dumps(summary.to_dict()["failures"])
 
 
 def test_backend_selection_without_ray(monkeypatch):
@@ -259,3 +260,43 @@ def test_real_ray_cluster_renders_the_same_frames(reference, glb, tmp_path):
     assert summary.ok and summary.rendered == 3
     ref = {k: v for k, v in _frame_bytes(reference).items() if k.split("/")[2] in ("000000", "000001", "000002")}
     assert _frame_bytes(tmp_path) == ref
+
+
+def test_summary_types_write_the_render_summary_json_layout():
+    """The typed job summary and run summary serialize to the ``render_summary.json``
+    layout: these keys, in this order, failures and frames as plain rows."""
+    from pipeline.jobs.runner import FrameFailure, FrameTiming, RenderSummary
+    from pipeline.jobs.scene_writer import OverlapReport, SceneWriteError
+    from pipeline.jobs.summary import RunSummary, SecondsPerImage, WallTimes, job_digest
+
+    fail = FrameFailure("test/000001/000002", "boom", 2)
+    frames = [FrameTiming("test/000001/000000", 0, 0.5, 0.1, 0.3, 0.05),
+              FrameTiming("test/000001/000001", 1, 1.5, 0.2, 1.1, 0.07)]
+    job = RenderSummary(total=3, rendered=2, failures=[fail], rss=[(0, 1, 100.0), (1, 1, 140.0)], frames=frames)
+    digest = job_digest(job)
+    assert digest["failures"] == [{"key": "test/000001/000002", "error": "boom", "attempts": 2}]
+    assert digest["worker_rss_mb"] == {"first": 100.0, "last": 140.0, "max": 140.0}
+    assert [f["key"] for f in digest["slowest_frames"]] == ["test/000001/000001", "test/000001/000000"]
+    assert list(digest["slowest_frames"][0]) == ["key", "worker", "seconds", "build", "render", "write"]
+    assert "frames" not in digest and "rss" not in digest and digest["ok"] is False
+    json.dumps(digest)  # plain JSON all the way down
+
+    overlap = OverlapReport(1, 0.25, {"writing": 0.2, "images": 4}, (SceneWriteError(2, "OSError: disk"),))
+    run = RunSummary(images_planned=4, images_rendered=2, images_skipped=1, images_written=3, render_failures=[fail],
+                     failed_frames=[], missing_frames=["test/000001/000003"], unreachable_visibility=0,
+                     missed_visibility=1, seconds_per_image=SecondsPerImage(0.01, 0.5, 0.6, 0.02, 0.03),
+                     wall_s=WallTimes(0.1, 2.0, 0.5, 2.7), render_job=digest, workers=2, backend="local",
+                     render_device=job.device, warnings=["w"], overlap=overlap.to_dict())
+    d = run.to_dict()
+    assert list(d) == ["images_planned", "images_rendered", "images_skipped", "images_written", "render_failures",
+                       "failed_frames", "missing_frames", "unreachable_visibility", "missed_visibility",
+                       "seconds_per_image", "wall_s", "render_job", "workers", "backend", "render_device",
+                       "warnings", "overlap"]
+    assert d["render_failures"] == [{"key": "test/000001/000002", "error": "boom", "attempts": 2}]
+    assert d["seconds_per_image"] == {"planning": 0.01, "rendering": 0.5, "rendering_wall": 0.6,
+                                      "annotating": 0.02, "writing": 0.03}
+    assert d["wall_s"] == {"planning": 0.1, "rendering": 2.0, "dataset": 0.5, "total": 2.7}
+    assert d["overlap"] == {"scenes_written": 1, "seconds": 0.25, "timing_s": {"writing": 0.2, "images": 4},
+                            "errors": [{"scene_id": 2, "error": "OSError: disk"}]}
+    assert not run.complete  # a render failure and a missing frame
+    json.loads(json.dumps(d))

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io_utils import read_json, write_json
-from ..symmetry import parse_symmetry
+from ..symmetry import Symmetry, parse_symmetry
 
 CATALOG_VERSION = 1
 CATALOG_FILE = "catalog.json"
@@ -51,8 +51,8 @@ class CatalogRecord:
     obj_id: int
     source_path: str
     source_sha256: str
-    T_canonical: list
-    size: list
+    T_canonical: list[list[float]]
+    size: list[float]
     diameter: float
     symmetry: str = "none"
     category: str | None = None
@@ -60,14 +60,15 @@ class CatalogRecord:
     scale: dict = field(default_factory=lambda: {"factor": 1.0, "method": "as-is"})
     provenance: dict = field(default_factory=lambda: {"pose": "auto", "symmetry": "auto", "scale": "auto"})
     counts: dict = field(default_factory=dict)
-    #: how the canonical axes were found (see ``pipeline.assets.ingest.orientation_summary``):
+    #: how the canonical axes were found (:meth:`pipeline.assets.ingest.OrientationSummary.to_dict`):
     #: ``up_source`` (declared / stability / orient-cmd / manual), ``up_confidence`` (0-1),
     #: ``up_reason``, ``declared_up`` / ``declared_by``, ``forward_source``,
     #: ``forward_confidence`` (0-1), ``forward_sign_guess`` (the sign is a guess)
     orientation: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     proposal: dict = field(default_factory=dict)
-    files: dict = field(default_factory=dict)
+    #: ``{"glb", "ply"}`` model files, relative to the catalog root
+    files: dict[str, str] = field(default_factory=dict)
     #: manual edits applied, oldest first (what ``annotate_record`` was given), for audit
     edits: list = field(default_factory=list)
     #: version of the model files this record describes; the files carry it in
@@ -92,7 +93,8 @@ class CatalogRecord:
         return np.asarray(self.T_canonical, dtype=np.float64)
 
     @property
-    def symmetry_obj(self):
+    def symmetry_obj(self) -> Symmetry:
+        """``symmetry`` parsed (:func:`pipeline.symmetry.parse_symmetry`)."""
         return parse_symmetry(self.symmetry)
 
     def models_info(self) -> dict:

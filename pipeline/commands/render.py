@@ -364,7 +364,7 @@ def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log,
     bar = Progress(len(plan.scenes()), label="write", enabled=not args.quiet, unit="scenes")
     report = writer(
         plan, raw_root, out, depth_model=args.depth, depth_profile=args.depth_profile,
-        render_failures=[{"key": f["key"], "reason": f["error"], "attempts": f["attempts"]} for f in summary.failures],
+        render_failures=[{"key": f.key, "reason": f.error, "attempts": f.attempts} for f in summary.failures],
         progress=lambda done, total: bar.update(done),
     )
     t_write_dataset = time.perf_counter() - t0

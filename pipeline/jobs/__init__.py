@@ -14,6 +14,8 @@ from .progress import Progress
 from .ray_backend import RayBackend
 from .records import FrameJob, FrameResult
 from .runner import (
+    FrameFailure,
+    FrameTiming,
     RenderSummary,
     frame_dir_for,
     is_done,
@@ -24,6 +26,6 @@ from .worker_process import WorkerDied, WorkerProcess, WorkerStartError, worker_
 
 __all__ = [
     "BACKENDS", "Backend", "BackendFactory", "LocalBackend", "RayBackend", "make_backend", "Progress", "FrameJob", "FrameResult",
-    "RenderSummary", "frame_dir_for", "is_done", "render_frame", "render_frames", "WorkerDied",
+    "FrameFailure", "FrameTiming", "RenderSummary", "frame_dir_for", "is_done", "render_frame", "render_frames", "WorkerDied",
     "WorkerProcess", "WorkerStartError", "worker_command", "worker_env",
 ]

@@ -52,29 +52,55 @@ LOG_DIR = ".logs"
 MAX_START_FAILURES = 3
 
 
+@dataclass(frozen=True)
+class FrameFailure:
+    """A frame that failed for good: its ``key``, the last ``error`` and the
+    ``attempts`` made (0: its spec was unreadable)."""
+
+    key: str
+    error: str | None
+    attempts: int
+
+    def to_dict(self) -> dict:
+        return {"key": self.key, "error": self.error, "attempts": self.attempts}
+
+
+@dataclass(frozen=True)
+class FrameTiming:
+    """One rendered frame: ``key``, ``worker`` index, ``seconds`` (request round trip,
+    s) and the executor's ``build`` / ``render`` (Blender's render calls) / ``write``
+    seconds."""
+
+    key: str
+    worker: int
+    seconds: float
+    build: float
+    render: float
+    write: float
+
+
 @dataclass
 class RenderSummary:
     """What a job did. ``seconds``: sums over rendered frames of the executor's timings
     (``build``, ``render`` = Blender's render calls, ``write``); ``wall_s`` the job's wall
-    time; ``failures``: ``[{"key", "error", "attempts"}]`` sorted by key; ``rss``:
+    time; ``failures``: :class:`FrameFailure` s sorted by key; ``rss``:
     ``[(worker, frames served, rss MiB)]`` per rendered frame, in completion order;
     ``peak_rss_mb``: the highest peak RSS a worker reported (MiB, while rendering);
-    ``frames``: per rendered frame ``{"key", "worker", "seconds"`` (request round trip)
-    ``, "build", "render", "write"}`` in completion order; ``device``: the
+    ``frames``: a :class:`FrameTiming` per rendered frame in completion order; ``device``: the
     :class:`~.devices.DeviceChoice` dict the job rendered with; ``warnings``: lines also
     logged to ``.logs/job.log`` (a CPU fallback)."""
 
     total: int = 0
     rendered: int = 0
     skipped: int = 0
-    failures: list = field(default_factory=list)
+    failures: list[FrameFailure] = field(default_factory=list)
     retried: int = 0
     worker_restarts: int = 0
     wall_s: float = 0.0
     workers: int = 1
     seconds: dict = field(default_factory=lambda: {"build": 0.0, "render": 0.0, "write": 0.0})
-    rss: list = field(default_factory=list)
-    frames: list = field(default_factory=list)
+    rss: list[tuple[int, int, float]] = field(default_factory=list)
+    frames: list[FrameTiming] = field(default_factory=list)
     peak_rss_mb: float = 0.0
     device: dict = field(default_factory=lambda: DeviceChoice("cpu", "CPU").to_dict())
     warnings: list = field(default_factory=list)
@@ -84,6 +110,7 @@ class RenderSummary:
         return not self.failures
 
     def to_dict(self) -> dict:
+        """JSON-ready (failures and frames as dicts, keys in field order)."""
         d = asdict(self)
         d["ok"] = self.ok
         return d
@@ -220,7 +247,7 @@ def render_frames(
             key = SceneSpec.from_dict(spec).key
         except InputError as e:
             summary.total += 1
-            summary.failures.append({"key": _key_guess(spec), "error": str(e), "attempts": 0})
+            summary.failures.append(FrameFailure(_key_guess(spec), str(e), 0))
             continue
         if key in seen:
             raise InputError(f"two scene specs share the frame key {key}")
@@ -267,7 +294,7 @@ def render_frames(
             _drive(runner, jobs, retries, summary, bar, scenes)
         finally:
             runner.close()
-    summary.failures.sort(key=lambda f: f["key"])
+    summary.failures.sort(key=lambda f: f.key)
     shutil.rmtree(tmp_root, ignore_errors=True)
     summary.wall_s = time.perf_counter() - t0
     return summary
@@ -328,8 +355,8 @@ def _drive(runner, jobs, retries, summary, bar, scenes=None):
             summary.rss.append((result.worker, result.served, result.rss_mb))
             summary.peak_rss_mb = max(summary.peak_rss_mb, result.peak_rss_mb)
             t = result.meta.get("timings", {})
-            summary.frames.append({"key": job.key, "worker": result.worker, "seconds": round(result.seconds, 6),
-                                   **{k: t.get(k, 0.0) for k in ("build", "render", "write")}})
+            summary.frames.append(FrameTiming(job.key, result.worker, round(result.seconds, 6), build=t.get("build", 0.0),
+                                              render=t.get("render", 0.0), write=t.get("write", 0.0)))
         elif job.attempt < retries:
             summary.retried += 1
             runner.submit(FrameJob(job.spec, job.key, job.frame_dir, job.tmp_root, job.attempt + 1))
@@ -337,7 +364,7 @@ def _drive(runner, jobs, retries, summary, bar, scenes=None):
             continue
         else:
             failed += 1
-            summary.failures.append({"key": job.key, "error": result.error, "attempts": job.attempt + 1})
+            summary.failures.append(FrameFailure(job.key, result.error, job.attempt + 1))
         bar.update(summary.rendered, failed)
         if scenes is not None:
             scenes.finished(job.key)

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from .runner import RenderSummary
+from .runner import FrameFailure, RenderSummary
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class RunSummary:
 
     Counts of images ``planned`` / ``rendered`` / ``skipped`` (done by an earlier run) /
     ``written`` (by the dataset writer; ``None`` if it reported none); per-frame lists
-    ``render_failures`` (``{"key", "error", "attempts"}``), ``failed_frames`` and
+    ``render_failures`` (:class:`~.runner.FrameFailure`), ``failed_frames`` and
     ``missing_frames`` (the writer's); numbers of ``unreachable_visibility`` levels and
     ``missed_visibility`` frames; :class:`SecondsPerImage`, :class:`WallTimes`;
     ``render_job``: :func:`job_digest` of the merged job summary; ``workers``,
@@ -62,7 +62,7 @@ class RunSummary:
     images_rendered: int
     images_skipped: int
     images_written: int | None
-    render_failures: list[dict[str, Any]]
+    render_failures: list[FrameFailure]
     failed_frames: list[Any]
     missing_frames: list[Any]
     unreachable_visibility: int
@@ -87,7 +87,7 @@ class RunSummary:
             "images_rendered": self.images_rendered,
             "images_skipped": self.images_skipped,
             "images_written": self.images_written,
-            "render_failures": self.render_failures,
+            "render_failures": [f.to_dict() for f in self.render_failures],
             "failed_frames": self.failed_frames,
             "missing_frames": self.missing_frames,
             "unreachable_visibility": self.unreachable_visibility,
@@ -126,7 +126,7 @@ def merge_render_summaries(parts: list[RenderSummary]) -> RenderSummary:
             out.device, out.workers = p.device, p.workers
         out.warnings += [w for w in p.warnings if w not in out.warnings]
         out.peak_rss_mb = max(out.peak_rss_mb, p.peak_rss_mb)
-    out.failures.sort(key=lambda f: f["key"])
+    out.failures.sort(key=lambda f: f.key)
     return out
 
 
