@@ -112,11 +112,10 @@ def is_int(v: Any) -> bool:
 
 # --- entries -----------------------------------------------------------------------------
 #: Field names code reads one by one (the rest are read through the typed records below).
-CAM_K, CAM_R_M2C, CAM_T_M2C, DEPTH_SCALE = "cam_K", "cam_R_m2c", "cam_t_m2c", "depth_scale"
-CAM_R_W2C = "cam_R_w2c"
+CAM_K, CAM_R_M2C, CAM_T_M2C, CAM_R_W2C = "cam_K", "cam_R_m2c", "cam_t_m2c", "cam_R_w2c"
+DEPTH_SCALE, OBJ_ID, VISIB_FRACT, PX_COUNT_VISIB = "depth_scale", "obj_id", "visib_fract", "px_count_visib"
 #: ``models_info`` extents (mm) along the model's x, y, z.
 MODEL_SIZE_FIELDS = ("size_x", "size_y", "size_z")
-OBJ_ID, VISIB_FRACT, PX_COUNT_VISIB = "obj_id", "visib_fract", "px_count_visib"
 
 CAMERA = EntrySchema(CAMERA_FILE, (
     Field("cx", "num", unit="px"), Field("cy", "num", unit="px"),
