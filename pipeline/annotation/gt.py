@@ -41,15 +41,15 @@ class InstanceGT:
     px_count_valid: int
     px_count_visib: int
     visib_fract: float
-    bbox_obj: list
-    bbox_visib: list
+    bbox_obj: list[int]
+    bbox_visib: list[int]
 
 
 def _touches_border(mask: np.ndarray) -> bool:
     return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
 
 
-def annotate_frame(frame: RawFrame, spec: SceneSpec, sensor_depth: np.ndarray | None = None) -> list:
+def annotate_frame(frame: RawFrame, spec: SceneSpec, sensor_depth: np.ndarray | None = None) -> list[InstanceGT]:
     """Ground truth of every target of ``spec`` in ``frame``, in ``spec.objects`` order.
 
     ``sensor_depth``: ``(h, w)`` metres, 0 = invalid, for ``px_count_valid`` (default:
