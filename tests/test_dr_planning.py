@@ -4,6 +4,8 @@ targets from the allowed shell, determinism, the recipe's defaults and the CLI."
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +20,7 @@ from pipeline.errors import InputError
 from pipeline.frames import invert_transform, project_points
 from pipeline.planning.benchmark import load_template
 from pipeline.planning.dr import load_dr_template, plan_dr
+from pipeline.planning.plan import RecipePlan
 from pipeline.raycast import RaycastScene
 from pipeline.spec_geometry import load_canonical_mesh, object_mesh, raycast_scene_for_spec
 
@@ -70,6 +73,23 @@ def test_plan_layout(setup):
         assert all(o.catalog_id != targets[0].catalog_id for o in spec.objects[4:] if o.source == "catalog")
     sources = {o.source for s in _first_views(plan) for o in s.objects[4:]}
     assert sources == {"catalog", "primitive"}
+
+
+def test_dr_plan_is_the_shared_plan_type_and_round_trips(setup, tmp_path):
+    import ast
+
+    import pipeline.planning.dr as dr_module
+
+    _, plan, _ = setup
+    assert type(plan) is RecipePlan
+    # the DR recipe builds on the recipe core, not on the benchmark recipe
+    tree = ast.parse(Path(dr_module.__file__).read_text(encoding="utf-8"))
+    imported = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.level == 1}
+    assert "benchmark" not in imported and {"plan", "recipe"} <= imported
+    plan.save(tmp_path / "plan_dr.json")
+    back = RecipePlan.load(tmp_path / "plan_dr.json")
+    assert back.to_dict() == json.loads((tmp_path / "plan_dr.json").read_text())
+    assert [s.key for s in back.specs] == [s.key for s in plan.specs] and back.objects == plan.objects
 
 
 def test_objects_rest_on_the_floor_in_stable_poses_without_overlap(setup):
