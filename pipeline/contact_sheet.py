@@ -13,6 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
+from .bop.schema import (
+    MODELS_INFO_FILE,
+    SCENE_CAMERA_FILE,
+    SCENE_GT_FILE,
+    SCENE_GT_INFO_FILE,
+    camera_K,
+    parse_scene_gt_entry,
+    visib_fract,
+)
 from .errors import InputError
 from .io_utils import read_json, write_bytes
 
@@ -43,9 +52,8 @@ def draw_gt(rgb: np.ndarray, K, gts: list, infos: dict, visib_masks: list) -> np
     img = np.ascontiguousarray(rgb.copy())
     K = np.asarray(K, dtype=np.float64).reshape(3, 3)
     for k, gt in enumerate(gts):
-        info = infos.get(str(gt["obj_id"]))
-        R = np.asarray(gt["cam_R_m2c"], dtype=np.float64).reshape(3, 3)
-        t = np.asarray(gt["cam_t_m2c"], dtype=np.float64)
+        R, t, obj_id = parse_scene_gt_entry(gt)
+        info = infos.get(str(obj_id))
         if k < len(visib_masks) and visib_masks[k] is not None:
             contours, _ = cv2.findContours(visib_masks[k].astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
             cv2.drawContours(img, contours, -1, (255, 230, 0), 1)
@@ -96,14 +104,14 @@ def make_contact_sheet(dataset: str | Path, out_png: str | Path, max_images: int
     import cv2
 
     root = Path(dataset)
-    infos = read_json(root / "models" / "models_info.json")
+    infos = read_json(root / "models" / MODELS_INFO_FILE)
     splits = [root / split] if split else [p for p in sorted(root.iterdir())
                                             if p.is_dir() and p.name not in ("models", "camera_plans") and not p.name.startswith(".")]
     items = []
     for sp in splits:
         for sdir in sorted(d for d in sp.iterdir() if d.is_dir() and d.name.isdigit()):
-            if (sdir / "scene_gt.json").is_file():
-                for im in sorted(read_json(sdir / "scene_gt.json"), key=int):
+            if (sdir / SCENE_GT_FILE).is_file():
+                for im in sorted(read_json(sdir / SCENE_GT_FILE), key=int):
                     items.append((sdir, int(im)))
     if not items:
         raise InputError("no images to show (no <split>/<scene>/scene_gt.json)", root)
@@ -113,7 +121,7 @@ def make_contact_sheet(dataset: str | Path, out_png: str | Path, max_images: int
     for i in pick:
         sdir, im_id = items[i]
         if sdir not in cache:
-            cache[sdir] = tuple(read_json(sdir / n) for n in ("scene_gt.json", "scene_camera.json", "scene_gt_info.json"))
+            cache[sdir] = tuple(read_json(sdir / n) for n in (SCENE_GT_FILE, SCENE_CAMERA_FILE, SCENE_GT_INFO_FILE))
         scene_gt, scene_cam, scene_info = cache[sdir]
         gts, cam, info = scene_gt[str(im_id)], scene_cam[str(im_id)], scene_info.get(str(im_id), [])
         bgr = _read(sdir / "rgb" / f"{im_id:06d}.png", cv2.IMREAD_COLOR)
@@ -124,9 +132,9 @@ def make_contact_sheet(dataset: str | Path, out_png: str | Path, max_images: int
         visibs = [_read(sdir / "mask_visib" / f"{im_id:06d}_{k:06d}.png", cv2.IMREAD_GRAYSCALE) for k in range(len(gts))]
         masks = [None if m is None else m > 127 for m in masks]
         visibs = [None if m is None else m > 127 for m in visibs]
-        left = draw_gt(rgb, cam["cam_K"], gts, infos, visibs)
+        left = draw_gt(rgb, camera_K(cam), gts, infos, visibs)
         right = _mask_tile(rgb.shape[:2], masks, visibs)
-        vf = ", ".join(f"{g.get('visib_fract', 0):.2f}" for g in info)
+        vf = ", ".join(f"{visib_fract(g, 0):.2f}" for g in info)
         _label(left, f"{sdir.name}/{im_id:06d}")
         _label(right, f"visib {vf}")
         pair = np.concatenate([left, right], axis=1)

@@ -129,8 +129,7 @@ class BopDataset:
             if not path.is_file():
                 raise InputError("model file not found", path)
             try:
-                mesh: trimesh.Trimesh = trimesh.load(  # type: ignore[assignment]  # force="mesh": a Trimesh, stubs say Geometry
-                    path, force="mesh", process=False)
+                mesh = trimesh.load_mesh(path, process=False)
             except Exception as e:  # trimesh raises many kinds
                 raise InputError(f"cannot read PLY: {e}", path) from None
             if len(mesh.vertices) == 0:

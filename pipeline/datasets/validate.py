@@ -167,8 +167,7 @@ def _load_ply_mm(path: Path) -> trimesh.Trimesh:
     import trimesh
 
     try:
-        mesh: trimesh.Trimesh = trimesh.load(  # type: ignore[assignment]  # force="mesh": a Trimesh, stubs say Geometry
-            str(path), force="mesh", process=False)
+        mesh = trimesh.load_mesh(str(path), process=False)
     except Exception as e:  # trimesh raises many types for broken files
         raise InputError(f"cannot load model: {e}", path) from None
     if len(getattr(mesh, "faces", [])) == 0:

@@ -226,8 +226,7 @@ def load_bop_distractors(models_dir: str | Path, out_root: str | Path) -> tuple:
             glb = str(ensure_distractor_glb(m, out_root).resolve())
             mesh = load_canonical_mesh(glb)
             pool.append({"obj_id": m.obj_id, "glb": glb, "mesh": mesh,
-                         "own_colour": has_colour(trimesh.load(  # type: ignore[arg-type]  # force="mesh": a Trimesh, stubs say Geometry
-                             glb, force="mesh", process=False))})
+                         "own_colour": has_colour(trimesh.load_mesh(glb, process=False))})
         except InputError as e:
             problems.append({"path": m.ply, "reason": str(e)})
     return pool, problems
