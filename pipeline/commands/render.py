@@ -31,9 +31,14 @@ from ..jobs.backends import BACKENDS
 from ..jobs.devices import DEVICE_CHOICES
 from ..sensors import DEPTH_MODELS
 
-if TYPE_CHECKING:  # the job modules are imported when a run starts
+if TYPE_CHECKING:  # the job and planning modules are imported when a run starts
     from ..jobs.runner import RenderSummary
     from ..jobs.summary import RunSummary
+    from ..planning.plan import RecipePlan
+    from ..scene_spec import SceneSpec
+
+#: Progress lines of a run (nothing with ``--quiet``).
+Log = Callable[[str], None]
 
 STATE_DIR = ".poseforge"
 SUMMARY_FILE = "render_summary.json"
@@ -220,7 +225,7 @@ RECIPE_FLAGS = ("template", "views", "candidates", "visibility", "resolution", "
                 "depth_profile", "denoiser", "objects", "objects_file", "split", "require_reviewed")
 
 
-def _plan_benchmark_run(args: argparse.Namespace, record_ids: list | None):
+def _plan_benchmark_run(args: argparse.Namespace, record_ids: list[str] | None) -> RecipePlan:
     """The plan of a ``render benchmark`` run, its reproduction record attached
     (``plan.metadata["reproduce"]``, copied into ``dataset.json``)."""
     from ..assets.catalog import Catalog
@@ -266,7 +271,7 @@ def _per_image(seconds: float, n: int) -> float:
     return seconds / n if n else 0.0
 
 
-def _run_summary(plan, summary: RenderSummary, report: dict[str, Any], args: argparse.Namespace, t_plan: float,
+def _run_summary(plan: RecipePlan, summary: RenderSummary, report: dict[str, Any], args: argparse.Namespace, t_plan: float,
                  t_write_dataset: float, t_start: float) -> RunSummary:
     """The ``render_summary.json`` of a render run (per-image seconds, wall times, job)
     from the merged job ``summary`` and the dataset writer's ``report`` (its
@@ -306,11 +311,12 @@ def _run_summary(plan, summary: RenderSummary, report: dict[str, Any], args: arg
     )
 
 
-def _scene_chunks(plan, chunk_images: int | None) -> list:
+def _scene_chunks(plan: RecipePlan, chunk_images: int | None) -> list[list[SceneSpec]]:
     """The plan's specs in runs of whole scenes of about ``chunk_images`` (None: one run)."""
     if not chunk_images:
         return [plan.specs]
-    chunks, current = [], []
+    chunks: list[list[SceneSpec]] = []
+    current: list[SceneSpec] = []
     for _, specs in sorted(plan.scenes().items()):
         current += specs
         if len(current) >= chunk_images:
@@ -319,7 +325,8 @@ def _scene_chunks(plan, chunk_images: int | None) -> list:
     return chunks + ([current] if current else [])
 
 
-def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log,
+def _render_and_write(args: argparse.Namespace, plan: RecipePlan, writer: Callable[..., dict[str, Any]], out: Path,
+                      raw_root: Path, log: Log,
                       chunk_images: int | None = None) -> tuple[RenderSummary, dict[str, Any], float]:
     """Render every spec of ``plan`` (resumable), then ``writer(plan, raw_root, out, ...)``
     the BOP dataset. Returns ``(render summary, writer report, seconds writing)``; the
@@ -376,7 +383,7 @@ def _render_and_write(args, plan, writer, out: Path, raw_root: Path, log,
     return summary, report, t_write_dataset
 
 
-def _job_context(args: argparse.Namespace, out: Path) -> tuple:
+def _job_context(args: argparse.Namespace, out: Path) -> tuple[Path, Path, Log, list[str] | None]:
     """``(state folder, raw frame root, log function, selected record ids or None)``."""
     state = out / STATE_DIR
     # Absolute: Blender workers run in another working directory.
@@ -399,7 +406,7 @@ class RenderRecipe:
     """What differs between the render kinds; :func:`drive` does the rest (context,
     timed planning, the render job, the dataset writer, the summary, the outcome).
 
-    ``plan(args, out, state, record_ids)``: the plan (``specs``, ``failures``, ...);
+    ``plan(args, out, state, record_ids)``: the :class:`~pipeline.planning.plan.RecipePlan`;
     ``nothing_selected(args, plan)``: why nothing was planned when no object failed;
     ``keep(plan, state, t_plan, log)``: save what a resume needs and log the plan;
     ``write(plan, raw_root, out, **options)``: the dataset writer (its report);
@@ -408,9 +415,9 @@ class RenderRecipe:
     the run's :class:`~pipeline.jobs.summary.RunSummary`)."""
 
     name: str
-    plan: Callable
-    nothing_selected: Callable[[argparse.Namespace, Any], str]
-    keep: Callable
+    plan: Callable[[argparse.Namespace, Path, Path, list[str] | None], RecipePlan]
+    nothing_selected: Callable[[argparse.Namespace, RecipePlan], str]
+    keep: Callable[[RecipePlan, Path, float, Log], None]
     write: Callable[..., dict[str, Any]]
     chunk_images: int | None = None
     outcome: Callable[[RunSummary], str] = lambda result: ""
@@ -450,7 +457,7 @@ def drive(args: argparse.Namespace, recipe: RenderRecipe) -> int:
 
 
 # --- render benchmark -----------------------------------------------------------------
-def _keep_benchmark_plan(plan, state: Path, t_plan: float, log) -> None:
+def _keep_benchmark_plan(plan: RecipePlan, state: Path, t_plan: float, log: Log) -> None:
     selection = plan.metadata.get("selection") or {}
     plan.save(state / "plan.json")
     log(f"planned {len(plan.specs)} images of {len(plan.objects)} objects in {t_plan:.1f} s"
@@ -463,12 +470,12 @@ def _keep_benchmark_plan(plan, state: Path, t_plan: float, log) -> None:
             "symmetry provenance auto); listed in dataset.json and report.md (--require-reviewed refuses them)")
 
 
-def _no_benchmark_record(args: argparse.Namespace, plan) -> str:
+def _no_benchmark_record(args: argparse.Namespace, plan: RecipePlan) -> str:
     split = (plan.metadata.get("selection") or {}).get("split", "test")
     return f"no catalog record in split {split!r}; see --split"
 
 
-def _write_benchmark(plan, raw_root: Path, out: Path, **options) -> dict[str, Any]:
+def _write_benchmark(plan: RecipePlan, raw_root: Path, out: Path, **options: Any) -> dict[str, Any]:
     """The benchmark writer and the canonical pair list; its report (``report.json``)."""
     from ..bop.writer import write_benchmark_dataset
     from ..evaluation.references import write_pair_list
@@ -517,7 +524,7 @@ def dr_template_overrides(args: argparse.Namespace) -> dict:
     }
 
 
-def _plan_dr_run(args: argparse.Namespace, out: Path, state: Path, record_ids: list | None):
+def _plan_dr_run(args: argparse.Namespace, out: Path, state: Path, record_ids: list[str] | None) -> RecipePlan:
     from ..planning.dr import TEXTURED_MODELS_DIR, load_dr_template, plan_dr
 
     template = _with_denoiser(load_dr_template(args.template), args)
@@ -526,7 +533,7 @@ def _plan_dr_run(args: argparse.Namespace, out: Path, state: Path, record_ids: l
                    textures_from=args.textures_from, state_dir=state, blender=args.blender)
 
 
-def _keep_dr_plan(plan, state: Path, t_plan: float, log) -> None:
+def _keep_dr_plan(plan: RecipePlan, state: Path, t_plan: float, log: Log) -> None:
     # The specs are re-planned deterministically on resume; only the recipe is kept (a
     # default set holds 40k specs per object).
     write_json(state / "plan_dr.json", {"metadata": plan.metadata, "template": plan.template,
@@ -536,7 +543,7 @@ def _keep_dr_plan(plan, state: Path, t_plan: float, log) -> None:
         + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
 
 
-def _write_dr(plan, raw_root: Path, out: Path, **options) -> dict[str, Any]:
+def _write_dr(plan: RecipePlan, raw_root: Path, out: Path, **options: Any) -> dict[str, Any]:
     """The DR writer; its report (``report.json``)."""
     from ..bop.dr_writer import write_dr_dataset
 

@@ -3,8 +3,10 @@ from __future__ import annotations
 
 import queue
 import threading
+from collections.abc import Callable
 
 from .records import FrameJob, FrameResult
+from .worker_process import WorkerProcess
 
 
 class LocalBackend:
@@ -15,7 +17,8 @@ class LocalBackend:
 
     name = "local"
 
-    def __init__(self, workers: int, make_worker, frame_fn):
+    def __init__(self, workers: int, make_worker: Callable[[int], WorkerProcess],
+                 frame_fn: Callable[[WorkerProcess, FrameJob], FrameResult]) -> None:
         self.workers = max(1, int(workers))
         self.make_worker, self.frame_fn = make_worker, frame_fn
         self._jobs: queue.Queue[FrameJob | None] = queue.Queue()
@@ -23,13 +26,13 @@ class LocalBackend:
         self._threads: list[threading.Thread] = []
         self.rss: list[tuple[int, int, float]] = []  # (worker index, served, rss_mb) per answered frame
 
-    def start(self):
+    def start(self) -> None:
         for i in range(self.workers):
             t = threading.Thread(target=self._loop, args=(i,), daemon=True)
             t.start()
             self._threads.append(t)
 
-    def _loop(self, i):
+    def _loop(self, i: int) -> None:
         worker = self.make_worker(i)
         try:
             while True:
@@ -45,13 +48,13 @@ class LocalBackend:
         finally:
             worker.close()
 
-    def submit(self, job):
+    def submit(self, job: FrameJob) -> None:
         self._jobs.put(job)
 
-    def next_result(self):
+    def next_result(self) -> tuple[FrameJob, FrameResult]:
         return self._results.get()
 
-    def close(self):
+    def close(self) -> None:
         while True:  # cancel what was not started (the driver stopped early)
             try:
                 self._jobs.get_nowait()

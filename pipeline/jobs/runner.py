@@ -40,7 +40,7 @@ from ..frame_key import frame_key_of, raw_frame_dir
 from ..io_utils import dumps_json
 from ..raw_frame import META_FILE
 from ..scene_spec import SceneSpec
-from .backends import cpu_slice, default_threads, make_backend
+from .backends import Backend, cpu_slice, default_threads, make_backend
 from .devices import DeviceChoice, choose_device, gpu_indices, normalize_device, probe_devices
 from .progress import Progress
 from .records import FrameJob, FrameResult
@@ -337,7 +337,8 @@ class _SceneTracker:
             self.callback(*scene)
 
 
-def _drive(runner, jobs, retries, summary, bar, scenes=None):
+def _drive(runner: Backend, jobs: list[FrameJob], retries: int, summary: RenderSummary, bar: Progress,
+           scenes: _SceneTracker | None = None) -> None:
     for job in jobs:
         runner.submit(job)
     outstanding, failed, start_failures = len(jobs), 0, 0

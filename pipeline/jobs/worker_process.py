@@ -120,7 +120,8 @@ class WorkerProcess:
         return self.info
 
     @staticmethod
-    def _read_answers(proc, answers):
+    def _read_answers(proc: subprocess.Popen, answers: queue.Queue[WorkerAnswer | None]) -> None:
+        assert proc.stdout is not None  # started with stdout=PIPE
         for line in proc.stdout:
             if line.startswith(PREFIX):
                 try:
