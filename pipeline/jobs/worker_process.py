@@ -51,21 +51,30 @@ def worker_env(blender: str | None = None, extra: dict | None = None) -> dict:
 
 
 class WorkerAnswer(TypedDict, total=False):
-    """One answer line of the worker protocol (JSON after :data:`PREFIX`; a wire format,
-    so a dict): ``event`` ``"ready"`` (with the worker's versions) on start; per request
-    ``id``, ``ok``, ``meta`` (the frame's meta: timings...), ``error`` (text),
-    ``rss_mb`` / ``peak_rss_mb`` (MiB); ``devices`` (backend → GPU names) answers
-    ``--list-devices``. :func:`pipeline.jobs.runner.render_frame` turns a request's
-    answer into a :class:`~pipeline.jobs.records.FrameResult`."""
+    """One answer line of the worker protocol (``blender_addon/worker.py``; JSON after
+    :data:`PREFIX`, a wire format, so a dict). On start ``event`` ``"ready"`` with
+    ``pid``, ``blender_version``, ``rss_mb`` and ``device``; ``--list-devices`` answers
+    ``event`` ``"devices"`` with ``devices`` (backend → GPU names). Per request: ``id``,
+    ``ok``; when ok ``out``, ``meta`` (the frame's meta: timings...), ``seconds``,
+    ``rss_mb`` and ``peak_rss_mb`` (MiB); else ``error`` (one line), ``traceback`` and
+    ``fatal`` (a protocol error). :func:`pipeline.jobs.runner.render_frame` turns a
+    request's answer into a :class:`~pipeline.jobs.records.FrameResult`."""
 
     event: str
-    id: int
+    pid: int
+    blender_version: str
+    device: dict[str, Any]
+    devices: dict[str, list[str]]
+    id: int | None
     ok: bool
+    out: str
     meta: dict[str, Any]
-    error: str | None
+    seconds: float
+    error: str
+    traceback: str
+    fatal: bool
     rss_mb: float
     peak_rss_mb: float
-    devices: dict[str, list[str]]
 
 
 class WorkerDied(PoseforgeError):
