@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..bop.reader import BopDataset
+from ..bop.schema import BBOX_VISIB
 from ..errors import InputError
 from ..evaluation.references import (
     ANCHOR_MODES,
@@ -145,7 +146,7 @@ def _view(ds: BopDataset, scene_id: int, im_id: int, g, with_pose: bool = False)
         scene_id, im_id, g.index, g.obj_id, ds.camera_K(scene_id, im_id), w, h,
         first_existing(scene_dir / "rgb", stem), first_existing(scene_dir / ds.depth_dir, stem),
         ds.depth_scale(scene_id, im_id), first_existing(scene_dir / "mask_visib", f"{stem}_{g.index:06d}"),
-        [int(v) for v in g.info["bbox_visib"]] if "bbox_visib" in g.info else None,
+        [int(v) for v in g.info[BBOX_VISIB]] if BBOX_VISIB in g.info else None,
         g.R if with_pose else None, g.t / M_TO_MM if with_pose else None,
     )
 

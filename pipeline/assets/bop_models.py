@@ -22,6 +22,7 @@ import trimesh
 
 from ..errors import InputError
 from ..io_utils import read_json, sha256_file, write_bytes, write_json
+from .catalog import MODELS_INFO_FILE
 from .texture_bake import bake_vertex_colors
 
 M_PER_MM = 0.001
@@ -43,14 +44,14 @@ def scan_bop_models(models_dir: str | Path) -> tuple[list[BopModelFile], list[di
     whose PLY exists (by obj_id), and ``[{"path", "reason"}]``. Raises
     :class:`InputError` when ``models_info.json`` is missing or unreadable."""
     models_dir = Path(models_dir)
-    info = read_json(models_dir / "models_info.json")
+    info = read_json(models_dir / MODELS_INFO_FILE)
     if not isinstance(info, dict) or not info:
-        raise InputError("models_info.json must map obj_id to model info", models_dir / "models_info.json")
+        raise InputError("models_info.json must map obj_id to model info", models_dir / MODELS_INFO_FILE)
     models: list[BopModelFile] = []
     problems: list[dict] = []
     for key in sorted(info, key=lambda k: int(k) if str(k).isdigit() else -1):
         if not str(key).isdigit():
-            problems.append({"path": str(models_dir / "models_info.json"), "reason": f"obj_id {key!r} is not a number"})
+            problems.append({"path": str(models_dir / MODELS_INFO_FILE), "reason": f"obj_id {key!r} is not a number"})
             continue
         ply = models_dir / f"obj_{int(key):06d}.ply"
         if not ply.is_file():

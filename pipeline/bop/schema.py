@@ -112,8 +112,10 @@ def is_int(v: Any) -> bool:
 
 # --- entries -----------------------------------------------------------------------------
 #: Field names code reads one by one (the rest are read through the typed records below).
-CAM_K, CAM_R_M2C, CAM_T_M2C, CAM_R_W2C = "cam_K", "cam_R_m2c", "cam_t_m2c", "cam_R_w2c"
+CAM_K, CAM_R_M2C, CAM_T_M2C = "cam_K", "cam_R_m2c", "cam_t_m2c"
+CAM_R_W2C, CAM_T_W2C = "cam_R_w2c", "cam_t_w2c"
 DEPTH_SCALE, OBJ_ID, VISIB_FRACT, PX_COUNT_VISIB = "depth_scale", "obj_id", "visib_fract", "px_count_visib"
+BBOX_VISIB = "bbox_visib"
 #: ``models_info`` extents (mm) along the model's x, y, z.
 MODEL_SIZE_FIELDS = ("size_x", "size_y", "size_z")
 
@@ -145,11 +147,11 @@ SCENE_CAMERA = EntrySchema(f"<split>/<scene:06d>/{SCENE_CAMERA_FILE}", (
     Field(CAM_K, "num", 9, unit="px", doc="row-major K"),
     Field(DEPTH_SCALE, "num", unit="mm/unit"),
     Field(CAM_R_W2C, "num", 9, doc="row-major R, world -> camera"),
-    Field("cam_t_w2c", "num", 3, unit="mm"),
+    Field(CAM_T_W2C, "num", 3, unit="mm"),
 ))
 SCENE_GT_INFO = EntrySchema(f"<split>/<scene:06d>/{SCENE_GT_INFO_FILE}", (
     Field("bbox_obj", "int", 4, unit="px", doc="x, y, w, h of the uncut silhouette"),
-    Field("bbox_visib", "int", 4, unit="px", doc="x, y, w, h of the visible mask"),
+    Field(BBOX_VISIB, "int", 4, unit="px", doc="x, y, w, h of the visible mask"),
     Field("px_count_all", "int", unit="px"),
     Field("px_count_valid", "int", unit="px"),
     Field(PX_COUNT_VISIB, "int", unit="px"),

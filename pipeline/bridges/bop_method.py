@@ -34,6 +34,13 @@ import numpy as np
 
 from ..bop.reader import BopDataset
 from ..bop.results import read_results_csv
+from ..bop.schema import (
+    BBOX_VISIB,
+    MODELS_INFO_FILE,
+    SCENE_CAMERA_FILE,
+    SCENE_GT_FILE,
+    SCENE_GT_INFO_FILE,
+)
 from ..bop.targets import TARGETS_FILE, make_targets
 from ..errors import InputError, PoseforgeError
 from ..evaluation.predictions import Prediction, check_rotation
@@ -53,7 +60,7 @@ from .common import (
 LAYOUTS: dict[str, BopMethodLayout] = {m.LAYOUT.method: m.LAYOUT for m in (sam6d, gigapose, megapose)}
 EXPORT_MANIFEST = "poseforge_export.json"
 SCENE_DIRS = ("rgb", "gray", "mask", "mask_visib")
-SCENE_FILES = ("scene_camera.json", "scene_gt.json", "scene_gt_info.json")
+SCENE_FILES = (SCENE_CAMERA_FILE, SCENE_GT_FILE, SCENE_GT_INFO_FILE)
 
 
 def layout(method: str) -> BopMethodLayout:
@@ -71,7 +78,7 @@ def gt_detections(ds: BopDataset, mask_dir: str = "mask_visib", scene_ids=None) 
     out: list[dict] = []
     problems: list[str] = []
     for scene_id in ds.scene_ids() if scene_ids is None else scene_ids:
-        info_path = ds.scene_dir(scene_id) / "scene_gt_info.json"
+        info_path = ds.scene_dir(scene_id) / SCENE_GT_INFO_FILE
         infos = read_json(info_path) if info_path.is_file() else {}
         for im_id in ds.image_ids(scene_id):
             for g in ds.gt(scene_id, im_id):
@@ -85,8 +92,8 @@ def gt_detections(ds: BopDataset, mask_dir: str = "mask_visib", scene_ids=None) 
                     continue
                 bbox = None
                 im_infos = infos.get(str(im_id), [])
-                if g.index < len(im_infos) and "bbox_visib" in im_infos[g.index]:
-                    bbox = [int(v) for v in im_infos[g.index]["bbox_visib"]]
+                if g.index < len(im_infos) and BBOX_VISIB in im_infos[g.index]:
+                    bbox = [int(v) for v in im_infos[g.index][BBOX_VISIB]]
                 if bbox is None or bbox[2] <= 0:
                     ys, xs = np.nonzero(mask)
                     bbox = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
@@ -150,7 +157,7 @@ def export_bop_method(ds: BopDataset, out: str | Path, method: str, name: str | 
             if not src.is_file():
                 raise InputError(f"model of obj_id {obj_id} not found", src)
             place_file(src, root / d / src.name, copy)
-        write_json(root / d / "models_info.json", info)
+        write_json(root / d / MODELS_INFO_FILE, info)
     if method == "sam6d" and obj_ids != list(range(1, len(obj_ids) + 1)):
         notes.append(f"obj_ids are {obj_ids}, not 1..{len(obj_ids)}: SAM-6D's segmentation model (ISM) numbers objects "
                      "idx + 1; use the ground-truth detections or renumber")

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bop.reader import BopDataset
+from ..bop.schema import MODELS_INFO_FILE
 from ..errors import InputError
 from ..frames import M_TO_MM, similarity_scale
 from ..io_utils import atomic_path
@@ -121,7 +122,7 @@ def model_size_m(ds: BopDataset, obj_id: int) -> np.ndarray:
     try:
         return np.array([info["size_x"], info["size_y"], info["size_z"]], dtype=np.float64) / M_TO_MM
     except KeyError:
-        raise InputError(f"obj_id {obj_id}: models_info has no size_x/size_y/size_z", ds.models_dir / "models_info.json") from None
+        raise InputError(f"obj_id {obj_id}: models_info has no size_x/size_y/size_z", ds.models_dir / MODELS_INFO_FILE) from None
 
 
 def pose_in_canonical(T_cam_mesh: np.ndarray, T_canonical_to_mesh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

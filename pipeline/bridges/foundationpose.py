@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bop.reader import BopDataset
+from ..bop.schema import SCENE_CAMERA_FILE
 from ..bop.writer import encode_png
 from ..errors import InputError, PoseforgeError
 from ..evaluation.predictions import Prediction, check_rotation
@@ -198,7 +199,7 @@ def _write_folder(ds: BopDataset, out: Path, name: str, scene_id: int, obj_id: i
     K = Ks[frames[0][0]]
     if any(not np.allclose(K, K_im) for K_im in Ks.values()):
         raise InputError(f"scene {scene_id}: cam_K changes between images; FoundationPose's demo reads one "
-                         "cam_K.txt per folder (use per='frame')", ds.scene_dir(scene_id) / "scene_camera.json")
+                         "cam_K.txt per folder (use per='frame')", ds.scene_dir(scene_id) / SCENE_CAMERA_FILE)
     if obj_id not in meshes:
         mesh_dir = out / "meshes" / f"obj_{obj_id:06d}"
         file_name, source, note = _write_fp_mesh(ds, obj_id, mesh_dir)

@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bop.reader import BopDataset
+from ..bop.schema import CAM_R_W2C, CAM_T_W2C, SCENE_CAMERA_FILE, SCENE_GT_FILE
 from ..errors import InputError, PoseforgeError
 from ..frames import M_TO_MM, invert_transform, make_transform
 from ..io_utils import atomic_path, read_json, write_json
@@ -134,8 +135,8 @@ def _write_frame(ds: BopDataset, scene_id: int, im_id: int, prefix: Path, cam: d
     w, h = ds.image_size(scene_id, im_id)
     depth_m = ds.depth_mm(scene_id, im_id) / M_TO_MM
     try:
-        T_cam_world = (make_transform(np.reshape(cam["cam_R_w2c"], (3, 3)), np.asarray(cam["cam_t_w2c"]) / M_TO_MM)
-                       if "cam_R_w2c" in cam else np.eye(4))
+        T_cam_world = (make_transform(np.reshape(cam[CAM_R_W2C], (3, 3)), np.asarray(cam[CAM_T_W2C]) / M_TO_MM)
+                       if CAM_R_W2C in cam else np.eye(4))
     except (KeyError, ValueError, TypeError):
         raise InputError(f"image {im_id}: cam_R_w2c / cam_t_w2c malformed", cam_path) from None
     T_world_cam = invert_transform(T_cam_world)
@@ -145,7 +146,7 @@ def _write_frame(ds: BopDataset, scene_id: int, im_id: int, prefix: Path, cam: d
         mask_id = g.index + 1
         if mask_id > 255:
             raise InputError(f"image {im_id}: more than 255 instances do not fit Omni6DPose's uint8 mask ids",
-                             ds.scene_dir(scene_id) / "scene_gt.json")
+                             ds.scene_dir(scene_id) / SCENE_GT_FILE)
         mpath = ds.scene_dir(scene_id) / mask_dir / f"{im_id:06d}_{g.index:06d}.png"
         mask = cv2.imread(str(mpath), cv2.IMREAD_GRAYSCALE)
         if mask is None:
@@ -189,7 +190,7 @@ def export_omni6dpose(ds: BopDataset, out: str | Path, mask_dir: str = "mask_vis
     objects, label_of = _objects_and_classes(ds)
     n_frames, problems = 0, []
     for scene_id in ds.scene_ids():
-        cam_path = ds.scene_dir(scene_id) / "scene_camera.json"
+        cam_path = ds.scene_dir(scene_id) / SCENE_CAMERA_FILE
         try:
             scene_cams = read_json(cam_path)
             im_ids = ds.image_ids(scene_id)

@@ -43,6 +43,7 @@ from numpy.typing import ArrayLike
 
 from ..bop.reader import OCCLUSION_LEVELS, BopDataset, GtInstance, occlusion_bin
 from ..bop.results import BopEstimate
+from ..bop.schema import MODELS_INFO_FILE, TARGETS_FILE, VISIB_FRACT
 from ..bop.targets import VISIB_MIN, make_targets
 from ..errors import InputError
 from ..frames import M_TO_MM
@@ -340,7 +341,7 @@ def evaluate_bop19(
         try:
             groups[(int(tg["scene_id"]), int(tg["im_id"]), int(tg["obj_id"]))] = int(tg.get("inst_count", 1))
         except (KeyError, ValueError, TypeError):
-            raise InputError(f"bad target entry {tg!r}", ds.root / "test_targets_bop19.json") from None
+            raise InputError(f"bad target entry {tg!r}", ds.root / TARGETS_FILE) from None
     by_key: dict[tuple[int, int, int], list[BopEstimate]] = defaultdict(list)
     for e in estimates:
         key = (e.scene_id, e.im_id, e.obj_id)
@@ -356,7 +357,7 @@ def evaluate_bop19(
     for (scene_id, im_id, obj_id), n_inst in sorted(groups.items()):
         acc = tp[obj_id]
         gts = [g for g in ds.gt(scene_id, im_id) if g.obj_id == obj_id]
-        has_info = all("visib_fract" in g.info for g in gts)
+        has_info = all(VISIB_FRACT in g.info for g in gts)
         valid = np.array([g.visib_fract >= VISIB_MIN if has_info else True for g in gts], bool)
         acc.n += n_inst
         ests = sorted(by_key.get((scene_id, im_id, obj_id), []), key=lambda e: -e.score)[:n_inst]
@@ -367,7 +368,7 @@ def evaluate_bop19(
             times[(scene_id, im_id)] = e.time
         info = ds.model_info(obj_id)
         if "diameter" not in info:
-            raise InputError(f"obj_id {obj_id} has no diameter", ds.models_dir / "models_info.json")
+            raise InputError(f"obj_id {obj_id} has no diameter", ds.models_dir / MODELS_INFO_FILE)
         diameter = float(info["diameter"])
         pts = ds.model_points(obj_id)
         syms = symmetry_transforms(info, max_step)
