@@ -18,10 +18,13 @@ setup: $(STAMP)
 
 test: $(STAMP)
 	$(VPY) -m ruff check .
+	$(VPY) -m mypy
 	$(VPY) -m pytest -q -ra tests
 
+# ruff on the tree, mypy on pipeline/ (both configured in pyproject.toml)
 lint: $(STAMP)
 	$(VPY) -m ruff check .
+	$(VPY) -m mypy
 
 demo: $(STAMP)
 	$(VPY) -m pipeline.demo --out $(DEMO)

@@ -50,8 +50,7 @@ def _line_tables():
     (0..5) is the pair of planes ``2j, 2j+1``. A line's own two slabs are left out: it
     lies on one face of each, and the opposite face is parallel to it.
     """
-    lines = [(f, k) for f in range(12) for k in range(f + 1, 12) if f // 2 != k // 2]
-    lines = np.array(lines)
+    lines = np.array([(f, k) for f in range(12) for k in range(f + 1, 12) if f // 2 != k // 2])
     slab_mask = np.ones((len(lines), 6), bool)
     slab_mask[np.arange(len(lines)), lines[:, 0] // 2] = False
     slab_mask[np.arange(len(lines)), lines[:, 1] // 2] = False

@@ -160,7 +160,7 @@ class ParametricStereoDepth:
         image bounds, so each product of ``Z`` with a bound is computed once.
         """
         f = np.float32
-        shared = {}
+        shared: dict[tuple, np.ndarray] = {}  # (what, z key[, factor]) -> an array shared by views
 
         def times_z(Z, z_key, c):
             key = (z_key, float(c))
