@@ -25,14 +25,12 @@ Regenerate the digests only for an intended behaviour change, and say why in the
 """
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 from pathlib import Path
 
 import numpy as np
-import pytest
 from benchmark_fixtures import make_dataset
+from golden_digests import assert_matches_golden, digest
 
 from pipeline.bop.reader import BopDataset
 from pipeline.bop.results import BopEstimate, write_results_csv
@@ -93,12 +91,6 @@ def _with_shapes(dataset: Path, pred_path: Path, out_path: Path) -> None:
     out_path.write_text(json.dumps(data))
 
 
-def _digest(data: bytes, root: Path, text: bool) -> str:
-    if text:
-        data = data.replace(str(root).encode(), b"<ROOT>")
-    return hashlib.sha256(data).hexdigest()
-
-
 def _golden_eval_set(root: Path, capsys) -> dict:
     """Benchmark → predictions → eval outputs under ``root``; ``{name: sha256}``."""
     dataset = make_dataset(root, names=("lpart", "mug", "crate"), n_views=2, resolution=(96, 72))[3]
@@ -124,10 +116,10 @@ def _golden_eval_set(root: Path, capsys) -> dict:
                    *(str(preds / f) for f in files), *args])
         assert rc == 0, out_name
         printed = capsys.readouterr()
-        digests[f"{out_name}/stdout.txt"] = _digest(printed.out.encode(), root, True)
-        digests[f"{out_name}/stderr.txt"] = _digest(printed.err.encode(), root, True)
+        digests[f"{out_name}/stdout.txt"] = digest(printed.out.encode(), root, True)
+        digests[f"{out_name}/stderr.txt"] = digest(printed.err.encode(), root, True)
         for p in sorted(out.iterdir()):
-            digests[f"{out_name}/{p.name}"] = _digest(p.read_bytes(), root, p.suffix != ".png")
+            digests[f"{out_name}/{p.name}"] = digest(p.read_bytes(), root, p.suffix != ".png")
     return digests
 
 
@@ -140,17 +132,7 @@ def test_eval_outputs_match_golden_digests(tmp_path, capsys):
         assert name in digests, name
     results = json.loads((tmp_path / "eval" / "bop19" / "results.json").read_text())
     assert 0.0 < results["oracle"]["summary"]["AR_VSD"] <= 1.0  # VSD really ran
-    if os.environ.get("POSEFORGE_UPDATE_GOLDEN") == "1":
-        GOLDEN.parent.mkdir(parents=True, exist_ok=True)
-        GOLDEN.write_text(json.dumps(digests, indent=1, sort_keys=True) + "\n")
-        pytest.skip(f"golden digests rewritten: {GOLDEN}")
-    assert GOLDEN.is_file(), f"no golden digests; record them with POSEFORGE_UPDATE_GOLDEN=1 ({GOLDEN})"
-    golden = json.loads(GOLDEN.read_text())
-    missing = sorted(set(golden) - set(digests))
-    extra = sorted(set(digests) - set(golden))
-    changed = sorted(k for k in set(golden) & set(digests) if golden[k] != digests[k])
-    assert not (missing or extra or changed), (
-        f"eval outputs differ from {GOLDEN.name}: changed {changed[:12]}, missing {missing[:8]}, new {extra[:8]}")
+    assert_matches_golden(digests, GOLDEN, "eval outputs")
 
 
 def test_bop_scores_json_layout_without_targets():

@@ -19,13 +19,11 @@ Regenerate the digests only for an intended behaviour change, and say why in the
 """
 from __future__ import annotations
 
-import hashlib
-import json
-import os
 from pathlib import Path
 
 import pytest
 from benchmark_fixtures import run_render_cli as run_cli
+from golden_digests import assert_matches_golden, digest
 
 from pipeline.commands import render
 
@@ -44,10 +42,7 @@ RUN_SPECIFIC = ("render_summary.json", "report.json")
 
 def _digest(path: Path, root: Path) -> str:
     """sha256 of a file; JSON text with the run's folder replaced by ``<ROOT>``."""
-    data = path.read_bytes()
-    if path.suffix == ".json":
-        data = data.replace(str(root).encode(), b"<ROOT>")
-    return hashlib.sha256(data).hexdigest()
+    return digest(path.read_bytes(), root, path.suffix == ".json")
 
 
 def _ground_truth_files(out: Path, split: str) -> list:
@@ -92,14 +87,4 @@ def test_ground_truth_matches_golden_digests(tmp_path):
     assert any(k.startswith("bench/test/") and "/mask_visib/" in k for k in digests)
     assert any(k.startswith("dr/train_pbr/") and "/depth_gt/" in k for k in digests)
     assert "bench/.poseforge/plan.json" in digests and "dr/.poseforge/plan_dr.json" in digests
-    if os.environ.get("POSEFORGE_UPDATE_GOLDEN") == "1":
-        GOLDEN.parent.mkdir(parents=True, exist_ok=True)
-        GOLDEN.write_text(json.dumps(digests, indent=1, sort_keys=True) + "\n")
-        pytest.skip(f"golden digests rewritten: {GOLDEN}")
-    assert GOLDEN.is_file(), f"no golden digests; record them with POSEFORGE_UPDATE_GOLDEN=1 ({GOLDEN})"
-    golden = json.loads(GOLDEN.read_text())
-    missing = sorted(set(golden) - set(digests))
-    extra = sorted(set(digests) - set(golden))
-    changed = sorted(k for k in set(golden) & set(digests) if golden[k] != digests[k])
-    assert not (missing or extra or changed), (
-        f"ground truth differs from {GOLDEN.name}: changed {changed[:8]}, missing {missing[:8]}, new {extra[:8]}")
+    assert_matches_golden(digests, GOLDEN, "ground truth files")
