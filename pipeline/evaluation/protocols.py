@@ -89,6 +89,7 @@ from .results import (
     RelativeRotationResult,
     RelativeRotationSummary,
     RotationSummary,
+    TargetId,
 )
 
 PROTOCOLS = ("objaversepose", "bop19", "relative-rotation")
@@ -150,18 +151,11 @@ def _object_symmetry(ds: BopDataset, scene_id: int, gt: GtInstance) -> str | dic
     return ds.model_info(gt.obj_id)
 
 
-@dataclass
-class _Target:
+@dataclass(frozen=True)
+class _Target(TargetId):
     """One ObjaversePose target (a GT instance of the split) and the prediction assigned
     to it. ``size_g: (3,)`` m, the sidecar's; ``occlusion_level``: the sidecar's, binned."""
 
-    scene_id: int
-    im_id: int
-    inst: int
-    obj_id: int
-    category: str
-    symmetry: str
-    occlusion_level: float
     gt: GtInstance
     size_g: np.ndarray
     pred: Prediction | None
@@ -314,8 +308,7 @@ def evaluate_objaversepose(ds: BopDataset, predictions: list[Prediction], progre
     )
     instances = [
         InstanceScore(
-            scene_id=r.scene_id, im_id=r.im_id, inst=r.inst, obj_id=r.obj_id, category=r.category,
-            symmetry=r.symmetry, occlusion_level=r.occlusion_level, has_prediction=bool(has[i]),
+            **r.target_fields(), has_prediction=bool(has[i]),
             iou=float(iou[i]), rot_err_deg=float(rot[i]), trans_err_m=float(trans[i]),
             adds_m=float(adds_m[i]) if np.isfinite(adds_m[i]) else None,
             add_m=float(add_m[i]) if np.isfinite(add_m[i]) else None,

@@ -114,10 +114,9 @@ class ObjaversePoseCurves:
 
 
 @dataclass(frozen=True)
-class InstanceScore:
-    """One scored ObjaversePose target. ``occlusion_level``: 0 / 0.25 / 0.5 / 0.75;
-    errors NaN (``adds_m`` / ``add_m``: ``None``) without a prediction or shape points;
-    ``trans_err_m``, ``adds_m``, ``add_m``, ``chamfer_l2_m`` in metres, ``chamfer_sq_m2`` m²."""
+class TargetId:
+    """Which ObjaversePose target: GT instance ``inst`` of image ``im_id`` in scene
+    ``scene_id``, its category and symmetry label, ``occlusion_level`` 0 / 0.25 / 0.5 / 0.75."""
 
     scene_id: int
     im_id: int
@@ -126,6 +125,19 @@ class InstanceScore:
     category: str
     symmetry: str
     occlusion_level: float
+
+    def target_fields(self) -> dict[str, Any]:
+        """The identity fields alone (to build another record of the same target)."""
+        return {"scene_id": self.scene_id, "im_id": self.im_id, "inst": self.inst, "obj_id": self.obj_id,
+                "category": self.category, "symmetry": self.symmetry, "occlusion_level": self.occlusion_level}
+
+
+@dataclass(frozen=True)
+class InstanceScore(TargetId):
+    """One scored ObjaversePose target: errors NaN (``adds_m`` / ``add_m``: ``None``)
+    without a prediction or shape points; ``trans_err_m``, ``adds_m``, ``add_m``,
+    ``chamfer_l2_m`` in metres, ``chamfer_sq_m2`` m²."""
+
     has_prediction: bool
     iou: float
     rot_err_deg: float
@@ -136,9 +148,7 @@ class InstanceScore:
     chamfer_sq_m2: float
 
     def to_dict(self) -> JsonDict:
-        return {"scene_id": self.scene_id, "im_id": self.im_id, "inst": self.inst, "obj_id": self.obj_id,
-                "category": self.category, "symmetry": self.symmetry, "occlusion_level": self.occlusion_level,
-                "has_prediction": self.has_prediction, "iou": self.iou, "rot_err_deg": self.rot_err_deg,
+        return {**self.target_fields(), "has_prediction": self.has_prediction, "iou": self.iou, "rot_err_deg": self.rot_err_deg,
                 "trans_err_m": self.trans_err_m, "adds_m": self.adds_m, "add_m": self.add_m,
                 "chamfer_l2_m": self.chamfer_l2_m, "chamfer_sq_m2": self.chamfer_sq_m2}
 
