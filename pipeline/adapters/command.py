@@ -53,6 +53,11 @@ from ..subprocess_jsonl import JsonLinesProcess
 
 
 class CommandMethod:
+    """A pose method run as a child process speaking the JSON-lines protocol of this
+    module's docstring: ``cmd`` (a shell-split string or an argv list) is started once,
+    gets one request per query (poses answered in metres, OpenCV camera frame) and is
+    ended when the ``with`` block exits; ``timeout_s`` bounds each answer."""
+
     name = "command"
 
     def __init__(self, cmd: str | list[str], timeout_s: float = 600.0, cwd: str | None = None, name: str | None = None,

@@ -49,6 +49,7 @@ def register(entry: MethodEntry) -> MethodEntry:
 
 
 def method_entry(name: str) -> MethodEntry:
+    """The registry entry of method ``name`` (``InputError`` naming the known ones)."""
     entry = REGISTRY.get(name)
     if entry is None:
         raise InputError(f"unknown method adapter {name!r} (known: {', '.join(REGISTRY)})")
