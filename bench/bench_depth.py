@@ -1,7 +1,10 @@
 """Depth-model benchmark (RealSense D415 profile): prints figures, saves a plot.
 
-* parametric: ms per 640x480 frame on a tabletop spec (support + 3 objects), with and
-  without the ray-cast occlusion shadows;
+* parametric: ms per 640x480 frame, with and without the ray-cast occlusion shadows, on
+  a tabletop spec (support + 3 objects) — the same geometry every frame (the views of
+  one scene: the ray-cast scene is kept) and a new one every frame (a benchmark recipe's
+  views, each with its own occluder) — and on a "comb" (a wall behind 12 thin bars:
+  ~25 % of the pixels in shadow, the worst case for the shadow rays);
 * active stereo: the extra cost per frame — two IR renders (640x360, the D415's half
   mode) and the matching/registration — against the RGB render of the same spec;
 * RMS depth error against distance on a fronto-parallel wall, both models against the
@@ -9,6 +12,7 @@
 
 Run: ``.venv/bin/python bench/bench_depth.py`` (needs the bpy wheel for active stereo).
 """
+import itertools
 import sys
 import tempfile
 import time
@@ -77,21 +81,48 @@ def gt_frame(spec: SceneSpec) -> RawFrame:
     return RawFrame(rgb=None, depth=res.depth.astype(np.float32), instance=res.instance)
 
 
+def comb_spec(n_bars=12) -> dict:
+    """A wall 1.2 m away behind ``n_bars`` thin bars (4-8 mm, 0.5-0.65 m): thin shadows."""
+    from pipeline.frames import make_transform
+    from pipeline.symmetry import axis_rotation
+
+    d = wall_spec_dict(1.2)
+    for i in range(n_bars):
+        x = -0.4 + 0.8 * i / (n_bars - 1)
+        d["objects"].append({"instance_id": 10 + i, "role": "occluder", "source": "primitive",
+                             "shape": "box" if i % 2 else "cylinder", "size": [0.004 + 0.002 * (i % 3), 0.6, 0.004 + 0.002 * (i % 3)],
+                             "T_world_object": make_transform(axis_rotation([0, 0, 1], 0.1 * (i % 5 - 2)), [x, 0.0, -0.5 - 0.05 * (i % 4)]).tolist()})
+    return d
+
+
 def bench_parametric():
-    spec = SceneSpec.from_dict(tabletop_spec())
-    frame = gt_frame(spec)
     model = get_depth_model("parametric")
     no_shadow = get_depth_model("parametric", model.profile, shadows=False)
     rng = np.random.default_rng(0)
+    spec = SceneSpec.from_dict(tabletop_spec())
+    frame = gt_frame(spec)
+    # A second spec, its occluder 1 mm away: alternating makes every frame's geometry new.
+    moved = SceneSpec.from_dict(tabletop_spec())
+    moved.objects[2].T_world_object[0][3] += 0.001
+    alternate = itertools.cycle([spec, moved])
     full = median_ms(lambda: model.simulate(frame, spec, rng), n=40)
     full_min = LAST_MIN_MS
+    new_geometry = median_ms(lambda: model.simulate(frame, next(alternate), rng), n=40)
+    new_min = LAST_MIN_MS
     bare = median_ms(lambda: no_shadow.simulate(frame, spec, rng), n=40)
     bare_min = LAST_MIN_MS
     build = median_ms(lambda: raycast_scene_for_spec(spec), n=10)
     valid = (model.simulate(frame, spec, rng) > 0)[frame.depth > 0].mean()
-    print(f"parametric 640x480 tabletop: {full:.1f} ms/frame median ({full_min:.1f} fastest) with shadows "
-          f"(of which ray-cast scene build {build:.1f} ms), {bare:.1f} ms ({bare_min:.1f}) without shadows; "
-          f"valid {100 * valid:.1f} % of surface pixels")
+    print(f"parametric 640x480 tabletop: {full:.1f} ms/frame median ({full_min:.1f} fastest) with shadows, "
+          f"{new_geometry:.1f} ms ({new_min:.1f}) with new geometry every frame (ray-cast scene build {build:.1f} ms), "
+          f"{bare:.1f} ms ({bare_min:.1f}) without shadows; valid {100 * valid:.1f} % of surface pixels")
+    comb = SceneSpec.from_dict(comb_spec())
+    comb_frame = gt_frame(comb)
+    thin = median_ms(lambda: model.simulate(comb_frame, comb, rng), n=20)
+    thin_min = LAST_MIN_MS
+    shadowed = model.shadow_mask(comb_frame.depth, comb).mean()
+    print(f"parametric 640x480 comb (12 thin bars, {100 * shadowed:.0f} % of the pixels in shadow): {thin:.1f} ms/frame "
+          f"median ({thin_min:.1f} fastest) with shadows")
 
 
 def bench_active_stereo(executor, tmp: Path):

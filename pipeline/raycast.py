@@ -51,7 +51,9 @@ class RaycastScene:
 
     ``meshes``: list of :class:`trimesh.Trimesh`; ``transforms``: ``(n, 4, 4)`` mesh →
     scene frame; ``ids``: the value each mesh writes into ``instance`` (default 1..n).
-    The combined mesh and its Embree BVH are built once.
+    The combined mesh and its Embree BVH are built once. ``part_transforms (m, 4, 4)`` and
+    ``part_bounds (m, 2, 3)`` keep each mesh's placement and its axis-aligned bounds in its
+    own frame (an oriented box per part, for cheap conservative culling of rays).
     """
 
     def __init__(self, meshes: Sequence[trimesh.Trimesh], transforms=None, ids: Sequence[int] | None = None):
@@ -61,6 +63,7 @@ class RaycastScene:
         if not (len(meshes) == len(transforms) == len(ids)):
             raise ValueError("meshes, transforms and ids must have the same length")
         verts, faces, face_ids = [], [], []
+        part_transforms, part_bounds = [], []
         offset = 0
         for mesh, T, i in zip(meshes, transforms, ids):
             T = np.asarray(T, dtype=np.float64)
@@ -70,6 +73,11 @@ class RaycastScene:
             faces.append(f)
             face_ids.append(np.full(len(f), i, dtype=np.int32))
             offset += len(v)
+            if len(f):
+                part_transforms.append(T)
+                part_bounds.append(np.asarray(mesh.bounds, dtype=np.float64))
+        self.part_transforms = np.array(part_transforms, dtype=np.float64).reshape(-1, 4, 4)
+        self.part_bounds = np.array(part_bounds, dtype=np.float64).reshape(-1, 2, 3)
         if offset == 0:
             self.mesh = None
             self.face_ids = np.zeros(0, dtype=np.int32)

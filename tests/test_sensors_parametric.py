@@ -330,3 +330,84 @@ def test_in_view_test_of_a_rotated_shifted_view_matches_projection():
         margin |= np.min(edges, axis=0) < 1e-3
     assert 0.2 < expect.mean() < 0.8
     np.testing.assert_array_equal(ok[~margin], expect[~margin])
+
+
+def comb_spec(n_bars: int = 10) -> SceneSpec:
+    """320x240: a wall at 1.2 m behind ``n_bars`` thin bars (2-6 px wide; boxes and
+    cylinders, tilted, at 0.45-0.66 m), all inside the image, over a floor that reaches
+    behind the camera: many thin occlusion shadows for every centre."""
+    from pipeline.frames import make_transform
+    from pipeline.symmetry import axis_rotation
+
+    d = wall_spec(1.2).to_dict()
+    w, h, f = 320, 240, 300.0
+    d["camera"].update(K=[[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1]], width=w, height=h)
+    d["objects"].append({"instance_id": 2, "role": "distractor", "source": "primitive", "shape": "box",
+                         "size": [2.0, 0.02, 3.0], "T_world_object": make_transform(np.eye(3), [0, -0.2, -0.5]).tolist()})
+    for i in range(n_bars):
+        x = -0.2 + 0.4 * i / (n_bars - 1)
+        R = axis_rotation([0.3, 0.2, 1.0], 0.15 * (i % 5 - 2))
+        d["objects"].append({"instance_id": 10 + i, "role": "occluder", "source": "primitive",
+                             "shape": "cylinder" if i % 3 == 0 else "box", "size": [0.004 + 0.003 * (i % 3), 0.18, 0.006],
+                             "T_world_object": make_transform(R, [x, 0.02 * (i % 4), -0.45 - 0.07 * (i % 4)]).tolist()})
+    return SceneSpec.from_dict(d)
+
+
+def test_shadow_pretests_miss_nothing_on_thin_shadows():
+    """Image-space candidates and the box test drop no ray that hits: with every
+    occluder in view the shadows equal those of one ray per surface pixel and centre."""
+    spec = comb_spec()
+    c = spec.camera
+    depth = raycast_scene_for_spec(spec).render(c.K, c.T_world_cam, c.width, c.height).depth.astype(np.float32)
+    model = get_depth_model("parametric")
+    exact = model.shadow_mask(depth, spec, exhaustive=True)
+    fast = model.shadow_mask(depth, spec)
+    assert exact.sum() > 5000 and (depth > 0).all()     # thin shadows on a wall and a floor
+    np.testing.assert_array_equal(fast, exact)
+    where = np.zeros_like(exact)
+    where[:, ::3] = True                                # only these pixels are asked for
+    np.testing.assert_array_equal(model.shadow_mask(depth, spec, where=where), exact & where)
+
+
+def test_box_pretest_is_exact_for_every_ray():
+    """The box test alone, on every surface pixel, both ways of pairing rays and parts
+    (all rays against all parts; each part against its rows and columns): the rays it
+    skips are unblocked, and it skips most of them; the floor reaches behind the camera."""
+    from pipeline.frames import invert_transform
+    from pipeline.sensors.shadows import ShadowCaster
+
+    spec = comb_spec()
+    c = spec.camera
+    scene = raycast_scene_for_spec(spec)
+    depth = scene.render(c.K, c.T_world_cam, c.width, c.height).depth
+    rows, cols = np.nonzero(depth > 0)
+    z = depth[rows, cols]
+    p = load_profile()
+    reference = ShadowCaster(scene, c.K, c.T_world_cam, depth.shape, prefilter=False)
+    for dense_limit in (0, 10**9):
+        caster = ShadowCaster(scene, c.K, c.T_world_cam, depth.shape, min_rays=0)
+        caster.DENSE_LIMIT = dense_limit
+        for T_left_x in (np.eye(4), p.T_left_right, p.T_left_projector):
+            T = invert_transform(p.T_left_rgb) @ T_left_x
+            hidden = reference.hidden(T, rows, cols, z)
+            cast = caster.cast_mask(T, rows, cols, z)
+            assert hidden.sum() > 2000
+            assert not np.any(hidden & ~cast)           # every blocked ray is cast
+            assert cast.mean() < 0.6                    # and ~half the free ones are not (~5 % hit)
+            np.testing.assert_array_equal(caster.hidden(T, rows, cols, z), hidden)
+
+
+def test_new_geometry_is_never_served_from_the_scene_cache():
+    spec = wall_spec(1.0, box_z=0.75)
+    moved = wall_spec(1.0, box_z=0.75)
+    moved.objects[1].T_world_object[0][3] = 0.08       # the box 8 cm to the right
+    model = get_depth_model("parametric")
+    a = model.shadow_mask(gt_frame(spec).depth, spec)
+    b = model.shadow_mask(gt_frame(moved).depth, moved)
+    assert not np.array_equal(a, b)
+    np.testing.assert_array_equal(b, get_depth_model("parametric").shadow_mask(gt_frame(moved).depth, moved))
+    recoloured = wall_spec(1.0, box_z=0.75)
+    recoloured.objects[1].material.params = {"base_color": [1, 0, 0]}
+    from pipeline.sensors.parametric import geometry_key
+
+    assert geometry_key(recoloured) == geometry_key(spec) != geometry_key(moved)

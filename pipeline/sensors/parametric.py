@@ -19,12 +19,16 @@ Per RGB pixel with a ground-truth surface point ``P``:
 """
 from __future__ import annotations
 
+import dataclasses
+import functools
+import os
+
 import numpy as np
 
 from ..errors import InputError
 from ..frames import invert_transform
 from .profile import load_profile
-from .shadows import near_nearer_surface, shadow_candidates, visible_from
+from .shadows import ShadowCaster, near_nearer_surface, shadow_candidates_many
 
 
 def one_sided_gradient(depth: np.ndarray, axis: int) -> np.ndarray:
@@ -57,17 +61,40 @@ def one_sided_gradient(depth: np.ndarray, axis: int) -> np.ndarray:
     return g
 
 
+@functools.lru_cache(maxsize=8)
+def _ray_terms(K_key: tuple, h: int, w: int):
+    """``r_x (1, w)``, ``r_y (h, 1)`` and ``|r|² (h, w)`` float32 of the pixel rays of a
+    camera (``K_key``: its ``K`` flattened); cached, read-only: every frame shares them."""
+    K = np.asarray(K_key, dtype=np.float64).reshape(3, 3)
+    rx = ((np.arange(w) - K[0, 2]) / K[0, 0]).astype(np.float32)[None, :]
+    ry = ((np.arange(h) - K[1, 2]) / K[1, 1]).astype(np.float32)[:, None]
+    r2 = rx * rx + ry * ry + np.float32(1.0)
+    for a in (rx, ry, r2):
+        a.setflags(write=False)
+    return rx, ry, r2
+
+
 def _normal_terms(depth: np.ndarray, K: np.ndarray):
-    """``|n|²`` and ``|r|²`` ``(h, w) float32`` of :func:`incidence_cos` (``cos = z / (|n| |r|)``)."""
+    """``|n|²`` and ``|r|²`` ``(h, w) float32`` of :func:`incidence_cos` (``cos = z / (|n| |r|)``).
+    (In place, each value gets the float32 operations of ``n_z = f_x z_u r_x + f_y z_v
+    r_y + z``, ``|n|² = (f_x z_u)² + (f_y z_v)² + n_z²`` in this order.)"""
     z = np.asarray(depth, dtype=np.float32)
     h, w = z.shape
     K = np.asarray(K, dtype=np.float64)
-    rx = ((np.arange(w) - K[0, 2]) / K[0, 0]).astype(np.float32)[None, :]
-    ry = ((np.arange(h) - K[1, 2]) / K[1, 1]).astype(np.float32)[:, None]
-    gx = np.float32(K[0, 0]) * one_sided_gradient(z, 1)
-    gy = np.float32(K[1, 1]) * one_sided_gradient(z, 0)
-    nz = gx * rx + gy * ry + z
-    return gx * gx + gy * gy + nz * nz, rx * rx + ry * ry + np.float32(1.0)
+    rx, ry, r2 = _ray_terms(tuple(K.ravel()), h, w)
+    gx = one_sided_gradient(z, 1)
+    gx *= np.float32(K[0, 0])
+    gy = one_sided_gradient(z, 0)
+    gy *= np.float32(K[1, 1])
+    nz = gx * rx
+    nz += gy * ry
+    nz += z
+    gx *= gx
+    gy *= gy
+    gx += gy
+    nz *= nz
+    gx += nz
+    return gx, r2
 
 
 def incidence_cos(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -88,7 +115,9 @@ def grazing_mask(depth: np.ndarray, K: np.ndarray, max_angle_deg: float) -> np.n
     z = np.asarray(depth, dtype=np.float32)
     n2, r2 = _normal_terms(z, K)
     c2 = np.float32(np.cos(np.deg2rad(float(max_angle_deg))) ** 2)
-    return (z > 0) & (z * z < c2 * n2 * r2)
+    n2 *= c2
+    n2 *= r2                                  # c2 · n2 · r2
+    return (z > 0) & (z * z < n2)
 
 
 def edge_effects(depth: np.ndarray, rng: np.random.Generator, fattening: float, flying_fraction: float,
@@ -115,6 +144,25 @@ def edge_effects(depth: np.ndarray, rng: np.random.Generator, fattening: float, 
     new = np.where(fat, z_fg, np.where(fly, z_fg + t * (z_bg - z_fg), z_bg))
     out.ravel()[edge] = new
     return out
+
+
+def geometry_key(spec) -> str | None:
+    """What :func:`pipeline.spec_geometry.raycast_scene_for_spec` builds the scene from:
+    every field of the objects and the support but their materials, and the version
+    (inode, size, mtime) of each catalog mesh file; ``None`` if one cannot be read."""
+    parts = []
+    for obj in list(spec.objects) + ([spec.support] if spec.support is not None else []):
+        d = dataclasses.asdict(obj)
+        d.pop("material", None)
+        path = d.get("mesh_path")
+        if path is not None:
+            try:
+                st = os.stat(path)
+            except OSError:
+                return None
+            d["mesh_version"] = (st.st_ino, st.st_size, st.st_mtime_ns)
+        parts.append(d)
+    return repr(parts)
 
 
 class ParametricStereoDepth:
@@ -205,8 +253,15 @@ class ParametricStereoDepth:
         # Each point in the left IR (depth) frame: P_left = R P + t with P = z r.
         T_left_rgb = p.T_left_rgb
         # (np.take keeps the rows contiguous; a fancy index [:, idx] returns them strided,
-        # which slows every later row operation several-fold.)
-        P_left = zv * np.take(self._left_ray_factors(K, h, w), idx, axis=1) + T_left_rgb[:3, 3:4].astype(np.float32)
+        # which slows every later row operation several-fold. In place, row by row: the
+        # same z · factor + t as one expression, without its temporaries.)
+        factors = self._left_ray_factors(K, h, w)
+        t_left = T_left_rgb[:3, 3].astype(np.float32)
+        P_left = np.empty((3, len(idx)), dtype=np.float32)
+        for i in range(3):
+            np.take(factors[i], idx, out=P_left[i])
+            P_left[i] *= zv
+            P_left[i] += t_left[i]
         z_left = P_left[2]
         ok = z_left > 1e-6
         # Inside both IR images and the projector's pattern; the right image's edge is what
@@ -219,23 +274,34 @@ class ParametricStereoDepth:
             (p.T_left_projector, p.K_projector(), (proj["width"], proj["height"]), True),
         ])
 
-        # Disparity noise and quantization at the full IR resolution.
+        # Disparity noise and quantization at the full IR resolution. (In place: each value
+        # gets the same float32 operations, in the same order, as written out in full.)
         fB = np.float32(p.fx_ir * p.baseline_m)
-        d = fB / np.where(ok, z_left, np.float32(1.0))
-        d += np.float32(dep["sigma_disparity_px"]) * rng.standard_normal(len(idx), dtype=np.float32)
+        d = np.where(ok, z_left, np.float32(1.0))
+        np.divide(fB, d, out=d)                                    # d = fB / z_left
+        noise = rng.standard_normal(len(idx), dtype=np.float32)
+        noise *= np.float32(dep["sigma_disparity_px"])
+        d += noise
         q = np.float32(dep["subpixel_px"])
-        d = np.rint(d / q) * q
+        d /= q
+        np.rint(d, out=d)
+        d *= q                                                     # d = rint(d / q) q
         ok &= (d > 0) & (d <= np.float32(dep["disparity_search_px"]))
-        z_left_meas = fB / np.where(ok, d, np.float32(1.0))
+        z_left_meas = np.where(ok, d, np.float32(1.0))
+        np.divide(fB, z_left_meas, out=z_left_meas)
         ok &= z_left_meas <= np.float32(p.max_depth_m)
 
         # The measured point lies on the left-IR ray, P' = c + s (P − c) with c the left IR
         # centre in the RGB frame, so its RGB depth is c_z + s (z − c_z).
         c_z = np.float32(invert_transform(T_left_rgb)[2, 3])
-        z_meas = c_z + (z_left_meas / np.where(ok, z_left, np.float32(1.0))) * (zv - c_z)
+        z_meas = np.where(ok, z_left, np.float32(1.0))
+        np.divide(z_left_meas, z_meas, out=z_meas)                 # s
+        z_meas *= zv - c_z
+        z_meas += c_z
         ok &= z_meas > 0
+        z_meas[~ok] = 0.0
         z_out = np.zeros(h * w, dtype=np.float32)
-        z_out[idx] = np.where(ok, z_meas, np.float32(0.0))
+        z_out[idx] = z_meas
         z_out = z_out.reshape(h, w)
         valid = z_out > 0
 
@@ -244,35 +310,61 @@ class ParametricStereoDepth:
         valid &= ~grazing_mask(z_true, K, par["grazing_angle_deg"])
 
         if self.shadows:
-            valid &= ~self.shadow_mask(z_true, spec)
+            valid &= ~self.shadow_mask(z_true, spec, where=valid)
         unit = np.float32(dep["unit_m"])
-        return np.where(valid, np.rint(z_out / unit) * unit, np.float32(0.0)).astype(np.float32)
+        z_out /= unit
+        np.rint(z_out, out=z_out)
+        z_out *= unit
+        z_out[~valid] = 0.0
+        return z_out
 
-    def shadow_mask(self, depth: np.ndarray, spec, scene=None, exhaustive: bool = False) -> np.ndarray:
-        """``(h, w) bool``: RGB pixels whose true surface point the left IR camera, the
-        right IR camera or the projector cannot see (ray cast against the spec's geometry).
-
-        Rays are cast only from the pixels :func:`shadow_candidates` flags (the depth map
-        says they may be hidden); ``exhaustive`` casts one from every surface pixel."""
+    def _raycast_scene(self, spec):
+        """The spec's :class:`pipeline.raycast.RaycastScene`, kept while the geometry stays
+        the same (the views of one scene): building it and its BVH costs several ms."""
         from ..spec_geometry import raycast_scene_for_spec
 
+        key = geometry_key(spec)
+        cached = getattr(self, "_scene_cache", None)
+        if key is None or cached is None or cached[0] != key:
+            cached = (key, raycast_scene_for_spec(spec))
+            self._scene_cache = cached
+        return cached[1]
+
+    def shadow_mask(self, depth: np.ndarray, spec, scene=None, exhaustive: bool = False,
+                    where: np.ndarray | None = None) -> np.ndarray:
+        """``(h, w) bool``: RGB pixels whose true surface point the left IR camera, the
+        right IR camera or the projector cannot see (ray cast against the spec's geometry,
+        ``scene``: its :class:`pipeline.raycast.RaycastScene` if already built).
+
+        Rays are cast only from the pixels :func:`shadow_candidates` flags (the depth map
+        says they may be hidden), not again from pixels an earlier centre already hides,
+        and only where they can meet a part of the scene (:class:`ShadowCaster`);
+        ``where (h, w) bool`` limits the test to those pixels (the others come back
+        False). ``exhaustive`` casts one ray from every surface pixel to every centre (the
+        reference the pre-tests are checked against)."""
         p = self.profile
         K = np.asarray(spec.camera.K, dtype=np.float64)
         T_world_rgb = np.asarray(spec.camera.T_world_cam, dtype=np.float64)
         T_rgb_left = invert_transform(p.T_left_rgb)
-        scene = raycast_scene_for_spec(spec) if scene is None else scene
+        scene = self._raycast_scene(spec) if scene is None else scene
         h, w = depth.shape
         shadow = np.zeros((h, w), dtype=bool)
-        steps = near_nearer_surface(depth)
-        for T_left_x in (np.eye(4), p.T_left_right, p.T_left_projector):
-            T_rgb_x = T_rgb_left @ T_left_x
-            cand = (depth > 0) if exhaustive else shadow_candidates(depth, K, T_rgb_x[:3, 3], steps=steps)
-            rows, cols = np.divmod(np.flatnonzero(cand), w)  # (10x faster than a 2-D nonzero)
-            if len(rows) == 0:
+        caster = ShadowCaster(scene, K, T_world_rgb, (h, w), prefilter=not exhaustive)
+        todo = depth > 0 if where is None else (depth > 0) & where
+        # The widest baseline first: the pixels it hides need no ray to the other centres.
+        T_rgb_centres = [T_rgb_left @ T_left_x for T_left_x in (p.T_left_right, p.T_left_projector, np.eye(4))]
+        if exhaustive:
+            candidates = [todo] * len(T_rgb_centres)
+        else:
+            candidates = shadow_candidates_many(depth, K, [T[:3, 3] for T in T_rgb_centres], steps=near_nearer_surface(depth))
+        for T_rgb_x, cand in zip(T_rgb_centres, candidates):
+            if not exhaustive:
+                cand &= todo
+                cand &= ~shadow
+            flat = np.flatnonzero(cand)
+            if len(flat) == 0:
                 continue
-            z = np.asarray(depth, dtype=np.float64)[rows, cols]
-            P_rgb = np.stack([(cols - K[0, 2]) / K[0, 0] * z, (rows - K[1, 2]) / K[1, 1] * z, z], axis=1)
-            P_world = P_rgb @ T_world_rgb[:3, :3].T + T_world_rgb[:3, 3]
-            vis = visible_from(scene, (T_world_rgb @ T_rgb_x)[:3, 3], P_world)
-            shadow[rows[~vis], cols[~vis]] = True
+            rows, cols = np.divmod(flat, w)  # (10x faster than a 2-D nonzero)
+            hidden = caster.hidden(T_rgb_x, rows, cols, depth.ravel()[flat])
+            shadow.ravel()[flat[hidden]] = True
         return shadow
