@@ -371,8 +371,9 @@ def test_shadow_pretests_miss_nothing_on_thin_shadows():
 
 def test_box_pretest_is_exact_for_every_ray():
     """The box test alone, on every surface pixel, both ways of pairing rays and parts
-    (all rays against all parts; each part against its rows and columns): the rays it
-    skips are unblocked, and it skips most of them; the floor reaches behind the camera."""
+    (all rays against all parts; a grid of landing points for the narrow parts): the rays
+    it skips are unblocked, and it skips about half of them; the floor reaches behind the
+    camera (no projection from the centres)."""
     from pipeline.frames import invert_transform
     from pipeline.sensors.shadows import ShadowCaster
 

@@ -110,14 +110,17 @@ class ShadowCaster:
     the centre if the box's projection from the centre does not cover that point of row
     ``v`` or the box is nowhere nearer than ``z``; it also misses a box when it starts
     outside one of the box's faces and moves away from it (a ray leaving the surface it
-    starts on). Other centres, and calls with fewer than ``min_rays`` rays (the tests cost
-    more than they save there): every ray is cast. ``prefilter=False`` casts every ray
-    (the reference).
+    starts on). With many rays, the parts narrow in the centre's view are tested at once
+    through a grid of landing points per row holding the nearest such part's depth (no
+    leaving test for them). Other centres, and calls with fewer than ``min_rays`` rays
+    (the tests cost more than they save there): every ray is cast. ``prefilter=False``
+    casts every ray (the reference).
     """
 
-    #: rays x parts up to which all parts are tested against all rays at once; above, each
-    #: part only against the rays of its rows and columns
+    #: rays x parts up to which all parts are tested against all rays at once
     DENSE_LIMIT = 300_000
+    #: landing bins per pixel of the grid that tests many rays against narrow parts
+    BINS_PER_PX = 2
 
     def __init__(self, scene, K: np.ndarray, T_world_cam: np.ndarray, shape: tuple[int, int],
                  prefilter: bool = True, min_rays: int = 8000):
@@ -199,7 +202,7 @@ class ShadowCaster:
         """``(n,) bool``: rays that may meet a grown part box; the others hit nothing.
         ``b (3,)``: the centre in the camera frame, on its x axis."""
         self._prepare_boxes()
-        K, w, n = self.K, self.width, len(rows)
+        K, n = self.K, len(rows)
         X, Y, Z = np.moveaxis(self._corners_cam - b, -1, 0)   # (m, 8) each: the centre's axes are the camera's
         z_near = Z.min(axis=1)
         in_front = z_near > 1e-9                             # else the box reaches behind the centre
@@ -212,36 +215,51 @@ class ShadowCaster:
         lo[in_front] -= 1e-6
         hi[in_front] += 1e-6
         lo[~in_front], hi[~in_front] = -np.inf, np.inf       # no projection: every row, every column
-        faces = np.flatnonzero(self._face_n @ b > self._face_c)  # faces the centre is outside of
-        tests = dict(b=b, z_near=z_near, lo=lo, hi=hi, v0=v0, faces=faces, offset=offset_m / (z.max() * self._ray_len + np.linalg.norm(b)))
+        # The faces the centre is outside of, with n · r = α u + β v + γ per pixel.
+        faces = np.flatnonzero(self._face_n @ b > self._face_c)
+        nf = self._face_n[faces]
+        alpha, beta = nf[:, 0] / K[0, 0], nf[:, 1] / K[1, 1]
+        tests = dict(z_near=z_near, lo=lo, hi=hi, v0=v0, face_part=self._face_part[faces], alpha=alpha, beta=beta,
+                     gamma=nf[:, 2] - alpha * K[0, 2] - beta * K[1, 2], nb=nf @ b, c=self._face_c[faces],
+                     offset=offset_m / (z.max() * self._ray_len + np.linalg.norm(b)))
         landing = cols - K[0, 0] * b[0] / z                  # column of the ray's point in the centre's view
         parts = np.flatnonzero(z_near < z.max())
         if len(parts) * n <= self.DENSE_LIMIT:
             return self._meets(tests, parts, rows, cols, z, landing).any(axis=0)
+        # Many rays: the parts whose landing intervals are narrow are painted into a grid of
+        # landing bins per row holding the nearest such part's depth; a ray may meet one of
+        # them only if it is deeper than its cell. The wide parts (a support, a wall: the
+        # rays start on them) are tested one by one against every ray, leaving tests too.
+        L0 = float(landing.min())
+        n_bins = int(np.floor((float(landing.max()) - L0) * self.BINS_PER_PX)) + 1
+        L1 = L0 + n_bins / self.BINS_PER_PX
+        with np.errstate(invalid="ignore"):                  # (inf − inf of empty rows: no span)
+            span = np.nan_to_num(np.minimum(hi, L1) - np.maximum(lo, L0), nan=0.0).clip(0.0, None)
+        wide = ~in_front | (span.sum(axis=1) * self.BINS_PER_PX > 0.1 * n_bins * (v1 - v0 + 1))
         may = np.zeros(n, dtype=bool)
-        key = rows.astype(np.int64) * w + cols
-        order = None if np.all(key[1:] >= key[:-1]) else np.argsort(key, kind="stable")
-        key = key if order is None else key[order]
-        shift = K[0, 0] * b[0] / z
-        shift_lo, shift_hi = shift.min(), shift.max()
-        v = np.arange(v0, v1 + 1, dtype=np.int64)
-        for k in parts:
-            # The rays of each row whose column can land in [lo, hi]: one key range per row.
-            rows_k = np.flatnonzero(lo[k] <= hi[k])
-            if len(rows_k) == 0:
-                continue
-            c0 = np.clip(np.ceil(lo[k, rows_k] + shift_lo), 0, w).astype(np.int64)
-            c1 = np.clip(np.floor(hi[k, rows_k] + shift_hi), -1, w - 1).astype(np.int64)
-            starts = np.searchsorted(key, v[rows_k] * w + c0, "left")
-            stops = np.searchsorted(key, v[rows_k] * w + c1, "right")
-            if np.maximum(stops - starts, 0).sum() > n // 8:  # a part behind much of the image
-                test = np.flatnonzero(~may)
-            else:
-                test = _ranges(starts, stops)
-                test = test if order is None else order[test]
-            if len(test):
-                may[test[self._meets(tests, parts[parts == k], rows[test], cols[test], z[test], landing[test])[0]]] = True
+        for k in parts[wide[parts]]:
+            may |= self._meets(tests, np.array([k]), rows, cols, z, landing)[0]
+        narrow = parts[~wide[parts]]
+        if len(narrow):
+            grid = np.full((v1 - v0 + 1) * n_bins, np.inf)
+            for k in narrow[np.argsort(-z_near[narrow])]:    # nearest last: each cell keeps the minimum
+                r = np.flatnonzero(lo[k] <= hi[k])
+                b_lo = np.floor((lo[k, r] - L0) * self.BINS_PER_PX).clip(0, n_bins - 1).astype(np.int64)
+                b_hi = np.floor((hi[k, r] - L0) * self.BINS_PER_PX).clip(-1, n_bins - 1).astype(np.int64)
+                keep = (hi[k, r] >= L0) & (lo[k, r] <= L1)
+                cells = _ranges(r[keep] * n_bins + b_lo[keep], r[keep] * n_bins + b_hi[keep] + 1)
+                grid[cells] = z_near[k]
+            cell = (rows - v0) * n_bins + np.floor((landing - L0) * self.BINS_PER_PX).astype(np.int64)
+            may |= z > grid[cell]
         return may
+
+    @staticmethod
+    def _leaves(tests: dict, faces: np.ndarray, rows, cols, z) -> np.ndarray:
+        """``(len(faces), n) bool``: rays that start outside each face (an index into the
+        faces of ``tests``) and move away from it."""
+        nP = z * (tests["alpha"][faces, None] * cols + (tests["beta"][faces, None] * rows + tests["gamma"][faces, None]))
+        away = tests["nb"][faces, None] - nP
+        return (away >= 0) & (nP - tests["c"][faces, None] + tests["offset"] * away > 0)
 
     def _meets(self, tests: dict, parts: np.ndarray, rows, cols, z, landing) -> np.ndarray:
         """``(len(parts), n) bool``: whether each ray may meet each part's grown box: the
@@ -252,23 +270,23 @@ class ShadowCaster:
         at ``P + offset d`` and ``n · d = (n · b − n · P) / |b − P|``, so it starts
         outside and moves away if ``n · b − n · P ≥ 0`` and ``n · P − c + offset
         (n · b − n · P) / reach > 0`` (``reach``: a bound on ``|b − P|``)."""
-        K = self.K
         meet = z > tests["z_near"][parts, None]
         r = rows - tests["v0"]
         meet &= landing >= tests["lo"][parts[:, None], r]
         meet &= landing <= tests["hi"][parts[:, None], r]
-        faces = tests["faces"][np.isin(self._face_part[tests["faces"]], parts)]
+        if len(parts) == 1:   # leaving tests only for the rays still meeting the box
+            faces = np.flatnonzero(tests["face_part"] == parts[0])
+            if len(faces):
+                still = np.flatnonzero(meet[0])
+                meet[0, still[self._leaves(tests, faces, rows[still], cols[still], z[still]).any(axis=0)]] = False
+            return meet
+        row_of = np.searchsorted(parts, tests["face_part"])   # each face's row in ``meet``
+        mine = (row_of < len(parts)) & (parts[np.minimum(row_of, len(parts) - 1)] == tests["face_part"])
+        faces = np.flatnonzero(mine)
         if len(faces):
-            nf, c = self._face_n[faces], self._face_c[faces]
-            # n · r = α u + β v + γ per pixel
-            alpha, beta = nf[:, 0] / K[0, 0], nf[:, 1] / K[1, 1]
-            gamma = nf[:, 2] - alpha * K[0, 2] - beta * K[1, 2]
-            nP = z * (alpha[:, None] * cols + (beta[:, None] * rows + gamma[:, None]))
-            away = (nf @ tests["b"])[:, None] - nP
-            leaves = (away >= 0) & (nP - c[:, None] + tests["offset"] * away > 0)
-            row_of = np.searchsorted(parts, self._face_part[faces])
-            for i in range(len(faces)):
-                meet[row_of[i]] &= ~leaves[i]
+            leaves = self._leaves(tests, faces, rows, cols, z)
+            for i, f in enumerate(faces):
+                meet[row_of[f]] &= ~leaves[i]
         return meet
 
 
