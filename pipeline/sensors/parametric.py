@@ -120,6 +120,15 @@ def grazing_mask(depth: np.ndarray, K: np.ndarray, max_angle_deg: float) -> np.n
     return (z > 0) & (z * z < n2)
 
 
+@functools.lru_cache(maxsize=32)
+def _view_from_left(T_left_x_bytes: bytes) -> tuple[np.ndarray, bool]:
+    """``T_x_left (4, 4)`` (read-only) of a view at ``T_left_x`` (its float64 bytes) and
+    whether it is a pure translation (cached: a profile's views are fixed)."""
+    T = invert_transform(np.frombuffer(T_left_x_bytes, dtype=np.float64).reshape(4, 4))
+    T.setflags(write=False)
+    return T, bool(np.allclose(T[:3, :3], np.eye(3)))
+
+
 def edge_effects(depth: np.ndarray, rng: np.random.Generator, fattening: float, flying_fraction: float,
                  jump_m: float) -> np.ndarray:
     """Depth ``(h, w) float32`` m with stereo edge artifacts: a pixel whose 3x3
@@ -218,8 +227,8 @@ class ParametricStereoDepth:
 
         for i_view, (T_left_x, K_x, (w, h), rows) in enumerate(views):
             z_key: float | tuple[str, int]  # a plain offset is shared between views, a rotation is not
-            T = invert_transform(T_left_x)
-            if np.allclose(T[:3, :3], np.eye(3)):    # the usual case: only a translation
+            T, shift_only = _view_from_left(np.asarray(T_left_x, dtype=np.float64).tobytes())
+            if shift_only:                           # the usual case: only a translation
                 X, Y, Z = (P_left[i] + f(T[i, 3]) if T[i, 3] else P_left[i] for i in range(3))
                 z_key = float(T[2, 3])
             else:
