@@ -144,8 +144,12 @@ class ShadowCaster:
         size = float(np.linalg.norm(np.ptp(scene.mesh.bounds, axis=0)))
         self.margin = 1e-6 + 1e-5 * size
         lin = scene.part_transforms[:, :3, :3]
+        scales = np.linalg.svd(lin, compute_uv=False).min(axis=1)
+        if not np.all(scales > 1e-9):       # a part flattened by its transform: no box frame
+            self.prefilter = False
+            return
         # grow each box by ``margin`` in the world, whatever the part's scale
-        grow = self.margin / np.linalg.svd(lin, compute_uv=False).min(axis=1)
+        grow = self.margin / scales
         bounds = scene.part_bounds + np.stack([-grow, grow], axis=1)[:, :, None]   # (m, 2, 3)
         corners_box = np.stack(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij"), -1).reshape(8, 3)
         box = bounds[:, corners_box, np.arange(3)]                                # (m, 8, 3)
@@ -185,10 +189,12 @@ class ShadowCaster:
         apply); the others provably hit nothing."""
         z = np.asarray(z, dtype=np.float64)
         b = np.asarray(T_cam_centre, dtype=np.float64)[:3, 3]
-        if not (self.prefilter and len(rows) >= self.min_rays and abs(b[1]) < 1e-9 and abs(b[2]) < 1e-9
-                and abs(self.K[0, 1]) < 1e-12):
-            return np.ones(len(rows), dtype=bool)
-        return self._may_hit(b, rows, cols, z, offset_m)
+        if self.prefilter and len(rows) >= self.min_rays and abs(b[1]) < 1e-9 and abs(b[2]) < 1e-9 \
+                and abs(self.K[0, 1]) < 1e-12:
+            self._prepare_boxes()
+            if self.prefilter:
+                return self._may_hit(b, rows, cols, z, offset_m)
+        return np.ones(len(rows), dtype=bool)
 
     def _cast(self, T_cam_centre, rows, cols, z, offset_m) -> np.ndarray:
         """The reference: one ray per point, :func:`visible_from`'s."""
@@ -201,7 +207,6 @@ class ShadowCaster:
     def _may_hit(self, b: np.ndarray, rows, cols, z, offset_m) -> np.ndarray:
         """``(n,) bool``: rays that may meet a grown part box; the others hit nothing.
         ``b (3,)``: the centre in the camera frame, on its x axis."""
-        self._prepare_boxes()
         K, n = self.K, len(rows)
         X, Y, Z = np.moveaxis(self._corners_cam - b, -1, 0)   # (m, 8) each: the centre's axes are the camera's
         z_near = Z.min(axis=1)
