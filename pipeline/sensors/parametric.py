@@ -345,7 +345,7 @@ class ParametricStereoDepth:
         right IR camera or the projector cannot see (ray cast against the spec's geometry,
         ``scene``: its :class:`pipeline.raycast.RaycastScene` if already built).
 
-        Rays are cast only from the pixels :func:`shadow_candidates` flags (the depth map
+        Rays are cast only from the pixels :func:`shadow_candidates_many` flags (the depth map
         says they may be hidden), not again from pixels an earlier centre already hides,
         and only where they can meet a part of the scene (:class:`ShadowCaster`);
         ``where (h, w) bool`` limits the test to those pixels (the others come back

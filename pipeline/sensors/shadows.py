@@ -3,7 +3,7 @@ IR camera, the projector, the depth camera itself) cannot see, by ray casting th
 scene geometry (:mod:`pipeline.raycast`).
 
 Two pre-tests keep the number of rays down without changing which points are hidden:
-:func:`shadow_candidates` (image space: only pixels a nearer surface of the depth map can
+:func:`shadow_candidates_many` (image space: only pixels a nearer surface of the depth map can
 hide) and :class:`ShadowCaster`'s box test (only rays that can reach one of the scene's
 parts, each bounded by an oriented box, are handed to Embree).
 """
@@ -38,21 +38,6 @@ def _blocked(scene, origins: np.ndarray, dirs: np.ndarray, dist: np.ndarray, off
         hit = hit_dist < dist[index_ray] - offset_m
         blocked[index_ray[hit]] = True
     return blocked
-
-
-def visible_from(scene, centre: np.ndarray, points: np.ndarray, offset_m: float = RAY_OFFSET_M) -> np.ndarray:
-    """``(n,) bool``: whether each point ``(n, 3)`` m (scene frame) sees ``centre (3,)``
-    without a surface of ``scene`` (a :class:`pipeline.raycast.RaycastScene`) in between.
-    One ray per point (the reference :class:`ShadowCaster` is checked against).
-
-    A point on a surface facing away from the centre is not visible (its ray starts
-    inside the solid and leaves through it).
-    """
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if scene.mesh is None or len(points) == 0:
-        return np.ones(len(points), dtype=bool)
-    origins, dirs, dist = _shadow_rays(centre, points, offset_m)
-    return ~_blocked(scene, origins, dirs, dist, offset_m)
 
 
 _PAIRS_OF_8 = np.triu_indices(8, 1)  # the segments between a box's corners
@@ -98,8 +83,8 @@ def _ranges(starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
 class ShadowCaster:
     """Which surface pixels of a camera ``(K (3, 3), T_world_cam (4, 4))`` a centre in
     the camera frame cannot see, by ray casting ``scene`` (a
-    :class:`pipeline.raycast.RaycastScene`) — with exactly the rays and the decision of
-    :func:`visible_from`, but only for the rays that can hit anything.
+    :class:`pipeline.raycast.RaycastScene`) — one ray per point, as :meth:`_cast` (the
+    reference, ``prefilter=False``), but only for the rays that can hit anything.
 
     Each part of the scene is bounded by its oriented box (``scene.part_bounds`` in its
     frame ``scene.part_transforms``) grown by :attr:`margin` m, far more than Embree's
@@ -197,7 +182,8 @@ class ShadowCaster:
         return np.ones(len(rows), dtype=bool)
 
     def _cast(self, T_cam_centre, rows, cols, z, offset_m) -> np.ndarray:
-        """The reference: one ray per point, :func:`visible_from`'s."""
+        """The reference: one ray per point (a point on a surface facing away from the centre
+        is hidden: its ray starts inside the solid and leaves through it)."""
         K, T = self.K, self.T_world_cam
         P_cam = np.stack([(cols - K[0, 2]) / K[0, 0] * z, (rows - K[1, 2]) / K[1, 1] * z, z], axis=1)
         P_world = P_cam @ T[:3, :3].T + T[:3, 3]
@@ -306,12 +292,13 @@ def near_nearer_surface(depth: np.ndarray, margin_px: int = 2, rel_tol: float = 
     return (z > 0) & (cv2.erode(zz, k, borderType=cv2.BORDER_REPLICATE) < z * (1.0 - rel_tol))
 
 
-def shadow_candidates(depth: np.ndarray, K: np.ndarray, offset_cam: np.ndarray, rel_tol: float = 0.01,
-                      margin_px: int = 2, steps: np.ndarray | None = None) -> np.ndarray:
-    """``(h, w) bool``: pixels of a depth map ``(h, w)`` m that *could* be hidden from a
-    centre at ``offset_cam (3,)`` m (camera frame); everything else is certainly visible
-    from it, so only candidates need rays. Occluders the camera itself cannot see are
-    not considered.
+def shadow_candidates_many(depth: np.ndarray, K: np.ndarray, offsets_cam, rel_tol: float = 0.01,
+                           margin_px: int = 2, steps: np.ndarray | None = None) -> list[np.ndarray]:
+    """``k`` masks ``(h, w) bool``, one per centre in ``offsets_cam`` (``(k, 3)`` m, camera
+    frame; the work that does not depend on the centre is shared): pixels of a depth map
+    ``(h, w)`` m that *could* be hidden from that centre; everything else is certainly
+    visible from it, so only candidates need rays. Occluders the camera itself cannot see
+    are not considered.
 
     A centre displaced along x only (a rectified stereo pair): rows are epipolar lines,
     and a pixel is hidden by the depth map when a nearer pixel shifted by the parallax
@@ -321,15 +308,7 @@ def shadow_candidates(depth: np.ndarray, K: np.ndarray, offset_cam: np.ndarray, 
     is added (sub-pixel shadows, and occluder parts the camera does not see, such as a
     side face, reach there). The rays decide exactly. Any other offset: a nearer
     surface (by ``rel_tol`` of the depth) within the window ``f |b| / z_min``.
-    :func:`shadow_candidates_many` does several centres at once.
     """
-    return shadow_candidates_many(depth, K, [offset_cam], rel_tol, margin_px, steps)[0]
-
-
-def shadow_candidates_many(depth: np.ndarray, K: np.ndarray, offsets_cam, rel_tol: float = 0.01,
-                           margin_px: int = 2, steps: np.ndarray | None = None) -> list[np.ndarray]:
-    """:func:`shadow_candidates` of each centre in ``offsets_cam`` (``(k, 3)`` m), sharing
-    the work that does not depend on the centre: ``k`` masks ``(h, w) bool``."""
     import cv2
 
     z = np.asarray(depth, dtype=np.float32)
