@@ -4,13 +4,14 @@
 # ingest -> render -> validate -> predict -> eval from a folder outside the source tree,
 # so templates, sensor profiles and the Blender batch script must come from the package.
 #
-# Dependencies are installed offline from a wheel cache ($POSEFORGE_WHEELHOUSE, default
+# Dependencies take their versions from constraints.txt and are installed offline from a wheel cache ($POSEFORGE_WHEELHOUSE, default
 # ~/.cache/poseforge/wheelhouse), filled by `pip download` only when something is missing
 # (the bpy wheel alone is ~350 MB), so a second run downloads nothing; no bytecode is
 # compiled at install (bpy and scipy hold thousands of modules; this run imports few).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO="$(pwd)"
+LOCK="$REPO/constraints.txt"
 PY="${PY:-python3.11}"
 BUILD_PY="${BUILD_PY:-$REPO/.venv/bin/python}"
 WHEELHOUSE="${POSEFORGE_WHEELHOUSE:-$HOME/.cache/poseforge/wheelhouse}"
@@ -21,19 +22,20 @@ quiet_pip() { grep -v "is ignored: it is neither a file nor a directory" || true
 
 echo "wheel check: building the wheel"
 rm -rf build/lib build/bdist.*   # stale build output would leak into the wheel
-"$BUILD_PY" -m pip wheel --no-deps -q -w "$WORK/dist" . 2>&1 | quiet_pip
+"$BUILD_PY" -m pip wheel --no-deps -q --build-constraint "$LOCK" -w "$WORK/dist" . 2>&1 | quiet_pip
 rm -rf build/lib build/bdist.*
 WHEEL="$(ls "$WORK"/dist/poseforge-*.whl)"
 
 echo "wheel check: installing $(basename "$WHEEL") into a fresh venv"
 "$PY" -m venv "$WORK/venv"
 VPIP=("$WORK/venv/bin/python" -m pip --disable-pip-version-check)
+LOCKED=(-c "$LOCK")   # the versions CI tested (constraints.txt), not whatever resolves today
 mkdir -p "$WHEELHOUSE"
-if ! "${VPIP[@]}" install -q --no-compile --no-index --find-links "$WHEELHOUSE" "$WHEEL[blender]" 2>"$WORK/offline.log"; then
+if ! "${VPIP[@]}" install -q --no-compile --no-index --find-links "$WHEELHOUSE" "${LOCKED[@]}" "$WHEEL[blender]" 2>"$WORK/offline.log"; then
     echo "wheel check: filling the wheel cache $WHEELHOUSE"
-    "${VPIP[@]}" download -q -d "$WHEELHOUSE" "$WHEEL[blender]" 2>&1 | quiet_pip
+    "${VPIP[@]}" download -q -d "$WHEELHOUSE" "${LOCKED[@]}" "$WHEEL[blender]" 2>&1 | quiet_pip
     rm -f "$WHEELHOUSE"/poseforge-*.whl   # the package itself always comes from this build
-    "${VPIP[@]}" install -q --no-compile --no-index --find-links "$WHEELHOUSE" "$WHEEL[blender]" 2>&1 | quiet_pip
+    "${VPIP[@]}" install -q --no-compile --no-index --find-links "$WHEELHOUSE" "${LOCKED[@]}" "$WHEEL[blender]" 2>&1 | quiet_pip
 fi
 "$WORK/venv/bin/python" -c "import pipeline" || { echo "wheel check: install failed"; cat "$WORK/offline.log"; exit 1; }
 echo "wheel check: installed in $((SECONDS - t0)) s"

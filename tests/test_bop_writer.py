@@ -2,6 +2,7 @@
 resume equals an uninterrupted run; missing frames reported; sensor vs GT depth."""
 import hashlib
 import json
+import platform
 import shutil
 
 import cv2
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 from benchmark_fixtures import make_dataset, raycast_raw_frame
 
+from pipeline.bop import schema
 from pipeline.bop.writer import SIDECAR_FILE, depth_to_png_units, write_benchmark_dataset
 from pipeline.contact_sheet import make_contact_sheet
 from pipeline.frame_key import raw_frame_dir
@@ -50,6 +52,10 @@ def test_layout_and_root_files(ds):
     assert meta["protocol"] == "objaversepose-benchmark" and meta["seed"] == 0
     assert meta["parameters"]["views"]["n_views"] == 2 and "poseforge" in meta["versions"]
     assert meta["software"]["renderers"] == ["raycast-test"] and meta["depth"]["ground_truth_depth_dir"] == "depth_gt"
+    # the machine is recorded under exactly the keys golden comparisons leave out
+    data = schema.dataset_data_fields(meta)
+    assert set(meta) - set(data) == set(schema.DATASET_ENVIRONMENT_KEYS)
+    assert "trimesh" not in json.dumps(data) and platform.platform() not in json.dumps(data)
     assert "Unreachable visibility targets (planning): 0" in (out / "report.md").read_text()
     levels = report["visibility_by_level"]
     assert list(levels) == ["1", "0.75", "0.5", "0.25"]

@@ -4,8 +4,9 @@ every file written (``results.json``, ``instances_*.json``, table CSVs, ``tables
 the PNG plots) and of the printed text compared with ``tests/golden/eval_digests.json``.
 
 The safety net of refactors of :mod:`pipeline.evaluation` that must not change behaviour
-(issue 13: results as types): JSON keys, their order and float formatting, table
-layout and CSV values must stay byte-identical. Methods: ``noisy-oracle`` (seeded noise;
+(issue 13: results as types): JSON keys, their order and values (to 10 significant
+digits: the last bits are the CPU's, see ``golden_digests``), table layout and CSV values
+must stay identical. Methods: ``noisy-oracle`` (seeded noise;
 category-level and reference-based, the latter leaving the anchors out of scoring) and
 ``depth-box`` for ObjaversePose, the oracle's poses as BOP CSVs for BOP19 (with VSD, and
 without) and for ObjaversePose with and without ``--oracle-size``, ``depth-icp-relative``
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 from benchmark_fixtures import make_dataset
-from golden_digests import assert_matches_golden, digest
+from golden_digests import assert_matches_golden, digest, file_digest
 
 from pipeline.bop.reader import BopDataset
 from pipeline.bop.results import BopEstimate, write_results_csv
@@ -119,7 +120,8 @@ def _golden_eval_set(root: Path, capsys) -> dict:
         digests[f"{out_name}/stdout.txt"] = digest(printed.out.encode(), root, True)
         digests[f"{out_name}/stderr.txt"] = digest(printed.err.encode(), root, True)
         for p in sorted(out.iterdir()):
-            digests[f"{out_name}/{p.name}"] = digest(p.read_bytes(), root, p.suffix != ".png")
+            digests[f"{out_name}/{p.name}"] = file_digest(p, root) if p.suffix in (".json", ".png") \
+                else digest(p.read_bytes(), root, True)
     return digests
 
 

@@ -6,12 +6,14 @@ This is the safety net of refactors that must not change behaviour (issue 13): t
 catalog's ``models_info.json``, the plans (camera plans and scene specs), every
 scene's ``scene_gt``/``scene_camera``/``scene_gt_info``/sidecar JSON, ``depth_gt``,
 ``mask`` and ``mask_visib`` PNGs, the models (``models_info.json``, PLYs, shape points,
-DR texture variants), ``dataset.json``, ``camera.json`` and the BOP19 target lists must
-stay byte-identical. RGB (1 spp, no denoiser) and the ideal depth are compared too: they
+DR texture variants), ``dataset.json`` (its data: the environment record, library versions
+and platform, is left out), ``camera.json`` and the BOP19 target lists must stay
+byte-identical. RGB (1 spp, no denoiser) and the ideal depth are compared too: they
 are bit-stable run to run on the development machine; on another CPU Cycles may differ
 in RGB alone, which the failure message makes plain (only ``rgb/`` files listed). The
 scenes' resume markers (``.poseforge_scene.json``: timings) and the run summaries are not
-compared. JSON text has the run's temporary folder replaced by ``<ROOT>`` before hashing.
+compared. JSON is compared as data: the run's temporary folder written ``<ROOT>``, numbers
+to 10 significant digits (the last bits are the CPU's, see ``golden_digests``).
 
 Regenerate the digests only for an intended behaviour change, and say why in the commit::
 
@@ -23,7 +25,7 @@ from pathlib import Path
 
 import pytest
 from benchmark_fixtures import run_render_cli as run_cli
-from golden_digests import assert_matches_golden, digest
+from golden_digests import assert_matches_golden, file_digest
 
 from pipeline.commands import render
 
@@ -38,11 +40,6 @@ DR_ARGS = ["--objects", "plain_box", "--scenes", "1", "--views", "2", "--variant
 GT_IMAGE_DIRS = ("depth_gt", "mask", "mask_visib", "rgb", "depth")
 #: Run-specific files: wall times, worker RSS (not ground truth).
 RUN_SPECIFIC = ("render_summary.json", "report.json")
-
-
-def _digest(path: Path, root: Path) -> str:
-    """sha256 of a file; JSON text with the run's folder replaced by ``<ROOT>``."""
-    return digest(path.read_bytes(), root, path.suffix == ".json")
 
 
 def _ground_truth_files(out: Path, split: str) -> list:
@@ -77,7 +74,7 @@ def _render_golden_set(root: Path) -> dict:
     assert run_cli(["render", "dr", "--catalog", str(catalog), "--out", str(dr), *DR_ARGS]) == 0
     files = [catalog / "models_info.json", *_ground_truth_files(bench, "test"), *_spec_files(bench),
              *_ground_truth_files(dr, "train_pbr"), *_spec_files(dr)]
-    return {str(p.relative_to(root)): _digest(p, root) for p in files}
+    return {str(p.relative_to(root)): file_digest(p, root) for p in files}
 
 
 @pytest.mark.blender

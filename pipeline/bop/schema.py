@@ -178,6 +178,15 @@ DATASET = EntrySchema(DATASET_FILE, (
 ))
 #: Top-level keys of ``dataset.json`` beyond :data:`DATASET` whose type varies by protocol.
 DATASET_KEYS = ("parameters", "seed", "versions", "software")
+#: Keys of ``dataset.json`` that record the machine a set was made on (library versions,
+#: platform string, render devices), not its data: two sets with the same data may differ here.
+DATASET_ENVIRONMENT_KEYS = ("software", "render_device")
+
+
+def dataset_data_fields(dataset: dict[str, Any]) -> dict[str, Any]:
+    """``dataset.json`` without :data:`DATASET_ENVIRONMENT_KEYS`: what must be equal for two
+    renders of the same data on different machines."""
+    return {k: v for k, v in dataset.items() if k not in DATASET_ENVIRONMENT_KEYS}
 
 
 # --- builders and parsers (one spelling of the fields) -----------------------------------

@@ -150,8 +150,9 @@ def refine_subpixel(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, 
         map_x = xs - d
         Rw = cv2.remap(R, map_x, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         Gw = 0.5 * (grad_L + cv2.remap(grad_R, map_x, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE))
-        num = cv2.GaussianBlur(Gw * (L - Rw), ksize, sigma)
-        den = cv2.GaussianBlur(Gw * Gw, ksize, sigma)
+        # float32 already; the explicit dtype keeps OpenCV's stubs from reading the product as bool
+        num = cv2.GaussianBlur(np.asarray(Gw * (L - Rw), dtype=np.float32), ksize, sigma)
+        den = cv2.GaussianBlur(np.asarray(Gw * Gw, dtype=np.float32), ksize, sigma)
         step = np.where(den > 1e-6, -num / np.maximum(den, 1e-6), 0.0).astype(np.float32)
         d = np.where(valid, d + step, d)
     bad = ~valid | (np.abs(d - d0) > max_step_px)
