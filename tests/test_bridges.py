@@ -605,9 +605,16 @@ def test_bop_method_export_is_a_bop_dataset_the_method_reads(dataset, tmp_path, 
     assert json.loads((root / "test_targets_bop19.json").read_text()) == ds.targets()
     assert json.loads((root / "camera.json").read_text())["depth_scale"] == ds.camera["depth_scale"]
     assert (out / f"HOWTO_{method}.txt").read_text().count("tudl") > 2
-    dets = json.loads((out / json.loads((root / "poseforge_export.json").read_text())["detections"]).read_text())
-    if method == "gigapose":
-        assert (out / "cnos-fastsam" / CNOS_FILES["tudl"]).is_file()
+    manifest = json.loads((root / "poseforge_export.json").read_text())
+    assert manifest["checked_against"] == lay.checked_against and manifest["skipped"] == []
+    if method == "megapose":  # it has no input for external detections: none are written
+        assert manifest["detections"] == [] and not (out / "detections").exists()
+        return
+    dets = json.loads((out / manifest["detections"][0]).read_text())
+    if method == "gigapose":  # the layout before and after GigaPose's 66b58a6
+        assert manifest["detections"] == [f"default_detections/core19_model_based_unseen/cnos-fastsam/{CNOS_FILES['tudl']}",
+                                          f"cnos-fastsam/{CNOS_FILES['tudl']}"]
+        assert json.loads((out / manifest["detections"][1]).read_text()) == dets
     info = {int(k): v for k, v in json.loads((ds.scene_dir(1) / "scene_gt_info.json").read_text()).items()}
     assert dets and {"scene_id", "image_id", "category_id", "bbox", "score", "time", "segmentation"} <= set(dets[0])
     for d in dets:
@@ -629,8 +636,9 @@ def test_bop_method_names_and_depth_choice(dataset, tmp_path):
     back = BopDataset(tmp_path / "b" / "ycbv")
     assert not (tmp_path / "b" / "ycbv" / "test" / "000001" / "depth").is_symlink()
     assert np.array_equal(back.depth_mm(1, 0), ds_gt.depth_mm(1, 0))
-    dets, problems = gt_detections(ds_gt)
-    assert problems == [] and len(dets) == sum(len(ds_gt.gt(s, i)) for s in ds_gt.scene_ids() for i in ds_gt.image_ids(s))
+    found = gt_detections(ds_gt)
+    assert found.problems == [] and found.skipped == []
+    assert len(found.detections) == sum(len(ds_gt.gt(s, i)) for s in ds_gt.scene_ids() for i in ds_gt.image_ids(s))
 
 
 def test_bop_csv_import_adds_model_size_and_scores_perfect(dataset, tmp_path):

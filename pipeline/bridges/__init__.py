@@ -1,6 +1,8 @@
 """Bridges to published pose methods that run in their own environments.
 
-Each module names the public repository file its layout was taken from.
+Each module names the public repository files its layout was taken from and the upstream
+commit it was checked against (``tests/test_bridges_upstream.py`` re-reads every export
+the way that loader does).
 
 * :mod:`.foundationpose` — demo folders out (``poseforge export foundationpose``),
   ``ob_in_cam`` poses back (``poseforge import foundationpose``), and the ``res.yml`` of

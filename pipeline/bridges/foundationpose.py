@@ -1,14 +1,19 @@
 """FoundationPose (NVlabs/FoundationPose): demo folders out, ``ob_in_cam`` poses back.
 
-Layout taken from the public repository **NVlabs/FoundationPose**, files
-``run_demo.py`` (``--mesh_file``, ``--test_scene_dir``, ``--debug_dir``; it writes
-``<debug_dir>/ob_in_cam/<id>.txt``, the 4x4 pose of the mesh *as loaded* by
-``trimesh.load(mesh_file)``, via ``np.savetxt``) and ``datareader.py``
-(``YcbineoatReader``: ``rgb/*.png`` sorted, the id is the file stem; ``cam_K.txt`` read by
+Checked against **NVlabs/FoundationPose at commit bf251834** (2025-02-04), files
+``run_demo.py`` (``--mesh_file``, ``--test_scene_dir``, ``--est_refine_iter``,
+``--debug``, ``--debug_dir``; it empties ``<debug_dir>`` and writes
+``<debug_dir>/ob_in_cam/<id_str>.txt``, the 4x4 pose of the mesh *as loaded* by
+``trimesh.load(mesh_file)``, via ``np.savetxt``; the reader is made with
+``shorter_side=None, zfar=inf``), ``datareader.py`` (``YcbineoatReader``: ``rgb/*.png``
+sorted, ``id_str`` = the file name without ``.png``; ``cam_K.txt`` read by
 ``np.loadtxt(...).reshape(3, 3)``; depth = ``cv2.imread(<rgb path with 'rgb'→'depth'>, -1)
-/ 1e3``, i.e. uint16 PNG in **millimetres** → metres; mask = ``cv2.imread(<rgb path with
-'rgb'→'masks'>, -1)``, any value > 0 is the object). The demo registers on frame 0's mask
-and tracks the later frames.
+/ 1e3``, i.e. uint16 PNG in **millimetres** → metres, values below 0.001 m set to 0; mask =
+``cv2.imread(<rgb path with 'rgb'→'masks'>, -1)``, the first channel with a non-zero sum
+when it has three, any value > 0 is the object) and ``estimater.py`` (``register``:
+with fewer than 4 mask pixels of valid depth after its 2-pixel depth erosion it answers
+the identity rotation at a translation guessed from the mask: an answer, scored, not a
+crash). The demo registers on frame 0's mask and tracks the later frames.
 
 Written by :func:`export_foundationpose` under ``out``::
 

@@ -1,10 +1,11 @@
 """GenPose++ / Omni6DPose results: ``detect_match.pkl`` → poseforge predictions.
 
-Format taken from the public repositories **Omni6DPose/GenPose2**, file
+Format checked against **Omni6DPose/GenPose2 at commit 1a1a907f** (2024-08-12), file
 ``runners/evaluation_single.py`` (``get_detect_match`` pickles one
 ``cutoop.eval_utils.DetectMatch`` for the whole test set to
 ``results/evaluation_results/<result_dir>/detect_match.pkl``; each row is one GT-detected
-object: ``image_path = <frame prefix> + 'color.png'``), and **Omni6DPose/Omni6DPoseAPI**,
+object: ``image_path = <frame prefix> + 'color.png'``; ``pred_size`` clamped to ≥ 1e-3;
+then ``calibrate_rotation()``), and **Omni6DPose/Omni6DPoseAPI** (cutoop, commit c1ed906),
 file ``common/eval_utils.py`` (``DetectMatch`` fields, per row: ``gt_affine (N, 4, 4)``
 without scaling, ``gt_size (N, 3)``, ``pred_affine (N, 4, 4)``, ``pred_size (N, 3)``
 box side lengths, ``detect_scores (N,)`` or ``None``, ``image_path``; metres).

@@ -1,9 +1,12 @@
 """NOCS-style category-level result files (NOCS, IST-Net, HS-Pose, SPD, DualPoseNet ...).
 
-Format taken from the public repository **hughw19/NOCS_CVPR2019**, files ``demo.py``
-(one pickle per image, a dict with ``image_path``, ``gt_class_ids``, ``gt_RTs``,
-``gt_scales``, ``gt_handle_visibility``, ``pred_class_ids``, ``pred_scores``,
-``pred_RTs``, ``pred_scales``) and ``utils.py`` (``compute_RT_degree_cm_symmetry``: the
+Format checked against **hughw19/NOCS_CVPR2019 at commit dd58dbf6** (2022-12-02), files
+``detect_eval.py`` (one pickle per image, ``<log dir>/results_<last three parts of the
+image path joined by '_'>.pkl``, a dict with ``image_id``, ``image_path`` (the dataset's
+path without suffix, e.g. ``.../real_test/scene_1/0000``), ``gt_class_ids``,
+``gt_bboxes``, ``gt_RTs`` (may be ``None``), ``gt_scales``, ``gt_handle_visibility``,
+``pred_class_ids``, ``pred_bboxes``, ``pred_scores``, ``pred_RTs``, ``pred_scales``) and
+``utils.py`` (``compute_RT_degree_cm_symmetry``: the
 rotation is ``RT[:3, :3] / cbrt(det(RT[:3, :3]))``, the translation ``RT[:3, 3]`` in
 metres (errors × 100 = cm); ``compute_3d_iou_new``: the box is
 ``transform_coordinates_3d(get_3d_bbox(scales), RT)``, i.e. the scale of ``RT`` times

@@ -1,7 +1,8 @@
 """A poseforge benchmark in the Omni6DPose frame layout, for GenPose++ and other
 methods built on the Omni6DPose toolkit (results back: :mod:`pipeline.bridges.genpose`).
 
-Layout taken from the public repository **Omni6DPose/Omni6DPoseAPI**, files
+Layout checked against **Omni6DPose/GenPose2 at commit 1a1a907f** (2024-08-12) and the
+toolkit it imports, **Omni6DPose/Omni6DPoseAPI** (cutoop, commit c1ed906), files
 ``common/data_loader.py`` (``Dataset.glob_prefix``: frames are found by
 ``**/*_color.png``, prefix = path minus ``color.png``; ``load_depth``: ``<prefix>depth.exr``,
 first channel, **metres**; ``load_mask``: ``<prefix>mask.exr``, channel 2 when there are
@@ -13,9 +14,14 @@ image_meta.py`` (``<prefix>meta.json``: ``ImageMetaData`` — ``objects`` keyed
 ``is_valid``; ``camera``: ``ViewInfo`` with ``intrinsics``), ``common/build/lib/cutoop/
 obj_meta.py`` (``ObjectMetaData``: ``class_list``, ``instance_dict`` with ``tag.symmetry``
 a ``SymLabel`` and ``dimensions``), and **Omni6DPose/GenPose2**, file
-``datasets/datasets_omni6dpose.py`` (mode ``real`` globs ``<data_dir>/*/**``, reads the
-object meta from ``configs/real_obj_meta.json``, uses ``mask == obj.mask_id``, skips
-objects not ``is_valid`` or absent from the object meta).
+``datasets/datasets_omni6dpose.py`` (mode ``real`` globs ``<data_dir>/*/`` for
+``**/*_color.png``, keeps every ``real_drop``-th frame of each folder, reads the object
+meta from ``configs/real_obj_meta.json``; ``runners/evaluation_single.py`` sets
+``load_per_object``: one item per ``is_valid`` object; depth above 1e3 m is set to 0;
+``mask == mask_id``, the id being the number before ``_`` in the object's key; an
+object absent from the object meta, with an empty mask or with at most one valid depth
+pixel in its crop is replaced by the next item; the intrinsics' ``width`` / ``height``
+must match the image, which scales ``K``).
 
 Written by :func:`export_omni6dpose` under ``out``::
 

@@ -43,7 +43,8 @@ def add_parser(subparsers) -> None:
         "bop-method", help="a BOP dataset under the name and folders SAM-6D / GigaPose / MegaPose read",
         description="Links (or copies) the BOP entries of DATASET under OUT/<name>/ with the model folders, split "
                     "folder, camera.json and test_targets_bop19.json the method reads, ground-truth detections in "
-                    "CNOS format where it reads them, and OUT/HOWTO_<method>.txt with the steps to run it.",
+                    "CNOS format where it reads them (without those its loader would drop, which are listed), and "
+                    "OUT/HOWTO_<method>.txt with the steps to run it.",
     )
     bm.add_argument("--method", required=True, choices=("sam6d", "gigapose", "megapose"))
     _dataset_args(bm)
@@ -101,6 +102,15 @@ def _report(manifest: Mapping[str, Any], last_line: str | None = None) -> int:
     return report.exit_code
 
 
+def _print_skipped(skipped: list[dict[str, Any]], limit: int = 20) -> None:
+    """One line per skipped instance or image of an export manifest (the first ``limit``)."""
+    for s in skipped[:limit]:
+        inst = f" instance {s['inst']}" if "inst" in s else ""
+        print(f"  not exported: scene {s['scene_id']} image {s['im_id']}{inst}: {s['reason']} (scored as a failure)")
+    if len(skipped) > limit:
+        print(f"  ... and {len(skipped) - limit} more (listed under 'skipped' in the manifest)")
+
+
 def run_foundationpose(args: argparse.Namespace) -> int:
     from ..bop.reader import BopDataset
     from ..bridges.foundationpose import MANIFEST, RUN_SCRIPT, export_foundationpose
@@ -110,9 +120,7 @@ def run_foundationpose(args: argparse.Namespace) -> int:
     n_frames = sum(len(f["frames"]) for f in m["folders"])
     print(f"wrote {len(m['folders'])} FoundationPose folders ({n_frames} frames) to {args.out}/; "
           f"run {RUN_SCRIPT} from the FoundationPose checkout, then 'poseforge import foundationpose {args.out} ...'")
-    for s in m["skipped"]:
-        print(f"  not exported: scene {s['scene_id']} image {s['im_id']} instance {s['inst']}: {s['reason']} "
-              "(scored as a failure)")
+    _print_skipped(m["skipped"])
     return _report(m, f"manifest: {args.out}/{MANIFEST}")
 
 
@@ -122,7 +130,9 @@ def run_bop_method(args: argparse.Namespace) -> int:
 
     ds = BopDataset(args.dataset, split=args.split, depth_dir=args.depth_dir)
     m = export_bop_method(ds, args.out, args.method, name=args.name, copy=args.copy)
-    print(f"wrote {args.out}/{m['name']}/ for {args.method}" + (f" and {args.out}/{m['detections']}" if m["detections"] else ""))
+    dets = "".join(f" and {args.out}/{rel}" for rel in m["detections"])
+    print(f"wrote {args.out}/{m['name']}/ for {args.method} (layout of {m['checked_against']}){dets}")
+    _print_skipped(m["skipped"])
     return _report(m, f"next steps: {args.out}/HOWTO_{args.method}.txt")
 
 
