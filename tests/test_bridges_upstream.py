@@ -211,6 +211,18 @@ def test_sam6d_pem_reads_a_sensor_depth_export(sensor_dataset, tmp_path):
     assert sum(kept.values()) + len(m["skipped"]) == n_gt
 
 
+def test_sam6d_crop_window_is_get_bbox_s_crop():
+    rng = np.random.default_rng(17)
+    for _ in range(300):
+        H, W = rng.integers(8, 60, size=2)
+        mask = np.zeros((H, W), bool)
+        y0, x0 = rng.integers(0, H), rng.integers(0, W)
+        mask[y0:y0 + rng.integers(1, H + 1), x0:x0 + rng.integers(1, W + 1)] = True  # boxes at edges, wider than H
+        mask &= rng.random((H, W)) < 0.7
+        if mask.any():
+            assert sam6d.crop_window(mask) == _sam6d_square(mask)
+
+
 @pytest.mark.parametrize("case", ["no pixels", "few pixels", "spread", "kept"])
 def test_sam6d_drop_reason_matches_the_loader_reading(case, tmp_path):
     """The export's filter (pipeline) against the reader here, on one synthetic image
@@ -303,9 +315,14 @@ def test_gigapose_loads_every_exported_image_at_head(dataset, tmp_path):
     assert skipped_images == {(1, 3), (2, 5)}
     assert any(s.get("inst") == 0 and (s["scene_id"], s["im_id"]) == (2, 5) and "empty" in s["reason"]
                for s in m["skipped"])
-    # the scene files are filtered copies, the source dataset untouched
+    # the scene files are filtered copies, the source dataset untouched, also over an export that linked them
     assert not (out / "tudl" / "test" / "000001" / "scene_gt.json").is_symlink()
-    assert "3" in json.loads((copy / "test" / "000001" / "scene_gt.json").read_text())
+    export_bop_method(ds, tmp_path / "again", "megapose")
+    assert (tmp_path / "again" / "tudl" / "test" / "000001" / "scene_gt.json").is_symlink()
+    export_bop_method(ds, tmp_path / "again", "gigapose")
+    assert not (tmp_path / "again" / "tudl" / "test" / "000001" / "scene_gt.json").is_symlink()
+    for f in ("scene_gt.json", "scene_camera.json", "scene_gt_info.json"):
+        assert "3" in json.loads((copy / "test" / "000001" / f).read_text())
     # depth: GigaPose divides the PNG by its fixed depth_scale 10.0 → mm
     d = _depth_png(out / "tudl" / "test" / "000001" / "depth" / "000000.png") / 10.0
     assert np.allclose(d, ds.depth_mm(1, 0)) and ds.camera["depth_scale"] == 0.1 and m["notes"] == []
