@@ -41,6 +41,8 @@ from ..symmetry import AXES, Symmetry, SymmetryError, axis_rotation, parse_symme
 from .catalog import CATALOG_FILE, Catalog, CatalogRecord
 from .scale import category_prior
 
+#: Provenance of what a person set or confirmed.
+MANUAL = "manual"
 _UNIT = {"x": np.array([1.0, 0.0, 0.0]), "y": np.array([0.0, 1.0, 0.0]), "z": np.array([0.0, 0.0, 1.0])}
 Direction = str | Sequence[float] | np.ndarray
 
@@ -229,10 +231,22 @@ class EditProvenance:
     request: the edit as the person stated it (``{"rotate": ["x:90"], "size": 0.3}``),
     appended to the record's ``edits`` log for audit; scale: how a scale change was
     decided (``None``: the delta's scale, if any, is a factor set by hand).
+
+    by: who decided the frame and the label: :data:`MANUAL` (a person: ``annotate``, the
+    review UI) or ``"aligned"`` (``poseforge align``: a reviewed exemplar's frame, see
+    :mod:`pipeline.assets.align`); the provenance of what the edit sets. An edit by anyone
+    but a person always sets the pose (even an unchanged one). orientation: the record's
+    new ``orientation`` when the edit sets the pose (``None``: a person's, confidence 1).
+    warnings: lines added to the record's warnings; earlier warnings of the kinds in
+    replaces_warnings (the text before the first ``:``) are dropped first.
     """
 
     request: dict = field(default_factory=dict)
     scale: ScaleChange | None = None
+    by: str = "manual"
+    orientation: dict | None = None
+    warnings: tuple[str, ...] = ()
+    replaces_warnings: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -355,7 +369,7 @@ def apply_edit(
     becomes ``manual`` even without a rotation). category, split: metadata.
 
     Provenance becomes ``manual`` for what was edited (``pose``, ``symmetry``, ``scale``,
-    ``category``); the model files are rewritten before the record. Raises
+    ``category``) — or ``provenance.by`` for the pose and symmetry (``aligned``); the model files are rewritten before the record. Raises
     :class:`pipeline.errors.InputError` for a bad delta or label, or an unknown record.
     """
     # model file I/O needs scipy (convex hulls): imported here, so that the pure edits above
@@ -388,9 +402,11 @@ def apply_edit(
 
     new_provenance = dict(rec.provenance or {})
     warnings = []
+    by = provenance.by
+    sets_pose = rotated or confirm_pose or by != MANUAL
     if new_sym is not None:
         sym_label = new_sym.name
-        new_provenance["symmetry"] = "manual"
+        new_provenance["symmetry"] = by
     elif rotated:
         mapped = rotate_symmetry(rec.symmetry, R)
         if mapped is not None:
@@ -407,8 +423,8 @@ def apply_edit(
             new_provenance["symmetry"] = "auto"
     else:
         sym_label = rec.symmetry
-    if rotated or confirm_pose:
-        new_provenance["pose"] = "manual"
+    if sets_pose:
+        new_provenance["pose"] = by
     if scale_info is not None:
         new_provenance["scale"] = "manual"
     if category is not None:
@@ -423,13 +439,13 @@ def apply_edit(
     rec.diameter = float(diameter)
     rec.symmetry = sym_label
     rec.provenance = new_provenance
-    if rotated or confirm_pose:  # a person set or confirmed the axes: the proposal's figures move aside
+    if sets_pose:  # a person (or an exemplar) set the axes: the figures they replace move aside
         old = rec.orientation or {}
-        proposed = old.get("proposed") if old.get("up_source") == "manual" else \
-            ({key: v for key, v in old.items() if key != "proposed"} or None)
-        rec.orientation = {"up_source": "manual", "forward_source": "manual", "up_confidence": 1.0,
-                           "forward_confidence": 1.0, "forward_sign_guess": False,
-                           "up_reason": "set or confirmed by a person (annotate / review UI)", "proposed": proposed}
+        proposed = old.get("proposed") if old.get("up_source") == by else (dict(old) or None)
+        new_orientation = provenance.orientation if provenance.orientation is not None else {
+            "up_source": "manual", "forward_source": "manual", "up_confidence": 1.0, "forward_confidence": 1.0,
+            "forward_sign_guess": False, "up_reason": "set or confirmed by a person (annotate / review UI)"}
+        rec.orientation = {**new_orientation, "proposed": proposed}
     rec.files = files
     if scale_info is not None:
         previous = {key: v for key, v in (rec.scale or {}).items() if key != "previous"}
@@ -438,7 +454,9 @@ def apply_edit(
         rec.category = category
     if split is not None:
         rec.split = split
-    rec.warnings = list(rec.warnings) + warnings
+    dropped = set(provenance.replaces_warnings)
+    rec.warnings = [w for w in rec.warnings if str(w).split(":", 1)[0].strip() not in dropped] + warnings + list(
+        provenance.warnings)
     rec.edits = list(rec.edits or []) + [{key: (np.asarray(v).tolist() if isinstance(v, (np.ndarray, tuple)) else v)
                                           for key, v in provenance.request.items()}]
     catalog.save()

@@ -62,6 +62,9 @@ def add_parser(subparsers) -> None:
     sc = p.add_mutually_exclusive_group()
     sc.add_argument("--scale", type=float, metavar="M_PER_UNIT", help="manual scale for every model (e.g. 0.001 for mm files)")
     sc.add_argument("--size", type=float, metavar="M", help="manual largest extent (m) for every model")
+    p.add_argument("--align", action="store_true",
+                   help="then give these models the frame of their category's reviewed exemplar, where one exists "
+                        "(poseforge align on the ingested records)")
     p.add_argument("--strict", action="store_true", help="exit code 1 when any file failed")
     p.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
     p.set_defaults(func=run)
@@ -125,4 +128,13 @@ def run(args: argparse.Namespace) -> int:
     if report.failures:
         print(f"poseforge ingest: {len(report.failures)} failure(s) listed in {os.path.join(args.catalog, 'failures.json')}",
               file=sys.stderr)
-    return 1 if (args.strict and report.failures) else 0
+    failed = bool(report.failures)
+    if args.align:
+        from ..assets.align import align_catalog
+
+        ids = list(dict.fromkeys(report.added + report.reused + report.kept_manual))
+        aligned = align_catalog(args.catalog, ids=ids, progress=progress) if ids else None
+        if aligned is not None:
+            print(f"poseforge ingest --align: {aligned.summary()}")
+            failed |= bool(aligned.count("failed"))
+    return 1 if (args.strict and failed) else 0
