@@ -6,7 +6,8 @@ Runs the same way under the bpy wheel and a Blender binary::
     blender -b --factory-startup -P blender_addon/batch.py -- JOB [ARGS...]
 
 ``JOB`` names a module of this package (see :data:`JOBS`) whose ``main(argv) -> int``
-does the work. Any exception prints one line plus a traceback on stderr and exits 1:
+does the work. A Blender older than :data:`MIN_BLENDER_VERSION` prints one line and exits 3
+before any job starts. Any exception prints one line plus a traceback on stderr and exits 1:
 Blender itself would exit 0 after a script error, so the exit code is forced here.
 """
 import importlib
@@ -23,6 +24,22 @@ JOBS = {
 }
 
 
+#: The oldest Blender whose Python API the jobs use (5.0 is what they are tested on).
+MIN_BLENDER_VERSION = (4, 2, 0)
+
+
+def _version_problem():
+    """One line when this Blender is older than :data:`MIN_BLENDER_VERSION`, else None
+    (checked first: an old Blender would otherwise fail deep inside a job)."""
+    import bpy
+
+    if tuple(bpy.app.version) < MIN_BLENDER_VERSION:
+        need = ".".join(str(v) for v in MIN_BLENDER_VERSION[:2])
+        where = getattr(bpy.app, "binary_path", "") or sys.executable
+        return f"needs Blender >= {need}, found {bpy.app.version_string} ({where})"
+    return None
+
+
 def _script_args(argv):
     """Arguments after ``--`` under Blender; everything after the script under Python."""
     if "--" in argv:
@@ -35,6 +52,10 @@ def main(argv=None) -> int:
     if not args or args[0] not in JOBS:
         print(f"usage: batch.py JOB [ARGS...] with JOB one of: {', '.join(sorted(JOBS))}", file=sys.stderr)
         return 2
+    problem = _version_problem()
+    if problem:
+        print(f"poseforge batch: error: {problem}", file=sys.stderr)
+        return 3  # = pipeline.jobs.worker_process.EXIT_UNSUPPORTED_BLENDER
     repo_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     if repo_root not in sys.path:
         sys.path.insert(0, repo_root)

@@ -3,7 +3,8 @@
 Each subcommand lives in its own module under :mod:`pipeline.commands` and exposes
 ``add_parser(subparsers)``, which registers the subcommand with ``func`` set to the
 function that runs it (``func(args) -> int`` exit code). User-facing failures are
-:class:`pipeline.errors.PoseforgeError`: printed as one line, exit code 2.
+:class:`pipeline.errors.PoseforgeError`: printed as one line, exit code 2; so is a
+full output disk, wherever the write was.
 """
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import importlib
 import sys
 
 from . import __version__
-from .errors import PoseforgeError
+from .errors import PoseforgeError, disk_full_error, is_disk_full
 
 #: Subcommand modules, in the order ``--help`` lists them (plan → render → annotate → evaluate).
 COMMAND_MODULES = (
@@ -51,6 +52,12 @@ def main(argv=None) -> int:
         return int(args.func(args) or 0)
     except PoseforgeError as e:
         print(f"poseforge {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        if not is_disk_full(e):
+            raise
+        # a write outside the atomic writers (a library's own file output): same one line
+        print(f"poseforge {args.command}: error: {disk_full_error(e.filename or 'an output file')}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"poseforge {args.command}: interrupted (finished work is kept; re-run to resume)", file=sys.stderr)

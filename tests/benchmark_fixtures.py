@@ -9,6 +9,7 @@ spec, from Embree ray casts (depth, instance ids, amodal masks; a shaded RGB).
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -113,6 +114,14 @@ def make_dataset(root: Path, names=("lpart", "mug"), n_views: int = 2, resolutio
     out = root / "dataset"
     report = write_benchmark_dataset(plan, raw_root, out)
     return cat, plan, raw_root, out, report
+
+
+def stand_in_renderer(folder: Path) -> str:
+    """An executable to pass as ``--blender``: the ray-casting fake worker (no bpy)."""
+    exe = folder / "fake-blender"
+    exe.write_text(f"#!/bin/sh\nexec {sys.executable} {Path(__file__).resolve().parent / 'fake_worker.py'} \"$@\"\n")
+    exe.chmod(0o755)
+    return str(exe)
 
 
 def run_render_cli(argv) -> int:

@@ -3,27 +3,17 @@ scene is still rendering, and the dataset equals one written after rendering."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
-from benchmark_fixtures import make_catalog
+from benchmark_fixtures import make_catalog, stand_in_renderer
 from benchmark_fixtures import run_render_cli as run_cli
 
 from pipeline.bop.writer import MARKER_FILE
 from pipeline.commands import render
 
-HERE = Path(__file__).resolve().parent
 ARGS = ["--views", "2", "--candidates", "40", "--visibility", "1,0.5", "--resolution", "96x72", "--samples", "1",
         "--denoiser", "none", "--quiet"]
-
-
-def _stand_in_renderer(tmp_path: Path) -> str:
-    """An executable run in place of a Blender binary: the ray-casting fake worker."""
-    exe = tmp_path / "fake-blender"
-    exe.write_text(f"#!/bin/sh\nexec {sys.executable} {HERE / 'fake_worker.py'} \"$@\"\n")
-    exe.chmod(0o755)
-    return str(exe)
 
 
 def _dataset_files(out: Path) -> dict:
@@ -43,7 +33,7 @@ def test_scene_files_appear_while_another_scene_renders(catalog, tmp_path, monke
     monkeypatch.setenv("POSEFORGE_FAKE_HOLD_SCENE", "2")
     monkeypatch.setenv("POSEFORGE_FAKE_HOLD_FOR", str(marker))
     argv = ["render", "benchmark", "--catalog", str(catalog), "--out", str(out), "--blender",
-            _stand_in_renderer(tmp_path), *ARGS]
+            stand_in_renderer(tmp_path), *ARGS]
     assert run_cli(argv) == 0
     held = [json.loads(p.read_text()) for p in sorted((out / ".poseforge" / "raw" / "test" / "000002").glob("*/meta.json"))]
     assert len(held) == 4 and all(m["held_until_seen"] for m in held)
@@ -58,7 +48,7 @@ def test_scene_files_appear_while_another_scene_renders(catalog, tmp_path, monke
     monkeypatch.delenv("POSEFORGE_FAKE_HOLD_SCENE")
     after = tmp_path / "after"
     argv_after = ["render", "benchmark", "--catalog", str(catalog), "--out", str(after), "--blender",
-                  _stand_in_renderer(tmp_path), "--writers", "0", *ARGS]
+                  stand_in_renderer(tmp_path), "--writers", "0", *ARGS]
     assert run_cli(argv_after) == 0
     a, b = _dataset_files(out), _dataset_files(after)
     assert len(a) > 40 and a.keys() == b.keys() and [k for k in a if a[k] != b[k]] == []

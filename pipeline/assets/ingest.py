@@ -36,18 +36,18 @@ import os
 import re
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import InputError, PoseforgeError
+from ..errors import InputError, OutputError, PoseforgeError, is_disk_full
 from ..io_utils import read_json, sha256_file, write_json
 from .catalog import FAILURES_FILE, Catalog, CatalogRecord
 from .export import extents_and_diameter, files_version_on_disk, transform_parts, write_model_files
 from .loading import DEFAULT_FACE_BUDGET, SUPPORTED_FORMATS, LoadedModel, load_model
-from .scale import ScaleDecision, decide_scale
+from .scale import ScaleDecision, VerticalPrior, decide_scale, vertical_prior
 from .symmetry_detect import joined_color_sampler
 
 if TYPE_CHECKING:  # canonicalize is imported when the first model is proposed
@@ -93,6 +93,10 @@ class IngestOptions:
     #: external orientation proposer (``--orient-cmd``), see :mod:`pipeline.assets.orient_cmd`
     orient_cmd: str | None = None
     orient_timeout_s: float = 600.0
+    #: category key → the vertical role its reviewed members show
+    #: (:func:`pipeline.assets.align.reviewed_vertical_priors`, filled by :func:`ingest`);
+    #: other categories take the table's (:func:`pipeline.assets.scale.vertical_prior`)
+    vertical_priors: dict[str, VerticalPrior] | None = None
 
 
 @dataclass(frozen=True)
@@ -283,8 +287,10 @@ def canonical_record(
     t0 = time.perf_counter()
     colors = joined_color_sampler(loaded.parts) if options.use_colors else None
     declared = declared_axes(loaded, item.source_up or options.source_up)
+    up_prior = (options.vertical_priors or {}).get((item.category or "").strip().lower()) or vertical_prior(item.category)
     try:
-        prop = propose_canonical(loaded.mesh, colors=colors, tol=options.symmetry_tol, **declared.as_kwargs())
+        prop = propose_canonical(loaded.mesh, colors=colors, tol=options.symmetry_tol, up_prior=up_prior,
+                                 **declared.as_kwargs())
         if options.orient_cmd:
             from .orient_cmd import refine_with_orient_cmd
 
@@ -491,6 +497,10 @@ def ingest(
     root = Path(catalog_root)
     root.mkdir(parents=True, exist_ok=True)
     catalog = Catalog.load(root, must_exist=False)
+    if options.vertical_priors is None:  # what the reviewed members of each category show
+        from .align import reviewed_vertical_priors
+
+        options = replace(options, vertical_priors=reviewed_vertical_priors(catalog))
     report = IngestReport(failures=list(failures or []))
     say = progress or (lambda line: None)
     t_start = time.perf_counter()
@@ -556,6 +566,8 @@ def ingest(
             committed += 1
             if task.error is not None:
                 err = task.error
+                if isinstance(err, OutputError) or is_disk_full(err):
+                    raise err  # the catalog's disk, not this mesh: stop; a re-run resumes
                 fail(task.item.path, err.problem if isinstance(err, PoseforgeError) else f"{type(err).__name__}: {err}")
                 continue
             assert task.result is not None  # the loop condition: a result or an error

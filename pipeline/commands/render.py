@@ -29,6 +29,7 @@ from ..errors import InputError
 from ..io_utils import write_json
 from ..jobs.backends import BACKENDS
 from ..jobs.devices import DEVICE_CHOICES
+from ..jobs.worker_process import check_renderer
 from ..sensors import DEPTH_MODELS
 
 if TYPE_CHECKING:  # the job and planning modules are imported when a run starts
@@ -430,6 +431,8 @@ def drive(args: argparse.Namespace, recipe: RenderRecipe) -> int:
     # Absolute: the workers run in another working directory (and the DR specs name the
     # variant models by path).
     out = Path(args.out).resolve()
+    if args.backend == "local":  # a cluster's nodes have their own Blender; this machine may not
+        check_renderer(args.blender)  # before planning: a missing Blender is one line, not a dead worker
     state, raw_root, log, record_ids = _job_context(args, out)
 
     t0 = time.perf_counter()

@@ -23,7 +23,8 @@ class FrameJob:
 @dataclass
 class FrameResult:
     """Outcome of one attempt. ``meta``: the frame's meta (timings) when ``ok``;
-    ``died``: the worker process died during the attempt."""
+    ``died``: the worker process died during the attempt; ``unusable_renderer``: the
+    worker refused to start on this Blender (too old), so no frame can render."""
 
     key: str
     ok: bool
@@ -34,5 +35,6 @@ class FrameResult:
     seconds: float = 0.0
     died: bool = False
     start_failed: bool = False
+    unusable_renderer: bool = False
     worker: int = -1
     served: int = 0

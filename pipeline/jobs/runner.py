@@ -44,7 +44,14 @@ from .backends import Backend, cpu_slice, default_threads, make_backend
 from .devices import DeviceChoice, choose_device, gpu_indices, normalize_device, probe_devices
 from .progress import Progress
 from .records import FrameJob, FrameResult
-from .worker_process import WorkerDied, WorkerProcess, WorkerStartError, worker_command, worker_env
+from .worker_process import (
+    UnusableRenderer,
+    WorkerDied,
+    WorkerProcess,
+    WorkerStartError,
+    worker_command,
+    worker_env,
+)
 
 TMP_DIR = ".tmp"
 LOG_DIR = ".logs"
@@ -157,7 +164,8 @@ def render_frame(worker: WorkerProcess, job: FrameJob) -> FrameResult:
     except WorkerDied as e:
         shutil.rmtree(tmp, ignore_errors=True)
         return FrameResult(job.key, False, error=str(e), died=not isinstance(e, WorkerStartError),
-                           start_failed=isinstance(e, WorkerStartError), seconds=time.perf_counter() - t0)
+                           start_failed=isinstance(e, WorkerStartError),
+                           unusable_renderer=isinstance(e, UnusableRenderer), seconds=time.perf_counter() - t0)
     result = FrameResult(job.key, bool(answer.get("ok")), error=answer.get("error"), meta=answer.get("meta") or {},
                          rss_mb=float(answer.get("rss_mb") or 0.0), peak_rss_mb=float(answer.get("peak_rss_mb") or 0.0),
                          seconds=time.perf_counter() - t0,
@@ -347,6 +355,8 @@ def _drive(runner: Backend, jobs: list[FrameJob], retries: int, summary: RenderS
         outstanding -= 1
         summary.worker_restarts += int(result.died)
         start_failures = start_failures + 1 if result.start_failed else 0
+        if result.unusable_renderer:
+            raise PoseforgeError(result.error or "Blender worker did not start")
         if start_failures >= MAX_START_FAILURES:
             raise PoseforgeError(f"{result.error} — stopping after {start_failures} failed starts")
         if result.ok:

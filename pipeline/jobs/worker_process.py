@@ -8,9 +8,11 @@ answers) and reported as a failed request; the caller restarts it.
 """
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import queue
+import shutil
 import subprocess
 import sys
 import threading
@@ -26,6 +28,31 @@ REPO_ROOT = import_root()
 BATCH_SCRIPT = batch_script()
 #: Must equal ``blender_addon.worker.PREFIX`` (the pipeline never imports blender_addon).
 PREFIX = "@@poseforge "
+
+
+#: What a render needs and lacks when neither the bpy wheel nor a Blender binary is there.
+NO_BPY = ("bpy is not importable in this Python ({python}); install poseforge[blender] "
+          "(the bpy 5.0.1 wheel, Python 3.11) or pass --blender PATH (Blender >= 4.2)")
+#: The line a batch job prints on stderr before it exits with an error (blender_addon/batch.py).
+BATCH_ERROR_PREFIX = "poseforge batch: error: "
+
+
+def check_renderer(blender: str | None = None) -> None:
+    """Fail at once, before any planning, when no Blender can run the batch jobs: neither
+    ``blender`` (a path or a name on ``PATH``) nor, without it, ``bpy`` in this Python.
+    The version is checked where Blender runs (``batch.py``: >= 4.2)."""
+    if blender:
+        if shutil.which(str(blender)) is None:
+            raise PoseforgeError("no such Blender executable (--blender)", blender)
+        return
+    if importlib.util.find_spec("bpy") is None:  # found, not imported: bpy must not load here
+        raise PoseforgeError(NO_BPY.format(python=sys.executable))
+
+
+def batch_error_line(stderr_text: str) -> str | None:
+    """The one-line reason a batch job gave (``poseforge batch: error: ...``), if any."""
+    lines = [ln for ln in stderr_text.splitlines() if ln.startswith(BATCH_ERROR_PREFIX)]
+    return lines[-1][len(BATCH_ERROR_PREFIX):].strip() if lines else None
 
 
 def worker_command(blender: str | None = None, threads: int | None = None) -> list:
@@ -85,6 +112,15 @@ class WorkerStartError(WorkerDied):
     """The worker process could not be started or never said it was ready."""
 
 
+class UnusableRenderer(WorkerStartError):
+    """The worker's Blender is one the batch jobs do not run on (older than 4.2): every
+    start would fail the same way, so the job stops at once."""
+
+
+#: Exit code of ``blender_addon/batch.py`` when Blender is too old for its jobs.
+EXIT_UNSUPPORTED_BLENDER = 3
+
+
 class WorkerProcess:
     """A running worker. ``request(spec, out)`` → the worker's answer dict.
 
@@ -108,6 +144,7 @@ class WorkerProcess:
     def start(self) -> WorkerAnswer:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, "ab")
+        log_start = self._log.tell()  # the log is appended to: this start's lines begin here
         self._answers = queue.Queue()
         try:
             cpus = self.cpus
@@ -122,11 +159,24 @@ class WorkerProcess:
         try:
             self.info = self._wait_answer(self.start_timeout_s)
         except WorkerDied as e:
-            raise WorkerStartError(f"Blender worker did not start: {e.problem}") from None
+            reason = self._batch_error_since(log_start)
+            detail = f"{reason} (log: {self.log_path})" if reason else e.problem
+            unusable = self.proc.poll() == EXIT_UNSUPPORTED_BLENDER
+            raise (UnusableRenderer if unusable else WorkerStartError)(f"Blender worker did not start: {detail}") from None
         if self.info.get("event") != "ready":
             raise WorkerStartError(f"Blender worker did not start: {self.info.get('error', self.info)} (log: {self.log_path})")
         self.served = 0
         return self.info
+
+    def _batch_error_since(self, offset: int) -> str | None:
+        """The batch job's one-line error in the log after byte ``offset``, if it wrote one."""
+        self._log.flush()
+        try:
+            with open(self.log_path, "rb") as f:
+                f.seek(offset)
+                return batch_error_line(f.read().decode("utf-8", "replace"))
+        except OSError:
+            return None
 
     @staticmethod
     def _read_answers(proc: subprocess.Popen, answers: queue.Queue[WorkerAnswer | None]) -> None:
