@@ -23,13 +23,23 @@ STRETCH = (0.8, 1.25)
 #: Largest taper: the horizontal scale changes by up to this fraction from bottom to top.
 TAPER = 0.25
 
-#: Held-out meshes whose up is labelled (all) that make a category: name → category.
+#: Two more held-out tall meshes of pybullet_data, labelled from depth renders of their
+#: native axes (six views, as ``heldout_meshes.write_views``): the race car's traffic cone
+#: (z up, a square foot under a round cone) and the Kiva warehouse pod (y up, bins on
+#: all four sides, feet below).
+EXTRA = (
+    HeldOut("cone", "racecar/meshes/cone.obj", "z", (0, 0, 1), None, "tall", "y-quarter"),
+    HeldOut("shelf", "kiva_shelf/meshes/pod_lowres.stl", "y", (0, 1, 0), None, "tall", None),
+)
+
+#: Held-out meshes that make a category: name → category.
 CATEGORIES = {
     "duck": "duck", "bunny": "bunny", "mug": "mug", "teddy": "teddy_bear", "lego": "toy", "domino": "domino",
     "torus": "ring", "table": "table", "racecar": "car_(automobile)", "a1": "robot", "suzanne": "figurine",
+    "cone": "traffic_cone", "shelf": "bookcase",
 }
 #: Categories whose members stand taller than wide (for the up-prior figures).
-TALL = ("mug", "domino")
+TALL = ("domino", "cone", "shelf")
 
 
 def canonical_rotation(item: HeldOut) -> np.ndarray:
@@ -98,4 +108,15 @@ def make_member(base: trimesh.Trimesh, rng: np.random.Generator, upright: bool =
 
 
 def heldout_item(name: str) -> HeldOut:
-    return next(it for it in HELDOUT if it.name == name)
+    return next(it for it in HELDOUT + EXTRA if it.name == name)
+
+
+def up_is_right(up: np.ndarray, true_up: np.ndarray, symmetry: str | None, tol_deg: float = 10.0) -> bool:
+    """Whether ``up (3,)`` is ``true_up (3,)`` within ``tol_deg``, or its reverse where a
+    flip (a half turn about forward or side) is a symmetry of the label."""
+    from pipeline.symmetry import parse_symmetry
+
+    sym = parse_symmetry(symmetry or "none")
+    err = float(np.degrees(np.arccos(np.clip(np.asarray(up) @ np.asarray(true_up), -1.0, 1.0))))
+    flip = sym.name == "sphere" or sym.order_about["x"] >= 2 or sym.order_about["z"] >= 2
+    return err < tol_deg or (flip and 180.0 - err < tol_deg)

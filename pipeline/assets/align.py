@@ -39,6 +39,7 @@ import trimesh
 from ..errors import InputError, PoseforgeError
 from ..symmetry import Symmetry, parse_symmetry
 from .catalog import Catalog, CatalogRecord
+from .scale import VerticalPrior, members_vertical
 
 #: Surface samples per model for registration.
 N_ALIGN_POINTS = 800
@@ -292,6 +293,17 @@ def exemplars_by_category(records: Iterable[CatalogRecord]) -> dict[str, list[Ca
         key = category_key(rec.category)
         if key is not None and is_exemplar(rec):
             out.setdefault(key, []).append(rec)
+    return out
+
+
+def reviewed_vertical_priors(records: Iterable[CatalogRecord]) -> dict[str, VerticalPrior]:
+    """Category key → the vertical role its reviewed members' canonical sizes show
+    (:func:`pipeline.assets.scale.vertical_prior`), for the categories where they agree."""
+    out: dict[str, VerticalPrior] = {}
+    for key, members in exemplars_by_category(records).items():
+        prior = members_vertical(members[0].category or key, [m.size for m in members])
+        if prior is not None:
+            out[key] = prior
     return out
 
 

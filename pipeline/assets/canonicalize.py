@@ -36,6 +36,7 @@ import trimesh
 
 from ..errors import InputError
 from ..symmetry import Symmetry
+from .scale import VerticalPrior
 
 #: ``colors`` accepted by :func:`propose_canonical` and :func:`~pipeline.assets.symmetry_detect.detect_symmetry`:
 #: ``None`` (geometry only); an array ``(n_vertices, 3|4)`` or ``(n_faces, 3|4)`` of RGB(A)
@@ -190,6 +191,17 @@ DECLARED_FORWARD_DEG = 30.0
 USE_DECLARED_FORWARD_SIGN = True
 #: Most confidence a skewness-signed forward gets (a guess, see ``_forward_confidence``).
 MAX_SKEW_SIGN_CONFIDENCE = 0.5
+#: A vertical prior (:class:`~pipeline.assets.scale.VerticalPrior`) fits an up when its
+#: :func:`vertical_ratio` is at least this, and the up contradicts it (the model clearly
+#: lies down, or stands on edge) below :data:`VERTICAL_CONTRADICT_RATIO`; between the two
+#: (a squat bottle) neither.
+VERTICAL_FIT_RATIO = 0.9
+VERTICAL_CONTRADICT_RATIO = 0.65
+#: Confidence of an up chosen by a vertical prior over stability (a cue, like legs).
+PRIOR_UP_CONFIDENCE = 0.55
+#: Most confidence an up gets that overrules a declared up, or contradicts the vertical
+#: prior (a usually tall category laid down): low, so the review opens it early.
+LOW_UP_CONFIDENCE = 0.3
 
 
 def surface_moments(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray, float]:
@@ -387,13 +399,14 @@ def _up_confidence(origin: str, method: str, upright_confidence: float, declared
     evidence (0.75-1 with its tipping angle; 0.7 where it only settles onto a face near
     it); stability alone is as confident as its
     margin over the next different resting pose, halved where it overrode a declared up
-    or fell back to a principal axis; a legs/wheels stance is a cue, not proof (0.6)."""
+    or fell back to a principal axis; a legs/wheels stance is a cue, not proof (0.6), and
+    so is a category's vertical prior (:data:`PRIOR_UP_CONFIDENCE`)."""
     if origin == "declared":
         if declared is not None and declared.settles_deg is not None:
             return 0.7
         tip = declared.tipping_deg if declared is not None else 0.0
         return float(0.75 + 0.25 * np.clip(tip / 20.0, 0.0, 1.0))
-    conf = 0.6 if method == "legs" else float(upright_confidence)
+    conf = 0.6 if method == "legs" else (PRIOR_UP_CONFIDENCE if method == "category-prior" else float(upright_confidence))
     if method == "principal-axis":
         conf *= 0.5
     if declared is not None:
@@ -461,9 +474,32 @@ def _up_explained_by_symmetry(u: np.ndarray, sym: Symmetry, atol_deg: float = 10
     return bool(np.any(ups @ u > np.cos(np.radians(atol_deg))))
 
 
+def vertical_extents(hull_pts: np.ndarray, up: np.ndarray) -> tuple[float, float, float]:
+    """``(height, shortest, longest)`` horizontal extent of points ``hull_pts (n, 3)`` with
+    ``up (3,)`` up (the minimum-area rectangle across up; source units)."""
+    height = float(np.ptp(hull_pts @ up))
+    b1, b2 = _plane_basis(up)
+    q = np.column_stack([hull_pts @ b1, hull_pts @ b2])
+    try:
+        _, ext = trimesh.bounds.oriented_bounds_2D(q)
+    except Exception:  # degenerate footprint (a line): its axis-aligned extents
+        ext = np.ptp(q, axis=0)
+    return height, float(min(ext)), float(max(ext))
+
+
+def vertical_ratio(hull_pts: np.ndarray, up: np.ndarray, role: str) -> float:
+    """How ``role`` (``"tall"`` / ``"flat"``) the model is with ``up (3,)`` up: height over
+    the longest horizontal extent (tall), or the shortest horizontal extent over the height
+    (flat); 1 or more: it is."""
+    height, short, long = vertical_extents(hull_pts, up)
+    if role == "tall":
+        return height / max(long, 1e-300)
+    return short / max(height, 1e-300)
+
+
 def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: float = 0.01,
                       declared_up: np.ndarray | None = None, declared_forward: np.ndarray | None = None,
-                      declared_by: str = "the file") -> CanonicalProposal:
+                      declared_by: str = "the file", up_prior: VerticalPrior | None = None) -> CanonicalProposal:
     """Canonical frame and symmetry proposal for ``mesh`` (any units, any pose).
 
     mesh: the joined source scene (vertices ``(n, 3)``, any unit). colors: see
@@ -474,7 +510,11 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
     :func:`declared_stance`). declared_forward: ``(3,)`` the front the file declares
     (glTF: ``+z``), used only for the sign of the geometric forward axis when it lies
     along it. declared_by: where the declaration comes from (for the reason text).
-    Deterministic; large meshes use a bounded number of surface samples (moments and the
+    up_prior: which extent the category usually has vertical
+    (:func:`pipeline.assets.scale.vertical_prior`); without a declared up, a resting face
+    that fits it wins over a more stable one that does not (up origin ``category-prior``).
+    Any up that contradicts it, or overrules a declared up, gets a warning and at most
+    :data:`LOW_UP_CONFIDENCE`. Deterministic; large meshes use a bounded number of surface samples (moments and the
     hull use every vertex). Raises :class:`pipeline.errors.InputError` for meshes without
     finite, non-degenerate faces.
     """
@@ -559,6 +599,17 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
         up_reason = f"principal axis nearest the best resting face (no flat resting face: tipping {best.tipping_deg:.1f} deg)"
         warnings.append(f"no flat resting face (best tipping angle {best.tipping_deg:.1f} deg): up from the principal axis nearest it")
     up_origin = "stability"
+    if up_prior is not None and declared_up is None and not flat and up_method != "legs" \
+            and vertical_ratio(hull_pts, up, up_prior.role) < VERTICAL_CONTRADICT_RATIO:
+        # the category says which side is up: the most stable resting face that fits it
+        fitting = [c for c in pool if c.tipping_deg >= MIN_DECLARED_TIPPING_DEG
+                   and vertical_ratio(hull_pts, -c.normal, up_prior.role) >= VERTICAL_FIT_RATIO]
+        if fitting:
+            best = max(fitting, key=lambda c: (round(c.score, 6), c.area))
+            up, up_origin, up_method = -best.normal, "category-prior", "category-prior"
+            up_reason = (f"{up_prior.by}: usually {up_prior.role}; its most stable {up_prior.role} resting face "
+                         f"(tipping angle {best.tipping_deg:.1f} deg; {pool[0].tipping_deg:.1f} deg lying "
+                         f"{'down' if up_prior.role == 'tall' else 'on edge'})")
     declared = None
     if declared_up is not None:
         d_up = np.asarray(declared_up, dtype=np.float64).reshape(3)
@@ -650,7 +701,7 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
     # the best resting face that is a different pose (not the same side, not a symmetry
     # of it): its score sets the upright confidence; near-ties are flagged for review
     upright_confidence = 1.0
-    for c in pool[1:]:
+    for c in ([] if up_method == "category-prior" else pool[1:]):
         u2 = R @ (-c.normal)
         if u2[1] > np.cos(np.radians(10.0)) or _up_explained_by_symmetry(u2, sym):
             continue
@@ -660,6 +711,14 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
                             f"({c.tipping_deg:.1f} vs {best.tipping_deg:.1f} deg tipping angle)")
         break
     up_confidence = _up_confidence(up_origin, up_method, upright_confidence, declared)
+    if declared is not None and up_origin != "declared":
+        up_confidence = min(up_confidence, LOW_UP_CONFIDENCE)
+    if up_prior is not None and not flat and vertical_ratio(hull_pts, up, up_prior.role) < VERTICAL_CONTRADICT_RATIO:
+        height, short, long = vertical_extents(hull_pts, up)
+        lying = "lies down" if up_prior.role == "tall" else "stands on edge"
+        warnings.append(f"usually {up_prior.role} ({up_prior.by}) but {lying} in this frame "
+                        f"(height {height:.3g}, horizontal {short:.3g} x {long:.3g} source units): check its up")
+        up_confidence = min(up_confidence, LOW_UP_CONFIDENCE)
     sign_moot = sym.order_about["y"] >= 2  # a turn about up maps forward onto backward
     forward_sign_guess = sign_method != "declared" and not sign_moot
     forward_confidence = _forward_confidence(forward_method, ratio, sign_method, skew_x, skew_z, sym, sign_moot)
@@ -679,6 +738,7 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
         "n_mirrors": len(mirrors),
         "horizontal_moment_ratio": ratio,
         "up_origin": up_origin,
+        "up_prior": None if up_prior is None else up_prior.to_dict(),
         "forward_origin": "geometry",
         "up_confidence": up_confidence,
         "up_reason": up_reason,

@@ -17,10 +17,18 @@ factor ``s`` (source units → metres) and says which rule gave it, in order:
 5. ``as-is`` — a unitless file whose size is plausible in metres.
 
 Every decision that changed the file's own numbers, or kept absurd ones, adds a warning.
+
+A category prior also says which extent is usually vertical (:data:`CATEGORY_VERTICAL`:
+bottles are ``tall``, their height the longest extent; plates ``flat``, their height the
+shortest). :func:`vertical_prior` prefers what the category's reviewed members show
+(:func:`vertical_of_sizes` over their canonical sizes) to the table; the canonical-frame
+proposal uses it where the file declares no up
+(:func:`pipeline.assets.canonicalize.propose_canonical`).
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 #: Plausible largest extent of a catalog object, metres (a grain of rice .. a car).
@@ -74,7 +82,26 @@ CATEGORY_SIZE_PRIORS: dict[str, float] = {
     "violin": 0.6, "trumpet": 0.5, "flashlight": 0.2, "battery": 0.05, "plastic_bag": 0.4,
     "tissue_box": 0.24, "soap": 0.09, "sponge": 0.11, "shampoo": 0.2, "spray_can": 0.2,
     "toolbox": 0.45, "tape_(sticky_cloth_or_paper)": 0.1, "glove": 0.25, "sock": 0.25,
+    "cereal_box": 0.3, "milk_carton": 0.25, "carton": 0.25, "thermos_bottle": 0.3,
 }
+
+#: Which extent is usually vertical: ``tall`` (the height is the longest extent) or
+#: ``flat`` (the shortest), for categories where nearly every instance agrees (LVIS names,
+#: as :data:`CATEGORY_SIZE_PRIORS`). Categories whose instances stand either way (books,
+#: jars, mugs with a wide handle) have none.
+CATEGORY_VERTICAL: dict[str, str] = {
+    **{name: "tall" for name in (
+        "bottle", "beer_bottle", "wine_bottle", "water_bottle", "thermos_bottle", "can", "beer_can", "soda_can",
+        "spray_can", "candle", "vase", "lamp", "table_lamp", "glass_(drink_container)", "wineglass", "trophy_cup",
+        "trash_can", "bookcase", "refrigerator", "shampoo", "cereal_box", "milk_carton", "carton", "chair")},
+    **{name: "flat" for name in (
+        "plate", "saucer", "tray", "cutting_board", "computer_keyboard", "pizza", "cookie", "cellular_telephone",
+        "mobile_phone", "remote_control", "mouse_(computer_equipment)", "skateboard")},
+}
+#: The vertical roles a prior can give.
+VERTICAL_ROLES = ("tall", "flat")
+#: Share of reviewed members that must agree for them to set the category's vertical role.
+MEMBERS_AGREE = 0.75
 
 
 @dataclass
@@ -99,12 +126,76 @@ class ScaleDecision:
         return out
 
 
+def category_name(category: str) -> str:
+    """The table key of ``category``: lower case, spaces and hyphens as underscores."""
+    return category.strip().lower().replace(" ", "_").replace("-", "_")
+
+
 def category_prior(category: str | None) -> float | None:
     """Typical largest extent (m) of ``category`` or ``None``; case and spaces ignored."""
     if not category:
         return None
-    key = category.strip().lower().replace(" ", "_").replace("-", "_")
-    return CATEGORY_SIZE_PRIORS.get(key)
+    return CATEGORY_SIZE_PRIORS.get(category_name(category))
+
+
+def category_vertical(category: str | None) -> str | None:
+    """``"tall"``, ``"flat"`` or ``None``: the usually vertical extent of ``category``
+    (:data:`CATEGORY_VERTICAL`); case and spaces ignored."""
+    if not category:
+        return None
+    return CATEGORY_VERTICAL.get(category_name(category))
+
+
+@dataclass(frozen=True)
+class VerticalPrior:
+    """Which extent of a model is usually vertical: ``role`` ``"tall"`` (its height is
+    the longest extent) or ``"flat"`` (the shortest); ``by``: where that comes from, for
+    reason texts (``"the bottle category's prior"``, ``"3 reviewed bottle models"``)."""
+
+    role: str
+    by: str
+
+    def __post_init__(self):
+        if self.role not in VERTICAL_ROLES:
+            raise ValueError(f"vertical role must be one of {VERTICAL_ROLES}, not {self.role!r}")
+
+    def to_dict(self) -> dict:
+        return {"role": self.role, "by": self.by}
+
+
+def vertical_of_sizes(sizes: Iterable[Sequence[float]], agree: float = MEMBERS_AGREE) -> str | None:
+    """The vertical role that canonical sizes ``(x, y, z)`` (m, y up) show: ``"tall"``
+    when at least ``agree`` of them have y as their longest extent, ``"flat"`` when as
+    many have it the shortest, else ``None`` (also for no sizes)."""
+    rows = [tuple(float(v) for v in s) for s in sizes]
+    if not rows:
+        return None
+    tall = sum(r[1] >= max(r) for r in rows) / len(rows)
+    flat = sum(r[1] <= min(r) for r in rows) / len(rows)
+    return "tall" if tall >= agree else ("flat" if flat >= agree else None)
+
+
+def members_vertical(category: str, reviewed_sizes: Sequence[Sequence[float]]) -> VerticalPrior | None:
+    """The :class:`VerticalPrior` the canonical sizes of a category's reviewed members
+    show (:func:`vertical_of_sizes`), or ``None`` where they disagree (or there are none)."""
+    role = vertical_of_sizes(reviewed_sizes)
+    if role is None:
+        return None
+    n = len(reviewed_sizes)
+    return VerticalPrior(role, f"{n} reviewed {category} model{'s' if n != 1 else ''}")
+
+
+def vertical_prior(category: str | None, reviewed_sizes: Sequence[Sequence[float]] = ()) -> VerticalPrior | None:
+    """The :class:`VerticalPrior` of ``category``: what its reviewed members show
+    (:func:`members_vertical`) when they agree, else the table's
+    (:func:`category_vertical`), else ``None``."""
+    if not category:
+        return None
+    members = members_vertical(category, reviewed_sizes)
+    if members is not None:
+        return members
+    role = category_vertical(category)
+    return None if role is None else VerticalPrior(role, f"the {category} category's prior")
 
 
 def is_plausible(size_m: float) -> bool:
