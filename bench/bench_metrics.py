@@ -71,7 +71,7 @@ def bench_iou(n: int, repeats: int) -> None:
     dt = _best_of(lambda: iou_3d_symmetric_batch(sa[:m], Ta[:m], sb[:m], Tb[:m], "y-quarter"), 1)
     print(f"3D IoU y-quarter    {m / dt:12,.0f} pairs/s   (max over the group: 2 evaluations)")
     dt = _best_of(lambda: iou_3d_symmetric_batch(sa[:m], Ta[:m], sb[:m], Tb[:m], "y-cone"), 1)
-    print(f"3D IoU y-cone       {m / dt:12,.0f} pairs/s   (continuous: 90 evaluations per pair)")
+    print(f"3D IoU y-cone       {m / dt:12,.0f} pairs/s   (continuous: 94 evaluations per pair)")
 
 
 def bench_vsd(n_poses: int) -> None:

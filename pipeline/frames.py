@@ -26,8 +26,12 @@ mapping points of the frame after ``from`` into the frame before it:
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from numpy.typing import ArrayLike
+
+from .errors import InputError
 
 #: (4, 4) float: glTF/world/canonical (y up) → Blender (z up). A rotation of +90° about x.
 GLTF_TO_BLENDER = np.array(
@@ -173,6 +177,64 @@ def canonical_to_source_points(points_m: np.ndarray, T_canonical: np.ndarray) ->
     """Inverse of :func:`source_to_canonical_points`: canonical points ``(n, 3)`` m →
     ``(n, 3) float64`` in the source model's axes and units."""
     return _apply(invert_similarity(T_canonical), points_m)
+
+
+#: ``‖RᵀR − I‖_F`` above which an input matrix is not taken for a rotation. float32 methods
+#: are orthonormal to ~5e-8 and BOP text files (6-8 digits) to ~1e-6; a scale or shear
+#: of a few tenths of a percent is already a mistake, not rounding.
+ORTHONORMAL_TOL = 1e-3
+#: ``max |MᵀM − I|`` up to which a matrix counts as orthonormal to float64 rounding and
+#: :func:`nearest_rotation` returns it as given (snapping it would only reshuffle the
+#: last bits, and exact round trips of poseforge's own files stay exact).
+_ORTHONORMAL_F64 = 1e-14
+
+
+def nearest_rotation(M: ArrayLike) -> np.ndarray:
+    """The rotation nearest to each ``M (..., 3, 3)`` in the Frobenius norm, ``(..., 3, 3)
+    float64``: ``U diag(1, 1, det(U Vᵀ)) Vᵀ`` from the SVD ``M = U S Vᵀ`` (for ``det M > 0``
+    the orthogonal polar factor of ``M``).
+
+    Torch methods write float32 poses, orthonormal only to ~5e-8; metrics whose algebra
+    assumes unit, orthogonal axes (the exact box IoU) need them orthonormal to rounding.
+    Matrices already orthonormal to float64 rounding come back unchanged, and so do
+    non-finite ones (NaN stays NaN).
+    """
+    M = np.asarray(M, dtype=np.float64)
+    gram = np.swapaxes(M, -1, -2) @ M
+    with np.errstate(invalid="ignore"):
+        ok = np.all(np.abs(gram - np.eye(3)) <= _ORTHONORMAL_F64, axis=(-2, -1)) & (np.linalg.det(M) > 0)
+    bad = ~ok & np.all(np.isfinite(M), axis=(-2, -1))
+    out = M.copy()
+    if not np.any(bad):
+        return out
+    U, _, Vt = np.linalg.svd(M[bad])
+    # The smallest singular direction flips when M is a reflection (never a det -1 result).
+    U[..., :, 2] *= np.sign(np.linalg.det(U @ Vt))[..., None]
+    out[bad] = U @ Vt
+    return out
+
+
+def snap_rotation(R: ArrayLike, where: str, path: str | os.PathLike | None) -> np.ndarray:
+    """An input rotation ``R (3, 3)`` validated and snapped: the nearest rotation
+    (:func:`nearest_rotation`, ``(3, 3) float64``) when ``R`` is finite, orthonormal within
+    :data:`ORTHONORMAL_TOL` (``‖RᵀR − I‖_F``) and not a reflection; otherwise an
+    :class:`~pipeline.errors.InputError` naming ``path`` and ``where`` (the row or target).
+
+    The one gate of every rotation poseforge reads (predictions, pairs, BOP results and
+    GT, bridge imports, external methods), so float32 outputs score exactly.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    if R.shape != (3, 3):
+        raise InputError(f"{where}: R must be 3x3, got shape {R.shape}", path)
+    if not np.all(np.isfinite(R)):
+        raise InputError(f"{where}: R has non-finite values", path)
+    dev = float(np.linalg.norm(R.T @ R - np.eye(3)))
+    if dev > ORTHONORMAL_TOL:
+        raise InputError(f"{where}: R is not orthonormal (|R^T R - I| = {dev:.3g} > {ORTHONORMAL_TOL:g})", path)
+    det = float(np.linalg.det(R))
+    if det <= 0:
+        raise InputError(f"{where}: R is a reflection (det = {det:.3g})", path)
+    return nearest_rotation(R)
 
 
 def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -72,7 +72,7 @@ def test_csv_and_pairs_rotations_are_checked(dataset, tmp_path):
     ds = BopDataset(dataset)
     g = ds.gt(1, 0)[0]
     write_results_csv(tmp_path / "skew.csv", [BopEstimate(1, 0, 1, 1.0, g.R @ np.diag([1.0, 1.0, 1.1]), g.t)])
-    with pytest.raises(InputError, match=r"skew\.csv: estimate 0 \(scene 1 image 0 obj_id 1\): R is not orthonormal"):
+    with pytest.raises(InputError, match=r"skew\.csv: line 2 \(scene 1 image 0 obj_id 1\): R is not orthonormal"):
         evaluate_file(ds, tmp_path / "skew.csv", "bop19", with_vsd=False)
     write_pairs(tmp_path / "pairs.json", [RelativePair(1, 2, 1, 2, 2 * np.eye(3))])
     with pytest.raises(InputError, match=r"pairs\.json: pair 0: R is not orthonormal"):

@@ -48,7 +48,8 @@ import shlex
 import numpy as np
 
 from ..errors import InputError, PoseforgeError
-from ..evaluation.predictions import Prediction, check_rotation, check_size
+from ..evaluation.predictions import Prediction, check_size
+from ..frames import snap_rotation
 from ..subprocess_jsonl import JsonLinesProcess
 
 
@@ -97,7 +98,7 @@ class CommandMethod:
             return None
         try:
             R = np.asarray(reply["R"], dtype=np.float64).reshape(3, 3)
-            return check_rotation(R, f"pair with image {query.ref.im_id}", " ".join(self.argv))
+            return snap_rotation(R, f"pair with image {query.ref.im_id}", " ".join(self.argv))
         except (TypeError, ValueError, InputError) as e:
             self.failures.append({**where, "reason": f"pair with image {query.ref.im_id} malformed: {e}"})
             return None
@@ -117,7 +118,7 @@ class CommandMethod:
                 pts = np.asarray(p["shape_points"], dtype=np.float64).reshape(-1, 3) if p.get("shape_points") is not None else None
                 if not all(np.all(np.isfinite(a)) for a in (R, t, size, pts) if a is not None):
                     raise ValueError("non-finite values")
-                check_rotation(R, "R", None)
+                R = snap_rotation(R, "R", None)
                 if size is not None:
                     check_size(size, "size", None)
                 out.append(Prediction(query.scene_id, query.im_id, int(p["obj_id"]), R, t, size=size,

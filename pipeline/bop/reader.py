@@ -11,6 +11,9 @@ Layout (BOP)::
 
 ``models_eval/`` is preferred when present (BOP evaluates on those models). Poses stay
 in BOP units here (R, t mm); :func:`pipeline.frames.pose_from_bop` converts to metres.
+GT rotations are snapped to the nearest rotation (:func:`pipeline.frames.snap_rotation`):
+``cam_R_m2c`` is float text, often rounded to 6-8 digits, and scores exactly only once
+orthonormal; one that is not a rotation at all is an error naming the file.
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import InputError
+from ..frames import snap_rotation
 from ..io_utils import read_json
 from . import schema
 from .schema import SIDECAR_FILE
@@ -203,6 +207,7 @@ class BopDataset:
             except (KeyError, ValueError, TypeError) as err:
                 raise InputError(f"image {im_id} instance {i}: bad GT entry ({err})",
                                  scene_dir / schema.SCENE_GT_FILE) from None
+            R = snap_rotation(R, f"image {im_id} instance {i} {schema.CAM_R_M2C}", scene_dir / schema.SCENE_GT_FILE)
             out.append(GtInstance(obj_id, R, t, i, infos[i] if i < len(infos) else {}, extras[i] if i < len(extras) else {}))
         return out
 

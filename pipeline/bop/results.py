@@ -3,7 +3,9 @@
 ``R``: 9 floats row-major, space-separated; ``t``: 3 floats, mm; ``time``: seconds per
 image (``-1`` when unknown). The header line is optional on reading and always
 written. A malformed line raises :class:`~pipeline.errors.InputError` naming the file
-and the line number; nothing is skipped silently.
+and the line number; nothing is skipped silently. ``R`` is read through
+:func:`pipeline.frames.snap_rotation`: a rotation (within its tolerance) is snapped to
+the nearest one, so float32 estimates score exactly; anything else is an error.
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..frames import snap_rotation
 from ..io_utils import atomic_path
 
 HEADER = "scene_id,im_id,obj_id,score,R,t,time"
@@ -45,8 +48,14 @@ def _floats(text: str, n: int, what: str, path: Path, lineno: int) -> np.ndarray
     return vals
 
 
-def read_results_csv(path: str | Path) -> list[BopEstimate]:
-    """All estimates of a BOP results file, in file order."""
+def read_results_csv(path: str | Path, rotation_problems: list[str] | None = None) -> list[BopEstimate]:
+    """All estimates of a BOP results file, in file order, ``R`` snapped to the nearest
+    rotation.
+
+    A line whose ``R`` is not a rotation is an :class:`InputError`, or, when a
+    ``rotation_problems`` list is given (importers that keep the valid rest), its one-line
+    message is appended there and the line left out.
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8-sig")  # a BOM, as spreadsheet programs write, is not data
@@ -72,6 +81,13 @@ def read_results_csv(path: str | Path) -> list[BopEstimate]:
             raise InputError(f"line {lineno}: scene_id, im_id, obj_id must be integers and score, time numbers", path) from None
         R = _floats(cols[4], 9, "R", path, lineno).reshape(3, 3)
         t = _floats(cols[5], 3, "t", path, lineno)
+        try:
+            R = snap_rotation(R, f"line {lineno} (scene {scene_id} image {im_id} obj_id {obj_id})", path)
+        except InputError as e:
+            if rotation_problems is None:
+                raise
+            rotation_problems.append(str(e))
+            continue
         out.append(BopEstimate(scene_id, im_id, obj_id, score, R, t, time))
     return out
 

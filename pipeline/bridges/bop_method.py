@@ -52,7 +52,7 @@ from ..bop.schema import (
 )
 from ..bop.targets import TARGETS_FILE, make_targets
 from ..errors import InputError, PoseforgeError
-from ..evaluation.predictions import Prediction, check_rotation
+from ..evaluation.predictions import Prediction
 from ..frames import M_TO_MM
 from ..io_utils import atomic_path, read_json, write_json
 from . import gigapose, megapose, sam6d
@@ -331,15 +331,14 @@ def import_bop_csv(path: str | Path, ds: BopDataset) -> tuple[list[Prediction], 
     path = Path(path)
     report = ImportReport()
     preds = []
-    for i, e in enumerate(read_results_csv(path)):
-        report.n_expected += 1
-        where = f"row {i + 1} (scene {e.scene_id} image {e.im_id} obj_id {e.obj_id})"
+    ests = read_results_csv(path, rotation_problems=report.problems)  # R checked and snapped there
+    report.n_expected = len(ests) + len(report.problems)
+    for e in ests:
         try:
-            R = check_rotation(e.R, where, path)
             size = model_size_m(ds, e.obj_id)
         except InputError as err:
             report.problems.append(str(err))
             continue
-        preds.append(Prediction(e.scene_id, e.im_id, e.obj_id, R, np.asarray(e.t) / M_TO_MM, size=size,
+        preds.append(Prediction(e.scene_id, e.im_id, e.obj_id, e.R, np.asarray(e.t) / M_TO_MM, size=size,
                                 score=e.score, time=e.time))
     return preds, report

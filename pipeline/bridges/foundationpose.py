@@ -58,8 +58,8 @@ from ..bop.reader import BopDataset
 from ..bop.schema import SCENE_CAMERA_FILE
 from ..bop.writer import encode_png
 from ..errors import InputError, PoseforgeError
-from ..evaluation.predictions import Prediction, check_rotation
-from ..frames import M_TO_MM
+from ..evaluation.predictions import Prediction
+from ..frames import M_TO_MM, snap_rotation
 from ..io_utils import atomic_path, read_json, write_bytes, write_json
 from .common import (
     ImportReport,
@@ -255,9 +255,10 @@ def _write_run_script(out: Path, folders: list) -> None:
 
 
 def read_ob_in_cam(path: Path) -> np.ndarray:
-    """A FoundationPose pose file → ``(4, 4)`` float (``np.savetxt`` of a 4x4); an invalid
-    one (not 16 finite numbers, last row not ``0 0 0 1``, rotation block not a rotation)
-    is an :class:`InputError` naming the file."""
+    """A FoundationPose pose file → ``(4, 4)`` float (``np.savetxt`` of a 4x4), its rotation
+    block snapped to the nearest rotation (FoundationPose writes float32); an invalid one
+    (not 16 finite numbers, last row not ``0 0 0 1``, rotation block not a rotation) is an
+    :class:`InputError` naming the file."""
     try:
         T = np.loadtxt(path, dtype=np.float64)
     except (OSError, ValueError) as e:
@@ -269,7 +270,7 @@ def read_ob_in_cam(path: Path) -> np.ndarray:
         raise InputError("pose has non-finite values", path)
     if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6):
         raise InputError(f"last row must be 0 0 0 1, found {T[3].tolist()}", path)
-    check_rotation(T[:3, :3], "ob_in_cam rotation", path)
+    T[:3, :3] = snap_rotation(T[:3, :3], "ob_in_cam rotation", path)
     return T
 
 
@@ -360,7 +361,7 @@ def import_foundationpose_bop_yml(path: str | Path, ds: BopDataset) -> tuple[lis
                 try:
                     if not np.all(np.isfinite(T)) or not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6):
                         raise InputError(f"{where}: pose must be finite with last row 0 0 0 1", path)
-                    R = check_rotation(T[:3, :3], where, path)
+                    R = snap_rotation(T[:3, :3], where, path)
                     size = model_size_m(ds, obj_id)
                 except InputError as e:
                     report.problems.append(str(e))

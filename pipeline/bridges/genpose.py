@@ -31,7 +31,8 @@ import numpy as np
 
 from ..bop.reader import BopDataset
 from ..errors import InputError
-from ..evaluation.predictions import Prediction, check_rotation, check_size
+from ..evaluation.predictions import Prediction, check_size
+from ..frames import snap_rotation
 from .common import ImportReport, nearest_gt
 from .nocs import check_frame_fix, image_ids_from_path
 from .safe_pickle import load_restricted, stand_in
@@ -87,7 +88,7 @@ def import_genpose(path: str | Path, ds: BopDataset, frame_fix=None, match_tol_m
             if g is None or d > match_tol_m:
                 raise InputError(f"{where}: gt_affine matches no GT instance of scene {scene_id} image {im_id} "
                                  f"(nearest {d:.4g} m away): was this file made on this dataset?", path)
-            R = check_rotation(pred_affine[i][:3, :3], where, path) @ F
+            R = snap_rotation(pred_affine[i][:3, :3], where, path) @ F
             size = check_size(np.abs(F).T @ pred_size[i], where, path)
             t = pred_affine[i][:3, 3]
             if not np.all(np.isfinite(t)):

@@ -45,7 +45,8 @@ import numpy as np
 
 from ..bop.reader import BopDataset
 from ..errors import InputError
-from ..evaluation.predictions import Prediction, check_rotation, check_size
+from ..evaluation.predictions import Prediction, check_size
+from ..frames import snap_rotation
 from .common import ImportReport, nearest_gt
 from .safe_pickle import load_restricted
 
@@ -142,7 +143,7 @@ def _import_file(path: Path, ds: BopDataset, class_names, F, report: ImportRepor
             report.n_expected += 1
             try:
                 R, t, size, _s = split_srt(RTs[i], scales[i])
-                R = check_rotation(R, w, path) @ F
+                R = snap_rotation(R, w, path) @ F
                 size = check_size(np.abs(F).T @ size, w, path)
                 if not np.all(np.isfinite(t)):
                     raise InputError(f"{w}: translation is not finite", path)

@@ -11,7 +11,6 @@ anchor-view and relative-rotation pair rules shared with ``poseforge predict``.
 from .predictions import (
     Prediction,
     RelativePair,
-    check_rotation,
     check_size,
     read_pairs,
     read_predictions,
@@ -27,6 +26,6 @@ from .run import evaluate_file, evaluate_files
 __all__ = [
     "Prediction", "RelativePair", "read_predictions", "write_predictions", "read_pairs", "write_pairs", "PROTOCOLS",
     "evaluate_objaversepose", "evaluate_bop19", "evaluate_relative_rotation", "build_tables", "write_outputs",
-    "draw_plots", "evaluate_file", "evaluate_files", "check_rotation", "check_size", "anchor_views", "anchor_targets",
+    "draw_plots", "evaluate_file", "evaluate_files", "check_size", "anchor_views", "anchor_targets",
     "canonical_pairs", "EvaluationResult", "ObjaversePoseResult", "BopResult", "RelativeRotationResult",
 ]

@@ -18,8 +18,10 @@ Predictions (pose, size, shape of each instance; the ObjaversePose protocol)::
      ]}
 
 A bare list of prediction objects is accepted too. ``R`` must be a rotation
-(‖RᵀR − I‖ ≤ 1e-3, det > 0) and ``size`` positive and finite: anything else is an
-:class:`~pipeline.errors.InputError` naming the file and the prediction, never scored. Without ``inst``, predictions are
+(‖RᵀR − I‖ ≤ 1e-3, det > 0; it is then snapped to the nearest rotation, so float32
+outputs score exactly: :func:`pipeline.frames.snap_rotation`) and ``size`` positive and
+finite: anything else is an :class:`~pipeline.errors.InputError` naming the file and the
+prediction, never scored. Without ``inst``, predictions are
 assigned to GT instances of the same ``obj_id`` greedily by score, each to the nearest
 unassigned instance (translation distance).
 
@@ -41,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..frames import snap_rotation
 from ..io_utils import read_json, write_json
 
 PREDICTIONS_FORMAT = "poseforge.predictions/1"
@@ -72,24 +75,6 @@ class RelativePair:
     time: float = -1.0
 
 
-ORTHONORMAL_TOL = 1e-3
-
-
-def check_rotation(R: np.ndarray, where: str, path: Path | str | None) -> np.ndarray:
-    """``R (3, 3)`` unchanged if it is a rotation (finite, ‖RᵀR − I‖_F ≤ 1e-3, det > 0);
-    otherwise an :class:`InputError` naming ``path`` and ``where`` (the prediction)."""
-    R = np.asarray(R, dtype=np.float64)
-    if not np.all(np.isfinite(R)):
-        raise InputError(f"{where}: R has non-finite values", path)
-    dev = float(np.linalg.norm(R.T @ R - np.eye(3)))
-    if dev > ORTHONORMAL_TOL:
-        raise InputError(f"{where}: R is not orthonormal (|R^T R - I| = {dev:.3g} > {ORTHONORMAL_TOL:g})", path)
-    det = float(np.linalg.det(R))
-    if det <= 0:
-        raise InputError(f"{where}: R is a reflection (det = {det:.3g})", path)
-    return R
-
-
 def check_size(size: np.ndarray, where: str, path: Path | str | None) -> np.ndarray:
     """``size (3,)`` m unchanged if every extent is finite and > 0, else an :class:`InputError`."""
     size = np.asarray(size, dtype=np.float64)
@@ -103,7 +88,7 @@ def _rotation(value: object, where: str, path: Path, ids: str = "") -> np.ndarra
         R = np.asarray(value, dtype=np.float64).reshape(3, 3)
     except (ValueError, TypeError):
         raise InputError(f"{where}: R must be 3x3 or 9 numbers", path) from None
-    return check_rotation(R, f"{where}{ids}", path)
+    return snap_rotation(R, f"{where}{ids}", path)
 
 
 def _vec3(value: object, name: str, where: str, path: Path) -> np.ndarray:

@@ -12,7 +12,6 @@ from ..frames import M_TO_MM
 from ..metrics.vsd import VSD_DELTA_MM
 from .predictions import (
     Prediction,
-    check_rotation,
     file_kind,
     read_pairs_file,
     read_prediction_file,
@@ -56,9 +55,7 @@ def evaluate_file(ds: BopDataset, path: str | Path, protocol: str | None = None,
     if kind == "pairs":
         raise InputError(f"a relative-rotation pairs file cannot be scored with protocol {protocol}", path)
     if kind == "bop_csv":
-        ests = read_results_csv(path)
-        for i, e in enumerate(ests):
-            check_rotation(e.R, f"estimate {i} (scene {e.scene_id} image {e.im_id} obj_id {e.obj_id})", path)
+        ests = read_results_csv(path)  # rotations checked and snapped there
         if protocol == "bop19":
             return method, evaluate_bop19(ds, ests, with_vsd=with_vsd, vsd_delta_mm=vsd_delta_mm)
         # A 6D pose method on the ObjaversePose protocol: no size (IoU fails unless oracle_size).

@@ -20,10 +20,19 @@ coincide within 1e-8 of the scene scale are treated as one: a face of the second
 lying on a face of the first with the same orientation is dropped (else it would count
 twice), and a slab never bounds a line lying on one of its planes. The remaining
 degeneracy -- three distinct planes through one line, as when an edge rests exactly on a
-face -- is re-evaluated with the second box moved by 1e-7 of the scene scale, which
-changes the volume by at most 1e-7 x its surface area. Tests check the volume against
-manifold3d's exact Boolean intersection on random, grid-snapped and nearly aligned
-boxes, and against Monte Carlo.
+face -- is re-evaluated with the second box moved by 1e-9 of the scene scale, which
+changes the volume by at most 1e-9 x its surface area. What is left are the tolerances
+themselves: two nearly identical boxes (a float32 copy of a pose) can be off by ~1e-8 x
+area / volume in IoU (worst seen 1e-7). Tests check the volume against manifold3d's
+exact Boolean intersection on random, grid-snapped and nearly aligned boxes, against
+Monte Carlo, and IoU against scipy's halfspace intersection on float32-rounded poses.
+
+The formulas need rigid poses: they take B's axes for unit, orthogonal face normals.
+Rotations are therefore snapped to the nearest rotation first
+(:func:`pipeline.frames.nearest_rotation`; a no-op for float64 rotations). A float32
+rotation, orthonormal only to ~5e-8, otherwise breaks the cancellation-free forms for
+nearly parallel planes -- ``1 - G = |u|^2 / (1 + |G|)`` holds for unit normals only --
+and a float32 copy of a box scored as low as 0 against itself.
 """
 from __future__ import annotations
 
@@ -31,6 +40,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from ..frames import nearest_rotation
 from ..symmetry import Symmetry, axis_rotation, from_bop, parse_symmetry
 
 # Tolerances in units of the larger box's largest half extent (every point of an
@@ -38,7 +48,11 @@ from ..symmetry import Symmetry, axis_rotation, from_bop, parse_symmetry
 _PARALLEL = 1e-9  # |sin| below which two planes, or a plane and a line, count as parallel
 _COINCIDE = 1e-8  # parallel planes closer than this (over the whole region) coincide
 _TIE = 1e-8  # slack below which a parallel plane passes through a line
-_NUDGE = 1e-7 * np.array([0.5773502691896258, 0.3183098861837907, 0.7522527780636751])
+# The tie re-evaluation moves B by this much: its error is first order in the step
+# (at most 1e-9 x the surface area), and 1e-9 still dwarfs the rounding (~1e-16) that
+# would otherwise decide on which side of the third plane a line falls. (A 1e-7 step put
+# nearly identical boxes, e.g. a float32 pose of the GT, up to 1e-6 off in IoU.)
+_NUDGE = 1e-9 * np.array([0.5773502691896258, 0.3183098861837907, 0.7522527780636751])
 _CHUNK = 512  # pairs per kernel call: its (60, chunk) arrays stay in L2 cache
 
 
@@ -163,8 +177,8 @@ def _intersection_volume_aligned(half_a, half_b, R_ab, c_ab, nudge: bool = False
 
     if nudge:
         return vol
-    # Three distinct planes through one line: evaluated again with B nudged by 1e-7
-    # (scaled units), which changes the volume by at most 1e-7 x its surface area.
+    # Three distinct planes through one line: evaluated again with B nudged by 1e-9
+    # (scaled units), which changes the volume by at most 1e-9 x its surface area.
     tie = (ties & is_line & face[_LF] & face[_LK] & (hi - lo > 0)).any(axis=0)
     if tie.any():
         vol = vol.copy()
@@ -172,14 +186,26 @@ def _intersection_volume_aligned(half_a, half_b, R_ab, c_ab, nudge: bool = False
     return vol
 
 
+def _rigid(T) -> np.ndarray:
+    """Box poses ``(..., 4, 4)`` as float64 with each rotation snapped to the nearest one."""
+    T = np.asarray(T, np.float64)
+    R = nearest_rotation(T[..., :3, :3])
+    if np.array_equal(R, T[..., :3, :3]):
+        return T
+    T = T.copy()
+    T[..., :3, :3] = R
+    return T
+
+
 def box_intersection_volume(size_a, T_a, size_b, T_b) -> np.ndarray:
     """Exact intersection volume of oriented boxes, broadcast over leading dimensions.
 
     ``size_a, size_b: (..., 3)`` full extents; ``T_a, T_b: (..., 4, 4)`` box-centre poses
-    (rigid). Returns ``(...)`` volume in the cube of the input unit.
+    (rigid; rotations are snapped to the nearest rotation, see the module docstring).
+    Returns ``(...)`` volume in the cube of the input unit.
     """
     size_a, size_b = np.asarray(size_a, np.float64), np.asarray(size_b, np.float64)
-    T_a, T_b = np.asarray(T_a, np.float64), np.asarray(T_b, np.float64)
+    T_a, T_b = _rigid(T_a), _rigid(T_b)
     shape = np.broadcast_shapes(size_a.shape[:-1], size_b.shape[:-1], T_a.shape[:-2], T_b.shape[:-2])
     sa = np.broadcast_to(size_a, shape + (3,)).reshape(-1, 3)
     sb = np.broadcast_to(size_b, shape + (3,)).reshape(-1, 3)
@@ -253,6 +279,21 @@ def _box_coset_representatives(group: np.ndarray) -> np.ndarray:
     return np.array(reps)
 
 
+_BOX_FLIPS = np.array([np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])])
+
+
+def _twist_angles(axis: str, R_g: np.ndarray, R_e: np.ndarray) -> np.ndarray:
+    """Angles ``(n, 4)`` radians of the rotations about canonical ``axis`` nearest to
+    ``R_gᵀ R_e F`` for the box's four 180° flips ``F`` (``R_g, R_e: (n, 3, 3)``): where
+    the GT re-posed by the axis symmetry meets the estimate, when it does."""
+    i = "xyz".index(axis)
+    j, k = (i + 1) % 3, (i + 2) % 3
+    Q = (np.swapaxes(R_g, 1, 2) @ R_e)[:, None] @ _BOX_FLIPS[None]  # (n, 4, 3, 3)
+    # The (j, k) block of a rotation about the axis is [[c, -s], [s, c]]: the angle of the
+    # nearest 2D rotation to Q's block.
+    return np.arctan2(Q[..., k, j] - Q[..., j, k], Q[..., j, j] + Q[..., k, k])
+
+
 def iou_3d_symmetric_batch(
     size_e, T_e, size_g, T_g, symmetry: str | Symmetry | Mapping | None = None
 ) -> np.ndarray:
@@ -266,15 +307,18 @@ def iou_3d_symmetric_batch(
       onto itself are skipped);
     * one continuous axis (cone, cylinder): the maximum over rotations about that axis,
       found by a 5° scan of the 180° period followed by six 4x local refinements (final
-      spacing 0.0012°, 2.1e-5 rad; 90 IoU evaluations per pair). IoU is Lipschitz in the
+      spacing 0.0012°, 2.1e-5 rad; 94 IoU evaluations per pair). IoU is Lipschitz in the
       angle with constant ``L <= 2 * area(box_g) * r / max(vol)`` (``r``: half-diagonal;
       about 12 for a 6x12x6 cm can), so the result is within ``L * 1.1e-5`` (~1e-4) of the
-      maximum of the basin the scan found; tests check it against a dense 0.05° scan;
+      maximum of the basin the scan found; tests check it against a dense 0.05° scan.
+      The scan also tries the estimate's own twist about the axis (one angle for each of
+      the box's 180° flips), so an estimate that is the GT turned about its axis scores
+      exactly, not within the scan's resolution;
     * ``sphere``: every rotation is a symmetry; the GT box is oriented like the estimate
       (best of the 24 axis permutations), exact when the GT box is a cube.
     """
     size_e, size_g = np.asarray(size_e, np.float64), np.asarray(size_g, np.float64)
-    T_e, T_g = np.asarray(T_e, np.float64), np.asarray(T_g, np.float64)
+    T_e, T_g = _rigid(T_e), _rigid(T_g)  # once here, not in each of the group's evaluations
     if isinstance(symmetry, Mapping) and any(k.startswith("symmetries_") or k == "diameter" for k in symmetry):
         sym = from_bop(symmetry)
     else:
@@ -298,7 +342,8 @@ def iou_3d_symmetric_batch(
         return best
     axis = cont[0]
     n = len(size_e)
-    angles = np.tile(np.arange(CONTINUOUS_COARSE_STEPS) * (np.pi / CONTINUOUS_COARSE_STEPS), (n, 1))
+    coarse = np.tile(np.arange(CONTINUOUS_COARSE_STEPS) * (np.pi / CONTINUOUS_COARSE_STEPS), (n, 1))
+    angles = np.concatenate([coarse, _twist_angles(axis, T_g[:, :3, :3], T_e[:, :3, :3])], axis=1)
     spacing = np.pi / CONTINUOUS_COARSE_STEPS
     best_val = np.full(n, -1.0)
     best_ang = np.zeros(n)

@@ -242,12 +242,20 @@ def mspd(R_e, t_e, R_g, t_g, K, pts, syms: SymmetryLike = None) -> float:
     return float(mspd_batch(R_e, t_e, R_g, t_g, K, pts, syms)[0])
 
 
-def _angle_between_rotations(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Geodesic angle (degrees) between rotations ``(..., 3, 3)``; the cosine is clipped to
-    [-1, 1], so rounding never yields NaN (NaN inputs stay NaN)."""
-    tr = np.einsum("...ij,...ij->...", A, B)  # trace(A^T B)
-    cos = np.clip((tr - 1.0) / 2.0, -1.0, 1.0)
-    return np.degrees(np.arccos(cos))
+def angle_between_rotations(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Geodesic angle ``(...)`` in degrees, in [0, 180], between rotations ``A, B (..., 3, 3)``:
+    the angle of ``M = Aᵀ B`` as ``atan2(sin, cos)``, ``sin`` from the skew part
+    (``M - Mᵀ = 2 sin θ [axis]ₓ``) and ``cos = (tr M - 1) / 2``.
+
+    Accurate everywhere, unlike ``arccos`` of the trace, whose slope is infinite at 0° and
+    180°: there a float32 rotation (orthonormal to ~5e-8) reads 0.012° off its float64
+    self, here ~3e-6°. NaN inputs stay NaN.
+    """
+    M = np.swapaxes(np.asarray(A, dtype=np.float64), -1, -2) @ np.asarray(B, dtype=np.float64)
+    sin2 = np.sqrt((M[..., 2, 1] - M[..., 1, 2]) ** 2 + (M[..., 0, 2] - M[..., 2, 0]) ** 2
+                   + (M[..., 1, 0] - M[..., 0, 1]) ** 2)  # 2 sin θ
+    cos2 = M[..., 0, 0] + M[..., 1, 1] + M[..., 2, 2] - 1.0  # 2 cos θ
+    return np.degrees(np.arctan2(sin2, cos2))
 
 
 def _angle_between_vectors(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -283,7 +291,7 @@ def rotation_error_batch(R_e, R_g, symmetry: SymmetryLike = None, max_step: floa
         a_e = R_e @ axis
         axis_errs = [_angle_between_vectors(a_e, R_g @ (F @ axis)) for F in group]
         return np.min(axis_errs, axis=0)
-    errs = _angle_between_rotations(R_e[:, None], R_g[:, None] @ group[None])
+    errs = angle_between_rotations(R_e[:, None], R_g[:, None] @ group[None])
     return errs.min(axis=1)
 
 
