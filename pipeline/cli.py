@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "pipeline.commands.ingest",
     "pipeline.commands.annotate",
     "pipeline.commands.align",
+    "pipeline.commands.review_sheet",
     "pipeline.commands.render",
     "pipeline.commands.validate",
     "pipeline.commands.predict",
