@@ -403,7 +403,8 @@ def test_panel_summary(catalog):
     assert str(info.progress) == "1 / 3 reviewed (1 / 3 in filter)"
     assert list(info.to_dict()) == ["position", "progress", "filter", "record", "dirty_count", "category", "symmetry",
                                     "pending", "dirty", "size", "scale", "provenance", "warnings", "reviewed",
-                                    "changed_on_disk"]
+                                    "changed_on_disk", "confidence", "frame"]
+    assert info.confidence == "0.00" and info.frame == "auto"  # a catalog without orientation figures
     assert info.to_dict()["pending"] == info.pending
     empty = review.panel_summary(review.ReviewSession(catalog.root, review.RecordFilter(category="no-such-category")))
     assert empty.record is None and empty.pending == [] and not empty.dirty

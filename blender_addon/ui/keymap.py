@@ -22,6 +22,7 @@ SHORTCUTS = [
     ("poseforge.recentre", "C", {"ctrl": True, "alt": True}, {}, "re-centre on the box centre"),
     ("poseforge.propose", "P", {"ctrl": True, "alt": True}, {}, "rerun the automatic proposal"),
     ("poseforge.accept", "A", {"ctrl": True, "alt": True}, {}, "accept pose and symmetry as they are"),
+    ("poseforge.same_as_exemplar", "E", {"ctrl": True, "alt": True}, {}, "same frame as the category's exemplar"),
     ("poseforge.revert", "R", {"ctrl": True, "alt": True}, {}, "revert unsaved edits"),
     ("poseforge.save", "S", {"ctrl": True, "alt": True}, {"and_next": False}, "save"),
     ("poseforge.save", "RET", {"ctrl": True, "alt": True}, {"and_next": True}, "save and go to the next model"),

@@ -12,7 +12,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 
 from pipeline.errors import PoseforgeError
 from pipeline.review.filters import RecordFilter
-from pipeline.review.pending import category_size_target, propose_edit
+from pipeline.review.pending import category_size_target, exemplar_edit, propose_edit
 from pipeline.symmetry import SymmetryError, parse_symmetry
 
 from ..catalog_import import CatalogImportError
@@ -227,6 +227,70 @@ class POSEFORGE_OT_propose(_SessionOperator, bpy.types.Operator):
         self.report({"INFO"}, "; ".join(proposal.describe(session.current)) or "the proposal equals the saved frame")
 
 
+class POSEFORGE_OT_same_as_exemplar(_SessionOperator, bpy.types.Operator):
+    """Give the model the frame and symmetry of its category's reviewed exemplar (pending until saved)"""
+
+    bl_idname = "poseforge.same_as_exemplar"
+    bl_label = "Same frame as exemplar"
+
+    def run(self, context, session):
+        rid = state.sync_from_object(context.scene)
+        if rid is None:
+            raise PoseforgeError("no model loaded")
+        match = exemplar_edit(session.root, rid)
+        session.pending[rid] = match.edit
+        obj = state.review_object(context.scene)
+        if obj is not None:
+            state.show_delta(obj, match.edit.delta)
+        self.report({"INFO"}, f"frame of {match.exemplar} (residual {match.residual:.3f}, "
+                              f"confidence {match.confidence:.2f}); save to keep it")
+
+
+def current_category(session) -> str:
+    """The current model's category (else the filter's): what the category operators act on."""
+    category = (session.current.category if session.current is not None else None) or session.filter.category
+    if not category:
+        raise PoseforgeError("the current model has no category")
+    return category
+
+
+class POSEFORGE_OT_align_category(_SessionOperator, bpy.types.Operator):
+    """Give every unreviewed model of this category the frame of its reviewed exemplar (poseforge align), then walk them least confident first"""
+
+    bl_idname = "poseforge.align_category"
+    bl_label = "Align category"
+    bl_options = {"REGISTER"}
+
+    def run(self, context, session):
+        state.sync_from_object(context.scene)
+        category = current_category(session)
+        report = session.align_category(category)
+        state.load_current(context.scene)
+        self.report({"WARNING"} if report.count("failed") or report.count("skipped") else {"INFO"},
+                    f"{category}: {report.summary()}" + (f", {report.count('skipped')} with unsaved edits skipped"
+                                                         if report.count("skipped") else ""))
+
+
+class POSEFORGE_OT_accept_category(_SessionOperator, bpy.types.Operator):
+    """Save every unreviewed model of this category as it is shown (unsaved edits included): a person's review"""
+
+    bl_idname = "poseforge.accept_category"
+    bl_label = "Accept all in category"
+    bl_options = {"REGISTER"}
+
+    def run(self, context, session):
+        state.sync_from_object(context.scene)
+        category = current_category(session)
+        result = session.accept_category(category)
+        state.load_current(context.scene)
+        text = f"{category}: {len(result.saved)} accepted; {session.progress()}"
+        if result.skipped:
+            self.report({"WARNING"}, text + f"; {len(result.skipped)} skipped: "
+                        + "; ".join(f"{rid}: {why}" for rid, why in result.skipped.items()))
+        else:
+            self.report({"INFO"}, text)
+
+
 class POSEFORGE_OT_revert(_SessionOperator, bpy.types.Operator):
     """Drop the unsaved edits of this model"""
 
@@ -276,5 +340,6 @@ class POSEFORGE_OT_save(_SessionOperator, bpy.types.Operator):
 CLASSES = (
     POSEFORGE_OT_open_catalog, POSEFORGE_OT_apply_filter, POSEFORGE_OT_step, POSEFORGE_OT_rotate,
     POSEFORGE_OT_flip_forward, POSEFORGE_OT_recentre, POSEFORGE_OT_set_scale, POSEFORGE_OT_set_symmetry,
-    POSEFORGE_OT_accept, POSEFORGE_OT_propose, POSEFORGE_OT_revert, POSEFORGE_OT_reload, POSEFORGE_OT_save,
+    POSEFORGE_OT_accept, POSEFORGE_OT_propose, POSEFORGE_OT_same_as_exemplar, POSEFORGE_OT_align_category,
+    POSEFORGE_OT_accept_category, POSEFORGE_OT_revert, POSEFORGE_OT_reload, POSEFORGE_OT_save,
 )

@@ -63,6 +63,7 @@ class POSEFORGE_PT_review(_Panel, bpy.types.Panel):
         box = layout.box()
         box.label(text=info.record, icon="CHECKMARK" if info.reviewed else "OBJECT_DATA")
         box.label(text=f"Category: {info.category}")
+        box.label(text=f"Confidence {info.confidence}  ·  frame: {info.frame}")
         box.label(text=f"Size: {info.size}")
         box.label(text=f"Scale: {info.scale}  ·  {info.provenance}")
         for w in info.warnings:
@@ -88,6 +89,12 @@ class POSEFORGE_PT_review(_Panel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("poseforge.accept", icon="CHECKMARK")
         row.operator("poseforge.revert", icon="LOOP_BACK")
+        layout.operator("poseforge.same_as_exemplar", icon="DUPLICATE")
+        cat = layout.box()
+        cat.label(text=f"Category {info.category}", icon="OUTLINER_COLLECTION")
+        row = cat.row(align=True)
+        row.operator("poseforge.align_category", icon="SNAP_ON")
+        row.operator("poseforge.accept_category", icon="CHECKBOX_HLT")
 
 
 class POSEFORGE_PT_frame(_ModelPanel, bpy.types.Panel):

@@ -36,8 +36,8 @@ from ..frames import make_similarity, similarity_scale
 from ..symmetry import AXES, parse_symmetry
 
 __all__ = [
-    "SIZE_MEASURES", "PendingEdit", "apply_arguments", "apply_delta", "box_of", "category_size_target",
-    "flip_forward_delta", "propose_edit", "quarter_turn", "recentre_delta", "rescale_delta", "rotate_delta",
+    "SIZE_MEASURES", "ExemplarMatch", "PendingEdit", "apply_arguments", "apply_delta", "box_of",
+    "category_size_target", "exemplar_edit", "flip_forward_delta", "propose_edit", "quarter_turn", "recentre_delta", "rescale_delta", "rotate_delta",
     "size_measure",
 ]
 
@@ -306,6 +306,46 @@ def propose_edit(catalog_root: str | Path, record_id: str, tol: float = 0.01) ->
     edit = PendingEdit(delta=np.asarray(proposal.T, dtype=np.float64))
     edit.set_symmetry(proposal.symmetry)  # the label is in the proposed frame
     return edit
+
+
+@dataclass(frozen=True)
+class ExemplarMatch:
+    """"Same frame as the exemplar" for one record (:func:`exemplar_edit`): the pending
+    ``edit`` (the rotation onto the nearest reviewed member of its category, that member's
+    symmetry label), the ``exemplar`` id, the registration's ``residual`` and
+    ``confidence`` (:class:`pipeline.assets.align.Registration`)."""
+
+    edit: PendingEdit
+    exemplar: str
+    residual: float
+    confidence: float
+
+
+def exemplar_edit(catalog_root: str | Path, record_id: str) -> ExemplarMatch:
+    """The frame and label of the nearest reviewed member of the record's category
+    (:func:`pipeline.assets.align.best_registration` of the saved canonical models), as a
+    pending edit; what ``poseforge align`` would save, left for the person to check and
+    save. Raises :class:`InputError` when the category has no other reviewed member."""
+    from ..assets.align import (
+        ShapeSamples,
+        best_registration,
+        canonical_mesh,
+        category_key,
+        exemplars_by_category,
+    )
+    from ..assets.catalog import CATALOG_FILE
+
+    catalog = Catalog.load(Path(catalog_root))
+    record = catalog.get(record_id)
+    members = exemplars_by_category(catalog).get(category_key(record.category) or "", [])
+    exemplars = [(e, ShapeSamples.of_mesh(canonical_mesh(catalog, e))) for e in members if e.id != record_id]
+    if not exemplars:
+        raise InputError(f"record {record_id}: no other reviewed member of category {record.category!r} to take the "
+                         "frame from (review one first)", catalog.root / CATALOG_FILE)
+    exemplar, reg = best_registration(ShapeSamples.of_mesh(canonical_mesh(catalog, record)), exemplars)
+    edit = PendingEdit(delta=make_similarity(reg.R))
+    edit.set_symmetry(exemplar.symmetry)  # the exemplar's label, in the frame now shown
+    return ExemplarMatch(edit=edit, exemplar=exemplar.id, residual=reg.residual, confidence=reg.confidence)
 
 
 def category_size_target(record: CatalogRecord) -> float | None:

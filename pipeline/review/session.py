@@ -14,6 +14,7 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,9 +23,12 @@ from ..assets.edits import apply_edit
 from ..errors import InputError, PoseforgeError
 from ..io_utils import sha256_file
 from ..symmetry import parse_symmetry
-from .filters import Progress, RecordFilter, is_reviewed, progress, warning_text
+from .filters import Progress, RecordFilter, is_reviewed, progress, review_confidence, warning_text
 from .overlay import size_text
 from .pending import PendingEdit, apply_arguments
+
+if TYPE_CHECKING:  # align (and its scipy) is imported when a category is aligned
+    from ..assets.align import AlignReport
 
 #: Files of a catalog model whose change on disk blocks an unforced save.
 MODEL_FILES = ("model.glb", "model.ply")
@@ -96,6 +100,15 @@ def disk_state(catalog_root: str | Path, record_id: str) -> DiskState:
 
 class ChangedOnDiskError(PoseforgeError):
     """A save would overwrite a model that changed on disk since it was loaded."""
+
+
+@dataclass(frozen=True)
+class CategoryAccept:
+    """What :meth:`ReviewSession.accept_category` did: ids ``saved`` and ids ``skipped``
+    (id → why)."""
+
+    saved: list[str]
+    skipped: dict[str, str]
 
 
 
@@ -227,6 +240,49 @@ class ReviewSession:
         self.loaded[record_id] = disk_state(self.root, record_id)
         return saved if saved is not None else self.catalog.get(record_id)
 
+    # --- a whole category -------------------------------------------------------------
+    def category_ids(self, category: str) -> list[str]:
+        """Records of ``category`` (case-insensitive), in catalog order."""
+        return [r.id for r in self.catalog if (r.category or "").lower() == category.lower()]
+
+    def align_category(self, category: str) -> AlignReport:
+        """``poseforge align`` on the category's records
+        (:func:`pipeline.assets.align.align_catalog`), except those with unsaved edits here
+        (an edit is relative to the frame it was made on: they are reported ``skipped``);
+        then the walk is sorted again by the new confidences and starts again at its
+        first (least confident) record."""
+        from ..assets.align import AlignResult, align_catalog
+
+        dirty = set(self.dirty_ids())
+        ids = [rid for rid in self.category_ids(category) if rid not in dirty]
+        report = align_catalog(self.root, ids=ids)
+        report.results += [AlignResult(rid, "skipped", category, reason="unsaved edits in the review")
+                           for rid in self.category_ids(category) if rid in dirty]
+        self.catalog = Catalog.load(self.root)
+        for result in report.results:  # our own writes are no change on disk to warn about
+            if result.status == "aligned" and result.record_id in self.loaded:
+                self.loaded[result.record_id] = disk_state(self.root, result.record_id)
+        self.set_filter(self.filter)
+        self.index = 0
+        return report
+
+    def accept_category(self, category: str, apply: Callable[..., CatalogRecord] | None = None) -> CategoryAccept:
+        """Save every unreviewed record of ``category`` as a person's review: its unsaved
+        edit if it has one, else its frame and label as they are ("accept"). A record that
+        changed on disk since it was loaded, or cannot be saved, is left as it is and
+        listed in ``skipped`` with the reason; the rest go on."""
+        saved, skipped = [], {}
+        for rid in self.category_ids(category):
+            if is_reviewed(self.catalog.get(rid)):
+                continue
+            self.edit(rid).accepted = True
+            try:
+                self.save(rid, apply=apply)
+                saved.append(rid)
+            except PoseforgeError as e:
+                skipped[rid] = str(e)
+        return CategoryAccept(saved=saved, skipped=skipped)
+
     # --- persistence (the UI autosaves this in the extension's user folder) ----------
     def to_dict(self) -> dict:
         return {
@@ -254,7 +310,7 @@ class ReviewSession:
 
 #: :class:`PanelSummary` fields that describe the current record (absent without one).
 _RECORD_FIELDS = ("category", "symmetry", "pending", "dirty", "size", "scale", "provenance", "warnings",
-                  "reviewed", "changed_on_disk")
+                  "reviewed", "changed_on_disk", "confidence", "frame")
 
 
 @dataclass(frozen=True)
@@ -266,7 +322,9 @@ class PanelSummary:
     unsaved edits) are always set; the rest describe the current record: ``category``,
     ``symmetry`` (saved label), ``pending`` (lines of the unsaved edit), ``dirty``,
     ``size`` (saved extents), ``scale`` (method), ``provenance``, ``warnings``,
-    ``reviewed``, ``changed_on_disk`` (file names; empty unless checked).
+    ``reviewed``, ``changed_on_disk`` (file names; empty unless checked), ``confidence``
+    (:func:`~.filters.review_confidence`, the walk's order) and ``frame`` (where the
+    frame comes from: ``"aligned to <exemplar> (residual r)"``, ``"stability"`` ...).
     """
 
     position: str
@@ -284,6 +342,8 @@ class PanelSummary:
     warnings: list[str] = field(default_factory=list)
     reviewed: bool = False
     changed_on_disk: list[str] = field(default_factory=list)
+    confidence: str = ""
+    frame: str = ""
 
     def to_dict(self) -> dict:
         """The summary as a dict; without a current record only its first five keys."""
@@ -324,4 +384,16 @@ def panel_summary(session: ReviewSession, check_disk: bool = False,
         warnings=[warning_text(w) for w in (record.warnings or [])],
         reviewed=is_reviewed(record),
         changed_on_disk=session.changed_on_disk(record.id) if check_disk else [],
+        confidence=f"{review_confidence(record):.2f}",
+        frame=frame_text(record),
     )
+
+
+def frame_text(record: CatalogRecord) -> str:
+    """Where the record's frame comes from, as the panel says it."""
+    o = record.orientation or {}
+    source = str(o.get("up_source") or (record.provenance or {}).get("pose", "?"))
+    if o.get("exemplar"):
+        residual = o.get("residual")
+        return f"{source} to {o['exemplar']}" + (f" (residual {residual:.3f})" if isinstance(residual, (int, float)) else "")
+    return source
