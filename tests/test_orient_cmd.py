@@ -32,7 +32,19 @@ for line in sys.stdin:
         log.write(json.dumps({"end": True, "pid": os.getpid()}) + "\n"); log.flush()
         break
     m = trimesh.load(req["model_path"], force="mesh")
-    log.write(json.dumps({"pid": os.getpid(), "req": req, "extents": list(m.extents),
+    views = {}
+    for v in req["views"]:  # what a vision model sees, and where the model projects in it
+        import numpy as np
+        from PIL import Image
+        img = np.asarray(Image.open(v["path"]).convert("RGB")).astype(int)
+        grey = (img[..., 0] == img[..., 1]) & (img[..., 1] == img[..., 2]) & (img[..., 0] > 40)
+        ys, xs = np.nonzero(grey)
+        T = np.linalg.inv(np.array(v["T_world_cam"]))
+        p = m.vertices @ T[:3, :3].T + T[:3, 3]
+        uv = p[:, :2] / p[:, 2:] @ np.array(v["K"])[:2, :2].T + np.array(v["K"])[:2, 2]
+        views[v["name"]] = {"shape": list(img.shape), "silhouette": [int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())],
+                            "projected": [float(uv[:, 0].min()), float(uv[:, 1].min()), float(uv[:, 0].max()), float(uv[:, 1].max())]}
+    log.write(json.dumps({"pid": os.getpid(), "req": req, "extents": list(m.extents), "views": views,
                           "centre": list(m.bounds.mean(axis=0))}) + "\n"); log.flush()
     name = os.path.basename(req["source_path"])
     if "crash" in name:
@@ -79,7 +91,14 @@ def test_orient_cmd_reframes_models_in_one_long_lived_process(tmp_path, setup, c
     assert len({e["pid"] for e in entries}) == 1  # one process for the whole batch (workers default to 1)
     for e in requests:
         req = e["req"]
-        assert req["type"] == "model" and req["frame"].startswith("+x forward, +y up") and req["views"] == []
+        assert req["type"] == "model" and req["frame"].startswith("+x forward, +y up")
+        # rendered views of the model it is shown: the silhouettes are where its vertices project
+        assert [v["name"] for v in req["views"]] == ["front", "side", "top"]
+        for name, seen in e["views"].items():
+            assert seen["shape"] == [256, 256, 3]
+            assert np.allclose(seen["silhouette"], seen["projected"], atol=1.0), (name, seen)
+        x0, y0, x1, y1 = e["views"]["front"]["silhouette"]  # from +x: z across, y up (nearly orthographic)
+        assert (x1 - x0) / (y1 - y0) == pytest.approx(e["extents"][2] / e["extents"][1], rel=0.08)
         assert 0.0 <= req["proposal"]["up_confidence"] <= 1.0
         # the model it was shown: the geometric proposal's frame, in metres, box-centred
         g = geo.get(req["id"])

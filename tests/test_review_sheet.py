@@ -8,6 +8,7 @@ import pytest
 import trimesh
 from PIL import Image
 
+from pipeline import model_views
 from pipeline.assets.catalog import Catalog, CatalogRecord
 from pipeline.assets.export import extents_and_diameter, write_model_files
 from pipeline.cli import main as poseforge
@@ -38,7 +39,7 @@ def mask_box(mask) -> tuple[int, int, int, int]:
 
 def test_views_match_the_geometry():
     mesh = posed_mesh()
-    views = {rv.view.name: rv for rv in sheet.render_views(mesh, size=200)}
+    views = {rv.view.name: rv for rv in model_views.render_views(mesh, size=200)}
     assert set(views) == {"front", "side", "top"}
     ext = np.ptp(mesh.vertices, axis=0)
     for name, (h_axis, v_axis) in {"front": (2, 1), "side": (0, 1), "top": (2, 0)}.items():
@@ -51,7 +52,7 @@ def test_views_match_the_geometry():
         assert w / h == pytest.approx(ext[h_axis] / ext[v_axis], rel=0.06), name  # nearly orthographic
         # the axes are drawn: pure red / green / blue pixels, the model stays grey
         img = rv.image.astype(int)
-        for k, rgb in enumerate(sheet.AXIS_RGB):
+        for k, rgb in enumerate(model_views.AXIS_RGB):
             assert np.all(img == rgb, axis=-1).sum() > 10, (name, k)
         grey = (img[..., 0] == img[..., 1]) & (img[..., 1] == img[..., 2])
         assert grey[rv.mask].mean() > 0.9
@@ -92,7 +93,7 @@ def test_sheet_png_rows_least_confident_first_and_views_against_the_size(tmp_pat
     assert report.pages["crate <&>"] == ["crate.png"]
     png = np.asarray(Image.open(tmp_path / "sheets" / "crate.png").convert("RGB")).astype(int)
     assert png.shape[1] == 3 * 120 + sheet.TEXT_WIDTH
-    grey = (png[..., 0] == png[..., 1]) & (png[..., 1] == png[..., 2]) & (png[..., 0] != sheet.BACKGROUND[0])
+    grey = (png[..., 0] == png[..., 1]) & (png[..., 1] == png[..., 2]) & (png[..., 0] != model_views.BACKGROUND[0])
     for row in rows:
         rec = cat.get(row.record_id)
         x0, y0 = row.tiles["front"]

@@ -8,9 +8,16 @@ For each model poseforge writes one line to its stdin::
     {"type": "model", "id": "duck-3a39d734", "source_path": "...", "category": "duck" | null,
      "model_path": "/tmp/.../model.glb",   # textured GLB in the geometric proposal's frame, metres
      "frame": "+x forward, +y up, origin at the bounding-box centre, metres (glTF axes)",
-     "views": [],                           # rendered views: not produced (render them from model_path)
+     "views": [{"name": "front", "path": "/tmp/.../front.png", "K": [[...]], "T_world_cam": [[...]]},
+               {"name": "side", ...}, {"name": "top", ...}],
      "proposal": {"up": [0, 1, 0], "forward": [1, 0, 0], "up_confidence": 0.4,
                   "forward_confidence": 0.2, "forward_sign_guess": true}}
+
+``views`` are 256 x 256 PNG renders of that model (:func:`pipeline.model_views.write_view_pngs`:
+ray cast, shaded, the proposal's axes drawn: red +x, green +y, blue +z) from the front (+x),
+the side (+z) and the top (+y), with each camera (``K`` px, ``T_world_cam`` in the frame of
+``model_path``, metres, OpenCV axes), so a vision model can judge them; the files exist
+until the reply is read.
 
 and reads one line back, in the frame of ``model_path``::
 
@@ -36,6 +43,8 @@ from ..errors import InputError, PoseforgeError
 from ..subprocess_jsonl import JsonLinesProcess
 from .canonicalize import CanonicalProposal, reframe
 
+#: Pixels (square) of the rendered views sent with every request.
+VIEW_SIZE = 256
 #: The frame ``model_path`` is written in (sent with every request).
 FRAME_TEXT = "+x forward, +y up, origin at the bounding-box centre, metres (glTF axes)"
 
@@ -64,11 +73,12 @@ atexit.register(close_proposers)
 
 
 def orient_request(record_id: str, source_path: str, category: str | None, model_path: str,
-                   prop: CanonicalProposal) -> dict:
-    """The request line for one model (see the module docstring)."""
+                   prop: CanonicalProposal, views: list[dict] | None = None) -> dict:
+    """The request line for one model (see the module docstring); ``views``: the rendered
+    views (:func:`pipeline.model_views.write_view_pngs`)."""
     sc = prop.scores
     return {"type": "model", "id": record_id, "source_path": str(source_path), "category": category,
-            "model_path": str(model_path), "frame": FRAME_TEXT, "views": [],
+            "model_path": str(model_path), "frame": FRAME_TEXT, "views": list(views or []),
             "proposal": {"up": [0.0, 1.0, 0.0], "forward": [1.0, 0.0, 0.0],
                          "up_confidence": float(sc.get("up_confidence", 0.0)),
                          "forward_confidence": float(sc.get("forward_confidence", 0.0)),
@@ -97,15 +107,19 @@ def refine_with_orient_cmd(prop: CanonicalProposal, loaded, options, *, record_i
     return the re-framed proposal, or ``prop`` with a warning when the proposer fails
     for this model. A proposer that cannot start, exits or times out raises
     :class:`pipeline.errors.PoseforgeError` (this model fails, naming the command)."""
+    from ..model_views import write_view_pngs
     from .export import transform_parts, write_glb
+    from .loading import join_parts
 
     T_metric = np.diag([scale_factor] * 3 + [1.0]) @ np.asarray(prop.T, dtype=np.float64)
     with tempfile.TemporaryDirectory(prefix="poseforge-orient-") as tmp:
         glb = Path(tmp) / "model.glb"
-        write_glb(glb, transform_parts(loaded.parts, T_metric))
+        parts = transform_parts(loaded.parts, T_metric)
+        write_glb(glb, parts)
+        views = write_view_pngs(join_parts(parts), tmp, size=VIEW_SIZE)
         try:
             proc = proposer(options.orient_cmd, options.orient_timeout_s)
-            reply = proc.ask(orient_request(record_id, loaded.path, category, str(glb), prop))
+            reply = proc.ask(orient_request(record_id, loaded.path, category, str(glb), prop, views))
         except PoseforgeError as e:  # this model fails; the failure line names the command
             raise InputError(f"{e.problem} (--orient-cmd {options.orient_cmd!r})", loaded.path) from None
     try:

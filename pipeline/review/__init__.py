@@ -16,8 +16,9 @@ One module per concern:
 * :mod:`.session` — on-disk change detection (:class:`DiskState`) and the session
   (:class:`ReviewSession`: walk, edit, save, align or accept a whole category;
   :func:`panel_summary` → :class:`PanelSummary`);
-* :mod:`.sheet` — review sheets (front / side / top views per category, PNG + HTML; not
-  re-exported: it needs the ray caster and PIL, which the Blender extension does not);
+* :mod:`.sheet` — review sheets (front / side / top views per category,
+  :mod:`pipeline.model_views`; PNG + HTML; not re-exported: it needs the ray caster and
+  PIL, which the Blender extension does not have);
 * :mod:`.overlay` — overlay geometry: :func:`overlay_geometry` builds, as plain arrays in
   Blender axes, what the viewport overlay draws;
 * :mod:`.ring` — the benchmark camera ring, computed by the planner itself
