@@ -34,7 +34,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from heldout_categories import CATEGORIES, TALL, canonical_base, heldout_item, make_member, up_is_right
+from heldout_categories import (
+    CATEGORIES,
+    TALL,
+    canonical_base,
+    heldout_item,
+    make_member,
+    up_is_right,
+)
 from heldout_meshes import pybullet_data_path
 
 from pipeline.assets import align
@@ -108,6 +115,7 @@ def align_table(root: Path, truth: dict, exemplars: dict) -> list[dict]:
                      "fail_residual": [round(float(v), 3) for v in res_a[~ok]],
                      "fail_confidence": [round(float(v), 2) for v in conf_a[~ok]],
                      "min_ok_confidence": float(conf_a[ok].min()) if ok.any() else None,
+                     "flagged_ok": int((ok & (conf_a < align.LOW_CONFIDENCE)).sum()),
                      "median_residual": float(np.median(res_a))})
     rows.append({"seconds_per_model": seconds / n_aligned})
     return rows
@@ -179,8 +187,11 @@ def main() -> int:
         least = "-" if r["min_ok_confidence"] is None else f"{r['min_ok_confidence']:.2f}"
         print(f"{r['category']:10s} {r['within']:>3d} / {r['n']:<2d} {r['median_deg']:6.1f}° {r['worst_deg']:6.1f}°  "
               f"{fails:34s} {least}")
+    flagged_fail = sum(sum(c < align.LOW_CONFIDENCE for c in r["fail_confidence"]) for r in per_cat)
     print(f"{'all':10s} {within:>3d} / {total:<2d} ({100.0 * within / max(total, 1):.1f} %); "
           f"{rows[-1]['seconds_per_model']:.2f} s per aligned model")
+    print(f"flagged (confidence < {align.LOW_CONFIDENCE}): {flagged_fail} of {total - within} failures, "
+          f"{sum(r['flagged_ok'] for r in per_cat)} of {within} successes")
     print("\nup on tall categories (right within 10 deg), random rotations unless declared")
     print(f"{'category':10s} {'no prior':>9s} {'prior':>9s} {'declared y':>11s}  confidence when wrong (prior)")
     for r in ups:

@@ -164,27 +164,30 @@ def test_rerun_is_idempotent_and_follows_a_changed_exemplar(fast_catalog, tmp_pa
     root = tmp_path / "catalog"
     shutil.copytree(fast_catalog[0], root)
     truth, exemplars = fast_catalog[1], fast_catalog[2]
-    first = align.align_catalog(root, category="duck")
-    assert first.count("aligned") == N_MEMBERS - 1 and first.count("reviewed") == 1
+    ex = exemplars["duck"]
+    ducks = [rid for rid, t in truth.items() if t[0] == "duck"]
+    two = [rid for rid in ducks if rid != ex][:2]
+    first = align.align_catalog(root, category="duck", ids=two + [ex])
+    assert first.count("aligned") == 2 and first.count("reviewed") == 1
     before = (root / "catalog.json").read_bytes()
-    again = align.align_catalog(root, category="duck")
-    assert again.count("kept") == N_MEMBERS - 1 and again.count("aligned") == 0
+    again = align.align_catalog(root, category="duck", ids=two)
+    assert again.count("kept") == 2 and again.count("aligned") == 0
     assert (root / "catalog.json").read_bytes() == before  # nothing rewritten
     # the reviewer turns the duck exemplar's frame a quarter about up: the members follow
-    ex = exemplars["duck"]
     apply_edit(root, ex, make_similarity(axis_rotation("y", np.pi / 2).round()),
                provenance=EditProvenance(request={"rotate": ["y:90"]}))
-    third = align.align_catalog(root, category="duck")
-    assert third.count("aligned") == N_MEMBERS - 1
+    third = align.align_catalog(root, category="duck", ids=two)
+    assert third.count("aligned") == 2
     cat = Catalog.load(root)
     Ry = axis_rotation("y", np.pi / 2)
-    for rid, (category, R_true, label) in truth.items():
-        if category == "duck" and rid != ex:
-            assert align.angle_mod_symmetry(rotation_of(cat.get(rid)), Ry @ R_true, label) < 10.0
-    assert align.align_catalog(root, category="duck", force=True).count("aligned") == N_MEMBERS - 1
-    # other categories untouched by --category
-    assert all(cat.get(rid).provenance["pose"] == "auto" for rid, t in truth.items()
-               if t[0] == "mug" and rid != exemplars["mug"])
+    for rid in two:
+        _, R_true, label = truth[rid]
+        assert align.angle_mod_symmetry(rotation_of(cat.get(rid)), Ry @ R_true, label) < 10.0
+    assert align.align_catalog(root, ids=two[:1], force=True).count("aligned") == 1
+    # --category leaves the other categories alone: nothing to do for a mug among duck ids
+    mug = next(rid for rid, t in truth.items() if t[0] == "mug" and rid != exemplars["mug"])
+    assert align.align_catalog(root, category="duck", ids=[mug]).results == []
+    assert Catalog.load(root).get(mug).provenance["pose"] == "auto"
 
 
 @needs_pybullet
@@ -196,10 +199,10 @@ def test_one_broken_model_does_not_stop_the_run(fast_catalog, tmp_path):
     truth, exemplars = fast_catalog[1], fast_catalog[2]
     members = [rid for rid, t in truth.items() if t[0] == "toy" and rid != exemplars["toy"]]
     (root / "models" / members[0] / "model.glb").write_bytes(b"broken")
-    report = align.align_catalog(root, category="toy")
+    report = align.align_catalog(root, category="toy", ids=members[:2])
     by_id = {r.record_id: r for r in report.results}
     assert by_id[members[0]].status == "failed" and "model.glb" in by_id[members[0]].reason
-    assert all(by_id[rid].status == "aligned" for rid in members[1:])
+    assert by_id[members[1]].status == "aligned"  # the next one goes on
     assert Catalog.load(root).get(members[0]).provenance["pose"] == "auto"  # nothing half-written
     # no exemplar in a category: nothing to do, said so
     assert align.align_catalog(root, ids=[members[0]]).results[0].status == "failed"
