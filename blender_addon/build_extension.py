@@ -53,6 +53,8 @@ try:
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib  # type: ignore
 
+from .batch import MIN_BLENDER_VERSION
+
 ADDON_DIR = Path(__file__).resolve().parent
 REPO = ADDON_DIR.parent
 PURE_DEPENDENCIES = ("trimesh",)
@@ -241,10 +243,25 @@ def zip_folder(folder: Path, path: Path) -> Path:
     return path
 
 
+def blender_version(binary: str) -> tuple[int, ...] | None:
+    """``(major, minor[, patch])`` that ``binary --version`` prints, or ``None``."""
+    try:
+        run = subprocess.run([binary, "--version"], capture_output=True, text=True, timeout=120)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    found = re.search(r"^Blender (\d+)\.(\d+)(?:\.(\d+))?", run.stdout, re.MULTILINE)
+    return tuple(int(g) for g in found.groups() if g is not None) if found else None
+
+
 def find_blender(explicit: str | None = None) -> str | None:
+    """``explicit``, else a ``blender`` on ``PATH`` new enough to build extensions (an
+    older one, e.g. Debian 12's 3.4.1, has no ``--command extension``: the bpy wheel's
+    tool builds instead)."""
     if explicit:
         return explicit
-    return shutil.which("blender")
+    found = shutil.which("blender")
+    version = blender_version(found) if found else None
+    return found if version is not None and version >= MIN_BLENDER_VERSION else None
 
 
 def blender_ext_script() -> Path | None:
