@@ -56,6 +56,31 @@ def test_backends_follow_the_protocol():
         make_backend("slurm", 1, None, None)
 
 
+def test_pose_methods_use_the_same_registry():
+    from pipeline.adapters import (
+        REGISTRY,
+        MethodEntry,
+        PoseMethod,
+        make_method,
+        method_entry,
+        register,
+    )
+    from pipeline.registry import EntryRegistry
+
+    assert isinstance(REGISTRY, EntryRegistry) and REGISTRY.kind == "method adapter"
+    assert REGISTRY.names()[:2] == ("command", "depth-box")
+    assert all(isinstance(e, MethodEntry) and e.modes for e in REGISTRY.values())
+    assert method_entry("model-icp").modes == ("model-based", "generated-model")
+    assert isinstance(make_method("depth-box"), PoseMethod)
+    with pytest.raises(InputError, match=r"unknown method adapter 'nope' \(known: command, depth-box, "):
+        method_entry("nope")
+    with pytest.raises(ValueError, match="registered twice"):
+        register(MethodEntry("depth-box", "pipeline.adapters.depth_box:DepthBox", modes=("category-level",)))
+    with pytest.raises(ValueError, match="unknown query modes"):
+        register(MethodEntry("other", "pipeline.adapters.depth_box:DepthBox", modes=("telepathy",)))
+    assert "other" not in REGISTRY
+
+
 def test_schema_builders_write_the_fields_the_schema_names():
     K = np.array([[500.0, 0, 319.5], [0, 510.0, 239.5], [0, 0, 1]])
     cam = schema.camera_entry(K, 640, 480, 0.1)

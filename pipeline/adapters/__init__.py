@@ -1,8 +1,8 @@
 """Adapters that run pose methods on a BOP dataset and write the result files that
 ``poseforge eval`` reads.
 
-Every method is a :class:`~pipeline.adapters.registry.MethodEntry` in
-:data:`REGISTRY`, run in one of the query modes of :mod:`.queries` (model-based,
+Every method is a :class:`~pipeline.adapters.base.MethodEntry` in :data:`REGISTRY`
+(a :class:`pipeline.registry.EntryRegistry`; one :func:`register` line each), run in one of the query modes of :mod:`.queries` (model-based,
 reference-based, generated-model, category-level, relative-rotation):
 
 * ``command`` — any external method, in any language or environment (a FoundationPose
@@ -19,42 +19,78 @@ adapter: ``poseforge eval --results`` imports them directly.
 """
 from __future__ import annotations
 
-from .base import PoseMethod, RelativeRotationMethod, run_method
+from ..errors import InputError
+from ..registry import EntryRegistry
+from .base import MethodEntry, PoseMethod, RelativeRotationMethod, run_method
 from .queries import QUERY_MODES, ImageQuery, PairQuery, iter_pair_queries, iter_queries
-from .registry import REGISTRY, MethodEntry, make_method, method_entry, register, resolve_mode
 
 __all__ = [
     "PoseMethod", "RelativeRotationMethod", "run_method", "QUERY_MODES", "ImageQuery", "PairQuery", "iter_queries",
     "iter_pair_queries", "REGISTRY", "MethodEntry", "make_method", "method_entry", "register", "resolve_mode", "METHODS",
 ]
 
+#: Pose methods by name (targets load lazily: listing them imports no method).
+REGISTRY: EntryRegistry[MethodEntry] = EntryRegistry("method adapter")
+
+
+def register(entry: MethodEntry) -> MethodEntry:
+    """Add a method; its modes must be known query modes and its name new."""
+    bad = [m for m in entry.modes if m not in QUERY_MODES]
+    if bad or not entry.modes:
+        raise ValueError(f"method {entry.name!r}: unknown query modes {bad}")
+    return REGISTRY.add(entry)
+
+
+def method_entry(name: str) -> MethodEntry:
+    """The registry entry of method ``name`` (``InputError`` naming the known ones)."""
+    return REGISTRY.entry(name)
+
+
+def make_method(method: str, **options):
+    """Build a method adapter by name (options as documented by each adapter)."""
+    return method_entry(method).load()(**options)
+
+
+def resolve_mode(name: str, mode: str | None) -> str:
+    """The query mode a method runs in: ``mode`` if the method supports it (else an
+    :class:`InputError` listing the ones it does), or its default."""
+    entry = method_entry(name)
+    if mode is None:
+        return entry.modes[0]
+    if mode not in entry.modes:
+        raise InputError(f"method {name!r} does not run in query mode {mode!r} (it runs in: {', '.join(entry.modes)})")
+    return mode
+
+
 register(MethodEntry(
     "command", "pipeline.adapters.command:CommandMethod",
-    ("category-level", "model-based", "reference-based", "generated-model", "relative-rotation"),
     "an external method over the JSON-lines protocol (--cmd; --mode says what it is given)",
-    lambda a: {"cmd": a.cmd, "timeout_s": a.timeout, "name": a.name},
+    modes=("category-level", "model-based", "reference-based", "generated-model", "relative-rotation"),
+    cli_options=lambda a: {"cmd": a.cmd, "timeout_s": a.timeout, "name": a.name},
 ))
 register(MethodEntry(
-    "depth-box", "pipeline.adapters.depth_box:DepthBox", ("category-level",),
+    "depth-box", "pipeline.adapters.depth_box:DepthBox",
     "support plane by RANSAC + upright min-area box of the masked depth (category-agnostic IoU floor)",
+    modes=("category-level",),
 ))
 register(MethodEntry(
-    "model-icp", "pipeline.adapters.model_icp:ModelICP", ("model-based", "generated-model"),
+    "model-icp", "pipeline.adapters.model_icp:ModelICP",
     "ray-cast model templates + point-to-plane ICP (scale re-estimated on generated models)",
-    lambda a: {"n_views": a.templates, **({} if a.verify is None else {"n_verify": a.verify})},
+    modes=("model-based", "generated-model"),
+    cli_options=lambda a: {"n_views": a.templates, **({} if a.verify is None else {"n_verify": a.verify})},
 ))
 register(MethodEntry(
     "depth-icp-relative", "pipeline.adapters.depth_icp_relative:DepthICPRelative",
-    ("relative-rotation", "reference-based"),
     "registers two views' partial clouds (relative rotation; one-shot pose from the anchor)",
-    lambda a: {"n_views": a.templates},
+    modes=("relative-rotation", "reference-based"),
+    cli_options=lambda a: {"n_views": a.templates},
 ))
 register(MethodEntry(
     "noisy-oracle", "pipeline.adapters.oracle:NoisyOracle",
-    ("category-level", "model-based", "reference-based", "generated-model"),
     "ground truth with seeded noise (a sanity check, not a method)",
-    lambda a: {"rotation_deg": a.rotation_noise, "translation_m": a.translation_noise, "size_rel": a.size_noise,
-               "seed": a.seed},
+    modes=("category-level", "model-based", "reference-based", "generated-model"),
+    cli_options=lambda a: {"rotation_deg": a.rotation_noise, "translation_m": a.translation_noise,
+                           "size_rel": a.size_noise, "seed": a.seed},
 ))
 
 METHODS = tuple(REGISTRY)

@@ -6,8 +6,9 @@ import json
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -21,7 +22,21 @@ from ..evaluation.predictions import (
     write_pairs,
     write_predictions,
 )
+from ..registry import Entry
 from .queries import RELATIVE_ROTATION, ImageQuery, PairQuery, iter_pair_queries, iter_queries
+
+
+@dataclass(frozen=True)
+class MethodEntry(Entry[type]):
+    """A pose method in :data:`pipeline.adapters.REGISTRY` (a
+    :class:`pipeline.registry.EntryRegistry`): ``name`` (what ``--method`` takes),
+    ``target`` (``"pipeline.adapters.x:Class"``, a class following :class:`PoseMethod` or
+    :class:`RelativeRotationMethod`) and ``summary`` as every :class:`Entry`; ``modes``:
+    the query modes it runs in (first = default); ``cli_options``: ``argparse.Namespace
+    → constructor keyword arguments`` for the options ``poseforge predict`` has for it."""
+
+    modes: tuple[str, ...] = field(default=(), kw_only=True)
+    cli_options: Callable[[Any], dict] = field(default=lambda args: {}, kw_only=True)
 
 
 @runtime_checkable
