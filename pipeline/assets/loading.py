@@ -33,8 +33,6 @@ from __future__ import annotations
 import json
 import os
 import struct
-import subprocess
-import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -44,8 +42,8 @@ from urllib.parse import unquote
 import numpy as np
 import trimesh
 
+from ..blender_jobs import BatchJobError, run_batch_job
 from ..errors import InputError
-from ..resources import batch_script, import_root
 
 #: Read by trimesh directly.
 TRIMESH_FORMATS = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
@@ -78,8 +76,6 @@ DECLARED_UP = {
 }
 
 DRACO_EXTENSION = "KHR_draco_mesh_compression"
-REPO_ROOT = import_root()  # the folder holding the pipeline package (site-packages once installed)
-BATCH_SCRIPT = batch_script()
 
 
 @dataclass
@@ -613,32 +609,23 @@ def _with_base_color(mesh: trimesh.Trimesh, like: trimesh.Trimesh) -> trimesh.Tr
 
 
 # --- Blender conversion ---------------------------------------------------------------
-def blender_command(src: Path, out_glb: Path, report: Path, blender: str | None = None) -> list[str]:
-    """The command line of the ``convert`` batch job (bpy wheel, or a Blender binary)."""
-    job = ["convert", str(src), str(out_glb), "--report", str(report)]
-    if blender:
-        return [blender, "-b", "--factory-startup", "-P", str(BATCH_SCRIPT), "--", *job]
-    return [sys.executable, str(BATCH_SCRIPT), *job]
-
-
 def convert_with_blender(src: str | os.PathLike, out_glb: str | os.PathLike, blender: str | None = None,
                          timeout_s: float = BLENDER_TIMEOUT_S) -> dict:
-    """Convert ``src`` to a GLB through Blender; returns the job's report
-    (``{"warnings": [...], "objects": n, ...}``). Failures raise :class:`InputError`."""
+    """Convert ``src`` to a GLB through Blender (the ``convert`` batch job); returns the
+    job's report (``{"warnings": [...], "objects": n, ...}``). Failures raise
+    :class:`InputError` naming ``src``."""
     src, out_glb = Path(src), Path(out_glb)
     report = out_glb.with_suffix(".report.json")
     # Absolute paths: the Blender job runs in the package's folder, not the caller's.
-    cmd = blender_command(src.resolve(), out_glb.resolve(), report.resolve(), blender)
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, cwd=str(REPO_ROOT))
-    except FileNotFoundError:
-        raise InputError(f"needs Blender to read {src.suffix} but {cmd[0]!r} was not found", src) from None
-    except subprocess.TimeoutExpired:
-        raise InputError(f"Blender conversion took longer than {timeout_s:.0f} s", src) from None
-    if proc.returncode != 0 or not out_glb.is_file():
-        lines = [ln for ln in (proc.stderr or "").splitlines() if ln.strip()]
-        reason = next((ln for ln in lines if ln.startswith("poseforge batch: error:")), lines[-1] if lines else f"exit code {proc.returncode}")
-        raise InputError(f"Blender could not convert it: {reason.replace('poseforge batch: error: ', '')}", src)
+        run_batch_job("convert", [src.resolve(), out_glb.resolve(), "--report", report.resolve()], blender,
+                      timeout_s=timeout_s, outputs=[out_glb.resolve()])
+    except BatchJobError as e:
+        if e.kind == "not-started":
+            raise InputError(f"needs Blender to read {src.suffix} but {e.program!r} was not found", src) from None
+        if e.kind == "timeout":
+            raise InputError(f"Blender conversion took longer than {timeout_s:.0f} s", src) from None
+        raise InputError(f"Blender could not convert it: {e.reason}", src) from None
     try:
         return json.loads(report.read_text())
     except (OSError, json.JSONDecodeError):

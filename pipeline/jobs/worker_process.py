@@ -8,73 +8,40 @@ answers) and reported as a failed request; the caller restarts it.
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import queue
-import shutil
 import subprocess
-import sys
 import threading
 from pathlib import Path
 from typing import Any, TypedDict
 
+from ..blender_jobs import BATCH_ERROR_PREFIX as BATCH_ERROR_PREFIX
+from ..blender_jobs import BATCH_SCRIPT as BATCH_SCRIPT
+from ..blender_jobs import (
+    EXIT_UNSUPPORTED_BLENDER,
+    REPO_ROOT,
+    batch_command,
+    batch_env,
+    batch_error_line,
+)
+from ..blender_jobs import NO_BPY as NO_BPY
+from ..blender_jobs import check_renderer as check_renderer
 from ..errors import PoseforgeError
-from ..resources import batch_script, import_root
 
-#: The folder holding the pipeline package (site-packages when installed): the
-#: workers' import root and working directory.
-REPO_ROOT = import_root()
-BATCH_SCRIPT = batch_script()
 #: Must equal ``blender_addon.worker.PREFIX`` (the pipeline never imports blender_addon).
 PREFIX = "@@poseforge "
 
 
-#: What a render needs and lacks when neither the bpy wheel nor a Blender binary is there.
-NO_BPY = ("bpy is not importable in this Python ({python}); install poseforge[blender] "
-          "(the bpy 5.0.1 wheel, Python 3.11) or pass --blender PATH (Blender >= 4.2)")
-#: The line a batch job prints on stderr before it exits with an error (blender_addon/batch.py).
-BATCH_ERROR_PREFIX = "poseforge batch: error: "
-
-
-def check_renderer(blender: str | None = None) -> None:
-    """Fail at once, before any planning, when no Blender can run the batch jobs: neither
-    ``blender`` (a path or a name on ``PATH``) nor, without it, ``bpy`` in this Python.
-    The version is checked where Blender runs (``batch.py``: >= 4.2)."""
-    if blender:
-        if shutil.which(str(blender)) is None:
-            raise PoseforgeError("no such Blender executable (--blender)", blender)
-        return
-    if importlib.util.find_spec("bpy") is None:  # found, not imported: bpy must not load here
-        raise PoseforgeError(NO_BPY.format(python=sys.executable))
-
-
-def batch_error_line(stderr_text: str) -> str | None:
-    """The one-line reason a batch job gave (``poseforge batch: error: ...``), if any."""
-    lines = [ln for ln in stderr_text.splitlines() if ln.startswith(BATCH_ERROR_PREFIX)]
-    return lines[-1][len(BATCH_ERROR_PREFIX):].strip() if lines else None
-
-
 def worker_command(blender: str | None = None, threads: int | None = None) -> list:
     """argv of a worker: ``sys.executable batch.py worker`` (bpy wheel) or
-    ``BLENDER -b --factory-startup -P batch.py -- worker``."""
-    tail = ["worker"] + (["--threads", str(int(threads))] if threads else [])
-    if blender:
-        return [str(blender), "-b", "--factory-startup", "-P", str(BATCH_SCRIPT), "--"] + tail
-    return [sys.executable, str(BATCH_SCRIPT)] + tail
+    ``BLENDER -b --factory-startup -P batch.py -- worker`` (:func:`pipeline.blender_jobs.batch_command`)."""
+    return batch_command("worker", ["--threads", str(int(threads))] if threads else [], blender)
 
 
 def worker_env(blender: str | None = None, extra: dict | None = None) -> dict:
-    """Environment of a worker: the repo importable; under a Blender binary, this
-    Python's site-packages appended too (trimesh, OpenEXR for ``pipeline``)."""
-    env = dict(os.environ)
-    env["PYTHONUNBUFFERED"] = "1"
-    if blender:
-        import site
-
-        env["POSEFORGE_EXTRA_SYS_PATH"] = os.pathsep.join([str(REPO_ROOT)] + site.getsitepackages())
-    env.update(extra or {})
-    return env
+    """Environment of a worker: :func:`pipeline.blender_jobs.batch_env`."""
+    return batch_env(blender, extra)
 
 
 class WorkerAnswer(TypedDict, total=False):
@@ -115,10 +82,6 @@ class WorkerStartError(WorkerDied):
 class UnusableRenderer(WorkerStartError):
     """The worker's Blender is one the batch jobs do not run on (older than 4.2): every
     start would fail the same way, so the job stops at once."""
-
-
-#: Exit code of ``blender_addon/batch.py`` when Blender is too old for its jobs.
-EXIT_UNSUPPORTED_BLENDER = 3
 
 
 class WorkerProcess:
