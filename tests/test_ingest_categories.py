@@ -4,7 +4,12 @@ import json
 import pytest
 
 from pipeline.assets.catalog import Catalog
-from pipeline.assets.ingest import load_category_map
+from pipeline.assets.ingest import (
+    SourceLabels,
+    load_category_map,
+    load_source_up_map,
+    read_categories_file,
+)
 from pipeline.assets.samples import write_samples
 from pipeline.cli import main as poseforge
 from pipeline.errors import InputError
@@ -21,6 +26,22 @@ def test_category_map_formats(tmp_path):
     (tmp_path / "d.json").write_text(json.dumps({"mug": 3}))
     with pytest.raises(InputError, match="'mug'"):
         load_category_map(tmp_path / "d.json")
+
+
+def test_one_reader_gives_categories_and_up_axes(tmp_path):
+    (tmp_path / "a.csv").write_text("stem,category,source_up\nmug,mug,z\n# mug,cup\ncan,can\n box , crate , auto \n")
+    assert read_categories_file(tmp_path / "a.csv") == {
+        "mug": SourceLabels("mug", "z"), "can": SourceLabels("can"), "box": SourceLabels("crate", "auto")}
+    assert load_category_map(tmp_path / "a.csv") == {"mug": "mug", "can": "can", "box": "crate"}
+    assert load_source_up_map(tmp_path / "a.csv") == {"mug": "z", "box": "auto"}
+    (tmp_path / "b.json").write_text(json.dumps({"mug": {"category": "mug", "source_up": "y"}, "tin": "tin"}))
+    assert read_categories_file(tmp_path / "b.json") == {"mug": SourceLabels("mug", "y"), "tin": SourceLabels("tin")}
+    (tmp_path / "c.json").write_text(json.dumps({"tin": "tin", "mug": {"category": "mug", "source_up": "-z"}}))
+    with pytest.raises(InputError, match=r"c\.json: entry 'mug': source_up must be one of y, z, auto, not '-z'"):
+        load_category_map(tmp_path / "c.json")  # the file is read (and checked) as a whole
+    (tmp_path / "d.csv").write_text("mug,mug\n,can\n")
+    with pytest.raises(InputError, match=r"d\.csv: line 2: expected 'stem,category'"):
+        load_source_up_map(tmp_path / "d.csv")
 
 
 def test_ingest_with_categories_file(tmp_path):

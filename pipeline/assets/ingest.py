@@ -199,70 +199,67 @@ def collect_sources(paths: Iterable[str | os.PathLike]) -> tuple[list[SourceItem
     return items, failures
 
 
-def load_category_map(path: str | os.PathLike) -> dict[str, str]:
-    """Categories of source files by file stem: a JSON object ``{stem: category}`` or
-    ``{stem: {"category": ...}}`` (so ``poseforge samples``' ``samples.json`` works as is),
-    or a CSV of ``stem,category`` rows (an optional ``stem,category`` header is skipped)."""
-    import csv
+@dataclass(frozen=True)
+class SourceLabels:
+    """What a categories file says about one source file: its ``category`` and, where
+    given, its ``source_up`` (one of :data:`SOURCE_UP_CHOICES`)."""
 
+    category: str
+    source_up: str | None = None
+
+
+def read_categories_file(path: str | os.PathLike) -> dict[str, SourceLabels]:
+    """The labels of source files by file stem, from a JSON object ``{stem: category}`` or
+    ``{stem: {"category": ..., "source_up": "y"|"z"|"auto"}}`` (so ``poseforge samples``'
+    ``samples.json`` works as is), or a CSV of ``stem,category[,source_up]`` rows (an
+    optional ``stem,category...`` header line and ``#`` comment lines are skipped). A
+    row without a category or a bad ``source_up`` raises :class:`InputError` naming the
+    file and the line (or entry)."""
     from ..io_utils import read_json
 
     path = Path(path)
-    out: dict[str, str] = {}
+    rows: list[tuple[str, str, Any, Any]] = []  # (where, stem, category, source_up) as given
     if path.suffix.lower() == ".csv":
+        import csv
+
         try:
             with open(path, newline="", encoding="utf-8") as f:
                 for lineno, row in enumerate(csv.reader(f), 1):
                     if not row or row[0].startswith("#") or (lineno == 1 and row[:2] == ["stem", "category"]):
                         continue
-                    if len(row) < 2 or not row[0].strip() or not row[1].strip():
+                    cells = [c.strip() for c in row] + ["", ""]
+                    if not cells[0] or not cells[1]:
                         raise InputError(f"line {lineno}: expected 'stem,category'", path)
-                    out[row[0].strip()] = row[1].strip()
+                    rows.append((f"line {lineno}", cells[0], cells[1], cells[2] or None))
         except OSError as e:
             raise InputError(f"cannot read: {e}", path) from None
-        return out
-    data = read_json(path)
-    if not isinstance(data, dict):
-        raise InputError("expected a JSON object {stem: category}", path)
-    for stem, value in data.items():
-        cat = value.get("category") if isinstance(value, dict) else value
-        if not isinstance(cat, str) or not cat:
-            raise InputError(f"entry {stem!r}: no category string", path)
-        out[str(stem)] = cat
-    return out
-
-
-def load_source_up_map(path: str | os.PathLike) -> dict[str, str]:
-    """Per-source up axes from the same file as :func:`load_category_map`: a JSON
-    ``{stem: {"category": ..., "source_up": "y"|"z"|"auto"}}`` or a CSV's optional third
-    column (``stem,category,source_up``). Returns ``{stem: source_up}`` for the entries
-    that have one; a value other than y, z, auto raises :class:`InputError` naming the file."""
-    import csv
-
-    path = Path(path)
-    out: dict[str, str] = {}
-    # (where: line number or JSON key, stem, up as given)
-    entries: list[tuple[int | str, str, Any]]
-    if path.suffix.lower() == ".csv":
-        try:
-            with open(path, newline="", encoding="utf-8") as f:
-                rows = [(n, r) for n, r in enumerate(csv.reader(f), 1) if len(r) >= 3 and r[2].strip()
-                        and not r[0].startswith("#") and not (n == 1 and r[:3] == ["stem", "category", "source_up"])]
-        except OSError as e:
-            raise InputError(f"cannot read: {e}", path) from None
-        entries = [(n, r[0].strip(), r[2].strip()) for n, r in rows]
     else:
         data = read_json(path)
         if not isinstance(data, dict):
             raise InputError("expected a JSON object {stem: category}", path)
-        entries = [(stem, stem, v.get("source_up")) for stem, v in data.items()
-                   if isinstance(v, dict) and v.get("source_up") is not None]
-    for where, stem, up in entries:
-        if up not in SOURCE_UP_CHOICES:
-            raise InputError(f"{'line' if isinstance(where, int) else 'entry'} {where!r}: source_up must be one of "
-                             f"{', '.join(SOURCE_UP_CHOICES)}, not {up!r}", path)
-        out[str(stem)] = up
+        for stem, value in data.items():
+            entry = value if isinstance(value, dict) else {"category": value}
+            rows.append((f"entry {stem!r}", str(stem), entry.get("category"), entry.get("source_up")))
+    out: dict[str, SourceLabels] = {}
+    for where, stem, category, up in rows:
+        if not isinstance(category, str) or not category:
+            raise InputError(f"{where}: no category string", path)
+        if up is not None and up not in SOURCE_UP_CHOICES:
+            raise InputError(f"{where}: source_up must be one of {', '.join(SOURCE_UP_CHOICES)}, not {up!r}", path)
+        out[stem] = SourceLabels(category, up)
     return out
+
+
+def load_category_map(path: str | os.PathLike) -> dict[str, str]:
+    """Categories of source files by file stem (:func:`read_categories_file`)."""
+    return {stem: labels.category for stem, labels in read_categories_file(path).items()}
+
+
+def load_source_up_map(path: str | os.PathLike) -> dict[str, str]:
+    """Per-source up axes by file stem, for the entries of :func:`read_categories_file`
+    that have one."""
+    return {stem: labels.source_up for stem, labels in read_categories_file(path).items()
+            if labels.source_up is not None}
 
 
 def record_id_for(path: str | os.PathLike, sha256: str) -> str:
@@ -511,6 +508,42 @@ def ingest(
         write_json(root / FAILURES_FILE, [f.to_dict() for f in report.failures])
         say(f"failed  {path}: {reason}")
 
+    tasks, changed = _triage_sources(items, root, catalog, options, report, fail, say)
+    if changed:
+        catalog.save()
+    saver = _ThrottledSave(catalog, root)
+    commit_ready = _InOrderCommit(tasks, catalog, saver, report, fail, say)
+    todo = [t for t in tasks if t.result is None]
+    try:
+        commit_ready()
+        workers = max(1, int(workers or available_cores()))
+        if workers == 1 or len(todo) <= 1:
+            for task in todo:
+                _run_here(task, root, options)
+                commit_ready()
+        else:
+            _run_parallel(todo, root, options, min(workers, len(todo)), commit_ready)
+        commit_ready()
+    finally:
+        saver.flush()  # also on Ctrl-C: what was committed reaches catalog.json
+        if options.orient_cmd:
+            from .orient_cmd import close_proposers
+
+            close_proposers()
+    report.wall_s = time.perf_counter() - t_start
+    write_json(root / FAILURES_FILE, [f.to_dict() for f in report.failures])
+    return report
+
+
+def _triage_sources(items: list[SourceItem], root: Path, catalog: Catalog, options: IngestOptions,
+                    report: IngestReport, fail: Callable[[str, str], None],
+                    say: Callable[[str], None]) -> tuple[list[_Task], bool]:
+    """What to do with each source, in sorted source order: unreadable (failed),
+    duplicate content (listed), already in the catalog with its files (reused; category,
+    split and a moved path refreshed), a manual record whose files were lost (files
+    rebuilt with its frame), a manual record whose source changed (kept, failed), else a
+    task (finished already when an interrupted run left its marker). Returns the tasks
+    and whether a catalog record changed."""
     tasks: list[_Task] = []
     seen_sha: dict[str, str] = {}  # sha256 → the first source path with that content
     changed = False
@@ -552,59 +585,46 @@ def ingest(
         task = _Task(item, sha, old.id if old is not None else record_id, old.obj_id if old is not None else None)
         task.result = _finished_marker(root, task)
         tasks.append(task)
-    if changed:
-        catalog.save()
+    return tasks, changed
 
-    committed = 0
-    saver = _ThrottledSave(catalog, root)
 
-    def commit_ready() -> None:
-        """Commit finished tasks in source order up to the first unfinished one."""
-        nonlocal committed
-        while committed < len(tasks) and (tasks[committed].result is not None or tasks[committed].error is not None):
-            task = tasks[committed]
-            committed += 1
+class _InOrderCommit:
+    """Called after each finished task: commits finished ``tasks`` into ``catalog`` in
+    source order up to the first unfinished one (records, obj_ids, report lines); a
+    failed mesh is a failure line, a full or unwritable catalog disk stops the ingest."""
+
+    def __init__(self, tasks: list[_Task], catalog: Catalog, saver: _ThrottledSave, report: IngestReport,
+                 fail: Callable[[str, str], None], say: Callable[[str], None]):
+        self.tasks, self.catalog, self.saver, self.report = tasks, catalog, saver, report
+        self.fail, self.say = fail, say
+        self.committed = 0
+
+    def __call__(self) -> None:
+        tasks, report = self.tasks, self.report
+        while self.committed < len(tasks) and (tasks[self.committed].result is not None
+                                               or tasks[self.committed].error is not None):
+            task = tasks[self.committed]
+            self.committed += 1
             if task.error is not None:
                 err = task.error
                 if isinstance(err, OutputError) or is_disk_full(err):
                     raise err  # the catalog's disk, not this mesh: stop; a re-run resumes
-                fail(task.item.path, err.problem if isinstance(err, PoseforgeError) else f"{type(err).__name__}: {err}")
+                self.fail(task.item.path, err.problem if isinstance(err, PoseforgeError) else f"{type(err).__name__}: {err}")
                 continue
             assert task.result is not None  # the loop condition: a result or an error
             record_dict, timings = task.result.record, task.result.timings
             record = CatalogRecord.from_dict(record_dict)
-            record.obj_id = task.obj_id if task.obj_id is not None else catalog.next_obj_id()
-            catalog.records[task.record_id] = record
-            saver.committed(task.record_id)
+            record.obj_id = task.obj_id if task.obj_id is not None else self.catalog.next_obj_id()
+            self.catalog.records[task.record_id] = record
+            self.saver.committed(task.record_id)
             if timings is None:
                 report.reused.append(task.record_id)
-                say(f"resumed {task.item.path} -> {task.record_id} (finished before the interruption)")
+                self.say(f"resumed {task.item.path} -> {task.record_id} (finished before the interruption)")
                 continue
             report.added.append(task.record_id)
             for k, v in timings.to_dict().items():
                 report.timings[k] = report.timings.get(k, 0.0) + float(v)
-            say(f"ok      {task.item.path} -> {task.record_id} ({record_dict['symmetry']})")
-
-    todo = [t for t in tasks if t.result is None]
-    try:
-        commit_ready()
-        workers = max(1, int(workers or available_cores()))
-        if workers == 1 or len(todo) <= 1:
-            for task in todo:
-                _run_here(task, root, options)
-                commit_ready()
-        else:
-            _run_parallel(todo, root, options, min(workers, len(todo)), commit_ready)
-        commit_ready()
-    finally:
-        saver.flush()  # also on Ctrl-C: what was committed reaches catalog.json
-        if options.orient_cmd:
-            from .orient_cmd import close_proposers
-
-            close_proposers()
-    report.wall_s = time.perf_counter() - t_start
-    write_json(root / FAILURES_FILE, [f.to_dict() for f in report.failures])
-    return report
+            self.say(f"ok      {task.item.path} -> {task.record_id} ({record_dict['symmetry']})")
 
 
 class _ThrottledSave:
