@@ -100,10 +100,6 @@ class LoadedModel:
     timings: dict = field(default_factory=dict)
 
 
-def is_supported(path: str | os.PathLike) -> bool:
-    return Path(path).suffix.lower() in SUPPORTED_FORMATS
-
-
 def load_model(
     path: str | os.PathLike,
     *,

@@ -51,15 +51,6 @@ def disparity_to_depth(disparity: np.ndarray, fx: float, baseline_m: float,
     return z.astype(np.float32)
 
 
-def depth_to_disparity(depth: np.ndarray, fx: float, baseline_m: float) -> np.ndarray:
-    """Disparity ``(h, w)`` px = ``fx · B / z``; 0 where ``z <= 0``."""
-    z = np.asarray(depth, dtype=np.float64)
-    d = np.zeros(z.shape, dtype=np.float64)
-    ok = z > 0
-    d[ok] = float(fx) * float(baseline_m) / z[ok]
-    return d
-
-
 def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     """Camera-frame points ``(h, w, 3)`` m of a planar depth map ``(h, w)`` through
     pixel centres (integer coordinates)."""
