@@ -23,7 +23,7 @@ from dr_fixtures import (
 from PIL import Image
 
 from pipeline.commands import render
-from pipeline.datasets.validate import validate_dataset
+from pipeline.bop.validate import validate_dataset
 from pipeline.planning.physics import check_settled
 from pipeline.raw_frame import read_exr_channels
 from pipeline.scene_spec import SceneSpec

@@ -89,7 +89,7 @@ def test_dataset_matches_geometry(dataset, catalog):
                 checked += 1
     assert checked == N_IMAGES
     # ... and the independent validator agrees.
-    from pipeline.datasets.validate import validate_dataset
+    from pipeline.bop.validate import validate_dataset
 
     report = validate_dataset(dataset)
     assert report.ok, report.summary()

@@ -10,7 +10,7 @@ import pytest
 from benchmark_fixtures import make_dataset
 
 from pipeline.commands import validate as validate_cmd
-from pipeline.datasets.validate import validate_dataset
+from pipeline.bop.validate import validate_dataset
 from pipeline.errors import InputError
 
 

@@ -1,1 +1,2 @@
-"""BOP format: reading and writing datasets, models and results (mm at this boundary only)."""
+"""BOP format: reading, writing and checking datasets (:mod:`.validate`), models and results
+(mm at this boundary only)."""

@@ -1,6 +1,6 @@
 """The BOP field schema of poseforge datasets: which files exist, which fields each
 entry has, their types and units. The writers (:mod:`.writer`, :mod:`.dr_writer`), the
-reader (:mod:`.reader`) and the validator (:mod:`pipeline.datasets.validate`) all use
+reader (:mod:`.reader`) and the validator (:mod:`.validate`) all use
 this module, so a field is named, typed and documented once.
 
 Units follow BOP at the file boundary: poses and model geometry in **mm**, intrinsics

@@ -26,7 +26,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..datasets.validate import validate_dataset
+    from ..bop.validate import validate_dataset
     from ..io_utils import write_json
 
     rep = validate_dataset(args.dataset, split=args.split, max_images_per_scene=args.max_images,

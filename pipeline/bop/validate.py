@@ -236,6 +236,38 @@ def _check_recorded_assets(rep: ValidationReport, root: Path, dataset: dict) -> 
                            f"({str(want)[:12]}…)")
 
 
+@dataclass
+class _DatasetChecks:
+    """What the checks of every image share: the report and its stats, the dataset
+    ``root``, its ray-cast ``meshes`` (by obj_id, mm) and ``models_info``, the verdict on
+    each shape-point file checked so far (``shape_ok``), the BOP19 targets the GT holds
+    (``seen_targets``, filled in) and the tolerances of :func:`validate_dataset`."""
+
+    rep: ValidationReport
+    root: Path
+    meshes: dict[int, _CastModel]
+    models_info: dict[str, Any]
+    iou_min: float
+    depth_tol_mm: float
+    visib_tol: float
+    shape_ok: dict[str, bool] = field(default_factory=dict)
+    seen_targets: set[schema.Target] = field(default_factory=set)
+
+    @property
+    def stats(self) -> ValidationStats:
+        return self.rep.stats
+
+
+@dataclass(frozen=True)
+class _ImageEntries:
+    """One image's entries in its scene's four JSON files, as parsed (any type: checked here)."""
+
+    gts: Any
+    cam: Any
+    infos: Any
+    side: Any
+
+
 def validate_dataset(root: str | Path, split: str | None = None, max_images_per_scene: int | None = None,
                      iou_min: float = 0.98, depth_tol_mm: float = 1.0, visib_tol: float = 1e-3) -> ValidationReport:
     """Check the dataset at ``root`` (see the module docstring). ``max_images_per_scene``
@@ -297,8 +329,7 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
                 if _check_fields(rep, f"{targets_path} [{i}]", t, schema.TARGET):
                     target_set.add(schema.Target.from_entry(t))
 
-    shape_ok: dict = {}
-    seen_targets: set[schema.Target] = set()
+    checks = _DatasetChecks(rep, root, meshes, models_info, iou_min, depth_tol_mm, visib_tol)
     for sdir in _scene_dirs(root, split):
         stats.scenes += 1
         sid = int(sdir.name)
@@ -319,9 +350,9 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
                 continue
             im_id = int(im_key)
             geometric = max_images_per_scene is None or n_img < max_images_per_scene
-            _check_image(rep, stats, sdir, sid, im_id, gt_all.get(im_key), cam_all.get(im_key), info_all.get(im_key),
-                         side_all.get(im_key), meshes, models_info, root, shape_ok, seen_targets, geometric,
-                         iou_min, depth_tol_mm, visib_tol)
+            entries = _ImageEntries(gt_all.get(im_key), cam_all.get(im_key), info_all.get(im_key), side_all.get(im_key))
+            _check_image(checks, sdir, sid, im_id, entries, geometric)
+    seen_targets = checks.seen_targets
     if targets is not None and isinstance(targets, list) and target_set != seen_targets:
         rep.error(targets_path,
                   f"{len(target_set - seen_targets)} targets without GT, {len(seen_targets - target_set)} GT instances not listed")
@@ -330,13 +361,12 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
     return rep
 
 
-def _check_image(rep: ValidationReport, stats: ValidationStats, sdir: Path, sid: int, im_id: int, gts: Any,
-                 cam: Any, infos: Any, side: Any, meshes: dict[int, _CastModel], models_info: dict[str, Any],
-                 root: Path, shape_ok: dict[str, bool], seen_targets: set[schema.Target], geometric: bool,
-                 iou_min: float, depth_tol_mm: float, visib_tol: float) -> None:
-    """Check one image's entries (``gts``, ``cam``, ``infos``, ``side``: the parsed JSON
-    of its four scene files, any type) and, when ``geometric``, its masks and depth
-    against the ray-cast models; adds its BOP19 targets to ``seen_targets``."""
+def _check_image(checks: _DatasetChecks, sdir: Path, sid: int, im_id: int, entries: _ImageEntries,
+                 geometric: bool) -> None:
+    """Check one image's ``entries`` and, when ``geometric``, its masks and depth against
+    the ray-cast models; adds its BOP19 targets to ``checks.seen_targets``."""
+    rep, stats = checks.rep, checks.stats
+    gts, cam, infos, side = entries.gts, entries.cam, entries.infos, entries.side
     name = f"{im_id:06d}"
     where = f"{sdir}/{schema.SCENE_GT_FILE} [{im_id}]"
     stats.images += 1
@@ -363,7 +393,6 @@ def _check_image(rep: ValidationReport, stats: ValidationStats, sdir: Path, sid:
     gt_depth = _read_png(rep, gt_depth_path, np.uint16) if gt_depth_path.is_file() else depth
     if gt_depth is None:
         return
-    h, w = gt_depth.shape[:2]
     gt_depth_mm = gt_depth.astype(np.float64) * depth_scale
     counts: dict = {}
     for k, (gt, info_entry, side_entry) in enumerate(zip(gts, infos, side)):
@@ -386,16 +415,8 @@ def _check_image(rep: ValidationReport, stats: ValidationStats, sdir: Path, sid:
             rep.error(iw_side, f"obj_id {extra.obj_id} != scene_gt {obj_id}")
         if abs(extra.visib_fract_measured - info.visib_fract) > 1e-6:
             rep.error(iw_side, "visib_fract_measured differs from scene_gt_info")
-        sp = extra.shape_points_file
-        if sp not in shape_ok:
-            try:
-                arr = np.load(root / sp)
-                shape_ok[sp] = arr.shape == (2048, 3) and arr.dtype == np.float32 and bool(np.all(np.isfinite(arr)))
-            except (OSError, ValueError):
-                shape_ok[sp] = False
-            if not shape_ok[sp]:
-                rep.error(root / sp, "shape points must be a (2048, 3) float32 .npy")
-        if str(obj_id) not in models_info:
+        _check_shape_points(checks, extra.shape_points_file)
+        if str(obj_id) not in checks.models_info:
             rep.error(iw, f"obj_id {obj_id} not in models/{schema.MODELS_INFO_FILE}")
         _check_rotation(rep, iw, R)
         mask = _read_png(rep, sdir / "mask" / f"{name}_{k:06d}.png", np.uint8)
@@ -403,48 +424,91 @@ def _check_image(rep: ValidationReport, stats: ValidationStats, sdir: Path, sid:
         if mask is None or visib is None:
             continue
         mask, visib = mask > 127, visib > 127
-        n_vis = int(visib.sum())
-        if n_vis != info.px_count_visib:
-            rep.error(iw_info, f"px_count_visib {info.px_count_visib} but mask_visib has {n_vis} pixels")
-        if info.px_count_all < int(mask.sum()):
-            rep.error(iw_info, f"px_count_all {info.px_count_all} < amodal mask pixels {int(mask.sum())}")
-        want_fract = info.px_count_visib / info.px_count_all if info.px_count_all else 0.0
-        if abs(info.visib_fract - want_fract) > visib_tol:
-            rep.error(iw_info, f"visib_fract {info.visib_fract:.4f} != px_count_visib / px_count_all = {want_fract:.4f}")
-        outside = int((visib & ~mask).sum())
-        if outside > max(2, 0.005 * n_vis):
-            rep.error(iw_info, f"{outside} visible pixels outside the amodal mask")
-        if info.bbox_visib != _bbox(visib):
-            rep.error(iw_info, f"bbox_visib {info.bbox_visib} != visible mask box {_bbox(visib)}")
-        if info.px_count_valid > int(mask.sum()):
-            rep.error(iw_info, "px_count_valid exceeds the amodal mask")
-        if not geometric or obj_id not in meshes:
-            continue
-        model_depth, count_all, bbox_all = _uncut_silhouette(meshes[obj_id], K, R, t, w, h)
-        model_mask = model_depth > 0
-        union = int((model_mask | mask).sum())
-        iou = float((model_mask & mask).sum() / union) if union else 1.0
-        bx = info.bbox_obj
-        inside = bx[0] >= 0 and bx[1] >= 0 and bx[0] + bx[2] <= w and bx[1] + bx[3] <= h and count_all == model_mask.sum()
-        if inside:
-            stats.iou.append(iou)
-            if iou < iou_min:
-                rep.error(sdir / "mask" / f"{name}_{k:06d}.png", f"IoU {iou:.4f} with the model ray cast at the GT pose (< {iou_min})")
-            if abs(info.px_count_all - count_all) > max(3, 0.02 * count_all):
-                rep.error(iw_info, f"px_count_all {info.px_count_all} but the model's silhouette has {count_all} pixels")
-        else:
-            stats.border_instances += 1
-            if count_all and abs(info.px_count_all - count_all) > max(3, 0.03 * count_all):
-                rep.error(iw_info, f"px_count_all {info.px_count_all} but the uncut model silhouette has {count_all} pixels")
-        if any(abs(a - b) > 2 for a, b in zip(bx, bbox_all)) and bbox_all[0] != -1:
-            rep.error(iw_info, f"bbox_obj {bx} differs from the model silhouette box {bbox_all}")
-        on = visib & model_mask & (gt_depth_mm > 0)
-        if on.sum() >= 10:
-            med = float(np.median(np.abs(gt_depth_mm[on] - model_depth[on])))
-            stats.depth_median_mm.append(med)
-            if med >= depth_tol_mm:
-                rep.error(gt_depth_path, f"instance {k}: median |GT depth - model depth| {med:.3f} mm on the visible mask (>= {depth_tol_mm})")
-        elif n_vis >= 10:
-            rep.error(gt_depth_path, f"instance {k}: no GT depth on its visible mask")
+        _check_masks(checks, iw_info, info, mask, visib)
+        if geometric and obj_id in checks.meshes:
+            model_depth = _check_against_model(checks, sdir / "mask" / f"{name}_{k:06d}.png", iw_info, info,
+                                               checks.meshes[obj_id], K, R, t, mask, gt_depth_mm.shape[:2])
+            _check_depth(checks, gt_depth_path, k, gt_depth_mm, visib, model_depth)
     for obj_id, n in counts.items():
-        seen_targets.add(schema.Target(sid, im_id, obj_id, n))
+        checks.seen_targets.add(schema.Target(sid, im_id, obj_id, n))
+
+
+def _check_shape_points(checks: _DatasetChecks, sp: str) -> None:
+    """A shape-point file (relative to the root) is a ``(2048, 3) float32`` array of
+    finite numbers (checked once per file)."""
+    if sp in checks.shape_ok:
+        return
+    try:
+        arr = np.load(checks.root / sp)
+        checks.shape_ok[sp] = arr.shape == (2048, 3) and arr.dtype == np.float32 and bool(np.all(np.isfinite(arr)))
+    except (OSError, ValueError):
+        checks.shape_ok[sp] = False
+    if not checks.shape_ok[sp]:
+        checks.rep.error(checks.root / sp, "shape points must be a (2048, 3) float32 .npy")
+
+
+def _check_masks(checks: _DatasetChecks, iw_info: str, info: schema.GtInfo, mask: np.ndarray,
+                 visib: np.ndarray) -> None:
+    """``scene_gt_info`` counts and boxes of one instance against its amodal ``mask`` and
+    visible mask ``visib`` (``(h, w) bool``)."""
+    rep = checks.rep
+    n_vis = int(visib.sum())
+    if n_vis != info.px_count_visib:
+        rep.error(iw_info, f"px_count_visib {info.px_count_visib} but mask_visib has {n_vis} pixels")
+    if info.px_count_all < int(mask.sum()):
+        rep.error(iw_info, f"px_count_all {info.px_count_all} < amodal mask pixels {int(mask.sum())}")
+    want_fract = info.px_count_visib / info.px_count_all if info.px_count_all else 0.0
+    if abs(info.visib_fract - want_fract) > checks.visib_tol:
+        rep.error(iw_info, f"visib_fract {info.visib_fract:.4f} != px_count_visib / px_count_all = {want_fract:.4f}")
+    outside = int((visib & ~mask).sum())
+    if outside > max(2, 0.005 * n_vis):
+        rep.error(iw_info, f"{outside} visible pixels outside the amodal mask")
+    if info.bbox_visib != _bbox(visib):
+        rep.error(iw_info, f"bbox_visib {info.bbox_visib} != visible mask box {_bbox(visib)}")
+    if info.px_count_valid > int(mask.sum()):
+        rep.error(iw_info, "px_count_valid exceeds the amodal mask")
+
+
+def _check_against_model(checks: _DatasetChecks, mask_path: Path, iw_info: str, info: schema.GtInfo,
+                         model: _CastModel, K: np.ndarray, R: np.ndarray, t: np.ndarray,
+                         mask: np.ndarray, image_hw: tuple[int, ...]) -> np.ndarray:
+    """The amodal ``mask (h, w) bool``, ``px_count_all`` and ``bbox_obj`` of one instance
+    against the model ray cast at its GT pose (``R (3, 3)``, ``t (3,)`` mm, ``K (3, 3)``)
+    in an image of ``image_hw`` = ``(h, w)`` px (the depth image's); returns the model's
+    depth ``(h, w)`` mm (0 off the model)."""
+    rep, stats = checks.rep, checks.stats
+    h, w = image_hw
+    model_depth, count_all, bbox_all = _uncut_silhouette(model, K, R, t, w, h)
+    model_mask = model_depth > 0
+    union = int((model_mask | mask).sum())
+    iou = float((model_mask & mask).sum() / union) if union else 1.0
+    bx = info.bbox_obj
+    inside = bx[0] >= 0 and bx[1] >= 0 and bx[0] + bx[2] <= w and bx[1] + bx[3] <= h and count_all == model_mask.sum()
+    if inside:
+        stats.iou.append(iou)
+        if iou < checks.iou_min:
+            rep.error(mask_path, f"IoU {iou:.4f} with the model ray cast at the GT pose (< {checks.iou_min})")
+        if abs(info.px_count_all - count_all) > max(3, 0.02 * count_all):
+            rep.error(iw_info, f"px_count_all {info.px_count_all} but the model's silhouette has {count_all} pixels")
+    else:
+        stats.border_instances += 1
+        if count_all and abs(info.px_count_all - count_all) > max(3, 0.03 * count_all):
+            rep.error(iw_info, f"px_count_all {info.px_count_all} but the uncut model silhouette has {count_all} pixels")
+    if any(abs(a - b) > 2 for a, b in zip(bx, bbox_all)) and bbox_all[0] != -1:
+        rep.error(iw_info, f"bbox_obj {bx} differs from the model silhouette box {bbox_all}")
+    return model_depth
+
+
+def _check_depth(checks: _DatasetChecks, gt_depth_path: Path, k: int, gt_depth_mm: np.ndarray, visib: np.ndarray,
+                 model_depth: np.ndarray) -> None:
+    """Ground-truth depth ``(h, w)`` mm equals the model's depth ``(h, w)`` mm on instance
+    ``k``'s visible mask ``visib`` (median |Δ| below the tolerance)."""
+    on = visib & (model_depth > 0) & (gt_depth_mm > 0)
+    if on.sum() >= 10:
+        med = float(np.median(np.abs(gt_depth_mm[on] - model_depth[on])))
+        checks.stats.depth_median_mm.append(med)
+        if med >= checks.depth_tol_mm:
+            checks.rep.error(gt_depth_path, f"instance {k}: median |GT depth - model depth| {med:.3f} mm on the "
+                                            f"visible mask (>= {checks.depth_tol_mm})")
+    elif int(visib.sum()) >= 10:
+        checks.rep.error(gt_depth_path, f"instance {k}: no GT depth on its visible mask")

@@ -1,1 +1,0 @@
-"""Reading and checking written datasets (:mod:`.validate`: ``poseforge validate``)."""
