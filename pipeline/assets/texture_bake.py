@@ -28,8 +28,12 @@ def unwrap(vertices: np.ndarray, faces: np.ndarray) -> tuple:
     their order."""
     import xatlas
 
-    vmap, new_faces, uv = xatlas.parametrize(np.asarray(vertices, dtype=np.float32),
-                                             np.asarray(faces, dtype=np.uint32))
+    v = np.asarray(vertices, dtype=np.float64)
+    vmap, new_faces, uv = xatlas.parametrize(v.astype(np.float32), np.asarray(faces, dtype=np.uint32))
+    if not np.isfinite(uv).all() and len(v):  # xatlas fails at µm / km scales: unwrap at unit size
+        size = max(float(np.ptp(v, axis=0).max()), 1e-300)
+        vmap, new_faces, uv = xatlas.parametrize(((v - v.min(axis=0)) / size).astype(np.float32),
+                                                 np.asarray(faces, dtype=np.uint32))
     return np.asarray(vmap, dtype=np.int64), np.asarray(new_faces, dtype=np.int64), np.asarray(uv, dtype=np.float64)
 
 

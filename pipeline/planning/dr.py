@@ -86,7 +86,15 @@ from ..spec_geometry import load_canonical_mesh, primitive_mesh
 from .cameras import camera_distance
 from .lighting import plan_lights
 from .materials import sample_material
-from .physics import SettleCheck, SettleResult, check_settled, collision_parts, drop_poses, settle
+from .physics import (
+    SettleCheck,
+    SettleResult,
+    cached_collision_parts,
+    check_settled,
+    collision_parts,
+    drop_poses,
+    settle,
+)
 from .placement import Footprint, cached_stable_poses, footprint, place_on_floor, rest_transform
 from .plan import RecipePlan
 from .recipe import (
@@ -587,6 +595,23 @@ def _walls(half: float, height: float, thickness: float, first_id: int, material
     return walls
 
 
+def _check_target_size(diameter: float, tpl: dict, K, width: int, height: int, path: str) -> None:
+    """:class:`InputError` for a target no view can show: so large that the cameras
+    framing it (``views.fill``) stand beyond ``camera.clip_end``, or so small that it
+    spans less than a pixel from the nearest camera (``views.min_distance_m``)."""
+    vcfg, cam = tpl["views"], tpl["camera"]
+    fill_hi = max(float(f) for f in vcfg["fill"])
+    nearest = max(camera_distance(diameter / 2.0, K, width, height, fill_hi), float(vcfg.get("min_distance_m") or 0.0))
+    clip_end = float(cam.get("clip_end", 100.0))
+    if nearest + diameter / 2.0 > clip_end:
+        raise InputError(f"model is {diameter:.4g} m across: cameras framing it stand {nearest:.4g} m away, "
+                         f"beyond camera.clip_end {clip_end:g} m (ingest it at its metric scale)", path)
+    px = diameter * float(np.asarray(K)[0, 0]) / max(nearest, 1e-12)
+    if px < 1.0:
+        raise InputError(f"model is {diameter:.4g} m across: {px:.2g} px wide from the nearest camera "
+                         f"({nearest:.3g} m; ingest it at its metric scale)", path)
+
+
 def _check_template(tpl: dict) -> None:
     n_views = int(tpl["views"]["n_views"])
     if not 0 < n_views <= MAX_IMAGES_PER_SCENE:
@@ -644,8 +669,9 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dic
 
     def parts_of(obj, mesh):
         key = obj.mesh_path or (obj.shape, tuple(obj.size))
-        if key not in parts_cache:
-            parts_cache[key] = collision_parts(mesh)
+        if key not in parts_cache:  # model files: decompositions kept on disk for reruns
+            parts_cache[key] = (cached_collision_parts(mesh, state_dir / "collision") if obj.mesh_path
+                                else collision_parts(mesh))
         return parts_cache[key]
 
     for rec in catalog:
@@ -654,6 +680,7 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dic
         try:
             mesh_key = str(Path(catalog.glb_path(rec.id)).resolve())
             mesh = load_canonical_mesh(mesh_key)
+            _check_target_size(float(rec.diameter), tpl, K, width, height, mesh_key)
             variants, rejected = _variant_targets(catalog, rec, tpl, models_dir, {"variants_from": variants_from})
             rejections.extend(rejected)
             ctx = {"tpl": tpl, "rec": rec, "mesh": mesh, "mesh_key": mesh_key,

@@ -23,7 +23,10 @@ import math
 import subprocess
 import sys
 import tempfile
+import weakref
+from collections import OrderedDict
 from dataclasses import asdict, dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -36,40 +39,307 @@ from ..jobs.worker_process import BATCH_SCRIPT, worker_env
 
 REST_TOL_M = 0.002
 PENETRATION_TOL_M = 0.001
+#: At most this many convex pieces per object (more components are merged).
 MAX_PARTS = 16
+#: Vertices closer than this fraction of the model's size are one vertex when welding.
+WELD_REL = 1e-7
+#: A part thinner than this fraction of the model's size is flat (no volume to hull).
+FLAT_REL = 1e-6
+#: Half thickness (m) of the slab a flat part collides as (at most 1 % of the model's size).
+SLAB_HALF_M = 2.5e-4
+#: A watertight piece whose volume is below this fraction of its hull's is decomposed.
+CONCAVE_RATIO = 0.85
+#: Pieces with more faces than this are not decomposed (their hull; CoACD is slow there).
+DECOMPOSE_MAX_FACES = 20000
+#: CoACD settings (fixed: the settle cache is keyed by the parts; seeded, deterministic).
+COACD_SETTINGS = {"threshold": 0.1, "resolution": 500, "mcts_iterations": 30, "mcts_nodes": 10,
+                  "mcts_max_depth": 2, "preprocess_mode": "off", "seed": 0}
+#: Closed components tested one by one for interpenetration (more: tested as one mesh).
+MAX_INSIDE_COMPONENTS = 64
+#: More connected pieces than this are first joined by a coarse grid (see :func:`collision_parts`).
+PRE_MERGE_GROUPS = 512
+_GEOMETRY_CACHE_SIZE = 64
 
 
-#: Meshes with more faces are not split into parts (one hull; splitting is slow).
-MAX_SPLIT_FACES = 50000
-_PARTS_CACHE: dict = {}
+@dataclass
+class CollisionGeometry:
+    """What the physics planner keeps of a model: ``mesh`` its geometry alone (no
+    visuals), vertices welded by position (within :data:`WELD_REL` of its size);
+    ``face_labels (F,)`` the connected piece of every face (faces joined across
+    manifold edges, as :meth:`trimesh.Trimesh.split` joins them: two solids meeting at
+    an edge stay two), pieces numbered in order of their first face."""
+
+    mesh: trimesh.Trimesh
+    face_labels: np.ndarray
+
+    @property
+    def n_components(self) -> int:
+        """How many connected pieces."""
+        return int(self.face_labels.max()) + 1 if len(self.face_labels) else 0
+
+    @property
+    def scale(self) -> float:
+        """Size (m) of the model: its bounding-box diagonal (0 for a point)."""
+        return float(np.linalg.norm(np.ptp(self.mesh.vertices, axis=0))) if len(self.mesh.vertices) else 0.0
+
+    def components(self) -> list[np.ndarray]:
+        """Welded vertex indices ``[(k,) int]`` of each piece (vertices no face uses
+        belong to none)."""
+        faces = np.asarray(self.mesh.faces)
+        order = np.argsort(self.face_labels, kind="stable")
+        cuts = np.flatnonzero(np.diff(self.face_labels[order])) + 1
+        return [np.unique(faces[g]) for g in np.split(order, cuts)] if len(order) else []
+
+    def pieces(self) -> list[trimesh.Trimesh]:
+        """Each piece as its own geometry-only mesh (the whole mesh when one)."""
+        if self.n_components <= 1:
+            return [self.mesh]
+        return [_submesh(self.mesh, self.face_labels == k) for k in range(self.n_components)]
+
+    @cached_property
+    def closed(self) -> list[trimesh.Trimesh]:
+        """The watertight pieces (every edge shared by two faces), for inside tests: one
+        mesh each, or one mesh of them all beyond :data:`MAX_INSIDE_COMPONENTS`."""
+        faces = np.asarray(self.mesh.faces)
+        if not len(faces):
+            return []
+        # an edge is counted within its own piece (two solids may share one)
+        edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        keyed = np.column_stack([np.repeat(self.face_labels, 3), edges])
+        _, inverse, counts = np.unique(keyed, axis=0, return_inverse=True, return_counts=True)
+        face_ok = (counts[inverse.reshape(-1)] == 2).reshape(-1, 3).all(axis=1)
+        bad = np.zeros(self.n_components, dtype=bool)
+        np.logical_or.at(bad, self.face_labels, ~face_ok)
+        keep = np.flatnonzero(~bad)
+        if len(keep) > MAX_INSIDE_COMPONENTS:
+            return [_submesh(self.mesh, ~bad[self.face_labels])]
+        return [_submesh(self.mesh, self.face_labels == k) for k in keep]
 
 
-def mesh_components(mesh: trimesh.Trimesh) -> list:
-    """Connected components of a mesh (memoised per mesh object; one piece when it has
-    more than :data:`MAX_SPLIT_FACES` faces)."""
+def _submesh(mesh: trimesh.Trimesh, face_mask: np.ndarray) -> trimesh.Trimesh:
+    """The faces ``face_mask (F,) bool`` of a geometry-only mesh with just their vertices."""
+    used, inverse = np.unique(np.asarray(mesh.faces)[face_mask], return_inverse=True)
+    return trimesh.Trimesh(np.asarray(mesh.vertices)[used], inverse.reshape(-1, 3), process=False)
+
+
+_GEOMETRY_CACHE: OrderedDict[int, tuple[weakref.ref, CollisionGeometry]] = OrderedDict()
+
+
+def collision_geometry(mesh: trimesh.Trimesh) -> CollisionGeometry:
+    """The welded, geometry-only copy of ``mesh`` and its connected pieces (memoised for
+    the last :data:`_GEOMETRY_CACHE_SIZE` meshes; never a copy of a texture: visuals are
+    not split, not copied, not kept)."""
     key = id(mesh)
-    hit = _PARTS_CACHE.get(key)
-    if hit is None or hit[0] is not mesh:
-        parts = mesh.split(only_watertight=False) if len(mesh.faces) <= MAX_SPLIT_FACES else []
-        hit = (mesh, list(parts) if len(parts) else [mesh])
-        if len(_PARTS_CACHE) > 512:  # bounded: primitives are new meshes in every scene
-            _PARTS_CACHE.clear()
-        _PARTS_CACHE[key] = hit
-    return hit[1]
+    hit = _GEOMETRY_CACHE.get(key)
+    if hit is not None and hit[0]() is mesh:
+        _GEOMETRY_CACHE.move_to_end(key)
+        return hit[1]
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
+    geom = trimesh.Trimesh(v, f, process=False)
+    size = float(np.linalg.norm(np.ptp(v, axis=0))) if len(v) else 0.0
+    if size > 0:
+        geom.merge_vertices(digits_vertex=int(max(0, -math.floor(math.log10(WELD_REL * size)))))
+    labels = trimesh.graph.connected_component_labels(geom.face_adjacency, node_count=len(geom.faces))
+    # renumber in order of first face (deterministic, independent of the graph library)
+    _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    out = CollisionGeometry(geom, rank[inverse.reshape(-1)] if len(labels) else np.zeros(0, dtype=np.int64))
+    _GEOMETRY_CACHE[key] = (weakref.ref(mesh), out)
+    while len(_GEOMETRY_CACHE) > _GEOMETRY_CACHE_SIZE:  # bounded: primitives are new meshes in every scene
+        _GEOMETRY_CACHE.popitem(last=False)
+    return out
 
 
-def collision_parts(mesh: trimesh.Trimesh, max_parts: int = MAX_PARTS) -> list:
-    """Convex pieces ``[(k, 3) hull vertices]`` (mesh frame, m) for the simulation."""
-    parts = mesh_components(mesh)
-    if 1 < len(parts) <= max_parts:
-        return [np.asarray(p.convex_hull.vertices, dtype=np.float64) for p in parts]
-    return [np.asarray(mesh.convex_hull.vertices, dtype=np.float64)]
+def convex_proxy(points: np.ndarray, scale: float) -> np.ndarray:
+    """Vertices ``(k, 3)`` of a convex shape with volume around ``points (n, 3)`` m: their
+    convex hull; for flat points (thinner than :data:`FLAT_REL` of ``scale`` m) their
+    planar hull as a slab; a segment as a thin box; a point as a small cube. Slabs are
+    :data:`SLAB_HALF_M` (at most 1 % of ``scale``, at least 1e-9 m) thick on each side."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    half = max(min(SLAB_HALF_M, 0.01 * scale), 1e-9)
+    centre = pts.mean(axis=0)
+    # principal axes: extents along them say how many dimensions the points span
+    _, vecs = np.linalg.eigh((pts - centre).T @ (pts - centre))
+    axes = vecs[:, ::-1].T  # rows: principal axes, widest first
+    local = (pts - centre) @ axes.T
+    extent = np.ptp(local, axis=0)
+    dims = int((extent > FLAT_REL * max(scale, float(extent.max()), 1e-300)).sum())
+    if dims == 3:
+        try:
+            return pts[np.sort(ConvexHull(pts).vertices)]
+        except QhullError:
+            dims = 2  # nearly flat for qhull: a slab
+    if dims == 2:
+        try:
+            outline = local[np.sort(ConvexHull(local[:, :2]).vertices), :2]
+        except QhullError:
+            dims = 1
+    if dims <= 1:  # a segment along the first axis (or a point): a box
+        lo = local[:, 0].min() if dims else 0.0
+        hi = local[:, 0].max() if dims else 0.0
+        outline = np.array([[lo, -half], [hi, -half], [hi, half], [lo, half]])
+        if not dims:
+            outline[:, 0] += np.array([-half, half, half, -half])
+    slab = np.concatenate([np.column_stack([outline, np.full(len(outline), s)]) for s in (-half, half)])
+    return centre + slab @ axes
+
+
+def _merge_into_neighbours(groups: list[np.ndarray], points: np.ndarray, max_parts: int) -> list[np.ndarray]:
+    """At most ``max_parts`` groups of vertex indices: the smallest group (bounding-box
+    diagonal) joins the group whose bounding box is nearest, until few enough. Beyond
+    :data:`PRE_MERGE_GROUPS` groups, those whose box centres share a cell of a coarse
+    grid over the model are joined first (the greedy merge is O(n²))."""
+    if len(groups) <= max_parts:
+        return groups
+    lo = np.array([points[g].min(axis=0) for g in groups])
+    hi = np.array([points[g].max(axis=0) for g in groups])
+    if len(groups) > PRE_MERGE_GROUPS:
+        k = math.ceil(PRE_MERGE_GROUPS ** (1.0 / 3.0))
+        c = (lo + hi) / 2.0
+        span = np.maximum(np.ptp(c, axis=0), 1e-300)
+        cell = np.clip(np.floor((c - c.min(axis=0)) / span * k), 0, k - 1).astype(np.int64)
+        _, first, inverse = np.unique(cell, axis=0, return_index=True, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        cells = np.argsort(first, kind="stable")  # cells in order of their first group
+        rank = np.empty(len(cells), dtype=np.int64)
+        rank[cells] = np.arange(len(cells))
+        joined: list[list[np.ndarray]] = [[] for _ in cells]
+        for g, r in zip(groups, rank[inverse], strict=True):
+            joined[r].append(g)
+        groups = [np.concatenate(j) for j in joined]
+        if len(groups) <= max_parts:
+            return groups
+        lo = np.array([points[g].min(axis=0) for g in groups])
+        hi = np.array([points[g].max(axis=0) for g in groups])
+    members: list[list[int]] = [[k] for k in range(len(groups))]
+    size2 = ((hi - lo) ** 2).sum(axis=1)  # squared diagonals; inf once merged away
+    for _ in range(len(groups) - max_parts):
+        i = int(np.argmin(size2))
+        size2[i] = np.inf
+        d = np.maximum(0.0, np.maximum(lo[i] - hi, lo - hi[i]))
+        gap2 = (d * d).sum(axis=1)
+        gap2[np.isinf(size2)] = np.inf  # itself and the groups already merged away
+        j = int(np.argmin(gap2))
+        lo[j], hi[j] = np.minimum(lo[i], lo[j]), np.maximum(hi[i], hi[j])
+        size2[j] = float(((hi[j] - lo[j]) ** 2).sum())
+        members[j] += members[i]
+    return [np.concatenate([groups[k] for k in members[j]]) for j in np.flatnonzero(np.isfinite(size2))]
+
+
+def is_concave(piece: trimesh.Trimesh) -> bool:
+    """Whether a piece is worth decomposing: watertight, at most
+    :data:`DECOMPOSE_MAX_FACES` faces, volume below :data:`CONCAVE_RATIO` of its hull's."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    if len(piece.faces) > DECOMPOSE_MAX_FACES or not piece.is_watertight:
+        return False
+    try:
+        hull_volume = float(ConvexHull(np.asarray(piece.vertices)).volume)
+    except QhullError:  # flat (a closed sheet): nothing to decompose
+        return False
+    return hull_volume > 0 and abs(float(piece.volume)) < CONCAVE_RATIO * hull_volume
+
+
+def convex_decomposition(piece: trimesh.Trimesh, max_hulls: int) -> list[np.ndarray] | None:
+    """Convex pieces ``[(k, 3)]`` (m) of a watertight ``piece``: CoACD
+    (:data:`COACD_SETTINGS`, seeded: the same pieces every run), at most ``max_hulls``;
+    ``None`` when it gives none."""
+    try:
+        import coacd
+    except ImportError:  # a dependency of poseforge: the install is incomplete
+        raise PoseforgeError("coacd is not importable: reinstall poseforge (pip install coacd)") from None
+    coacd.set_log_level("error")
+    hulls = coacd.run_coacd(coacd.Mesh(np.asarray(piece.vertices), np.asarray(piece.faces)),
+                            max_convex_hull=int(max_hulls), **COACD_SETTINGS)
+    return [np.asarray(v, dtype=np.float64) for v, _ in hulls] or None
+
+
+def collision_parts(mesh: trimesh.Trimesh, max_parts: int = MAX_PARTS) -> list[np.ndarray]:
+    """Convex pieces ``[(k, 3) hull vertices]`` (mesh frame, m) for the simulation.
+
+    Pieces are the connected components of the welded geometry (:func:`collision_geometry`;
+    visuals play no part). A concave piece (:func:`is_concave`) is decomposed with CoACD
+    (:func:`convex_decomposition`) when the parts budget allows (its spare shared among
+    the concave pieces); every other piece collides as its convex hull, a flat, linear
+    or point-like one as a thin slab or box (:func:`convex_proxy`: such parts still
+    collide, and no QhullError). Beyond ``max_parts`` pieces the smallest are merged into
+    their nearest neighbours (one hull of both), so the count stays bounded whatever the
+    mesh."""
+    geom = collision_geometry(mesh)
+    points, scale = np.asarray(geom.mesh.vertices), geom.scale
+    if not len(points):
+        return [convex_proxy(np.zeros((1, 3)), 0.0)]
+    groups = _merge_into_neighbours(geom.components(), points, max_parts) or [np.arange(len(points))]
+    spare = max_parts - len(groups)
+    if spare <= 0:
+        return [convex_proxy(points[g], scale) for g in groups]
+    # fewer pieces than the budget: the concave ones may use the rest
+    pieces = geom.pieces()
+    concave = [is_concave(p) for p in pieces]
+    share = 1 + spare // max(1, sum(concave))
+    parts: list[np.ndarray] = []
+    for g, piece, decompose in zip(groups, pieces, concave, strict=True):
+        split = convex_decomposition(piece, share) if decompose and share > 1 else None
+        parts += [convex_proxy(h, scale) for h in split] if split else [convex_proxy(points[g], scale)]
+    return parts
+
+
+def _parts_digest(geom: CollisionGeometry, max_parts: int) -> str:
+    """sha256 (32 hex) of a welded geometry and every setting its parts depend on."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        coacd_version = version("coacd")
+    except PackageNotFoundError:
+        coacd_version = None
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(geom.mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(geom.mesh.faces, dtype=np.int64).tobytes())
+    h.update(json.dumps({"max_parts": max_parts, "coacd": coacd_version, "settings": COACD_SETTINGS,
+                         "concave": CONCAVE_RATIO, "flat": FLAT_REL, "slab": SLAB_HALF_M,
+                         "decompose_max_faces": DECOMPOSE_MAX_FACES, "pre_merge": PRE_MERGE_GROUPS},
+                        sort_keys=True).encode())
+    return h.hexdigest()[:32]
+
+
+def cached_collision_parts(mesh: trimesh.Trimesh, cache_dir: str | Path, max_parts: int = MAX_PARTS) -> list[np.ndarray]:
+    """:func:`collision_parts`, kept in ``cache_dir/<digest>.json`` (the digest of the
+    welded geometry and the settings): a decomposition is computed once per model, and
+    a rerun (resume) reads it. A damaged entry is computed again."""
+    path = Path(cache_dir) / f"{_parts_digest(collision_geometry(mesh), max_parts)}.json"
+    if path.is_file():
+        try:
+            return [np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in read_json(path)["parts"]]
+        except Exception:
+            pass  # computed again below
+    parts = collision_parts(mesh, max_parts)
+    write_json(path, {"parts": [p.tolist() for p in parts]})
+    return parts
 
 
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
     return trimesh.transformations.quaternion_matrix(q)
+
+
+def _sphere_centre(mesh: trimesh.Trimesh) -> np.ndarray:
+    """Centre ``(3,)`` (mesh frame, m) of the smallest sphere around the mesh; its
+    bounding-box centre where that fails (flat or collinear vertices)."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    if len(v) > 3:
+        try:
+            with np.errstate(divide="ignore", invalid="ignore"):  # flat vertices: it fails, below
+                centre = np.asarray(mesh.bounding_sphere.primitive.center, dtype=np.float64)
+            if np.isfinite(centre).all():
+                return centre
+        except Exception:  # scipy's Voronoi diagram needs vertices spanning 3D
+            pass
+    return (v.min(axis=0) + v.max(axis=0)) / 2.0
 
 
 def drop_poses(meshes: list, rng: np.random.Generator, radius_m: float, fixed_orientation: list | None = None,
@@ -83,7 +353,7 @@ def drop_poses(meshes: list, rng: np.random.Generator, radius_m: float, fixed_or
     for i, m in enumerate(meshes):
         T = _random_rotation(rng) if not fixed_orientation or fixed_orientation[i] is None else np.array(
             fixed_orientation[i], dtype=np.float64)
-        c_local = np.asarray(m.bounding_sphere.primitive.center if len(m.vertices) > 3 else m.vertices.mean(0))
+        c_local = _sphere_centre(m)
         r = float(np.linalg.norm(np.asarray(m.vertices) - c_local, axis=1).max())
         rr, a = radius_m * math.sqrt(float(rng.uniform())), float(rng.uniform(0.0, 2.0 * math.pi))
         x, z = rr * math.cos(a), rr * math.sin(a)
@@ -161,8 +431,8 @@ def settle(scene_requests: list, cache_dir: str | Path, settings: dict | None = 
 
 
 def _components(mesh: trimesh.Trimesh) -> list:
-    """Watertight components (inside tests need closed surfaces)."""
-    return [p for p in mesh_components(mesh) if p.is_watertight] or ([mesh] if mesh.is_watertight else [])
+    """Watertight components of the welded geometry (inside tests need closed surfaces)."""
+    return collision_geometry(mesh).closed
 
 
 def _surface_points(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> np.ndarray:

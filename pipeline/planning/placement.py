@@ -33,8 +33,11 @@ def stable_poses(mesh: trimesh.Trimesh, min_probability: float = 0.05, max_poses
     centre of its xz bounds) at x = z = 0; ``prob`` sums to 1. Poses less likely than
     ``min_probability`` are dropped (at least the most likely one is kept).
     """
+    centre = _rest_centre(mesh)
     try:
-        Ts, probs = trimesh.poses.compute_stable_poses(mesh, n_samples=1, threshold=0.0)
+        if centre is None:  # trimesh's analysis never returns on a flat hull
+            raise ValueError("flat hull")
+        Ts, probs = trimesh.poses.compute_stable_poses(mesh, center_mass=centre, n_samples=1, threshold=0.0)
     except Exception:  # degenerate hulls (flat meshes): rest as modelled
         Ts, probs = np.eye(4)[None], np.ones(1)
     Ts, probs = np.asarray(Ts, dtype=np.float64).reshape(-1, 4, 4), np.asarray(probs, dtype=np.float64).reshape(-1)
@@ -51,6 +54,27 @@ def stable_poses(mesh: trimesh.Trimesh, min_probability: float = 0.05, max_poses
         out.append(T)
     p = probs[keep]
     return np.stack(out), p / p.sum()
+
+
+def _rest_centre(mesh: trimesh.Trimesh) -> np.ndarray | None:
+    """Centre of mass ``(3,)`` for the resting analysis: the mesh's own when it lies
+    inside the hull (an open or non-manifold mesh can put it anywhere, even at NaN, and
+    the analysis then never ends), else the surface centroid; ``None`` for a flat hull."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    try:
+        hull = ConvexHull(v)
+    except (QhullError, ValueError):
+        return None
+    extent = float(np.ptp(v, axis=0).max())
+    if not hull.volume > 1e-9 * extent ** 3:  # a sheet thinner than 1e-9 of its size
+        return None
+    with np.errstate(all="ignore"):
+        centre = np.asarray(mesh.center_mass, dtype=np.float64)
+    if np.isfinite(centre).all() and np.all(hull.equations[:, :3] @ centre + hull.equations[:, 3] <= 1e-9 * extent):
+        return centre
+    return np.asarray(mesh.centroid, dtype=np.float64)
 
 
 _POSE_CACHE: dict = {}
