@@ -54,7 +54,7 @@ def test_one_worker_per_gpu_round_robin():
 
 
 def test_local_gpu_workers_get_their_own_gpu_index(tmp_path):
-    from pipeline.jobs.runner import _make_worker
+    from pipeline.jobs.backends import new_worker as _make_worker
 
     w = _make_worker(1, ["python", "batch.py", "worker", "--device", "cuda"], {}, str(tmp_path), 10.0, gpus=[0, 1])
     assert w.command[-2:] == ["--gpu-index", "1"]

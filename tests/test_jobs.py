@@ -232,7 +232,7 @@ def test_cpu_slices_are_disjoint_and_cover_the_cpus():
 @pytest.mark.blender
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2, reason="needs 2 CPUs")
 def test_local_workers_are_pinned_to_their_own_cpus(tmp_path):
-    from pipeline.jobs.runner import _make_worker
+    from pipeline.jobs.backends import new_worker as _make_worker
     from pipeline.jobs.worker_process import worker_command, worker_env
 
     cpus = sorted(os.sched_getaffinity(0))

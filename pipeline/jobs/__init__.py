@@ -2,16 +2,17 @@
 
 * :func:`render_frames` (:mod:`.runner`) — resume, retry, progress, determinism.
 * :class:`WorkerProcess`, :func:`worker_command` (:mod:`.worker_process`) — one worker.
-* :func:`make_backend` (:mod:`.backends`, the :data:`BACKENDS` registry and the
-  :class:`Backend` protocol) — ``local`` processes (:mod:`.local_backend`) or a ``ray``
-  cluster (:mod:`.ray_backend`).
+* :func:`make_backend` (:mod:`.backends`: the :data:`BACKENDS` registry, the
+  :class:`BackendFactory` and :class:`Backend` protocols, :class:`BackendOptions`,
+  :class:`PoolRequest`) — ``local`` processes (:mod:`.local_backend`) or a ``ray``
+  cluster (:mod:`.ray_backend`, :class:`RayOptions`).
 * :class:`FrameJob`, :class:`FrameResult` (:mod:`.records`) — what a backend is given
   and gives back per frame attempt.
 """
-from .backends import BACKENDS, Backend, BackendFactory, make_backend
+from .backends import BACKENDS, Backend, BackendFactory, BackendOptions, PoolRequest, make_backend
 from .local_backend import LocalBackend
 from .progress import Progress
-from .ray_backend import RayBackend
+from .ray_backend import RayBackend, RayOptions
 from .records import FrameJob, FrameResult
 from .runner import (
     FrameFailure,
@@ -25,7 +26,8 @@ from .runner import (
 from .worker_process import WorkerDied, WorkerProcess, WorkerStartError, worker_command, worker_env
 
 __all__ = [
-    "BACKENDS", "Backend", "BackendFactory", "LocalBackend", "RayBackend", "make_backend", "Progress", "FrameJob", "FrameResult",
+    "BACKENDS", "Backend", "BackendFactory", "BackendOptions", "PoolRequest", "LocalBackend", "RayBackend", "RayOptions",
+    "make_backend", "Progress", "FrameJob", "FrameResult",
     "FrameFailure", "FrameTiming", "RenderSummary", "frame_dir_for", "is_done", "render_frame", "render_frames", "WorkerDied",
     "WorkerProcess", "WorkerStartError", "worker_command", "worker_env",
 ]

@@ -1,33 +1,51 @@
 """Where frames are rendered: the extension point of job backends.
 
 A backend runs the same per-frame function (:func:`pipeline.jobs.runner.render_frame`)
-on persistent :class:`~.worker_process.WorkerProcess` es and follows :class:`Backend`:
-``start()``, ``submit(job)``, ``next_result() -> (job, FrameResult)``, ``close()``.
-Backends register in :data:`BACKENDS` (a :class:`pipeline.registry.Registry`); adding
-one is a module with a class whose constructor follows :class:`BackendFactory` and one
-``BACKENDS.register`` line below. Built in: ``local`` (:mod:`.local_backend`, worker
-processes on this machine) and ``ray`` (:mod:`.ray_backend`, a Ray cluster).
+on persistent :class:`~.worker_process.WorkerProcess` es. Two protocols say all the
+runner and the CLI know of one, so neither ever asks a backend its name:
 
-Also here: how local workers share the CPUs (:func:`default_threads`, :func:`cpu_slice`).
+* :class:`BackendFactory` — the class :data:`BACKENDS` holds: its own options
+  (``options_class``, a :class:`BackendOptions` dataclass it parses itself; the
+  ``render`` command makes a ``--<backend>-<option>`` flag of each field), what it checks
+  before planning (``check_renderer``), how it picks a GPU device (``choose_device``)
+  and how it builds its pool for one job from a :class:`PoolRequest` (``for_job``);
+* :class:`Backend` — the pool: ``start()``, ``submit(job)``, ``next_result() -> (job,
+  FrameResult)``, ``close()``.
+
+Adding a backend is one module holding such a class and one ``BACKENDS.register``
+line below. Built in: ``local`` (:mod:`.local_backend`, worker processes on this
+machine) and ``ray`` (:mod:`.ray_backend`, a Ray cluster).
+
+Also here: how a job's workers are built (:meth:`PoolRequest.worker_factory`,
+:func:`new_worker`) and how local workers share the CPUs (:func:`default_threads`,
+:func:`cpu_slice`).
 """
 from __future__ import annotations
 
+import dataclasses
+import functools
 import importlib
 import os
-from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol, Self, runtime_checkable
 
 from ..errors import InputError
 from ..registry import Registry
+from .devices import DeviceChoice, DeviceListing
 from .records import FrameJob, FrameResult
-from .worker_process import WorkerProcess
+from .worker_process import WorkerProcess, worker_command
+
+#: ``frame_fn(worker, job) -> FrameResult``: what every backend runs per frame attempt.
+FrameFn = Callable[[WorkerProcess, FrameJob], FrameResult]
 
 
 @runtime_checkable
 class Backend(Protocol):
-    """A pool of workers rendering :class:`FrameJob` s. ``name``: its registry name;
-    ``workers``: pool size once started; ``rss``: ``[(worker, served, rss MiB)]`` per
-    answered frame (may stay empty)."""
+    """A pool of workers rendering :class:`FrameJob` s. ``name``: its registry name
+    (for people reading logs; the runner never reads it); ``workers``: pool size once
+    started; ``rss``: ``[(worker, served, rss MiB)]`` per answered frame (may stay empty)."""
 
     name: str
     workers: int
@@ -47,25 +65,115 @@ class Backend(Protocol):
         """Stop the workers; jobs not started are dropped (the driver stopped early)."""
 
 
-class BackendFactory(Protocol):
-    """What :data:`BACKENDS` holds (a backend class): ``make_worker(i) -> WorkerProcess``
-    builds worker ``i``; ``frame_fn(worker, job) -> FrameResult`` renders one job;
-    ``options``: backend-specific keywords (``--backend-option`` style)."""
+@dataclass(frozen=True)
+class BackendOptions:
+    """Base of a backend's own options: a frozen dataclass whose fields all have
+    defaults. Each field's metadata ``help`` (one line), ``metavar`` and ``type`` (how a
+    command-line string converts; default ``str``) make its ``--<backend>-<field>`` flag."""
 
-    def __call__(self, workers: int, make_worker: Callable[[int], WorkerProcess],
-                 frame_fn: Callable[[WorkerProcess, FrameJob], FrameResult], **options) -> Backend: ...
+    @classmethod
+    def parse(cls, values: BackendOptions | Mapping[str, Any] | None) -> Self:
+        """``values`` as these options: an instance of this class passes through; a
+        mapping sets the fields it names (``None`` values keep the defaults). Unknown
+        names and another backend's options are :class:`InputError` s naming them."""
+        if isinstance(values, cls):
+            return values
+        if isinstance(values, BackendOptions):
+            raise InputError(f"backend options {type(values).__name__} given where {cls.__name__} is read")
+        given = {k: v for k, v in dict(values or {}).items() if v is not None}
+        known = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(given) - set(known))
+        if unknown:
+            raise InputError(f"unknown backend option {', '.join(unknown)} (known: {', '.join(known) or 'none'})")
+        return cls(**given)
+
+
+@dataclass(frozen=True)
+class NoOptions(BackendOptions):
+    """The options of a backend that has none."""
+
+
+@dataclass(frozen=True)
+class PoolRequest:
+    """What one render job asks of a backend (:meth:`BackendFactory.for_job`).
+
+    ``workers``: the worker count asked for (``None``: the default, one per GPU of the
+    chosen device, else 1); ``size``: workers worth starting here (that count, at most one
+    per frame); ``frames``: frames to render; ``device``: the chosen
+    :class:`~.devices.DeviceChoice`; ``threads``: Cycles threads per worker (``None``: the
+    backend's default); ``blender``, ``env``: the workers' Blender binary (``None``: the bpy
+    wheel) and environment; ``worker_args``: arguments every worker gets; ``log_dir``:
+    worker logs; ``timeout_s``: seconds one request may take."""
+
+    workers: int | None
+    size: int
+    frames: int
+    device: DeviceChoice
+    threads: int | None = None
+    blender: str | None = None
+    env: dict[str, str] = field(default_factory=dict)
+    worker_args: tuple[str, ...] = ()
+    log_dir: str = "."
+    timeout_s: float = 1800.0
+
+    def worker_factory(self, threads: int | None, pin_workers: int = 1,
+                       gpus: list[int | None] | None = None) -> Callable[[int], WorkerProcess]:
+        """``make_worker(i)`` of this job with ``threads`` Cycles threads per worker
+        (``None``: Blender's choice), pinned as :func:`new_worker` says; picklable (a
+        cluster backend ships it to its nodes)."""
+        command = worker_command(self.blender, threads) + ["--device", self.device.requested, *self.worker_args]
+        return functools.partial(new_worker, command=command, env=self.env, log_dir=self.log_dir,
+                                 timeout_s=self.timeout_s, pin_workers=pin_workers, gpus=gpus)
+
+
+class BackendFactory(Protocol):
+    """What :data:`BACKENDS` holds: a backend class.
+
+    ``options_class``: its :class:`BackendOptions`; ``check_renderer(blender)``: fail at
+    once, before any planning, when this machine must render and cannot (a cluster's
+    nodes have their own Blender: nothing to check here); ``choose_device(device,
+    probe)``: the :class:`~.devices.DeviceChoice` for a device word other than ``cpu``
+    (``probe()`` asks a worker on this machine what Cycles reports);
+    ``for_job(request, frame_fn, options)``: the pool of one job, not started
+    (``options``: its :class:`BackendOptions`, a mapping of them, or ``None``); the
+    constructor ``(workers, make_worker, frame_fn, **options)`` builds a pool directly
+    (``make_worker(i) -> WorkerProcess``)."""
+
+    options_class: type[BackendOptions]
+
+    def check_renderer(self, blender: str | None) -> None: ...
+
+    def choose_device(self, device: str, probe: Callable[[], DeviceListing]) -> DeviceChoice: ...
+
+    def for_job(self, request: PoolRequest, frame_fn: FrameFn,
+                options: BackendOptions | Mapping[str, Any] | None = None) -> Backend: ...
+
+    def __call__(self, workers: int, make_worker: Callable[[int], WorkerProcess], frame_fn: FrameFn,
+                 **options: Any) -> Backend: ...
 
 
 #: Job backends by name.
 BACKENDS: Registry[BackendFactory] = Registry("backend")
 BACKENDS.register("local", "pipeline.jobs.local_backend:LocalBackend", "worker processes on this machine")
-BACKENDS.register("ray", "pipeline.jobs.ray_backend:RayBackend", "one Ray actor per worker on a Ray cluster")
+BACKENDS.register("ray", "pipeline.jobs.ray_backend:RayBackend",
+                  "one Ray actor per worker on a Ray cluster (pip install poseforge[cluster]; a shared filesystem)")
 
 
 def make_backend(name: str, workers: int, make_worker, frame_fn, **options) -> Backend:
     """A backend by name (a key of :data:`BACKENDS`); unknown names and a missing ``ray``
     are :class:`InputError` s."""
     return BACKENDS.load(name)(workers, make_worker, frame_fn, **options)
+
+
+def new_worker(i: int, command: list, env: dict, log_dir: str, timeout_s: float, pin_workers: int = 1,
+               gpus: list | None = None) -> WorkerProcess:
+    """Worker ``i`` running ``command``; with ``pin_workers`` > 1 local workers it is
+    pinned to its own CPUs (:func:`cpu_slice`); with ``gpus`` (one GPU index per worker)
+    it renders on GPU ``gpus[i]`` alone."""
+    if gpus and gpus[i] is not None:
+        command = list(command) + ["--gpu-index", str(int(gpus[i]))]
+    return WorkerProcess(command, Path(log_dir) / f"worker-{i}.log", env=env, timeout_s=timeout_s,
+                         cpus=cpu_slice(i, pin_workers))
 
 
 def default_threads(workers: int) -> int:

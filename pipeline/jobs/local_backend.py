@@ -3,22 +3,45 @@ from __future__ import annotations
 
 import queue
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from typing import Any
 
+from .backends import BackendOptions, FrameFn, NoOptions, PoolRequest, default_threads
+from .devices import DeviceChoice, DeviceListing, choose_device, gpu_indices
 from .records import FrameJob, FrameResult
-from .worker_process import WorkerProcess
+from .worker_process import WorkerProcess, check_renderer
 
 
 class LocalBackend:
     """``workers`` worker processes on this machine, one driver thread each.
 
     ``make_worker(i) -> WorkerProcess`` builds worker ``i`` (started lazily by its first
-    request and restarted the same way after it dies)."""
+    request and restarted the same way after it dies). For a job (:meth:`for_job`) the
+    workers share this machine's cores evenly, each pinned to its own CPUs, and on a GPU
+    device each renders on its own GPU (round robin)."""
 
     name = "local"
+    options_class = NoOptions
 
-    def __init__(self, workers: int, make_worker: Callable[[int], WorkerProcess],
-                 frame_fn: Callable[[WorkerProcess, FrameJob], FrameResult]) -> None:
+    @staticmethod
+    def check_renderer(blender: str | None) -> None:
+        """This machine renders: a missing Blender (or bpy) is one line before planning."""
+        check_renderer(blender)
+
+    @staticmethod
+    def choose_device(device: str, probe: Callable[[], DeviceListing]) -> DeviceChoice:
+        """What this machine's Cycles reports decides (a second or two to ask)."""
+        return choose_device(device, probe())
+
+    @classmethod
+    def for_job(cls, request: PoolRequest, frame_fn: FrameFn,
+                options: BackendOptions | Mapping[str, Any] | None = None) -> LocalBackend:
+        NoOptions.parse(options)  # none to take: a stray one is an error, not ignored
+        n = request.size
+        threads = default_threads(n) if request.threads is None else request.threads
+        return cls(n, request.worker_factory(threads, pin_workers=n, gpus=gpu_indices(request.device, n)), frame_fn)
+
+    def __init__(self, workers: int, make_worker: Callable[[int], WorkerProcess], frame_fn: FrameFn) -> None:
         self.workers = max(1, int(workers))
         self.make_worker, self.frame_fn = make_worker, frame_fn
         self._jobs: queue.Queue[FrameJob | None] = queue.Queue()

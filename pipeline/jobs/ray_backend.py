@@ -3,14 +3,30 @@ from __future__ import annotations
 
 import sys
 from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
 
-from .backends import import_ray
-from .devices import is_gpu_request, normalize_device
+from .backends import BackendOptions, FrameFn, PoolRequest, import_ray
+from .devices import DeviceChoice, DeviceListing, is_gpu_request, normalize_device
 from .records import FrameResult
 from .worker_process import WorkerProcess
 
 #: How long ``start`` waits for every Ray worker to come up (Blender start-up, placement).
 READY_TIMEOUT_S = 120.0
+
+
+@dataclass(frozen=True)
+class RayOptions(BackendOptions):
+    """``--backend ray`` options (flags ``--ray-address``, ``--ray-num-cpus``,
+    ``--ray-num-gpus``): see :class:`RayBackend`."""
+
+    address: str | None = field(default=None, metadata={
+        "help": "Ray cluster address (default: ray.init()'s)", "metavar": "ADDR"})
+    num_cpus: float | None = field(default=None, metadata={
+        "help": "CPUs Ray reserves per worker (Ray's default 1)", "metavar": "N", "type": float})
+    num_gpus: float | None = field(default=None, metadata={
+        "help": "GPUs Ray reserves per worker (default: 1 on a GPU device, else 0)", "metavar": "N", "type": float})
 
 
 class RayBackend:
@@ -26,6 +42,29 @@ class RayBackend:
     ``workers`` 0: one worker per GPU of the cluster (at most ``max_workers``)."""
 
     name = "ray"
+    options_class = RayOptions
+
+    @staticmethod
+    def check_renderer(blender: str | None) -> None:
+        """Nothing to check here: the cluster's nodes have their own Blender (this machine may not)."""
+
+    @staticmethod
+    def choose_device(device: str, probe: Callable[[], DeviceListing]) -> DeviceChoice:
+        """Each node decides for itself (the scheduler hands its GPUs to the actors), so
+        the driver probes nothing and only records the request."""
+        return DeviceChoice(device, "ray-node", warning=None)
+
+    @classmethod
+    def for_job(cls, request: PoolRequest, frame_fn: FrameFn,
+                options: BackendOptions | Mapping[str, Any] | None = None) -> RayBackend:
+        """The job's actors; threads are left to Blender on each node unless asked; with no
+        worker count on a GPU device, one worker per GPU of the cluster (decided once Ray is
+        up, at most one per frame)."""
+        opts = RayOptions.parse(options)
+        workers = 0 if request.workers is None and request.device.requested != "cpu" else request.size
+        return cls(workers, request.worker_factory(request.threads), frame_fn, address=opts.address,
+                   num_cpus=opts.num_cpus, num_gpus=opts.num_gpus, device=request.device.requested,
+                   max_workers=request.frames)
 
     def __init__(self, workers: int, make_worker, frame_fn, address: str | None = None,
                  num_cpus: float | None = None, ray=None, num_gpus: float | None = None,

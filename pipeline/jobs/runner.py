@@ -26,22 +26,22 @@ One job at a time per ``raw_root`` (leftovers in ``.tmp`` are removed at start).
 """
 from __future__ import annotations
 
-import functools
 import json
 import os
 import shutil
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ..errors import InputError, PoseforgeError
 from ..frame_key import frame_key_of, raw_frame_dir
 from ..io_utils import dumps_json
 from ..raw_frame import META_FILE
 from ..scene_spec import SceneSpec
-from .backends import Backend, cpu_slice, default_threads, make_backend
-from .devices import DeviceChoice, choose_device, gpu_indices, normalize_device, probe_devices
+from .backends import BACKENDS, Backend, BackendFactory, BackendOptions, PoolRequest
+from .devices import DeviceChoice, normalize_device, probe_devices
 from .progress import Progress
 from .records import FrameJob, FrameResult
 from .worker_process import (
@@ -179,16 +179,6 @@ def render_frame(worker: WorkerProcess, job: FrameJob) -> FrameResult:
     return result
 
 
-def _make_worker(i: int, command: list, env: dict, log_dir: str, timeout_s: float, pin_workers: int = 1,
-                 gpus: list | None = None) -> WorkerProcess:
-    """Worker ``i``; with ``pin_workers`` > 1 local workers it is pinned to its own CPUs;
-    with ``gpus`` (one GPU index per worker) it renders on GPU ``gpus[i]`` alone."""
-    if gpus and gpus[i] is not None:
-        command = list(command) + ["--gpu-index", str(int(gpus[i]))]
-    return WorkerProcess(command, Path(log_dir) / f"worker-{i}.log", env=env, timeout_s=timeout_s,
-                         cpus=cpu_slice(i, pin_workers))
-
-
 def _log_job(raw_root: Path, line: str) -> None:
     """Append ``line`` to the job log ``.logs/job.log`` (warnings a user must see)."""
     log = raw_root / LOG_DIR / "job.log"
@@ -197,16 +187,14 @@ def _log_job(raw_root: Path, line: str) -> None:
         f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {line}\n")
 
 
-def resolve_device(device: str | None, backend: str, command: list, env: dict) -> DeviceChoice:
-    """The device a job renders on. ``cpu``: no probe. Local GPU / ``auto``: a worker is
-    asked what Cycles reports (a second or two). Under Ray each node decides for itself
-    (the scheduler hands its GPUs to the actors), so the driver only records the request."""
+def resolve_device(device: str | None, backend: BackendFactory, command: list, env: dict) -> DeviceChoice:
+    """The device a job renders on. ``cpu``: no probe. Otherwise the backend chooses
+    (:meth:`~.backends.BackendFactory.choose_device`; ``probe()`` asks a worker started
+    with ``command`` and ``env`` what Cycles reports, a second or two)."""
     word = normalize_device(device)
     if word == "cpu":
         return DeviceChoice(word, "CPU")
-    if backend != "local":
-        return DeviceChoice(word, "ray-node", warning=None)
-    return choose_device(word, probe_devices(command, env))
+    return backend.choose_device(word, lambda: probe_devices(command, env))
 
 
 def render_frames(
@@ -220,7 +208,7 @@ def render_frames(
     timeout_s: float = 1800.0,
     progress: bool = True,
     env: dict | None = None,
-    backend_options: dict | None = None,
+    backend_options: BackendOptions | Mapping[str, Any] | None = None,
     device: str = "cpu",
     on_scene_done: Callable[[str, int], None] | None = None,
     ground_truth: str = "cycles",
@@ -228,14 +216,15 @@ def render_frames(
     """Render every spec dict into its raw frame folder under ``raw_root``.
 
     ``workers``: persistent Blender processes (``None``: one per GPU on a GPU device,
-    else 1); ``blender``: a Blender binary (default:
-    the bpy wheel under this Python); ``backend``: ``local`` | ``ray``; ``retries``:
-    extra attempts for a failing frame; ``threads``: Cycles threads per worker (default:
-    the local cores shared evenly; left to Blender under Ray); ``env``: extra environment
-    of the workers; ``device``: ``cpu`` | ``auto`` | ``optix`` | ``cuda`` | ``hip`` |
-    ``oneapi`` | ``metal`` (:mod:`.devices`; an explicit GPU backend Cycles does not
-    report is an :class:`InputError`); ``on_scene_done(split, scene_id)``: called once per
-    scene of ``specs`` when all its frames are finished (see the module docstring);
+    else 1); ``blender``: a Blender binary (default: the bpy wheel under this Python);
+    ``backend``: a name in :data:`~.backends.BACKENDS` (``local`` | ``ray``) and
+    ``backend_options`` its options (its :class:`~.backends.BackendOptions` or a mapping
+    of them); ``retries``: extra attempts for a failing frame; ``threads``: Cycles threads
+    per worker (default: the backend's; local: the cores shared evenly); ``env``: extra
+    environment of the workers; ``device``: ``cpu`` | ``auto`` | ``optix`` | ``cuda`` |
+    ``hip`` | ``oneapi`` | ``metal`` (:mod:`.devices`; an explicit GPU backend Cycles does
+    not report is an :class:`InputError`); ``on_scene_done(split, scene_id)``: called once
+    per scene of ``specs`` when all its frames are finished (see the module docstring);
     ``ground_truth``: ``cycles`` (1-spp Cycles passes on the CPU) or ``raycast`` (Embree
     ray casting in the worker, no ground-truth renders).
     Returns a :class:`RenderSummary`: frames that fail are recorded there, never raised;
@@ -248,8 +237,41 @@ def render_frames(
     shutil.rmtree(tmp_root, ignore_errors=True)  # leftovers of a killed job
     tmp_root.mkdir()
     summary = RenderSummary(workers=max(1, int(workers or 1)))
-    jobs, seen = [], set()
     scenes = _SceneTracker(on_scene_done)
+    jobs = _pending_jobs(specs, raw_root, tmp_root, summary, scenes)
+    if jobs:
+        factory = BACKENDS.load(backend)
+        w_env = worker_env(blender, env)
+        choice = resolve_device(device, factory, worker_command(blender), w_env)
+        summary.device = choice.to_dict()
+        if choice.warning:
+            summary.warnings.append(choice.warning)
+            _log_job(raw_root, f"warning: {choice.warning}")
+        if workers is None:
+            summary.workers = len(choice.gpus) if choice.is_gpu and choice.gpus else 1
+        request = PoolRequest(
+            workers=workers, size=min(summary.workers, len(jobs)), frames=len(jobs), device=choice, threads=threads,
+            blender=blender, env=w_env, log_dir=str(raw_root / LOG_DIR), timeout_s=timeout_s,
+            worker_args=() if ground_truth == "cycles" else ("--ground-truth", str(ground_truth)))
+        pool = factory.for_job(request, render_frame, backend_options)
+        bar = Progress(len(jobs), enabled=progress)
+        pool.start()
+        try:
+            _drive(pool, jobs, retries, summary, bar, scenes)
+        finally:
+            pool.close()
+    summary.failures.sort(key=lambda f: f.key)
+    shutil.rmtree(tmp_root, ignore_errors=True)
+    summary.wall_s = time.perf_counter() - t0
+    return summary
+
+
+def _pending_jobs(specs: Iterable[dict], raw_root: Path, tmp_root: Path, summary: RenderSummary,
+                  scenes: _SceneTracker) -> list[FrameJob]:
+    """The frames of ``specs`` still to render; unreadable specs become failures and
+    frames done by an earlier run are counted as skipped (in ``summary``); every frame's
+    scene is tracked in ``scenes`` (those already finished are released)."""
+    jobs, seen = [], set()
     for spec in specs:
         try:
             key = SceneSpec.from_dict(spec).key
@@ -270,42 +292,7 @@ def render_frames(
     for job in jobs:
         scenes.pending(job.key)
     scenes.release_finished()  # scenes rendered by an earlier run
-    if jobs:
-        w_env = worker_env(blender, env)
-        choice = resolve_device(device, backend, worker_command(blender), w_env)
-        summary.device = choice.to_dict()
-        if choice.warning:
-            summary.warnings.append(choice.warning)
-            _log_job(raw_root, f"warning: {choice.warning}")
-        if workers is None:
-            summary.workers = len(choice.gpus) if choice.is_gpu and choice.gpus else 1
-        n_workers = min(summary.workers, len(jobs))
-        if threads is None and backend == "local":
-            threads = default_threads(n_workers)
-        command = worker_command(blender, threads) + ["--device", choice.requested]
-        if ground_truth != "cycles":
-            command += ["--ground-truth", str(ground_truth)]
-        make_worker = functools.partial(_make_worker, command=command, env=w_env,
-                                        log_dir=str(raw_root / LOG_DIR), timeout_s=timeout_s,
-                                        pin_workers=n_workers if backend == "local" else 1,
-                                        gpus=gpu_indices(choice, n_workers) if backend == "local" else None)
-        options = dict(backend_options or {})
-        if backend == "ray":
-            options.setdefault("device", choice.requested)
-            options.setdefault("max_workers", len(jobs))
-            if workers is None and choice.requested != "cpu":
-                n_workers = 0  # one per GPU of the cluster, decided once Ray is up
-        runner = make_backend(backend, n_workers, make_worker, render_frame, **options)
-        bar = Progress(len(jobs), enabled=progress)
-        runner.start()
-        try:
-            _drive(runner, jobs, retries, summary, bar, scenes)
-        finally:
-            runner.close()
-    summary.failures.sort(key=lambda f: f.key)
-    shutil.rmtree(tmp_root, ignore_errors=True)
-    summary.wall_s = time.perf_counter() - t0
-    return summary
+    return jobs
 
 
 class _SceneTracker:
