@@ -308,14 +308,15 @@ def test_cli_flags_and_errors(setup, tmp_path):
 
 
 def test_render_chunks_hold_whole_scenes_and_summaries_add_up(setup):
+    from pipeline.api.render import scene_chunks
     from pipeline.jobs.runner import FrameFailure, FrameTiming, RenderSummary
     from pipeline.jobs.summary import merge_render_summaries
 
     _, plan, _ = setup
-    chunks = render._scene_chunks(plan, 30)  # 12 images per scene → 3 scenes (36) per chunk
+    chunks = scene_chunks(plan, 30)  # 12 images per scene → 3 scenes (36) per chunk
     assert [len(c) for c in chunks] == [36, 36, 36]
     assert [s.key for c in chunks for s in c] == [s.key for s in plan.specs]
-    assert render._scene_chunks(plan, None) == [plan.specs]
+    assert scene_chunks(plan, None) == [plan.specs]
     a = RenderSummary(total=3, rendered=2, skipped=1, wall_s=1.5, workers=2, failures=[FrameFailure("b", "e", 2)],
                       seconds={"build": 1.0, "render": 2.0, "write": 0.5}, frames=[FrameTiming("x", 0, 1.0, 0, 0, 0)])
     b = RenderSummary(total=2, rendered=1, skipped=1, wall_s=0.5, workers=2, failures=[FrameFailure("a", "e", 2)],

@@ -1,52 +1,29 @@
-"""``poseforge render benchmark``: catalog → ObjaversePose-style BOP test set.
+"""``poseforge render benchmark`` / ``render dr``: the flags → :mod:`pipeline.api` configs.
 
-plan (:func:`pipeline.planning.benchmark.plan_benchmark`) → render raw frames with
-persistent Blender workers (:func:`pipeline.jobs.render_frames`) → annotate and write
-the BOP dataset (:func:`pipeline.bop.writer.write_benchmark_dataset`) → summary.
-
-Everything is resumable: re-running the same command skips finished raw frames (kept
-in ``<out>/.poseforge/raw`` unless ``--raw`` says elsewhere) and finished BOP scenes.
-The plan itself is saved as ``<out>/.poseforge/plan.json`` and the job's summary as
-``<out>/render_summary.json``.
-
-``poseforge render dr``: catalog → domain-randomized BOP ``train_pbr`` fine-tuning set
-(:func:`pipeline.planning.dr.plan_dr` → the same render job →
-:func:`pipeline.bop.dr_writer.write_dr_dataset`), resumable the same way; its recipe is
-kept as ``<out>/.poseforge/plan_dr.json`` (the specs are re-planned, deterministically).
+``render benchmark``: catalog → ObjaversePose-style BOP test set
+(:func:`pipeline.api.render_benchmark`); ``render dr``: catalog → domain-randomized BOP
+``train_pbr`` fine-tuning set (:func:`pipeline.api.render_dr`). Both are resumable:
+re-running the same command skips finished raw frames (kept in ``<out>/.poseforge/raw``
+unless ``--raw`` says elsewhere) and finished BOP scenes; the run's summary is
+``<out>/render_summary.json``. The flags are the configs' fields
+(:class:`~pipeline.api.BenchmarkConfig`, :class:`~pipeline.api.DRConfig`,
+:class:`~pipeline.api.JobConfig`); each job backend's options become
+``--<backend>-<option>`` flags (:class:`pipeline.jobs.backends.BackendOptions`).
 """
 from __future__ import annotations
 
 import argparse
-import shutil
-import sys
-import time
-from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+import dataclasses
+from typing import Any
 
+from ..api.config import BenchmarkConfig, DRConfig, JobConfig
+from ..api.render import STATE_DIR, SUMMARY_FILE, RenderResult, render_benchmark, render_dr
 from ..errors import InputError
-from ..io_utils import write_json
 from ..jobs.backends import BACKENDS
 from ..jobs.devices import DEVICE_CHOICES
-from ..jobs.worker_process import check_renderer
 from ..sensors import DEPTH_MODELS
 
-if TYPE_CHECKING:  # the job and planning modules are imported when a run starts
-    from ..jobs.runner import RenderSummary
-    from ..jobs.summary import RunSummary
-    from ..planning.plan import RecipePlan
-    from ..scene_spec import SceneSpec
-
-#: Progress lines of a run (nothing with ``--quiet``).
-Log = Callable[[str], None]
-
-STATE_DIR = ".poseforge"
-SUMMARY_FILE = "render_summary.json"
-
-#: ``render dr`` renders in jobs of whole scenes of about this many images (memory: a
-#: default DR set holds 40k specs per object).
-DR_RENDER_CHUNK_IMAGES = 2000
+__all__ = ["STATE_DIR", "SUMMARY_FILE", "add_parser", "run", "run_dr"]
 
 
 def parse_resolution(text: str) -> list:
@@ -111,16 +88,48 @@ def _add_job_arguments(b) -> None:
                    help="processes writing finished scenes while others render (1; 0 = write after rendering)")
     b.add_argument("--blender", metavar="PATH",
                    help="a Blender binary to run workers with (default: the bpy module of this Python)")
-    b.add_argument("--backend", choices=BACKENDS.names(), default="local",
-                   help="local worker processes, or a Ray cluster (needs the ray package and a shared filesystem)")
-    b.add_argument("--ray-address", metavar="ADDR", help="Ray cluster address (default: ray.init()'s)")
-    b.add_argument("--ray-num-cpus", type=float, metavar="N", help="CPUs Ray reserves per worker (Ray's default 1)")
-    b.add_argument("--ray-num-gpus", type=float, metavar="N",
-                   help="GPUs Ray reserves per worker (default: 1 on a GPU device, else 0)")
+    _add_backend_arguments(b)
     b.add_argument("--raw", metavar="DIR", help=f"where raw frames go (default: OUT/{STATE_DIR}/raw)")
     b.add_argument("--discard-raw", action="store_true",
                    help="delete the raw frames once the dataset is complete (a later re-run renders again)")
     b.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def _backend_option_fields(name: str) -> list[dataclasses.Field]:
+    return list(dataclasses.fields(BACKENDS.load(name).options_class))
+
+
+def _backend_flag(name: str, option: str) -> tuple[str, str]:
+    """``(flag, dest)`` of backend ``name``'s option ``option``: ``--ray-num-cpus``, ``ray_num_cpus``."""
+    return f"--{name}-{option}".replace("_", "-"), f"{name}_{option}".replace("-", "_")
+
+
+def _add_backend_arguments(b) -> None:
+    """``--backend`` and one ``--<backend>-<option>`` flag per field of each registered
+    backend's options (their help, metavar and type are the field's metadata)."""
+    b.add_argument("--backend", choices=BACKENDS.names(), default="local",
+                   help="where the workers run: " + "; ".join(f"{e.name}: {e.summary}" for e in BACKENDS.values()))
+    for name in BACKENDS:
+        for f in _backend_option_fields(name):
+            flag, dest = _backend_flag(name, f.name)
+            b.add_argument(flag, dest=dest, type=f.metadata.get("type", str), metavar=f.metadata.get("metavar"),
+                           help=f.metadata.get("help"))
+
+
+def backend_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The chosen backend's option flags, as the mapping it parses itself; a flag of
+    another backend is refused (it would be ignored)."""
+    chosen: dict[str, Any] = {}
+    for name in BACKENDS:
+        for f in _backend_option_fields(name):
+            flag, dest = _backend_flag(name, f.name)
+            value = getattr(args, dest, None)
+            if value is None:
+                continue
+            if name != args.backend:
+                raise InputError(f"{flag} is an option of --backend {name}, not of --backend {args.backend}")
+            chosen[f.name] = value
+    return chosen
 
 
 def _add_io_arguments(parser, template_name: str) -> None:
@@ -203,366 +212,70 @@ def add_dr_parser(sub) -> None:
     d.set_defaults(func=run_dr)
 
 
+def job_config(args: argparse.Namespace) -> JobConfig:
+    """The job flags as a :class:`~pipeline.api.JobConfig`."""
+    return JobConfig(workers=args.workers, device=args.device, ground_truth=args.ground_truth, writers=args.writers,
+                     blender=args.blender, backend=args.backend, backend_options=backend_options(args), raw=args.raw,
+                     discard_raw=args.discard_raw, quiet=args.quiet)
+
+
+def _recipe_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """The flags every kind shares, as :class:`~pipeline.api.config.RecipeConfig` fields."""
+    objects = [r.strip() for r in args.objects.split(",") if r.strip()] if args.objects else None
+    return {"template": args.template, "resolution": args.resolution, "samples": args.samples, "seed": args.seed,
+            "depth": args.depth, "depth_profile": args.depth_profile, "denoiser": args.denoiser, "objects": objects}
+
+
+def benchmark_config(args: argparse.Namespace) -> BenchmarkConfig:
+    """The ``render benchmark`` flags as a :class:`~pipeline.api.BenchmarkConfig`."""
+    return BenchmarkConfig(**_recipe_fields(args), views=args.views, candidates=args.candidates,
+                           visibility=args.visibility, split=args.split, require_reviewed=args.require_reviewed,
+                           objects_file=args.objects_file, from_dataset=args.from_dataset)
+
+
+def dr_config(args: argparse.Namespace) -> DRConfig:
+    """The ``render dr`` flags as a :class:`~pipeline.api.DRConfig`."""
+    return DRConfig(**_recipe_fields(args), scenes=args.scenes, views=args.views, variants=args.variants,
+                    distractors=args.distractors, pool=args.pool, placement=args.placement,
+                    variants_from=args.variants_from, distractors_from=args.distractors_from,
+                    textures_from=args.textures_from)
+
+
 def template_overrides(args: argparse.Namespace) -> dict:
-    """The dotted template keys the CLI flags set (``None`` values are left alone;
-    ``--denoiser`` is set on the template itself, since ``none`` is a ``None``)."""
-    return {
-        "views.n_views": args.views,
-        "views.n_candidates": args.candidates,
-        "visibility.levels": args.visibility,
-        "camera.resolution": args.resolution,
-        "render.samples": args.samples,
-        "seed": args.seed,
-        "output.depth_model": args.depth,
-        "output.depth_profile": args.depth_profile,
-        "records.split": getattr(args, "split", None),
-        "records.require_reviewed": getattr(args, "require_reviewed", None),
-    }
+    """The dotted ``benchmark.yaml`` keys the flags set (``None`` values are left alone)."""
+    return benchmark_config(args).overrides()
 
 
-#: Flags that choose the recipe or the objects: ``--from-dataset`` takes them from the
-#: recorded dataset, so giving them too is refused rather than silently ignored.
-RECIPE_FLAGS = ("template", "views", "candidates", "visibility", "resolution", "samples", "seed", "depth",
-                "depth_profile", "denoiser", "objects", "objects_file", "split", "require_reviewed")
+def dr_template_overrides(args: argparse.Namespace) -> dict:
+    """The dotted ``dr.yaml`` keys the ``render dr`` flags set (``None`` left alone)."""
+    return dr_config(args).overrides()
 
 
-def _plan_benchmark_run(args: argparse.Namespace, record_ids: list[str] | None) -> RecipePlan:
-    """The plan of a ``render benchmark`` run, its reproduction record attached
-    (``plan.metadata["reproduce"]``, copied into ``dataset.json``)."""
-    from ..assets.catalog import Catalog
-    from ..planning.benchmark import (
-        DEFAULT_TEMPLATE,
-        load_template,
-        plan_benchmark,
-        plan_from_dataset,
-        read_objects_file,
-        reproduction_record,
-        template_sha256,
-    )
-
-    if args.from_dataset:
-        given = [f"--{f.replace('_', '-')}" for f in RECIPE_FLAGS if getattr(args, f, None) not in (None, False)]
-        if given:
-            raise InputError(f"--from-dataset re-renders the recorded recipe and objects; drop {', '.join(given)}",
-                             args.from_dataset)
-        plan, old = plan_from_dataset(args.from_dataset, args.catalog)
-        record = reproduction_record(plan, old["template"], old["cli_overrides"])
-        record["from_dataset"] = str(Path(args.from_dataset).resolve())
-        plan.metadata["reproduce"] = record
-        return plan
-    catalog = Catalog.load(args.catalog)
-    if args.objects_file:
-        if record_ids is not None:
-            raise InputError("give --objects or --objects-file, not both", args.objects_file)
-        record_ids = read_objects_file(args.objects_file, catalog)
-    template_path = Path(args.template) if args.template else DEFAULT_TEMPLATE
-    template = _with_denoiser(load_template(template_path), args)
-    overrides = template_overrides(args)
-    plan = plan_benchmark(catalog, template=template, overrides=overrides, record_ids=record_ids)
-    # the shipped recipe is named as shipped (the same in every checkout or install); a user's by its path
-    path = str(template_path.resolve()) if args.template else f"scene_templates/{template_path.name}"
-    source = {"name": template_path.name, "path": path, "sha256": template_sha256(template_path),
-              "shipped": not args.template}
-    cli = {**overrides, **({"render.denoiser": template["render"]["denoiser"]} if args.denoiser else {})}
-    plan.metadata["reproduce"] = reproduction_record(plan, source, cli)
-    return plan
-
-
-def _per_image(seconds: float, n: int) -> float:
-    return seconds / n if n else 0.0
-
-
-def _run_summary(plan: RecipePlan, summary: RenderSummary, report: dict[str, Any], args: argparse.Namespace, t_plan: float,
-                 t_write_dataset: float, t_start: float) -> RunSummary:
-    """The ``render_summary.json`` of a render run (per-image seconds, wall times, job)
-    from the merged job ``summary`` and the dataset writer's ``report`` (its
-    ``report.json``: a file format, read as a dict)."""
-    from ..jobs.summary import RunSummary, SecondsPerImage, WallTimes, job_digest
-
-    n_new = summary.rendered
-    timing = report.get("timing_s", {})
-    n_written = int(timing.get("images", 0))
-    split = {
-        "planning": _per_image(t_plan, len(plan.specs)),
-        "rendering": _per_image(summary.seconds["build"] + summary.seconds["render"], n_new),
-        "rendering_wall": _per_image(summary.wall_s * summary.workers, n_new),
-        "annotating": _per_image(timing.get("annotating", 0.0) + timing.get("sensor", 0.0), n_written),
-        "writing": _per_image(summary.seconds["write"], n_new)
-                   + _per_image(timing.get("writing", 0.0) + timing.get("reading", 0.0), n_written),
-    }
-    return RunSummary(
-        images_planned=len(plan.specs),
-        images_rendered=n_new,
-        images_skipped=summary.skipped,
-        images_written=report.get("images_written"),
-        render_failures=summary.failures,
-        failed_frames=report.get("failed_frames", []),
-        missing_frames=report.get("missing_frames", []),
-        unreachable_visibility=len(report.get("unreachable_visibility", [])),
-        missed_visibility=len(report.get("missed_visibility", [])),
-        seconds_per_image=SecondsPerImage(**{k: round(v, 4) for k, v in split.items()}),
-        wall_s=WallTimes(planning=round(t_plan, 3), rendering=round(summary.wall_s, 3),
-                         dataset=round(t_write_dataset, 3), total=round(time.perf_counter() - t_start, 3)),
-        render_job=job_digest(summary),
-        workers=summary.workers,
-        backend=args.backend,
-        render_device=summary.device,
-        warnings=summary.warnings,
-        overlap=report.get("overlap"),
-    )
-
-
-def _scene_chunks(plan: RecipePlan, chunk_images: int | None) -> list[list[SceneSpec]]:
-    """The plan's specs in runs of whole scenes of about ``chunk_images`` (None: one run)."""
-    if not chunk_images:
-        return [plan.specs]
-    chunks: list[list[SceneSpec]] = []
-    current: list[SceneSpec] = []
-    for _, specs in sorted(plan.scenes().items()):
-        current += specs
-        if len(current) >= chunk_images:
-            chunks.append(current)
-            current = []
-    return chunks + ([current] if current else [])
-
-
-def _render_and_write(args: argparse.Namespace, plan: RecipePlan, writer: Callable[..., dict[str, Any]], out: Path,
-                      raw_root: Path, log: Log,
-                      chunk_images: int | None = None) -> tuple[RenderSummary, dict[str, Any], float]:
-    """Render every spec of ``plan`` (resumable), then ``writer(plan, raw_root, out, ...)``
-    the BOP dataset. Returns ``(render summary, writer report, seconds writing)``; the
-    report (the writer's ``report.json``) gains ``overlap``, the scenes written beside
-    the renderers (:class:`~pipeline.jobs.scene_writer.OverlapReport` as a dict), whose
-    timings are added to its ``timing_s``.
-    ``chunk_images``: render in successive jobs of whole scenes of about this many images,
-    so only one chunk's spec dicts are held at a time (large DR sets)."""
-    from ..bop.writer import write_benchmark_dataset
-    from ..jobs import render_frames
-    from ..jobs.progress import Progress, format_duration
-    from ..jobs.scene_writer import SceneWriterPool
-    from ..jobs.summary import merge_render_summaries
-
-    # --- render, and write each scene as soon as its frames are done ------------------
-    options = None
-    if args.backend == "ray":
-        options = {k: v for k, v in (("address", args.ray_address), ("num_cpus", args.ray_num_cpus),
-                                     ("num_gpus", args.ray_num_gpus)) if v is not None}
-    device = args.device or (plan.template.get("render") or {}).get("device") or "cpu"
-    # The scene folders are the benchmark writer's for DR sets too (dr adds root files only).
-    pool = SceneWriterPool(write_benchmark_dataset, plan, raw_root, out, processes=args.writers,
-                           options={"depth_model": args.depth, "depth_profile": args.depth_profile}) if args.writers else None
-    try:
-        summary = merge_render_summaries([
-            render_frames([s.to_dict() for s in chunk], raw_root, workers=args.workers, blender=args.blender,
-                          backend=args.backend, progress=not args.quiet, backend_options=options, device=device,
-                          on_scene_done=pool.submit if pool else None, ground_truth=args.ground_truth)
-            for chunk in _scene_chunks(plan, chunk_images)])
-        overlap = pool.join() if pool is not None else None
-    finally:
-        if pool:
-            pool.close()
-    for warning in summary.warnings:
-        log(f"warning: {warning}")
-    log(f"rendered {summary.rendered} images, {summary.skipped} already done, {len(summary.failures)} failed "
-        f"({format_duration(summary.wall_s)})"
-        + (f"; {overlap.scenes_written} scenes written meanwhile" if overlap is not None else ""))
-
-    # --- annotate + write -------------------------------------------------------------
-    t0 = time.perf_counter()
-    bar = Progress(len(plan.scenes()), label="write", enabled=not args.quiet, unit="scenes")
-    report = writer(
-        plan, raw_root, out, depth_model=args.depth, depth_profile=args.depth_profile,
-        render_failures=[{"key": f.key, "reason": f.error, "attempts": f.attempts} for f in summary.failures],
-        progress=lambda done, total: bar.update(done),
-    )
-    t_write_dataset = time.perf_counter() - t0
-    if overlap is not None:  # scenes written beside the renderers: their work counts per image too
-        report["overlap"] = overlap.to_dict()
-        timing = report.setdefault("timing_s", {})
-        for k, v in overlap.timing_s.items():
-            timing[k] = timing.get(k, 0) + v
-    return summary, report, t_write_dataset
-
-
-def _job_context(args: argparse.Namespace, out: Path) -> tuple[Path, Path, Log, list[str] | None]:
-    """``(state folder, raw frame root, log function, selected record ids or None)``."""
-    state = out / STATE_DIR
-    # Absolute: Blender workers run in another working directory.
-    raw_root = Path(args.raw).resolve() if args.raw else state / "raw"
-    log = (lambda *a: None) if args.quiet else (lambda msg: print(f"poseforge render: {msg}", file=sys.stderr))
-    record_ids = [r.strip() for r in args.objects.split(",") if r.strip()] if args.objects else None
-    return state, raw_root, log, record_ids
-
-
-def _with_denoiser(template: dict, args: argparse.Namespace) -> dict:
-    """``--denoiser`` is set on the template itself: overrides skip ``None`` ("no denoiser")."""
-    if args.denoiser:
-        template["render"]["denoiser"] = "OIDN" if args.denoiser == "oidn" else None
-    return template
-
-
-# --- one driver for every recipe ------------------------------------------------------
-@dataclass(frozen=True)
-class RenderRecipe:
-    """What differs between the render kinds; :func:`drive` does the rest (context,
-    timed planning, the render job, the dataset writer, the summary, the outcome).
-
-    ``plan(args, out, state, record_ids)``: the :class:`~pipeline.planning.plan.RecipePlan`;
-    ``nothing_selected(args, plan)``: why nothing was planned when no object failed;
-    ``keep(plan, state, t_plan, log)``: save what a resume needs and log the plan;
-    ``write(plan, raw_root, out, **options)``: the dataset writer (its report);
-    ``chunk_images``: render in jobs of whole scenes of about this many images (None: one
-    job); ``outcome(result)``: the recipe's extra counts for the closing line (``result``:
-    the run's :class:`~pipeline.jobs.summary.RunSummary`)."""
-
-    name: str
-    plan: Callable[[argparse.Namespace, Path, Path, list[str] | None], RecipePlan]
-    nothing_selected: Callable[[argparse.Namespace, RecipePlan], str]
-    keep: Callable[[RecipePlan, Path, float, Log], None]
-    write: Callable[..., dict[str, Any]]
-    chunk_images: int | None = None
-    outcome: Callable[[RunSummary], str] = lambda result: ""
-
-
-def drive(args: argparse.Namespace, recipe: RenderRecipe) -> int:
-    """Plan, render (resumable), write and summarize one render run of ``recipe``.
-    Returns the exit status: 0 when every planned image was rendered and written."""
-    t_start = time.perf_counter()
-    # Absolute: the workers run in another working directory (and the DR specs name the
-    # variant models by path).
-    out = Path(args.out).resolve()
-    if args.backend == "local":  # a cluster's nodes have their own Blender; this machine may not
-        check_renderer(args.blender)  # before planning: a missing Blender is one line, not a dead worker
-    state, raw_root, log, record_ids = _job_context(args, out)
-
-    t0 = time.perf_counter()
-    plan = recipe.plan(args, out, state, record_ids)
-    t_plan = time.perf_counter() - t0
-    if not plan.specs:
-        reasons = "; ".join(f"{f['catalog_id']}: {f['reason']}" for f in plan.failures[:3])
-        raise InputError(f"nothing to render ({reasons or recipe.nothing_selected(args, plan)})", args.catalog)
-    recipe.keep(plan, state, t_plan, log)
-
-    summary, report, t_write_dataset = _render_and_write(args, plan, recipe.write, out, raw_root, log,
-                                                         chunk_images=recipe.chunk_images)
-
-    result = _run_summary(plan, summary, report, args, t_plan, t_write_dataset, t_start)
-    write_json(out / SUMMARY_FILE, result.to_dict())
-    if result.complete and args.discard_raw:
-        shutil.rmtree(raw_root, ignore_errors=True)
-    s = result.seconds_per_image
-    print(f"poseforge render {recipe.name}: {report.get('images_written')} of {len(plan.specs)} images in {out} "
-          f"({len(summary.failures)} render failures, {len(result.failed_frames)} annotation failures"
-          f"{recipe.outcome(result)} — see report.md)")
-    print(f"  seconds per image: planning {s.planning:.3f}, rendering {s.rendering:.3f} "
-          f"(wall x workers {s.rendering_wall:.3f}), annotating {s.annotating:.3f}, writing {s.writing:.3f}")
+def _print_outcome(result: RenderResult, extra_counts: str = "") -> int:
+    """The closing lines of a run; exit status 0 when every planned image was rendered and written."""
+    s = result.summary
+    print(f"poseforge render {result.kind}: {s.images_written} of {s.images_planned} images in {result.out} "
+          f"({len(s.render_failures)} render failures, {len(s.failed_frames)} annotation failures"
+          f"{extra_counts} — see report.md)")
+    t = s.seconds_per_image
+    print(f"  seconds per image: planning {t.planning:.3f}, rendering {t.rendering:.3f} "
+          f"(wall x workers {t.rendering_wall:.3f}), annotating {t.annotating:.3f}, writing {t.writing:.3f}")
     return 0 if result.complete else 1
-
-
-# --- render benchmark -----------------------------------------------------------------
-def _keep_benchmark_plan(plan: RecipePlan, state: Path, t_plan: float, log: Log) -> None:
-    selection = plan.metadata.get("selection") or {}
-    plan.save(state / "plan.json")
-    log(f"planned {len(plan.specs)} images of {len(plan.objects)} objects in {t_plan:.1f} s"
-        + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
-    if selection.get("excluded_by_split"):
-        log(f"warning: {len(selection['excluded_by_split'])} requested objects are not in split "
-            f"{selection['split']!r} and are not rendered: {', '.join(selection['excluded_by_split'][:10])} (see --split)")
-    if plan.metadata.get("unreviewed"):
-        log(f"warning: {len(plan.metadata['unreviewed'])} of {len(plan.objects)} models are not reviewed (frame or "
-            "symmetry provenance auto); listed in dataset.json and report.md (--require-reviewed refuses them)")
-
-
-def _no_benchmark_record(args: argparse.Namespace, plan: RecipePlan) -> str:
-    split = (plan.metadata.get("selection") or {}).get("split", "test")
-    return f"no catalog record in split {split!r}; see --split"
-
-
-def _write_benchmark(plan: RecipePlan, raw_root: Path, out: Path, **options: Any) -> dict[str, Any]:
-    """The benchmark writer and the canonical pair list; its report (``report.json``)."""
-    from ..bop.writer import write_benchmark_dataset
-    from ..evaluation.references import write_pair_list
-
-    result = write_benchmark_dataset(plan, raw_root, out, **options)
-    if options.get("finalize", True):
-        write_pair_list(out)  # the canonical relative-rotation pairs, for external pairwise methods
-    return result
-
-
-def _benchmark_outcome(result: RunSummary) -> str:
-    return (f", {result.missed_visibility} frames off their visibility level, "
-            f"{result.unreachable_visibility} levels unreachable")
-
-
-BENCHMARK_RECIPE = RenderRecipe(
-    name="benchmark",
-    plan=lambda args, out, state, record_ids: _plan_benchmark_run(args, record_ids),
-    nothing_selected=_no_benchmark_record,
-    keep=_keep_benchmark_plan,
-    write=_write_benchmark,
-    outcome=_benchmark_outcome,
-)
 
 
 def run(args: argparse.Namespace) -> int:
     """``poseforge render benchmark``."""
-    return drive(args, BENCHMARK_RECIPE)
-
-
-# --- render dr ------------------------------------------------------------------------
-def dr_template_overrides(args: argparse.Namespace) -> dict:
-    """The dotted DR template keys the ``render dr`` flags set (``None`` left alone)."""
-    return {
-        "scenes_per_object": args.scenes,
-        "views.n_views": args.views,
-        "variants.n": args.variants,
-        "distractors.n": args.distractors,
-        "variants.pool": getattr(args, "pool", None),
-        "placement.mode": getattr(args, "placement", None),
-        "camera.resolution": args.resolution,
-        "render.samples": args.samples,
-        "seed": args.seed,
-        "output.depth_model": args.depth,
-        "output.depth_profile": args.depth_profile,
-    }
-
-
-def _plan_dr_run(args: argparse.Namespace, out: Path, state: Path, record_ids: list[str] | None) -> RecipePlan:
-    from ..planning.dr import TEXTURED_MODELS_DIR, load_dr_template, plan_dr
-
-    template = _with_denoiser(load_dr_template(args.template), args)
-    return plan_dr(args.catalog, out / TEXTURED_MODELS_DIR, template=template, overrides=dr_template_overrides(args),
-                   record_ids=record_ids, variants_from=args.variants_from, distractors_from=args.distractors_from,
-                   textures_from=args.textures_from, state_dir=state, blender=args.blender)
-
-
-def _keep_dr_plan(plan: RecipePlan, state: Path, t_plan: float, log: Log) -> None:
-    # The specs are re-planned deterministically on resume; only the recipe is kept (a
-    # default set holds 40k specs per object).
-    write_json(state / "plan_dr.json", {"metadata": plan.metadata, "template": plan.template,
-                                        "objects": plan.objects, "failures": plan.failures})
-    log(f"planned {len(plan.specs)} images of {plan.metadata['n_objects']} objects "
-        f"({len(plan.objects)} target models) in {t_plan:.1f} s"
-        + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
-
-
-def _write_dr(plan: RecipePlan, raw_root: Path, out: Path, **options: Any) -> dict[str, Any]:
-    """The DR writer; its report (``report.json``)."""
-    from ..bop.dr_writer import write_dr_dataset
-
-    return write_dr_dataset(plan, raw_root, out, **options)
-
-
-DR_RECIPE = RenderRecipe(
-    name="dr",
-    plan=_plan_dr_run,
-    nothing_selected=lambda args, plan: "no catalog record selected",
-    keep=_keep_dr_plan,
-    write=_write_dr,
-    chunk_images=DR_RENDER_CHUNK_IMAGES,
-)
+    config = benchmark_config(args)
+    given = config.recipe_fields_set() if config.from_dataset else []
+    if given:
+        flags = ", ".join(f"--{name.replace('_', '-')}" for name in given)
+        raise InputError(f"--from-dataset re-renders the recorded recipe and objects; drop {flags}", args.from_dataset)
+    result = render_benchmark(args.catalog, args.out, config, job_config(args))
+    s = result.summary
+    return _print_outcome(result, f", {s.missed_visibility} frames off their visibility level, "
+                                  f"{s.unreachable_visibility} levels unreachable")
 
 
 def run_dr(args: argparse.Namespace) -> int:
     """``poseforge render dr``."""
-    return drive(args, DR_RECIPE)
+    return _print_outcome(render_dr(args.catalog, args.out, dr_config(args), job_config(args)))
