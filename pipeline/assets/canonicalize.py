@@ -30,6 +30,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
@@ -37,6 +38,9 @@ import trimesh
 from ..errors import InputError
 from ..symmetry import Symmetry
 from .scale import VerticalPrior
+
+if TYPE_CHECKING:
+    from .symmetry_detect import SurfaceSamples
 
 #: ``colors`` accepted by :func:`propose_canonical` and :func:`~pipeline.assets.symmetry_detect.detect_symmetry`:
 #: ``None`` (geometry only); an array ``(n_vertices, 3|4)`` or ``(n_faces, 3|4)`` of RGB(A)
@@ -184,11 +188,9 @@ MAX_LEGS_CONTACT = 0.25
 LEGS_CLUSTER_REL = 0.05
 LEGS_OPPOSITE_DEG = 15.0
 LEGS_BAND = 0.15
-#: The declared front (glTF: +z) signs the geometric forward axis when within this angle.
+#: The declared front (glTF: +z) signs the geometric forward axis when within this angle
+#: (chosen by the held-out figures, see tests/test_heldout_canonical.py).
 DECLARED_FORWARD_DEG = 30.0
-#: Whether the declared front decides the forward sign (chosen by the held-out figures,
-#: see tests/test_heldout_canonical.py).
-USE_DECLARED_FORWARD_SIGN = True
 #: Most confidence a skewness-signed forward gets (a guess, see ``_forward_confidence``).
 MAX_SKEW_SIGN_CONFIDENCE = 0.5
 #: A vertical prior (:class:`~pipeline.assets.scale.VerticalPrior`) fits an up when its
@@ -497,6 +499,299 @@ def vertical_ratio(hull_pts: np.ndarray, up: np.ndarray, role: str) -> float:
     return short / max(height, 1e-300)
 
 
+@dataclass
+class _SurfaceFacts:
+    """What every stage of :func:`propose_canonical` reads about one mesh (source units).
+
+    ``verts (n, 3)``; ``com (3,)`` surface centroid and ``cov (3, 3)`` surface covariance
+    (:func:`surface_moments`); ``evecs (3, 3)`` its principal axes (columns, smallest
+    moment first); ``hull_pts (k, 3)``: convex-hull vertices (for a flat mesh, a bounded
+    subset of its plane's points); ``flat``: all vertices in one plane; ``scale``: the
+    diameter; ``samples``: surface samples about ``com`` (mirror tests reflect through it).
+    """
+
+    verts: np.ndarray
+    com: np.ndarray
+    cov: np.ndarray
+    evecs: np.ndarray
+    hull_pts: np.ndarray
+    flat: bool
+    scale: float
+    samples: SurfaceSamples
+
+
+def _surface_facts(mesh: trimesh.Trimesh, colors: ColorsLike) -> _SurfaceFacts:
+    """Moments, hull and surface samples of ``mesh``; :class:`InputError` for meshes
+    without finite, non-degenerate faces."""
+    from scipy.spatial import ConvexHull
+
+    from .symmetry_detect import SurfaceSamples, points_diameter, transformed_samples
+
+    verts = np.asarray(mesh.vertices, dtype=np.float64)
+    if len(mesh.faces) == 0 or len(verts) < 4:
+        raise InputError("mesh has no triangles")
+    if not np.isfinite(verts).all():
+        raise InputError("mesh has non-finite (NaN/inf) vertices")
+    if mesh.area <= 0:
+        raise InputError("mesh has no surface area (all faces degenerate)")
+    com, cov, _area = surface_moments(mesh)
+    _evals, evecs = np.linalg.eigh(cov)
+    flat = False
+    try:
+        hull_pts = verts[ConvexHull(verts).vertices]
+    except Exception:  # all vertices in one plane (a decal, a sheet): it lies on that plane
+        flat = True
+        plane = np.unique(np.round(verts, 12), axis=0)
+        hull_pts = plane[np.linspace(0, len(plane) - 1, min(len(plane), 20000)).astype(int)]
+    scale = points_diameter(hull_pts)
+    samples = transformed_samples(SurfaceSamples(mesh, colors=colors, diameter=scale), np.eye(3), -com)
+    return _SurfaceFacts(verts, com, cov, evecs, hull_pts, flat, scale, samples)
+
+
+def _principal_mirrors(facts: _SurfaceFacts, tol: float) -> tuple[list[np.ndarray], list[float]]:
+    """The principal planes (through the centroid, normal a principal axis) that mirror
+    the surface onto itself within ``tol``: their unit normals ``(3,)``, and every
+    principal plane's mirror distance (relative to the diameter), smallest moment first."""
+    mirrors, mirror_scores = [], []
+    for i in range(3):
+        e = facts.evecs[:, i]
+        sc = facts.samples.rotation_score(np.eye(3) - 2.0 * np.outer(e, e))
+        mirror_scores.append(sc.distance)
+        if sc.distance < tol and sc.outliers < 0.01:
+            mirrors.append(e)
+    return mirrors, mirror_scores
+
+
+@dataclass
+class _UpChoice:
+    """The up :func:`_choose_up` decided: ``up (3,)`` unit, source coordinates; ``origin``
+    (``stability``, ``category-prior``, ``declared``), ``method`` and ``reason`` as in
+    :class:`CanonicalProposal` ``scores``; ``best``: the resting face behind it;
+    ``pool``: the resting faces it chose among, most stable first; ``legs``, ``declared``:
+    the legs/wheels stance and the declared up's stance, where they were looked at."""
+
+    up: np.ndarray
+    origin: str
+    method: str
+    reason: str
+    best: RestCandidate
+    pool: list[RestCandidate]
+    legs: LeggedStance | None = None
+    declared: DeclaredStance | None = None
+
+
+def _choose_up(mesh: trimesh.Trimesh, facts: _SurfaceFacts, mirrors: list[np.ndarray],
+               declared_up: np.ndarray | None, declared_by: str, up_prior: VerticalPrior | None,
+               warnings: list[str]) -> _UpChoice:
+    """Up from stability (the most stable resting face, within a mirror plane where that
+    leaves a stand), then legs/wheels, a principal axis where nothing stands, a
+    category's vertical prior, and a declared up the model can stand on (see
+    :func:`propose_canonical`); appends the warnings of each step."""
+    flat, hull_pts = facts.flat, facts.hull_pts
+    if flat:
+        # normal of the plane, pointing where the faces (area-weighted) face: the visible side up
+        n = facts.evecs[:, 0]
+        facing = float(np.asarray(mesh.area_faces) @ (np.asarray(mesh.face_normals) @ n))
+        n = n if facing >= 0 else -n
+        candidates = [RestCandidate(normal=-n, tipping_deg=90.0, margin=0.0, height=0.0, area=float(mesh.area),
+                                    contact=1.0, score=90.0)]
+        warnings.append("flat mesh (all vertices in one plane): up is the plane normal on the side the faces face")
+    else:
+        candidates = _rest_candidates(hull_pts, facts.com, facts.scale, mesh)
+    in_mirror = [c for c in candidates
+                 if any(abs(c.normal @ m) < np.sin(np.radians(MIRROR_PLANE_DEG)) for m in mirrors)]
+    # the mirror rule only where it leaves a real stand (a flat wrench's mirror plane is
+    # its mid-plane: it lies flat, across its mirror)
+    pool = in_mirror if in_mirror and max(c.tipping_deg for c in in_mirror) >= MIN_MIRROR_STAND_DEG else candidates
+    pool = sorted(pool, key=lambda c: (-round(c.score, 6), -c.area))
+    best = pool[0]
+    choice = _UpChoice(-best.normal, "stability", "resting-face",
+                       f"most stable resting face (tipping angle {best.tipping_deg:.1f} deg, contact {best.contact:.2f})",
+                       best, pool)
+    if not flat:
+        legs = legged_stance(pool, best, facts.samples.points + facts.com, facts.com, facts.scale)
+        if legs is not None:
+            choice.legs, choice.best, choice.up, choice.method = legs, legs.candidate, -legs.candidate.normal, "legs"
+            choice.reason = (f"stands on {legs.n_contacts} separate feet/wheels spanning {legs.span:.0%} of its "
+                             f"footprint (more stable upside down, but its mass is high above thin supports)")
+    if choice.best.tipping_deg < MIN_TIPPING_DEG:
+        tip = choice.best.tipping_deg
+        k = int(np.argmax(np.abs(facts.evecs.T @ choice.up)))
+        choice.up = facts.evecs[:, k] * np.sign(facts.evecs[:, k] @ choice.up)
+        choice.method = "principal-axis"
+        choice.reason = f"principal axis nearest the best resting face (no flat resting face: tipping {tip:.1f} deg)"
+        warnings.append(f"no flat resting face (best tipping angle {tip:.1f} deg): up from the principal axis nearest it")
+    if up_prior is not None and declared_up is None and not flat and choice.method != "legs" \
+            and vertical_ratio(hull_pts, choice.up, up_prior.role) < VERTICAL_CONTRADICT_RATIO:
+        _fit_vertical_prior(choice, hull_pts, up_prior)
+    if declared_up is not None:
+        _weigh_declared_up(choice, facts, candidates, declared_up, declared_by, warnings)
+    return choice
+
+
+def _fit_vertical_prior(choice: _UpChoice, hull_pts: np.ndarray, up_prior: VerticalPrior) -> None:
+    """The category says which side is up: the most stable resting face of
+    ``choice.pool`` that fits it (if any) becomes the up."""
+    fitting = [c for c in choice.pool if c.tipping_deg >= MIN_DECLARED_TIPPING_DEG
+               and vertical_ratio(hull_pts, -c.normal, up_prior.role) >= VERTICAL_FIT_RATIO]
+    if not fitting:
+        return
+    best = max(fitting, key=lambda c: (round(c.score, 6), c.area))
+    choice.best, choice.up, choice.origin, choice.method = best, -best.normal, "category-prior", "category-prior"
+    choice.reason = (f"{up_prior.by}: usually {up_prior.role}; its most stable {up_prior.role} resting face "
+                     f"(tipping angle {best.tipping_deg:.1f} deg; {choice.pool[0].tipping_deg:.1f} deg lying "
+                     f"{'down' if up_prior.role == 'tall' else 'on edge'})")
+
+
+def _weigh_declared_up(choice: _UpChoice, facts: _SurfaceFacts, candidates: list[RestCandidate],
+                       declared_up: np.ndarray, declared_by: str, warnings: list[str]) -> None:
+    """The author's up ``declared_up (3,)`` wins where the model can stand on it (or
+    nothing stands better), snapped to the resting face it lies on; else stability's up
+    stays, with a warning."""
+    flat = facts.flat
+    d_up = np.asarray(declared_up, dtype=np.float64).reshape(3)
+    d_up = d_up / np.linalg.norm(d_up)
+    declared = declared_stance(facts.hull_pts, facts.com, d_up, facts.scale, None if flat else candidates)
+    choice.declared = declared
+    if flat or declared.plausible or (choice.pool[0].tipping_deg < MIN_TIPPING_DEG and choice.method != "legs"):
+        choice.up, choice.origin, choice.method = d_up, "declared", "declared"
+        snap = [c for c in candidates if c.tipping_deg >= MIN_TIPPING_DEG
+                and -c.normal @ d_up >= np.cos(np.radians(DECLARED_SNAP_DEG))] if not flat else []
+        if snap:  # it rests on that face: its normal is the physical up
+            choice.up = -max(snap, key=lambda c: float(-c.normal @ d_up)).normal
+        choice.reason = (f"declared by {declared_by}; it stands on that side "
+                         + (f"(tipping angle {declared.tipping_deg:.1f} deg)" if declared.settles_deg is None
+                            else f"(leaning {declared.settles_deg:.0f} deg onto a resting face)"))
+    else:
+        choice.reason = (f"declared up ({declared_by}) would topple (tipping angle {declared.tipping_deg:.1f} deg): "
+                         + choice.reason)
+        warnings.append(f"declared up ({declared_by}) is not a resting pose (tipping angle "
+                        f"{declared.tipping_deg:.1f} deg): up from stability instead")
+
+
+@dataclass
+class _ForwardChoice:
+    """Forward and the frame it completes: ``x``, ``z (3,)`` unit (forward, side; source
+    coordinates); ``R (3, 3)`` source → canonical axes (rows x, up, z) and ``T (4, 4)``
+    with the bounding-box centre as origin; ``ratio``: major / minor horizontal moment;
+    ``method``, ``sign_method`` as in :class:`CanonicalProposal` ``scores``; ``skew_x``,
+    ``skew_z``: surface skewness along the final forward and side axes."""
+
+    x: np.ndarray
+    z: np.ndarray
+    R: np.ndarray
+    T: np.ndarray
+    ratio: float
+    method: str
+    sign_method: str
+    skew_x: float
+    skew_z: float
+
+
+def _forward_axis(mesh: trimesh.Trimesh, facts: _SurfaceFacts, up: np.ndarray,
+                  mirrors: list[np.ndarray]) -> tuple[np.ndarray, str, float]:
+    """The forward axis (unsigned, horizontal, unit ``(3,)``), its method and the
+    horizontal moment ratio: a single left-right mirror plane, else the major horizontal
+    principal axis, else (moments tie) the longer side of the minimum-area bounding
+    rectangle, else the rectangle side with more skewness."""
+    b1, b2 = _plane_basis(up)
+    P = np.column_stack([b1, b2])
+    l2, v2 = np.linalg.eigh(P.T @ facts.cov @ P)
+    ratio = float(l2[1] / max(l2[0], 1e-300))
+    method = "principal-axis"
+    x = P @ v2[:, 1]
+    # a single left-right mirror plane that contains up holds forward (Suzanne is wider
+    # than deep: her major horizontal axis runs ear to ear, across her mirror)
+    side_mirrors = [m for m in mirrors if abs(m @ up) < np.sin(np.radians(MIRROR_PLANE_DEG))]
+    if len(side_mirrors) == 1 and len(mirrors) == 1:
+        x = np.cross(up, side_mirrors[0])
+        method = "mirror-plane"
+    elif ratio < MOMENT_TIE_RATIO:
+        q = facts.hull_pts @ P
+        T2, ext = trimesh.bounds.oriented_bounds_2D(q)
+        axes2 = T2[:2, :2]  # rows: rectangle axes in (b1, b2) coordinates
+        cand = [P @ axes2[0], P @ axes2[1]]
+        if max(ext) / max(min(ext), 1e-300) >= 1.02:
+            x = cand[int(np.argmax(ext))]
+            method = "bounding-rectangle"
+        else:
+            skews = np.abs(surface_skewness(mesh, facts.com, np.array(cand)))
+            x = cand[int(np.argmax(skews))] if abs(skews[0] - skews[1]) > MIN_SKEW else cand[0]
+            method = "bounding-rectangle-skew"
+    x = x - (x @ up) * up
+    return x / np.linalg.norm(x), method, ratio
+
+
+def _choose_forward(mesh: trimesh.Trimesh, facts: _SurfaceFacts, up: np.ndarray, mirrors: list[np.ndarray],
+                    declared_forward: np.ndarray | None) -> _ForwardChoice:
+    """Forward axis (:func:`_forward_axis`) and its sign: the declared front where it lies
+    along the axis, else the long tail (skewness) along forward, else along the side;
+    then the frame ``R``, ``T`` (origin: bounding-box centre in canonical axes)."""
+    com = facts.com
+    x, method, ratio = _forward_axis(mesh, facts, up, mirrors)
+    z = np.cross(x, up)
+    skew_x, skew_z = np.asarray(surface_skewness(mesh, com, np.array([x, z])))
+    sign_method = "skew-forward"
+    d_fw = None
+    if declared_forward is not None:
+        d_fw = np.asarray(declared_forward, dtype=np.float64).reshape(3)
+        d_fw = d_fw - (d_fw @ up) * up
+        d_fw = d_fw / np.linalg.norm(d_fw) if np.linalg.norm(d_fw) > 1e-9 else None
+    if d_fw is not None and abs(d_fw @ x) >= np.cos(np.radians(DECLARED_FORWARD_DEG)):
+        x = x * np.sign(d_fw @ x)
+        sign_method = "declared"
+    elif abs(skew_x) >= MIN_SKEW:
+        x = x * np.sign(skew_x)
+    elif abs(skew_z) >= MIN_SKEW:
+        z = z * np.sign(skew_z)
+        x = np.cross(up, z)
+        sign_method = "skew-side"
+    else:
+        sign_method = "balanced"
+    z = np.cross(x, up)
+    if sign_method != "balanced":
+        skew_x, skew_z = np.asarray(surface_skewness(mesh, com, np.array([x, z])))
+    R = np.vstack([x, up, z])
+    rotated = facts.verts @ R.T
+    centre = 0.5 * (rotated.min(axis=0) + rotated.max(axis=0))
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = -centre
+    return _ForwardChoice(x, z, R, T, ratio, method, sign_method, float(skew_x), float(skew_z))
+
+
+def _upright_confidence(up: _UpChoice, R: np.ndarray, sym: Symmetry, warnings: list[str]) -> float:
+    """0-1: how much more stable the chosen resting face is than the best one that is a
+    different pose (not the same side, not a symmetry of it); near-ties get a warning."""
+    for c in ([] if up.method == "category-prior" else up.pool[1:]):
+        u2 = R @ (-c.normal)
+        if u2[1] > np.cos(np.radians(10.0)) or _up_explained_by_symmetry(u2, sym):
+            continue
+        confidence = float(np.clip(1.0 - c.score / max(up.best.score, 1e-300), 0.0, 1.0))
+        if confidence < 0.05:
+            warnings.append(f"upright is a near-tie: another resting face is almost as stable "
+                            f"({c.tipping_deg:.1f} vs {up.best.tipping_deg:.1f} deg tipping angle)")
+        return confidence
+    return 1.0
+
+
+def _capped_up_confidence(up: _UpChoice, upright_confidence: float, facts: _SurfaceFacts,
+                          up_prior: VerticalPrior | None, warnings: list[str]) -> float:
+    """:func:`_up_confidence`, at most :data:`LOW_UP_CONFIDENCE` where the up overruled a
+    declared one or contradicts the category's vertical prior (with a warning)."""
+    confidence = _up_confidence(up.origin, up.method, upright_confidence, up.declared)
+    if up.declared is not None and up.origin != "declared":
+        confidence = min(confidence, LOW_UP_CONFIDENCE)
+    if up_prior is not None and not facts.flat \
+            and vertical_ratio(facts.hull_pts, up.up, up_prior.role) < VERTICAL_CONTRADICT_RATIO:
+        height, short, long = vertical_extents(facts.hull_pts, up.up)
+        lying = "lies down" if up_prior.role == "tall" else "stands on edge"
+        warnings.append(f"usually {up_prior.role} ({up_prior.by}) but {lying} in this frame "
+                        f"(height {height:.3g}, horizontal {short:.3g} x {long:.3g} source units): check its up")
+        confidence = min(confidence, LOW_UP_CONFIDENCE)
+    return confidence
+
+
 def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: float = 0.01,
                       declared_up: np.ndarray | None = None, declared_forward: np.ndarray | None = None,
                       declared_by: str = "the file", up_prior: VerticalPrior | None = None) -> CanonicalProposal:
@@ -517,218 +812,43 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
     :data:`LOW_UP_CONFIDENCE`. Deterministic; large meshes use a bounded number of surface samples (moments and the
     hull use every vertex). Raises :class:`pipeline.errors.InputError` for meshes without
     finite, non-degenerate faces.
+
+    Stages: surface facts, up (:func:`_choose_up`), forward (:func:`_choose_forward`),
+    symmetry in the canonical frame, then confidences and the review warnings.
     """
-    from .symmetry_detect import (
-        SurfaceSamples,
-        detect_symmetry,
-        points_diameter,
-        transformed_samples,
-    )
+    from .symmetry_detect import detect_symmetry, transformed_samples
 
     t0 = time.perf_counter()
     timings: dict = {}
     warnings: list = []
-    verts = np.asarray(mesh.vertices, dtype=np.float64)
-    if len(mesh.faces) == 0 or len(verts) < 4:
-        raise InputError("mesh has no triangles")
-    if not np.isfinite(verts).all():
-        raise InputError("mesh has non-finite (NaN/inf) vertices")
-    if mesh.area <= 0:
-        raise InputError("mesh has no surface area (all faces degenerate)")
-    com, cov, _area = surface_moments(mesh)
-    evals, evecs = np.linalg.eigh(cov)
-    from scipy.spatial import ConvexHull
-
-    flat = False
-    try:
-        hull_pts = verts[ConvexHull(verts).vertices]
-    except Exception:  # all vertices in one plane (a decal, a sheet): it lies on that plane
-        flat = True
-        plane = np.unique(np.round(verts, 12), axis=0)
-        hull_pts = plane[np.linspace(0, len(plane) - 1, min(len(plane), 20000)).astype(int)]
-    scale = points_diameter(hull_pts)
-    # samples about the surface centroid, so mirror tests reflect through it
-    samples = transformed_samples(SurfaceSamples(mesh, colors=colors, diameter=scale), np.eye(3), -com)
+    facts = _surface_facts(mesh, colors)
     t1 = time.perf_counter()
     timings["sample"] = t1 - t0
-
-    # --- upright --------------------------------------------------------------------
-    mirrors = []
-    mirror_scores = []
-    for i in range(3):
-        e = evecs[:, i]
-        H = np.eye(3) - 2.0 * np.outer(e, e)
-        sc = samples.rotation_score(H)
-        mirror_scores.append(sc.distance)
-        if sc.distance < tol and sc.outliers < 0.01:
-            mirrors.append(e)
-    if flat:
-        # normal of the plane, pointing where the faces (area-weighted) face: the visible side up
-        n = evecs[:, 0]
-        facing = float(np.asarray(mesh.area_faces) @ (np.asarray(mesh.face_normals) @ n))
-        n = n if facing >= 0 else -n
-        candidates = [RestCandidate(normal=-n, tipping_deg=90.0, margin=0.0, height=0.0, area=float(mesh.area),
-                                    contact=1.0, score=90.0)]
-        warnings.append("flat mesh (all vertices in one plane): up is the plane normal on the side the faces face")
-    else:
-        candidates = _rest_candidates(hull_pts, com, scale, mesh)
-    in_mirror = [c for c in candidates
-                 if any(abs(c.normal @ m) < np.sin(np.radians(MIRROR_PLANE_DEG)) for m in mirrors)]
-    # the mirror rule only where it leaves a real stand (a flat wrench's mirror plane is
-    # its mid-plane: it lies flat, across its mirror)
-    pool = in_mirror if in_mirror and max(c.tipping_deg for c in in_mirror) >= MIN_MIRROR_STAND_DEG else candidates
-    pool = sorted(pool, key=lambda c: (-round(c.score, 6), -c.area))
-    best = pool[0]
-    up = -best.normal
-    up_method = "resting-face"
-    up_reason = (f"most stable resting face (tipping angle {best.tipping_deg:.1f} deg, "
-                 f"contact {best.contact:.2f})")
-    legs = None
-    if not flat:
-        legs = legged_stance(pool, best, samples.points + com, com, scale)
-        if legs is not None:
-            best = legs.candidate
-            up = -best.normal
-            up_method = "legs"
-            up_reason = (f"stands on {legs.n_contacts} separate feet/wheels spanning {legs.span:.0%} of its "
-                         f"footprint (more stable upside down, but its mass is high above thin supports)")
-    if best.tipping_deg < MIN_TIPPING_DEG:
-        k = int(np.argmax(np.abs(evecs.T @ up)))
-        up = evecs[:, k] * np.sign(evecs[:, k] @ up)
-        up_method = "principal-axis"
-        up_reason = f"principal axis nearest the best resting face (no flat resting face: tipping {best.tipping_deg:.1f} deg)"
-        warnings.append(f"no flat resting face (best tipping angle {best.tipping_deg:.1f} deg): up from the principal axis nearest it")
-    up_origin = "stability"
-    if up_prior is not None and declared_up is None and not flat and up_method != "legs" \
-            and vertical_ratio(hull_pts, up, up_prior.role) < VERTICAL_CONTRADICT_RATIO:
-        # the category says which side is up: the most stable resting face that fits it
-        fitting = [c for c in pool if c.tipping_deg >= MIN_DECLARED_TIPPING_DEG
-                   and vertical_ratio(hull_pts, -c.normal, up_prior.role) >= VERTICAL_FIT_RATIO]
-        if fitting:
-            best = max(fitting, key=lambda c: (round(c.score, 6), c.area))
-            up, up_origin, up_method = -best.normal, "category-prior", "category-prior"
-            up_reason = (f"{up_prior.by}: usually {up_prior.role}; its most stable {up_prior.role} resting face "
-                         f"(tipping angle {best.tipping_deg:.1f} deg; {pool[0].tipping_deg:.1f} deg lying "
-                         f"{'down' if up_prior.role == 'tall' else 'on edge'})")
-    declared = None
-    if declared_up is not None:
-        d_up = np.asarray(declared_up, dtype=np.float64).reshape(3)
-        d_up = d_up / np.linalg.norm(d_up)
-        declared = declared_stance(hull_pts, com, d_up, scale, None if flat else candidates)
-        if flat or declared.plausible or (pool[0].tipping_deg < MIN_TIPPING_DEG and up_method != "legs"):
-            # the author's up wins where the model can stand on it (or nothing stands better)
-            up, up_origin, up_method = d_up, "declared", "declared"
-            snap = [c for c in candidates if c.tipping_deg >= MIN_TIPPING_DEG
-                    and -c.normal @ d_up >= np.cos(np.radians(DECLARED_SNAP_DEG))] if not flat else []
-            if snap:  # it rests on that face: its normal is the physical up
-                up = -max(snap, key=lambda c: float(-c.normal @ d_up)).normal
-            up_reason = (f"declared by {declared_by}; it stands on that side "
-                         + (f"(tipping angle {declared.tipping_deg:.1f} deg)" if declared.settles_deg is None
-                            else f"(leaning {declared.settles_deg:.0f} deg onto a resting face)"))
-        else:
-            up_reason = (f"declared up ({declared_by}) would topple (tipping angle {declared.tipping_deg:.1f} deg): "
-                         + up_reason)
-            warnings.append(f"declared up ({declared_by}) is not a resting pose (tipping angle "
-                            f"{declared.tipping_deg:.1f} deg): up from stability instead")
+    mirrors, mirror_scores = _principal_mirrors(facts, tol)
+    up = _choose_up(mesh, facts, mirrors, declared_up, declared_by, up_prior, warnings)
     t2 = time.perf_counter()
     timings["upright"] = t2 - t1
-
-    # --- forward --------------------------------------------------------------------
-    b1, b2 = _plane_basis(up)
-    P = np.column_stack([b1, b2])
-    l2, v2 = np.linalg.eigh(P.T @ cov @ P)
-    ratio = float(l2[1] / max(l2[0], 1e-300))
-    forward_method = "principal-axis"
-    x = P @ v2[:, 1]
-    # a single left-right mirror plane that contains up holds forward (Suzanne is wider
-    # than deep: her major horizontal axis runs ear to ear, across her mirror)
-    side_mirrors = [m for m in mirrors if abs(m @ up) < np.sin(np.radians(MIRROR_PLANE_DEG))]
-    if len(side_mirrors) == 1 and len(mirrors) == 1:
-        x = np.cross(up, side_mirrors[0])
-        forward_method = "mirror-plane"
-    elif ratio < MOMENT_TIE_RATIO:
-        q = hull_pts @ P
-        T2, ext = trimesh.bounds.oriented_bounds_2D(q)
-        axes2 = T2[:2, :2]  # rows: rectangle axes in (b1, b2) coordinates
-        cand = [P @ axes2[0], P @ axes2[1]]
-        if max(ext) / max(min(ext), 1e-300) >= 1.02:
-            x = cand[int(np.argmax(ext))]
-            forward_method = "bounding-rectangle"
-        else:
-            skews = np.abs(surface_skewness(mesh, com, np.array(cand)))
-            x = cand[int(np.argmax(skews))] if abs(skews[0] - skews[1]) > MIN_SKEW else cand[0]
-            forward_method = "bounding-rectangle-skew"
-    x = x - (x @ up) * up
-    x /= np.linalg.norm(x)
-    z = np.cross(x, up)
-    skew_x, skew_z = np.asarray(surface_skewness(mesh, com, np.array([x, z])))
-    sign_method = "skew-forward"
-    d_fw = None
-    if declared_forward is not None:
-        d_fw = np.asarray(declared_forward, dtype=np.float64).reshape(3)
-        d_fw = d_fw - (d_fw @ up) * up
-        d_fw = d_fw / np.linalg.norm(d_fw) if np.linalg.norm(d_fw) > 1e-9 else None
-    if USE_DECLARED_FORWARD_SIGN and d_fw is not None and abs(d_fw @ x) >= np.cos(np.radians(DECLARED_FORWARD_DEG)):
-        x = x * np.sign(d_fw @ x)
-        sign_method = "declared"
-    elif abs(skew_x) >= MIN_SKEW:
-        x = x * np.sign(skew_x)
-    elif abs(skew_z) >= MIN_SKEW:
-        z = z * np.sign(skew_z)
-        x = np.cross(up, z)
-        sign_method = "skew-side"
-    else:
-        sign_method = "balanced"
-    z = np.cross(x, up)
-    if sign_method != "balanced":
-        skew_x, skew_z = np.asarray(surface_skewness(mesh, com, np.array([x, z])))
-    R = np.vstack([x, up, z])
-    rotated = verts @ R.T
-    centre = 0.5 * (rotated.min(axis=0) + rotated.max(axis=0))
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = -centre
+    fw = _choose_forward(mesh, facts, up.up, mirrors, declared_forward)
     t3 = time.perf_counter()
     timings["forward"] = t3 - t2
-
-    # --- symmetry -------------------------------------------------------------------
-    canon_samples = transformed_samples(samples, R, R @ com - centre)
+    canon_samples = transformed_samples(facts.samples, fw.R, fw.R @ facts.com + fw.T[:3, 3])
     sym, sym_scores = detect_symmetry(None, tol=tol, samples=canon_samples)
     t4 = time.perf_counter()
     timings["symmetry"] = t4 - t3
     timings["total"] = t4 - t0
 
-    # the best resting face that is a different pose (not the same side, not a symmetry
-    # of it): its score sets the upright confidence; near-ties are flagged for review
-    upright_confidence = 1.0
-    for c in ([] if up_method == "category-prior" else pool[1:]):
-        u2 = R @ (-c.normal)
-        if u2[1] > np.cos(np.radians(10.0)) or _up_explained_by_symmetry(u2, sym):
-            continue
-        upright_confidence = float(np.clip(1.0 - c.score / max(best.score, 1e-300), 0.0, 1.0))
-        if upright_confidence < 0.05:
-            warnings.append(f"upright is a near-tie: another resting face is almost as stable "
-                            f"({c.tipping_deg:.1f} vs {best.tipping_deg:.1f} deg tipping angle)")
-        break
-    up_confidence = _up_confidence(up_origin, up_method, upright_confidence, declared)
-    if declared is not None and up_origin != "declared":
-        up_confidence = min(up_confidence, LOW_UP_CONFIDENCE)
-    if up_prior is not None and not flat and vertical_ratio(hull_pts, up, up_prior.role) < VERTICAL_CONTRADICT_RATIO:
-        height, short, long = vertical_extents(hull_pts, up)
-        lying = "lies down" if up_prior.role == "tall" else "stands on edge"
-        warnings.append(f"usually {up_prior.role} ({up_prior.by}) but {lying} in this frame "
-                        f"(height {height:.3g}, horizontal {short:.3g} x {long:.3g} source units): check its up")
-        up_confidence = min(up_confidence, LOW_UP_CONFIDENCE)
+    upright_confidence = _upright_confidence(up, fw.R, sym, warnings)
+    up_confidence = _capped_up_confidence(up, upright_confidence, facts, up_prior, warnings)
     sign_moot = sym.order_about["y"] >= 2  # a turn about up maps forward onto backward
-    forward_sign_guess = sign_method != "declared" and not sign_moot
-    forward_confidence = _forward_confidence(forward_method, ratio, sign_method, skew_x, skew_z, sym, sign_moot)
-    if ratio < MOMENT_TIE_RATIO and not sym.continuous_axes and sym.y not in ("quarter",):
-        warnings.append(f"horizontal principal moments nearly tie (ratio {ratio:.3f}): forward from the {forward_method}")
-    if sign_method == "balanced" and sym.y == "none":
+    forward_confidence = _forward_confidence(fw.method, fw.ratio, fw.sign_method, fw.skew_x, fw.skew_z, sym, sign_moot)
+    if fw.ratio < MOMENT_TIE_RATIO and not sym.continuous_axes and sym.y not in ("quarter",):
+        warnings.append(f"horizontal principal moments nearly tie (ratio {fw.ratio:.3f}): forward from the {fw.method}")
+    if fw.sign_method == "balanced" and sym.y == "none":
         warnings.append("forward sign is undecided (no skewness along forward or side, no 180 deg symmetry about up)")
 
+    best, pool = up.best, up.pool
     scores = {
-        "up_method": up_method,
+        "up_method": up.method,
         "tipping_deg": best.tipping_deg,
         "contact": best.contact,
         "rest_score": best.score,
@@ -736,24 +856,24 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
         "second_tipping_deg": pool[1].tipping_deg if len(pool) > 1 else None,
         "mirror_distance": mirror_scores,
         "n_mirrors": len(mirrors),
-        "horizontal_moment_ratio": ratio,
-        "up_origin": up_origin,
+        "horizontal_moment_ratio": fw.ratio,
+        "up_origin": up.origin,
         "up_prior": None if up_prior is None else up_prior.to_dict(),
         "forward_origin": "geometry",
         "up_confidence": up_confidence,
-        "up_reason": up_reason,
-        "declared_up_tipping_deg": None if declared is None else declared.tipping_deg,
-        "legs": None if legs is None else legs.to_dict(),
+        "up_reason": up.reason,
+        "declared_up_tipping_deg": None if up.declared is None else up.declared.tipping_deg,
+        "legs": None if up.legs is None else up.legs.to_dict(),
         "forward_confidence": forward_confidence,
-        "forward_sign_guess": forward_sign_guess,
-        "forward_method": forward_method,
-        "sign_method": sign_method,
-        "skew_forward": float(skew_x),  # along the final axes
-        "skew_side": float(skew_z),
-        "diameter": scale,
+        "forward_sign_guess": fw.sign_method != "declared" and not sign_moot,
+        "forward_method": fw.method,
+        "sign_method": fw.sign_method,
+        "skew_forward": fw.skew_x,  # along the final axes
+        "skew_side": fw.skew_z,
+        "diameter": facts.scale,
         "symmetry": sym_scores,
     }
-    return CanonicalProposal(T=T, symmetry=sym, up_source=up, forward_source=x, scores=scores,
+    return CanonicalProposal(T=fw.T, symmetry=sym, up_source=up.up, forward_source=fw.x, scores=scores,
                              warnings=warnings, timings=timings)
 
 
