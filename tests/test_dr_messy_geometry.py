@@ -77,7 +77,7 @@ def test_no_traceback_and_every_command_succeeds(run):
 def test_one_line_per_unusable_model_and_the_job_goes_on(run):
     assert set(run["by_name"]) == set(TARGETS + DISTRACTORS + TRUE_SCALE)  # all but the one triangle
     (failure,) = json.loads((run["catalog"] / "failures.json").read_text())
-    assert failure["path"].endswith("single_triangle.ply") and "\n" not in failure["reason"]
+    assert failure["file"].endswith("single_triangle.ply") and "\n" not in failure["reason"]
     ingest_lines = [line for line in run["results"][1][1].splitlines() if "single_triangle.ply" in line]
     assert len(ingest_lines) == 1 and ingest_lines[0].startswith("failed")
     report = json.loads((run["out"] / "report.json").read_text())
@@ -117,7 +117,7 @@ def test_settled_scenes_rest_without_interpenetrating(run):
     specs = [SceneSpec.from_dict(json.loads(p.read_text()))
              for p in sorted((run["out"] / ".poseforge" / "raw").glob("*/*/*/spec.json"))]
     settled = [s for s in specs if s.frame["tags"]["placement"] == "physics"]
-    assert len(settled) >= placement["scenes_ok"] >= 3, placement
+    assert len(settled) >= placement["scenes_ok"] >= len(TARGETS) - 1, placement
     pairs = 0
     for spec in settled:
         walls = set(spec.frame["tags"]["wall_instance_ids"])

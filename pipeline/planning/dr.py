@@ -210,17 +210,21 @@ def _variant_targets(catalog: Catalog, rec: CatalogRecord, tpl: dict, models_dir
     return records, rejections
 
 
-def _distractor_pool(catalog: Catalog, rec: CatalogRecord, n: int, rng: np.random.Generator) -> list:
-    """Up to ``n`` other catalog objects ``(record, glb path, mesh)`` usable as distractors."""
+def _distractor_pool(catalog: Catalog, rec: CatalogRecord, n: int, rng: np.random.Generator,
+                     check=None) -> list:
+    """Up to ``n`` other catalog objects ``(record, glb path, mesh)`` usable as distractors
+    (``check(record, path)`` raises :class:`InputError` for one that is not)."""
     others = [r for r in catalog if r.id != rec.id]
     pool = []
     for i in sorted(int(k) for k in rng.permutation(len(others))[:max(0, n)]):
         r = others[i]
         path = str(Path(catalog.glb_path(r.id)).resolve())
         try:
+            if check is not None:
+                check(r, path)
             pool.append((r, path, load_canonical_mesh(path)))
         except InputError:
-            continue  # a broken model only loses its use as a distractor
+            continue  # a broken (or unshowable: km, µm) model only loses its use as a distractor
     return pool
 
 
@@ -667,6 +671,9 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dic
     n_scenes = int(tpl["scenes_per_object"])
     parts_cache: dict = {}
 
+    def shown(r: CatalogRecord, path: str) -> None:  # a model some DR view can show (else InputError)
+        _check_target_size(float(r.diameter), tpl, K, width, height, path)
+
     def parts_of(obj, mesh):
         key = obj.mesh_path or (obj.shape, tuple(obj.size))
         if key not in parts_cache:  # model files: decompositions kept on disk for reruns
@@ -680,13 +687,13 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dic
         try:
             mesh_key = str(Path(catalog.glb_path(rec.id)).resolve())
             mesh = load_canonical_mesh(mesh_key)
-            _check_target_size(float(rec.diameter), tpl, K, width, height, mesh_key)
+            shown(rec, mesh_key)
             variants, rejected = _variant_targets(catalog, rec, tpl, models_dir, {"variants_from": variants_from})
             rejections.extend(rejected)
             ctx = {"tpl": tpl, "rec": rec, "mesh": mesh, "mesh_key": mesh_key,
                    "diameter": float(rec.diameter), "variants": variants, "K": K, "width": width, "height": height,
                    "pool": _distractor_pool(catalog, rec, int(tpl["distractors"].get("catalog_pool", 8)),
-                                            derive_rng(seed, rec.obj_id, _RNG_POOL)),
+                                            derive_rng(seed, rec.obj_id, _RNG_POOL), shown),
                    "bop_pool": bop_pool, "textures": textures, "parts": parts_of}
             layouts = [layout_scene(ctx, s, mode) for s in range(n_scenes)]
             if mode == "physics":
