@@ -66,7 +66,6 @@ register(MethodEntry(
     "command", "pipeline.adapters.command:CommandMethod",
     "an external method over the JSON-lines protocol (--cmd; --mode says what it is given)",
     modes=("category-level", "model-based", "reference-based", "generated-model", "relative-rotation"),
-    cli_options=lambda a: {"cmd": a.cmd, "timeout_s": a.timeout, "name": a.name},
 ))
 register(MethodEntry(
     "depth-box", "pipeline.adapters.depth_box:DepthBox",
@@ -77,20 +76,16 @@ register(MethodEntry(
     "model-icp", "pipeline.adapters.model_icp:ModelICP",
     "ray-cast model templates + point-to-plane ICP (scale re-estimated on generated models)",
     modes=("model-based", "generated-model"),
-    cli_options=lambda a: {"n_views": a.templates, **({} if a.verify is None else {"n_verify": a.verify})},
 ))
 register(MethodEntry(
     "depth-icp-relative", "pipeline.adapters.depth_icp_relative:DepthICPRelative",
     "registers two views' partial clouds (relative rotation; one-shot pose from the anchor)",
     modes=("relative-rotation", "reference-based"),
-    cli_options=lambda a: {"n_views": a.templates},
 ))
 register(MethodEntry(
     "noisy-oracle", "pipeline.adapters.oracle:NoisyOracle",
     "ground truth with seeded noise (a sanity check, not a method)",
     modes=("category-level", "model-based", "reference-based", "generated-model"),
-    cli_options=lambda a: {"rotation_deg": a.rotation_noise, "translation_m": a.translation_noise,
-                           "size_rel": a.size_noise, "seed": a.seed},
 ))
 
 METHODS = tuple(REGISTRY)

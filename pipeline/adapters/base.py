@@ -8,7 +8,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -32,11 +32,10 @@ class MethodEntry(Entry[type]):
     :class:`pipeline.registry.EntryRegistry`): ``name`` (what ``--method`` takes),
     ``target`` (``"pipeline.adapters.x:Class"``, a class following :class:`PoseMethod` or
     :class:`RelativeRotationMethod`) and ``summary`` as every :class:`Entry`; ``modes``:
-    the query modes it runs in (first = default); ``cli_options``: ``argparse.Namespace
-    → constructor keyword arguments`` for the options ``poseforge predict`` has for it."""
+    the query modes it runs in (first = default). The ``poseforge predict`` flags of a
+    method become its constructor's keywords in :mod:`pipeline.commands.predict`."""
 
     modes: tuple[str, ...] = field(default=(), kw_only=True)
-    cli_options: Callable[[Any], dict] = field(default=lambda args: {}, kw_only=True)
 
 
 @runtime_checkable

@@ -19,12 +19,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..bop.reader import BopDataset
+from ..api.evaluate import EvalConfig, evaluate
 from ..errors import PoseforgeError
 from ..evaluation.protocols import PROTOCOLS
-from ..evaluation.report import build_tables, write_outputs
-from ..evaluation.results import EvaluationResult, ObjaversePoseResult, RelativeRotationResult
-from ..evaluation.run import evaluate_files
 
 
 def add_parser(subparsers) -> None:
@@ -41,7 +38,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", default=None, help="output folder (default: ./eval-<dataset folder name>)")
     p.add_argument("--depth-dir", default="depth", help="depth folder VSD compares with (poseforge datasets: depth or depth_gt)")
     p.add_argument("--no-vsd", action="store_true", help="skip VSD (BOP AR is then not reported)")
-    p.add_argument("--vsd-delta", type=float, default=15.0, metavar="MM",
+    p.add_argument("--vsd-delta", type=float, default=None, metavar="MM",
                    help="VSD misalignment tolerance delta in mm (BOP19: 15; bop_toolkit uses 5 for ITODD)")
     p.add_argument("--no-plots", action="store_true", help="do not draw PNG plots")
     p.add_argument("--oracle-size", action="store_true",
@@ -50,38 +47,16 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    ds = BopDataset(args.dataset, split=args.split, depth_dir=args.depth_dir)
-    failed: list[Path] = []
-
     def on_error(path: Path, err: PoseforgeError) -> None:
-        failed.append(path)
         print(f"poseforge eval: error: {err}", file=sys.stderr)
 
-    results = evaluate_files(ds, args.results, args.protocol, with_vsd=not args.no_vsd, on_error=on_error,
-                             vsd_delta_mm=args.vsd_delta, oracle_size=args.oracle_size)
-    if not results:
-        return 2
-    tables = build_tables(results)
-    out = Path(args.out) if args.out else Path(f"eval-{ds.root.resolve().name}")
-    write_outputs(out, results, tables, plots=not args.no_plots)  # files first: a closed stdout loses nothing
-    print("\n\n".join(t.text() for t in tables))
-    for name, res in results.items():
-        notes = _notes(res)
-        if notes:
-            print(f"note: {name}: " + "; ".join(notes), file=sys.stderr)
-    print(f"\nwrote {out}/ (results.json, {len(tables)} CSV tables, tables.txt{'' if args.no_plots else ', plots'})")
-    return 1 if failed else 0
-
-
-def _notes(res: EvaluationResult) -> list[str]:
-    """What a reader of the tables should know about one method's result (unmatched
-    predictions, predictions without a size, pairs outside the canonical list)."""
-    notes = []
-    if isinstance(res, ObjaversePoseResult):
-        if res.n_unassigned_predictions:
-            notes.append(f"{res.n_unassigned_predictions} predictions matched no GT instance")
-        if res.n_without_size and not res.oracle_size:
-            notes.append(f"{res.n_without_size} predictions without a size failed IoU (--oracle-size gives the GT size)")
-    if isinstance(res, RelativeRotationResult) and res.n_pairs_not_in_list:
-        notes.append(f"{res.n_pairs_not_in_list} pairs outside the canonical pair list were not scored")
-    return notes
+    out = Path(args.out) if args.out else Path(f"eval-{Path(args.dataset).resolve().name}")
+    config = EvalConfig(split=args.split, depth_dir=args.depth_dir, vsd=not args.no_vsd, vsd_delta_mm=args.vsd_delta,
+                        oracle_size=args.oracle_size, plots=not args.no_plots)
+    # files first (written by evaluate): a closed stdout loses nothing
+    run = evaluate(args.dataset, args.results, args.protocol, config, out=out, on_error=on_error)
+    print("\n\n".join(t.text() for t in run.tables))
+    for name, notes in run.notes().items():
+        print(f"note: {name}: " + "; ".join(notes), file=sys.stderr)
+    print(f"\nwrote {out}/ (results.json, {len(run.tables)} CSV tables, tables.txt{'' if args.no_plots else ', plots'})")
+    return 1 if run.errors else 0

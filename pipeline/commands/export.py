@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
+
+from ..api.bridges import ExportReport, export
 
 
 def add_parser(subparsers) -> None:
@@ -70,36 +70,16 @@ def _dataset_args(p) -> None:
     p.add_argument("--depth-dir", default="depth", help="depth handed to the method: depth (sensor, default) or depth_gt")
 
 
-@dataclass(frozen=True)
-class ExportReport:
-    """What an exporter tells the user: ``notes`` (one line each) and ``problems``
-    (what was left out, each naming its file); any problem makes the exit code 1."""
-
-    notes: tuple[str, ...]
-    problems: tuple[str, ...]
-
-    @classmethod
-    def from_manifest(cls, manifest: Mapping[str, Any]) -> ExportReport:
-        """From an exporter's manifest (the JSON file it writes: ``problems``, optional
-        ``notes``; see :mod:`pipeline.bridges`)."""
-        return cls(notes=tuple(manifest.get("notes", [])), problems=tuple(manifest["problems"]))
-
-    @property
-    def exit_code(self) -> int:
-        return 1 if self.problems else 0
-
-
-def _report(manifest: Mapping[str, Any], last_line: str | None = None) -> int:
-    """Print an export manifest's notes and problems (stderr), then ``last_line``;
-    exit code 1 when anything was left out."""
-    report = ExportReport.from_manifest(manifest)
+def _report(report: ExportReport, last_line: str | None = None) -> int:
+    """Print an export's notes and problems (stderr), then ``last_line``; exit code 1
+    when anything was left out."""
     for note in report.notes:
         print(f"  note: {note}")
     for problem in report.problems:
         print(f"poseforge export: error: {problem}", file=sys.stderr)
     if last_line:
         print(last_line)
-    return report.exit_code
+    return 0 if report.complete else 1
 
 
 def _print_skipped(skipped: list[dict[str, Any]], limit: int = 20) -> None:
@@ -112,36 +92,32 @@ def _print_skipped(skipped: list[dict[str, Any]], limit: int = 20) -> None:
 
 
 def run_foundationpose(args: argparse.Namespace) -> int:
-    from ..bop.reader import BopDataset
-    from ..bridges.foundationpose import MANIFEST, RUN_SCRIPT, export_foundationpose
+    from ..bridges.foundationpose import MANIFEST, RUN_SCRIPT
 
-    ds = BopDataset(args.dataset, split=args.split, depth_dir=args.depth_dir)
-    m = export_foundationpose(ds, args.out, per=args.per, mask_dir=args.mask_dir, copy_meshes=args.copy_meshes)
+    rep = export("foundationpose", args.dataset, args.out, split=args.split, depth_dir=args.depth_dir, per=args.per,
+                 mask_dir=args.mask_dir, copy_meshes=args.copy_meshes)
+    m = rep.manifest
     n_frames = sum(len(f["frames"]) for f in m["folders"])
     print(f"wrote {len(m['folders'])} FoundationPose folders ({n_frames} frames) to {args.out}/; "
           f"run {RUN_SCRIPT} from the FoundationPose checkout, then 'poseforge import foundationpose {args.out} ...'")
     _print_skipped(m["skipped"])
-    return _report(m, f"manifest: {args.out}/{MANIFEST}")
+    return _report(rep, f"manifest: {args.out}/{MANIFEST}")
 
 
 def run_bop_method(args: argparse.Namespace) -> int:
-    from ..bop.reader import BopDataset
-    from ..bridges.bop_method import export_bop_method
-
-    ds = BopDataset(args.dataset, split=args.split, depth_dir=args.depth_dir)
-    m = export_bop_method(ds, args.out, args.method, name=args.name, copy=args.copy)
+    rep = export("bop-method", args.dataset, args.out, split=args.split, depth_dir=args.depth_dir, method=args.method,
+                 name=args.name, copy=args.copy)
+    m = rep.manifest
     dets = "".join(f" and {args.out}/{rel}" for rel in m["detections"])
     print(f"wrote {args.out}/{m['name']}/ for {args.method} (layout of {m['checked_against']}){dets}")
     _print_skipped(m["skipped"])
-    return _report(m, f"next steps: {args.out}/HOWTO_{args.method}.txt")
+    return _report(rep, f"next steps: {args.out}/HOWTO_{args.method}.txt")
 
 
 def run_omni6dpose(args: argparse.Namespace) -> int:
-    from ..bop.reader import BopDataset
-    from ..bridges.omni6dpose import export_omni6dpose
-
-    ds = BopDataset(args.dataset, split=args.split, depth_dir=args.depth_dir)
-    m = export_omni6dpose(ds, args.out, mask_dir=args.mask_dir)
+    rep = export("omni6dpose", args.dataset, args.out, split=args.split, depth_dir=args.depth_dir,
+                 mask_dir=args.mask_dir)
+    m = rep.manifest
     print(f"wrote {m['n_frames']} Omni6DPose frames to {args.out}/ and {args.out}/obj_meta.json "
           f"({len(m['classes'])} classes); GenPose++'s detect_match.pkl comes back with 'poseforge import genpose'")
-    return _report(m)
+    return _report(rep)

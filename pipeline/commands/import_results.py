@@ -83,38 +83,16 @@ def _parse_frame_fix(text: str | None):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..adapters.queries import CATEGORY_LEVEL, MODEL_BASED
-    from ..bop.reader import BopDataset
-    from ..evaluation.predictions import write_predictions
+    from ..api.bridges import import_results
 
-    ds = BopDataset(args.dataset, split=args.split)
-    if args.bridge == "foundationpose":
-        from ..bridges.foundationpose import import_foundationpose
-
-        preds, report = import_foundationpose(args.source, ds, poses_subdir=args.poses_subdir)
-    elif args.bridge == "foundationpose-yml":
-        from ..bridges.foundationpose import import_foundationpose_bop_yml
-
-        preds, report = import_foundationpose_bop_yml(args.source, ds)
-    elif args.bridge == "bop-csv":
-        from ..bridges.bop_method import import_bop_csv
-
-        preds, report = import_bop_csv(args.source, ds)
-    elif args.bridge == "genpose":
-        from ..bridges.genpose import import_genpose
-
-        preds, report = import_genpose(args.source, ds, frame_fix=_parse_frame_fix(args.frame_fix))
-    else:
-        from ..bridges.nocs import import_nocs
-
-        names = [n.strip() for n in args.class_names.split(",")] if args.class_names else None
-        preds, report = import_nocs(args.source, ds, class_names=names, frame_fix=_parse_frame_fix(args.frame_fix))
-    # FoundationPose and BOP CSV methods were given the model; GenPose++ / NOCS the category
-    mode = MODEL_BASED if args.bridge in ("foundationpose", "foundationpose-yml", "bop-csv") else CATEGORY_LEVEL
-    write_predictions(args.out, preds, method=args.method, query_mode=mode)
+    names = [n.strip() for n in args.class_names.split(",")] if getattr(args, "class_names", None) else None
+    result = import_results(args.bridge, args.source, args.dataset, args.out, split=args.split, method=args.method,
+                            poses_subdir=getattr(args, "poses_subdir", None),
+                            frame_fix=_parse_frame_fix(getattr(args, "frame_fix", None)), class_names=names)
+    report = result.report
     for problem in report.problems:
         print(f"poseforge import: error: {problem}", file=sys.stderr)
-    print(f"wrote {len(preds)} predictions to {args.out} ({report.n_expected} looked for, "
+    print(f"wrote {len(result.predictions)} predictions to {args.out} ({report.n_expected} looked for, "
           f"{len(report.missing)} without a result file, {len(report.problems)} invalid)")
     if report.missing:
         shown = ", ".join(report.missing[:3]) + (" ..." if len(report.missing) > 3 else "")

@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from pathlib import Path
 
+from ..api.ingest import IngestConfig, ObjaverseSource
 from ..errors import InputError
 
 
@@ -27,7 +27,7 @@ def add_parser(subparsers) -> None:
     obj.add_argument("--objaverse-root", metavar="DIR", help="local cache: object-paths.json.gz + glbs/XXX-YYY/<uid>.glb")
     obj.add_argument("--lvis", metavar="FILE", help="LVIS-style {category: [uid, ...]} (.json or .json.gz): categories and filter")
     obj.add_argument("--lgm", metavar="FILE", help="LGM-style csv of 'dir_id,uid' rows: keep only these uids")
-    obj.add_argument("--min-per-category", type=int, default=15, metavar="N",
+    obj.add_argument("--min-per-category", type=int, default=None, metavar="N",
                      help="drop categories with fewer objects (with --lvis; default 15, as ObjaversePose)")
     obj.add_argument("--test-categories", metavar="N|LIST",
                      help="held-out split by category: a number N (deterministic choice) or a comma list; "
@@ -43,10 +43,10 @@ def add_parser(subparsers) -> None:
                    help="parallel worker processes (default: the number of cores)")
     p.add_argument("--face-budget", type=int, default=None, metavar="N",
                    help="faces above which a model is decimated or rejected (default 500000)")
-    p.add_argument("--on-large", choices=("decimate", "reject"), default="decimate",
+    p.add_argument("--on-large", choices=("decimate", "reject"), default=None,
                    help="above the face budget: decimate (quadric edge collapse per part, UV textures kept) or reject")
     p.add_argument("--blender", metavar="PATH", help="Blender binary for FBX/Draco (default: the bpy wheel of this Python)")
-    p.add_argument("--symmetry-tol", type=float, default=0.01,
+    p.add_argument("--symmetry-tol", type=float, default=None,
                    help="symmetry tolerance: mean surface distance relative to the diameter (default 0.01)")
     p.add_argument("--no-colors", action="store_true", help="ignore textures/colours when testing symmetries")
     p.add_argument("--source-up", choices=("y", "z", "auto"), default=None,
@@ -57,7 +57,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--orient-cmd", metavar="CMD",
                    help="external orientation proposer run in its own environment (e.g. an Orient-Anything-style "
                         "network): one long-lived process, one JSON line per model in, one out (README: ingest)")
-    p.add_argument("--orient-timeout", type=float, default=600.0, metavar="S",
+    p.add_argument("--orient-timeout", type=float, default=None, metavar="S",
                    help="seconds --orient-cmd may take per model (default 600)")
     sc = p.add_mutually_exclusive_group()
     sc.add_argument("--scale", type=float, metavar="M_PER_UNIT", help="manual scale for every model (e.g. 0.001 for mm files)")
@@ -70,71 +70,37 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..assets.ingest import (
-        IngestFailure,
-        IngestOptions,
-        SourceItem,
-        available_cores,
-        collect_sources,
-        ingest,
-        load_category_map,
-        load_source_up_map,
-    )
-    from ..assets.loading import DEFAULT_FACE_BUDGET
+def ingest_config(args: argparse.Namespace) -> IngestConfig:
+    """The flags as an :class:`~pipeline.api.IngestConfig` (per-model options that are
+    not given keep :class:`~pipeline.assets.ingest.IngestOptions`' defaults)."""
+    from ..assets.ingest import IngestOptions
 
-    if not args.sources and not args.objaverse_root:
-        raise InputError("nothing to ingest: give SRC files/folders or --objaverse-root")
-    # one proposer process per worker: a network loads its weights once per worker
-    args.workers = (1 if args.orient_cmd else available_cores()) if args.workers is None else args.workers
-    if args.workers < 1:
-        raise InputError(f"--workers must be at least 1, not {args.workers}")
-    items, failures = collect_sources(args.sources)
-    if args.category and args.categories:
-        raise InputError("give --category or --categories, not both")
-    if args.category:
-        items = [SourceItem(it.path, category=args.category) for it in items]
-    if args.categories:
-        by_stem = load_category_map(args.categories)
-        up_by_stem = load_source_up_map(args.categories)
-        items = [SourceItem(it.path, category=by_stem.get(Path(it.path).stem),
-                            source_up=up_by_stem.get(Path(it.path).stem)) for it in items]
+    given = {"face_budget": args.face_budget, "on_large": args.on_large, "blender": args.blender,
+             "symmetry_tol": args.symmetry_tol, "use_colors": False if args.no_colors else None,
+             "scale_factor": args.scale, "size_m": args.size, "source_up": args.source_up,
+             "orient_cmd": args.orient_cmd, "orient_timeout_s": args.orient_timeout}
+    objaverse = None
     if args.objaverse_root:
-        from ..assets import objaverse
-
-        lvis = objaverse.load_lvis_annotations(args.lvis) if args.lvis else None
-        lgm = objaverse.load_lgm_list(args.lgm) if args.lgm else None
-        sel = objaverse.select_objects(
-            args.objaverse_root, lvis=lvis, lgm=lgm, min_per_category=args.min_per_category,
-            test_categories=objaverse.parse_test_categories(args.test_categories), seed=args.split_seed,
-        )
-        chosen = sel.items[: args.limit] if args.limit else sel.items
-        items += chosen
-        failures += [IngestFailure.from_dict(m) for m in sel.missing]
-        if not args.quiet:
-            print(f"objaverse: {len(chosen)} objects in {len(sel.categories)} categories"
-                  + (f" ({len(sel.dropped_categories)} categories under {args.min_per_category} dropped)" if sel.dropped_categories else "")
-                  + (f"; held out: {', '.join(sel.test_categories)}" if sel.test_categories else ""), file=sys.stderr)
+        objaverse = ObjaverseSource(args.objaverse_root, lvis=args.lvis, lgm=args.lgm,
+                                    min_per_category=args.min_per_category, test_categories=args.test_categories,
+                                    split_seed=args.split_seed, limit=args.limit)
     elif args.lvis or args.lgm or args.test_categories:
         raise InputError("--lvis, --lgm and --test-categories need --objaverse-root")
-    options = IngestOptions(
-        face_budget=args.face_budget or DEFAULT_FACE_BUDGET, on_large=args.on_large, blender=args.blender,
-        symmetry_tol=args.symmetry_tol, use_colors=not args.no_colors, scale_factor=args.scale, size_m=args.size,
-        source_up=args.source_up, orient_cmd=args.orient_cmd, orient_timeout_s=args.orient_timeout,
-    )
+    return IngestConfig(category=args.category, categories=args.categories, objaverse=objaverse,
+                        options=IngestOptions(**{k: v for k, v in given.items() if v is not None}),
+                        workers=args.workers, align=args.align)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..api.ingest import ingest
+
     progress = None if args.quiet else (lambda line: print(line, file=sys.stderr))
-    report = ingest(items, args.catalog, options, workers=args.workers, failures=failures, progress=progress)
+    result = ingest(args.sources, args.catalog, ingest_config(args), progress=progress)
+    report = result.report
     print(f"poseforge ingest: {report.summary()}; catalog {args.catalog}")
     if report.failures:
         print(f"poseforge ingest: {len(report.failures)} failure(s) listed in {os.path.join(args.catalog, 'failures.json')}",
               file=sys.stderr)
-    failed = bool(report.failures)
-    if args.align:
-        from ..assets.align import align_catalog
-
-        ids = list(dict.fromkeys(report.added + report.reused + report.kept_manual))
-        aligned = align_catalog(args.catalog, ids=ids, progress=progress) if ids else None
-        if aligned is not None:
-            print(f"poseforge ingest --align: {aligned.summary()}")
-            failed |= bool(aligned.count("failed"))
-    return 1 if (args.strict and failed) else 0
+    if result.aligned is not None:
+        print(f"poseforge ingest --align: {result.aligned.summary()}")
+    return 1 if (args.strict and result.failed) else 0

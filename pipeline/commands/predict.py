@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
+from collections.abc import Callable
+from typing import Any
 
-from ..adapters import REGISTRY, make_method, method_entry, resolve_mode, run_method
+from ..adapters import REGISTRY
 from ..adapters.queries import GENERATED_MODEL, QUERY_MODES
-from ..bop.reader import BopDataset
+from ..api.predict import RELATIVE_ROTATION, PredictConfig, predict
+from ..errors import PoseforgeError
 
 
 def add_parser(sub) -> None:
@@ -56,40 +58,37 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..adapters.generator import generate_models
-    from ..errors import PoseforgeError
+#: The ``predict`` flags each method takes, as its constructor's keyword arguments.
+METHOD_FLAGS: dict[str, Callable[[argparse.Namespace], dict[str, Any]]] = {
+    "command": lambda a: {"cmd": a.cmd, "timeout_s": a.timeout, "name": a.name},
+    "model-icp": lambda a: {"n_views": a.templates, **({} if a.verify is None else {"n_verify": a.verify})},
+    "depth-icp-relative": lambda a: {"n_views": a.templates},
+    "noisy-oracle": lambda a: {"rotation_deg": a.rotation_noise, "translation_m": a.translation_noise,
+                               "size_rel": a.size_noise, "seed": a.seed},
+}
 
-    entry = method_entry(args.method)
-    mode = args.mode or (GENERATED_MODEL if args.generator_cmd and GENERATED_MODEL in entry.modes else None)
-    mode = resolve_mode(args.method, mode)
+
+def predict_config(args: argparse.Namespace) -> PredictConfig:
+    """The flags as a :class:`~pipeline.api.PredictConfig`."""
+    options = METHOD_FLAGS.get(args.method, lambda a: {})(args)
+    return PredictConfig(mode=args.mode, split=args.split, name=args.name, options=options,
+                         generator_cmd=args.generator_cmd, generator_cache=args.generator_cache,
+                         generator_timeout_s=args.generator_timeout)
+
+
+def run(args: argparse.Namespace) -> int:
     if args.method == "command" and not args.cmd:
         raise PoseforgeError("--method command needs --cmd")
-    if (mode == GENERATED_MODEL) != bool(args.generator_cmd):
+    if args.mode is not None and (args.mode == GENERATED_MODEL) != bool(args.generator_cmd):
         raise PoseforgeError("--generator-cmd goes with --mode generated-model (and that mode needs it)")
-    ds = BopDataset(args.dataset, split=args.split)
-    options = entry.cli_options(args)
-    if args.method == "command":
-        options["query_mode"] = mode
-    method = make_method(args.method, **options)
-    generated, gen_failures = None, []
-    if mode == GENERATED_MODEL:
-        cache = Path(args.generator_cache) if args.generator_cache else Path(str(args.out) + ".generated")
-        generated, gen_failures = generate_models(ds, args.generator_cmd, cache, args.generator_timeout)
-        print(f"generated models: {len(generated)} ready in {cache}" + (f"; {len(gen_failures)} failed" if gen_failures else ""))
-        for f in gen_failures:
-            print(f"  scene {f['scene_id']} obj_id {f['obj_id']}: {f['reason']}", file=sys.stderr)
-    # default row name: the method's, with the mode when it is not the method's usual one
-    name = args.name or (method.name if mode == entry.modes[0] else f"{method.name} ({mode})")
-    results = run_method(ds, method, args.out, method_name=name, mode=mode, generated_models=generated)
-    failures = getattr(method, "failures", [])
-    times = [r.time for r in results if r.time >= 0]
-    what = "pairs" if mode == "relative-rotation" else "predictions"
-    per = f"; {sum(times) / len(times):.3f} s per query" if times and mode == "relative-rotation" else ""
-    if times and mode != "relative-rotation":
-        per_image = {(r.scene_id, r.im_id): r.time for r in results if r.time >= 0}
-        per = f"; {sum(per_image.values()) / len(per_image):.3f} s per image"
-    print(f"wrote {len(results)} {what} ({mode}) to {args.out}{per}" + (f"; {len(failures)} queries failed" if failures else ""))
-    for f in failures[:20]:
+    result = predict(args.dataset, args.method, args.out, predict_config(args), log=print)
+    for f in result.generation_failures:
+        print(f"  scene {f['scene_id']} obj_id {f['obj_id']}: {f['reason']}", file=sys.stderr)
+    what = "pairs" if result.mode == RELATIVE_ROTATION else "predictions"
+    per_query = result.seconds_per_query
+    per = "" if per_query is None else f"; {per_query:.3f} s per {'query' if result.mode == RELATIVE_ROTATION else 'image'}"
+    print(f"wrote {len(result.results)} {what} ({result.mode}) to {args.out}{per}"
+          + (f"; {len(result.failed)} queries failed" if result.failed else ""))
+    for f in result.failed[:20]:
         print(f"  scene {f['scene_id']} image {f['im_id']}: {f['reason']}", file=sys.stderr)
     return 0
