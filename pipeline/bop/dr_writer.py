@@ -31,12 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io_utils import read_json, write_bytes, write_json
+from ..io_utils import read_json, write_json
 from ..planning.dr import TEXTURED_MODELS_DIR
 from ..planning.plan import RecipePlan
 from . import schema
 from .schema import SIDECAR_FILE
-from .writer import write_benchmark_dataset
+from .writer import report_markdown, write_dataset_files, write_report
 
 VARIANTS_FILE = "models/models_variants.json"
 EXTRAS_HEADING = "## Targets' visibility (per target instance and image)"
@@ -64,17 +64,33 @@ def write_dr_dataset(plan: RecipePlan, raw_root: str | Path, out_dir: str | Path
                      progress: Callable[[int, int], None] | None = None) -> dict:
     """Annotate the raw frames of a :func:`pipeline.planning.dr.plan_dr` plan and write
     the BOP dataset (layout in the module docstring; arguments as
-    :func:`~pipeline.bop.writer.write_benchmark_dataset`). Returns the report dict."""
+    :func:`~pipeline.bop.writer.write_benchmark_dataset`). Returns the report dict
+    (``report.json``; ``report.md`` in words), the benchmark writer's plus the extras."""
     out_dir = Path(out_dir)
-    report = write_benchmark_dataset(plan, raw_root, out_dir, depth_model=depth_model, depth_profile=depth_profile,
-                                     depth_scale_mm=depth_scale_mm, render_failures=render_failures,
-                                     progress=progress, report_title="DR fine-tuning")
+    written = write_dataset_files(plan, raw_root, out_dir, depth_model=depth_model, depth_profile=depth_profile,
+                                  depth_scale_mm=depth_scale_mm, progress=progress)
+    split = str(plan.template.get("split", "train_pbr"))
     table = variants_table(plan, out_dir)
     write_json(out_dir / VARIANTS_FILE, table)
-    annotate_sidecars(out_dir, str(plan.template.get("split", "train_pbr")), table)
-    dataset = read_json(out_dir / schema.DATASET_FILE)
+    annotate_sidecars(out_dir, split, table)
+    extras = dr_extras(plan, out_dir, split)
     md = plan.metadata
-    visibility = target_visibility(out_dir, str(plan.template.get("split", "train_pbr")))
+    written.dataset.update(format="bop-scenewise", variants=table, textured_models_dir=TEXTURED_MODELS_DIR,
+                           n_novel_objects=int(md.get("n_objects", 0)), **extras)
+    write_json(out_dir / schema.DATASET_FILE, written.dataset)
+    report = written.report(render_failures)
+    markdown = report_markdown(report, "DR fine-tuning").rstrip("\n") + "\n\n" + _extras_markdown(extras)
+    report.update(extras)
+    write_report(out_dir, report, markdown)
+    return report
+
+
+def dr_extras(plan: RecipePlan, out_dir: Path, split: str) -> dict:
+    """What a DR set adds to ``dataset.json`` and the report: ``variant_rejections``,
+    ``sources`` (and what was unusable in them), ``placement`` (mode, per-scene physics
+    check) and ``target_visibility`` (measured in the written scenes)."""
+    md = plan.metadata
+    visibility = target_visibility(out_dir, split)
     placement = md.get("placement", {"mode": "separated", "scenes": []})
     physics = [s for s in placement.get("scenes", []) if s]
     placement_summary = {"mode": placement.get("mode"), "scenes_checked": len(physics),
@@ -82,19 +98,10 @@ def write_dr_dataset(plan: RecipePlan, raw_root: str | Path, out_dir: str | Path
                          "scenes_fallback_separated": sum(1 for s in physics if s.get("fallback")),
                          "max_penetration_m": max((s.get("max_penetration_m", 0.0) for s in physics), default=0.0),
                          "objects_stacked": sum(int(s.get("stacked", 0)) for s in physics), "scenes": physics}
-    extras = {"variant_rejections": md.get("variant_rejections", []),
-              "sources": {**md.get("sources", {}), "texture_problems": md.get("texture_problems", []),
-                          "distractor_problems": md.get("distractor_problems", [])},
-              "placement": placement_summary, "target_visibility": visibility}
-    dataset.update(format="bop-scenewise", variants=table, textured_models_dir=TEXTURED_MODELS_DIR,
-                   n_novel_objects=int(md.get("n_objects", 0)), **extras)
-    write_json(out_dir / schema.DATASET_FILE, dataset)
-    report_md = out_dir / "report.md"
-    if report_md.is_file():
-        base = report_md.read_text(encoding="utf-8").split(EXTRAS_HEADING)[0].rstrip("\n")
-        write_bytes(report_md, (base + "\n\n" + _extras_markdown(extras)).encode("utf-8"))
-    report.update(extras)
-    return report
+    return {"variant_rejections": md.get("variant_rejections", []),
+            "sources": {**md.get("sources", {}), "texture_problems": md.get("texture_problems", []),
+                        "distractor_problems": md.get("distractor_problems", [])},
+            "placement": placement_summary, "target_visibility": visibility}
 
 
 def annotate_sidecars(out_dir: str | Path, split: str, table: dict) -> None:

@@ -54,6 +54,7 @@ import platform
 import shutil
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -280,7 +281,7 @@ def _renderer_versions(renderers: list) -> dict:
     return {"blender": blender, "cycles": blender}
 
 
-def _report_markdown(report: dict, title: str = "benchmark") -> str:
+def report_markdown(report: dict, title: str = "benchmark") -> str:
     lines = [f"# poseforge {title} dataset report", "",
              f"- protocol: {report['protocol']}",
              f"- images written: {report['images_written']} of {report['images_planned']} planned "
@@ -324,6 +325,97 @@ def _report_markdown(report: dict, title: str = "benchmark") -> str:
     return "\n".join(lines) + "\n"
 
 
+class WriterSettings:
+    """How a dataset's frames become files: the depth ``model`` (object) and its
+    ``model_name``, ``depth_profile``, ``scale`` (mm per depth unit), the visibility
+    ``tolerance`` of the report, and ``settings`` (what a scene's resume digest covers):
+    the writer's arguments, else the plan's template, else the defaults."""
+
+    def __init__(self, plan: RecipePlan, depth_model: str | object | None = None, depth_profile=None,
+                 depth_scale_mm: float | None = None):
+        output = plan.template.get("output", {}) or {}
+        if depth_model is None:
+            depth_model = output.get("depth_model", "ideal")
+        if depth_profile is None:
+            depth_profile = output.get("depth_profile")
+        self.model = get_depth_model(depth_model, depth_profile) if isinstance(depth_model, str) else depth_model
+        self.model_name = getattr(self.model, "name", type(self.model).__name__)
+        self.scale = float(depth_scale_mm or output.get("depth_scale_mm") or DEFAULT_DEPTH_SCALE_MM)
+        self.tolerance = float(plan.template.get("visibility", {}).get("tolerance", 0.05))
+        self.depth_profile = (depth_profile if isinstance(depth_profile, (dict, str, type(None)))
+                              else str(depth_profile))
+        self.settings = {"depth_model": self.model_name, "depth_profile": self.depth_profile,
+                         "depth_scale_mm": self.scale, "writer": 1}
+
+
+@dataclass
+class SceneWrites:
+    """What writing the scene folders did: ``scene_reports`` (scene id → its report),
+    ``skipped`` (scenes already written, resumed), ``timings`` (s per stage, ``images``)."""
+
+    scene_reports: dict[int, dict] = field(default_factory=dict)
+    skipped: int = 0
+    timings: dict[str, float] = field(default_factory=lambda: {"reading": 0.0, "sensor": 0.0, "annotating": 0.0,
+                                                               "writing": 0.0, "images": 0})
+
+    def to_dict(self) -> dict:
+        """``{"timing_s", "scene_reports"}`` (what :mod:`pipeline.jobs.scene_writer` merges)."""
+        return {"timing_s": self.timings, "scene_reports": {str(k): v for k, v in sorted(self.scene_reports.items())}}
+
+
+def _check_plan(plan: RecipePlan) -> None:
+    if not plan.specs:
+        raise InputError("the benchmark plan has no scene specs (empty catalog or every object failed)")
+
+
+def _write_scene_folders(plan: RecipePlan, raw_root: Path, out_dir: Path, ws: WriterSettings,
+                         progress: Callable[[int, int], None] | None) -> SceneWrites:
+    """Every scene folder of ``plan`` (resumed where its marker holds the same digest)."""
+    done = SceneWrites()
+    scenes = plan.scenes()
+    for n_done, (sid, specs) in enumerate(sorted(scenes.items()), start=1):
+        scene_dir = out_dir / plan.split / scene_folder_name(sid)
+        digest = _scene_digest(specs, ws.settings)
+        marker = scene_dir / MARKER_FILE
+        if marker.is_file():
+            try:
+                m = json.loads(marker.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                m = {}
+            if m.get("digest") == digest:
+                done.scene_reports[sid] = m["report"]
+                done.skipped += 1
+                if progress:
+                    progress(n_done, len(scenes))
+                continue
+            # Written from other specs or settings: start the scene afresh, so no image of
+            # the old plan stays behind.
+            shutil.rmtree(scene_dir)
+        rep = write_scene(plan, specs, raw_root, scene_dir, out_dir, ws.model, ws.scale, ws.tolerance, done.timings)
+        done.scene_reports[sid] = rep
+        if not rep["missing"] and not rep["failed"]:
+            write_json(marker, {"digest": digest, "report": rep})
+        elif marker.exists():
+            marker.unlink()
+        if progress:
+            progress(n_done, len(scenes))
+    return done
+
+
+def write_scenes(plan: RecipePlan, raw_root: str | Path, out_dir: str | Path, depth_model: str | object | None = None,
+                 depth_profile=None, depth_scale_mm: float | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> dict:
+    """The scene folders of ``plan`` alone (no models, root files or report; arguments as
+    :func:`write_benchmark_dataset`): what :mod:`pipeline.jobs.scene_writer` runs beside
+    the renderers. Returns ``{"timing_s", "scene_reports"}``; the scenes get their
+    completion markers, so the full writer later skips them."""
+    raw_root, out_dir = Path(raw_root), Path(out_dir)
+    ws = WriterSettings(plan, depth_model, depth_profile, depth_scale_mm)
+    _check_plan(plan)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return _write_scene_folders(plan, raw_root, out_dir, ws, progress).to_dict()
+
+
 def write_benchmark_dataset(
     plan: RecipePlan,
     raw_root: str | Path,
@@ -347,73 +439,80 @@ def write_benchmark_dataset(
     (default template ``output.depth_scale_mm``, else 0.1); ``render_failures``:
     ``[{"key", "reason"}]`` from the executor, copied into the report; ``progress``:
     called as ``progress(scenes_done, scenes_total)``; ``report_title``: the kind of
-    dataset named in ``report.md``'s heading; ``finalize=False``: write the scene
-    folders only (no models, root files or report) and return ``{"timing_s",
-    "scene_reports"}`` — what :mod:`pipeline.jobs.scene_writer` runs beside the
-    renderers; the final pass then skips those scenes and merges.
+    dataset named in ``report.md``'s heading. ``finalize=False`` is :func:`write_scenes`
+    (kept for callers written before it; call :func:`write_scenes`).
 
     Scenes already written with the same specs and settings are skipped (resume); the
     report still covers the whole dataset.
     """
-    raw_root, out_dir = Path(raw_root), Path(out_dir)
-    output = plan.template.get("output", {}) or {}
-    if depth_model is None:
-        depth_model = output.get("depth_model", "ideal")
-    if depth_profile is None:
-        depth_profile = output.get("depth_profile")
-    model = get_depth_model(depth_model, depth_profile) if isinstance(depth_model, str) else depth_model
-    model_name = getattr(model, "name", type(model).__name__)
-    scale = float(depth_scale_mm or output.get("depth_scale_mm") or DEFAULT_DEPTH_SCALE_MM)
-    tolerance = float(plan.template.get("visibility", {}).get("tolerance", 0.05))
-    if not plan.specs:
-        raise InputError("the benchmark plan has no scene specs (empty catalog or every object failed)")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if finalize:
-        model_problems = write_models(plan, out_dir)
-        write_json(out_dir / schema.CAMERA_FILE, _camera_json(plan, scale))
-    settings = {"depth_model": model_name, "depth_profile": depth_profile if isinstance(depth_profile, (dict, str, type(None))) else str(depth_profile),
-                "depth_scale_mm": scale, "writer": 1}
-    timings = {"reading": 0.0, "sensor": 0.0, "annotating": 0.0, "writing": 0.0, "images": 0}
-    scenes = plan.scenes()
-    split = plan.split
-    scene_reports, skipped = {}, 0
-    for n_done, (sid, specs) in enumerate(sorted(scenes.items()), start=1):
-        scene_dir = out_dir / split / scene_folder_name(sid)
-        digest = _scene_digest(specs, settings)
-        marker = scene_dir / MARKER_FILE
-        if marker.is_file():
-            try:
-                m = json.loads(marker.read_text(encoding="utf-8"))
-            except (OSError, ValueError):
-                m = {}
-            if m.get("digest") == digest:
-                scene_reports[sid] = m["report"]
-                skipped += 1
-                if progress:
-                    progress(n_done, len(scenes))
-                continue
-            # Written from other specs or settings: start the scene afresh, so no image of
-            # the old plan stays behind.
-            shutil.rmtree(scene_dir)
-        rep = write_scene(plan, specs, raw_root, scene_dir, out_dir, model, scale, tolerance, timings)
-        scene_reports[sid] = rep
-        if not rep["missing"] and not rep["failed"]:
-            write_json(marker, {"digest": digest, "report": rep})
-        elif marker.exists():
-            marker.unlink()
-        if progress:
-            progress(n_done, len(scenes))
     if not finalize:
-        return {"timing_s": timings, "scene_reports": {str(k): v for k, v in sorted(scene_reports.items())}}
-    write_json(out_dir / schema.TARGETS_FILE, _test_targets(out_dir, split, list(scenes)))
-    tpl = plan.template
+        return write_scenes(plan, raw_root, out_dir, depth_model, depth_profile, depth_scale_mm, progress)
+    written = write_dataset_files(plan, raw_root, out_dir, depth_model, depth_profile, depth_scale_mm, progress)
+    write_json(Path(out_dir) / schema.DATASET_FILE, written.dataset)
+    report = written.report(render_failures)
+    write_report(out_dir, report, report_markdown(report, report_title))
+    return report
+
+
+@dataclass
+class DatasetFiles:
+    """A written dataset but its ``dataset.json`` and report (see
+    :func:`write_dataset_files`): ``dataset`` is the ``dataset.json`` content to write
+    (a writer may add its own keys first); :meth:`report` builds the report dict;
+    ``model_problems``: obj_id → why its model could not be written."""
+
+    plan: RecipePlan
+    ws: WriterSettings
+    scenes: SceneWrites
+    model_problems: dict[int, str]
+    dataset: dict[str, Any] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.dataset = _dataset_json(self.plan, self.ws, self.scenes)
+
+    def report(self, render_failures: list | None = None) -> dict[str, Any]:
+        """The report (``report.json``): counts, failures, missed visibility, timings."""
+        return _report(self.plan, self.ws, self.scenes, self.model_problems, self.dataset, render_failures)
+
+
+def write_dataset_files(plan: RecipePlan, raw_root: str | Path, out_dir: str | Path,
+                        depth_model: str | object | None = None, depth_profile=None,
+                        depth_scale_mm: float | None = None,
+                        progress: Callable[[int, int], None] | None = None) -> DatasetFiles:
+    """Models, ``camera.json``, every scene folder and the BOP19 targets of ``plan``
+    (arguments as :func:`write_benchmark_dataset`); ``dataset.json`` and the report are
+    left to the caller (:func:`write_benchmark_dataset`, the DR writer), from the
+    returned :class:`DatasetFiles`."""
+    raw_root, out_dir = Path(raw_root), Path(out_dir)
+    ws = WriterSettings(plan, depth_model, depth_profile, depth_scale_mm)
+    _check_plan(plan)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    model_problems = write_models(plan, out_dir)
+    write_json(out_dir / schema.CAMERA_FILE, _camera_json(plan, ws.scale))
+    scenes = _write_scene_folders(plan, raw_root, out_dir, ws, progress)
+    write_json(out_dir / schema.TARGETS_FILE, _test_targets(out_dir, plan.split, list(plan.scenes())))
+    return DatasetFiles(plan, ws, scenes, model_problems)
+
+
+def write_report(out_dir: str | Path, report: dict, markdown: str) -> None:
+    """``report.json`` and ``report.md`` (atomic)."""
+    out_dir = Path(out_dir)
+    write_json(out_dir / "report.json", report)
+    with atomic_path(out_dir / "report.md") as tmp:
+        tmp.write_text(markdown, encoding="utf-8")
+
+
+def _dataset_json(plan: RecipePlan, ws: WriterSettings, scenes: SceneWrites) -> dict[str, Any]:
+    """``dataset.json``: protocol, parameters, depth, objects, versions, software, the
+    models nobody reviewed and what a re-render needs."""
+    reports = scenes.scene_reports.values()
     dataset: dict[str, Any] = {
         "protocol": plan.metadata.get("protocol"),
         "format": "bop-scenewise",
-        "split": split,
+        "split": plan.split,
         "seed": plan.metadata.get("seed"),
-        "parameters": tpl,
-        "depth": {"model": model_name, "profile": settings["depth_profile"], "depth_scale_mm": scale,
+        "parameters": plan.template,
+        "depth": {"model": ws.model_name, "profile": ws.depth_profile, "depth_scale_mm": ws.scale,
                   "sensor_depth_dir": "depth", "ground_truth_depth_dir": "depth_gt"},
         "sidecar": SIDECAR_FILE,
         "shape_points": {"dir": SHAPE_POINTS_DIR, "n": 2048, "frame": "canonical", "unit": "m"},
@@ -421,9 +520,9 @@ def write_benchmark_dataset(
                     for o in plan.objects],
         "versions": {"poseforge": __version__, "plan": plan.metadata.get("poseforge_version"),
                      "scene_spec": plan.specs[0].spec_version},
-        "software": {**_software(), "renderers": sorted({r for rep in scene_reports.values() for r in rep.get("renderers", [])})},
+        "software": {**_software(), "renderers": sorted({r for rep in reports for r in rep.get("renderers", [])})},
         # "<backend> <device names>" of the frames (meta render_device), e.g. "OPTIX NVIDIA H100", "CPU AMD EPYC"
-        "render_device": sorted({d for rep in scene_reports.values() for d in rep.get("render_devices", [])}),
+        "render_device": sorted({d for rep in reports for d in rep.get("render_devices", [])}),
         # Models whose canonical frame or symmetry nobody reviewed (provenance still auto).
         "unreviewed_models": {"count": len(plan.metadata.get("unreviewed") or []),
                               "models": list(plan.metadata.get("unreviewed") or [])},
@@ -433,18 +532,23 @@ def write_benchmark_dataset(
         "reproduce": plan.metadata.get("reproduce"),
     }
     dataset["versions"].update(_renderer_versions(dataset["software"]["renderers"]))
-    write_json(out_dir / schema.DATASET_FILE, dataset)
-    reps = list(scene_reports.values())
+    return dataset
+
+
+def _report(plan: RecipePlan, ws: WriterSettings, scenes: SceneWrites, model_problems: dict[int, str],
+            dataset: dict[str, Any], render_failures: list | None) -> dict[str, Any]:
+    """The report dict of a written dataset (see :func:`write_benchmark_dataset`)."""
+    reps = list(scenes.scene_reports.values())
     report: dict[str, Any] = {
         "protocol": plan.metadata.get("protocol"),
         "created_unix": time.time(),
-        "scenes": len(scenes),
+        "scenes": len(plan.scenes()),
         "scenes_complete": sum(1 for r in reps if not r["missing"] and not r["failed"]),
-        "scenes_skipped": skipped,
+        "scenes_skipped": scenes.skipped,
         "images_planned": len(plan.specs),
         "images_written": sum(r["images"] for r in reps),
-        "depth_model": model_name,
-        "depth_scale_mm": scale,
+        "depth_model": ws.model_name,
+        "depth_scale_mm": ws.scale,
         "planning_failures": list(plan.failures),
         "unreviewed_models": dataset["unreviewed_models"]["models"],
         "model_failures": [{"obj_id": k, "reason": v} for k, v in sorted(model_problems.items())],
@@ -454,8 +558,8 @@ def write_benchmark_dataset(
         "unreachable_visibility": list(plan.metadata.get("unreachable", [])),
         "missed_visibility": [m for r in reps for m in r["missed_visibility"]],
         "depth_overflow_px": sum(r.get("depth_overflow_px", 0) for r in reps),
-        "timing_s": timings,
-        "scene_reports": {str(k): v for k, v in sorted(scene_reports.items())},
+        "timing_s": scenes.timings,
+        "scene_reports": {str(k): v for k, v in sorted(scenes.scene_reports.items())},
     }
     by_level: dict = {}
     for r in reps:
@@ -463,9 +567,6 @@ def write_benchmark_dataset(
             by_level.setdefault(level, []).extend(values)
     report["visibility_by_level"] = {
         level: {"images": len(v), "mean": float(np.mean(v)), "min": float(np.min(v)), "max": float(np.max(v)),
-                "within_tolerance": int(np.sum(np.abs(np.asarray(v) - float(level)) <= tolerance))}
+                "within_tolerance": int(np.sum(np.abs(np.asarray(v) - float(level)) <= ws.tolerance))}
         for level, v in sorted(by_level.items(), key=lambda kv: -float(kv[0]))}
-    write_json(out_dir / "report.json", report)
-    with atomic_path(out_dir / "report.md") as tmp:
-        tmp.write_text(_report_markdown(report, report_title), encoding="utf-8")
     return report
