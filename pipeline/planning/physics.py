@@ -2,8 +2,13 @@
 Blender's rigid-body simulation, settled poses recorded in the scene specs, then
 checked here with meshes.
 
-* :func:`collision_parts` — convex pieces of a model (its connected components'
-  hulls, a convex decomposition for models built of convex parts; one hull otherwise).
+* :func:`collision_parts` — convex pieces of a model: the connected pieces of its
+  geometry welded by position (:func:`collision_geometry`; visuals are never split or
+  copied, so an unwelded or UV-split textured model is one piece and costs no texture
+  copies), each piece's hull; concave watertight pieces decomposed with CoACD
+  (seeded; :func:`cached_collision_parts` keeps them on disk); flat, linear and
+  point-like pieces as thin slabs / boxes (never a QhullError); at most
+  :data:`MAX_PARTS` (small pieces merged into their nearest neighbours).
 * :func:`drop_poses` — start poses: random orientations, bounding spheres stacked
   without overlap over a disc (plain Python, seeded).
 * :func:`settle` — runs the ``physics`` batch job (:mod:`blender_addon.physics`) in a
@@ -20,8 +25,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import subprocess
-import sys
 import tempfile
 import weakref
 from collections import OrderedDict
@@ -33,9 +36,9 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from ..blender_jobs import run_batch_job
 from ..errors import PoseforgeError
 from ..io_utils import read_json, write_json
-from ..jobs.worker_process import BATCH_SCRIPT, worker_env
 
 REST_TOL_M = 0.002
 PENETRATION_TOL_M = 0.001
@@ -399,7 +402,8 @@ def settle(scene_requests: list, cache_dir: str | Path, settings: dict | None = 
     "T_start", "parts", "mass_kg"}]}``, see :mod:`blender_addon.physics`): results in
     request order. Uncached scenes are simulated in one Blender subprocess (the bpy
     module of this Python, or ``blender`` binary; its JSON results are the cache
-    entries); raises :class:`PoseforgeError` when it fails."""
+    entries); raises :class:`~pipeline.blender_jobs.BatchJobError` (a
+    :class:`PoseforgeError`) with the job's one-line reason when it fails."""
     settings = dict(settings or {})
     cache_dir = Path(cache_dir)
     digests = [_request_digest(r, settings) for r in scene_requests]
@@ -417,12 +421,7 @@ def settle(scene_requests: list, cache_dir: str | Path, settings: dict | None = 
         with tempfile.TemporaryDirectory(prefix="pf_physics_") as tmp:
             req, res = Path(tmp) / "request.json", Path(tmp) / "result.json"
             req.write_text(json.dumps({"settings": settings, "scenes": [r for _, r in todo]}))
-            cmd = ([str(blender), "-b", "--factory-startup", "-P", str(BATCH_SCRIPT), "--"] if blender
-                   else [sys.executable, str(BATCH_SCRIPT)]) + ["physics", str(req), str(res)]
-            proc = subprocess.run(cmd, env=worker_env(blender), capture_output=True, text=True, timeout=timeout_s)
-            if proc.returncode != 0 or not res.is_file():
-                tail = (proc.stderr or "").strip().splitlines()[-3:]
-                raise PoseforgeError(f"physics job failed (exit {proc.returncode}): {' | '.join(tail)}")
+            run_batch_job("physics", [req, res], blender, timeout_s=timeout_s, outputs=[res])
             out = json.loads(res.read_text())["scenes"]
         for (d, _), r in zip(todo, out, strict=True):
             write_json(cache_dir / f"{d}.json", r)
