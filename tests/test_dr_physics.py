@@ -2,7 +2,9 @@
 real drops (Blender rigid bodies in a worker subprocess) whose settled poses pass an
 independent mesh test — every object resting on the floor or on another object, none
 below the floor, no two interpenetrating — and are cached (re-planning re-simulates
-nothing and gives the same specs)."""
+nothing and gives the same specs). Collision parts of bad-but-real geometry
+(tests/messy_geometry.py, pybullet_data's meshes) against analytic shapes and hull
+coverage, and the memory of planning a many-piece textured mesh."""
 from __future__ import annotations
 
 import itertools

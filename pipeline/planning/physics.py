@@ -59,7 +59,7 @@ COACD_SETTINGS = {"threshold": 0.1, "resolution": 500, "mcts_iterations": 30, "m
                   "mcts_max_depth": 2, "preprocess_mode": "off", "seed": 0}
 #: Closed components tested one by one for interpenetration (more: tested as one mesh).
 MAX_INSIDE_COMPONENTS = 64
-#: More connected pieces than this are first joined by a coarse grid (see :func:`collision_parts`).
+#: More connected pieces than this are first joined on a coarse grid (see :func:`_merge_into_neighbours`).
 PRE_MERGE_GROUPS = 512
 _GEOMETRY_CACHE_SIZE = 64
 
