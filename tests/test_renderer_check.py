@@ -11,6 +11,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 from benchmark_fixtures import make_catalog
 
@@ -139,3 +140,14 @@ def test_batch_job_failures_are_one_error_with_the_jobs_own_line(tmp_path):
     with pytest.raises(BatchJobError) as e:   # silent failure: its exit code
         run_batch_job("convert", [], _fake_blender(tmp_path, "sys.exit(5)"), timeout_s=60)
     assert e.value.reason == "exit code 5"
+
+
+def test_physics_job_failure_is_the_jobs_line_and_caches_nothing(tmp_path):
+    from pipeline.planning.physics import settle
+
+    request = {"key": "s/0", "floor_half_m": 5.0,
+               "objects": [{"id": 1, "T_start": np.eye(4).tolist(), "parts": [np.eye(3).tolist()]}]}
+    with pytest.raises(BatchJobError) as e:
+        settle([request], tmp_path / "cache", blender=_old_blender(tmp_path))
+    assert str(e.value) == "Blender physics job failed: needs Blender >= 4.2, found 3.4.1 (/usr/bin/blender)"
+    assert not list((tmp_path / "cache").glob("*.json"))

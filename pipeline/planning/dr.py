@@ -338,11 +338,7 @@ def layout_scene(ctx: dict, scene_index: int, mode: str | None = None) -> dict:
     area = float(tcfg.get("spread", 1.6)) * math.sqrt(len(t_fp)) * r_mean
     meshes = [mesh] * len(targets) + [it[3] for it in d_items]
     if mode == "physics":
-        # targets dropped into the middle, distractors around and on them
-        starts = drop_poses(meshes[:len(targets)], rng, area)
-        starts += drop_poses(meshes[len(targets):], rng, float(tpl["distractors"].get("spread", 2.0)) * area) \
-            if d_items else []
-        poses = _stack_above(meshes, starts)
+        poses = _drop_starts(meshes, len(targets), rng, area, float(tpl["distractors"].get("spread", 2.0)))
     elif mode == "separated":
         gap = float(pcfg.get("gap_m", 0.005))
         attempts = int(pcfg.get("max_attempts", 200))
@@ -366,11 +362,23 @@ def layout_scene(ctx: dict, scene_index: int, mode: str | None = None) -> dict:
     out = {"targets": targets, "objects": objects, "meshes": meshes, "n_distractors": len(d_items), "mode": mode,
            "drop": None}
     if mode == "physics":
+        out["drop_radius_m"] = area  # from the targets' resting footprints: a re-drop reuses it
         out["drop"] = {"key": f"{rec.id}/{scene_index}", "floor_half_m": 50.0,
                        "objects": [{"id": o.instance_id, "T_start": o.T_world_object,
                                     "parts": [np.round(p, 6).tolist() for p in ctx["parts"](o, m)]}
                                    for o, m in zip(objects, meshes, strict=True)]}
     return out
+
+
+def _drop_starts(meshes: list, n_targets: int, rng: np.random.Generator, radius_m: float,
+                 distractor_spread: float) -> list:
+    """Start poses ``[(4, 4)]`` of a physics drop: the first ``n_targets`` meshes over the
+    disc ``radius_m`` in the middle, the distractors over ``distractor_spread`` times it,
+    around and above them (:func:`_stack_above`)."""
+    starts = drop_poses(meshes[:n_targets], rng, radius_m)
+    if len(meshes) > n_targets:
+        starts += drop_poses(meshes[n_targets:], rng, distractor_spread * radius_m)
+    return _stack_above(meshes, starts)
 
 
 def _stack_above(meshes: list, starts: list) -> list:
@@ -574,11 +582,6 @@ def _surface_material(ctx: dict, rng: np.random.Generator, presets: list) -> Mat
     return sample_material(rng, presets)
 
 
-def plan_scene(ctx: dict, scene_index: int, scene_id: int) -> list:
-    """The ``views.n_views`` specs of one scene placed ``separated`` (no physics)."""
-    return scene_specs(ctx, layout_scene(ctx, scene_index, "separated"), scene_index, scene_id)
-
-
 def _world_hulls(objects: list, meshes: list) -> list:
     """Hull vertices ``[(n, 3)]`` m of each object in the world."""
     return [trimesh.transform_points(np.asarray(m.convex_hull.vertices), np.asarray(o.T_world_object))
@@ -771,13 +774,11 @@ def _settle_layouts(ctx: dict, layouts: list, pcfg: dict, cache_dir: Path, blend
 
 
 def _redrop(layout: dict, rng: np.random.Generator, ctx: dict) -> None:
-    """New start poses for a physics layout, as :func:`layout_scene` draws them."""
+    """New start poses for a physics layout, over the drop disc :func:`layout_scene`
+    chose for it (from the targets' resting footprints); same objects, same meshes."""
     meshes, n_t = layout["meshes"], len(layout["targets"])
-    r_mean = float(np.mean([footprint(meshes[0], np.eye(4)).radius] * n_t))
-    area = float(ctx["tpl"]["targets"].get("spread", 1.6)) * math.sqrt(n_t) * r_mean
-    starts = drop_poses(meshes[:n_t], rng, area)
-    if len(meshes) > n_t:
-        starts += drop_poses(meshes[n_t:], rng, float(ctx["tpl"]["distractors"].get("spread", 2.0)) * area)
-    for o, d, T in zip(layout["objects"], layout["drop"]["objects"], _stack_above(meshes, starts), strict=True):
+    starts = _drop_starts(meshes, n_t, rng, float(layout["drop_radius_m"]),
+                          float(ctx["tpl"]["distractors"].get("spread", 2.0)))
+    for o, d, T in zip(layout["objects"], layout["drop"]["objects"], starts, strict=True):
         o.T_world_object = np.asarray(T).tolist()
         d["T_start"] = o.T_world_object
