@@ -108,5 +108,13 @@ def test_rerun_resumes_without_rewriting(dataset):
     assert run_cli(["render", "dr", "--catalog", str(cat.root), "--out", str(out), *ARGS]) == 0
     summary = json.loads((out / render.SUMMARY_FILE).read_text())
     assert summary["images_rendered"] == 0 and summary["images_skipped"] == 2
-    assert json.loads((out / "report.json").read_text())["scenes_skipped"] == 1
+    report = json.loads((out / "report.json").read_text())
+    assert report["scenes_skipped"] == 1
     assert _files(out) == before
+    # the report is built once with the DR extras: in report.json as in dataset.json, one section in report.md
+    meta = json.loads((out / "dataset.json").read_text())
+    assert report["placement"] == meta["placement"] and report["target_visibility"] == meta["target_visibility"]
+    assert meta["target_visibility"]["visib_fract"]["n"] == 8
+    md = (out / "report.md").read_text()
+    assert md.count("## Targets' visibility") == 1 and md.count("## Placement") == 1
+    assert md.index("## Targets' visibility") > md.index("Frames not rendered")
