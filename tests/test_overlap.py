@@ -3,6 +3,7 @@ scene is still rendering, and the dataset equals one written after rendering."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -77,3 +78,30 @@ def test_a_failing_writer_task_is_reported_and_its_scene_left_unmarked(catalog, 
     assert res.scenes_written == 0 and [e.scene_id for e in res.errors] == [1]
     assert "RuntimeError: boom" in res.errors[0].error
     assert not (tmp_path / "out" / "test" / "000001" / MARKER_FILE).exists()
+
+
+def _die(plan, raw_root, out_dir, **kw):
+    os._exit(3)  # a writer process that dies (killed, out of memory): the pool breaks
+
+
+def test_a_dead_writer_process_leaves_its_scenes_to_the_final_pass(catalog, tmp_path):
+    """Once a writer process dies the pool is broken: every scene submitted then is an
+    error (left unmarked for the final pass), never an exception stopping the job."""
+    import time
+
+    from benchmark_fixtures import small_overrides
+
+    from pipeline.jobs.scene_writer import SceneWriterPool
+    from pipeline.planning.benchmark import plan_benchmark
+
+    plan = plan_benchmark(catalog, overrides=small_overrides(n_views=1, **{"visibility.levels": [1.0]}))
+    pool = SceneWriterPool(_die, plan, tmp_path / "raw", tmp_path / "out", processes=1)
+    pool.submit("test", 1)
+    deadline = time.time() + 60
+    while not pool.errors and time.time() < deadline:  # the death is seen by the pool's own thread
+        time.sleep(0.05)
+    pool.submit("test", 2)
+    res = pool.join()
+    assert res.scenes_written == 0 and sorted(e.scene_id for e in res.errors) == [1, 2]
+    assert all("BrokenProcessPool" in e.error for e in res.errors)
+    assert not list((tmp_path / "out").glob("test/*/" + MARKER_FILE))

@@ -10,7 +10,7 @@
 
 * :mod:`.ingest` — :func:`ingest` (meshes, folders, an Objaverse cache → catalog),
   :func:`write_samples`;
-* :mod:`.render` — :func:`render_benchmark`, :func:`render_dr` (and :func:`render` for
+* :mod:`.render` — :func:`render_benchmark`, :func:`render_dr` (and :func:`render_dataset` for
   any :class:`~.kinds.DatasetKind`) → :class:`RenderResult`, configured by
   :mod:`.config` (:class:`JobConfig`, :class:`BenchmarkConfig`, :class:`DRConfig`);
   :mod:`.kinds` — :class:`BenchmarkKind`, :class:`DRKind`: what differs between the
@@ -29,11 +29,11 @@ from .evaluate import EvalConfig, EvaluationRun, evaluate, validate
 from .ingest import IngestConfig, IngestResult, ObjaverseSource, ingest, write_samples
 from .kinds import BenchmarkKind, DatasetKind, DRKind
 from .predict import PredictConfig, PredictResult, predict
-from .render import RenderResult, render, render_benchmark, render_dr
+from .render import RenderResult, render_benchmark, render_dataset, render_dr
 
 __all__ = [
     "ingest", "IngestConfig", "IngestResult", "ObjaverseSource", "write_samples",
-    "render_benchmark", "render_dr", "render", "RenderResult", "JobConfig", "RecipeConfig", "BenchmarkConfig",
+    "render_benchmark", "render_dr", "render_dataset", "RenderResult", "JobConfig", "RecipeConfig", "BenchmarkConfig",
     "DRConfig", "DatasetKind", "BenchmarkKind", "DRKind",
     "predict", "PredictConfig", "PredictResult",
     "evaluate", "EvalConfig", "EvaluationRun", "validate",

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import InputError
+from .guard import refuse_reimported_script
 
 if TYPE_CHECKING:
     from ..bop.reader import BopDataset
@@ -61,6 +62,7 @@ def export(fmt: str, dataset: str | Path, out: str | Path, split: str | None = N
     ``mask_dir``, ``copy_meshes``; :func:`~pipeline.bridges.bop_method.export_bop_method`:
     ``method``, ``name``, ``copy``; :func:`~pipeline.bridges.omni6dpose.export_omni6dpose`:
     ``mask_dir``)."""
+    refuse_reimported_script()
     from ..bop.reader import BopDataset
 
     if fmt not in EXPORT_FORMATS:
@@ -102,6 +104,7 @@ def import_results(fmt: str, source: str | Path | Sequence[str | Path], dataset:
     naming its file) and left out; the rest is written. ``poses_subdir``: FoundationPose
     exports; ``frame_fix``: 9 numbers, the signed axis permutation ``x_method = F
     x_canonical`` (GenPose++, NOCS); ``class_names``: the category of each NOCS class id."""
+    refuse_reimported_script()
     from ..bop.reader import BopDataset
     from ..evaluation.predictions import write_predictions
 

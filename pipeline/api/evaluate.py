@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError, PoseforgeError
+from .guard import refuse_reimported_script
 
 if TYPE_CHECKING:  # imported when a call runs (trimesh, matplotlib...)
     from ..bop.validate import ValidationReport
@@ -70,6 +71,7 @@ def evaluate(dataset: str | Path, results: Sequence[str | Path], protocol: str |
     the plots there (nothing is written into the dataset). A file that cannot be scored
     is in ``errors`` (and handed to ``on_error`` at once), never stopping the others;
     :class:`InputError` when none could be scored."""
+    refuse_reimported_script()
     from ..bop.reader import BopDataset
     from ..evaluation.report import build_tables, write_outputs
     from ..evaluation.run import evaluate_files
@@ -116,6 +118,7 @@ def validate(dataset: str | Path, split: str | None = None, max_images: int | No
     models (``poseforge validate``: masks and depth by ray casting, every file and field;
     see :func:`pipeline.bop.validate.validate_dataset`); ``max_images``: geometric checks on
     the first N images of each scene only. ``report.ok`` when everything passes."""
+    refuse_reimported_script()
     from ..bop.validate import validate_dataset
 
     return validate_dataset(dataset, split=split, max_images_per_scene=max_images)

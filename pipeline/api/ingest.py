@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError
+from .guard import refuse_reimported_script
 
 if TYPE_CHECKING:  # imported when an ingest runs (trimesh, pymeshlab...)
     from ..assets.align import AlignReport
@@ -97,6 +98,7 @@ def write_samples(out: str | Path) -> dict[str, dict]:
     """The built-in sample objects (textured GLBs, generated deterministically) and
     ``samples.json`` (per object its category, symmetry, size in m and true pose) written
     into ``out``; returns that index (name → entry, ``file`` relative to ``out``)."""
+    refuse_reimported_script()
     from ..assets.samples import write_samples as write
 
     return write(out)
@@ -109,6 +111,7 @@ def ingest(sources: Sequence[str | os.PathLike], catalog: str | Path, config: In
     Re-running reuses finished records (by sha256); manual edits are never overwritten;
     a broken file is a failure in the report, never raised. ``progress``: called with one
     line per finished model (and the Objaverse selection)."""
+    refuse_reimported_script()
     from ..assets.ingest import available_cores, collect_sources
     from ..assets.ingest import ingest as ingest_items
 

@@ -1,5 +1,5 @@
 """The kinds of dataset a render run writes: what differs between a benchmark and a
-DR fine-tuning set (:class:`DatasetKind`); :func:`pipeline.api.render.render` does the
+DR fine-tuning set (:class:`DatasetKind`); :func:`pipeline.api.render.render_dataset` does the
 rest (timed planning, the render job, the dataset writer, the summary).
 
 * :class:`BenchmarkKind` — :func:`pipeline.planning.benchmark.plan_benchmark` (or a

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import PoseforgeError
+from .guard import refuse_reimported_script
 
 RELATIVE_ROTATION = "relative-rotation"
 
@@ -75,6 +76,7 @@ def predict(dataset: str | Path, method: str, out: str | Path, config: PredictCo
     the BOP dataset folder ``dataset`` and write its results to ``out``. Resumable: an
     interrupted run continues where it stopped. A query that cannot be answered is in
     ``failed``, never raised. ``log``: where the generator's summary lines go."""
+    refuse_reimported_script()
     from ..adapters import make_method, method_entry, resolve_mode, run_method
     from ..adapters.generator import generate_models
     from ..adapters.queries import GENERATED_MODEL

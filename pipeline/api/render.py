@@ -27,6 +27,7 @@ from ..jobs.backends import BACKENDS
 from ..planning.plan import RecipePlan
 from ..scene_spec import SceneSpec
 from .config import BenchmarkConfig, DRConfig, JobConfig, Log
+from .guard import refuse_reimported_script
 from .kinds import BenchmarkKind, DatasetKind, DRKind
 
 if TYPE_CHECKING:  # the job modules are imported when a run starts
@@ -60,20 +61,21 @@ def render_benchmark(catalog: str | Path, out: str | Path, config: BenchmarkConf
                      job: JobConfig | None = None) -> RenderResult:
     """Render the ObjaversePose-style BOP test set of ``catalog`` into ``out`` (defaults:
     ``scene_templates/benchmark.yaml``, changed by ``config``; ``job``: how it renders)."""
-    return render(BenchmarkKind(config), catalog, out, job)
+    return render_dataset(BenchmarkKind(config), catalog, out, job)
 
 
 def render_dr(catalog: str | Path, out: str | Path, config: DRConfig | None = None,
               job: JobConfig | None = None) -> RenderResult:
     """Render a domain-randomized BOP ``train_pbr`` fine-tuning set of ``catalog`` into
     ``out`` (defaults: ``scene_templates/dr.yaml``, changed by ``config``)."""
-    return render(DRKind(config), catalog, out, job)
+    return render_dataset(DRKind(config), catalog, out, job)
 
 
-def render(kind: DatasetKind, catalog: str | Path, out: str | Path, job: JobConfig | None = None) -> RenderResult:
+def render_dataset(kind: DatasetKind, catalog: str | Path, out: str | Path, job: JobConfig | None = None) -> RenderResult:
     """Plan, render (resumable), write and summarize one run of ``kind``. Raises
     :class:`InputError` when nothing can be planned; frames and scenes that fail are in
     the result (``complete`` is then ``False``), never raised."""
+    refuse_reimported_script()
     job = job or JobConfig()
     t_start = time.perf_counter()
     # Absolute: the workers run in another working directory (and the DR specs name the

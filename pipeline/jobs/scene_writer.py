@@ -102,8 +102,12 @@ class SceneWriterPool:
         # Only this scene's specs travel to the pool process (DR plans hold 40k specs).
         part = dataclasses.replace(self.plan, specs=list(self._scenes[int(scene_id)]), camera_plans={})
         with self._lock:
-            fut = self._ensure_pool().submit(_write_scene_task, self.writer, part, self.raw_root, self.out_dir,
-                                             self.options)
+            try:
+                fut = self._ensure_pool().submit(_write_scene_task, self.writer, part, self.raw_root, self.out_dir,
+                                                 self.options)
+            except cf.process.BrokenProcessPool as e:  # a writer died: the final pass writes the scene
+                self.errors.append(SceneWriteError(int(scene_id), f"{type(e).__name__}: {e}"))
+                return
             self._futures[fut] = int(scene_id)
         fut.add_done_callback(self._done)
 
