@@ -1,4 +1,5 @@
-"""The module graph of ``pipeline`` and ``blender_addon`` (DEVELOPERS.md, issue 13).
+"""The module graph of ``pipeline`` and ``blender_addon`` (DEVELOPERS.md, issue 13), and
+the length of their functions (issue 20: none over :data:`MAX_FUNCTION_LINES`).
 
 Imports are read from the source with :mod:`ast` (module-level and function-level
 imports alike; nothing is imported), so these tests are fast and see lazy imports too.
@@ -203,3 +204,41 @@ def test_no_import_cycle_between_pipeline_subpackages(project):
     _, _, g = project
     sub = subpackage_graph(g.subgraph([m for m in g if m.startswith("pipeline")]))
     assert nx.is_directed_acyclic_graph(sub), describe_cycles(sub)
+
+
+# --- function length ----------------------------------------------------------------------
+#: Longest function (``def`` line to last line, docstring included) in pipeline/ and
+#: blender_addon/: a longer one runs several stages that should be functions.
+MAX_FUNCTION_LINES = 120
+
+
+def long_functions(mods: dict[str, Path], limit: int = MAX_FUNCTION_LINES) -> list[str]:
+    """``"path:line name (n lines)"`` of every function or method (nested ones too) longer
+    than ``limit`` lines, longest first."""
+    found = []
+    for path in mods.values():
+        where = path.relative_to(REPO) if path.is_relative_to(REPO) else path
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > limit:
+                    found.append((n, f"{where}:{node.lineno} {node.name} ({n} lines)"))
+    return [text for _, text in sorted(found, key=lambda f: -f[0])]
+
+
+def test_length_checker_counts_every_line_of_nested_functions(tmp_path):
+    body = "\n".join(f"    x{i} = {i}" for i in range(8))
+    (tmp_path / "pipeline").mkdir()
+    (tmp_path / "pipeline" / "m.py").write_text(
+        f"def short():\n{body}\n\n\nclass C:\n    def method(self):\n        def inner():\n"
+        + "\n".join(f"            y{i} = {i}" for i in range(10)) + "\n        return inner\n")
+    mods = module_files(tmp_path, ("pipeline",))
+    assert long_functions(mods, limit=9) == [f"{tmp_path / 'pipeline' / 'm.py'}:13 method (13 lines)",
+                                             f"{tmp_path / 'pipeline' / 'm.py'}:14 inner (11 lines)"]
+    assert long_functions(mods, limit=13) == []
+
+
+def test_no_function_is_over_the_length_limit(project):
+    mods, _, _ = project
+    offenders = long_functions(mods)
+    assert not offenders, f"functions over {MAX_FUNCTION_LINES} lines: {offenders}"
