@@ -26,8 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from benchmark_fixtures import MODELS, make_catalog, raycast_raw_frame
 
-from pipeline.bop.writer import write_benchmark_dataset
 from pipeline.bop.validate import validate_dataset
+from pipeline.bop.writer import write_benchmark_dataset
 from pipeline.frame_key import raw_frame_dir
 from pipeline.planning.benchmark import plan_benchmark
 

@@ -1,11 +1,11 @@
-"""Annotation: raw frame → BOP GT (poses, masks, BOP pixel counts for objects cut by the
+"""Ground truth: raw frame → BOP GT (poses, masks, BOP pixel counts for objects cut by the
 border, boxes) and the 2048-point complete shape."""
 import numpy as np
 import pytest
 import trimesh
 from benchmark_fixtures import MODELS, make_catalog, raycast_raw_frame
 
-from pipeline.annotation import annotate_frame, cached_shape_points, sample_shape_points
+from pipeline.annotation import cached_shape_points, frame_ground_truth, sample_shape_points
 from pipeline.bop.writer import bop_gt_entries
 from pipeline.frames import look_at_opencv, make_transform, object_pose_in_camera
 from pipeline.raw_frame import read_raw_frame
@@ -48,7 +48,7 @@ def test_gt_inside_the_image(catalog, tmp_path):
     spec = _spec(catalog, [0.05, 0.04, 0.0])
     raycast_raw_frame(spec, tmp_path / "f")
     frame = read_raw_frame(tmp_path / "f")
-    gts = annotate_frame(frame, spec)
+    gts = frame_ground_truth(frame, spec)
     assert [g.obj_id for g in gts] == [1, 3]  # targets only, in spec order
     for g, obj in zip(gts, spec.targets):
         R, t = object_pose_in_camera(np.asarray(spec.camera.T_world_cam), np.asarray(obj.T_world_object))
@@ -74,7 +74,7 @@ def test_objects_cut_by_the_border_count_their_whole_silhouette(catalog, tmp_pat
     spec = _spec(catalog, [0.18, 0.06, -0.05], occluder=False)  # aim right of the crate: lpart leaves the image
     raycast_raw_frame(spec, tmp_path / "f")
     frame = read_raw_frame(tmp_path / "f")
-    gts = annotate_frame(frame, spec)
+    gts = frame_ground_truth(frame, spec)
     cut = [g for g in gts if g.mask[:, 0].any() or g.mask[0].any() or g.mask[-1].any() or g.mask[:, -1].any()]
     assert cut, "the test scene must put an object across the border"
     for g, obj in zip(gts, spec.targets):
@@ -95,8 +95,8 @@ def test_valid_pixels_follow_the_sensor_depth(catalog, tmp_path):
     frame = read_raw_frame(tmp_path / "f")
     sensor = frame.depth.copy()
     sensor[:, : spec.camera.width // 2] = 0.0  # the sensor loses the left half
-    gts = annotate_frame(frame, spec, sensor_depth=sensor)
-    ref = annotate_frame(frame, spec)
+    gts = frame_ground_truth(frame, spec, sensor_depth=sensor)
+    ref = frame_ground_truth(frame, spec)
     for g, r in zip(gts, ref):
         assert g.px_count_valid == (g.mask & (sensor > 0)).sum() < r.px_count_valid or g.mask[:, :60].sum() == 0
         # Masks and visibility come from ground truth only.

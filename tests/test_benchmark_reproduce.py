@@ -15,9 +15,9 @@ from benchmark_fixtures import make_catalog, raycast_raw_frame, small_overrides
 from benchmark_fixtures import run_render_cli as run_cli
 
 from pipeline.assets.catalog import Catalog
+from pipeline.bop.validate import validate_dataset
 from pipeline.bop.writer import write_benchmark_dataset
 from pipeline.commands import render
-from pipeline.bop.validate import validate_dataset
 from pipeline.errors import InputError
 from pipeline.frame_key import raw_frame_dir
 from pipeline.io_utils import dumps_json, sha256_file

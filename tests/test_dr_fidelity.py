@@ -22,8 +22,8 @@ from dr_fixtures import (
 )
 from PIL import Image
 
-from pipeline.commands import render
 from pipeline.bop.validate import validate_dataset
+from pipeline.commands import render
 from pipeline.planning.physics import check_settled
 from pipeline.raw_frame import read_exr_channels
 from pipeline.scene_spec import SceneSpec

@@ -14,8 +14,8 @@ from benchmark_fixtures import run_render_cli as run_cli
 from dr_fixtures import make_dr_catalog
 from PIL import Image
 
-from pipeline.commands import render
 from pipeline.bop.validate import validate_dataset
+from pipeline.commands import render
 from pipeline.frames import pose_from_bop
 from pipeline.planning.dr import TEXTURED_MODELS_DIR, plan_dr
 from pipeline.raycast import render_model_depth

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from benchmark_fixtures import make_dataset
 
-from pipeline.commands import validate as validate_cmd
 from pipeline.bop.validate import validate_dataset
+from pipeline.commands import validate as validate_cmd
 from pipeline.errors import InputError
 
 

@@ -49,7 +49,7 @@ def _touches_border(mask: np.ndarray) -> bool:
     return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
 
 
-def annotate_frame(frame: RawFrame, spec: SceneSpec, sensor_depth: np.ndarray | None = None) -> list[InstanceGT]:
+def frame_ground_truth(frame: RawFrame, spec: SceneSpec, sensor_depth: np.ndarray | None = None) -> list[InstanceGT]:
     """Ground truth of every target of ``spec`` in ``frame``, in ``spec.objects`` order.
 
     ``sensor_depth``: ``(h, w)`` metres, 0 = invalid, for ``px_count_valid`` (default:

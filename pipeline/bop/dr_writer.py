@@ -62,7 +62,7 @@ def variants_table(plan: RecipePlan, out_dir: str | Path) -> dict[str, dict]:
 def write_dr_dataset(plan: RecipePlan, raw_root: str | Path, out_dir: str | Path, depth_model=None, depth_profile=None,
                      depth_scale_mm: float | None = None, render_failures: list | None = None,
                      progress: Callable[[int, int], None] | None = None) -> dict:
-    """Annotate the raw frames of a :func:`pipeline.planning.dr.plan_dr` plan and write
+    """Ground truth of the raw frames of a :func:`pipeline.planning.dr.plan_dr` plan, written as
     the BOP dataset (layout in the module docstring; arguments as
     :func:`~pipeline.bop.writer.write_benchmark_dataset`). Returns the report dict
     (``report.json``; ``report.md`` in words), the benchmark writer's plus the extras."""
@@ -72,7 +72,7 @@ def write_dr_dataset(plan: RecipePlan, raw_root: str | Path, out_dir: str | Path
     split = str(plan.template.get("split", "train_pbr"))
     table = variants_table(plan, out_dir)
     write_json(out_dir / VARIANTS_FILE, table)
-    annotate_sidecars(out_dir, split, table)
+    add_variant_fields(out_dir, split, table)
     extras = dr_extras(plan, out_dir, split)
     md = plan.metadata
     written.dataset.update(format="bop-scenewise", variants=table, textured_models_dir=TEXTURED_MODELS_DIR,
@@ -104,9 +104,9 @@ def dr_extras(plan: RecipePlan, out_dir: Path, split: str) -> dict:
             "placement": placement_summary, "target_visibility": visibility}
 
 
-def annotate_sidecars(out_dir: str | Path, split: str, table: dict) -> None:
+def add_variant_fields(out_dir: str | Path, split: str, table: dict) -> None:
     """Add to every target entry of each scene's sidecar which variant it is
-    (``base_obj_id``, ``variant``, ``variant_kind``); files already annotated are left
+    (``base_obj_id``, ``variant``, ``variant_kind``); files that have them are left
     untouched (resume rewrites nothing)."""
     for path in sorted((Path(out_dir) / split).glob(f"*/{SIDECAR_FILE}")):
         sidecar = read_json(path)

@@ -61,7 +61,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..annotation import InstanceGT, annotate_frame, cached_shape_points
+from ..annotation import InstanceGT, cached_shape_points, frame_ground_truth
 from ..errors import InputError, PoseforgeError
 from ..frame_key import raw_frame_dir, scene_folder_name
 from ..frames import M_TO_MM, invert_transform, pose_to_bop
@@ -154,7 +154,7 @@ def write_models(plan: RecipePlan, out_dir: Path) -> dict[int, str]:
 
 
 def bop_gt_entries(gt: InstanceGT) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``(scene_gt entry, scene_gt_info entry)`` of one annotated instance: its pose
+    """``(scene_gt entry, scene_gt_info entry)`` of one ground-truth instance: its pose
     converted to BOP's mm (:func:`pipeline.frames.pose_to_bop`), its counts and boxes."""
     R, t_mm = pose_to_bop(gt.R, gt.t)
     return (schema.scene_gt_entry(R, t_mm, gt.obj_id),
@@ -174,7 +174,8 @@ def _frame_rng(spec: SceneSpec) -> np.random.Generator:
 
 def write_scene(plan: RecipePlan, specs: list[SceneSpec], raw_root: Path, scene_dir: Path, out_dir: Path, depth_model, depth_scale_mm: float,
                 tolerance: float, timings: dict) -> dict:
-    """Annotate and write one BOP scene folder; returns its report entry."""
+    """Ground truth of one scene's raw frames, written as one BOP scene folder; returns
+    its report entry."""
     scene_gt, scene_camera, scene_info, sidecar = {}, {}, {}, {}
     missing, failed, missed_levels, overflow = [], [], [], 0
     renderers, devices = set(), set()
@@ -196,7 +197,7 @@ def write_scene(plan: RecipePlan, specs: list[SceneSpec], raw_root: Path, scene_
             t2 = time.perf_counter()
             # px_count_valid counts what the depth image holds (BOP): depth beyond the
             # PNG range is written as 0, so it is invalid there too.
-            gts = annotate_frame(frame, spec, sensor_depth=np.where(d_units > 0, sensor, np.float32(0.0)))
+            gts = frame_ground_truth(frame, spec, sensor_depth=np.where(d_units > 0, sensor, np.float32(0.0)))
             t3 = time.perf_counter()
             name = f"{im_id:06d}"
             if rgb_png is None and frame.rgb is not None:
@@ -428,8 +429,8 @@ def write_benchmark_dataset(
     report_title: str = "benchmark",
     finalize: bool = True,
 ) -> dict:
-    """Annotate the raw frames of a :class:`~pipeline.planning.plan.RecipePlan`
-    and write the BOP dataset (layout in the module docstring). Returns the report dict
+    """Ground truth of the raw frames of a :class:`~pipeline.planning.plan.RecipePlan`,
+    written as the BOP dataset (layout in the module docstring). Returns the report dict
     (also written as ``report.json`` / ``report.md``).
 
     ``raw_root``: where the executor wrote ``raw_frame_dir(raw_root, spec)`` for each
