@@ -24,6 +24,17 @@ Catalog models are imported once per worker (parts joined into one mesh by
 ones dropped beyond ``library_size``), and instanced per spec as new objects sharing
 that mesh; material overrides go on object-level slots, so nothing a spec changes
 leaks into the library.
+
+Build once, render many: the objects and the support of a scene stay put across its
+views (a DR scene's 100 views differ in camera, lights and world only). When a spec's
+static content (:func:`pipeline.scene_spec.static_content_key`) equals that of the
+scene already built, the executor keeps it and only moves the camera and sets the
+view's lights, world and render settings; Cycles' persistent data then keeps its
+synced scene and BVH between the renders (the render itself is all that is left of a
+view's cost on the Blender side). A spec with other static content, a failure or
+:meth:`Executor.clear` rebuild from scratch. ``reuse=False`` restores the old path
+(every spec built from scratch, no persistent data): the reference the tests compare
+against, pixel for pixel.
 """
 import math
 import os
@@ -38,7 +49,7 @@ import numpy as np
 from pipeline import frames
 from pipeline.io_utils import atomic_path, write_json
 from pipeline.raw_frame import META_FILE, read_exr_channels, write_exr_channels
-from pipeline.scene_spec import SceneSpec
+from pipeline.scene_spec import SceneSpec, static_content_key
 from pipeline.spec_geometry import primitive_mesh, support_mesh
 
 from .catalog_import import import_joined_mesh
@@ -75,10 +86,13 @@ class Executor:
     factory settings, so it must be the only user of ``bpy``. ``ground_truth``:
     ``cycles`` (1-spp Cycles passes on the CPU) or ``raycast`` (Embree ray casting of the
     spec's meshes, :func:`pipeline.annotation.raycast_ground_truth`; no GT renders).
+    ``reuse``: keep the built objects and support for the next spec when its static
+    content is the same (only the camera, lights and world change) and keep Cycles'
+    data between renders; ``False``: build every spec from scratch.
     """
 
     def __init__(self, threads=None, library_size: int = DEFAULT_LIBRARY_SIZE, device: str = "cpu", gpu_index=None,
-                 ground_truth: str = "cycles"):
+                 ground_truth: str = "cycles", reuse: bool = True):
         if ground_truth not in GROUND_TRUTH_METHODS:
             raise ValueError(f"ground truth {ground_truth!r}: use one of {', '.join(GROUND_TRUTH_METHODS)}")
         bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -90,6 +104,13 @@ class Executor:
         # absolute mesh_path → library mesh (fake user), least recently used first
         self._library = OrderedDict()
         self.imports = 0  # GLB imports done (cache misses), for meta and tests
+        self.reuse = bool(reuse)
+        #: static_content_key of the objects and support now built (None: nothing kept)
+        self._built_key = None
+        self._built_models = set()  # library keys the built scene uses (kept on eviction)
+        self._raycaster = None  # the ray-cast scenes of the built static content (raycast GT)
+        self.camera = None
+        self.lights = []
         self._setup_session()
 
     # --- session-wide state -----------------------------------------------------------
@@ -104,6 +125,9 @@ class Executor:
             sc.render.threads_mode = "FIXED"
             sc.render.threads = int(self.threads)
         sc.render.use_motion_blur = False
+        # Keep Cycles' synced scene and BVH between renders: views of one built scene
+        # (camera, lights, world changing) then skip the geometry sync.
+        sc.render.use_persistent_data = self.reuse
         sc.render.film_transparent = False
         sc.render.use_file_extension = False
         for prop in dir(sc.render):  # no date / render time / host in files: reruns are byte-identical
@@ -150,12 +174,16 @@ class Executor:
 
     # --- per-spec build -------------------------------------------------------------------
     def clear(self, keep_models: set = frozenset()):
-        """Remove every per-spec object, evict library models beyond the cache size and
-        purge orphan data (keeps memory flat)."""
+        """Remove every per-spec object, evict library models beyond the cache size (never
+        one in ``keep_models``) and purge orphan data (keeps memory flat); the next spec
+        is built from scratch."""
         for obj in list(self.scene_coll.objects):
             bpy.data.objects.remove(obj, do_unlink=True)
         self._evict_library(set(keep_models))
         self.scene.camera = None
+        self.camera, self.lights = None, []
+        self._built_key, self._built_models, self._raycaster = None, set(), None
+        self._fresh_render_session()
         bpy.data.orphans_purge(do_local_ids=True, do_linked_ids=True, do_recursive=True)
 
     def _link(self, obj):
@@ -237,13 +265,15 @@ class Executor:
             self._assign_material(self.support, build_material(spec.support.material, "pf_mat_support"))
 
     def _build_camera(self, spec):
+        """The spec's camera: made once per built scene, then only moved and re-shaped."""
         cam = spec.camera
-        data = bpy.data.cameras.new("pf_camera")
+        if self.camera is None:
+            self.camera = self._link(bpy.data.objects.new("pf_camera", bpy.data.cameras.new("pf_camera")))
+        data = self.camera.data
         data.clip_start, data.clip_end = float(cam.clip_start), float(cam.clip_end)
         camera_from_K(data, self.scene.render, cam.K, cam.width, cam.height)
-        obj = self._link(bpy.data.objects.new("pf_camera", data))
-        obj.matrix_world = blender_matrix(frames.opencv_camera_to_blender_matrix_world(cam.T_world_cam))
-        self.scene.camera = obj
+        self.camera.matrix_world = blender_matrix(frames.opencv_camera_to_blender_matrix_world(cam.T_world_cam))
+        self.scene.camera = self.camera
 
     def _build_world(self, spec):
         nt = self.world.node_tree
@@ -252,7 +282,17 @@ class Executor:
         bg.inputs["Color"].default_value = (*map(float, color[:3]), 1.0)
         bg.inputs["Strength"].default_value = float(spec.world.get("strength", 1.0))
 
+    def _remove_lights(self):
+        """Drop the previous view's lights, data included (so the next ones get the same
+        names as in a scene built from scratch)."""
+        for obj in self.lights:
+            data = obj.data
+            bpy.data.objects.remove(obj, do_unlink=True)
+            bpy.data.lights.remove(data)
+        self.lights = []
+
     def _build_lights(self, spec):
+        self._remove_lights()
         for i, light in enumerate(spec.lights):
             kind = _BLENDER_LIGHT_TYPES.get(light.kind)
             if kind is None:
@@ -269,6 +309,7 @@ class Executor:
                 data.shadow_soft_size = float(light.size)
             obj = self._link(bpy.data.objects.new(f"pf_light_{i}", data))
             obj.matrix_world = blender_matrix(frames.light_to_blender_matrix_world(light.T_world_light))
+            self.lights.append(obj)
 
     # --- render calls ----------------------------------------------------------------------
     def _render(self):
@@ -359,16 +400,18 @@ class Executor:
                 t_write += time.perf_counter() - t0 - render_passes["amodal"]
         return t_write
 
-    @staticmethod
-    def _write_raycast_gt(spec, passes, out: Path, render_passes: dict) -> float:
-        """Ground truth by Embree ray casting (same files as :meth:`_write_cycles_gt`);
-        the casting time goes into ``render_passes["gt_raycast"]``, writing is returned."""
-        from pipeline.annotation.raycast_gt import raycast_ground_truth
+    def _write_raycast_gt(self, spec, passes, out: Path, render_passes: dict) -> float:
+        """Ground truth by Embree ray casting (same files as :meth:`_write_cycles_gt`),
+        from the ray-cast scenes of the built static content (made once per scene); the
+        casting time goes into ``render_passes["gt_raycast"]``, writing is returned."""
+        from pipeline.annotation.raycast_gt import SpecRaycaster
 
         if not passes & {"depth", "instance", "amodal"}:
             return 0.0
         t0 = time.perf_counter()
-        depth, index, amodal = raycast_ground_truth(spec, amodal="amodal" in passes)
+        if self._raycaster is None:
+            self._raycaster = SpecRaycaster(spec)
+        depth, index, amodal = self._raycaster.ground_truth(spec, amodal="amodal" in passes)
         render_passes["gt_raycast"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         if passes & {"depth", "instance"}:
@@ -378,10 +421,31 @@ class Executor:
         return time.perf_counter() - t0
 
     # --- the whole spec ---------------------------------------------------------------------
-    def _build_scene(self, spec: SceneSpec) -> None:
-        """Camera, objects, world and lights of ``spec`` (no render settings)."""
-        self._build_camera(spec)
+    @staticmethod
+    def _catalog_models(spec: SceneSpec) -> set:
+        return {os.path.abspath(o.mesh_path) for o in spec.objects if o.source == "catalog"}
+
+    def _build_static(self, spec: SceneSpec) -> bool:
+        """Objects and support of ``spec``: kept when they are those already built
+        (returns ``True``), else everything is cleared and built anew (``False``)."""
+        key = static_content_key(spec)
+        if self.reuse and key == self._built_key:
+            return True
+        self.clear(keep_models=self._built_models)
         self._build_objects(spec)
+        self._built_key, self._built_models = key, self._catalog_models(spec)
+        return False
+
+    def _fresh_render_session(self):
+        """Drop Cycles' persistent data (switching the option off frees it): a scene built
+        anew is then synced from nothing, exactly as without persistent data (a session
+        updated from another scene's objects renders some pixels differently)."""
+        self.scene.render.use_persistent_data = False
+        self.scene.render.use_persistent_data = self.reuse
+
+    def _build_view(self, spec: SceneSpec) -> None:
+        """What changes from view to view: camera, world and lights (no render settings)."""
+        self._build_camera(spec)
         self._build_world(spec)
         self._build_lights(spec)
 
@@ -392,21 +456,24 @@ class Executor:
         (``bench/bench_floor.py``)."""
         spec = SceneSpec.from_dict(spec_dict)
         check_render_settings(spec.render)
-        self.clear()
+        self.clear(keep_models=self._built_models)
         try:
-            self._build_scene(spec)
+            self._build_static(spec)
+            self._build_view(spec)
             self._rgb_settings(spec)
             bpy.ops.file.pack_all()
             bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True, compress=False)
         finally:
-            self.clear(keep_models={os.path.abspath(o.mesh_path) for o in spec.objects if o.source == "catalog"})
+            self.clear(keep_models=self._catalog_models(spec))
 
     def execute(self, spec_dict: dict, out_dir) -> dict:
         """Build, render and write one spec into ``out_dir``; returns the frame's meta.
 
         ``spec_dict``: a :meth:`SceneSpec.to_dict` dict. ``meta.json`` is written last.
         Timings (seconds): ``build``, ``render`` (Blender's render calls only, per pass in
-        ``render_passes``), ``write`` (reading passes back and writing files), ``total``.
+        ``render_passes``), ``write`` (reading passes back and writing files), ``total``;
+        ``scene_reused``: the objects and support were those of the previous spec (kept,
+        not rebuilt). After a failure the scene is cleared, so the next spec starts afresh.
         """
         t_start = time.perf_counter()
         spec = SceneSpec.from_dict(spec_dict)
@@ -417,9 +484,9 @@ class Executor:
         timings = {"build": 0.0, "render": 0.0, "write": 0.0}
         render_passes = {}
         imports_before = self.imports
-        self.clear()
         try:
-            self._build_scene(spec)
+            reused = self._build_static(spec)
+            self._build_view(spec)
             timings["build"] = time.perf_counter() - t_start
             t_write = 0.0
 
@@ -454,13 +521,18 @@ class Executor:
                 "instances": sorted(self.instances),
                 "targets": sorted(int(o.instance_id) for o in spec.targets),
                 "library_imports": self.imports - imports_before,
+                "scene_reused": reused,
                 "timings": {k: round(v, 6) for k, v in timings.items()},
                 "render_passes": {k: round(v, 6) for k, v in render_passes.items()},
             }
             write_json(out / META_FILE, meta)
             return meta
+        except BaseException:
+            self.clear(keep_models=self._catalog_models(spec))
+            raise
         finally:
-            self.clear(keep_models={os.path.abspath(o.mesh_path) for o in spec.objects if o.source == "catalog"})
+            if not self.reuse:
+                self.clear(keep_models=self._catalog_models(spec))
 
 
 def _written(folder: Path, stem: str) -> Path:

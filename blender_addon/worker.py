@@ -5,24 +5,28 @@ Protocol (JSON lines)::
     stdin : {"id": any, "spec": {...SceneSpec dict...}, "out": "/path/frame_dir"}
             {"cmd": "quit"}                      (or end of input)
     stdout: @@poseforge {"event": "ready", "pid": ..., "blender_version": "5.0.1", "device": {...}}
-            @@poseforge {"id": ..., "ok": true, "out": ..., "meta": {...}, "seconds": s, "rss_mb": m,
-                         "peak_rss_mb": p}
+            @@poseforge {"id": ..., "ok": true, "out": ..., "meta": {...}, "seconds": s, "cpu_s": c,
+                         "rss_mb": m, "peak_rss_mb": p}
             @@poseforge {"id": ..., "ok": false, "error": "one line", "traceback": "...", "rss_mb": m}
 
-Protocol lines go to the process's original stdout, which is set aside at start-up;
-file descriptor 1 is then pointed at stderr, so whatever Blender prints ("Saved: ...",
+``seconds`` is the request's wall time, ``cpu_s`` the worker's CPU time for it (all its
+threads: what a benchmark on a shared machine can trust). Protocol lines go to the
+process's original stdout, which is set aside at start-up; file descriptor 1 is then
+pointed at stderr, so whatever Blender prints ("Saved: ...",
 importer logs) lands on stderr and can never be mistaken for an answer. Each answer
 also carries the unique prefix :data:`PREFIX`.
 
 A spec that fails is answered with ``ok: false`` and the worker goes on; a request line
 that is not a JSON object is a protocol error: the worker answers it and exits 1.
-Between specs the executor removes every per-spec object and purges orphan data, so
-memory stays flat.
+When a spec's objects and support differ from the previous one's, the executor removes
+every per-spec object and purges orphan data first, so memory stays flat.
 
 Options: ``--threads N`` (Cycles threads), ``--library-size N`` (catalog models kept
 imported), ``--device WORD`` (``cpu`` | ``auto`` | ``optix`` | ``cuda`` | ``hip`` |
 ``oneapi`` | ``metal``, :mod:`pipeline.jobs.devices`), ``--gpu-index I`` (the one GPU
-this worker uses) and ``--ground-truth cycles|raycast``; the ready event carries the ``device`` record. ``--list-devices``
+this worker uses), ``--ground-truth cycles|raycast`` and ``--no-scene-reuse`` (build every
+spec from scratch; by default consecutive views of one scene share the built objects,
+:class:`.executor.Executor`); the ready event carries the ``device`` record. ``--list-devices``
 answers ``{"devices": {backend: [GPU names]}}`` and exits (the job's probe). For tests of the job runner,
 ``POSEFORGE_WORKER_DIE_AFTER=N`` makes the worker exit abruptly (code 3, no answer)
 when request N+1 arrives — a crash in the middle of a job.
@@ -81,6 +85,9 @@ def main(argv) -> int:
     parser.add_argument("--list-devices", action="store_true", help="print the GPUs Cycles reports and exit")
     parser.add_argument("--ground-truth", choices=("cycles", "raycast"), default="cycles",
                         help="depth / ids / amodal by 1-spp Cycles renders or by Embree ray casting")
+    parser.add_argument("--no-scene-reuse", action="store_true",
+                        help="build every spec from scratch (default: keep the objects and support while the next "
+                             "spec has the same ones, and Cycles' data between renders)")
     args = parser.parse_args(argv)
     extra = os.environ.get("POSEFORGE_EXTRA_SYS_PATH")
     if extra:  # a Blender binary's own Python: reach the venv's trimesh & co (same CPython minor)
@@ -100,7 +107,8 @@ def main(argv) -> int:
     from .executor import DEFAULT_LIBRARY_SIZE, Executor
 
     executor = Executor(threads=args.threads, library_size=args.library_size or DEFAULT_LIBRARY_SIZE,
-                        device=args.device, gpu_index=args.gpu_index, ground_truth=args.ground_truth)
+                        device=args.device, gpu_index=args.gpu_index, ground_truth=args.ground_truth,
+                        reuse=not args.no_scene_reuse)
     _answer(proto, {"event": "ready", "pid": os.getpid(), "blender_version": bpy.app.version_string,
                     "rss_mb": round(rss_mb(), 1), "device": executor.device})
     served = 0
@@ -120,14 +128,14 @@ def main(argv) -> int:
         if served == die_after:
             os._exit(3)
         rid = request.get("id")
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             if "spec" not in request or "out" not in request:
                 raise ValueError("a request needs 'spec' and 'out'")
             meta = executor.execute(request["spec"], request["out"])
             _answer(proto, {"id": rid, "ok": True, "out": request["out"], "meta": meta,
-                            "seconds": round(time.perf_counter() - t0, 6), "rss_mb": round(rss_mb(), 1),
-                            "peak_rss_mb": round(peak_rss_mb(), 1)})
+                            "seconds": round(time.perf_counter() - t0, 6), "cpu_s": round(time.process_time() - c0, 6),
+                            "rss_mb": round(rss_mb(), 1), "peak_rss_mb": round(peak_rss_mb(), 1)})
         except Exception as e:
             _answer(proto, {"id": rid, "ok": False, "error": f"{type(e).__name__}: {e}".splitlines()[0],
                             "traceback": traceback.format_exc(), "seconds": round(time.perf_counter() - t0, 6),

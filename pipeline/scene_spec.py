@@ -28,6 +28,8 @@ Layout (``to_dict``)::
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -244,3 +246,25 @@ class SceneSpec:
     def key(self) -> str:
         """Stable name of the frame: ``<split>/<scene:06d>/<im:06d>``."""
         return frame_key_of(self.frame)
+
+
+#: The parts of a spec an executor builds once and keeps while the next specs share them
+#: (:func:`static_content_key`); everything else (camera, lights, world, render
+#: settings, passes, IR) is set per view.
+STATIC_PARTS = ("objects", "support")
+
+
+def static_content_key(spec: SceneSpec) -> str:
+    """A digest (sha256 hex) of what stays put across the views of one scene: every
+    object (id, role, source, mesh, primitive shape and size, pose, material with its
+    parameters and texture paths) and the support surface (size, height, material).
+
+    Two specs with the same key differ only in parts set per view (camera, lights,
+    world, render settings, passes, IR, frame), so an executor may keep the scene it
+    built for the first and only move the camera for the second. Numbers are compared
+    exactly (JSON of the floats), so any change of a pose, size or parameter — however
+    small — gives a new key."""
+    d = spec.to_dict()
+    static = {part: d[part] for part in STATIC_PARTS}
+    text = json.dumps(static, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()

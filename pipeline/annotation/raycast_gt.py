@@ -16,6 +16,39 @@ from ..scene_spec import SceneSpec
 from ..spec_geometry import object_mesh, raycast_scene_for_spec
 
 
+class SpecRaycaster:
+    """The ray-cast scenes of one spec's static content (its objects and support), built
+    once and rendered from the camera of any spec with the same
+    :func:`~pipeline.scene_spec.static_content_key` (the views of one scene): every
+    object with the support, and each target alone (built when first asked for)."""
+
+    def __init__(self, spec: SceneSpec) -> None:
+        self.scene = raycast_scene_for_spec(spec)
+        self._alone: dict[int, RaycastScene] = {}
+
+    def _target_alone(self, obj) -> RaycastScene:
+        key = int(obj.instance_id)
+        if key not in self._alone:
+            self._alone[key] = RaycastScene([object_mesh(obj)], [np.asarray(obj.T_world_object, dtype=np.float64)],
+                                            [obj.instance_id])
+        return self._alone[key]
+
+    def ground_truth(self, spec: SceneSpec, amodal: bool = True) -> tuple:
+        """``(depth, instance, amodal_depths)`` of ``spec`` seen by its camera
+        (:func:`raycast_ground_truth`); ``spec`` must have this raycaster's static content."""
+        cam = spec.camera
+        K, T = np.asarray(cam.K, dtype=np.float64), np.asarray(cam.T_world_cam, dtype=np.float64)
+        w, h = cam.width, cam.height
+        res = self.scene.render(K, T, w, h)
+        depth = res.depth.astype(np.float32)
+        instance = np.where(depth > 0, res.instance, 0).astype(np.float32)
+        alone = {}
+        if amodal:
+            for obj in spec.targets:
+                alone[int(obj.instance_id)] = self._target_alone(obj).render(K, T, w, h).depth.astype(np.float32)
+        return depth, instance, alone
+
+
 def raycast_ground_truth(spec: SceneSpec, amodal: bool = True) -> tuple:
     """``(depth, instance, amodal_depths)`` of ``spec`` seen by its camera.
 
@@ -23,16 +56,6 @@ def raycast_ground_truth(spec: SceneSpec, amodal: bool = True) -> tuple:
     surface is hit with instance 0); ``instance``: ``(h, w) float32`` instance ids (0 =
     none), as the executor writes them into ``gt.exr``; ``amodal_depths``: target
     instance id → ``(h, w) float32`` depth of that instance alone (``{}`` when
-    ``amodal`` is false)."""
-    cam = spec.camera
-    K, T, w, h = np.asarray(cam.K, dtype=np.float64), np.asarray(cam.T_world_cam, dtype=np.float64), cam.width, cam.height
-    res = raycast_scene_for_spec(spec).render(K, T, w, h)
-    depth = res.depth.astype(np.float32)
-    instance = np.where(depth > 0, res.instance, 0).astype(np.float32)
-    alone = {}
-    if amodal:
-        for obj in spec.targets:
-            scene = RaycastScene([object_mesh(obj)], [np.asarray(obj.T_world_object, dtype=np.float64)],
-                                 [obj.instance_id])
-            alone[int(obj.instance_id)] = scene.render(K, T, w, h).depth.astype(np.float32)
-    return depth, instance, alone
+    ``amodal`` is false). Views of one scene can share the scenes' BVHs through
+    :class:`SpecRaycaster`."""
+    return SpecRaycaster(spec).ground_truth(spec, amodal)
