@@ -94,7 +94,7 @@ def test_renders_the_held_out_split_by_default(tmp_path):
     assert picked.metadata["selection"]["excluded_by_split"] == ["mug"]
     with pytest.raises(InputError, match="no record 'nope'"):
         plan_benchmark(cat, overrides=TINY, record_ids=["nope"])
-    with pytest.raises(InputError, match="unknown split"):
+    with pytest.raises(InputError, match=r"records\.split \(override\): expected one of test, train, all, got 'val'"):
         plan_benchmark(cat, overrides={**TINY, "records.split": "val"})
 
 

@@ -11,7 +11,7 @@ from benchmark_fixtures import make_catalog, small_overrides
 from pipeline.annotation import full_silhouette
 from pipeline.frames import object_pose_in_camera
 from pipeline.io_utils import dumps_json
-from pipeline.planning.benchmark import load_template, plan_benchmark
+from pipeline.planning.benchmark import benchmark_recipe, load_template, plan_benchmark
 from pipeline.planning.lighting import exposure_bounds
 from pipeline.planning.plan import RecipePlan
 from pipeline.planning.recipe import apply_overrides, camera_intrinsics
@@ -51,7 +51,7 @@ def test_template_defaults_and_overrides():
     out = apply_overrides(tpl, {"views.n_views": 4, "camera": {"resolution": [64, 48]}})
     assert out["views"]["n_views"] == 4 and out["camera"]["resolution"] == [64, 48]
     assert out["camera"]["hfov_deg"] == tpl["camera"]["hfov_deg"] and tpl["views"]["n_views"] == 20
-    K, w, h = camera_intrinsics(out["camera"])
+    K, w, h = camera_intrinsics(benchmark_recipe(out).camera)
     assert (w, h) == (64, 48) and K[0, 2] == 31.5 and K[0, 0] == pytest.approx(32 / np.tan(np.radians(30)))
     from pipeline.errors import InputError
     with pytest.raises(InputError, match="unknown template key"):

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from pipeline.frames import make_transform
+from pipeline.planning.benchmark import benchmark_recipe
+from pipeline.planning.dr import dr_recipe
 from pipeline.planning.lighting import (
-    DEFAULTS,
     color_temperature_to_linear_rgb,
     exposure_bounds,
     irradiance_at,
@@ -20,6 +21,13 @@ from pipeline.planning.lighting import (
     planckian_xy,
 )
 from pipeline.scene_spec import LightSpec
+
+#: The shipped recipes' light settings (benchmark, DR).
+LIGHTS = (benchmark_recipe().lights, dr_recipe().lights)
+#: The key light keeps the object's centre at least this bright (white-diffuse value):
+#: below the lower end of either recipe's key_value, as a key is only dimmed when it
+#: alone would exceed max_value.
+MIN_KEY_VALUE = 0.2
 
 
 def test_planckian_locus_matches_reference_chromaticities():
@@ -67,10 +75,11 @@ def test_planned_lights_never_over_or_under_expose():
     for seed in range(60):
         rng = np.random.default_rng(seed)
         cam = center + 0.4 * np.array([np.cos(seed), 0.8, np.sin(seed)])
-        lights, world = plan_lights(center, radius, cam, rng)
+        settings = LIGHTS[seed % 2]
+        lights, world = plan_lights(center, radius, cam, rng, settings)
         b = exposure_bounds(lights, world, center, radius)
-        assert b.upper <= DEFAULTS["max_value"] + 1e-9
-        assert b.key_center >= DEFAULTS["min_key_value"]
+        assert b.upper <= settings.max_value + 1e-9
+        assert b.key_center >= MIN_KEY_VALUE
         # Brute force over the surface of any object inside the sphere (here the sphere
         # itself): white-diffuse value, brightest channel, no shadows.
         pts, normals = _sphere_points(center, radius, seed=seed)
@@ -166,7 +175,7 @@ def test_blender_units_and_a_planned_light_set(tmp_path):
     # 2. A planned light set on a white sphere of the object's bounding radius.
     center, radius = np.array([0.0, 0.1, 0.0]), 0.1
     eye = center + np.array([0.25, 0.3, 0.2])
-    lights, world = plan_lights(center, radius, eye, np.random.default_rng(11))
+    lights, world = plan_lights(center, radius, eye, np.random.default_rng(11), LIGHTS[0])
     cases.append({"shape": "sphere", "center": center.tolist(), "radius": radius,
                   "T_world_cam": look_at_opencv(eye, center).tolist(), "world": world,
                   "lights": [l.__dict__ for l in lights]})

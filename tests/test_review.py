@@ -342,11 +342,12 @@ def test_ring_preview_is_the_planned_ring(catalog):
     """The preview shows the views `render benchmark` renders for a record: the planner's
     own specs (a template with 3 views, one visibility level) put their cameras exactly
     where the preview's are; another object id gives another ring."""
-    from pipeline.planning.benchmark import apply_overrides, load_template, plan_object
+    from pipeline.planning.benchmark import benchmark_recipe, load_template, plan_object
+    from pipeline.planning.recipe import apply_overrides
 
     tpl = apply_overrides(load_template(), {"views.n_views": 3, "views.n_candidates": 60, "visibility.levels": [1.0]})
     rec = catalog.get("mug-c")
-    specs, _, _, _ = plan_object(catalog, rec, tpl, 1)
+    specs, _, _, _ = plan_object(catalog, rec, benchmark_recipe(tpl), 1)
     preview = review.ring_preview(rec.size, rec.diameter, rec.obj_id, template=tpl)
     assert len(specs) == len(preview["T_object_cam"]) == 3
     T_world_obj = np.asarray(specs[0].objects[0].T_world_object)

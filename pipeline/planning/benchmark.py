@@ -39,8 +39,9 @@ and then calls :func:`pipeline.bop.writer.write_benchmark_dataset`.
 """
 from __future__ import annotations
 
-import copy
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -59,23 +60,24 @@ from .materials import sample_material
 from .occlusion import plan_occluder, target_view
 from .plan import RecipePlan
 from .recipe import (
-    MAX_IMAGES_PER_SCENE,
     add_sensor_passes,
-    apply_overrides,
     camera_intrinsics,
     derive_rng,
-    read_template,
+    load_template_file,
+    resolve_template,
+)
+from .recipe_schema import (
+    BENCHMARK_PROTOCOL,
+    MAX_IMAGES_PER_SCENE,
+    RECORD_SPLITS,
+    BenchmarkRecipe,
+    RecipeSource,
 )
 
-PROTOCOL = "objaversepose-benchmark"
+PROTOCOL = BENCHMARK_PROTOCOL
 DEFAULT_TEMPLATE = data_file("scene_templates/benchmark.yaml")
 TARGET_INSTANCE = 1
 OCCLUDER_INSTANCE = 2
-#: Catalog splits ``records.split`` may name: the held-out ``test`` records (the
-#: benchmark is open-set), the ``train`` records, or ``all``.
-RECORD_SPLITS = ("test", "train", "all")
-#: Defaults of the template's ``records`` section (templates older than it get these).
-RECORDS_DEFAULTS = {"split": "test", "require_reviewed": False}
 #: Provenance fields a person must have reviewed (value other than ``auto``) for a model
 #: to count as reviewed: its canonical frame and its symmetry.
 REVIEWED_FIELDS = ("pose", "symmetry")
@@ -83,8 +85,17 @@ REVIEWED_FIELDS = ("pose", "symmetry")
 
 # --- template -------------------------------------------------------------------------
 def load_template(path: str | Path | None = None) -> dict:
-    """The recipe as a dict (default: ``scene_templates/benchmark.yaml``)."""
-    return read_template(path or DEFAULT_TEMPLATE)
+    """The recipe template as a dict: ``scene_templates/benchmark.yaml`` with the keys
+    the YAML at ``path`` sets in place of its own (checked: :class:`InputError` naming
+    the file and the key)."""
+    return load_template_file(BenchmarkRecipe, DEFAULT_TEMPLATE, path)
+
+
+def benchmark_recipe(template: Mapping[str, Any] | None = None,
+                     overrides: Mapping[str, Any] | None = None) -> BenchmarkRecipe:
+    """The typed recipe of ``template`` (any subset of the shipped keys; default: the
+    shipped recipe) with ``overrides`` applied."""
+    return resolve_template(BenchmarkRecipe, DEFAULT_TEMPLATE, template, overrides)[1]
 
 
 def template_sha256(path: str | Path | None = None) -> str:
@@ -92,18 +103,18 @@ def template_sha256(path: str | Path | None = None) -> str:
     return sha256_file(Path(path) if path else DEFAULT_TEMPLATE)
 
 
-def object_views(tpl: dict, size, diameter: float, obj_id: int) -> dict:
-    """The camera ring of object ``obj_id`` under template ``tpl``: :func:`.cameras.benchmark_views`
-    with the template's ``camera`` intrinsics, its ``views`` section and the per-object seed
+def object_views(recipe: BenchmarkRecipe, size, diameter: float, obj_id: int) -> dict:
+    """The camera ring of object ``obj_id`` under ``recipe``: :func:`.cameras.benchmark_views`
+    with the recipe's ``camera`` intrinsics, its ``views`` section and the per-object seed
     ``derive_rng(seed, obj_id, 0)``; ``size (3,)`` m canonical box, ``diameter`` m. What
     :func:`plan_object` renders and the review UI previews."""
-    K, width, height = camera_intrinsics(tpl["camera"])
-    vcfg = tpl["views"]
+    K, width, height = camera_intrinsics(recipe.camera)
+    views = recipe.views
     return benchmark_views(np.asarray(size, dtype=np.float64), diameter, K, width, height,
-                           n_candidates=int(vcfg["n_candidates"]), n_views=int(vcfg["n_views"]),
-                           elevation_band=tuple(vcfg["elevation_band"]), fill=float(vcfg["fill"]),
-                           seed=int(derive_rng(int(tpl["seed"]), obj_id, 0).integers(2**31)),
-                           min_distance_m=float(vcfg.get("min_distance_m") or 0.0))
+                           n_candidates=views.n_candidates, n_views=views.n_views,
+                           elevation_band=views.elevation_band, fill=views.fill,
+                           seed=int(derive_rng(recipe.seed, obj_id, 0).integers(2**31)),
+                           min_distance_m=views.min_distance_m)
 
 
 def unreviewed_fields(rec: CatalogRecord) -> list:
@@ -164,30 +175,26 @@ def _support_mesh(extent: float, thickness: float) -> trimesh.Trimesh:
     return m
 
 
-def plan_object(catalog: Catalog, rec: CatalogRecord, tpl: dict, scene_id_start: int,
+def plan_object(catalog: Catalog, rec: CatalogRecord, recipe: BenchmarkRecipe, scene_id_start: int,
                 pool_ids: list | None = None) -> tuple:
     """Specs and camera plan of one object: ``(specs, camera_plan, scene_ids, pool ids)``.
     ``pool_ids``: the catalog ids of its occluder pool (default: drawn from the seed)."""
-    seed = int(tpl["seed"])
-    K, width, height = camera_intrinsics(tpl["camera"])
-    viscfg = tpl["visibility"]
-    levels = [float(v) for v in viscfg["levels"]]
+    seed = recipe.seed
+    K, width, height = camera_intrinsics(recipe.camera)
+    levels = recipe.visibility.levels
     mesh = load_canonical_mesh(str(catalog.glb_path(rec.id)))
     size = np.asarray(rec.size, dtype=np.float64)
-    cams = object_views(tpl, size, rec.diameter, rec.obj_id)
+    cams = object_views(recipe, size, rec.diameter, rec.obj_id)
     radius = cams["radius_m"]
     center = np.array([0.0, size[1] / 2.0, 0.0])
     T_world_obj = make_transform(np.eye(3), center)
-    sup = tpl["support"]
-    extent = max(float(sup["min_extent"]), float(sup["extent_radii"]) * radius)
-    thickness = float(sup["thickness"])
+    sup = recipe.support
+    extent = max(sup.min_extent, sup.extent_radii * radius)
+    thickness = sup.thickness
     support_mesh = _support_mesh(extent, thickness)
-    occ = tpl["occluders"]
-    occ_params = {k: occ[k] for k in ("shapes", "shape_weights", "size_factor", "max_size_factor", "aspect", "height_factor",
-                                      "gap_factor", "camera_clearance", "growth") if k in occ}
-    occ_params.update(tolerance=float(viscfg["tolerance"]), max_attempts=int(viscfg["max_attempts"]))
-    pool = _catalog_pool(catalog, rec, int(occ.get("catalog_pool", 4)), derive_rng(seed, rec.obj_id, 1), pool_ids)
-    rcfg = tpl["render"]
+    occ = recipe.occluders
+    pool = _catalog_pool(catalog, rec, occ.catalog_pool, derive_rng(seed, rec.obj_id, 1), pool_ids)
+    rcfg, cam_cfg = recipe.render, recipe.camera
     target_tags = {"protocol": PROTOCOL, "catalog_id": rec.id, "obj_id": int(rec.obj_id), "category": rec.category,
                    "symmetry": str(rec.symmetry_obj)}
     per_scene = MAX_IMAGES_PER_SCENE
@@ -196,14 +203,15 @@ def plan_object(catalog: Catalog, rec: CatalogRecord, tpl: dict, scene_id_start:
     for k, cand in enumerate(cams["kept_indices"]):
         T_world_cam = T_world_obj @ cams["T_object_cam"][k]
         eye = T_world_cam[:3, 3]
-        lights, world = plan_lights(center, radius, eye, derive_rng(seed, rec.obj_id, 2, k), tpl.get("lights"))
-        support_material = sample_material(derive_rng(seed, rec.obj_id, 3, k), list(sup["materials"]))
+        lights, world = plan_lights(center, radius, eye, derive_rng(seed, rec.obj_id, 2, k), recipe.lights)
+        support_material = sample_material(derive_rng(seed, rec.obj_id, 3, k), list(sup.materials))
         view = target_view(mesh, T_world_obj, K, T_world_cam, width, height, support=support_mesh)
         for j, vis in enumerate(levels):
             rng = derive_rng(seed, rec.obj_id, 4, k, j)
-            material = sample_material(rng, list(occ["materials"]))
+            material = sample_material(rng, list(occ.materials))
             plan = plan_occluder(view, vis, center, radius, rng, OCCLUDER_INSTANCE, ground_y=0.0,
-                                 catalog_occluders=pool, material=material, params=occ_params)
+                                 catalog_occluders=pool, material=material, settings=occ,
+                                 visibility=recipe.visibility)
             index = k * n_levels + j
             target = ObjectSpec(instance_id=TARGET_INSTANCE, role="target", source="catalog",
                                 T_world_object=T_world_obj.tolist(), catalog_id=rec.id, obj_id=int(rec.obj_id),
@@ -212,19 +220,18 @@ def plan_object(catalog: Catalog, rec: CatalogRecord, tpl: dict, scene_id_start:
                     "elevation_deg": float(cams["elevation_deg"][cand]), "azimuth_deg": float(cams["azimuth_deg"][cand]),
                     "level": j, "occlusion_level": float(round(1.0 - vis, 6)), **plan.tags()}
             spec = SceneSpec(
-                frame={"split": str(tpl["split"]), "scene_id": scene_id_start + index // per_scene,
+                frame={"split": recipe.split, "scene_id": scene_id_start + index // per_scene,
                        "im_id": index % per_scene, "tags": tags},
                 camera=CameraSpec(K=K.tolist(), width=width, height=height, T_world_cam=T_world_cam.tolist(),
-                                  clip_start=float(tpl["camera"].get("clip_start", 0.01)),
-                                  clip_end=float(tpl["camera"].get("clip_end", 100.0))),
+                                  clip_start=cam_cfg.clip_start, clip_end=cam_cfg.clip_end),
                 objects=[target] + ([plan.obj] if plan.obj is not None else []),
                 lights=lights,
-                render=RenderSpec(engine=str(rcfg["engine"]), samples=int(rcfg["samples"]), denoiser=rcfg.get("denoiser"),
+                render=RenderSpec(engine=rcfg.engine, samples=rcfg.samples, denoiser=rcfg.denoiser,
                                   seed=int(derive_rng(seed, rec.obj_id, 5, k, j).integers(2**31)),
-                                  max_bounces=int(rcfg.get("max_bounces", 4)), exposure=float(rcfg.get("exposure", 0.0))),
+                                  max_bounces=rcfg.max_bounces, exposure=rcfg.exposure),
                 support=SurfaceSpec(size=[extent, thickness, extent], height=0.0, material=support_material),
                 world=world,
-                passes=list(tpl.get("passes", ["rgb", "depth", "instance", "amodal"])),
+                passes=list(recipe.passes),
             )
             specs.append(spec)
     n_scenes = max(1, -(-len(specs) // per_scene))
@@ -270,14 +277,15 @@ def check_reviewed(catalog: Catalog, records: list) -> None:
                          catalog.root / "catalog.json")
 
 
-def plan_benchmark(catalog: Catalog | str | Path, template: dict | None = None,
-                   overrides: dict | None = None, record_ids: list | None = None,
-                   occluder_pools: dict | None = None) -> RecipePlan:
+def plan_benchmark(catalog: Catalog | str | Path, template: Mapping[str, Any] | None = None,
+                   overrides: Mapping[str, Any] | None = None, record_ids: list | None = None,
+                   occluder_pools: dict | None = None, source: RecipeSource | None = None) -> RecipePlan:
     """Plan the ObjaversePose benchmark of a catalog (see the module docstring).
 
-    ``catalog``: a :class:`Catalog` or its folder; ``template``: the recipe dict
-    (default :func:`load_template`); ``overrides``: nested or dotted keys applied on top
-    (CLI flags); ``record_ids``: restrict to these catalog ids (further filtered by the
+    ``catalog``: a :class:`Catalog` or its folder; ``template``: the recipe dict (any
+    subset of the shipped recipe's keys, in place of its values; default: the shipped
+    recipe); ``overrides``: nested or dotted keys applied on top (CLI flags);
+    ``source``: where ``template`` came from, for error messages; ``record_ids``: restrict to these catalog ids (further filtered by the
     template's ``records.split``: held-out ``test`` records by default);
     ``occluder_pools``: catalog id → the catalog ids of its occluder pool (a re-render of
     a recorded benchmark; default: drawn from the seed). With ``records.require_reviewed``
@@ -292,18 +300,16 @@ def plan_benchmark(catalog: Catalog | str | Path, template: dict | None = None,
         resolved = Catalog(catalog.root.resolve())
         resolved.records = catalog.records
         catalog = resolved
-    base = copy.deepcopy(template if template is not None else load_template())
-    base["records"] = {**RECORDS_DEFAULTS, **(base.get("records") or {})}
-    tpl = apply_overrides(base, overrides)
-    records, excluded = select_records(catalog, str(tpl["records"]["split"]), record_ids)
-    if tpl["records"].get("require_reviewed"):
+    tpl, recipe = resolve_template(BenchmarkRecipe, DEFAULT_TEMPLATE, template, overrides, source)
+    records, excluded = select_records(catalog, recipe.records.split, record_ids)
+    if recipe.records.require_reviewed:
         check_reviewed(catalog, records)
     specs, camera_plans, objects, failures = [], {}, [], []
     scene_id = 1
     for rec in records:
         try:
             pool_ids = None if occluder_pools is None else occluder_pools.get(rec.id, [])
-            obj_specs, cams, scene_ids, pool = plan_object(catalog, rec, tpl, scene_id, pool_ids)
+            obj_specs, cams, scene_ids, pool = plan_object(catalog, rec, recipe, scene_id, pool_ids)
         except InputError as e:
             failures.append({"catalog_id": rec.id, "obj_id": int(rec.obj_id), "reason": str(e)})
             continue
@@ -311,7 +317,7 @@ def plan_benchmark(catalog: Catalog | str | Path, template: dict | None = None,
         camera_plans[rec.id] = cams
         objects.append(_object_entry(catalog, rec, scene_ids, pool))
         scene_id = scene_ids[-1] + 1
-    add_sensor_passes(specs, tpl.get("output", {}))
+    add_sensor_passes(specs, recipe.output)
     unreachable = [{"key": s.key, "catalog_id": s.frame["tags"]["catalog_id"],
                     "target": s.frame["tags"]["visibility_target"], "planned": s.frame["tags"]["visibility_planned"]}
                    for s in specs if not s.frame["tags"]["visibility_reached"]]
@@ -319,11 +325,11 @@ def plan_benchmark(catalog: Catalog | str | Path, template: dict | None = None,
     occluder_ids = sorted({i for o in objects for i in o["occluder_pool"]} - set(target_ids))
     assets = ([asset_entry(catalog, catalog.get(i), "target") for i in target_ids]
               + [asset_entry(catalog, catalog.get(i), "occluder") for i in occluder_ids])
-    metadata = {"protocol": PROTOCOL, "seed": int(tpl["seed"]), "catalog": str(catalog.root.resolve()),
+    metadata = {"protocol": PROTOCOL, "seed": recipe.seed, "catalog": str(catalog.root.resolve()),
                 "poseforge_version": __version__, "n_objects": len(objects), "n_images": len(specs),
                 "n_scenes": len({(s.frame["split"], s.frame["scene_id"]) for s in specs}),
                 "unreachable": unreachable,
-                "selection": {"split": str(tpl["records"]["split"]), "requested": record_ids,
+                "selection": {"split": recipe.records.split, "requested": record_ids,
                               "excluded_by_split": excluded},
                 "unreviewed": [{"catalog_id": o["catalog_id"], "obj_id": o["obj_id"], "fields": o["unreviewed"]}
                                for o in objects if o["unreviewed"]],
@@ -399,7 +405,8 @@ def plan_from_dataset(dataset_json: str | Path, catalog: Catalog | str | Path) -
     view, id_map = _restricted_catalog(dataset_json, catalog, rep["assets"])
     targets = [id_map[a["catalog_id"]] for a in rep["assets"] if a.get("role") == "target"]
     pools = {id_map[k]: [id_map[i] for i in v] for k, v in (rep.get("occluder_pools") or {}).items()}
-    plan = plan_benchmark(view, template=data["parameters"], record_ids=targets, occluder_pools=pools)
+    plan = plan_benchmark(view, template=data["parameters"], record_ids=targets, occluder_pools=pools,
+                          source=RecipeSource(dataset_json, "parameters"))
     return plan, rep
 
 

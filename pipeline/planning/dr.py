@@ -54,7 +54,7 @@ params of each target model), ``scene_index``, ``placement``, ``view``,
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -66,11 +66,7 @@ from .. import __version__
 from ..assets.bop_models import ensure_distractor_glb, has_colour, scan_bop_models
 from ..assets.catalog import Catalog, CatalogRecord
 from ..assets.pbr_textures import scan_texture_library, texture_material_params
-from ..assets.variant_import import (
-    DEFAULT_TOLERANCE,
-    check_external_variant,
-    find_external_variants,
-)
+from ..assets.variant_import import check_external_variant, find_external_variants
 from ..assets.variants import (
     EXTERNAL_KIND,
     ensure_variant,
@@ -98,15 +94,15 @@ from .physics import (
 from .placement import Footprint, cached_stable_poses, footprint, place_on_floor, rest_transform
 from .plan import RecipePlan
 from .recipe import (
-    MAX_IMAGES_PER_SCENE,
     add_sensor_passes,
-    apply_overrides,
     camera_intrinsics,
     derive_rng,
-    read_template,
+    load_template_file,
+    resolve_template,
 )
+from .recipe_schema import DR_PROTOCOL, DRRecipe, DRViews, PlacementSettings
 
-PROTOCOL = "onepose-dr"
+PROTOCOL = DR_PROTOCOL
 DEFAULT_TEMPLATE = data_file("scene_templates/dr.yaml")
 #: Subdirectory of the dataset holding every target's textured GLB and coloured PLY.
 TEXTURED_MODELS_DIR = "models_textured"
@@ -119,31 +115,88 @@ DISTRACTOR_MODELS_DIR = "models_distractors"
 
 
 def load_dr_template(path: str | Path | None = None) -> dict:
-    """The DR recipe as a dict (default: ``scene_templates/dr.yaml``)."""
-    return read_template(path or DEFAULT_TEMPLATE)
+    """The DR recipe template as a dict: ``scene_templates/dr.yaml`` with the keys the
+    YAML at ``path`` sets in place of its own (checked: :class:`InputError` naming the
+    file and the key)."""
+    return load_template_file(DRRecipe, DEFAULT_TEMPLATE, path)
+
+
+def dr_recipe(template: Mapping[str, Any] | None = None, overrides: Mapping[str, Any] | None = None) -> DRRecipe:
+    """The typed recipe of ``template`` (any subset of the shipped keys; default: the
+    shipped recipe) with ``overrides`` applied."""
+    return resolve_template(DRRecipe, DEFAULT_TEMPLATE, template, overrides)[1]
+
+
+class CollisionParts:
+    """Collision parts (:func:`.physics.collision_parts`) of the objects of one run,
+    computed once per model file or primitive size; a model's decomposition is also kept
+    on disk under ``cache_dir`` (:func:`.physics.cached_collision_parts`) for reruns."""
+
+    def __init__(self, cache_dir: Path):
+        self.cache_dir = cache_dir
+        self._parts: dict[Any, list] = {}
+
+    def of(self, obj: ObjectSpec, mesh: trimesh.Trimesh) -> list:
+        """The convex parts ``[(k, 3) m]`` of ``obj`` (its own frame) with mesh ``mesh``."""
+        key = obj.mesh_path or (obj.shape, tuple(obj.size or ()))
+        if key not in self._parts:
+            self._parts[key] = (cached_collision_parts(mesh, self.cache_dir) if obj.mesh_path
+                                else collision_parts(mesh))
+        return self._parts[key]
+
+
+@dataclass(frozen=True)
+class ObjectContext:
+    """What planning the scenes of one target object reads: the ``recipe``; the catalog
+    record ``rec``, its canonical ``mesh`` and ``mesh_key`` (the model's resolved path:
+    the stable-pose cache key); its variant pool ``variants`` (``[{variant, obj_id, kind,
+    params, glb_path, ply_path, render_path}]``, the original first); the camera ``K (3,
+    3)`` px, ``width``, ``height``; the distractor pools (``pool``: other catalog objects
+    ``(record, glb path, mesh)``; ``bop_pool``: BOP models of ``--distractors-from``); the
+    PBR sets of ``--textures-from`` (``textures``) and the run's collision ``parts``."""
+
+    recipe: DRRecipe
+    rec: CatalogRecord
+    mesh: trimesh.Trimesh
+    mesh_key: str
+    variants: list[dict[str, Any]]
+    K: np.ndarray
+    width: int
+    height: int
+    pool: list[tuple]
+    bop_pool: list[dict[str, Any]]
+    textures: list
+    parts: CollisionParts
+
+    @property
+    def diameter(self) -> float:
+        """The target's bounding diameter, m."""
+        return float(self.rec.diameter)
 
 
 # --- cameras ---------------------------------------------------------------------------
 def shell_cameras(center, radius: float, K, width: int, height: int, n: int, rng: np.random.Generator,
-                  elevation_band=(20.0, 80.0), fill=(0.5, 0.9), min_distance_m: float = 0.0,
-                  look_jitter: float = 0.25, obstacles=(), clearance_m: float = 0.05) -> dict:
-    """``n`` cameras around a sphere (``center (3,)`` m, ``radius`` m; world y up).
+                  views: DRViews, obstacles=()) -> dict:
+    """``n`` cameras around a sphere (``center (3,)`` m, ``radius`` m; world y up), as
+    the recipe's ``views`` say (``elevation_band``, ``fill``, ``min_distance_m``,
+    ``look_jitter``, ``object_clearance_m``).
 
     ``obstacles``: ``[(centre (3,), radius)]`` bounding spheres no camera may enter
-    (plus ``clearance_m``); a draw inside one is pushed outwards along its ray.
+    (plus ``views.object_clearance_m``); a draw inside one is pushed outwards along its ray.
     Returns ``T_world_cam (n, 4, 4)`` (OpenCV axes), ``elevation_deg (n,)``,
     ``azimuth_deg (n,)``, ``distance_m (n,)`` (camera to ``center``), ``fill (n,)``,
     ``look_at (n, 3)``.
     """
     center = np.asarray(center, dtype=np.float64)
-    lo, hi = (math.radians(float(v)) for v in elevation_band)
+    lo, hi = (math.radians(v) for v in views.elevation_band)
+    clearance_m = views.object_clearance_m
     out: dict[str, list] = {k: [] for k in ("T_world_cam", "elevation_deg", "azimuth_deg", "distance_m", "fill", "look_at")}
     for _ in range(int(n)):
         elev = math.asin(rng.uniform(math.sin(lo), math.sin(hi)))  # uniform by area on the zone
         azim = float(rng.uniform(0.0, 2.0 * math.pi))
-        f = float(rng.uniform(*fill))
+        f = float(rng.uniform(*views.fill))
         direction = np.array([math.cos(elev) * math.cos(azim), math.sin(elev), math.cos(elev) * math.sin(azim)])
-        dist = max(camera_distance(radius, K, width, height, f), float(min_distance_m))
+        dist = max(camera_distance(radius, K, width, height, f), views.min_distance_m)
         moved = True
         while moved:  # push out along the ray past any bounding sphere the camera lies in
             moved = False
@@ -153,7 +206,8 @@ def shell_cameras(center, radius: float, K, width: int, height: int, n: int, rng
                 disc = b * b - (float(c @ c) - (r + clearance_m) ** 2)
                 if disc > 0 and b - math.sqrt(disc) < dist < b + math.sqrt(disc):
                     dist, moved = b + math.sqrt(disc) + 1e-6, True
-        look = center + rng.normal(0.0, look_jitter * radius / math.sqrt(3.0), size=3)
+        # per-axis sigma: the offset's RMS length is look_jitter target radii
+        look = center + rng.normal(0.0, views.look_jitter * radius / math.sqrt(3.0), size=3)
         eye = center + direction * dist
         out["T_world_cam"].append(look_at_opencv(eye, look, up=(0.0, 1.0, 0.0)))
         out["elevation_deg"].append(math.degrees(elev))
@@ -165,26 +219,25 @@ def shell_cameras(center, radius: float, K, width: int, height: int, n: int, rng
 
 
 # --- per object ------------------------------------------------------------------------
-def _variant_targets(catalog: Catalog, rec: CatalogRecord, tpl: dict, models_dir: Path, sources: dict) -> tuple:
+def _variant_targets(catalog: Catalog, rec: CatalogRecord, recipe: DRRecipe, models_dir: Path,
+                     variants_from: str | Path | None) -> tuple:
     """The original and its variant pool: ``([{variant, obj_id, kind, params, glb_path,
     ply_path, render_path}], rejections)`` (files written under ``models_dir``).
 
-    With ``sources["variants_from"]`` the pool is the accepted external files of the
-    object (variant index = position among its files, so ids stay put when a file is
+    With ``variants_from`` the pool is the accepted external files of the object
+    (variant index = position among its files, so ids stay put when a file is
     rejected), topped up with generated variants to ``variants.n``; else
-    ``variants.pool`` (default ``variants.n``) generated variants, kinds cycled."""
-    seed, vcfg = int(tpl["seed"]), tpl["variants"]
+    ``variants.pool`` (0: ``variants.n``) generated variants, kinds cycled."""
+    seed, vcfg = recipe.seed, recipe.variants
     src = catalog.glb_path(rec.id)
-    n_draw = int(vcfg["n"])
+    n_draw = vcfg.n
     records, rejections = [], []
-    ext_root = sources.get("variants_from")
-    if ext_root:
-        files = find_external_variants(ext_root, rec.id)
+    if variants_from:
+        files = find_external_variants(variants_from, rec.id)
         if files:
             reference = load_canonical_mesh(str(Path(src).resolve()))
-            tol = float(vcfg.get("tolerance", DEFAULT_TOLERANCE))
             for v, path in enumerate(files, start=1):
-                res = check_external_variant(path, reference, float(rec.diameter), tol)
+                res = check_external_variant(path, reference, float(rec.diameter), vcfg.tolerance)
                 if not res.accepted:
                     rejections.append({"catalog_id": rec.id, "path": str(path), "reason": res.reason,
                                        "error": res.error_dict()})
@@ -196,11 +249,11 @@ def _variant_targets(catalog: Catalog, rec: CatalogRecord, tpl: dict, models_dir
         first = len(files) + 1
         n_generated = max(0, n_draw - len(records))
     else:
-        first, n_generated = 1, int(vcfg.get("pool") or n_draw)
-    generated = plan_variants(int(rec.obj_id), n_generated, vcfg["kinds"],
+        first, n_generated = 1, vcfg.pool or n_draw
+    generated = plan_variants(int(rec.obj_id), n_generated, list(vcfg.kinds),
                               lambda v: derive_rng(seed, rec.obj_id, _RNG_VARIANT, v), probe=probe_colors(src),
-                              min_difference=float(vcfg.get("min_difference", 0.15)), first_variant=first,
-                              diameter=float(rec.diameter), texture_size=int(vcfg.get("texture_size", 512)))
+                              min_difference=vcfg.min_difference, first_variant=first,
+                              diameter=float(rec.diameter), texture_size=vcfg.texture_size)
     records = [generated[0], *records, *generated[1:]]
     for r in records:
         glb, ply = ensure_variant(src, r, models_dir)
@@ -272,81 +325,80 @@ def _primitive(shape: str, diameter: float, rng: np.random.Generator,
     return [float(v) for v in size], T, Footprint(float(radius), float(size[1]))
 
 
-def _draw_targets(ctx: dict, scene_index: int) -> list:
+def _draw_targets(ctx: ObjectContext, scene_index: int) -> list:
     """The original and ``variants.n`` variants drawn from the pool for one scene
     (seeded per scene, so scenes differ; in pool order)."""
-    pool = ctx["variants"]
-    n = min(int(ctx["tpl"]["variants"]["n"]), len(pool) - 1)
+    pool = ctx.variants
+    n = min(ctx.recipe.variants.n, len(pool) - 1)
     if n <= 0:
         return pool[:1]
     if n == len(pool) - 1:
         return list(pool)
-    rng = derive_rng(int(ctx["tpl"]["seed"]), int(ctx["rec"].obj_id), _RNG_DRAW, scene_index)
+    rng = derive_rng(ctx.recipe.seed, int(ctx.rec.obj_id), _RNG_DRAW, scene_index)
     return [pool[0]] + [pool[i] for i in sorted(int(k) for k in rng.choice(np.arange(1, len(pool)), n, replace=False))]
 
 
-def _draw_distractors(ctx: dict, rng: np.random.Generator, min_p: float) -> list:
+def _draw_distractors(ctx: ObjectContext, rng: np.random.Generator, min_p: float) -> list:
     """``[(ObjectSpec fields, T_rest (4, 4), footprint, mesh)]`` of one scene's distractors:
     BOP models (``--distractors-from``, own metric size), other catalog objects, primitives."""
-    dcfg = ctx["tpl"]["distractors"]
-    pool, bop = ctx["pool"], ctx["bop_pool"]
+    dcfg = ctx.recipe.distractors
+    pool, bop = ctx.pool, ctx.bop_pool
     items = []
-    for _ in range(int(dcfg["n"])):
+    for _ in range(dcfg.n):
         u = rng.uniform()
-        if bop and u < float(dcfg.get("bop_share", 1.0)):
+        if bop and u < dcfg.bop_share:
             b = bop[int(rng.integers(len(bop)))]
             T_rest = _choose_pose(b["glb"], b["mesh"], rng, min_p)
             material = (MaterialSpec(kind="asset") if b["own_colour"]
-                        else sample_material(rng, list(dcfg["materials"])))
+                        else sample_material(rng, list(dcfg.materials)))
             items.append(({"source": "catalog", "catalog_id": f"bop:{b['obj_id']}", "mesh_path": b["glb"],
                            "material": material}, T_rest, footprint(b["mesh"], T_rest), b["mesh"]))
-        elif pool and rng.uniform() < float(dcfg.get("catalog_share", 0.5)):
+        elif pool and rng.uniform() < dcfg.catalog_share:
             r, path, m = pool[int(rng.integers(len(pool)))]
             T_rest = _choose_pose(path, m, rng, min_p)
-            material = (MaterialSpec(kind="asset") if rng.uniform() < float(dcfg.get("asset_material_share", 0.5))
-                        else sample_material(rng, list(dcfg["materials"])))
+            material = (MaterialSpec(kind="asset") if rng.uniform() < dcfg.asset_material_share
+                        else sample_material(rng, list(dcfg.materials)))
             items.append(({"source": "catalog", "catalog_id": r.id, "obj_id": int(r.obj_id), "mesh_path": path,
                            "material": material}, T_rest, footprint(m, T_rest), m))
         else:
-            shapes = list(dcfg["shapes"])
+            shapes = list(dcfg.shapes)
             shape = shapes[int(rng.integers(len(shapes)))]
-            size, T_rest, fp = _primitive(shape, ctx["diameter"], rng, dcfg["size_factor"])
+            size, T_rest, fp = _primitive(shape, ctx.diameter, rng, dcfg.size_factor)
             items.append(({"source": "primitive", "shape": shape, "size": size,
-                           "material": sample_material(rng, list(dcfg["materials"]))}, T_rest, fp,
+                           "material": sample_material(rng, list(dcfg.materials))}, T_rest, fp,
                           primitive_mesh(shape, size)))
     return items
 
 
-def layout_scene(ctx: dict, scene_index: int, mode: str | None = None) -> dict:
+def layout_scene(ctx: ObjectContext, scene_index: int, mode: str | None = None) -> dict:
     """Targets and distractors of one scene: ``{"targets", "objects" (ObjectSpecs in
     instance order), "meshes", "n_distractors", "drop"}``. ``separated``: resting poses
     with footprint circles apart (final). ``physics``: drop poses (``drop`` holds the
     settle request; :func:`apply_settled` puts the settled poses in)."""
-    tpl, rec = ctx["tpl"], ctx["rec"]
-    seed, obj_id = int(tpl["seed"]), int(rec.obj_id)
+    recipe, rec = ctx.recipe, ctx.rec
+    seed, obj_id = recipe.seed, int(rec.obj_id)
     rng = derive_rng(seed, obj_id, _RNG_LAYOUT, scene_index)
-    tcfg, pcfg = tpl["targets"], tpl["placement"]
-    mode = mode or str(pcfg.get("mode", "separated"))
-    min_p = float(tcfg.get("min_pose_probability", 0.05))
-    mesh = ctx["mesh"]
+    tcfg, pcfg = recipe.targets, recipe.placement
+    mode = mode or pcfg.mode
+    min_p = tcfg.min_pose_probability
+    mesh = ctx.mesh
     targets = _draw_targets(ctx, scene_index)
 
-    t_rest = [_choose_pose(ctx["mesh_key"], mesh, rng, min_p) for _ in targets]
+    t_rest = [_choose_pose(ctx.mesh_key, mesh, rng, min_p) for _ in targets]
     t_fp = [footprint(mesh, T) for T in t_rest]
     d_items = _draw_distractors(ctx, rng, min_p)
     r_mean = float(np.mean([f.radius for f in t_fp]))
-    area = float(tcfg.get("spread", 1.6)) * math.sqrt(len(t_fp)) * r_mean
+    area = tcfg.spread * math.sqrt(len(t_fp)) * r_mean
     meshes = [mesh] * len(targets) + [it[3] for it in d_items]
     if mode == "physics":
-        poses = _drop_starts(meshes, len(targets), rng, area, float(tpl["distractors"].get("spread", 2.0)))
+        poses = _drop_starts(meshes, len(targets), rng, area, recipe.distractors.spread)
     elif mode == "separated":
-        gap = float(pcfg.get("gap_m", 0.005))
-        attempts = int(pcfg.get("max_attempts", 200))
+        gap, attempts = pcfg.gap_m, pcfg.max_attempts
         xz, yaw, area = place_on_floor(t_fp, rng, gap, area, attempts)
         poses = [rest_transform(T_rest, xz[k, 0], xz[k, 1], yaw[k]) for k, T_rest in enumerate(t_rest)]
         fixed = [(xz[k, 0], xz[k, 1], t_fp[k].radius) for k in range(len(t_fp))]
         dxz, dyaw, _ = place_on_floor([it[2] for it in d_items], rng, gap,
-                                      float(tpl["distractors"].get("spread", 2.0)) * area, attempts, fixed=fixed)
+                                      recipe.distractors.spread * area, attempts, fixed=fixed)
         poses += [rest_transform(it[1], dxz[j, 0], dxz[j, 1], dyaw[j]) for j, it in enumerate(d_items)]
     else:
         raise InputError(f"placement.mode must be separated or physics, got {mode!r}")
@@ -365,7 +417,7 @@ def layout_scene(ctx: dict, scene_index: int, mode: str | None = None) -> dict:
         out["drop_radius_m"] = area  # from the targets' resting footprints: a re-drop reuses it
         out["drop"] = {"key": f"{rec.id}/{scene_index}", "floor_half_m": 50.0,
                        "objects": [{"id": o.instance_id, "T_start": o.T_world_object,
-                                    "parts": [np.round(p, 6).tolist() for p in ctx["parts"](o, m)]}
+                                    "parts": [np.round(p, 6).tolist() for p in ctx.parts.of(o, m)]}
                                    for o, m in zip(objects, meshes, strict=True)]}
     return out
 
@@ -421,14 +473,14 @@ class LayoutCheck:
         return bool(self.settle.ok and not self.moving and not self.scattered)
 
 
-def apply_settled(layout: dict, settled: SettleResult, tol: dict) -> LayoutCheck:
+def apply_settled(layout: dict, settled: SettleResult, placement: PlacementSettings) -> LayoutCheck:
     """Put a settle result's poses into a physics layout and check them with meshes
-    (:func:`.physics.check_settled`); returns the check (``ok`` False: do not use; the
-    layout keeps its start poses then)."""
+    (:func:`.physics.check_settled`, with the recipe's ``placement`` tolerances); returns
+    the check (``ok`` False: do not use; the layout keeps its start poses then)."""
     Ts = [np.asarray(settled.T[str(o.instance_id)], dtype=np.float64) for o in layout["objects"]]
-    settle_check = check_settled(layout["meshes"], Ts, rest_tol_m=float(tol.get("rest_tol_m", 0.002)),
-                                 penetration_tol_m=float(tol.get("penetration_tol_m", 0.001)))
-    moving = [int(k) for k, v in settled.speed_m_s.items() if v > float(tol.get("rest_speed_m_s", 0.1))]
+    settle_check = check_settled(layout["meshes"], Ts, rest_tol_m=placement.rest_tol_m,
+                                 penetration_tol_m=placement.penetration_tol_m)
+    moving = [int(k) for k, v in settled.speed_m_s.items() if v > placement.rest_speed_m_s]
     # targets that rolled apart would be small in every view: their bounding sphere
     # (radius, in target diameters) must stay within max_target_spread
     n_t = len(layout["targets"])
@@ -437,18 +489,19 @@ def apply_settled(layout: dict, settled: SettleResult, tol: dict) -> LayoutCheck
     c = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
     diameter = 2.0 * float(np.linalg.norm(hull - (hull.min(axis=0) + hull.max(axis=0)) / 2.0, axis=1).max())
     spread = float(np.linalg.norm(pts - c, axis=1).max()) / max(diameter, 1e-9)
-    check = LayoutCheck(settle_check, moving, spread, spread > float(tol.get("max_target_spread", float("inf"))))
+    check = LayoutCheck(settle_check, moving, spread, spread > placement.max_target_spread)
     if check.ok:
         for o, T in zip(layout["objects"], Ts, strict=True):
             o.T_world_object = T.tolist()
     return check
 
 
-def scene_specs(ctx: dict, layout: dict, scene_index: int, scene_id: int, extra_tags: dict | None = None) -> list:
+def scene_specs(ctx: ObjectContext, layout: dict, scene_index: int, scene_id: int,
+                extra_tags: dict | None = None) -> list:
     """The ``views.n_views`` specs of one laid-out scene: cameras, lights, room."""
-    tpl, rec = ctx["tpl"], ctx["rec"]
-    seed, obj_id = int(tpl["seed"]), int(rec.obj_id)
-    vcfg = tpl["views"]
+    recipe, rec = ctx.recipe, ctx.rec
+    seed, obj_id = recipe.seed, int(rec.obj_id)
+    vcfg = recipe.views
     objects, targets, n_d = list(layout["objects"]), layout["targets"], layout["n_distractors"]
     hulls = _world_hulls(objects, layout["meshes"])
     # the targets' bounding sphere, every object's sphere as a camera obstacle
@@ -459,46 +512,41 @@ def scene_specs(ctx: dict, layout: dict, scene_index: int, scene_id: int, extra_
     for p in hulls:
         c = (p.min(axis=0) + p.max(axis=0)) / 2.0
         obstacles.append((c, float(np.linalg.norm(p - c, axis=1).max())))
-    K, width, height = ctx["K"], ctx["width"], ctx["height"]
-    n_views = int(vcfg["n_views"])
-    min_visib = float(vcfg.get("min_target_visib") or 0.0)
-    n_cand = n_views * max(1, int(vcfg.get("candidates_per_view", 2))) if min_visib > 0 else n_views
+    K, width, height = ctx.K, ctx.width, ctx.height
+    n_views, min_visib = vcfg.n_views, vcfg.min_target_visib
+    n_cand = n_views * vcfg.candidates_per_view if min_visib > 0 else n_views
     cams = shell_cameras(center, radius, K, width, height, n_cand,
-                         derive_rng(seed, obj_id, _RNG_CAMERAS, scene_index),
-                         elevation_band=tuple(vcfg["elevation_band"]), fill=tuple(vcfg["fill"]),
-                         min_distance_m=float(vcfg.get("min_distance_m") or 0.0),
-                         look_jitter=float(vcfg.get("look_jitter", 0.25)), obstacles=obstacles,
-                         clearance_m=float(vcfg.get("object_clearance_m", 0.05)))
+                         derive_rng(seed, obj_id, _RNG_CAMERAS, scene_index), vcfg, obstacles=obstacles)
     planned_visib = None
     if min_visib > 0:
         keep, planned_visib = _select_visible_views(objects, layout["meshes"], cams["T_world_cam"], K, width, height,
-                                                    n_views, min_visib, int(vcfg.get("visibility_downscale", 8)))
+                                                    n_views, min_visib, vcfg.visibility_downscale)
         cams = {k: v[keep] for k, v in cams.items()}
 
     lights_worlds = [plan_lights(center, radius, cams["T_world_cam"][k][:3, 3],
-                                 derive_rng(seed, obj_id, _RNG_LIGHTS, scene_index, k), tpl.get("lights"))
+                                 derive_rng(seed, obj_id, _RNG_LIGHTS, scene_index, k), recipe.lights)
                      for k in range(n_views)]
 
     # room: floor and (optionally) four walls beyond every camera, light and object
-    scfg, room = tpl["support"], tpl.get("room") or {}
+    scfg, room = recipe.support, recipe.room
     frng = derive_rng(seed, obj_id, _RNG_FLOOR, scene_index)
     eyes = cams["T_world_cam"][:, :3, 3]
     light_pos = np.array([np.asarray(l.T_world_light)[:3, 3] for ls, _ in lights_worlds for l in ls if l.kind != "sun"]
                          ).reshape(-1, 3)
     obj_pts = np.concatenate(hulls)
     far = max(float(np.max(np.hypot(p[:, 0], p[:, 2]))) for p in (eyes, light_pos, obj_pts) if len(p))
-    floor_material = _surface_material(ctx, frng, list(scfg["materials"]))
-    walls = bool(room.get("walls", False))
-    half = float(room.get("margin", 1.15)) * far
-    extent = max(float(frng.uniform(*scfg["extent_m"])), 2.0 * half + 0.5 if walls else 4.0 * far)
-    thickness = float(scfg.get("thickness", 0.02))
+    floor_material = _surface_material(ctx, frng, list(scfg.materials))
+    walls = room.walls
+    half = room.margin * far
+    extent = max(float(frng.uniform(*scfg.extent_m)), 2.0 * half + 0.5 if walls else 4.0 * far)
+    thickness = scfg.thickness
     support = SurfaceSpec(size=[extent, thickness, extent], height=0.0, material=floor_material)
     if walls:
-        wall_material = _surface_material(ctx, frng, list(room.get("materials", scfg["materials"])))
-        wall_height = float(room.get("height_factor", 1.5)) * float(eyes[:, 1].max())
-        objects = objects + _walls(half, wall_height, float(room.get("thickness", 0.05)), len(objects) + 1, wall_material)
+        wall_material = _surface_material(ctx, frng, list(room.materials))
+        wall_height = room.height_factor * float(eyes[:, 1].max())
+        objects = objects + _walls(half, wall_height, room.thickness, len(objects) + 1, wall_material)
 
-    rcfg, cam_cfg = tpl["render"], tpl["camera"]
+    rcfg, cam_cfg = recipe.render, recipe.camera
     tags = {"protocol": PROTOCOL, "catalog_id": rec.id, "obj_id": obj_id,
             "variant_obj_ids": [int(v["obj_id"]) for v in targets], "scene_index": int(scene_index),
             # the variants are in the spec so a changed variant re-renders (the GLB path stays)
@@ -516,19 +564,18 @@ def scene_specs(ctx: dict, layout: dict, scene_index: int, scene_id: int, extra_
         if planned_visib is not None:
             view_tags["min_target_visib_planned"] = float(planned_visib[k])
         specs.append(SceneSpec(
-            frame={"split": str(tpl["split"]), "scene_id": int(scene_id), "im_id": k,
+            frame={"split": recipe.split, "scene_id": int(scene_id), "im_id": k,
                    "tags": {**tags, **view_tags}},
             camera=CameraSpec(K=K.tolist(), width=width, height=height, T_world_cam=T_world_cam.tolist(),
-                              clip_start=float(cam_cfg.get("clip_start", 0.01)),
-                              clip_end=float(cam_cfg.get("clip_end", 100.0))),
+                              clip_start=cam_cfg.clip_start, clip_end=cam_cfg.clip_end),
             objects=objects,
             lights=lights,
-            render=RenderSpec(engine=str(rcfg["engine"]), samples=int(rcfg["samples"]), denoiser=rcfg.get("denoiser"),
+            render=RenderSpec(engine=rcfg.engine, samples=rcfg.samples, denoiser=rcfg.denoiser,
                               seed=int(derive_rng(seed, obj_id, _RNG_RENDER, scene_index, k).integers(2**31)),
-                              max_bounces=int(rcfg.get("max_bounces", 4)), exposure=float(rcfg.get("exposure", 0.0))),
+                              max_bounces=rcfg.max_bounces, exposure=rcfg.exposure),
             support=support,
             world=world,
-            passes=list(tpl.get("passes", ["rgb", "depth", "instance", "amodal"])),
+            passes=list(recipe.passes),
         ))
     return specs
 
@@ -570,15 +617,13 @@ def _select_visible_views(objects: list, meshes: list, T_world_cams: np.ndarray,
     return keep, scores[keep]
 
 
-def _surface_material(ctx: dict, rng: np.random.Generator, presets: list) -> MaterialSpec:
+def _surface_material(ctx: ObjectContext, rng: np.random.Generator, presets: list) -> MaterialSpec:
     """A floor/wall material: a PBR set of ``--textures-from`` (share ``textures.share``),
     else a procedural preset."""
-    lib = ctx["textures"]
-    tcfg = ctx["tpl"].get("textures") or {}
-    if lib and rng.uniform() < float(tcfg.get("share", 1.0)):
+    lib, tcfg = ctx.textures, ctx.recipe.textures
+    if lib and rng.uniform() < tcfg.share:
         m = lib[int(rng.integers(len(lib)))]
-        return MaterialSpec(kind="textured", preset=m.name,
-                            params=texture_material_params(m, rng, tuple(tcfg.get("tile_m", (0.5, 2.0)))))
+        return MaterialSpec(kind="textured", preset=m.name, params=texture_material_params(m, rng, tcfg.tile_m))
     return sample_material(rng, presets)
 
 
@@ -602,14 +647,13 @@ def _walls(half: float, height: float, thickness: float, first_id: int, material
     return walls
 
 
-def _check_target_size(diameter: float, tpl: dict, K, width: int, height: int, path: str) -> None:
+def _check_target_size(diameter: float, recipe: DRRecipe, K, width: int, height: int, path: str) -> None:
     """:class:`InputError` for a target no view can show: so large that the cameras
     framing it (``views.fill``) stand beyond ``camera.clip_end``, or so small that it
     spans less than a pixel from the nearest camera (``views.min_distance_m``)."""
-    vcfg, cam = tpl["views"], tpl["camera"]
-    fill_hi = max(float(f) for f in vcfg["fill"])
-    nearest = max(camera_distance(diameter / 2.0, K, width, height, fill_hi), float(vcfg.get("min_distance_m") or 0.0))
-    clip_end = float(cam.get("clip_end", 100.0))
+    views = recipe.views
+    nearest = max(camera_distance(diameter / 2.0, K, width, height, max(views.fill)), views.min_distance_m)
+    clip_end = recipe.camera.clip_end
     if nearest + diameter / 2.0 > clip_end:
         raise InputError(f"model is {diameter:.4g} m across: cameras framing it stand {nearest:.4g} m away, "
                          f"beyond camera.clip_end {clip_end:g} m (ingest it at its metric scale)", path)
@@ -619,21 +663,9 @@ def _check_target_size(diameter: float, tpl: dict, K, width: int, height: int, p
                          f"({nearest:.3g} m; ingest it at its metric scale)", path)
 
 
-def _check_template(tpl: dict) -> None:
-    n_views = int(tpl["views"]["n_views"])
-    if not 0 < n_views <= MAX_IMAGES_PER_SCENE:
-        raise InputError(f"views.n_views must lie in 1..{MAX_IMAGES_PER_SCENE} (one BOP scene per layout), got {n_views}")
-    if int(tpl["scenes_per_object"]) <= 0:
-        raise InputError(f"scenes_per_object must be positive, got {tpl['scenes_per_object']}")
-    if int(tpl["variants"]["n"]) < 0 or int(tpl["distractors"]["n"]) < 0:
-        raise InputError("variants.n and distractors.n must not be negative")
-    lo, hi = (float(v) for v in tpl["views"]["elevation_band"])
-    if not 0.0 < lo <= hi < 90.0:
-        raise InputError(f"views.elevation_band must lie inside (0, 90) degrees, got {[lo, hi]}")
-
-
-def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dict | None = None,
-            overrides: dict | None = None, record_ids: list | None = None, variants_from: str | Path | None = None,
+def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: Mapping[str, Any] | None = None,
+            overrides: Mapping[str, Any] | None = None, record_ids: list | None = None,
+            variants_from: str | Path | None = None,
             distractors_from: str | Path | None = None, textures_from: str | Path | None = None,
             state_dir: str | Path | None = None, blender: str | None = None) -> RecipePlan:
     """Plan the DR fine-tuning set of a catalog (see the module docstring).
@@ -656,33 +688,24 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dic
     """
     if not isinstance(catalog, Catalog):
         catalog = Catalog.load(catalog)
-    tpl = apply_overrides(template if template is not None else load_dr_template(), overrides)
-    _check_template(tpl)
+    tpl, recipe = resolve_template(DRRecipe, DEFAULT_TEMPLATE, template, overrides)
     models_dir = Path(models_dir)
     state_dir = Path(state_dir) if state_dir else models_dir.parent / ".poseforge"
-    K, width, height = camera_intrinsics(tpl["camera"])
-    seed = int(tpl["seed"])
+    K, width, height = camera_intrinsics(recipe.camera)
+    seed = recipe.seed
     textures, texture_problems = scan_texture_library(textures_from) if textures_from else ([], [])
     bop_pool, bop_problems = (load_bop_distractors(distractors_from, models_dir.parent / DISTRACTOR_MODELS_DIR)
                               if distractors_from else ([], []))
     if distractors_from and not bop_pool:
         raise InputError("no usable BOP model for distractors", distractors_from)
-    pcfg = tpl["placement"]
-    mode = str(pcfg.get("mode", "separated"))
+    mode = recipe.placement.mode
     specs, objects, failures, rejections, placement_log = [], [], [], [], []
     scene_id = 1
-    n_scenes = int(tpl["scenes_per_object"])
-    parts_cache: dict = {}
+    n_scenes = recipe.scenes_per_object
+    parts = CollisionParts(state_dir / "collision")
 
     def shown(r: CatalogRecord, path: str) -> None:  # a model some DR view can show (else InputError)
-        _check_target_size(float(r.diameter), tpl, K, width, height, path)
-
-    def parts_of(obj, mesh):
-        key = obj.mesh_path or (obj.shape, tuple(obj.size))
-        if key not in parts_cache:  # model files: decompositions kept on disk for reruns
-            parts_cache[key] = (cached_collision_parts(mesh, state_dir / "collision") if obj.mesh_path
-                                else collision_parts(mesh))
-        return parts_cache[key]
+        _check_target_size(float(r.diameter), recipe, K, width, height, path)
 
     for rec in catalog:
         if record_ids is not None and rec.id not in record_ids:
@@ -691,16 +714,15 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dic
             mesh_key = str(Path(catalog.glb_path(rec.id)).resolve())
             mesh = load_canonical_mesh(mesh_key)
             shown(rec, mesh_key)
-            variants, rejected = _variant_targets(catalog, rec, tpl, models_dir, {"variants_from": variants_from})
+            variants, rejected = _variant_targets(catalog, rec, recipe, models_dir, variants_from)
             rejections.extend(rejected)
-            ctx = {"tpl": tpl, "rec": rec, "mesh": mesh, "mesh_key": mesh_key,
-                   "diameter": float(rec.diameter), "variants": variants, "K": K, "width": width, "height": height,
-                   "pool": _distractor_pool(catalog, rec, int(tpl["distractors"].get("catalog_pool", 8)),
-                                            derive_rng(seed, rec.obj_id, _RNG_POOL), shown),
-                   "bop_pool": bop_pool, "textures": textures, "parts": parts_of}
+            pool = _distractor_pool(catalog, rec, recipe.distractors.catalog_pool,
+                                    derive_rng(seed, rec.obj_id, _RNG_POOL), shown)
+            ctx = ObjectContext(recipe, rec, mesh, mesh_key, variants, K, width, height, pool, bop_pool, textures,
+                                parts)
             layouts = [layout_scene(ctx, s, mode) for s in range(n_scenes)]
             if mode == "physics":
-                placement_log.extend(_settle_layouts(ctx, layouts, pcfg, state_dir / "physics", blender))
+                placement_log.extend(_settle_layouts(ctx, layouts, state_dir / "physics", blender))
             obj_specs = []
             for s, layout in enumerate(layouts):
                 obj_specs.extend(scene_specs(ctx, layout, s, scene_id + s))
@@ -717,7 +739,7 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dic
                             "variant": int(v["variant"]), "base_obj_id": int(rec.obj_id),
                             "variant_kind": v["kind"], "variant_params": v["params"]})
         scene_id += n_scenes
-    add_sensor_passes(specs, tpl.get("output", {}))
+    add_sensor_passes(specs, recipe.output)
     metadata = {"protocol": PROTOCOL, "seed": seed, "catalog": str(catalog.root.resolve()),
                 "poseforge_version": __version__, "n_objects": len({o["base_obj_id"] for o in objects}),
                 "n_target_models": len(objects), "n_images": len(specs),
@@ -731,25 +753,25 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: dic
     return RecipePlan(specs, {}, objects, tpl, metadata, failures)
 
 
-def _settle_layouts(ctx: dict, layouts: list, pcfg: dict, cache_dir: Path, blender: str | None) -> list:
+def _settle_layouts(ctx: ObjectContext, layouts: list, cache_dir: Path, blender: str | None) -> list:
     """Settle every physics layout of one object (one Blender job per round); a scene
     failing the mesh check is dropped again from new start poses (``placement.retries``
     rounds), then placed ``separated``. Returns one log entry per scene."""
-    tol = {k: pcfg[k] for k in ("rest_tol_m", "penetration_tol_m", "rest_speed_m_s", "max_target_spread") if k in pcfg}
-    settings = dict(pcfg.get("physics") or {})
+    pcfg = ctx.recipe.placement
+    settings = pcfg.physics.to_dict()
     log: list[dict[str, Any] | None] = [None] * len(layouts)
     pending = list(range(len(layouts)))
-    for attempt in range(int(pcfg.get("retries", 2)) + 1):
+    for attempt in range(pcfg.retries + 1):
         if not pending:
             break
         if attempt:
             for s in pending:  # new drop: other start poses, same objects
-                rng = derive_rng(int(ctx["tpl"]["seed"]), int(ctx["rec"].obj_id), _RNG_REDROP, s, attempt)
+                rng = derive_rng(ctx.recipe.seed, int(ctx.rec.obj_id), _RNG_REDROP, s, attempt)
                 _redrop(layouts[s], rng, ctx)
         results = settle([layouts[s]["drop"] for s in pending], cache_dir, settings, blender)
         still = []
         for s, res in zip(pending, results, strict=True):
-            check = apply_settled(layouts[s], res, tol)
+            check = apply_settled(layouts[s], res, pcfg)
             # the log is JSON (dataset.json "placement"): instance ids, penetrations as dicts
             not_resting = [i + 1 for i in check.settle.not_resting]
             penetrations = [asdict(p) for p in check.settle.penetrations]
@@ -773,12 +795,11 @@ def _settle_layouts(ctx: dict, layouts: list, pcfg: dict, cache_dir: Path, blend
     return log
 
 
-def _redrop(layout: dict, rng: np.random.Generator, ctx: dict) -> None:
+def _redrop(layout: dict, rng: np.random.Generator, ctx: ObjectContext) -> None:
     """New start poses for a physics layout, over the drop disc :func:`layout_scene`
     chose for it (from the targets' resting footprints); same objects, same meshes."""
     meshes, n_t = layout["meshes"], len(layout["targets"])
-    starts = _drop_starts(meshes, n_t, rng, float(layout["drop_radius_m"]),
-                          float(ctx["tpl"]["distractors"].get("spread", 2.0)))
+    starts = _drop_starts(meshes, n_t, rng, float(layout["drop_radius_m"]), ctx.recipe.distractors.spread)
     for o, d, T in zip(layout["objects"], layout["drop"]["objects"], starts, strict=True):
         o.T_world_object = np.asarray(T).tolist()
         d["T_start"] = o.T_world_object

@@ -15,18 +15,20 @@ light with value ``key_value`` at the object centre, fill lights as a share of i
 a world ambient, then rescales so that :func:`exposure_bounds`' upper bound — every
 light at the nearest point of the object's bounding sphere, perpendicular, plus the
 ambient, in the brightest colour channel — stays ≤ ``max_value``; the key alone keeps
-the centre ≥ ``min_key_value``. The key is placed on the camera's side of the object
+the centre bright (only a key too bright on its own is dimmed). The key is placed on the camera's side of the object
 (azimuth within ``key_azimuth_deg`` of the camera) so the visible side is lit.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ..frames import OPENCV_TO_BLENDER_CAMERA, look_at_opencv
 from ..scene_spec import LightSpec
+from .recipe_schema import LightSettings
 
 #: sRGB (D65) primaries: XYZ → linear RGB.
 _XYZ_TO_LINEAR_SRGB = np.array(
@@ -34,22 +36,6 @@ _XYZ_TO_LINEAR_SRGB = np.array(
      [-0.9692660, 1.8760108, 0.0415560],
      [0.0556434, -0.2040259, 1.0572252]]
 )
-
-DEFAULTS = {
-    "kinds": ["area", "point", "sun"],
-    "kind_weights": [0.5, 0.3, 0.2],
-    "n_fill": [0, 2],                  # inclusive range of extra lights
-    "temperature_K": [2700.0, 7500.0],
-    "key_value": [0.3, 0.55],          # white-diffuse pixel value of the key at the centre
-    "fill_share": [0.1, 0.4],          # each fill's value as a share of the key's
-    "world_value": [0.03, 0.12],       # ambient white-diffuse value of the world
-    "distance_radii": [5.0, 10.0],     # light distance in object bounding radii
-    "key_azimuth_deg": 70.0,           # key within this azimuth of the camera
-    "key_elevation_deg": [25.0, 75.0],
-    "max_value": 0.95,
-    "min_key_value": 0.2,              # the lowest key_value may be (checked by tests)
-}
-
 
 def planckian_xy(kelvin: float) -> tuple:
     """CIE 1931 chromaticity ``(x, y)`` of a black body at ``kelvin`` (1667–25000 K),
@@ -117,10 +103,11 @@ class ExposureBounds:
     ambient: float
 
 
-def exposure_bounds(lights: Sequence[LightSpec], world: dict, center, radius: float) -> ExposureBounds:
+def exposure_bounds(lights: Sequence[LightSpec], world: dict | None, center, radius: float) -> ExposureBounds:
     """Analytic white-diffuse pixel values on an object inside the sphere (``center (3,)``,
     ``radius`` m), without shadows, in the brightest colour channel
-    (:class:`ExposureBounds`)."""
+    (:class:`ExposureBounds`). ``world``: a spec's world (``strength``, ``color``);
+    ``None``: no ambient."""
     center = np.asarray(center, dtype=np.float64)
     upper = 0.0
     for light in lights:
@@ -137,7 +124,7 @@ def exposure_bounds(lights: Sequence[LightSpec], world: dict, center, radius: fl
         else:
             E = light.power / (4.0 * np.pi * np.sum((pos - near) ** 2))
         upper += E * cmax / np.pi
-    ambient = float(world.get("strength", 0.0)) * float(np.max(world.get("color", [1.0, 1.0, 1.0])))
+    ambient = 0.0 if world is None else float(world["strength"]) * float(np.max(world["color"]))
     key = lights[0] if lights else None
     key_center = 0.0
     if key is not None:
@@ -165,26 +152,26 @@ def _direction(azimuth: float, elevation: float) -> np.ndarray:
     return np.array([np.cos(elevation) * np.cos(azimuth), np.sin(elevation), np.cos(elevation) * np.sin(azimuth)])
 
 
-def plan_lights(center, radius: float, camera_position, rng: np.random.Generator, params: dict | None = None):
+def plan_lights(center, radius: float, camera_position, rng: np.random.Generator, settings: LightSettings):
     """Random lights around an object and a world background.
 
     ``center (3,)``: object centre (world, m); ``radius``: its bounding radius (m);
-    ``camera_position (3,)``. Returns ``(lights, world)``: a list of
+    ``camera_position (3,)``; ``settings``: the recipe's ``lights``. Returns ``(lights, world)``: a list of
     :class:`LightSpec` (key light first) and the spec's ``world`` dict. The exposure
     guarantee of the module docstring holds for any draw (see :func:`exposure_bounds`).
     """
-    p = {**DEFAULTS, **(params or {})}
+    p = settings
     center = np.asarray(center, dtype=np.float64)
     cam = np.asarray(camera_position, dtype=np.float64) - center
     cam_az = np.arctan2(cam[2], cam[0])
-    kinds, weights = list(p["kinds"]), np.asarray(p["kind_weights"], dtype=np.float64)
+    kinds, weights = list(p.kinds), np.asarray(p.kind_weights, dtype=np.float64)
     weights = weights / weights.sum()
 
     def one(kind, azimuth, elevation, value):
-        dist = radius * rng.uniform(*p["distance_radii"])
+        dist = radius * rng.uniform(*p.distance_radii)
         direction = _direction(azimuth, elevation)
         pos = center + direction * dist
-        temp = float(rng.uniform(*p["temperature_K"]))
+        temp = float(rng.uniform(*p.temperature_K))
         if kind == "sun":
             size = float(rng.uniform(0.01, 0.1))  # angular diameter, rad
         elif kind == "area":
@@ -200,30 +187,30 @@ def plan_lights(center, radius: float, camera_position, rng: np.random.Generator
             temperature_K=temp,
         )
 
-    max_az = np.radians(p["key_azimuth_deg"])
+    max_az = np.radians(p.key_azimuth_deg)
     key_kind = kinds[int(rng.choice(len(kinds), p=weights))]
-    key_value = float(rng.uniform(*p["key_value"]))
+    key_value = float(rng.uniform(*p.key_value))
     lights = [one(key_kind, cam_az + rng.uniform(-max_az, max_az),
-                  np.radians(rng.uniform(*p["key_elevation_deg"])), key_value)]
-    n_fill = int(rng.integers(p["n_fill"][0], p["n_fill"][1] + 1))
+                  np.radians(rng.uniform(*p.key_elevation_deg)), key_value)]
+    n_fill = int(rng.integers(p.n_fill[0], p.n_fill[1] + 1))
     for _ in range(n_fill):
         kind = kinds[int(rng.choice(len(kinds), p=weights))]
         lights.append(one(kind, rng.uniform(0, 2 * np.pi), np.radians(rng.uniform(10.0, 80.0)),
-                          key_value * float(rng.uniform(*p["fill_share"]))))
-    world_temp = float(rng.uniform(*p["temperature_K"]))
-    world = {"color": [float(c) for c in color_temperature_to_linear_rgb(world_temp)],
-             "strength": float(rng.uniform(*p["world_value"])), "temperature_K": world_temp}
+                          key_value * float(rng.uniform(*p.fill_share))))
+    world_temp = float(rng.uniform(*p.temperature_K))
+    world: dict[str, Any] = {"color": [float(c) for c in color_temperature_to_linear_rgb(world_temp)],
+             "strength": float(rng.uniform(*p.world_value)), "temperature_K": world_temp}
     # Fit the upper bound under max_value: shrink the fills (and the ambient) first so the
     # key keeps its drawn value; only a key too bright on its own is scaled itself.
     base = exposure_bounds(lights[:1], world, center, radius).upper
-    if base > p["max_value"]:
-        k = p["max_value"] / base
+    if base > p.max_value:
+        k = p.max_value / base
         lights[0].power *= k
         world["strength"] *= k
-        base = p["max_value"]
-    fills = exposure_bounds(lights[1:], {"strength": 0.0}, center, radius).upper
-    if fills > 0 and base + fills > p["max_value"]:
-        k = (p["max_value"] - base) / fills
+        base = p.max_value
+    fills = exposure_bounds(lights[1:], None, center, radius).upper
+    if fills > 0 and base + fills > p.max_value:
+        k = (p.max_value - base) / fills
         for light in lights[1:]:
             light.power *= k
     return lights, world

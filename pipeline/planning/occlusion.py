@@ -9,8 +9,9 @@ Placement: one occluder per occluded frame, like a neighbouring object in BOP cl
 preferably another ``catalog`` object (its own textures, its natural size when that is
 a neighbour's), else a ``box`` or ``cylinder`` block (depth 0.5–1 × its width, not a
 slab) with a textured procedural material (:func:`.materials.fit_to_object`). Sizes are
-relative to the target: ``size_factor`` (0.5–1 target bounding diameters by default),
-never above ``max_size_factor`` (2.2) but for the last resort below.
+relative to the target: ``size_factor`` target bounding diameters, never above
+``max_size_factor`` but for the last resort below (the recipe's ``occluders``,
+:class:`.recipe_schema.OccluderSettings`).
 
 * **grounded** (preferred): the occluder stands on the support right in front of the
   target (its far face a ``gap`` from the target's bounding sphere), so it is at about
@@ -42,8 +43,7 @@ from ..scene_spec import MaterialSpec, ObjectSpec
 from ..silhouette import full_silhouette
 from ..spec_geometry import primitive_mesh
 from .materials import fit_to_object
-
-SHAPES = ("box", "cylinder", "catalog")
+from .recipe_schema import OccluderSettings, VisibilitySettings
 
 
 @dataclass
@@ -179,26 +179,26 @@ def _frame_facing(u: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.ndarray:
     return np.stack([a, y / np.linalg.norm(y), u], axis=1)
 
 
-def _ground_room(view: TargetView, center: np.ndarray, radius: float, params: dict) -> float:
+def _ground_room(view: TargetView, center: np.ndarray, radius: float, params: OccluderSettings) -> float:
     """Metres left, along the ground towards the camera, for an occluder standing in
     front of the target beyond the minimal block depth (negative: too steep a view)."""
     eye = view.eye
     hv = eye - center
     hv[1] = 0.0
-    return _grounded_room(float(np.linalg.norm(hv)), radius, params) - 2.0 * radius * params["size_factor"][0] * params["aspect"][0]
+    return _grounded_room(float(np.linalg.norm(hv)), radius, params) - 2.0 * radius * params.size_factor[0] * params.aspect[0]
 
 
-def _grounded_room(dist_h: float, radius: float, params: dict) -> float:
+def _grounded_room(dist_h: float, radius: float, params: OccluderSettings) -> float:
     """Room (m, along the ground) for a standing occluder between the target's bounding
     sphere (plus the gap) and the camera's foot point, kept ``camera_clearance`` × the
     horizontal camera distance short of the foot point. Measured on the ground, since a
     steep camera is high above anything standing there."""
-    return dist_h * (1.0 - float(params["camera_clearance"])) - radius * (1.0 + float(params["gap_factor"]))
+    return dist_h * (1.0 - params.camera_clearance) - radius * (1.0 + params.gap_factor)
 
 
 def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground_y: float | None,
                      shape: str, growth: float, rng: np.random.Generator,
-                     catalog_mesh: trimesh.Trimesh | None, params: dict, grounded: bool,
+                     catalog_mesh: trimesh.Trimesh | None, params: OccluderSettings, grounded: bool,
                      uncapped: bool = False) -> _Family:
     """One occluder (shape, size, anchor pose) and its sideways slide.
 
@@ -215,10 +215,10 @@ def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground
     """
     eye = view.eye
     diameter = 2.0 * radius
-    gap = radius * params["gap_factor"]
-    cap = float(params["max_size_factor"]) * diameter * (max(1.0, growth) if uncapped else 1.0)
-    width = diameter * growth * rng.uniform(*params["size_factor"])
-    depth = width * rng.uniform(*params["aspect"])
+    gap = radius * params.gap_factor
+    cap = params.max_size_factor * diameter * (max(1.0, growth) if uncapped else 1.0)
+    width = diameter * growth * rng.uniform(*params.size_factor)
+    depth = width * rng.uniform(*params.aspect)
     dist = float(np.linalg.norm(eye - center))
     hv = eye - center
     hv[1] = 0.0
@@ -228,13 +228,13 @@ def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground
         room = _grounded_room(dist_h, radius, params)
     else:
         u = (eye - center) / dist
-        room = dist - (radius + gap) - float(params["camera_clearance"]) * dist
+        room = dist - (radius + gap) - params.camera_clearance * dist
     R = _frame_facing(u)
     scale = 1.0
     if shape == "catalog" and catalog_mesh is not None:
         ext = np.maximum(np.asarray(catalog_mesh.extents, dtype=np.float64), 1e-9)
         natural = float(np.linalg.norm(ext))
-        lo, hi = (f * diameter * growth for f in params["size_factor"])
+        lo, hi = (f * diameter * growth for f in params.size_factor)
         scale = float(np.clip(natural, lo, hi)) / natural
         scale = min(scale, cap / natural, max(room, 1e-6) / ext[2])
         size = [float(v) for v in ext * scale]
@@ -243,9 +243,9 @@ def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground
             depth = width  # its depth is its diameter
         depth = min(depth, max(room, 1e-6))
         # Little room towards the camera: narrower too, so it stays a block, not a slab.
-        width = min(width, depth / float(params["aspect"][0]))
+        width = min(width, depth / params.aspect[0])
         if grounded:  # about the target's height: a neighbour, not a wall (grown if needed)
-            height = 2.0 * (center[1] - ground_y) * growth * rng.uniform(*params["height_factor"])
+            height = 2.0 * (center[1] - ground_y) * growth * rng.uniform(*params.height_factor)
         else:
             height = width * rng.uniform(0.8, 1.25)
         # Within the size cap: the height gives way first (a block, not a tower).
@@ -277,36 +277,25 @@ def _occluder_family(view: TargetView, center: np.ndarray, radius: float, ground
 
 
 def _pick_catalog_occluder(pool: Sequence[tuple], rng: np.random.Generator, center: np.ndarray, radius: float,
-                           ground_y: float | None, growth: float, params: dict) -> tuple:
+                           ground_y: float | None, growth: float, params: OccluderSettings) -> tuple:
     """A random pool entry among those that, scaled into the size band, stand at least
     ``height_factor[0]`` × the target's height (a flat tray cannot hide a bottle); any
     entry when none does or there is no support."""
     tall = list(pool)
     if ground_y is not None:
         target_height = 2.0 * (center[1] - ground_y)
-        hi = params["size_factor"][1] * 2.0 * radius * growth
+        hi = params.size_factor[1] * 2.0 * radius * growth
         # the tallest it can be: scaled to the band's upper end
-        tall = [e for e in pool if float(np.asarray(e[3].extents)[1]) * hi / max(np.linalg.norm(e[3].extents), 1e-9)
-                >= params["height_factor"][0] * target_height] or list(pool)
+        tall = [e for e in pool if float(np.asarray(e[3].extents)[1]) * hi / max(float(np.linalg.norm(e[3].extents)), 1e-9)
+                >= params.height_factor[0] * target_height] or list(pool)
     return tall[int(rng.integers(len(tall)))]
 
 
-OCCLUDER_DEFAULTS = {
-    "shapes": ["catalog", "box", "cylinder"],
-    "shape_weights": [0.6, 0.2, 0.2],   # other catalog objects first: clutter, with their own textures
-    "size_factor": [0.6, 1.2],    # occluder size in target bounding diameters (a neighbour's)
-    "max_size_factor": 2.0,       # never larger than this (bounding diameter), but in the last resort
-    "aspect": [0.5, 1.0],         # a primitive's depth / width: blocks and cans, not slabs
-    "height_factor": [0.8, 1.3],  # a standing primitive's height in target heights
-    "gap_factor": 0.1,            # clearance to the target's bounding sphere, in radii
-    "camera_clearance": 0.3,      # the occluder's near face stays this share of the
-                                  # camera distance away from the camera
-    "growth": 1.3,                # size factor after a placement that hid too little
-    "tolerance": 0.05,            # |measured - target| allowed (absolute)
-    "aim": 0.02,                  # bisection stops inside this (tighter than tolerance)
-    "max_attempts": 6,
-    "bisection_steps": 14,
-}
+#: Bisection on the slide stops this near the target visible fraction (tighter than the
+#: recipe's tolerance, so a frame lands well inside it) ...
+AIM = 0.02
+#: ... or after this many halvings.
+BISECTION_STEPS = 14
 
 
 def plan_occluder(
@@ -319,7 +308,9 @@ def plan_occluder(
     ground_y: float | None = None,
     catalog_occluders: Sequence[tuple] = (),
     material: MaterialSpec | None = None,
-    params: dict | None = None,
+    *,
+    settings: OccluderSettings,
+    visibility: VisibilitySettings,
 ) -> OccluderPlan:
     """Place one occluder so the target's visible fraction is ``target_visibility ± tol``.
 
@@ -328,18 +319,19 @@ def plan_occluder(
     no support, occluders float); ``catalog_occluders``: ``(catalog_id, obj_id,
     mesh_path, mesh)`` candidates for the ``catalog`` shape (other catalog objects);
     ``material``: the material of a primitive occluder (catalog occluders keep their
-    own, ``kind="asset"``). Deterministic for a given ``rng`` state.
+    own, ``kind="asset"``); ``settings``: the recipe's ``occluders``; ``visibility``: its
+    ``visibility`` (``tolerance``, ``max_attempts``). Deterministic for a given ``rng`` state.
     """
-    p = {**OCCLUDER_DEFAULTS, **(params or {})}
-    tol, aim = float(p["tolerance"]), float(p["aim"])
+    p = settings
+    tol, aim = visibility.tolerance, AIM
     base = view.base_visibility
     center = np.asarray(center, dtype=np.float64)
     if target_visibility >= base - aim or target_visibility >= 1.0 - 1e-9:
         return OccluderPlan(target_visibility, base, abs(base - target_visibility) <= tol, info={"base": base})
-    shapes = [s for s in p["shapes"] if s != "catalog" or len(catalog_occluders)]
-    weights = np.asarray([p["shape_weights"][list(p["shapes"]).index(s)] for s in shapes], dtype=np.float64)
+    shapes = [s for s in p.shapes if s != "catalog" or len(catalog_occluders)]
+    weights = np.asarray([p.shape_weights[p.shapes.index(s)] for s in shapes], dtype=np.float64)
     weights /= weights.sum()
-    n_attempts = int(p["max_attempts"])
+    n_attempts = visibility.max_attempts
     # Standing on the support needs room between the target and the camera's foot point.
     can_ground = ground_y is not None and _ground_room(view, center, radius, p) > 0.0
     best = None  # (error, vis, family, s, shape, catalog entry)
@@ -368,7 +360,7 @@ def plan_occluder(
                 break  # a neighbour on the support within tolerance beats any floating one
             growth = 1.0  # a floating occluder starts from a neighbour's size again
         if last:
-            shape, growth = "box", max(growth, 1.0) * float(p["growth"]) ** 2
+            shape, growth = "box", max(growth, 1.0) * p.growth ** 2
         entry = None
         if shape == "catalog":
             entry = _pick_catalog_occluder(catalog_occluders, rng, center, radius, ground_y, growth, p)
@@ -379,7 +371,7 @@ def plan_occluder(
         if better(cand, best):
             best = cand
         if vis0 > target_visibility + aim:  # even centred it hides too little: grow
-            growth *= float(p["growth"])
+            growth *= p.growth
             continue
         lo, hi = 0.0, fam.s_max
         vis_hi = visibility_with(view, fam.mesh, fam.at(hi))
@@ -390,7 +382,7 @@ def plan_occluder(
             vis_hi = visibility_with(view, fam.mesh, fam.at(hi))
         if vis_hi < target_visibility - aim:
             continue
-        for _ in range(int(p["bisection_steps"])):
+        for _ in range(BISECTION_STEPS):
             mid = 0.5 * (lo + hi)
             vis = visibility_with(view, fam.mesh, fam.at(mid))
             cand = (abs(vis - target_visibility), vis, fam, mid, shape, entry)

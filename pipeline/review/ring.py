@@ -1,7 +1,7 @@
 """The benchmark camera ring of one object, as the review overlay previews it.
 
 No copy of the recipe here: :func:`ring_preview` reads the benchmark template through
-the planner's own loader (:func:`pipeline.planning.benchmark.load_template`, the shipped
+the planner's own loader (:func:`pipeline.planning.benchmark.benchmark_recipe`, the shipped
 ``scene_templates/benchmark.yaml`` via :mod:`pipeline.resources`) and asks the planner
 for the object's views (:func:`pipeline.planning.benchmark.object_views`), the very call
 ``poseforge render benchmark`` makes for each object.
@@ -27,9 +27,8 @@ def ring_preview(extents: np.ndarray, diameter_m: float, obj_id: int, template: 
     default: the shipped one. Raises :class:`RingUnavailable` when the planner cannot be
     imported."""
     try:
-        from ..planning.benchmark import load_template, object_views
+        from ..planning.benchmark import benchmark_recipe, object_views
     except ImportError as e:
         raise RingUnavailable(f"the camera ring preview needs the benchmark planner, which cannot be imported here ({e}); "
                               "install PyYAML into Blender's Python") from None
-    tpl = load_template() if template is None else template
-    return object_views(tpl, np.asarray(extents, dtype=np.float64), float(diameter_m), int(obj_id))
+    return object_views(benchmark_recipe(template), np.asarray(extents, dtype=np.float64), float(diameter_m), int(obj_id))
