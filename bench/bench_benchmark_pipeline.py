@@ -48,7 +48,7 @@ def main() -> int:
                         for s in plan.specs])
         print(f"planning: {t_plan / len(names):.2f} s per object ({len(plan.specs) // len(names)} images each, "
               f"640x480); |planned - target| visibility: median {np.median(err):.4f}, max {err.max():.4f}; "
-              f"unreachable {len(plan.metadata['unreachable'])}")
+              f"unreachable {len(plan.metadata.unreachable)}")
         for s in plan.specs:
             raycast_raw_frame(s, raw_frame_dir(tmp / "raw", s))
         rep = write_benchmark_dataset(plan, tmp / "raw", tmp / "ds")

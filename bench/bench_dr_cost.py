@@ -81,7 +81,7 @@ def main() -> int:
         t_plan_wall = time.perf_counter() - t0
         t_plan = (time.process_time() - c0) + (_children_cpu() - k0)  # planner + physics jobs
         # planning = per-object variant pool (once) + per-scene layout, physics, cameras
-        physics_s = sum(s.get("seconds") or 0.0 for s in plan.metadata["placement"]["scenes"] if s)
+        physics_s = sum(s.get("seconds") or 0.0 for s in plan.metadata.placement.scenes if s)
         raw = out / ".poseforge" / "raw"
         t0, k0 = time.perf_counter(), _children_cpu()
         summary = render_frames([s.to_dict() for s in plan.specs], raw, workers=1, threads=1, progress=False)

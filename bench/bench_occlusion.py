@@ -98,7 +98,7 @@ def main() -> None:
                                               "views.min_distance_m": args.min_distance, "records.split": "all"})
     dt = time.perf_counter() - t0
     print(f"planned {len(plan.specs)} frames of {len(plan.objects)} objects in {dt:.2f} s "
-          f"({dt / max(1, len(plan.specs)) * 1e3:.1f} ms per frame); unreachable: {len(plan.metadata['unreachable'])}")
+          f"({dt / max(1, len(plan.specs)) * 1e3:.1f} ms per frame); unreachable: {len(plan.metadata.unreachable)}")
     summarize(occluder_stats(plan))
 
 

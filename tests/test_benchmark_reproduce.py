@@ -28,6 +28,7 @@ from pipeline.planning.benchmark import (
     read_objects_file,
     reproduction_record,
     template_sha256,
+    with_reproduction,
 )
 from pipeline.resources import data_file
 
@@ -91,7 +92,7 @@ def test_renders_the_held_out_split_by_default(tmp_path):
     # Asked for by id but outside the split: said, not silently dropped.
     picked = plan_benchmark(cat, overrides=TINY, record_ids=["mug", "lpart"])
     assert [o["catalog_id"] for o in picked.objects] == ["lpart"]
-    assert picked.metadata["selection"]["excluded_by_split"] == ["mug"]
+    assert picked.metadata.selection.excluded_by_split == ["mug"]
     with pytest.raises(InputError, match="no record 'nope'"):
         plan_benchmark(cat, overrides=TINY, record_ids=["nope"])
     with pytest.raises(InputError, match=r"records\.split \(override\): expected one of test, train, all, got 'val'"):
@@ -120,7 +121,7 @@ def test_depth_defaults_to_the_parametric_d415(tmp_path):
 def test_unreviewed_models_are_counted_warned_and_refused_on_request(tmp_path):
     cat = _catalog(tmp_path / "cat", reviewed={"lpart": ("pose", "symmetry"), "mug": ("pose",)})
     plan = plan_benchmark(cat, overrides=TINY)
-    assert plan.metadata["unreviewed"] == [
+    assert plan.metadata.unreviewed == [
         {"catalog_id": "mug", "obj_id": 2, "fields": ["symmetry"]},
         {"catalog_id": "crate", "obj_id": 3, "fields": ["pose", "symmetry"]}]
     ds = _write(plan, tmp_path)
@@ -137,7 +138,7 @@ def test_unreviewed_models_are_counted_warned_and_refused_on_request(tmp_path):
     assert "crate (pose, symmetry auto)" in msg and "lpart" not in msg and "catalog.json" in msg
     # Reviewed models alone render under --require-reviewed.
     ok = plan_benchmark(cat, overrides={**TINY, "records.require_reviewed": True}, record_ids=["lpart"])
-    assert [o["catalog_id"] for o in ok.objects] == ["lpart"] and ok.metadata["unreviewed"] == []
+    assert [o["catalog_id"] for o in ok.objects] == ["lpart"] and ok.metadata.unreviewed == []
 
 
 def test_objects_file_takes_ids_sha256s_and_objaverse_uids(tmp_path):
@@ -165,8 +166,7 @@ def old(tmp_path_factory):
     root = tmp_path_factory.mktemp("old")
     cat = make_catalog(root / "cat")
     plan = plan_benchmark(cat, overrides=TINY, record_ids=["lpart", "mug"])
-    plan.metadata["reproduce"] = reproduction_record(
-        plan, {"name": "benchmark.yaml", "sha256": template_sha256()}, TINY)
+    with_reproduction(plan, reproduction_record(plan, {"name": "benchmark.yaml", "sha256": template_sha256()}, TINY))
     return cat, plan, _write(plan, root)
 
 
@@ -198,7 +198,7 @@ def test_from_dataset_re_renders_the_same_benchmark_from_another_catalog(old, tm
                        for s in p.specs]
     assert strip(new_plan) == strip(plan)  # the same scenes, only the model paths differ
     assert all(str(other.root) in o.mesh_path for s in new_plan.specs for o in s.objects if o.mesh_path)
-    new_plan.metadata["reproduce"] = reproduction_record(new_plan, record["template"], record["cli_overrides"])
+    with_reproduction(new_plan, reproduction_record(new_plan, record["template"], record["cli_overrides"]))
     new_ds = _write(new_plan, tmp_path / "new")
     assert _gt_files(new_ds) == _gt_files(ds)
     report = validate_dataset(new_ds)

@@ -97,7 +97,7 @@ def test_physics_drop_settles_cleanly_and_is_cached(tmp_path):
     overrides = {"scenes_per_object": 2, "views.n_views": 2, "camera.resolution": [64, 48], "variants.pool": 3,
                  "variants.texture_size": 64, "placement.mode": "physics"}
     plan = plan_dr(cat, tmp_path / "ds" / "models_textured", overrides=overrides, record_ids=["lpart", "mug"])
-    log = plan.metadata["placement"]["scenes"]
+    log = plan.metadata.placement.scenes
     assert len(log) == 4 and all(e["ok"] for e in log), log
     touching = 0
     for spec in [s for s in plan.specs if s.frame["im_id"] == 0]:

@@ -47,7 +47,7 @@ def _world_vertices(obj):
 
 def test_plan_layout(setup):
     cat, plan, _ = setup
-    assert len(plan.specs) == 3 * 3 * 12 and plan.metadata["n_scenes"] == 9 and not plan.failures
+    assert len(plan.specs) == 3 * 3 * 12 and plan.metadata.n_scenes == 9 and not plan.failures
     assert sorted(plan.scenes()) == list(range(1, 10))
     pool = plan.template["variants"]["pool"]
     assert {o["obj_id"] for o in plan.objects} == {b + v * VARIANT_ID_STRIDE for b in (1, 2, 3) for v in range(pool + 1)}

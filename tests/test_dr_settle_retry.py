@@ -110,7 +110,7 @@ def test_a_failed_drop_is_dropped_again_over_the_same_disc(tmp_path, monkeypatch
     assert len(r_first) == len(r_again) == 8 * N_TARGETS
     assert 0.7 < r_again.mean() / r_first.mean() < 1.4, (r_first.mean(), r_again.mean())
     assert r_again.max() > 1.6 * np.sqrt(N_TARGETS) * upright * 3
-    log = plan.metadata["placement"]["scenes"]
+    log = plan.metadata.placement.scenes
     assert [e["attempts"] for e in log] == [2] * 8 and all(e["ok"] and "fallback" not in e for e in log)
     for e in log:  # the failed round is kept: every object hung in the air
         (failed,) = e["failed_attempts"]
@@ -134,7 +134,7 @@ def test_a_drop_that_never_settles_falls_back_to_separated(tmp_path, monkeypatch
         for a in range(3):
             for b in range(a + 1, 3):
                 assert all(not np.allclose(starts[a][i], starts[b][i]) for i in starts[a])
-    log = plan.metadata["placement"]["scenes"]
+    log = plan.metadata.placement.scenes
     assert [e["fallback"] for e in log] == ["separated", "separated"]
     assert all(not e["ok"] and e["attempts"] == 3 and len(e["failed_attempts"]) == 3 for e in log)
     for scene_id in (1, 2):
@@ -149,5 +149,5 @@ def test_no_retries_means_one_drop(tmp_path, monkeypatch):
     settle = ScriptedSettle(good_from=99)
     plan = _plan(tmp_path, monkeypatch, settle, retries=0, scenes=1)
     assert len(settle.rounds) == 1
-    (entry,) = plan.metadata["placement"]["scenes"]
+    (entry,) = plan.metadata.placement.scenes
     assert entry["attempts"] == 1 and entry["fallback"] == "separated"

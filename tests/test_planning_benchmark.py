@@ -59,7 +59,7 @@ def test_template_defaults_and_overrides():
 
 
 def test_one_scene_per_object_and_im_id_is_view_times_level(plan, catalog):
-    assert plan.metadata["n_objects"] == 3 and len(plan.specs) == 3 * 3 * 4
+    assert plan.metadata.n_objects == 3 and len(plan.specs) == 3 * 3 * 4
     scenes = plan.scenes()
     assert sorted(scenes) == [1, 2, 3]
     for sid, specs in scenes.items():
@@ -87,7 +87,7 @@ def test_visibility_levels_are_hit_in_the_planned_scene(plan):
         assert abs(vis - tags["visibility_target"]) <= 0.05, (s.key, vis)
         assert (len(s.objects) == 1) == (tags["visibility_target"] == 1.0)
     assert np.median(errors) < 0.03
-    assert plan.metadata["unreachable"] == []
+    assert plan.metadata.unreachable == []
 
 
 def test_occluders_stand_between_camera_and_target_without_touching_it(plan):
@@ -178,7 +178,7 @@ def test_unreachable_targets_are_flagged(catalog):
     p = plan_benchmark(catalog, overrides=over, record_ids=["lpart"])
     flagged = [s for s in p.specs if not s.frame["tags"]["visibility_reached"]]
     assert flagged, "a sliver of an occluder cannot hide 75 % of the object"
-    assert {u["key"] for u in p.metadata["unreachable"]} == {s.key for s in flagged}
+    assert {u["key"] for u in p.metadata.unreachable} == {s.key for s in flagged}
     for s in flagged:
         assert abs(s.frame["tags"]["visibility_planned"] - s.frame["tags"]["visibility_target"]) > 0.05
         assert s.frame["tags"]["visibility_planned"] == pytest.approx(measured_visibility(s), abs=1e-9)

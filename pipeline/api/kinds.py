@@ -61,7 +61,7 @@ class BenchmarkKind:
         self.config = config or BenchmarkConfig()
 
     def plan(self, catalog: str | Path, out: Path, state: Path, blender: str | None) -> RecipePlan:
-        """The plan, its reproduction record attached (``plan.metadata["reproduce"]``,
+        """The plan, its reproduction record attached (``plan.metadata.reproduce``,
         copied into ``dataset.json``)."""
         from ..assets.catalog import Catalog
         from ..planning.benchmark import (
@@ -71,6 +71,7 @@ class BenchmarkKind:
             read_objects_file,
             reproduction_record,
             template_sha256,
+            with_reproduction,
         )
 
         c = self.config
@@ -91,12 +92,12 @@ class BenchmarkKind:
         source = {"name": template_path.name, "path": path, "sha256": template_sha256(template_path),
                   "shipped": not c.template}
         set_by_run = {**overrides, **({"render.denoiser": template["render"]["denoiser"]} if c.denoiser else {})}
-        plan.metadata["reproduce"] = reproduction_record(plan, source, set_by_run)
+        with_reproduction(plan, reproduction_record(plan, source, set_by_run))
         return plan
 
     def _replan(self, catalog: str | Path) -> RecipePlan:
         """The recorded benchmark of ``config.from_dataset``, re-planned from ``catalog``."""
-        from ..planning.benchmark import plan_from_dataset, reproduction_record
+        from ..planning.benchmark import plan_from_dataset, reproduction_record, with_reproduction
 
         c = self.config
         assert c.from_dataset is not None
@@ -107,24 +108,28 @@ class BenchmarkKind:
         plan, old = plan_from_dataset(c.from_dataset, catalog)
         record = reproduction_record(plan, old["template"], old["cli_overrides"])
         record["from_dataset"] = str(Path(c.from_dataset).resolve())
-        plan.metadata["reproduce"] = record
+        with_reproduction(plan, record)
         return plan
 
     def nothing_selected(self, plan: RecipePlan) -> str:
-        split = (plan.metadata.get("selection") or {}).get("split", "test")
-        return f"no catalog record in split {split!r}; see --split"
+        from ..planning.benchmark import benchmark_metadata
+
+        return f"no catalog record in split {benchmark_metadata(plan).selection.split!r}; see --split"
 
     def keep(self, plan: RecipePlan, state: Path, t_plan: float, log: Log) -> None:
-        selection = plan.metadata.get("selection") or {}
+        from ..planning.benchmark import benchmark_metadata
+
+        md = benchmark_metadata(plan)
+        selection = md.selection
         plan.save(state / "plan.json")
         log(f"planned {len(plan.specs)} images of {len(plan.objects)} objects in {t_plan:.1f} s"
             + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
-        if selection.get("excluded_by_split"):
-            log(f"warning: {len(selection['excluded_by_split'])} requested objects are not in split "
-                f"{selection['split']!r} and are not rendered: {', '.join(selection['excluded_by_split'][:10])} "
+        if selection.excluded_by_split:
+            log(f"warning: {len(selection.excluded_by_split)} requested objects are not in split "
+                f"{selection.split!r} and are not rendered: {', '.join(selection.excluded_by_split[:10])} "
                 "(see --split)")
-        if plan.metadata.get("unreviewed"):
-            log(f"warning: {len(plan.metadata['unreviewed'])} of {len(plan.objects)} models are not reviewed (frame "
+        if md.unreviewed:
+            log(f"warning: {len(md.unreviewed)} of {len(plan.objects)} models are not reviewed (frame "
                 "or symmetry provenance auto); listed in dataset.json and report.md (--require-reviewed refuses them)")
 
     def write(self, plan: RecipePlan, raw_root: Path, out: Path, **options: Any) -> dict[str, Any]:
@@ -162,9 +167,9 @@ class DRKind:
     def keep(self, plan: RecipePlan, state: Path, t_plan: float, log: Log) -> None:
         # The specs are re-planned deterministically on resume; only the recipe is kept (a
         # default set holds 40k specs per object).
-        write_json(state / "plan_dr.json", {"metadata": plan.metadata, "template": plan.template,
+        write_json(state / "plan_dr.json", {"metadata": plan.metadata.to_dict(), "template": plan.template,
                                             "objects": plan.objects, "failures": plan.failures})
-        log(f"planned {len(plan.specs)} images of {plan.metadata['n_objects']} objects "
+        log(f"planned {len(plan.specs)} images of {plan.metadata.n_objects} objects "
             f"({len(plan.objects)} target models) in {t_plan:.1f} s"
             + (f" ({len(plan.failures)} objects could not be planned)" if plan.failures else ""))
 

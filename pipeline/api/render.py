@@ -131,7 +131,7 @@ def _render_and_write(kind: DatasetKind, plan: RecipePlan, out: Path, raw_root: 
     from ..jobs.summary import merge_render_summaries
 
     # --- render, and write each scene as soon as its frames are done ------------------
-    device = job.device or (plan.template.get("render") or {}).get("device") or "cpu"
+    device = job.device or plan.recipe.render.device
     depth = {"depth_model": kind.config.depth, "depth_profile": kind.config.depth_profile}
     # The scene folders are the benchmark writer's for DR sets too (dr adds root files only).
     pool = SceneWriterPool(write_benchmark_dataset, plan, raw_root, out, processes=job.writers,

@@ -31,9 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from ..io_utils import read_json, write_json
 from ..planning.dr import TEXTURED_MODELS_DIR
-from ..planning.plan import RecipePlan
+from ..planning.plan import DRMetadata, RecipePlan
 from . import schema
 from .schema import SIDECAR_FILE
 from .writer import report_markdown, write_dataset_files, write_report
@@ -69,14 +70,13 @@ def write_dr_dataset(plan: RecipePlan, raw_root: str | Path, out_dir: str | Path
     out_dir = Path(out_dir)
     written = write_dataset_files(plan, raw_root, out_dir, depth_model=depth_model, depth_profile=depth_profile,
                                   depth_scale_mm=depth_scale_mm, progress=progress)
-    split = str(plan.template.get("split", "train_pbr"))
+    split = plan.split
     table = variants_table(plan, out_dir)
     write_json(out_dir / VARIANTS_FILE, table)
     add_variant_fields(out_dir, split, table)
     extras = dr_extras(plan, out_dir, split)
-    md = plan.metadata
     written.dataset.update(format="bop-scenewise", variants=table, textured_models_dir=TEXTURED_MODELS_DIR,
-                           n_novel_objects=int(md.get("n_objects", 0)), **extras)
+                           n_novel_objects=dr_metadata(plan).n_objects, **extras)
     write_json(out_dir / schema.DATASET_FILE, written.dataset)
     report = written.report(render_failures)
     markdown = report_markdown(report, "DR fine-tuning").rstrip("\n") + "\n\n" + _extras_markdown(extras)
@@ -89,19 +89,26 @@ def dr_extras(plan: RecipePlan, out_dir: Path, split: str) -> dict:
     """What a DR set adds to ``dataset.json`` and the report: ``variant_rejections``,
     ``sources`` (and what was unusable in them), ``placement`` (mode, per-scene physics
     check) and ``target_visibility`` (measured in the written scenes)."""
-    md = plan.metadata
+    md = dr_metadata(plan)
     visibility = target_visibility(out_dir, split)
-    placement = md.get("placement", {"mode": "separated", "scenes": []})
-    physics = [s for s in placement.get("scenes", []) if s]
-    placement_summary = {"mode": placement.get("mode"), "scenes_checked": len(physics),
-                         "scenes_ok": sum(1 for s in physics if s.get("ok")),
+    # every settle-check entry holds ok, max_penetration_m and stacked; fallback only where taken
+    physics = [s for s in md.placement.scenes if s]
+    placement_summary = {"mode": md.placement.mode, "scenes_checked": len(physics),
+                         "scenes_ok": sum(1 for s in physics if s["ok"]),
                          "scenes_fallback_separated": sum(1 for s in physics if s.get("fallback")),
-                         "max_penetration_m": max((s.get("max_penetration_m", 0.0) for s in physics), default=0.0),
-                         "objects_stacked": sum(int(s.get("stacked", 0)) for s in physics), "scenes": physics}
-    return {"variant_rejections": md.get("variant_rejections", []),
-            "sources": {**md.get("sources", {}), "texture_problems": md.get("texture_problems", []),
-                        "distractor_problems": md.get("distractor_problems", [])},
+                         "max_penetration_m": max((s["max_penetration_m"] for s in physics), default=0.0),
+                         "objects_stacked": sum(int(s["stacked"]) for s in physics), "scenes": physics}
+    return {"variant_rejections": md.variant_rejections,
+            "sources": {**md.sources.to_dict(), "texture_problems": md.texture_problems,
+                        "distractor_problems": md.distractor_problems},
             "placement": placement_summary, "target_visibility": visibility}
+
+
+def dr_metadata(plan: RecipePlan) -> DRMetadata:
+    """``plan.metadata`` of a DR plan (:class:`InputError` for another kind)."""
+    if not isinstance(plan.metadata, DRMetadata):
+        raise InputError(f"not a DR plan (protocol {plan.metadata.protocol!r})")
+    return plan.metadata
 
 
 def add_variant_fields(out_dir: str | Path, split: str, table: dict) -> None:
@@ -113,7 +120,7 @@ def add_variant_fields(out_dir: str | Path, split: str, table: dict) -> None:
         changed = False
         for entries in sidecar.values():
             for e in entries:
-                v = table.get(str(int(e.get(schema.OBJ_ID, -1))))
+                v = table.get(str(int(e[schema.OBJ_ID])))
                 if v is None:
                     continue
                 extra = schema.sidecar_variant_fields(v["base_obj_id"], v["variant"], v["kind"])
@@ -144,7 +151,7 @@ def target_visibility(out_dir: str | Path, split: str = "train_pbr") -> dict:
             if not entries:
                 continue
             f = [schema.visib_fract(e, 0.0) for e in entries]
-            p = [float(e.get(schema.PX_COUNT_VISIB, 0)) for e in entries]
+            p = [float(e[schema.PX_COUNT_VISIB]) for e in entries]  # written by this writer: always there
             fracts += f
             pixels += p
             image_min.append(min(f))

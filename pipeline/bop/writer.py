@@ -78,7 +78,6 @@ from .targets import targets_for_scene
 
 MARKER_FILE = ".poseforge_scene.json"
 SHAPE_POINTS_DIR = "models/shape_points"
-DEFAULT_DEPTH_SCALE_MM = 0.1
 
 
 def model_filename(obj_id: int) -> str:
@@ -173,7 +172,7 @@ def _frame_rng(spec: SceneSpec) -> np.random.Generator:
 
 
 def write_scene(plan: RecipePlan, specs: list[SceneSpec], raw_root: Path, scene_dir: Path, out_dir: Path, depth_model, depth_scale_mm: float,
-                tolerance: float, timings: dict) -> dict:
+                tolerance: float | None, timings: dict) -> dict:
     """Ground truth of one scene's raw frames, written as one BOP scene folder; returns
     its report entry."""
     scene_gt, scene_camera, scene_info, sidecar = {}, {}, {}, {}
@@ -234,18 +233,17 @@ def write_scene(plan: RecipePlan, specs: list[SceneSpec], raw_root: Path, scene_
         tags = spec.frame.get("tags", {})
         entries = []
         for gt in gts:
-            o = objects.get(gt.obj_id, {})
+            o = objects[gt.obj_id]  # every target model of a plan is one of its objects
             entries.append(schema.sidecar_entry(
-                gt.obj_id, gt.catalog_id or o.get("catalog_id"), o.get("category"), o.get("symmetry", "none"),
-                o.get("size", [0.0, 0.0, 0.0]), tags.get("occlusion_level", 0.0), gt.visib_fract,
-                shape_points_relpath(gt.obj_id)))
+                gt.obj_id, gt.catalog_id or o["catalog_id"], o["category"], o["symmetry"], o["size"],
+                # DR frames plan no occluder (no occlusion_level tag): their planned occlusion is none
+                tags.get("occlusion_level", 0.0), gt.visib_fract, shape_points_relpath(gt.obj_id)))
             target = tags.get("visibility_target")
             if target is not None:
                 levels.setdefault(f"{float(target):.4g}", []).append(round(float(gt.visib_fract), 6))
-            if target is not None and abs(gt.visib_fract - float(target)) > tolerance:
+            if target is not None and tolerance is not None and abs(gt.visib_fract - float(target)) > tolerance:
                 missed_levels.append({"key": spec.key, "obj_id": int(gt.obj_id), "target": float(target),
-                                      "measured": float(gt.visib_fract),
-                                      "planned": float(tags.get("visibility_planned", float("nan")))})
+                                      "measured": float(gt.visib_fract), "planned": float(tags["visibility_planned"])})
         sidecar[str(im_id)] = entries
     write_json(scene_dir / schema.SCENE_CAMERA_FILE, scene_camera)
     write_json(scene_dir / schema.SCENE_GT_FILE, scene_gt)
@@ -329,20 +327,21 @@ def report_markdown(report: dict, title: str = "benchmark") -> str:
 class WriterSettings:
     """How a dataset's frames become files: the depth ``model`` (object) and its
     ``model_name``, ``depth_profile``, ``scale`` (mm per depth unit), the visibility
-    ``tolerance`` of the report, and ``settings`` (what a scene's resume digest covers):
-    the writer's arguments, else the plan's template, else the defaults."""
+    ``tolerance`` of the report (``None``: the recipe plans no visibility levels), and
+    ``settings`` (what a scene's resume digest covers): the writer's arguments, else the
+    plan's recipe (``output``, ``visibility.tolerance``)."""
 
     def __init__(self, plan: RecipePlan, depth_model: str | object | None = None, depth_profile=None,
                  depth_scale_mm: float | None = None):
-        output = plan.template.get("output", {}) or {}
+        output = plan.recipe.output
         if depth_model is None:
-            depth_model = output.get("depth_model", "ideal")
+            depth_model = output.depth_model
         if depth_profile is None:
-            depth_profile = output.get("depth_profile")
+            depth_profile = output.depth_profile
         self.model = get_depth_model(depth_model, depth_profile) if isinstance(depth_model, str) else depth_model
         self.model_name = getattr(self.model, "name", type(self.model).__name__)
-        self.scale = float(depth_scale_mm or output.get("depth_scale_mm") or DEFAULT_DEPTH_SCALE_MM)
-        self.tolerance = float(plan.template.get("visibility", {}).get("tolerance", 0.05))
+        self.scale = float(depth_scale_mm or output.depth_scale_mm)
+        self.tolerance = plan.recipe.visibility_tolerance
         self.depth_profile = (depth_profile if isinstance(depth_profile, (dict, str, type(None)))
                               else str(depth_profile))
         self.settings = {"depth_model": self.model_name, "depth_profile": self.depth_profile,
@@ -435,9 +434,9 @@ def write_benchmark_dataset(
 
     ``raw_root``: where the executor wrote ``raw_frame_dir(raw_root, spec)`` for each
     spec; ``depth_model``: a name of :data:`pipeline.sensors.DEPTH_MODELS` or a model
-    object (default: the template's ``output.depth_model``, else ``ideal``);
+    object (default: the recipe's ``output.depth_model``);
     ``depth_profile``: its sensor profile; ``depth_scale_mm``: mm per depth unit
-    (default template ``output.depth_scale_mm``, else 0.1); ``render_failures``:
+    (default: the recipe's ``output.depth_scale_mm``); ``render_failures``:
     ``[{"key", "reason"}]`` from the executor, copied into the report; ``progress``:
     called as ``progress(scenes_done, scenes_total)``; ``report_title``: the kind of
     dataset named in ``report.md``'s heading. ``finalize=False`` is :func:`write_scenes`
@@ -508,10 +507,10 @@ def _dataset_json(plan: RecipePlan, ws: WriterSettings, scenes: SceneWrites) -> 
     models nobody reviewed and what a re-render needs."""
     reports = scenes.scene_reports.values()
     dataset: dict[str, Any] = {
-        "protocol": plan.metadata.get("protocol"),
+        "protocol": plan.metadata.protocol,
         "format": "bop-scenewise",
         "split": plan.split,
-        "seed": plan.metadata.get("seed"),
+        "seed": plan.metadata.seed,
         "parameters": plan.template,
         "depth": {"model": ws.model_name, "profile": ws.depth_profile, "depth_scale_mm": ws.scale,
                   "sensor_depth_dir": "depth", "ground_truth_depth_dir": "depth_gt"},
@@ -519,18 +518,18 @@ def _dataset_json(plan: RecipePlan, ws: WriterSettings, scenes: SceneWrites) -> 
         "shape_points": {"dir": SHAPE_POINTS_DIR, "n": 2048, "frame": "canonical", "unit": "m"},
         "objects": [{k: o[k] for k in ("catalog_id", "obj_id", "scene_ids", "category", "symmetry", "size", "diameter")}
                     for o in plan.objects],
-        "versions": {"poseforge": __version__, "plan": plan.metadata.get("poseforge_version"),
+        "versions": {"poseforge": __version__, "plan": plan.metadata.poseforge_version,
                      "scene_spec": plan.specs[0].spec_version},
         "software": {**_software(), "renderers": sorted({r for rep in reports for r in rep.get("renderers", [])})},
         # "<backend> <device names>" of the frames (meta render_device), e.g. "OPTIX NVIDIA H100", "CPU AMD EPYC"
         "render_device": sorted({d for rep in reports for d in rep.get("render_devices", [])}),
         # Models whose canonical frame or symmetry nobody reviewed (provenance still auto).
-        "unreviewed_models": {"count": len(plan.metadata.get("unreviewed") or []),
-                              "models": list(plan.metadata.get("unreviewed") or [])},
+        "unreviewed_models": {"count": len(plan.metadata.unreviewed_models),
+                              "models": list(plan.metadata.unreviewed_models)},
         # What `render benchmark --from-dataset` needs to re-render this set elsewhere:
         # template (name, sha256), CLI overrides, seed, selection, assets (sha256 of every
         # source and model file), occluder pools (pipeline.planning.benchmark).
-        "reproduce": plan.metadata.get("reproduce"),
+        "reproduce": plan.metadata.reproduction,
     }
     dataset["versions"].update(_renderer_versions(dataset["software"]["renderers"]))
     return dataset
@@ -541,7 +540,7 @@ def _report(plan: RecipePlan, ws: WriterSettings, scenes: SceneWrites, model_pro
     """The report dict of a written dataset (see :func:`write_benchmark_dataset`)."""
     reps = list(scenes.scene_reports.values())
     report: dict[str, Any] = {
-        "protocol": plan.metadata.get("protocol"),
+        "protocol": plan.metadata.protocol,
         "created_unix": time.time(),
         "scenes": len(plan.scenes()),
         "scenes_complete": sum(1 for r in reps if not r["missing"] and not r["failed"]),
@@ -556,18 +555,19 @@ def _report(plan: RecipePlan, ws: WriterSettings, scenes: SceneWrites, model_pro
         "missing_frames": [k for r in reps for k in r["missing"]],
         "failed_frames": [f for r in reps for f in r["failed"]],
         "render_failures": list(render_failures or []),
-        "unreachable_visibility": list(plan.metadata.get("unreachable", [])),
+        "unreachable_visibility": list(plan.metadata.unreachable),
         "missed_visibility": [m for r in reps for m in r["missed_visibility"]],
-        "depth_overflow_px": sum(r.get("depth_overflow_px", 0) for r in reps),
+        "depth_overflow_px": sum(r["depth_overflow_px"] for r in reps),
         "timing_s": scenes.timings,
         "scene_reports": {str(k): v for k, v in sorted(scenes.scene_reports.items())},
     }
     by_level: dict = {}
     for r in reps:
-        for level, values in r.get("measured_visibility", {}).items():
+        for level, values in r["measured_visibility"].items():
             by_level.setdefault(level, []).extend(values)
     report["visibility_by_level"] = {
         level: {"images": len(v), "mean": float(np.mean(v)), "min": float(np.min(v)), "max": float(np.max(v)),
-                "within_tolerance": int(np.sum(np.abs(np.asarray(v) - float(level)) <= ws.tolerance))}
+                "within_tolerance": None if ws.tolerance is None
+                else int(np.sum(np.abs(np.asarray(v) - float(level)) <= ws.tolerance))}
         for level, v in sorted(by_level.items(), key=lambda kv: -float(kv[0]))}
     return report

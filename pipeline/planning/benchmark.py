@@ -40,6 +40,7 @@ and then calls :func:`pipeline.bop.writer.write_benchmark_dataset`.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +59,7 @@ from .cameras import benchmark_views
 from .lighting import plan_lights
 from .materials import sample_material
 from .occlusion import plan_occluder, target_view
-from .plan import RecipePlan
+from .plan import BenchmarkMetadata, RecipePlan, Selection
 from .recipe import (
     add_sensor_passes,
     camera_intrinsics,
@@ -325,15 +326,14 @@ def plan_benchmark(catalog: Catalog | str | Path, template: Mapping[str, Any] | 
     occluder_ids = sorted({i for o in objects for i in o["occluder_pool"]} - set(target_ids))
     assets = ([asset_entry(catalog, catalog.get(i), "target") for i in target_ids]
               + [asset_entry(catalog, catalog.get(i), "occluder") for i in occluder_ids])
-    metadata = {"protocol": PROTOCOL, "seed": recipe.seed, "catalog": str(catalog.root.resolve()),
-                "poseforge_version": __version__, "n_objects": len(objects), "n_images": len(specs),
-                "n_scenes": len({(s.frame["split"], s.frame["scene_id"]) for s in specs}),
-                "unreachable": unreachable,
-                "selection": {"split": recipe.records.split, "requested": record_ids,
-                              "excluded_by_split": excluded},
-                "unreviewed": [{"catalog_id": o["catalog_id"], "obj_id": o["obj_id"], "fields": o["unreviewed"]}
-                               for o in objects if o["unreviewed"]],
-                "assets": assets}
+    metadata = BenchmarkMetadata(
+        protocol=PROTOCOL, seed=recipe.seed, catalog=str(catalog.root.resolve()), poseforge_version=__version__,
+        n_objects=len(objects), n_images=len(specs),
+        n_scenes=len({(s.frame["split"], s.frame["scene_id"]) for s in specs}), unreachable=unreachable,
+        selection=Selection(recipe.records.split, record_ids, excluded),
+        unreviewed=[{"catalog_id": o["catalog_id"], "obj_id": o["obj_id"], "fields": o["unreviewed"]}
+                    for o in objects if o["unreviewed"]],
+        assets=assets)
     return RecipePlan(specs, camera_plans, objects, tpl, metadata, failures)
 
 
@@ -343,12 +343,26 @@ def reproduction_record(plan: RecipePlan, template_source: dict, cli_overrides: 
 
     ``template_source``: ``{"name", "path", "sha256"}`` of the recipe file the run read;
     ``cli_overrides``: the template keys the command line set (``None`` values dropped).
+    Attach it with :func:`with_reproduction`.
     """
+    md = benchmark_metadata(plan)
     return {"version": 1, "template": template_source,
             "cli_overrides": {k: v for k, v in (cli_overrides or {}).items() if v is not None},
-            "seed": int(plan.template["seed"]), "selection": plan.metadata.get("selection"),
-            "assets": plan.metadata.get("assets", []),
+            "seed": plan.recipe.seed, "selection": md.selection.to_dict(), "assets": md.assets,
             "occluder_pools": {o["catalog_id"]: list(o["occluder_pool"]) for o in plan.objects}}
+
+
+def benchmark_metadata(plan: RecipePlan) -> BenchmarkMetadata:
+    """``plan.metadata`` of a benchmark plan (:class:`InputError` for another kind)."""
+    if not isinstance(plan.metadata, BenchmarkMetadata):
+        raise InputError(f"not a benchmark plan (protocol {plan.metadata.protocol!r})")
+    return plan.metadata
+
+
+def with_reproduction(plan: RecipePlan, record: dict) -> None:
+    """Attach a :func:`reproduction_record` to ``plan`` (its metadata's ``reproduce``,
+    copied into ``dataset.json``)."""
+    plan.metadata = replace(benchmark_metadata(plan), reproduce=record)
 
 
 def _restricted_catalog(dataset_path: Path, catalog: Catalog, assets: list) -> tuple:

@@ -92,7 +92,7 @@ from .physics import (
     settle,
 )
 from .placement import Footprint, cached_stable_poses, footprint, place_on_floor, rest_transform
-from .plan import RecipePlan
+from .plan import DRMetadata, PlacementLog, RecipePlan, Sources
 from .recipe import (
     add_sensor_passes,
     camera_intrinsics,
@@ -740,16 +740,16 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: Map
                             "variant_kind": v["kind"], "variant_params": v["params"]})
         scene_id += n_scenes
     add_sensor_passes(specs, recipe.output)
-    metadata = {"protocol": PROTOCOL, "seed": seed, "catalog": str(catalog.root.resolve()),
-                "poseforge_version": __version__, "n_objects": len({o["base_obj_id"] for o in objects}),
-                "n_target_models": len(objects), "n_images": len(specs),
-                "n_scenes": len({(s.frame["split"], s.frame["scene_id"]) for s in specs}), "unreachable": [],
-                "variant_rejections": rejections, "texture_problems": texture_problems,
-                "distractor_problems": bop_problems, "placement": {"mode": mode, "scenes": placement_log},
-                "sources": {"variants_from": str(variants_from) if variants_from else None,
-                            "distractors_from": str(distractors_from) if distractors_from else None,
-                            "textures_from": str(textures_from) if textures_from else None,
-                            "n_texture_sets": len(textures), "n_bop_distractors": len(bop_pool)}}
+    metadata = DRMetadata(
+        protocol=PROTOCOL, seed=seed, catalog=str(catalog.root.resolve()), poseforge_version=__version__,
+        n_objects=len({o["base_obj_id"] for o in objects}), n_images=len(specs),
+        n_scenes=len({(s.frame["split"], s.frame["scene_id"]) for s in specs}), unreachable=[],
+        n_target_models=len(objects), variant_rejections=rejections, texture_problems=texture_problems,
+        distractor_problems=bop_problems, placement=PlacementLog(mode, placement_log),
+        sources=Sources(variants_from=str(variants_from) if variants_from else None,
+                        distractors_from=str(distractors_from) if distractors_from else None,
+                        textures_from=str(textures_from) if textures_from else None,
+                        n_texture_sets=len(textures), n_bop_distractors=len(bop_pool)))
     return RecipePlan(specs, {}, objects, tpl, metadata, failures)
 
 
