@@ -20,6 +20,7 @@ pose with the image's ``cam_K``. Checks, per GT instance:
 """
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -227,7 +228,10 @@ def _check_recorded_assets(rep: ValidationReport, root: Path, dataset: dict) -> 
     for a in record.get("assets") or []:
         if not isinstance(a, dict) or a.get("role") != "target":
             continue
-        ply = root / "models" / f"obj_{int(a.get('obj_id', 0)):06d}.ply"
+        if not schema.is_num(a.get("obj_id")):
+            rep.error(root / schema.DATASET_FILE, f"recorded asset {a.get('catalog_id')!r} has no obj_id")
+            continue
+        ply = root / "models" / f"obj_{int(a['obj_id']):06d}.ply"
         want = (a.get("files_sha256") or {}).get("model.ply")
         if not ply.is_file():
             rep.error(ply, f"model of recorded asset {a.get('catalog_id')!r} missing")
@@ -313,8 +317,10 @@ def validate_dataset(root: str | Path, split: str | None = None, max_images_per_
             rep.error(ply, e.problem)
             continue
         ext = np.asarray(mesh.extents)
-        want = np.array([info.get(name, 0) for name in schema.MODEL_SIZE_FIELDS], dtype=np.float64)
-        if np.any(np.abs(ext - want) > 0.01 * max(1.0, want.max())):
+        sizes = [info.get(name) for name in schema.MODEL_SIZE_FIELDS]
+        want = np.asarray(sizes, dtype=np.float64) if all(schema.is_num(v) for v in sizes) else None
+        # (a missing or bad size field is reported above, not compared as 0)
+        if want is not None and np.any(np.abs(ext - want) > 0.01 * max(1.0, want.max())):
             rep.error(ply, f"extents {np.round(ext, 2).tolist()} mm disagree with models_info size {want.tolist()}")
         meshes[int(key)] = _CastModel(mesh, RaycastScene([mesh]), np.asarray(mesh.vertices, dtype=np.float64))
 
@@ -394,7 +400,7 @@ def _check_image(checks: _DatasetChecks, sdir: Path, sid: int, im_id: int, entri
     if gt_depth is None:
         return
     gt_depth_mm = gt_depth.astype(np.float64) * depth_scale
-    counts: dict = {}
+    counts: Counter[int] = Counter()
     for k, (gt, info_entry, side_entry) in enumerate(zip(gts, infos, side)):
         iw = f"{where} instance {k}"
         iw_info = f"{sdir}/{schema.SCENE_GT_INFO_FILE} [{im_id}] instance {k}"
@@ -410,7 +416,7 @@ def _check_image(checks: _DatasetChecks, sdir: Path, sid: int, im_id: int, entri
         extra = schema.SidecarInstance.from_entry(side_entry)
         stats.instances += 1
         if float(info.visib_fract) >= TARGET_VISIB_MIN:  # BOP19 targets
-            counts[obj_id] = counts.get(obj_id, 0) + 1
+            counts[obj_id] += 1
         if extra.obj_id != obj_id:
             rep.error(iw_side, f"obj_id {extra.obj_id} != scene_gt {obj_id}")
         if abs(extra.visib_fract_measured - info.visib_fract) > 1e-6:

@@ -167,9 +167,12 @@ def render_frame(worker: WorkerProcess, job: FrameJob) -> FrameResult:
                            start_failed=isinstance(e, WorkerStartError),
                            unusable_renderer=isinstance(e, UnusableRenderer), seconds=time.perf_counter() - t0)
     result = FrameResult(job.key, bool(answer.get("ok")), error=answer.get("error"), meta=answer.get("meta") or {},
-                         rss_mb=float(answer.get("rss_mb") or 0.0), peak_rss_mb=float(answer.get("peak_rss_mb") or 0.0),
-                         seconds=time.perf_counter() - t0,
-                         served=worker.served)
+                         seconds=time.perf_counter() - t0, served=worker.served)
+    # an error answer reports no peak RSS: the result keeps its 0.0 (not reported) then
+    if "rss_mb" in answer:
+        result.rss_mb = float(answer["rss_mb"])
+    if "peak_rss_mb" in answer:
+        result.peak_rss_mb = float(answer["peak_rss_mb"])
     if result.ok and not (tmp / META_FILE).is_file():
         result.ok, result.error = False, "worker answered ok but wrote no meta.json"
     if result.ok:
@@ -348,13 +351,13 @@ def _drive(runner: Backend, jobs: list[FrameJob], retries: int, summary: RenderS
             raise PoseforgeError(f"{result.error} — stopping after {start_failures} failed starts")
         if result.ok:
             summary.rendered += 1
+            t = result.meta["timings"]  # the executor's meta.json always has them (pipeline.raw_frame)
             for k in summary.seconds:
-                summary.seconds[k] += float(result.meta.get("timings", {}).get(k, 0.0))
+                summary.seconds[k] += float(t[k])
             summary.rss.append((result.worker, result.served, result.rss_mb))
             summary.peak_rss_mb = max(summary.peak_rss_mb, result.peak_rss_mb)
-            t = result.meta.get("timings", {})
-            summary.frames.append(FrameTiming(job.key, result.worker, round(result.seconds, 6), build=t.get("build", 0.0),
-                                              render=t.get("render", 0.0), write=t.get("write", 0.0)))
+            summary.frames.append(FrameTiming(job.key, result.worker, round(result.seconds, 6), build=t["build"],
+                                              render=t["render"], write=t["write"]))
         elif job.attempt < retries:
             summary.retried += 1
             runner.submit(FrameJob(job.spec, job.key, job.frame_dir, job.tmp_root, job.attempt + 1))

@@ -121,9 +121,9 @@ class SceneWriterPool:
             return
         with self._lock:
             self.written.append((sid, round(time.perf_counter() - self.t0, 3)))
-            self.seconds += float(rep.get("seconds", 0.0))
+            self.seconds += float(rep["seconds"])  # _write_scene_task's; timing_s: SceneWrites' keys
             for k in TIMING_KEYS:
-                self.timing_s[k] += rep.get("timing_s", {}).get(k, 0)
+                self.timing_s[k] += rep["timing_s"][k]
 
     def join(self) -> OverlapReport:
         """Wait for every queued scene; what was written meanwhile."""

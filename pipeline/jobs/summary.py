@@ -121,7 +121,7 @@ def merge_render_summaries(parts: list[RenderSummary]) -> RenderSummary:
         out.rss += p.rss
         out.frames += p.frames
         for k, v in p.seconds.items():
-            out.seconds[k] = out.seconds.get(k, 0.0) + v
+            out.seconds[k] += v  # every summary has the executor's build / render / write
         if p.rendered or p is parts[0]:
             out.device, out.workers = p.device, p.workers
         out.warnings += [w for w in p.warnings if w not in out.warnings]

@@ -294,6 +294,7 @@ def plan_benchmark(catalog: Catalog | str | Path, template: Mapping[str, Any] | 
     be loaded is recorded in ``plan.failures`` and the others are planned.
     Deterministic: the same catalog, template and seed give the same plan.
     """
+    tpl, recipe = resolve_template(BenchmarkRecipe, DEFAULT_TEMPLATE, template, overrides, source)
     if not isinstance(catalog, Catalog):
         catalog = Catalog.load(catalog)
     if not catalog.root.is_absolute():
@@ -301,7 +302,6 @@ def plan_benchmark(catalog: Catalog | str | Path, template: Mapping[str, Any] | 
         resolved = Catalog(catalog.root.resolve())
         resolved.records = catalog.records
         catalog = resolved
-    tpl, recipe = resolve_template(BenchmarkRecipe, DEFAULT_TEMPLATE, template, overrides, source)
     records, excluded = select_records(catalog, recipe.records.split, record_ids)
     if recipe.records.require_reviewed:
         check_reviewed(catalog, records)

@@ -686,9 +686,9 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: Map
     planned; rejected external variants, unusable texture sets / BOP models and scenes
     whose physics check failed are listed in ``plan.metadata``.
     """
+    tpl, recipe = resolve_template(DRRecipe, DEFAULT_TEMPLATE, template, overrides)
     if not isinstance(catalog, Catalog):
         catalog = Catalog.load(catalog)
-    tpl, recipe = resolve_template(DRRecipe, DEFAULT_TEMPLATE, template, overrides)
     models_dir = Path(models_dir)
     state_dir = Path(state_dir) if state_dir else models_dir.parent / ".poseforge"
     K, width, height = camera_intrinsics(recipe.camera)
