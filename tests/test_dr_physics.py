@@ -21,7 +21,7 @@ from dr_fixtures import make_dr_catalog
 from heldout_meshes import pybullet_data_path
 from scipy.spatial import ConvexHull
 
-from pipeline.planning.dr import plan_dr
+from pipeline.planning.dr import dr_recipe, plan_dr
 from pipeline.planning.physics import (
     MAX_PARTS,
     SLAB_HALF_M,
@@ -253,7 +253,7 @@ def test_flat_and_messy_meshes_drop_and_rest():
     for m, T in zip(meshes, Ts, strict=True):
         assert np.isfinite(T).all() and trimesh.transform_points(m.vertices, T)[:, 1].min() > 0
     for m in meshes:  # trimesh's resting analysis loops forever on a flat hull or a centre of mass outside it
-        Ts, probs = stable_poses(m)
+        Ts, probs = stable_poses(m, dr_recipe().targets.min_pose_probability)
         assert np.isfinite(Ts).all() and probs.sum() == pytest.approx(1.0)
 
 

@@ -1,19 +1,29 @@
 """The ObjaversePose camera ring: uniform candidates, kept views in the band, spread,
 distance from the fill share, deterministic."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy import stats
 
+from pipeline.planning.benchmark import benchmark_recipe
 from pipeline.planning.cameras import benchmark_views, camera_distance
 from pipeline.sampling import farthest_point_indices
 
 K = np.array([[500.0, 0.0, 319.5], [0.0, 500.0, 239.5], [0.0, 0.0, 1.0]])
 SIZE = np.array([0.12, 0.08, 0.05])
+#: The shipped ring (500 candidates, 20 views in 15°–75°, fill 0.6), without its minimum
+#: camera distance (the fill alone sets the distance here; see the last test).
+RING = replace(benchmark_recipe().views, min_distance_m=0.0)
+
+
+def test_the_shipped_ring():
+    assert (RING.n_candidates, RING.n_views, RING.elevation_band, RING.fill) == (500, 20, (15.0, 75.0), 0.6)
 
 
 @pytest.fixture(scope="module")
 def plan():
-    return benchmark_views(SIZE, 0.15, K, 640, 480, seed=3)
+    return benchmark_views(SIZE, 0.15, K, 640, 480, RING, seed=3)
 
 
 def test_candidates_uniform_by_area_over_the_upper_hemisphere(plan):
@@ -79,13 +89,14 @@ def test_distance_makes_the_bounding_sphere_fill_the_share(plan):
 
 
 def test_deterministic_from_the_seed_and_configurable():
-    a = benchmark_views(SIZE, 0.15, K, 640, 480, seed=5)
-    b = benchmark_views(SIZE, 0.15, K, 640, 480, seed=5)
-    c = benchmark_views(SIZE, 0.15, K, 640, 480, seed=6)
+    a = benchmark_views(SIZE, 0.15, K, 640, 480, RING, seed=5)
+    b = benchmark_views(SIZE, 0.15, K, 640, 480, RING, seed=5)
+    c = benchmark_views(SIZE, 0.15, K, 640, 480, RING, seed=6)
     np.testing.assert_array_equal(a["directions"], b["directions"])
     np.testing.assert_array_equal(a["kept_indices"], b["kept_indices"])
     assert not np.array_equal(a["kept_indices"], c["kept_indices"])
-    narrow = benchmark_views(SIZE, 0.15, K, 640, 480, n_candidates=200, n_views=7, elevation_band=(30, 45), seed=5)
+    narrow = benchmark_views(SIZE, 0.15, K, 640, 480, replace(RING, n_candidates=200, n_views=7, elevation_band=(30, 45)),
+                             seed=5)
     assert narrow["directions"].shape == (200, 3) and len(narrow["kept_indices"]) == 7
     e = narrow["elevation_deg"][narrow["kept_indices"]]
     assert e.min() >= 30 and e.max() <= 45
@@ -99,12 +110,13 @@ def test_farthest_point_indices_on_a_line():
 def test_minimum_distance_keeps_cameras_in_the_sensor_range():
     K = np.array([[554.3, 0, 319.5], [0, 554.3, 239.5], [0, 0, 1]])
     size = np.array([0.066, 0.12, 0.066])  # a can: the fill alone puts cameras ~0.30 m away
-    near = benchmark_views(size, 0.14, K, 640, 480, n_candidates=100, n_views=5)
+    small = replace(RING, n_candidates=100, n_views=5)
+    near = benchmark_views(size, 0.14, K, 640, 480, small, seed=0)
     assert near["distance_m"] < 0.35
-    far = benchmark_views(size, 0.14, K, 640, 480, n_candidates=100, n_views=5, min_distance_m=0.5)
+    far = benchmark_views(size, 0.14, K, 640, 480, replace(small, min_distance_m=0.5), seed=0)
     assert far["distance_m"] == 0.5 and far["min_distance_m"] == 0.5
     np.testing.assert_allclose(np.linalg.norm(far["T_object_cam"][:, :3, 3], axis=1), 0.5)
     np.testing.assert_array_equal(far["kept_indices"], near["kept_indices"])  # only the distance changes
     # A large object is unaffected: its fill distance is already beyond the minimum.
-    big = benchmark_views(size * 10, 1.4, K, 640, 480, n_candidates=100, n_views=5, min_distance_m=0.5)
+    big = benchmark_views(size * 10, 1.4, K, 640, 480, replace(small, min_distance_m=0.5), seed=0)
     assert big["distance_m"] == pytest.approx(camera_distance(np.linalg.norm(size * 10) / 2, K, 640, 480, 0.6))

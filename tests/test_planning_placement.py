@@ -5,15 +5,18 @@ import math
 
 import numpy as np
 
+from pipeline.planning.dr import dr_recipe
 from pipeline.planning.physics import SettleResult
 from pipeline.planning.placement import FloorPlacement, Footprint, place_on_floor
+
+TRIES = dr_recipe().placement.max_attempts  # the DR recipe's positions per object
 
 
 def test_place_on_floor_keeps_every_circle_clear():
     fps = [Footprint(0.05, 0.1), Footprint(0.08, 0.2), Footprint(0.03, 0.05), Footprint(0.06, 0.1)]
     fixed = [(0.0, 0.0, 0.1)]
     gap = 0.01
-    out = place_on_floor(fps, np.random.default_rng(3), gap, 0.2, fixed=fixed)
+    out = place_on_floor(fps, np.random.default_rng(3), gap, 0.2, TRIES, fixed=fixed)
     assert isinstance(out, FloorPlacement) and out.xz.shape == (4, 2) and out.yaw.shape == (4,)
     xz, yaw, area = out  # still unpacks as the (xz, yaw, radius) tuple
     circles = [*fixed, *((float(x), float(z), f.radius) for (x, z), f in zip(xz, fps, strict=True))]
@@ -29,7 +32,7 @@ def test_place_on_floor_grows_the_disc_only_when_needed():
     # ten 5 cm circles cannot fit a 6 cm disc: it grows; one fits without growing
     crowded = place_on_floor([Footprint(0.05, 0.1)] * 10, np.random.default_rng(0), 0.0, 0.06, max_attempts=20)
     assert crowded.area_radius > 0.06
-    alone = place_on_floor([Footprint(0.05, 0.1)], np.random.default_rng(0), 0.0, 0.06)
+    alone = place_on_floor([Footprint(0.05, 0.1)], np.random.default_rng(0), 0.0, 0.06, TRIES)
     assert alone.area_radius == 0.06
 
 

@@ -110,12 +110,8 @@ def object_views(recipe: BenchmarkRecipe, size, diameter: float, obj_id: int) ->
     ``derive_rng(seed, obj_id, 0)``; ``size (3,)`` m canonical box, ``diameter`` m. What
     :func:`plan_object` renders and the review UI previews."""
     K, width, height = camera_intrinsics(recipe.camera)
-    views = recipe.views
-    return benchmark_views(np.asarray(size, dtype=np.float64), diameter, K, width, height,
-                           n_candidates=views.n_candidates, n_views=views.n_views,
-                           elevation_band=views.elevation_band, fill=views.fill,
-                           seed=int(derive_rng(recipe.seed, obj_id, 0).integers(2**31)),
-                           min_distance_m=views.min_distance_m)
+    return benchmark_views(np.asarray(size, dtype=np.float64), diameter, K, width, height, recipe.views,
+                           seed=int(derive_rng(recipe.seed, obj_id, 0).integers(2**31)))
 
 
 def unreviewed_fields(rec: CatalogRecord) -> list:
@@ -239,7 +235,7 @@ def plan_object(catalog: Catalog, rec: CatalogRecord, recipe: BenchmarkRecipe, s
     return specs, cams, list(range(scene_id_start, scene_id_start + n_scenes)), [e[0] for e in pool]
 
 
-def select_records(catalog: Catalog, split: str = "test", record_ids: list | None = None) -> tuple:
+def select_records(catalog: Catalog, split: str, record_ids: list | None = None) -> tuple:
     """The records a benchmark renders: ``(records, excluded)``.
 
     ``split``: one of :data:`RECORD_SPLITS` (a record's ``split`` field; ``all`` keeps

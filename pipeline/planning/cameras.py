@@ -16,6 +16,7 @@ import numpy as np
 
 from ..frames import look_at_opencv
 from ..sampling import farthest_point_indices
+from .recipe_schema import BenchmarkViews
 
 
 # Transcendental functions go through ``math`` element by element: numpy's SIMD loops
@@ -52,24 +53,15 @@ def camera_distance(radius_m: float, K: np.ndarray, width: int, height: int, fil
     return float(radius_m / math.sin(math.atan(tan_half)))
 
 
-def benchmark_views(
-    record_size_m,
-    diameter_m: float,
-    K,
-    width: int,
-    height: int,
-    n_candidates: int = 500,
-    n_views: int = 20,
-    elevation_band=(15.0, 75.0),
-    fill: float = 0.6,
-    seed: int = 0,
-    min_distance_m: float = 0.0,
-) -> dict:
+def benchmark_views(record_size_m, diameter_m: float, K, width: int, height: int, views: BenchmarkViews,
+                    seed: int) -> dict:
     """Camera plan of one object (canonical frame, metres, OpenCV camera axes).
 
     ``record_size_m``: ``(3,)`` canonical extents; ``diameter_m``: model diameter (kept
     for the record; the bounding-sphere radius ``|size| / 2`` sets the distance, as it
-    bounds every point of a box-centred model). ``K``: ``(3, 3)``.
+    bounds every point of a box-centred model). ``K``: ``(3, 3)``; ``views``: the
+    recipe's ``views`` (``n_candidates``, ``n_views``, ``elevation_band``, ``fill``,
+    ``min_distance_m``); ``seed``: of the candidate draw.
 
     Returns a dict (numpy arrays; :func:`pipeline.io_utils.write_json` serializes it)::
 
@@ -83,16 +75,17 @@ def benchmark_views(
         T_object_cam        (n_views, 4, 4)    camera → canonical frame (OpenCV axes)
         distance_m, radius_m, fill, elevation_band, seed, K, width, height, diameter_m
 
-    ``min_distance_m``: cameras never come nearer (a depth sensor's minimum range; the
-    object then fills less than ``fill``).
+    ``views.min_distance_m``: cameras never come nearer (a depth sensor's minimum range;
+    the object then fills less than ``fill``).
 
     Fewer than ``n_views`` are kept only when fewer candidates are eligible.
     """
+    n_candidates, n_views, fill, min_distance_m = views.n_candidates, views.n_views, views.fill, views.min_distance_m
     size = np.asarray(record_size_m, dtype=np.float64).reshape(3)
     rng = np.random.default_rng(seed)
     directions = hemisphere_directions(int(n_candidates), rng)
     elev = elevation_deg(directions)
-    lo, hi = float(elevation_band[0]), float(elevation_band[1])
+    lo, hi = views.elevation_band
     eligible = (elev >= lo) & (elev <= hi)
     eligible_idx = np.flatnonzero(eligible)
     kept = np.zeros(0, dtype=np.int64)

@@ -581,7 +581,7 @@ def scene_specs(ctx: ObjectContext, layout: dict, scene_index: int, scene_id: in
 
 
 def _select_visible_views(objects: list, meshes: list, T_world_cams: np.ndarray, K, width: int, height: int,
-                          n_views: int, min_visib: float, downscale: int = 8) -> tuple:
+                          n_views: int, min_visib: float, downscale: int) -> tuple:
     """Pick ``n_views`` of the candidate cameras ``T_world_cams (m, 4, 4)`` in draw order,
     those where every target is at least ``min_visib`` visible first (then the best of
     the rest): the visible fraction of each target from Embree ray casts at

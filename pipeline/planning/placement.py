@@ -25,13 +25,14 @@ from ..symmetry import axis_rotation
 Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
 
 
-def stable_poses(mesh: trimesh.Trimesh, min_probability: float = 0.05, max_poses: int = 8) -> tuple:
+def stable_poses(mesh: trimesh.Trimesh, min_probability: float, max_poses: int = 8) -> tuple:
     """Resting poses of ``mesh`` on the floor y = 0.
 
     Returns ``(T (k, 4, 4), prob (k,))``: ``T`` maps the mesh frame to a world frame
     (y up) in which the mesh's lowest point is at y = 0 and its footprint centre (the
     centre of its xz bounds) at x = z = 0; ``prob`` sums to 1. Poses less likely than
-    ``min_probability`` are dropped (at least the most likely one is kept).
+    ``min_probability`` (the DR recipe's ``targets.min_pose_probability``) are dropped (at
+    least the most likely one is kept; at most ``max_poses`` are).
     """
     centre = _rest_centre(mesh)
     try:
@@ -80,7 +81,7 @@ def _rest_centre(mesh: trimesh.Trimesh) -> np.ndarray | None:
 _POSE_CACHE: dict = {}
 
 
-def cached_stable_poses(key: str, mesh_fn, min_probability: float = 0.05) -> tuple:
+def cached_stable_poses(key: str, mesh_fn, min_probability: float) -> tuple:
     """:func:`stable_poses` of the mesh ``mesh_fn()`` memoised under ``key`` (a model
     path): every scene of a run reuses one analysis per model."""
     k = (key, float(min_probability))
@@ -114,12 +115,12 @@ class FloorPlacement(NamedTuple):
 
 
 def place_on_floor(footprints: Sequence[Footprint], rng: np.random.Generator, gap: float, area_radius: float,
-                   max_attempts: int = 200, grow: float = 1.1,
+                   max_attempts: int, grow: float = 1.1,
                    fixed: Sequence[tuple[float, float, float]] = ()) -> FloorPlacement:
     """Positions ``(n, 2)`` (x, z) m and yaws ``(n,)`` rad for ``footprints``, in order.
 
     Each item goes uniformly by area into the disc of radius ``area_radius``, retried up
-    to ``max_attempts`` times until its circle clears every earlier one (and the
+    to ``max_attempts`` times (the DR recipe's ``placement.max_attempts``) until its circle clears every earlier one (and the
     ``fixed`` circles ``[(x, z, r)]``) by ``gap``; after each failed round the disc grows
     by ``grow``. Returns :class:`FloorPlacement` ``(xz, yaw, final_area_radius)``.
     """
