@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..raycast import RaycastScene
+from ..frames import invert_transform
+from ..raycast import RaycastScene, projected_bbox
 from ..scene_spec import SceneSpec
 from ..spec_geometry import object_mesh, raycast_scene_for_spec
 
@@ -45,8 +46,26 @@ class SpecRaycaster:
         alone = {}
         if amodal:
             for obj in spec.targets:
-                alone[int(obj.instance_id)] = self._target_alone(obj).render(K, T, w, h).depth.astype(np.float32)
+                scene = self._target_alone(obj)
+                roi = _roi_of(scene, K, T, w, h)
+                d = np.zeros((h, w)) if roi is None else scene.render(K, T, w, h, roi=roi).depth
+                alone[int(obj.instance_id)] = d.astype(np.float32)
         return depth, instance, alone
+
+
+def _roi_of(scene: RaycastScene, K: np.ndarray, T_world_cam: np.ndarray, w: int, h: int):
+    """The pixel box ``(x0, y0, x1, y1)`` outside which no ray can meet ``scene`` (the
+    projection of its parts' bounding boxes, :func:`~pipeline.raycast.projected_bbox`;
+    the whole image when a box reaches behind the camera), or ``None`` when it lies behind
+    it: rays elsewhere hit nothing, so casting only these gives the same image."""
+    if len(scene.part_bounds) == 0:
+        return None
+    corners = np.stack(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij"), -1).reshape(8, 3)
+    pts = np.concatenate([
+        scene.part_bounds[k][corners, np.arange(3)] @ scene.part_transforms[k][:3, :3].T + scene.part_transforms[k][:3, 3]
+        for k in range(len(scene.part_bounds))])
+    T_cam_world = invert_transform(np.asarray(T_world_cam, dtype=np.float64))
+    return projected_bbox(K, T_cam_world[:3, :3], T_cam_world[:3, 3], pts, w, h)
 
 
 def raycast_ground_truth(spec: SceneSpec, amodal: bool = True) -> tuple:
