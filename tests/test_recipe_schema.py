@@ -18,6 +18,7 @@ from pipeline.planning.benchmark import DEFAULT_TEMPLATE as BENCHMARK_YAML
 from pipeline.planning.benchmark import benchmark_recipe, load_template, plan_benchmark
 from pipeline.planning.dr import DEFAULT_TEMPLATE as DR_YAML
 from pipeline.planning.dr import dr_recipe, load_dr_template
+from pipeline.planning.recipe import recipe_of
 from pipeline.planning.recipe_schema import BenchmarkRecipe, DRRecipe, RecipeSource, parse_recipe
 
 REPO = Path(__file__).resolve().parents[1]
@@ -122,6 +123,14 @@ def test_a_recorded_template_names_its_dataset(tmp_path):
     assert str(e.value) == f"{tmp_path / 'dataset.json'}: parameters.seed: expected an integer, got 'zero'"
     with pytest.raises(InputError, match="protocol: expected one of objaversepose-benchmark"):
         parse_recipe({**bad, "protocol": "onepose-dr"}, kind=BenchmarkRecipe)
+
+
+def test_a_recorded_template_of_an_older_poseforge_types_over_the_shipped_one():
+    old = load_template()
+    del old["records"]  # plans written before the records section
+    assert recipe_of(old).records == benchmark_recipe().records
+    with pytest.raises(InputError, match="protocol: expected one of"):
+        recipe_of({**old, "protocol": "bop-challenge"})
 
 
 # --- numeric .get fallbacks ----------------------------------------------------------------

@@ -52,7 +52,6 @@ from ..assets.catalog import Catalog, CatalogRecord
 from ..errors import InputError
 from ..frames import make_transform
 from ..io_utils import read_json, sha256_file
-from ..resources import data_file
 from ..scene_spec import CameraSpec, MaterialSpec, ObjectSpec, RenderSpec, SceneSpec, SurfaceSpec
 from ..spec_geometry import load_canonical_mesh
 from .cameras import benchmark_views
@@ -71,12 +70,13 @@ from .recipe_schema import (
     BENCHMARK_PROTOCOL,
     MAX_IMAGES_PER_SCENE,
     RECORD_SPLITS,
+    SHIPPED_TEMPLATES,
     BenchmarkRecipe,
     RecipeSource,
 )
 
 PROTOCOL = BENCHMARK_PROTOCOL
-DEFAULT_TEMPLATE = data_file("scene_templates/benchmark.yaml")
+DEFAULT_TEMPLATE = SHIPPED_TEMPLATES[BENCHMARK_PROTOCOL]
 TARGET_INSTANCE = 1
 OCCLUDER_INSTANCE = 2
 #: Provenance fields a person must have reviewed (value other than ``auto``) for a model

@@ -76,7 +76,6 @@ from ..assets.variants import (
 )
 from ..errors import InputError
 from ..frames import look_at_opencv
-from ..resources import data_file
 from ..scene_spec import CameraSpec, MaterialSpec, ObjectSpec, RenderSpec, SceneSpec, SurfaceSpec
 from ..spec_geometry import load_canonical_mesh, primitive_mesh
 from .cameras import camera_distance
@@ -100,10 +99,10 @@ from .recipe import (
     load_template_file,
     resolve_template,
 )
-from .recipe_schema import DR_PROTOCOL, DRRecipe, DRViews, PlacementSettings
+from .recipe_schema import DR_PROTOCOL, SHIPPED_TEMPLATES, DRRecipe, DRViews, PlacementSettings
 
 PROTOCOL = DR_PROTOCOL
-DEFAULT_TEMPLATE = data_file("scene_templates/dr.yaml")
+DEFAULT_TEMPLATE = SHIPPED_TEMPLATES[DR_PROTOCOL]
 #: Subdirectory of the dataset holding every target's textured GLB and coloured PLY.
 TEXTURED_MODELS_DIR = "models_textured"
 

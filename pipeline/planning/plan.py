@@ -17,7 +17,8 @@ from typing import Any
 from ..errors import InputError
 from ..io_utils import read_json, write_json
 from ..scene_spec import SceneSpec
-from .recipe_schema import BENCHMARK_PROTOCOL, DR_PROTOCOL, Recipe, parse_recipe
+from .recipe import recipe_of
+from .recipe_schema import BENCHMARK_PROTOCOL, DR_PROTOCOL, Recipe
 
 PLAN_VERSION = 1
 
@@ -202,8 +203,9 @@ class RecipePlan:
 
     @cached_property
     def recipe(self) -> Recipe:
-        """:attr:`template` typed (:func:`.recipe_schema.parse_recipe`, by its ``protocol``)."""
-        return parse_recipe(self.template)
+        """:attr:`template` typed, by its ``protocol`` (:func:`.recipe.recipe_of`: keys a plan
+        of an older poseforge lacks are the shipped template's)."""
+        return recipe_of(self.template)
 
     @property
     def split(self) -> str:

@@ -22,7 +22,15 @@ import numpy as np
 import yaml
 
 from ..errors import InputError
-from .recipe_schema import CameraSettings, OutputSettings, Recipe, RecipeSource, parse_recipe
+from .recipe_schema import (
+    RECIPES,
+    SHIPPED_TEMPLATES,
+    CameraSettings,
+    OutputSettings,
+    Recipe,
+    RecipeSource,
+    parse_recipe,
+)
 
 R = TypeVar("R", bound=Recipe)
 
@@ -118,6 +126,16 @@ def resolve_template(kind: type[R], shipped: str | Path, template: Mapping[str, 
     resolved = apply_overrides(base, overrides)
     recipe = parse_recipe(resolved, RecipeSource(source.path, source.prefix, overridden_keys(overrides)), kind)
     return resolved, recipe
+
+
+def recipe_of(template: Mapping[str, Any], source: RecipeSource | None = None) -> Recipe:
+    """The typed recipe of a recorded ``template`` (a plan's, any subset of the shipped
+    keys), by its ``protocol``: :func:`resolve_template` over that protocol's shipped
+    template."""
+    protocol = str(template.get("protocol"))
+    if protocol not in RECIPES:
+        raise (source or RecipeSource()).error("protocol", f"expected one of {', '.join(RECIPES)}, got {protocol!r}")
+    return resolve_template(RECIPES[protocol], SHIPPED_TEMPLATES[protocol], template, None, source)[1]
 
 
 def camera_intrinsics(cam: CameraSettings) -> tuple:

@@ -25,12 +25,16 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from ..errors import InputError
+from ..resources import data_file
 from ..scene_spec import KNOWN_PASSES
 from ..sensors import DEPTH_MODELS
 from .materials import PRESET_NAMES
 
 BENCHMARK_PROTOCOL = "objaversepose-benchmark"
 DR_PROTOCOL = "onepose-dr"
+#: The shipped template of each protocol: the one source of its recipe values.
+SHIPPED_TEMPLATES = {BENCHMARK_PROTOCOL: data_file("scene_templates/benchmark.yaml"),
+                     DR_PROTOCOL: data_file("scene_templates/dr.yaml")}
 #: BOP's largest scene: a recipe starts another scene id past this many images.
 MAX_IMAGES_PER_SCENE = 1000
 #: Catalog splits ``records.split`` may name: the held-out ``test`` records (the
