@@ -195,3 +195,25 @@ def test_a_failed_view_leaves_no_half_built_scene(workers, glb, tmp_path):
     assert after[0]["scene_reused"] is False
     _render_all(workers[("cycles", "scratch")], [_view(2, glb=glb)], tmp_path / "scratch")
     assert _files(tmp_path / "after" / "0") == _files(tmp_path / "scratch" / "0")
+
+
+@pytest.mark.blender
+def test_ir_views_on_a_kept_scene_equal_scratch_builds(workers, glb, tmp_path):
+    """The IR pair adds and removes its projector and cameras around a kept scene: the
+    next views (RGB, ground truth, IR) still equal scratch builds."""
+    from pipeline.sensors import get_depth_model
+
+    model = get_depth_model("active-stereo", ir_scale=0.125, samples=1, pattern_dir=tmp_path / "pattern")
+    specs = []
+    for i in range(3):
+        spec = SceneSpec.from_dict(_view(i, glb=glb))
+        spec.ir = model.ir_spec(spec)
+        spec.passes.append("ir")
+        specs.append(spec.to_dict())
+    reuse = _render_all(workers[("cycles", "reuse")], specs, tmp_path / "reuse")
+    _render_all(workers[("cycles", "scratch")], specs, tmp_path / "scratch")
+    assert [m["scene_reused"] for m in reuse[1:]] == [True, True]
+    for i in range(3):
+        a, b = _files(tmp_path / "reuse" / f"{i}"), _files(tmp_path / "scratch" / f"{i}")
+        assert {"ir_left.png", "ir_right.png", "rgb.png", "gt.exr"} <= set(a)
+        assert a == b, f"view {i}: {[k for k in a if a[k] != b[k]]} differ"
