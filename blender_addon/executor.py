@@ -49,13 +49,14 @@ import numpy as np
 from pipeline import frames
 from pipeline.io_utils import atomic_path, write_json
 from pipeline.raw_frame import META_FILE, read_exr_channels, write_exr_channels
+from pipeline.raycast import projected_bbox
 from pipeline.scene_spec import SceneSpec, static_content_key
 from pipeline.spec_geometry import primitive_mesh, support_mesh
 
 from .catalog_import import import_joined_mesh
 from .device import configure_device, use_cpu_for_ground_truth, use_render_device
 from .materials import PROP_PROJECTED_UVS, add_projected_uvs, build_material
-from .scene_utils import blender_matrix, camera_from_K, ram_dir
+from .scene_utils import blender_matrix, camera_from_K, ram_dir, render_border
 
 #: Catalog models kept imported per worker (least recently used ones are dropped): plans
 #: render one object's views in a row, so a few models cover the occluder pool too.
@@ -325,6 +326,7 @@ class Executor:
         sc.cycles.max_bounces = int(r.max_bounces)
         sc.cycles.pixel_filter_type = "BLACKMAN_HARRIS"
         sc.cycles.filter_width = 1.5
+        sc.render.use_border = False
         sc.cycles.use_denoising = bool(r.denoiser)
         if r.denoiser:
             # OIDN: the only CPU denoiser (checked above); on the GPU where Cycles offers it
@@ -358,6 +360,7 @@ class Executor:
         sc.cycles.max_bounces = 0
         sc.cycles.pixel_filter_type = "BOX"
         sc.cycles.filter_width = 0.01
+        sc.render.use_border = False
         sc.cycles.use_denoising = False
 
     def _render_gt(self, tmp_dir: Path):
@@ -375,10 +378,24 @@ class Executor:
             if obj.type == "MESH":
                 obj.visible_camera = obj in visible_objects
 
+    @staticmethod
+    def _projected_box(objs, cam):
+        """Pixel box ``(x0, y0, x1, y1)`` holding the image of ``objs`` (their bounding
+        boxes projected, 2 px margin; the whole image when a box reaches behind the
+        camera), ``None`` when they are behind it (:func:`pipeline.raycast.projected_bbox`):
+        an amodal pass renders that box alone, the rest of its image would stay empty."""
+        corners = [np.asarray(obj.matrix_world, dtype=np.float64) @ np.append(np.asarray(c, dtype=np.float64), 1.0)
+                   for obj in objs for c in obj.bound_box]
+        pts = frames.blender_to_gltf_points(np.asarray(corners)[:, :3])
+        T_cam_world = frames.invert_transform(np.asarray(cam.T_world_cam, dtype=np.float64))
+        return projected_bbox(np.asarray(cam.K, dtype=np.float64), T_cam_world[:3, :3], T_cam_world[:3, 3], pts,
+                              int(cam.width), int(cam.height))
+
     def _write_cycles_gt(self, spec, passes, out: Path, render_passes: dict) -> float:
         """Ground truth by 1-spp Cycles renders on the CPU: ``gt.exr`` (depth + ids) and one
-        ``amodal/<inst>.exr`` per target (rendered alone). Returns the seconds spent
-        reading passes back and writing files (render calls go into ``render_passes``)."""
+        ``amodal/<inst>.exr`` per target (rendered alone, within its projected box: the
+        same pixels as a full render). Returns the seconds spent reading passes back and
+        writing files (render calls go into ``render_passes``)."""
         t_write = 0.0
         with tempfile.TemporaryDirectory(prefix="pf_gt_", dir=ram_dir()) as tmp:
             tmp = Path(tmp)
@@ -391,11 +408,19 @@ class Executor:
             if "amodal" in passes:
                 render_passes["amodal"] = 0.0
                 t0 = time.perf_counter()
+                cam = spec.camera
                 for o in spec.targets:
-                    self._set_camera_visibility(set(self.instances[int(o.instance_id)]))
-                    depth, _, t = self._render_gt(tmp)
-                    render_passes["amodal"] += t
+                    alone = self.instances[int(o.instance_id)]
+                    self._set_camera_visibility(set(alone))
+                    roi = self._projected_box(alone, cam)
+                    if roi is not None and roi[0] < roi[2] and roi[1] < roi[3]:
+                        render_border(self.scene.render, roi, cam.width, cam.height)
+                        depth, _, t = self._render_gt(tmp)
+                        render_passes["amodal"] += t
+                    else:  # nowhere in the image: nothing to render
+                        depth = np.zeros((int(cam.height), int(cam.width)), dtype=np.float32)
                     write_exr_channels(out / "amodal" / f"{int(o.instance_id)}.exr", {"depth": depth})
+                render_border(self.scene.render, None, cam.width, cam.height)
                 self._set_camera_visibility(set(self.scene_coll.objects))
                 t_write += time.perf_counter() - t0 - render_passes["amodal"]
         return t_write

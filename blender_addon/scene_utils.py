@@ -36,3 +36,19 @@ def ram_dir() -> "str | None":
     """A RAM-backed folder for passes read back at once (``/dev/shm`` where present,
     else ``None``: the system's temporary folder)."""
     return "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
+
+
+def render_border(render, roi, width: int, height: int) -> None:
+    """Limit the next renders to the pixel box ``roi = (x0, y0, x1, y1)`` (exclusive
+    upper bounds, row 0 at the top; :func:`pipeline.raycast.projected_bbox`) of a
+    ``width`` x ``height`` image, or to the whole image for ``None``. The image keeps its
+    size (no crop): pixels outside the box stay empty, those inside are rendered exactly
+    as in a full render."""
+    if roi is None:
+        render.use_border = False
+        return
+    x0, y0, x1, y1 = roi
+    render.use_border, render.use_crop_to_border = True, False
+    # Blender's border is in fractions of the image, y from the bottom
+    render.border_min_x, render.border_max_x = x0 / width, x1 / width
+    render.border_min_y, render.border_max_y = 1.0 - y1 / height, 1.0 - y0 / height

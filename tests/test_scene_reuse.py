@@ -217,3 +217,32 @@ def test_ir_views_on_a_kept_scene_equal_scratch_builds(workers, glb, tmp_path):
         a, b = _files(tmp_path / "reuse" / f"{i}"), _files(tmp_path / "scratch" / f"{i}")
         assert {"ir_left.png", "ir_right.png", "rgb.png", "gt.exr"} <= set(a)
         assert a == b, f"view {i}: {[k for k in a if a[k] != b[k]]} differ"
+
+
+@pytest.mark.blender
+def test_amodal_passes_rendered_in_their_box_equal_full_renders(glb, tmp_path, monkeypatch):
+    """Cycles amodal passes render only each target's projected box: the files equal full
+    renders byte for byte, for a target cut by the image border, one outside the image
+    and one behind the camera."""
+    import blender_addon.executor as ex_mod
+    from blender_addon.executor import Executor
+
+    spec = make_spec(glb=glb, **{**SMALL, "samples": 1}, passes=["depth", "instance", "amodal"])
+    far = copy.deepcopy(spec)  # from between the objects: box 1 behind, others cut or outside
+    far["camera"]["T_world_cam"] = look_at_opencv(np.array([-0.02, 0.06, 0.06]), np.array([0.3, 0.02, -0.4])).tolist()
+    ex = Executor(threads=2)
+    full_border = ex_mod.render_border
+    for name, s in (("near", spec), ("far", far)):
+        ex.execute(s, tmp_path / f"box_{name}")
+        monkeypatch.setattr(ex_mod, "render_border", lambda render, roi, w, h: full_border(render, None, w, h))
+        ex.clear()
+        ex.execute(s, tmp_path / f"full_{name}")
+        monkeypatch.setattr(ex_mod, "render_border", full_border)
+        a, b = _files(tmp_path / f"box_{name}"), _files(tmp_path / f"full_{name}")
+        assert sorted(k for k in a if k.startswith("amodal/")) == ["amodal/1.exr", "amodal/2.exr", "amodal/3.exr"]
+        assert a == b, f"{name}: {[k for k in a if a[k] != b[k]]} differ"
+    frame = read_raw_frame(tmp_path / "box_far")
+    sizes = sorted(int(m.sum()) for m in frame.amodal.values())
+    cut = [m for m in frame.amodal.values() if m.any() and (m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any())]
+    assert sizes[0] == 0 and cut, f"the far view should miss a target and cut another (sizes {sizes})"
+    ex.clear()
