@@ -15,14 +15,16 @@ cancels:
   would) on the device poseforge rendered RGB with; its pixels are compared with
   poseforge's ``rgb.png`` (equal on the CPU; on a GPU, rounding may differ).
 
-Printed per run kind: seconds per image end to end and of the render stage alone
-(the render job's wall time: no planning, writers overlapped), their ratios to the floor
-(medians over rounds of the per-round ratio), the worker's CPU-side seconds per image
-(everything but Blender's RGB render calls, plus the writer's per-image work and the
-planning share), and the peak RSS per process kind — parent (the CLI: planning and the
-job driver), worker (Blender), writer (scene writers), physics (DR drop jobs) — read
-from ``/proc/<pid>/status`` ``VmHWM`` of the whole process tree while it runs, against
-the floor process's own peak.
+Printed per run kind: seconds per image end to end and of the render stage alone (the
+render job's wall time: no planning, writers overlapped), their ratios to the floor
+(medians over rounds of the per-round ratio; and, immune to machine drift, the render
+stage against poseforge's own RGB render calls plus the floor's per-image work besides
+rendering — same scenes, same pixels, measured in the same run), the worker's CPU-side
+seconds per image (everything but Blender's RGB render calls, plus the writer's
+per-image work and the planning share), and the peak RSS per process kind — parent (the CLI:
+planning and the job driver), worker (Blender), writer (scene writers), physics (DR drop
+jobs) — read from ``/proc/<pid>/status`` ``VmHWM`` of the whole process tree while it
+runs, against the floor process's own peak.
 
     .venv/bin/python bench/bench_floor_ab.py [--settings near-free,full] [--recipes benchmark,dr]
         [--rounds 2] [--ground-truth cycles,raycast] [--near-free-images 48] [--full-images 24]
@@ -379,9 +381,15 @@ def summarize(recipe, setting_name, setting, rounds, kinds, scenes: int = 1) -> 
         cpu_side = med([r["worker_cpu_side_s_per_image"] + r["writer_s_per_image"] for r in runs])
         out[kind] = {"ratio_end_to_end": ratio, "ratio_render_stage": ratio_render, "peak_rss_mb": peaks,
                      "cpu_side_s_per_image": cpu_side}
+        # Drift-free: poseforge's own render calls stand for the floor's (same scenes, same
+        # pixels), plus what the floor does besides rendering (open, set the view, save).
+        floor_other = med([f["s_per_image"] - f["render_s_per_image"] for f in floor])
+        same_run = med([r["render_stage_s_per_image"] / (r["rgb_render_s_per_image"] + floor_other) for r in runs])
+        out[kind]["ratio_render_stage_same_run"] = same_run
         print(f"  {kind}: {med([r['s_per_image'] for r in runs]):.3f} s/img end to end, ratio {ratio:.2f}; "
-              f"render stage {med([r['render_stage_s_per_image'] for r in runs]):.3f} s/img, ratio {ratio_render:.2f}; "
-              f"planning {med([r['planning_s_per_image'] for r in runs]):.3f} s/img")
+              f"render stage {med([r['render_stage_s_per_image'] for r in runs]):.3f} s/img, ratio {ratio_render:.2f} "
+              f"(drift-free, against its own render calls + the floor's {floor_other:.3f} s/img besides rendering: "
+              f"{same_run:.2f}); planning {med([r['planning_s_per_image'] for r in runs]):.3f} s/img")
         gt = {k: med([r["gt_s_per_image"][k] for r in runs]) for k in runs[0]["gt_s_per_image"]}
         print(f"    per image: RGB render calls {med([r['rgb_render_s_per_image'] for r in runs]):.3f} s, worker besides "
               f"RGB {med([r['worker_cpu_side_s_per_image'] for r in runs]):.3f} s (GT: "
