@@ -11,7 +11,8 @@ depth and ids are exact and match the ray-cast oracle (:mod:`pipeline.raycast`).
 passes always render on the CPU, whatever device renders RGB (``--device``,
 :mod:`.device`), so ground truth is the same on every machine. With
 ``ground_truth="raycast"`` the same files come from Embree ray casting of the spec's
-meshes instead (:func:`pipeline.annotation.raycast_ground_truth`: no GT renders).
+meshes instead (:class:`pipeline.annotation.raycast_gt.SpecRaycaster`: no GT renders),
+in a thread while Blender renders RGB (it lets go of the GIL meanwhile).
 
 The executor decides nothing random: every value comes from the spec. It runs where
 ``pipeline`` is importable (the bpy wheel, or ``blender -b -P`` with the repo on
@@ -41,6 +42,7 @@ import os
 import tempfile
 import time
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import bpy
@@ -112,6 +114,7 @@ class Executor:
         self._raycaster = None  # the ray-cast scenes of the built static content (raycast GT)
         self.camera = None
         self.lights = []
+        self._gt_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pf_raycast_gt")
         self._setup_session()
 
     # --- session-wide state -----------------------------------------------------------
@@ -425,20 +428,36 @@ class Executor:
                 t_write += time.perf_counter() - t0 - render_passes["amodal"]
         return t_write
 
-    def _write_raycast_gt(self, spec, passes, out: Path, render_passes: dict) -> float:
-        """Ground truth by Embree ray casting (same files as :meth:`_write_cycles_gt`),
-        from the ray-cast scenes of the built static content (made once per scene); the
-        casting time goes into ``render_passes["gt_raycast"]``, writing is returned."""
+    def _start_raycast_gt(self, spec, passes):
+        """Start ray casting the ground truth of ``spec`` in a thread, from the ray-cast
+        scenes of the built static content (made once per scene), and return its future
+        (``None`` when no ground-truth pass is asked for). Blender lets go of the GIL while
+        it renders, so the casting runs beside the RGB render (on a GPU machine it costs
+        the frame nothing); it touches no Blender data."""
         from pipeline.annotation.raycast_gt import SpecRaycaster
 
         if not passes & {"depth", "instance", "amodal"}:
-            return 0.0
-        t0 = time.perf_counter()
+            return None
         if self._raycaster is None:
             self._raycaster = SpecRaycaster(spec)
-        depth, index, amodal = self._raycaster.ground_truth(spec, amodal="amodal" in passes)
-        render_passes["gt_raycast"] = time.perf_counter() - t0
+        raycaster = self._raycaster
+
+        def cast():
+            t0 = time.perf_counter()
+            result = raycaster.ground_truth(spec, amodal="amodal" in passes)
+            return result, time.perf_counter() - t0
+
+        return self._gt_thread.submit(cast)
+
+    @staticmethod
+    def _write_raycast_gt(future, passes, out: Path, render_passes: dict) -> float:
+        """Wait for the ray casting of :meth:`_start_raycast_gt` and write the same files
+        as :meth:`_write_cycles_gt`; its own seconds go into ``render_passes["gt_raycast"]``
+        (not Blender render time), waiting and writing are returned."""
+        if future is None:
+            return 0.0
         t0 = time.perf_counter()
+        (depth, index, amodal), render_passes["gt_raycast"] = future.result()
         if passes & {"depth", "instance"}:
             write_exr_channels(out / "gt.exr", {"depth": depth, "instance": index})
         for inst, d in amodal.items():
@@ -496,7 +515,9 @@ class Executor:
 
         ``spec_dict``: a :meth:`SceneSpec.to_dict` dict. ``meta.json`` is written last.
         Timings (seconds): ``build``, ``render`` (Blender's render calls only, per pass in
-        ``render_passes``), ``write`` (reading passes back and writing files), ``total``;
+        ``render_passes``, which also holds ``gt_raycast``: the ray casting, in a thread
+        beside the RGB render), ``write`` (reading passes back, waiting for the casting,
+        writing files), ``total``;
         ``scene_reused``: the objects and support were those of the previous spec (kept,
         not rebuilt). After a failure the scene is cleared, so the next spec starts afresh.
         """
@@ -518,12 +539,13 @@ class Executor:
             t0 = time.perf_counter()
             write_json(out / "spec.json", spec.to_dict())
             t_write += time.perf_counter() - t0
+            raycast = self._start_raycast_gt(spec, passes) if self.ground_truth == "raycast" else None
             if "rgb" in passes:
                 t0 = time.perf_counter()
                 render_passes["rgb"] = self._render_rgb(spec, out / "rgb.png")
                 t_write += time.perf_counter() - t0 - render_passes["rgb"]
             if self.ground_truth == "raycast":
-                t_write += self._write_raycast_gt(spec, passes, out, render_passes)
+                t_write += self._write_raycast_gt(raycast, passes, out, render_passes)
             else:
                 t_write += self._write_cycles_gt(spec, passes, out, render_passes)
             if "ir" in passes:
@@ -533,7 +555,7 @@ class Executor:
                 use_render_device(self.scene, self.device)
                 render_passes["ir"] = render_ir_pair(spec, out)["render"]
                 t_write += time.perf_counter() - t0 - render_passes["ir"]
-            timings["render"] = sum(render_passes.values())
+            timings["render"] = sum(v for k, v in render_passes.items() if k != "gt_raycast")
             timings["write"] = t_write
             timings["total"] = time.perf_counter() - t_start
             meta = {
