@@ -2,7 +2,7 @@
 
 ``scene_templates/`` and ``configs/`` stay top-level folders in the repository (the
 source); a wheel ships copies as package data under ``pipeline/_data/``, where
-:func:`pipeline.resources.data_file` finds them with ``importlib.resources``. An editable
+:func:`pipeline.core.resources.data_file` finds them with ``importlib.resources``. An editable
 install needs no copy: there ``data_file`` reads the folders themselves.
 """
 from pathlib import Path
@@ -11,7 +11,7 @@ from setuptools import setup
 from setuptools.command.build_py import build_py
 
 ROOT = Path(__file__).resolve().parent
-DATA_DIRS = ("scene_templates", "configs")  # = pipeline.resources.DATA_DIRS
+DATA_DIRS = ("scene_templates", "configs")  # = pipeline.core.resources.DATA_DIRS
 DATA_SUFFIXES = (".yaml", ".yml", ".json")
 
 

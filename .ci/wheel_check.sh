@@ -46,7 +46,7 @@ mkdir -p "$WORK/run" && cd "$WORK/run"
 unset PYTHONPATH
 "$WORK/venv/bin/python" - <<'PY'
 import pipeline, sys
-from pipeline.resources import batch_script, data_file
+from pipeline.core.resources import batch_script, data_file
 site = [p for p in sys.path if p.endswith("site-packages")][0]
 for path in (pipeline.__file__, data_file("scene_templates/benchmark.yaml"),
              data_file("configs/sensors/d415.yaml"), batch_script()):

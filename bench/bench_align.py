@@ -48,7 +48,7 @@ from pipeline.assets import align
 from pipeline.assets.catalog import Catalog
 from pipeline.assets.edits import EditProvenance, apply_edit
 from pipeline.assets.ingest import SourceItem, ingest
-from pipeline.frames import make_similarity, similarity_scale
+from pipeline.core.frames import make_similarity, similarity_scale
 
 TOL_DEG = 10.0
 

@@ -28,8 +28,8 @@ from benchmark_fixtures import MODELS, make_catalog, raycast_raw_frame
 
 from pipeline.bop.validate import validate_dataset
 from pipeline.bop.writer import write_benchmark_dataset
-from pipeline.frame_key import raw_frame_dir
 from pipeline.planning.benchmark import plan_benchmark
+from pipeline.scene.frame_key import raw_frame_dir
 
 
 def main() -> int:

@@ -24,11 +24,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 
-from pipeline.frames import look_at_opencv
-from pipeline.raw_frame import RawFrame, read_raw_frame
-from pipeline.scene_spec import SceneSpec
+from pipeline.core.frames import look_at_opencv
+from pipeline.geometry.spec_geometry import raycast_scene_for_spec
+from pipeline.scene.raw_frame import RawFrame, read_raw_frame
+from pipeline.scene.scene_spec import SceneSpec
 from pipeline.sensors import get_depth_model
-from pipeline.spec_geometry import raycast_scene_for_spec
 
 OUT = REPO / "bench" / "out"
 W, H = 640, 480
@@ -83,8 +83,8 @@ def gt_frame(spec: SceneSpec) -> RawFrame:
 
 def comb_spec(n_bars=12) -> dict:
     """A wall 1.2 m away behind ``n_bars`` thin bars (4-8 mm, 0.5-0.65 m): thin shadows."""
-    from pipeline.frames import make_transform
-    from pipeline.symmetry import axis_rotation
+    from pipeline.core.frames import make_transform
+    from pipeline.core.symmetry import axis_rotation
 
     d = wall_spec_dict(1.2)
     for i in range(n_bars):

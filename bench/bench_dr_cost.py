@@ -37,8 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pipeline.assets.catalog import Catalog
 from pipeline.assets.dr_samples import write_bop_models, write_texture_library
 from pipeline.bop.dr_writer import write_dr_dataset
-from pipeline.errors import InputError
-from pipeline.io_utils import read_json
+from pipeline.core.errors import InputError
+from pipeline.core.io_utils import read_json
 from pipeline.jobs import render_frames
 from pipeline.planning.dr import TEXTURED_MODELS_DIR, plan_dr
 

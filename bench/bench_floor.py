@@ -108,10 +108,10 @@ def gt_options(out: Path) -> dict:
     apart their depth / ids / amodal masks are."""
     import numpy as np
 
-    from pipeline.raw_frame import read_raw_frame
-    from pipeline.raycast import RaycastScene
-    from pipeline.scene_spec import SceneSpec
-    from pipeline.spec_geometry import object_mesh, raycast_scene_for_spec
+    from pipeline.geometry.raycast import RaycastScene
+    from pipeline.geometry.spec_geometry import object_mesh, raycast_scene_for_spec
+    from pipeline.scene.raw_frame import read_raw_frame
+    from pipeline.scene.scene_spec import SceneSpec
 
     cyc_gt = cyc_am = rgb = ray_s = 0.0
     dz_all, inst_bad, am_bad, n = [], 0, 0, 0

@@ -70,7 +70,7 @@ for i, spec in specs:
 
 #: The floor: plain bpy. A scene's first view opens its .blend; later views of the same
 #: scene move the camera and set lights, world and seed (the pure conversions of
-#: pipeline.frames give the matrices; nothing of the executor runs).
+#: pipeline.core.frames give the matrices; nothing of the executor runs).
 _FLOOR = r"""
 import json, os, resource, sys, time
 t_start = time.perf_counter()
@@ -285,7 +285,7 @@ def save_floor_scenes(out: Path, work: Path, tag: str, threads: int) -> list:
     """The floor's jobs for the frames of a poseforge run: a ``.blend`` for each spec that
     starts a scene (its static content differs from the previous spec's), the spec for the
     others, and poseforge's ``rgb.png`` of each."""
-    from pipeline.scene_spec import SceneSpec, static_content_key
+    from pipeline.scene.scene_spec import SceneSpec, static_content_key
 
     raw = out / ".poseforge" / "raw"
     frames_dirs = sorted(p.parent for p in raw.glob("*/*/*/meta.json"))
@@ -431,7 +431,7 @@ def main(argv=None) -> int:
     recipes = [r for r in args.recipes.split(",") if r]
     if "dr" in recipes:
         from pipeline.assets.dr_samples import write_bop_models, write_texture_library
-        from pipeline.errors import InputError
+        from pipeline.core.errors import InputError
 
         extra["textures"] = write_texture_library(work / "textures")
         try:

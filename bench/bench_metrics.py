@@ -26,6 +26,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from pipeline.core.symmetry import axis_rotation
 from pipeline.metrics import (
     ModelRenderer,
     adds_batch,
@@ -36,7 +37,6 @@ from pipeline.metrics import (
     symmetry_transforms,
     vsd,
 )
-from pipeline.symmetry import axis_rotation
 
 WALL: list = []
 

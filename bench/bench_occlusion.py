@@ -24,9 +24,9 @@ import trimesh
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+from pipeline.geometry.raycast import RaycastScene
+from pipeline.geometry.spec_geometry import object_mesh
 from pipeline.planning.benchmark import plan_benchmark
-from pipeline.raycast import RaycastScene
-from pipeline.spec_geometry import object_mesh
 
 
 def occluder_scale(occ) -> float:

@@ -24,8 +24,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from benchmark_fixtures import make_catalog, raycast_raw_frame
 
 from pipeline.bop.writer import write_benchmark_dataset
-from pipeline.frame_key import raw_frame_dir
 from pipeline.planning.benchmark import plan_benchmark
+from pipeline.scene.frame_key import raw_frame_dir
 
 
 def main() -> int:

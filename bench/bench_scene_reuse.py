@@ -33,7 +33,7 @@ from pipeline.jobs import WorkerProcess, worker_command
 def plan_scene(root: Path, views: int, w: int, h: int, samples: int, denoiser) -> list:
     from pipeline.assets.catalog import Catalog
     from pipeline.assets.dr_samples import write_bop_models, write_texture_library
-    from pipeline.errors import InputError
+    from pipeline.core.errors import InputError
     from pipeline.planning.dr import TEXTURED_MODELS_DIR, plan_dr
 
     catalog = make_catalog(root)

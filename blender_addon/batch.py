@@ -55,7 +55,7 @@ def main(argv=None) -> int:
     problem = _version_problem()
     if problem:
         print(f"poseforge batch: error: {problem}", file=sys.stderr)
-        return 3  # = pipeline.blender_jobs.EXIT_UNSUPPORTED_BLENDER
+        return 3  # = pipeline.core.blender_jobs.EXIT_UNSUPPORTED_BLENDER
     repo_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     if repo_root not in sys.path:
         sys.path.insert(0, repo_root)

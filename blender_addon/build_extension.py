@@ -150,9 +150,9 @@ def build_pipeline_wheel(out_dir: Path) -> Path:
     version = _project_version()
     dist_info = f"poseforge-{version}.dist-info"
     files = _source_files(REPO / "pipeline", REPO)
-    # Recipes and sensor profiles ship inside the package, where pipeline.resources looks
+    # Recipes and sensor profiles ship inside the package, where pipeline.core.resources looks
     # (as setup.py's build step lays them out for `pip wheel .`).
-    for folder in ("scene_templates", "configs"):  # = pipeline.resources.DATA_DIRS
+    for folder in ("scene_templates", "configs"):  # = pipeline.core.resources.DATA_DIRS
         files.update({f"pipeline/_data/{rel}": data for rel, data in _source_files(REPO / folder, REPO).items()})
     files[f"{dist_info}/METADATA"] = (
         f"Metadata-Version: 2.1\nName: poseforge\nVersion: {version}\n"

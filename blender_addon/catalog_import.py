@@ -2,7 +2,7 @@
 
 :func:`load_catalog_model` imports ``models/<id>/model.glb`` (canonical frame, metres,
 glTF axes) with Blender's glTF importer, which bakes glTF → Blender axes into the
-vertices (Blender (x, y, z) = (x, -z, y) of glTF, as ``pipeline.frames.GLTF_TO_BLENDER``),
+vertices (Blender (x, y, z) = (x, -z, y) of glTF, as ``pipeline.core.frames.GLTF_TO_BLENDER``),
 joins the parts into one object with all materials as slots, and leaves the object
 transform at identity: canonical forward +x, up +z in Blender. ``model.ply`` (mm) holds
 the same vertices.
@@ -56,7 +56,7 @@ def load_catalog_model(catalog_root: str, record_id: str, name: "str | None" = N
 
     name: object name (default the record id). collection: where to link it (default the
     scene collection). matrix_world: ``(4, 4)`` Blender-axes transform (nested lists or a
-    ``mathutils.Matrix``; convert y-up poses with ``pipeline.frames.gltf_to_blender_transform``);
+    ``mathutils.Matrix``; convert y-up poses with ``pipeline.core.frames.gltf_to_blender_transform``);
     default identity, i.e. the canonical frame. reuse_mesh: share the mesh datablock of an
     earlier import of the same record (fast repeated scene builds); a model file
     rewritten since (``annotate_record``) is imported again.

@@ -1,13 +1,13 @@
 """Execute one scene spec in Blender and write its raw frame folder.
 
-The folder is exactly what :mod:`pipeline.raw_frame` documents: ``spec.json``,
+The folder is exactly what :mod:`pipeline.scene.raw_frame` documents: ``spec.json``,
 ``rgb.png`` (Cycles path tracing), ``gt.exr`` (planar depth in metres + instance ids
 from a ground-truth render), ``amodal/<inst>.exr`` (depth of each target instance
 rendered alone), the optional IR pair, and ``meta.json`` last.
 
 Ground truth comes from a Cycles render at 1 sample per pixel, box filter of width
 0.01 px and no bounces: the one camera ray per pixel goes through the pixel centre, so
-depth and ids are exact and match the ray-cast oracle (:mod:`pipeline.raycast`). These
+depth and ids are exact and match the ray-cast oracle (:mod:`pipeline.geometry.raycast`). These
 passes always render on the CPU, whatever device renders RGB (``--device``,
 :mod:`.device`), so ground truth is the same on every machine. With
 ``ground_truth="raycast"`` the same files come from Embree ray casting of the spec's
@@ -17,8 +17,8 @@ in a thread while Blender renders RGB (it lets go of the GIL meanwhile).
 The executor decides nothing random: every value comes from the spec. It runs where
 ``pipeline`` is importable (the bpy wheel, or ``blender -b -P`` with the repo on
 ``sys.path``), so geometry shared with ray casting (primitive meshes, the support box)
-is built by :mod:`pipeline.spec_geometry` itself, and every frame conversion is one of
-:mod:`pipeline.frames`.
+is built by :mod:`pipeline.geometry.spec_geometry` itself, and every frame conversion is one of
+:mod:`pipeline.core.frames`.
 
 Catalog models are imported once per worker (parts joined into one mesh by
 :mod:`.catalog_import`), kept as library meshes by a fake user (least recently used
@@ -28,7 +28,7 @@ leaks into the library.
 
 Build once, render many: the objects and the support of a scene stay put across its
 views (a DR scene's 100 views differ in camera, lights and world only). When a spec's
-static content (:func:`pipeline.scene_spec.static_content_key`) equals that of the
+static content (:func:`pipeline.scene.scene_spec.static_content_key`) equals that of the
 scene already built, the executor keeps it and only moves the camera and sets the
 view's lights, world and render settings; Cycles' persistent data then keeps its
 synced scene and BVH between the renders (the render itself is all that is left of a
@@ -48,12 +48,12 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from pipeline import frames
-from pipeline.io_utils import atomic_path, write_json
-from pipeline.raw_frame import META_FILE, read_exr_channels, write_exr_channels
-from pipeline.raycast import projected_bbox
-from pipeline.scene_spec import SceneSpec, static_content_key
-from pipeline.spec_geometry import primitive_mesh, support_mesh
+from pipeline.core import frames
+from pipeline.core.io_utils import atomic_path, write_json
+from pipeline.geometry.raycast import projected_bbox
+from pipeline.geometry.spec_geometry import primitive_mesh, support_mesh
+from pipeline.scene.raw_frame import META_FILE, read_exr_channels, write_exr_channels
+from pipeline.scene.scene_spec import SceneSpec, static_content_key
 
 from .catalog_import import import_joined_mesh
 from .device import configure_device, use_cpu_for_ground_truth, use_render_device
@@ -385,7 +385,7 @@ class Executor:
     def _projected_box(objs, cam):
         """Pixel box ``(x0, y0, x1, y1)`` holding the image of ``objs`` (their bounding
         boxes projected, 2 px margin; the whole image when a box reaches behind the
-        camera), ``None`` when they are behind it (:func:`pipeline.raycast.projected_bbox`):
+        camera), ``None`` when they are behind it (:func:`pipeline.geometry.raycast.projected_bbox`):
         an amodal pass renders that box alone, the rest of its image would stay empty."""
         corners = [np.asarray(obj.matrix_world, dtype=np.float64) @ np.append(np.asarray(c, dtype=np.float64), 1.0)
                    for obj in objs for c in obj.bound_box]

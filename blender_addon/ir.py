@@ -1,5 +1,5 @@
 """Render the active-stereo IR pair of an already-built scene (``ir_left.png`` /
-``ir_right.png``, 16-bit grey, linear) as :mod:`pipeline.raw_frame` expects.
+``ir_right.png``, 16-bit grey, linear) as :mod:`pipeline.scene.raw_frame` expects.
 
 The projector is a spot light at the spec's ``T_left_projector`` whose light shader
 looks up the dot pattern: in a light's node tree, Texture Coordinate › Normal is the
@@ -18,9 +18,9 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from pipeline import frames
-from pipeline.io_utils import atomic_path
-from pipeline.scene_spec import SceneSpec
+from pipeline.core import frames
+from pipeline.core.io_utils import atomic_path
+from pipeline.scene.scene_spec import SceneSpec
 
 from .scene_utils import blender_matrix, camera_from_K, ram_dir
 

@@ -19,7 +19,7 @@ request and checks the result; nothing random happens here)::
 Collision shapes: one convex piece → ``CONVEX_HULL``; several (a convex decomposition
 of a concave model) → a ``COMPOUND`` parent with one ``CONVEX_HULL`` child per piece.
 The floor is a thick passive box whose top is y = 0. Every conversion between the
-y-up world and Blender's z-up one is :mod:`pipeline.frames`'.
+y-up world and Blender's z-up one is :mod:`pipeline.core.frames`'.
 """
 import argparse
 import json
@@ -30,7 +30,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from pipeline import frames
+from pipeline.core import frames
 
 from .scene_utils import blender_matrix
 

@@ -8,7 +8,7 @@ import os
 import numpy as np
 from mathutils import Matrix
 
-from pipeline import frames
+from pipeline.core import frames
 
 #: The camera sensor width (mm); any value works, only lens / sensor_width matters.
 SENSOR_WIDTH_MM = 36.0
@@ -22,7 +22,7 @@ def blender_matrix(T) -> Matrix:
 def camera_from_K(cam_data, render, K, width: int, height: int) -> None:
     """Set a Blender camera and the render resolution from an OpenCV ``K (3, 3)``
     (pixels; fx != fy becomes a pixel aspect, an off-centre principal point a lens
-    shift — :func:`pipeline.frames.blender_camera_from_K`)."""
+    shift — :func:`pipeline.core.frames.blender_camera_from_K`)."""
     c = frames.blender_camera_from_K(K, width, height, SENSOR_WIDTH_MM)
     render.resolution_x, render.resolution_y = int(width), int(height)
     render.resolution_percentage = 100
@@ -40,7 +40,7 @@ def ram_dir() -> "str | None":
 
 def render_border(render, roi, width: int, height: int) -> None:
     """Limit the next renders to the pixel box ``roi = (x0, y0, x1, y1)`` (exclusive
-    upper bounds, row 0 at the top; :func:`pipeline.raycast.projected_bbox`) of a
+    upper bounds, row 0 at the top; :func:`pipeline.geometry.raycast.projected_bbox`) of a
     ``width`` x ``height`` image, or to the whole image for ``None``. The image keeps its
     size (no crop): pixels outside the box stay empty, those inside are rendered exactly
     as in a full render."""

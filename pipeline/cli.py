@@ -3,7 +3,7 @@
 Each subcommand lives in its own module under :mod:`pipeline.commands` and exposes
 ``add_parser(subparsers)``, which registers the subcommand with ``func`` set to the
 function that runs it (``func(args) -> int`` exit code). User-facing failures are
-:class:`pipeline.errors.PoseforgeError`: printed as one line, exit code 2; so is a
+:class:`pipeline.core.errors.PoseforgeError`: printed as one line, exit code 2; so is a
 full output disk, wherever the write was.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ import importlib
 import sys
 
 from . import __version__
-from .errors import PoseforgeError, disk_full_error, is_disk_full
+from .core.errors import PoseforgeError, disk_full_error, is_disk_full
 
 #: Subcommand modules, in the order ``--help`` lists them (plan → render → annotate → evaluate).
 COMMAND_MODULES = (

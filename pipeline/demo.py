@@ -33,7 +33,7 @@ def _dr_inputs(root: Path, catalog: Path, record) -> list:
     texture variants of ``record``), as its flags."""
     from .assets.catalog import Catalog
     from .assets.dr_samples import write_bop_models, write_texture_library, write_variant_samples
-    from .errors import InputError
+    from .core.errors import InputError
 
     flags = []
     if not (root / "textures").is_dir():
@@ -103,7 +103,7 @@ def main(argv=None) -> int:
         str(results / "oracle-20deg-3cm.json"), *(str(results / f"{name}.json") for name, _ in baselines),
         "--out", str(out / "eval"),
     ])
-    from .contact_sheet import make_contact_sheet
+    from .review.contact_sheet import make_contact_sheet
 
     sheet = make_contact_sheet(dataset, out / "contact_sheet.png")
     dr_sheet = make_contact_sheet(out / "dr", out / "contact_sheet_dr.png", max_images=4)

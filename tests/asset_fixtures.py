@@ -10,7 +10,7 @@ import numpy as np
 import trimesh
 from PIL import Image
 
-from pipeline.symmetry import axis_rotation
+from pipeline.core.symmetry import axis_rotation
 
 REPO = Path(__file__).resolve().parents[1]
 

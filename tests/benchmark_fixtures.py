@@ -16,9 +16,9 @@ import numpy as np
 import trimesh
 
 from pipeline.assets.catalog import Catalog, CatalogRecord
-from pipeline.raw_frame import RawFrame, write_raw_frame
-from pipeline.raycast import RaycastScene
-from pipeline.spec_geometry import object_mesh, raycast_scene_for_spec
+from pipeline.geometry.raycast import RaycastScene
+from pipeline.geometry.spec_geometry import object_mesh, raycast_scene_for_spec
+from pipeline.scene.raw_frame import RawFrame, write_raw_frame
 
 
 def _l_shape() -> trimesh.Trimesh:
@@ -103,8 +103,8 @@ def make_dataset(root: Path, names=("lpart", "mug"), n_views: int = 2, resolutio
     Returns ``(catalog, plan, raw_root, out_dir, report)``.
     """
     from pipeline.bop.writer import write_benchmark_dataset
-    from pipeline.frame_key import raw_frame_dir
     from pipeline.planning.benchmark import plan_benchmark
+    from pipeline.scene.frame_key import raw_frame_dir
 
     cat = make_catalog(root / "catalog", names)
     plan = plan_benchmark(cat, overrides=small_overrides(n_views, resolution, **{"output.depth_model": depth_model, **extra}))

@@ -15,7 +15,7 @@ from asset_fixtures import similarity, textured
 from benchmark_fixtures import make_catalog
 from PIL import Image
 
-from pipeline.spec_geometry import load_canonical_mesh
+from pipeline.geometry.spec_geometry import load_canonical_mesh
 
 
 def make_dr_catalog(root: Path, names=("lpart", "mug", "crate")):

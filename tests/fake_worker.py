@@ -23,8 +23,8 @@ PREFIX = "@@poseforge "
 def main() -> int:
     from benchmark_fixtures import raycast_raw_frame
 
-    from pipeline.io_utils import write_json
-    from pipeline.scene_spec import SceneSpec
+    from pipeline.core.io_utils import write_json
+    from pipeline.scene.scene_spec import SceneSpec
 
     hold_scene = int(os.environ.get("POSEFORGE_FAKE_HOLD_SCENE", "-1"))
     hold_for = os.environ.get("POSEFORGE_FAKE_HOLD_FOR")

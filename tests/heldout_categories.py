@@ -114,7 +114,7 @@ def heldout_item(name: str) -> HeldOut:
 def up_is_right(up: np.ndarray, true_up: np.ndarray, symmetry: str | None, tol_deg: float = 10.0) -> bool:
     """Whether ``up (3,)`` is ``true_up (3,)`` within ``tol_deg``, or its reverse where a
     flip (a half turn about forward or side) is a symmetry of the label."""
-    from pipeline.symmetry import parse_symmetry
+    from pipeline.core.symmetry import parse_symmetry
 
     sym = parse_symmetry(symmetry or "none")
     err = float(np.degrees(np.arccos(np.clip(np.asarray(up) @ np.asarray(true_up), -1.0, 1.0))))

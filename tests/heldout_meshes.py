@@ -146,8 +146,8 @@ def write_views(out: Path) -> None:
     labelling by eye): ``OUT/<name>.png``, six views left to right."""
     from PIL import Image
 
-    from pipeline.frames import look_at_opencv
-    from pipeline.raycast import render_model_depth
+    from pipeline.core.frames import look_at_opencv
+    from pipeline.geometry.raycast import render_model_depth
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from pipeline.frames import look_at_opencv, make_transform
-from pipeline.symmetry import axis_rotation
+from pipeline.core.frames import look_at_opencv, make_transform
+from pipeline.core.symmetry import axis_rotation
 
 
 def make_glb(path: Path) -> Path:

@@ -10,7 +10,7 @@ from test_eval_protocols import build_dataset
 
 from pipeline.adapters import iter_queries, make_method, run_method
 from pipeline.bop.reader import BopDataset
-from pipeline.errors import PoseforgeError
+from pipeline.core.errors import PoseforgeError
 from pipeline.evaluation.predictions import read_predictions
 from pipeline.evaluation.run import evaluate_file
 from pipeline.metrics import rotation_error
@@ -118,7 +118,7 @@ def test_command_adapter_drops_non_finite_predictions(dataset, tmp_path):
 
 
 def test_malformed_prediction_fields_name_the_file(tmp_path):
-    from pipeline.errors import InputError
+    from pipeline.core.errors import InputError
 
     base = {"scene_id": 1, "im_id": 0, "obj_id": 1, "R": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "t": [0, 0, 1]}
     for bad, message in (({"score": "high"}, "score and time"), ({"shape_points": [[0, 0, 0], [1, 2]]}, "shape_points"),

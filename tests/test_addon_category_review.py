@@ -22,8 +22,8 @@ from heldout_meshes import pybullet_data_path
 from pipeline.assets import align
 from pipeline.assets.catalog import Catalog, CatalogRecord
 from pipeline.assets.export import extents_and_diameter, write_model_files
-from pipeline.frames import make_similarity, similarity_scale
-from pipeline.symmetry import axis_rotation
+from pipeline.core.frames import make_similarity, similarity_scale
+from pipeline.core.symmetry import axis_rotation
 
 pytestmark = [pytest.mark.blender,
               pytest.mark.skipif(pybullet_data_path() is None, reason="needs pybullet (test extra) for pybullet_data")]

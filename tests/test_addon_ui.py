@@ -18,8 +18,8 @@ import pytest
 from pipeline import review
 from pipeline.assets.catalog import Catalog
 from pipeline.assets.export import read_ply_mm
-from pipeline.frames import gltf_to_blender_points, gltf_to_blender_transform
-from pipeline.symmetry import axis_rotation
+from pipeline.core.frames import gltf_to_blender_points, gltf_to_blender_transform
+from pipeline.core.symmetry import axis_rotation
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLES = ("mug", "square_tin", "can")
@@ -425,7 +425,7 @@ def test_extension_zip_layout(built_zip, tmp_path):
     assert sorted(manifest["wheels"]) == sorted("./" + n for n in wheel_names)
     assert build_extension.validate_manifest(manifest, built_zip["stage"]) == []
     review_modules = {f"pipeline/review/{m}.py" for m in ("__init__", "filters", "pending", "session", "overlay", "ring")}
-    assert review_modules | {"pipeline/assets/edits.py", "pipeline/frames.py", "pipeline/planning/benchmark.py"} <= wheel_files
+    assert review_modules | {"pipeline/assets/edits.py", "pipeline/core/frames.py", "pipeline/planning/benchmark.py"} <= wheel_files
     assert "pipeline/review.py" not in wheel_files  # the package replaced the module
     assert "pipeline/_data/scene_templates/benchmark.yaml" in wheel_files  # the ring preview's recipe
     assert any(n.endswith(".dist-info/RECORD") for n in wheel_files)
@@ -490,7 +490,7 @@ def test_preview_render_shows_axes_where_they_project(ingested, tmp_path):
     from PIL import Image
 
     from blender_addon.ui import preview
-    from pipeline.frames import blender_to_gltf_points, invert_transform, project_points
+    from pipeline.core.frames import blender_to_gltf_points, invert_transform, project_points
 
     rid = next(r.id for r in Catalog.load(ingested) if r.id.startswith("square_tin"))
     out = tmp_path / "preview.png"

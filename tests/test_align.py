@@ -17,8 +17,8 @@ from pipeline.assets import align
 from pipeline.assets.catalog import Catalog
 from pipeline.assets.edits import EditProvenance, apply_edit
 from pipeline.cli import main as poseforge
-from pipeline.frames import make_similarity, similarity_scale
-from pipeline.symmetry import axis_rotation, parse_symmetry
+from pipeline.core.frames import make_similarity, similarity_scale
+from pipeline.core.symmetry import axis_rotation, parse_symmetry
 
 needs_pybullet = pytest.mark.skipif(pybullet_data_path() is None, reason="needs pybullet (test extra) for pybullet_data")
 

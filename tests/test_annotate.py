@@ -14,9 +14,9 @@ from pipeline.assets.export import load_glb_parts, read_ply_mm
 from pipeline.assets.ingest import SourceItem, ingest
 from pipeline.assets.loading import join_parts, load_model
 from pipeline.commands import annotate as annotate_cmd
-from pipeline.errors import InputError
-from pipeline.frames import make_similarity, similarity_scale
-from pipeline.io_utils import read_json
+from pipeline.core.errors import InputError
+from pipeline.core.frames import make_similarity, similarity_scale
+from pipeline.core.io_utils import read_json
 
 
 def _cli(argv):
@@ -193,7 +193,7 @@ def test_an_interrupted_edit_never_leaves_files_and_record_disagreeing(tmp_path,
     record, so `model.ply` again equals the record's T_canonical applied to the source."""
     from pipeline.assets.catalog import Catalog
     from pipeline.assets.ingest import SourceItem, ingest
-    from pipeline.frames import source_to_canonical_points
+    from pipeline.core.frames import source_to_canonical_points
 
     src = tmp_path / "l.glb"
     src.write_bytes(glb_bytes(textured(l_shape())))

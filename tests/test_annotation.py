@@ -7,11 +7,11 @@ from benchmark_fixtures import MODELS, make_catalog, raycast_raw_frame
 
 from pipeline.annotation import cached_shape_points, frame_ground_truth, sample_shape_points
 from pipeline.bop.writer import bop_gt_entries
-from pipeline.frames import look_at_opencv, make_transform, object_pose_in_camera
-from pipeline.raw_frame import read_raw_frame
-from pipeline.raycast import RaycastScene
-from pipeline.scene_spec import CameraSpec, MaterialSpec, ObjectSpec, SceneSpec
-from pipeline.symmetry import axis_rotation
+from pipeline.core.frames import look_at_opencv, make_transform, object_pose_in_camera
+from pipeline.core.symmetry import axis_rotation
+from pipeline.geometry.raycast import RaycastScene
+from pipeline.scene.raw_frame import read_raw_frame
+from pipeline.scene.scene_spec import CameraSpec, MaterialSpec, ObjectSpec, SceneSpec
 
 
 def _spec(catalog, cam_target, width=120, height=90, occluder=True):

@@ -21,12 +21,12 @@ from pipeline.api.guard import NO_MAIN_GUARD
 from pipeline.api.render import SUMMARY_FILE
 from pipeline.bop.validate import validate_dataset
 from pipeline.commands import render
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.registry import Entry
 from pipeline.jobs.backends import BACKENDS, BackendOptions, NoOptions, PoolRequest
 from pipeline.jobs.devices import DeviceChoice
 from pipeline.jobs.local_backend import LocalBackend
 from pipeline.jobs.ray_backend import RayOptions
-from pipeline.registry import Entry
 
 REPO = Path(__file__).resolve().parents[1]
 

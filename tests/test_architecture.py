@@ -99,7 +99,7 @@ def private_imports(mods, imports) -> list[Import]:
 
 def subpackage(mod: str) -> str:
     """``pipeline.annotation.gt`` → ``pipeline.annotation``; top-level modules
-    (``pipeline.frames``) are their own node."""
+    (``pipeline.cli``) are their own node."""
     parts = mod.split(".")
     return ".".join(parts[:2])
 
@@ -154,7 +154,7 @@ def test_checker_finds_cycles_private_names_and_subpackage_cycles(tmp_path):
 # --- the project ---------------------------------------------------------------------------
 def test_graph_covers_the_project(project):
     mods, imports, g = project
-    assert {"pipeline.frames", "pipeline.jobs.runner", "blender_addon.executor", "blender_addon.ir"} <= set(mods)
+    assert {"pipeline.core.frames", "pipeline.jobs.runner", "blender_addon.executor", "blender_addon.ir"} <= set(mods)
     assert g.has_edge("pipeline.jobs.runner", "pipeline.jobs.backends")
     assert g.has_edge("blender_addon.executor", "blender_addon.ir")   # the lazy import is counted
     assert g.number_of_edges() > 200
@@ -204,6 +204,20 @@ def test_no_import_cycle_between_pipeline_subpackages(project):
     _, _, g = project
     sub = subpackage_graph(g.subgraph([m for m in g if m.startswith("pipeline")]))
     assert nx.is_directed_acyclic_graph(sub), describe_cycles(sub)
+
+
+#: The floors of ``pipeline`` (README "Architecture"): each may import only the floors
+#: listed before it, and every other pipeline package stands on them.
+FLOORS = ("pipeline.core", "pipeline.scene", "pipeline.geometry")
+
+
+def test_floor_packages_import_only_lower_floors(project):
+    _, _, g = project
+    sub = subpackage_graph(g.subgraph([m for m in g if m.startswith("pipeline")]))
+    assert set(FLOORS) <= set(sub), sorted(sub)
+    bad = [f"{a} imports {b}" for i, a in enumerate(FLOORS) for b in sub.successors(a)
+           if b != a and b not in FLOORS[:i]]
+    assert not bad, bad
 
 
 # --- function length ----------------------------------------------------------------------

@@ -15,10 +15,10 @@ from pipeline.adapters.geometry import backproject, icp_point_to_plane, read_dep
 from pipeline.adapters.model_icp import align_model, load_model, observed_points
 from pipeline.adapters.queries import ImageQuery, PairQuery, View
 from pipeline.cli import main
-from pipeline.frames import invert_transform, look_at_opencv
+from pipeline.core.frames import invert_transform, look_at_opencv
+from pipeline.core.symmetry import axis_rotation
+from pipeline.geometry.raycast import RaycastScene
 from pipeline.metrics import iou_3d, rotation_error
-from pipeline.raycast import RaycastScene
-from pipeline.symmetry import axis_rotation
 
 W, H = 160, 120
 K = np.array([[150.0, 0, 79.5], [0, 150.0, 59.5], [0, 0, 1]])

@@ -18,9 +18,9 @@ from pipeline.assets.catalog import Catalog
 from pipeline.bop.validate import validate_dataset
 from pipeline.bop.writer import write_benchmark_dataset
 from pipeline.commands import render
-from pipeline.errors import InputError
-from pipeline.frame_key import raw_frame_dir
-from pipeline.io_utils import dumps_json, sha256_file
+from pipeline.core.errors import InputError
+from pipeline.core.io_utils import dumps_json, sha256_file
+from pipeline.core.resources import data_file
 from pipeline.planning.benchmark import (
     load_template,
     plan_benchmark,
@@ -30,7 +30,7 @@ from pipeline.planning.benchmark import (
     template_sha256,
     with_reproduction,
 )
-from pipeline.resources import data_file
+from pipeline.scene.frame_key import raw_frame_dir
 
 TINY = small_overrides(n_views=1, resolution=(96, 72), **{"views.n_candidates": 40, "visibility.levels": [1.0, 0.5]})
 

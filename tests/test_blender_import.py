@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 from pipeline.assets.catalog import Catalog
 from pipeline.assets.export import read_ply_mm
 from pipeline.assets.ingest import SourceItem, ingest
-from pipeline.frames import bop_model_points_to_canonical, gltf_to_blender_points
+from pipeline.core.frames import bop_model_points_to_canonical, gltf_to_blender_points
 
 pytestmark = pytest.mark.blender
 

@@ -12,10 +12,10 @@ from benchmark_fixtures import make_dataset, raycast_raw_frame
 
 from pipeline.bop import schema
 from pipeline.bop.writer import SIDECAR_FILE, depth_to_png_units, write_benchmark_dataset
-from pipeline.contact_sheet import make_contact_sheet
-from pipeline.frame_key import raw_frame_dir
-from pipeline.frames import invert_transform, object_pose_in_camera, pose_from_bop
-from pipeline.raw_frame import read_raw_frame
+from pipeline.core.frames import invert_transform, object_pose_in_camera, pose_from_bop
+from pipeline.review.contact_sheet import make_contact_sheet
+from pipeline.scene.frame_key import raw_frame_dir
+from pipeline.scene.raw_frame import read_raw_frame
 
 
 @pytest.fixture(scope="module")

@@ -34,9 +34,9 @@ from pipeline.bridges.nocs import image_ids_from_path, import_nocs
 from pipeline.bridges.omni6dpose import export_omni6dpose, mask_value
 from pipeline.bridges.safe_pickle import load_restricted
 from pipeline.cli import main
-from pipeline.errors import InputError, PoseforgeError
-from pipeline.raycast import render_model_depth
-from pipeline.symmetry import axis_rotation
+from pipeline.core.errors import InputError, PoseforgeError
+from pipeline.core.symmetry import axis_rotation
+from pipeline.geometry.raycast import render_model_depth
 
 
 @pytest.fixture(scope="module")

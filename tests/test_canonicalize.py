@@ -14,8 +14,8 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.assets.canonicalize import propose_canonical, surface_moments, surface_skewness
 from pipeline.assets.samples import SAMPLE_NAMES, build_sample, joined_mesh, sample_truth
-from pipeline.errors import InputError
-from pipeline.symmetry import parse_symmetry
+from pipeline.core.errors import InputError
+from pipeline.core.symmetry import parse_symmetry
 
 #: Measured agreement of the random-pose test (80 of 80 poses); the bar it must keep.
 RANDOM_POSE_AGREEMENT_BAR = 1.0
@@ -231,7 +231,7 @@ def test_proposal_serializes_and_warns_on_the_printed_box(stored):
     does not explain (print on top or bottom), so it is flagged for review."""
     import json
 
-    from pipeline.io_utils import dumps_json
+    from pipeline.core.io_utils import dumps_json
 
     prop = propose_canonical(stored["printed_box"][0], colors="auto")
     data = json.loads(dumps_json(prop.to_dict()))

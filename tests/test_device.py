@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from spec_fixtures import make_glb, make_spec
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.jobs import render_frames
 from pipeline.jobs.devices import (
     DeviceChoice,

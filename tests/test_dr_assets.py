@@ -30,8 +30,8 @@ from pipeline.assets.texture_bake import (
     uvs_usable,
 )
 from pipeline.assets.variant_import import align_similarity, check_external_variant
-from pipeline.errors import InputError
-from pipeline.spec_geometry import load_canonical_mesh
+from pipeline.core.errors import InputError
+from pipeline.geometry.spec_geometry import load_canonical_mesh
 
 
 @pytest.fixture(scope="module")

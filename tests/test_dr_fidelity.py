@@ -24,10 +24,10 @@ from PIL import Image
 
 from pipeline.bop.validate import validate_dataset
 from pipeline.commands import render
+from pipeline.geometry.spec_geometry import load_canonical_mesh, object_mesh
 from pipeline.planning.physics import check_settled
-from pipeline.raw_frame import read_exr_channels
-from pipeline.scene_spec import SceneSpec
-from pipeline.spec_geometry import load_canonical_mesh, object_mesh
+from pipeline.scene.raw_frame import read_exr_channels
+from pipeline.scene.scene_spec import SceneSpec
 
 
 @pytest.fixture(scope="module")

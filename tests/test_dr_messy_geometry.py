@@ -25,9 +25,9 @@ import trimesh
 import yaml
 
 from pipeline.bop.validate import validate_dataset
+from pipeline.geometry.spec_geometry import object_mesh
 from pipeline.planning.dr import load_dr_template
-from pipeline.scene_spec import SceneSpec
-from pipeline.spec_geometry import object_mesh
+from pipeline.scene.scene_spec import SceneSpec
 
 TARGETS = ("box_textured", "duck_like", "fuze_like", "zero_thickness_plane", "triangle_soup")
 DISTRACTORS = ("non_manifold", "open_bowl", "point_parts", "many_components_textured", "concave_u")
@@ -141,8 +141,8 @@ def test_settled_scenes_rest_without_interpenetrating(run):
 def test_welded_parts_reach_the_simulation(run):
     """The collision parts the drop used (cached beside the physics results) are welded
     pieces: one part for the unwelded cube, the UV-split duck and the fuze-like bottle."""
+    from pipeline.geometry.spec_geometry import load_canonical_mesh
     from pipeline.planning.physics import cached_collision_parts
-    from pipeline.spec_geometry import load_canonical_mesh
 
     cache = run["out"] / ".poseforge" / "collision"
     before = sorted(p.name for p in cache.glob("*.json"))

@@ -21,6 +21,7 @@ from dr_fixtures import make_dr_catalog
 from heldout_meshes import pybullet_data_path
 from scipy.spatial import ConvexHull
 
+from pipeline.geometry.spec_geometry import object_mesh
 from pipeline.planning.dr import dr_recipe, plan_dr
 from pipeline.planning.physics import (
     MAX_PARTS,
@@ -34,7 +35,6 @@ from pipeline.planning.physics import (
     surface_gap,
 )
 from pipeline.planning.placement import stable_poses
-from pipeline.spec_geometry import object_mesh
 
 
 def _at(x=0.0, y=0.0, z=0.0):

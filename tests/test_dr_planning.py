@@ -16,13 +16,13 @@ from scipy.spatial import ConvexHull
 
 from pipeline.assets.variants import VARIANT_ID_STRIDE, recolor, variant_obj_id
 from pipeline.commands import render
-from pipeline.errors import InputError
-from pipeline.frames import invert_transform, project_points
+from pipeline.core.errors import InputError
+from pipeline.core.frames import invert_transform, project_points
+from pipeline.geometry.raycast import RaycastScene
+from pipeline.geometry.spec_geometry import load_canonical_mesh, object_mesh, raycast_scene_for_spec
 from pipeline.planning.benchmark import load_template
 from pipeline.planning.dr import load_dr_template, plan_dr
 from pipeline.planning.plan import RecipePlan
-from pipeline.raycast import RaycastScene
-from pipeline.spec_geometry import load_canonical_mesh, object_mesh, raycast_scene_for_spec
 
 # separated placement: these tests need no Blender (physics placement: test_dr_physics.py)
 OVERRIDES = {"scenes_per_object": 3, "views.n_views": 12, "camera.resolution": [128, 96],

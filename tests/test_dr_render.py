@@ -16,10 +16,10 @@ from PIL import Image
 
 from pipeline.bop.validate import validate_dataset
 from pipeline.commands import render
-from pipeline.frames import pose_from_bop
+from pipeline.core.frames import pose_from_bop
+from pipeline.geometry.raycast import render_model_depth
+from pipeline.geometry.spec_geometry import raycast_scene_for_spec
 from pipeline.planning.dr import TEXTURED_MODELS_DIR, plan_dr
-from pipeline.raycast import render_model_depth
-from pipeline.spec_geometry import raycast_scene_for_spec
 
 ARGS = ["--objects", "crate", "--scenes", "1", "--views", "2", "--resolution", "96x72", "--samples", "1",
         "--denoiser", "none", "--pool", "3", "--quiet"]

@@ -15,10 +15,10 @@ import numpy as np
 import trimesh
 
 from pipeline.assets.catalog import Catalog, CatalogRecord
+from pipeline.geometry.spec_geometry import object_mesh
 from pipeline.planning import dr
 from pipeline.planning.physics import SettleResult, check_settled
 from pipeline.planning.placement import footprint
-from pipeline.spec_geometry import object_mesh
 
 N_TARGETS = 4  # the original and variants.n = 3
 STICK = (0.02, 0.3, 0.02)  # tall and thin: it lies down, so its resting footprint is ~10x its upright one

@@ -15,7 +15,9 @@ from pipeline.bop.reader import BopDataset
 from pipeline.bop.results import BopEstimate, read_results_csv, write_results_csv
 from pipeline.bop.targets import make_targets, write_targets
 from pipeline.cli import main
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.io_utils import write_json
+from pipeline.core.symmetry import axis_rotation, parse_symmetry
 from pipeline.evaluation import (
     Prediction,
     RelativePair,
@@ -26,10 +28,8 @@ from pipeline.evaluation import (
     write_predictions,
 )
 from pipeline.evaluation.matching import assign_nearest, match_bop19
-from pipeline.io_utils import write_json
+from pipeline.geometry.raycast import RaycastScene
 from pipeline.metrics import iou_3d
-from pipeline.raycast import RaycastScene
-from pipeline.symmetry import axis_rotation, parse_symmetry
 
 W, H = 160, 120
 K = np.array([[300.0, 0, 80], [0, 300, 60], [0, 0, 1]])

@@ -1,5 +1,5 @@
 """The Blender executor and its worker, checked against the ray-cast geometry of the
-same spec (pipeline.spec_geometry), through the real worker protocol."""
+same spec (pipeline.geometry.spec_geometry), through the real worker protocol."""
 from __future__ import annotations
 
 import json
@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from spec_fixtures import make_glb, make_spec
 
+from pipeline.geometry.raycast import RaycastScene
+from pipeline.geometry.spec_geometry import object_mesh, raycast_scene_for_spec
 from pipeline.jobs import WorkerProcess, worker_command
-from pipeline.raw_frame import read_raw_frame
-from pipeline.raycast import RaycastScene
-from pipeline.scene_spec import SceneSpec
-from pipeline.spec_geometry import object_mesh, raycast_scene_for_spec
+from pipeline.scene.raw_frame import read_raw_frame
+from pipeline.scene.scene_spec import SceneSpec
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -204,7 +204,7 @@ def test_unsupported_render_settings_are_refused(worker, tmp_path):
 @pytest.mark.parametrize("fx,fy", [(190.0, 175.0), (168.0, 201.0), (500.0, 500.0)])
 def test_blender_camera_from_K(fx, fy):
     """Settings the executor gives Blender (the renders above check them against ray casts)."""
-    from pipeline.frames import blender_camera_from_K
+    from pipeline.core.frames import blender_camera_from_K
 
     w, h = 160, 120
     c = blender_camera_from_K([[fx, 0, (w - 1) / 2], [0, fy, (h - 1) / 2], [0, 0, 1]], w, h)

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from pipeline.bop import schema
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.registry import Registry
 from pipeline.jobs import BACKENDS, Backend, LocalBackend, RayBackend, make_backend
-from pipeline.registry import Registry
 from pipeline.sensors import DEPTH_MODELS, DepthModel, IdealDepth, get_depth_model
 
 
@@ -65,7 +65,7 @@ def test_pose_methods_use_the_same_registry():
         method_entry,
         register,
     )
-    from pipeline.registry import EntryRegistry
+    from pipeline.core.registry import EntryRegistry
 
     assert isinstance(REGISTRY, EntryRegistry) and REGISTRY.kind == "method adapter"
     assert REGISTRY.names()[:2] == ("command", "depth-box")

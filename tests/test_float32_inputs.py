@@ -22,12 +22,12 @@ from pipeline.bop.reader import BopDataset
 from pipeline.bop.results import BopEstimate, read_results_csv, write_results_csv
 from pipeline.bridges.bop_method import import_bop_csv
 from pipeline.cli import main
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.frames import nearest_rotation, snap_rotation
+from pipeline.core.symmetry import axis_rotation, parse_symmetry
 from pipeline.evaluation import evaluate_file
-from pipeline.frames import nearest_rotation, snap_rotation
 from pipeline.metrics import iou_3d_batch, iou_3d_symmetric_batch, rotation_error_batch
 from pipeline.metrics.pose import angle_between_rotations
-from pipeline.symmetry import axis_rotation, parse_symmetry
 
 
 def f32(a):

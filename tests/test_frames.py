@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from pipeline import frames
-from pipeline.symmetry import axis_rotation
+from pipeline.core import frames
+from pipeline.core.symmetry import axis_rotation
 
 
 def random_rigid(rng):

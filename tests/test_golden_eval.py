@@ -36,7 +36,7 @@ from golden_digests import assert_matches_golden, digest, file_digest
 from pipeline.bop.reader import BopDataset
 from pipeline.bop.results import BopEstimate, write_results_csv
 from pipeline.cli import main
-from pipeline.frames import M_TO_MM
+from pipeline.core.frames import M_TO_MM
 
 GOLDEN = Path(__file__).resolve().parent / "golden" / "eval_digests.json"
 

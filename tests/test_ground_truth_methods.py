@@ -9,7 +9,7 @@ import pytest
 from spec_fixtures import make_glb, make_spec
 
 from pipeline.jobs import render_frames
-from pipeline.raw_frame import read_raw_frame
+from pipeline.scene.raw_frame import read_raw_frame
 
 
 @pytest.mark.blender

@@ -20,7 +20,7 @@ from heldout_meshes import HELDOUT, Z_UP_TO_Y_UP, native_mesh, pybullet_data_pat
 from pipeline.assets.canonicalize import propose_canonical
 from pipeline.assets.ingest import declared_axes
 from pipeline.assets.loading import load_model
-from pipeline.symmetry import parse_symmetry
+from pipeline.core.symmetry import parse_symmetry
 
 pytestmark = pytest.mark.skipif(pybullet_data_path() is None, reason="needs pybullet (test extra) for pybullet_data")
 

@@ -16,7 +16,8 @@ from pipeline.adapters import make_method, run_method
 from pipeline.bop.reader import BopDataset
 from pipeline.bop.results import BopEstimate, write_results_csv
 from pipeline.cli import main
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.symmetry import axis_rotation
 from pipeline.evaluation import (
     Prediction,
     RelativePair,
@@ -25,7 +26,6 @@ from pipeline.evaluation import (
     write_predictions,
 )
 from pipeline.evaluation.references import canonical_pairs
-from pipeline.symmetry import axis_rotation
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ from pipeline.assets.edits import annotate_record
 from pipeline.assets.export import read_ply_mm
 from pipeline.assets.ingest import IngestOptions, SourceItem, collect_sources, ingest, record_id_for
 from pipeline.commands import ingest as ingest_cmd
-from pipeline.io_utils import read_json, sha256_file
+from pipeline.core.io_utils import read_json, sha256_file
 
 
 def _cli(argv):
@@ -311,7 +311,7 @@ def test_diameter_exact_on_small_and_close_on_dense_meshes():
 def test_per_source_up_from_the_categories_file(tmp_path, sources):
     """``--categories`` carries a per-source ``source_up`` (JSON entry or third CSV column),
     which overrides ``--source-up`` for that source only; a bad value names the file."""
-    from pipeline.errors import InputError
+    from pipeline.core.errors import InputError
 
     cats = tmp_path / "cats.json"
     cats.write_text(json.dumps({"can_mm": {"category": "can", "source_up": "z"}, "two_part": "toy"}))

@@ -12,7 +12,7 @@ from pipeline.assets.ingest import (
 )
 from pipeline.assets.samples import write_samples
 from pipeline.cli import main as poseforge
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 
 def test_category_map_formats(tmp_path):

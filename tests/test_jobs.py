@@ -13,10 +13,10 @@ import pytest
 from kill_helpers import run_and_kill
 from spec_fixtures import make_glb, make_spec
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.jobs import Progress, make_backend, render_frames
 from pipeline.jobs.backends import import_ray
-from pipeline.raw_frame import read_raw_frame
+from pipeline.scene.raw_frame import read_raw_frame
 
 REPO = Path(__file__).resolve().parents[1]
 N_FRAMES = 6
@@ -199,7 +199,7 @@ def test_progress_bar_and_log_lines():
 
 
 def test_workers_that_cannot_start_stop_the_job(tmp_path):
-    from pipeline.errors import PoseforgeError
+    from pipeline.core.errors import PoseforgeError
 
     specs = [make_spec(im_id=i, samples=1) for i in range(5)]
     with pytest.raises(PoseforgeError, match=r"cannot start a Blender worker \(/nonexistent/blender\)"):

@@ -11,7 +11,7 @@ from asset_fixtures import glb_bytes, make_blender_fixtures, textured, two_part_
 
 from pipeline.assets import scale as scale_mod
 from pipeline.assets.loading import load_model
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 
 def _assert_same_points(a, b, atol=1e-6):

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from pipeline.core.symmetry import axis_rotation
 from pipeline.metrics import box_intersection_volume, iou_3d, iou_3d_batch, iou_3d_symmetric_batch
-from pipeline.symmetry import axis_rotation
 
 
 def _T(R=np.eye(3), t=(0, 0, 0)):
@@ -156,7 +156,7 @@ def test_grid_snapped_boxes_with_shared_planes_match_manifold3d():
 
 
 def test_symmetry_from_bop_models_info_and_cylinder():
-    from pipeline.symmetry import parse_symmetry
+    from pipeline.core.symmetry import parse_symmetry
 
     T_e = _T(axis_rotation("y", np.pi / 2))
     info = {"diameter": 1.0, **parse_symmetry("y-quarter").to_bop()}

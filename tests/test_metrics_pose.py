@@ -5,6 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from pipeline import metrics
+from pipeline.core.symmetry import axis_rotation, parse_symmetry
 from pipeline.metrics import (
     MSSD_THRESHOLDS,
     add,
@@ -24,7 +25,6 @@ from pipeline.metrics import (
     symmetry_transforms,
     translation_error,
 )
-from pipeline.symmetry import axis_rotation, parse_symmetry
 
 BOX = np.array([[x, y, z] for x in (-50, 50) for y in (-30, 30) for z in (-20, 20)], float)
 K = np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]])

@@ -12,8 +12,8 @@ from asset_fixtures import glb_bytes
 from pipeline.assets import objaverse
 from pipeline.assets.catalog import Catalog
 from pipeline.commands import ingest as ingest_cmd
-from pipeline.errors import InputError
-from pipeline.io_utils import read_json
+from pipeline.core.errors import InputError
+from pipeline.core.io_utils import read_json
 
 CATEGORIES = {"mug": 5, "bottle": 4, "chair": 3, "drill": 2, "can": 1}
 

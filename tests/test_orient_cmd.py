@@ -14,9 +14,9 @@ from asset_fixtures import glb_bytes, l_shape, similarity, textured
 
 from pipeline.assets.catalog import Catalog
 from pipeline.commands import ingest as ingest_cmd
-from pipeline.errors import PoseforgeError
-from pipeline.io_utils import read_json
-from pipeline.subprocess_jsonl import JsonLinesProcess
+from pipeline.core.errors import PoseforgeError
+from pipeline.core.io_utils import read_json
+from pipeline.core.subprocess_jsonl import JsonLinesProcess
 
 #: The proposer: logs every request (with its pid and what it found at model_path) to
 #: LOG, prints a log line of its own, and answers up = the proposal's +x, forward = its

@@ -9,15 +9,15 @@ import trimesh
 from benchmark_fixtures import make_catalog, small_overrides
 
 from pipeline.annotation import full_silhouette
-from pipeline.frames import object_pose_in_camera
-from pipeline.io_utils import dumps_json
+from pipeline.core.frames import object_pose_in_camera
+from pipeline.core.io_utils import dumps_json
+from pipeline.geometry.raycast import RaycastScene
+from pipeline.geometry.spec_geometry import object_mesh, raycast_scene_for_spec
 from pipeline.planning.benchmark import benchmark_recipe, load_template, plan_benchmark
 from pipeline.planning.lighting import exposure_bounds
 from pipeline.planning.plan import RecipePlan
 from pipeline.planning.recipe import apply_overrides, camera_intrinsics
-from pipeline.raycast import RaycastScene
-from pipeline.scene_spec import SceneSpec
-from pipeline.spec_geometry import object_mesh, raycast_scene_for_spec
+from pipeline.scene.scene_spec import SceneSpec
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +53,7 @@ def test_template_defaults_and_overrides():
     assert out["camera"]["hfov_deg"] == tpl["camera"]["hfov_deg"] and tpl["views"]["n_views"] == 20
     K, w, h = camera_intrinsics(benchmark_recipe(out).camera)
     assert (w, h) == (64, 48) and K[0, 2] == 31.5 and K[0, 0] == pytest.approx(32 / np.tan(np.radians(30)))
-    from pipeline.errors import InputError
+    from pipeline.core.errors import InputError
     with pytest.raises(InputError, match="unknown template key"):
         apply_overrides(tpl, {"nonsense.x": 1})
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from pipeline.core.sampling import farthest_point_indices
 from pipeline.planning.benchmark import benchmark_recipe
 from pipeline.planning.cameras import benchmark_views, camera_distance
-from pipeline.sampling import farthest_point_indices
 
 K = np.array([[500.0, 0.0, 319.5], [0.0, 500.0, 239.5], [0.0, 0.0, 1.0]])
 SIZE = np.array([0.12, 0.08, 0.05])

@@ -10,7 +10,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from pipeline.frames import make_transform
+from pipeline.core.frames import make_transform
 from pipeline.planning.benchmark import benchmark_recipe
 from pipeline.planning.dr import dr_recipe
 from pipeline.planning.lighting import (
@@ -20,7 +20,7 @@ from pipeline.planning.lighting import (
     plan_lights,
     planckian_xy,
 )
-from pipeline.scene_spec import LightSpec
+from pipeline.scene.scene_spec import LightSpec
 
 #: The shipped recipes' light settings (benchmark, DR).
 LIGHTS = (benchmark_recipe().lights, dr_recipe().lights)
@@ -161,7 +161,7 @@ def _run_blender(cases, tmp_path):
 
 @pytest.mark.blender
 def test_blender_units_and_a_planned_light_set(tmp_path):
-    from pipeline.frames import look_at_opencv
+    from pipeline.core.frames import look_at_opencv
     pytest.importorskip("bpy")
     # 1. A white Lambertian plane at y = 0 seen from above: pixel = E / π (the bound's premise).
     top = look_at_opencv(np.array([0.0, 0.5, 0.0]), np.zeros(3), up=(0, 0, -1)).tolist()
@@ -189,7 +189,7 @@ def test_blender_units_and_a_planned_light_set(tmp_path):
     # Which pixels show the sphere: ray cast it through the same pinhole (fx = 30 px).
     import trimesh
 
-    from pipeline.raycast import RaycastScene
+    from pipeline.geometry.raycast import RaycastScene
     K = np.array([[30.0, 0, 11.5], [0, 30.0, 11.5], [0, 0, 1]])
     ball = trimesh.creation.icosphere(subdivisions=4, radius=radius * 0.98)
     hit = RaycastScene([ball], [make_transform(np.eye(3), center)]).render(

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.planning import materials as M
-from pipeline.scene_spec import SceneSpec
+from pipeline.scene.scene_spec import SceneSpec
 
 
 def test_every_preset_draws_exactly_its_schema_within_the_ranges():

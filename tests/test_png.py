@@ -10,7 +10,7 @@ import pytest
 from PIL import Image
 
 from pipeline.bop.png import encode_png_fast
-from pipeline.raw_frame import RawFrame, read_raw_frame, rgb_png_bytes, write_raw_frame
+from pipeline.scene.raw_frame import RawFrame, read_raw_frame, rgb_png_bytes, write_raw_frame
 
 
 def _arrays():

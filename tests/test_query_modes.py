@@ -11,7 +11,7 @@ from baseline_fixtures import small_benchmark
 from pipeline.adapters import iter_pair_queries, iter_queries, make_method, resolve_mode
 from pipeline.bop.reader import BopDataset
 from pipeline.cli import main
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.evaluation.predictions import read_pairs_file, read_prediction_file
 from pipeline.evaluation.references import anchor_views, camera_direction, canonical_pairs
 

@@ -2,9 +2,9 @@
 import numpy as np
 import trimesh
 
-from pipeline.frames import look_at_opencv, make_transform
-from pipeline.raycast import RaycastScene, projected_bbox, render_model_depth
-from pipeline.symmetry import axis_rotation
+from pipeline.core.frames import look_at_opencv, make_transform
+from pipeline.core.symmetry import axis_rotation
+from pipeline.geometry.raycast import RaycastScene, projected_bbox, render_model_depth
 
 K = np.array([[500.0, 0, 79.5], [0, 450.0, 59.5], [0, 0, 1]])  # fx != fy, centre between pixels
 W, H = 160, 120

@@ -12,10 +12,10 @@ from spec_fixtures import make_glb, make_spec
 
 from pipeline.annotation import raycast_ground_truth
 from pipeline.annotation.raycast_gt import SpecRaycaster
-from pipeline.frames import look_at_opencv
-from pipeline.raycast import RaycastScene
-from pipeline.scene_spec import SceneSpec
-from pipeline.spec_geometry import object_mesh, raycast_scene_for_spec
+from pipeline.core.frames import look_at_opencv
+from pipeline.geometry.raycast import RaycastScene
+from pipeline.geometry.spec_geometry import object_mesh, raycast_scene_for_spec
+from pipeline.scene.scene_spec import SceneSpec
 
 
 def _reference(spec: SceneSpec):

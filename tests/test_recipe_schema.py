@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.planning.benchmark import DEFAULT_TEMPLATE as BENCHMARK_YAML
 from pipeline.planning.benchmark import benchmark_recipe, load_template, plan_benchmark
 from pipeline.planning.dr import DEFAULT_TEMPLATE as DR_YAML

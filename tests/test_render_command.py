@@ -17,9 +17,9 @@ from kill_helpers import run_and_kill
 from PIL import Image
 
 from pipeline.commands import render
-from pipeline.errors import InputError
-from pipeline.frames import pose_from_bop
-from pipeline.raycast import RaycastScene
+from pipeline.core.errors import InputError
+from pipeline.core.frames import pose_from_bop
+from pipeline.geometry.raycast import RaycastScene
 
 REPO = Path(__file__).resolve().parents[1]
 ARGS = ["--views", "2", "--candidates", "40", "--visibility", "1,0.5", "--resolution", "96x72", "--samples", "1",

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from benchmark_fixtures import make_catalog
 
-from pipeline.blender_jobs import REPO_ROOT, BatchJobError, run_batch_job
 from pipeline.cli import main
+from pipeline.core.blender_jobs import REPO_ROOT, BatchJobError, run_batch_job
 from pipeline.jobs import worker_process
 from pipeline.jobs.worker_process import WorkerProcess, WorkerStartError, worker_command, worker_env
 

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.errors import InputError
-from pipeline.resources import DATA_DIRS, batch_script, data_file
+from pipeline.core.errors import InputError
+from pipeline.core.resources import DATA_DIRS, batch_script, data_file
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -31,7 +31,7 @@ def test_source_checkout_resolves_the_top_level_folders():
 
 
 def test_no_module_looks_for_the_source_tree():
-    """Every shipped file goes through pipeline.resources: no ``parents[2] / "configs"``."""
+    """Every shipped file goes through pipeline.core.resources: no ``parents[2] / "configs"``."""
     offenders = []
     for path in sorted((REPO / "pipeline").rglob("*.py")):
         text = path.read_text(encoding="utf-8")
@@ -94,4 +94,4 @@ def test_the_blender_extension_bundles_the_data_too(tmp_path):
 
     names = set(zipfile.ZipFile(build_pipeline_wheel(tmp_path)).namelist())
     assert {"pipeline/_data/scene_templates/benchmark.yaml", "pipeline/_data/configs/sensors/d415.yaml",
-            "pipeline/resources.py"} <= names
+            "pipeline/core/resources.py"} <= names

@@ -11,8 +11,8 @@ import trimesh
 from pipeline import review
 from pipeline.assets.catalog import Catalog, CatalogRecord
 from pipeline.assets.export import extents_and_diameter, read_ply_mm, write_model_files
-from pipeline.frames import gltf_to_blender_points, similarity_scale
-from pipeline.symmetry import axis_rotation
+from pipeline.core.frames import gltf_to_blender_points, similarity_scale
+from pipeline.core.symmetry import axis_rotation
 
 #: id → (mesh builder, category, symmetry, provenance, warnings)
 SAMPLE_MODELS = {

@@ -8,11 +8,11 @@ import pytest
 import trimesh
 from PIL import Image
 
-from pipeline import model_views
 from pipeline.assets.catalog import Catalog, CatalogRecord
 from pipeline.assets.export import extents_and_diameter, write_model_files
 from pipeline.cli import main as poseforge
-from pipeline.frames import invert_transform, project_points
+from pipeline.core.frames import invert_transform, project_points
+from pipeline.geometry import model_views
 from pipeline.review import sheet
 
 

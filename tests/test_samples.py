@@ -15,9 +15,9 @@ from pipeline.assets.samples import (
     write_samples,
 )
 from pipeline.assets.symmetry_detect import SurfaceSamples, surface_color_sampler
-from pipeline.errors import InputError
-from pipeline.io_utils import read_json
-from pipeline.symmetry import axis_rotation, parse_symmetry
+from pipeline.core.errors import InputError
+from pipeline.core.io_utils import read_json
+from pipeline.core.symmetry import axis_rotation, parse_symmetry
 
 
 @pytest.fixture(scope="module")

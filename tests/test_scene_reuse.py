@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from spec_fixtures import make_glb, make_spec
 
-from pipeline.frames import look_at_opencv
+from pipeline.core.frames import look_at_opencv
 from pipeline.jobs import WorkerProcess, worker_command
-from pipeline.raw_frame import read_raw_frame
-from pipeline.scene_spec import SceneSpec, static_content_key
+from pipeline.scene.raw_frame import read_raw_frame
+from pipeline.scene.scene_spec import SceneSpec, static_content_key
 
 SMALL = {"samples": 1, "denoiser": None, "width": 96, "height": 72, "fx": 110.0, "fy": 104.0, "cx": 50.3, "cy": 33.8}
 

@@ -4,9 +4,10 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.errors import InputError
-from pipeline.raw_frame import RawFrame, is_complete, read_raw_frame, write_raw_frame
-from pipeline.scene_spec import (
+from pipeline.core.errors import InputError
+from pipeline.geometry.spec_geometry import primitive_mesh, raycast_scene_for_spec
+from pipeline.scene.raw_frame import RawFrame, is_complete, read_raw_frame, write_raw_frame
+from pipeline.scene.scene_spec import (
     CameraSpec,
     LightSpec,
     MaterialSpec,
@@ -14,7 +15,6 @@ from pipeline.scene_spec import (
     SceneSpec,
     SurfaceSpec,
 )
-from pipeline.spec_geometry import primitive_mesh, raycast_scene_for_spec
 
 
 def make_spec():

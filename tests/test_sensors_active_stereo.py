@@ -3,10 +3,10 @@ against ground truth, occlusion holes where geometry predicts, scene left as fou
 import numpy as np
 import pytest
 
-from pipeline.errors import InputError
-from pipeline.frames import invert_transform, look_at_opencv
-from pipeline.raw_frame import RawFrame, read_raw_frame
-from pipeline.scene_spec import SceneSpec
+from pipeline.core.errors import InputError
+from pipeline.core.frames import invert_transform, look_at_opencv
+from pipeline.scene.raw_frame import RawFrame, read_raw_frame
+from pipeline.scene.scene_spec import SceneSpec
 from pipeline.sensors import get_depth_model
 from pipeline.sensors.pattern import pattern_from_profile
 

@@ -5,15 +5,15 @@ import copy
 import numpy as np
 import pytest
 
-from pipeline.errors import InputError
-from pipeline.frames import look_at_opencv
-from pipeline.raw_frame import RawFrame
-from pipeline.scene_spec import SceneSpec
+from pipeline.core.errors import InputError
+from pipeline.core.frames import look_at_opencv
+from pipeline.geometry.spec_geometry import raycast_scene_for_spec
+from pipeline.scene.raw_frame import RawFrame
+from pipeline.scene.scene_spec import SceneSpec
 from pipeline.sensors import get_depth_model
 from pipeline.sensors.pattern import dot_pattern, pattern_from_profile
 from pipeline.sensors.profile import DEFAULT_PROFILE, load_profile
 from pipeline.sensors.stereo import register_depth
-from pipeline.spec_geometry import raycast_scene_for_spec
 
 W, H, F = 640, 480, 640.0  # inside the D415 IR field of view (41° vertical vs 42.7°)
 K = [[F, 0.0, 319.5], [0.0, F, 239.5], [0.0, 0.0, 1.0]]
@@ -336,8 +336,8 @@ def comb_spec(n_bars: int = 10) -> SceneSpec:
     """320x240: a wall at 1.2 m behind ``n_bars`` thin bars (2-6 px wide; boxes and
     cylinders, tilted, at 0.45-0.66 m), all inside the image, over a floor that reaches
     behind the camera: many thin occlusion shadows for every centre."""
-    from pipeline.frames import make_transform
-    from pipeline.symmetry import axis_rotation
+    from pipeline.core.frames import make_transform
+    from pipeline.core.symmetry import axis_rotation
 
     d = wall_spec(1.2).to_dict()
     w, h, f = 320, 240, 300.0
@@ -374,7 +374,7 @@ def test_box_pretest_is_exact_for_every_ray():
     (all rays against all parts; a grid of landing points for the narrow parts): the rays
     it skips are unblocked, and it skips about half of them; the floor reaches behind the
     camera (no projection from the centres)."""
-    from pipeline.frames import invert_transform
+    from pipeline.core.frames import invert_transform
     from pipeline.sensors.shadows import ShadowCaster
 
     spec = comb_spec()

@@ -1,4 +1,4 @@
-"""The shared symmetry labels (pipeline/symmetry.py): parsing, normalization, groups, BOP."""
+"""The shared symmetry labels (pipeline/core/symmetry.py): parsing, normalization, groups, BOP."""
 from __future__ import annotations
 
 import itertools
@@ -6,7 +6,7 @@ import itertools
 import numpy as np
 import pytest
 
-from pipeline.symmetry import (
+from pipeline.core.symmetry import (
     STANDARD_NAMES,
     Symmetry,
     SymmetryError,

@@ -17,7 +17,7 @@ from pipeline.assets.canonicalize import LOW_UP_CONFIDENCE, PRIOR_UP_CONFIDENCE,
 from pipeline.assets.catalog import Catalog
 from pipeline.assets.edits import annotate_record
 from pipeline.cli import main as poseforge
-from pipeline.symmetry import axis_rotation
+from pipeline.core.symmetry import axis_rotation
 
 TALL = scale.VerticalPrior("tall", "the test's prior")
 

@@ -11,7 +11,7 @@ from benchmark_fixtures import make_dataset
 
 from pipeline.bop.validate import validate_dataset
 from pipeline.commands import validate as validate_cmd
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 
 @pytest.fixture(scope="module")
@@ -113,7 +113,7 @@ def test_not_a_dataset(tmp_path):
 
 _RENDER = """
 import sys
-from pipeline.frame_key import raw_frame_dir
+from pipeline.scene.frame_key import raw_frame_dir
 from pipeline.planning.plan import RecipePlan
 from blender_addon.executor import Executor
 plan = RecipePlan.load(sys.argv[1])

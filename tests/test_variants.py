@@ -27,7 +27,7 @@ from pipeline.assets.variants import (
     variant_params,
     write_variant,
 )
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 RED, BLUE = (230, 40, 40), (40, 40, 230)
 KNOB_LINEAR = np.array([200, 20, 20]) / 255.0  # the cylinder's baseColorFactor (glTF: linear)

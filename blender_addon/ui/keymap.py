@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import bpy
 
-from pipeline.symmetry import STANDARD_NAMES
+from pipeline.core.symmetry import STANDARD_NAMES
 
 #: (operator, key, modifiers, properties, what) — the README's shortcut table is this list.
 SHORTCUTS = [

@@ -10,10 +10,10 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from pipeline.errors import PoseforgeError
+from pipeline.core.errors import PoseforgeError
+from pipeline.core.symmetry import SymmetryError, parse_symmetry
 from pipeline.review.filters import RecordFilter
 from pipeline.review.pending import category_size_target, exemplar_edit, propose_edit
-from pipeline.symmetry import SymmetryError, parse_symmetry
 
 from ..catalog_import import CatalogImportError
 from . import state

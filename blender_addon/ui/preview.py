@@ -17,7 +17,7 @@ import numpy as np
 from mathutils import Matrix
 
 from pipeline.assets.catalog import Catalog
-from pipeline.frames import look_at_opencv, opencv_camera_to_blender_matrix_world
+from pipeline.core.frames import look_at_opencv, opencv_camera_to_blender_matrix_world
 from pipeline.review.overlay import OverlayGeometry, overlay_geometry
 from pipeline.review.ring import ring_preview
 

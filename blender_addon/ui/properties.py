@@ -5,8 +5,8 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from pipeline.assets.edits import SIZE_MEASURES
+from pipeline.core.symmetry import STANDARD_NAMES
 from pipeline.review.filters import categories, warning_kinds
-from pipeline.symmetry import STANDARD_NAMES
 
 from . import state
 

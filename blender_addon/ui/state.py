@@ -18,13 +18,13 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from pipeline.frames import (
+from pipeline.core.frames import (
     blender_to_gltf_points,
     blender_to_gltf_transform,
     gltf_to_blender_transform,
     similarity_scale,
 )
-from pipeline.io_utils import read_json, write_json
+from pipeline.core.io_utils import read_json, write_json
 from pipeline.review.filters import RecordFilter
 from pipeline.review.overlay import OverlayGeometry, overlay_geometry
 from pipeline.review.pending import PendingEdit, apply_delta, box_of

@@ -2,7 +2,7 @@
 ``poseforge eval`` reads.
 
 Every method is a :class:`~pipeline.adapters.base.MethodEntry` in :data:`REGISTRY`
-(a :class:`pipeline.registry.EntryRegistry`; one :func:`register` line each), run in one of the query modes of :mod:`.queries` (model-based,
+(a :class:`pipeline.core.registry.EntryRegistry`; one :func:`register` line each), run in one of the query modes of :mod:`.queries` (model-based,
 reference-based, generated-model, category-level, relative-rotation):
 
 * ``command`` — any external method, in any language or environment (a FoundationPose
@@ -19,8 +19,8 @@ adapter: ``poseforge eval --results`` imports them directly.
 """
 from __future__ import annotations
 
-from ..errors import InputError
-from ..registry import EntryRegistry
+from ..core.errors import InputError
+from ..core.registry import EntryRegistry
 from .base import MethodEntry, PoseMethod, RelativeRotationMethod, run_method
 from .queries import QUERY_MODES, ImageQuery, PairQuery, iter_pair_queries, iter_queries
 

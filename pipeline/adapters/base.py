@@ -13,7 +13,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from ..bop.reader import BopDataset
-from ..errors import InputError
+from ..core.errors import InputError
+from ..core.registry import Entry
 from ..evaluation.predictions import (
     Prediction,
     RelativePair,
@@ -22,14 +23,13 @@ from ..evaluation.predictions import (
     write_pairs,
     write_predictions,
 )
-from ..registry import Entry
 from .queries import RELATIVE_ROTATION, ImageQuery, PairQuery, iter_pair_queries, iter_queries
 
 
 @dataclass(frozen=True)
 class MethodEntry(Entry[type]):
     """A pose method in :data:`pipeline.adapters.REGISTRY` (a
-    :class:`pipeline.registry.EntryRegistry`): ``name`` (what ``--method`` takes),
+    :class:`pipeline.core.registry.EntryRegistry`): ``name`` (what ``--method`` takes),
     ``target`` (``"pipeline.adapters.x:Class"``, a class following :class:`PoseMethod` or
     :class:`RelativeRotationMethod`) and ``summary`` as every :class:`Entry`; ``modes``:
     the query modes it runs in (first = default). The ``poseforge predict`` flags of a

@@ -47,10 +47,10 @@ import shlex
 
 import numpy as np
 
-from ..errors import InputError, PoseforgeError
+from ..core.errors import InputError, PoseforgeError
+from ..core.frames import snap_rotation
+from ..core.subprocess_jsonl import JsonLinesProcess
 from ..evaluation.predictions import Prediction, check_size
-from ..frames import snap_rotation
-from ..subprocess_jsonl import JsonLinesProcess
 
 
 class CommandMethod:

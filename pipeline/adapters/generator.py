@@ -32,9 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from ..bop.reader import BopDataset
-from ..errors import InputError
+from ..core.errors import InputError
+from ..core.io_utils import atomic_path, read_json, write_json
 from ..evaluation.references import anchor_views
-from ..io_utils import atomic_path, read_json, write_json
 from .queries import anchor_request
 
 MESH_NAMES = ("mesh.ply", "mesh.obj", "mesh.glb")

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..errors import InputError
-from ..frames import look_at_opencv
+from ..core.errors import InputError
+from ..core.frames import look_at_opencv
 
 
 def read_depth_m(path: str, depth_scale_mm: float) -> np.ndarray:

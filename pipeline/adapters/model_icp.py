@@ -1,7 +1,7 @@
 """``model-icp``: model-based pose by template matching and point-to-plane ICP (no weights).
 
 Per object, once: the model (PLY mm in model-based mode; the generator's unit-sphere
-mesh in generated-model mode) is ray cast (:mod:`pipeline.raycast`) from ``n_views``
+mesh in generated-model mode) is ray cast (:mod:`pipeline.geometry.raycast`) from ``n_views``
 viewpoints on a Fibonacci sphere; each template keeps the model points it sees.
 
 Per target: the masked, outlier-filtered depth points are compared with every template
@@ -32,9 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..evaluation.predictions import Prediction
-from ..raycast import RaycastScene, projected_bbox, render_model_depth
+from ..geometry.raycast import RaycastScene, projected_bbox, render_model_depth
 from .geometry import (
     Alignment,
     backproject,

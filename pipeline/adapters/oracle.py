@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.symmetry import axis_rotation
 from ..evaluation.predictions import Prediction
-from ..symmetry import axis_rotation
 
 
 class NoisyOracle:

@@ -30,7 +30,8 @@ import numpy as np
 
 from ..bop.reader import BopDataset
 from ..bop.schema import BBOX_VISIB
-from ..errors import InputError
+from ..core.errors import InputError
+from ..core.frames import M_TO_MM
 from ..evaluation.references import (
     ANCHOR_MODES,
     GENERATED_MODEL,
@@ -38,7 +39,6 @@ from ..evaluation.references import (
     anchor_views,
     canonical_pairs,
 )
-from ..frames import M_TO_MM
 
 MODEL_BASED = "model-based"
 CATEGORY_LEVEL = "category-level"

@@ -1,4 +1,4 @@
-"""Ground truth: raw frames (:mod:`pipeline.raw_frame`) → BOP ground truth.
+"""Ground truth: raw frames (:mod:`pipeline.scene.raw_frame`) → BOP ground truth.
 
 (The package keeps its name; elsewhere "annotate" means a manual catalog edit:
 ``poseforge annotate``, :func:`pipeline.assets.edits.annotate_record`.)
@@ -13,7 +13,7 @@
 
 The dataset writer that uses them is :func:`pipeline.bop.writer.write_benchmark_dataset`.
 """
-from ..silhouette import Silhouette, bbox_of_mask, full_silhouette
+from ..geometry.silhouette import Silhouette, bbox_of_mask, full_silhouette
 from .gt import InstanceGT, frame_ground_truth
 from .raycast_gt import raycast_ground_truth
 from .shape_points import (

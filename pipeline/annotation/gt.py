@@ -6,7 +6,7 @@
   ``mask_visib``: pixels where the instance is the first surface (``instance`` pass).
 * ``px_count_all``: pixels of the *full* silhouette, not cut by the image border —
   where the amodal mask touches the border the model is ray cast on a padded canvas
-  (:func:`.silhouette.full_silhouette`); ``px_count_valid``: silhouette pixels inside
+  (:func:`pipeline.geometry.silhouette.full_silhouette`); ``px_count_valid``: silhouette pixels inside
   the image with a valid (> 0) *sensor* depth; ``px_count_visib``: visible pixels;
   ``visib_fract = px_count_visib / px_count_all`` (0 when the silhouette is empty).
 * ``bbox_obj``: ``[x, y, w, h]`` of the full silhouette (may leave the image);
@@ -18,12 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..frames import object_pose_in_camera
-from ..raw_frame import RawFrame
-from ..raycast import RaycastScene
-from ..scene_spec import SceneSpec
-from ..silhouette import bbox_of_mask, full_silhouette
-from ..spec_geometry import object_mesh
+from ..core.frames import object_pose_in_camera
+from ..geometry.raycast import RaycastScene
+from ..geometry.silhouette import bbox_of_mask, full_silhouette
+from ..geometry.spec_geometry import object_mesh
+from ..scene.raw_frame import RawFrame
+from ..scene.scene_spec import SceneSpec
 
 
 @dataclass

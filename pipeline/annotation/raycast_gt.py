@@ -11,16 +11,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..frames import invert_transform
-from ..raycast import RaycastScene, projected_bbox
-from ..scene_spec import SceneSpec
-from ..spec_geometry import object_mesh, raycast_scene_for_spec
+from ..core.frames import invert_transform
+from ..geometry.raycast import RaycastScene, projected_bbox
+from ..geometry.spec_geometry import object_mesh, raycast_scene_for_spec
+from ..scene.scene_spec import SceneSpec
 
 
 class SpecRaycaster:
     """The ray-cast scenes of one spec's static content (its objects and support), built
     once and rendered from the camera of any spec with the same
-    :func:`~pipeline.scene_spec.static_content_key` (the views of one scene): every
+    :func:`~pipeline.scene.scene_spec.static_content_key` (the views of one scene): every
     object with the support, and each target alone (built when first asked for)."""
 
     def __init__(self, spec: SceneSpec) -> None:
@@ -55,7 +55,7 @@ class SpecRaycaster:
 
 def _roi_of(scene: RaycastScene, K: np.ndarray, T_world_cam: np.ndarray, w: int, h: int):
     """The pixel box ``(x0, y0, x1, y1)`` outside which no ray can meet ``scene`` (the
-    projection of its parts' bounding boxes, :func:`~pipeline.raycast.projected_bbox`;
+    projection of its parts' bounding boxes, :func:`~pipeline.geometry.raycast.projected_bbox`;
     the whole image when a box reaches behind the camera), or ``None`` when it lies behind
     it: rays elsewhere hit nothing, so casting only these gives the same image."""
     if len(scene.part_bounds) == 0:

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from ..io_utils import atomic_path
-from ..sampling import farthest_point_indices as farthest_point_sampling
+from ..core.io_utils import atomic_path
+from ..core.sampling import farthest_point_indices as farthest_point_sampling
 
 N_SHAPE_POINTS = 2048
 

@@ -6,7 +6,7 @@ A field left ``None`` keeps the recipe's value: the YAML holds every default onc
 :meth:`BenchmarkConfig.overrides` / :meth:`DRConfig.overrides` name only the dotted
 recipe keys a run sets. The ``poseforge render`` flags are these fields (``--views`` is
 ``views``, ``--depth-profile`` is ``depth_profile``). Values are checked when a config is
-made: a bad one is an :class:`~pipeline.errors.InputError` naming the field.
+made: a bad one is an :class:`~pipeline.core.errors.InputError` naming the field.
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..jobs.backends import BackendOptions
 from ..jobs.devices import DEVICE_CHOICES
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import InputError, PoseforgeError
+from ..core.errors import InputError, PoseforgeError
 from .guard import refuse_reimported_script
 
 if TYPE_CHECKING:  # imported when a call runs (trimesh, matplotlib...)

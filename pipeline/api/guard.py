@@ -11,7 +11,7 @@ from __future__ import annotations
 import multiprocessing
 import sys
 
-from ..errors import PoseforgeError
+from ..core.errors import PoseforgeError
 
 NO_MAIN_GUARD = ("a poseforge worker process is importing your script again (Python's spawn start method): "
                  "put the script's poseforge calls under `if __name__ == \"__main__\":`")

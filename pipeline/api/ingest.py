@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import InputError
+from ..core.errors import InputError
 from .guard import refuse_reimported_script
 
 if TYPE_CHECKING:  # imported when an ingest runs (trimesh, pymeshlab...)

@@ -14,8 +14,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Protocol
 
-from ..errors import InputError
-from ..io_utils import write_json
+from ..core.errors import InputError
+from ..core.io_utils import write_json
 from ..planning.plan import RecipePlan
 from .config import BenchmarkConfig, DRConfig, Log, RecipeConfig
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import PoseforgeError
+from ..core.errors import PoseforgeError
 from .guard import refuse_reimported_script
 
 RELATIVE_ROTATION = "relative-rotation"

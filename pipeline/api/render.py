@@ -21,11 +21,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..errors import InputError
-from ..io_utils import write_json
+from ..core.errors import InputError
+from ..core.io_utils import write_json
 from ..jobs.backends import BACKENDS
 from ..planning.plan import RecipePlan
-from ..scene_spec import SceneSpec
+from ..scene.scene_spec import SceneSpec
 from .config import BenchmarkConfig, DRConfig, JobConfig, Log
 from .guard import refuse_reimported_script
 from .kinds import BenchmarkKind, DatasetKind, DRKind

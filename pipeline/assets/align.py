@@ -36,8 +36,8 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from ..errors import InputError, PoseforgeError
-from ..symmetry import Symmetry, parse_symmetry
+from ..core.errors import InputError, PoseforgeError
+from ..core.symmetry import Symmetry, parse_symmetry
 from .catalog import Catalog, CatalogRecord
 from .scale import VerticalPrior, members_vertical
 
@@ -394,7 +394,7 @@ def align_record(catalog_root: str | os.PathLike, record_id: str,
                  exemplars: list[tuple[CatalogRecord, ShapeSamples]], digest: str) -> AlignResult:
     """Register one record onto its category's exemplars and save the nearest one's frame
     and label through :func:`pipeline.assets.edits.apply_edit` (provenance ``aligned``)."""
-    from ..frames import make_similarity
+    from ..core.frames import make_similarity
     from .edits import EditProvenance, apply_edit
 
     catalog = Catalog.load(Path(catalog_root))

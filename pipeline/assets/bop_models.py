@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from ..errors import InputError
-from ..io_utils import read_json, sha256_file, write_bytes, write_json
+from ..core.errors import InputError
+from ..core.io_utils import read_json, sha256_file, write_bytes, write_json
 from .catalog import MODELS_INFO_FILE
 from .texture_bake import bake_vertex_colors
 

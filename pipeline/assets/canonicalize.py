@@ -1,6 +1,6 @@
 """Automatic canonical-frame proposals: upright, forward and origin of a mesh.
 
-The canonical frame (``pipeline/frames.py``): forward = +x, up = +y, origin at the
+The canonical frame (``pipeline/core/frames.py``): forward = +x, up = +y, origin at the
 centre of the bounding box in the canonical axes. :func:`propose_canonical` finds it
 from geometry alone (colours only refine the symmetry label):
 
@@ -35,8 +35,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import trimesh
 
-from ..errors import InputError
-from ..symmetry import Symmetry
+from ..core.errors import InputError
+from ..core.symmetry import Symmetry
 from .scale import VerticalPrior
 
 if TYPE_CHECKING:
@@ -56,7 +56,7 @@ class CanonicalProposal:
 
     ``T``: ``(4, 4)`` rigid transform, source (joined scene) coordinates → canonical axes,
     origin at the bounding-box centre in canonical axes; no scale.
-    ``symmetry``: the proposed :class:`~pipeline.symmetry.Symmetry` (in canonical axes).
+    ``symmetry``: the proposed :class:`~pipeline.core.symmetry.Symmetry` (in canonical axes).
     ``up_source``, ``forward_source``: ``(3,)`` unit vectors in source coordinates.
     ``scores``: figures behind each decision: ``up_origin`` (``"declared"``,
     ``"stability"``, ``"orient-cmd"``), ``up_confidence`` (0-1), ``up_reason`` (text),
@@ -810,7 +810,7 @@ def propose_canonical(mesh: trimesh.Trimesh, colors: ColorsLike = None, tol: flo
     that fits it wins over a more stable one that does not (up origin ``category-prior``).
     Any up that contradicts it, or overrules a declared up, gets a warning and at most
     :data:`LOW_UP_CONFIDENCE`. Deterministic; large meshes use a bounded number of surface samples (moments and the
-    hull use every vertex). Raises :class:`pipeline.errors.InputError` for meshes without
+    hull use every vertex). Raises :class:`pipeline.core.errors.InputError` for meshes without
     finite, non-degenerate faces.
 
     Stages: surface facts, up (:func:`_choose_up`), forward (:func:`_choose_forward`),

@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..io_utils import read_json, write_json
-from ..symmetry import Symmetry, parse_symmetry
+from ..core.errors import InputError
+from ..core.io_utils import read_json, write_json
+from ..core.symmetry import Symmetry, parse_symmetry
 
 CATALOG_VERSION = 1
 CATALOG_FILE = "catalog.json"
@@ -40,7 +40,7 @@ class CatalogRecord:
     """One canonicalized model.
 
     Lengths in metres. ``size``: canonical extents (x, y, z); ``diameter``: largest
-    distance between two vertices; ``symmetry``: a label of :mod:`pipeline.symmetry`;
+    distance between two vertices; ``symmetry``: a label of :mod:`pipeline.core.symmetry`;
     ``provenance``: ``{"pose": "auto"|"manual", "symmetry": ..., "scale": ...}``;
     ``scale``: ``{"factor": s, "method": "...", ...}`` (how the metric scale was decided);
     ``counts``: vertices, faces, parts, textures; ``obj_id``: the BOP object id (1-based,
@@ -94,7 +94,7 @@ class CatalogRecord:
 
     @property
     def symmetry_obj(self) -> Symmetry:
-        """``symmetry`` parsed (:func:`pipeline.symmetry.parse_symmetry`)."""
+        """``symmetry`` parsed (:func:`pipeline.core.symmetry.parse_symmetry`)."""
         return parse_symmetry(self.symmetry)
 
     def models_info(self) -> dict:

@@ -13,8 +13,8 @@ import numpy as np
 import trimesh
 from PIL import Image
 
-from ..errors import InputError
-from ..io_utils import write_bytes
+from ..core.errors import InputError
+from ..core.io_utils import write_bytes
 from .loading import concatenate_meshes
 from .texture_bake import bake_pattern, draw_pattern_params, value_noise
 

@@ -35,9 +35,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from ..errors import InputError
-from ..frames import make_similarity, similarity_scale
-from ..symmetry import AXES, Symmetry, SymmetryError, axis_rotation, parse_symmetry
+from ..core.errors import InputError
+from ..core.frames import make_similarity, similarity_scale
+from ..core.symmetry import AXES, Symmetry, SymmetryError, axis_rotation, parse_symmetry
 from .catalog import CATALOG_FILE, Catalog, CatalogRecord
 from .scale import category_prior
 
@@ -362,7 +362,7 @@ def apply_edit(
 
     delta: ``(4, 4)`` similarity in the record's current canonical frame, metres (rotation
     and uniform scale are kept, the result is re-centred on its bounding-box centre).
-    symmetry: a label of :mod:`pipeline.symmetry` in the *new* frame, or ``None``: the
+    symmetry: a label of :mod:`pipeline.core.symmetry` in the *new* frame, or ``None``: the
     saved label carried along a rotation that maps axes onto axes, else detected again
     (colour-aware). provenance: the request (logged in ``record.edits``) and how a scale
     was decided. confirm_pose: a person checked the canonical frame (provenance ``pose``
@@ -370,7 +370,7 @@ def apply_edit(
 
     Provenance becomes ``manual`` for what was edited (``pose``, ``symmetry``, ``scale``,
     ``category``) — or ``provenance.by`` for the pose and symmetry (``aligned``); the model files are rewritten before the record. Raises
-    :class:`pipeline.errors.InputError` for a bad delta or label, or an unknown record.
+    :class:`pipeline.core.errors.InputError` for a bad delta or label, or an unknown record.
     """
     # model file I/O needs scipy (convex hulls): imported here, so that the pure edits above
     # import in a Blender extension installed without binary dependencies
@@ -486,7 +486,7 @@ def annotate_record(
     frame (see the module docstring). rotate: steps ``"x:90"`` or ``("x", 90)``, applied in
     order, each rotating the object about a canonical axis (right-handed, degrees).
     flip_forward: turn the object 180° about up. symmetry: a label of
-    :mod:`pipeline.symmetry` in the *new* frame. scale: metres per source unit
+    :mod:`pipeline.core.symmetry` in the *new* frame. scale: metres per source unit
     (absolute, e.g. 0.001 for a millimetre file). size: the largest canonical extent in
     metres. scale_from_category: size from the category's prior
     (:data:`pipeline.assets.scale.CATEGORY_SIZE_PRIORS`). category, split: metadata.

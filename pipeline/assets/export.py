@@ -20,9 +20,9 @@ import trimesh
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.distance import cdist
 
-from ..errors import InputError
-from ..frames import canonical_points_to_bop_model
-from ..io_utils import atomic_path
+from ..core.errors import InputError
+from ..core.frames import canonical_points_to_bop_model
+from ..core.io_utils import atomic_path
 from .loading import join_parts
 
 GLB_NAME = "model.glb"

@@ -42,8 +42,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import InputError, OutputError, PoseforgeError, is_disk_full
-from ..io_utils import read_json, sha256_file, write_json
+from ..core.errors import InputError, OutputError, PoseforgeError, is_disk_full
+from ..core.io_utils import read_json, sha256_file, write_json
 from .catalog import FAILURES_FILE, Catalog, CatalogRecord
 from .export import extents_and_diameter, files_version_on_disk, transform_parts, write_model_files
 from .loading import DEFAULT_FACE_BUDGET, SUPPORTED_FORMATS, LoadedModel, load_model
@@ -215,7 +215,7 @@ def read_categories_file(path: str | os.PathLike) -> dict[str, SourceLabels]:
     optional ``stem,category...`` header line and ``#`` comment lines are skipped). A
     row without a category or a bad ``source_up`` raises :class:`InputError` naming the
     file and the line (or entry)."""
-    from ..io_utils import read_json
+    from ..core.io_utils import read_json
 
     path = Path(path)
     rows: list[tuple[str, str, Any, Any]] = []  # (where, stem, category, source_up) as given

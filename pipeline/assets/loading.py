@@ -18,7 +18,7 @@ Formats: GLB/glTF, OBJ(+MTL), PLY, STL, OFF through trimesh; FBX, USD, Alembic, 
 and Draco-compressed glTF through Blender (``blender_addon/batch.py convert IN OUT.glb``
 run as a subprocess, see :func:`convert_with_blender`), whose GLB is then read by trimesh.
 
-Bad input raises :class:`pipeline.errors.InputError` naming the file (corrupt or truncated
+Bad input raises :class:`pipeline.core.errors.InputError` naming the file (corrupt or truncated
 file, empty scene, points or lines only, nothing finite left, too many faces with
 ``on_large="reject"``); repairable problems become warnings: non-finite vertices and
 zero-area faces are removed, every texture a file references that does not load
@@ -42,8 +42,8 @@ from urllib.parse import unquote
 import numpy as np
 import trimesh
 
-from ..blender_jobs import BatchJobError, run_batch_job
-from ..errors import InputError
+from ..core.blender_jobs import BatchJobError, run_batch_job
+from ..core.errors import InputError
 
 #: Read by trimesh directly.
 TRIMESH_FORMATS = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")

@@ -32,8 +32,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import InputError
-from ..io_utils import read_json
+from ..core.errors import InputError
+from ..core.io_utils import read_json
 from .ingest import SourceItem
 
 OBJECT_PATHS_FILE = "object-paths.json.gz"

@@ -1,7 +1,7 @@
 """``poseforge ingest --orient-cmd CMD``: an external orientation proposer.
 
 The proposer (e.g. an Orient-Anything-style network on rendered views) runs in its own
-environment as one long-lived process (:class:`pipeline.subprocess_jsonl.JsonLinesProcess`,
+environment as one long-lived process (:class:`pipeline.core.subprocess_jsonl.JsonLinesProcess`,
 the plumbing the pose-method command adapter uses too), so it loads its weights once.
 For each model poseforge writes one line to its stdin::
 
@@ -13,7 +13,7 @@ For each model poseforge writes one line to its stdin::
      "proposal": {"up": [0, 1, 0], "forward": [1, 0, 0], "up_confidence": 0.4,
                   "forward_confidence": 0.2, "forward_sign_guess": true}}
 
-``views`` are 256 x 256 PNG renders of that model (:func:`pipeline.model_views.write_view_pngs`:
+``views`` are 256 x 256 PNG renders of that model (:func:`pipeline.geometry.model_views.write_view_pngs`:
 ray cast, shaded, the proposal's axes drawn: red +x, green +y, blue +z) from the front (+x),
 the side (+z) and the top (+y), with each camera (``K`` px, ``T_world_cam`` in the frame of
 ``model_path``, metres, OpenCV axes), so a vision model can judge them; the files exist
@@ -39,8 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, PoseforgeError
-from ..subprocess_jsonl import JsonLinesProcess
+from ..core.errors import InputError, PoseforgeError
+from ..core.subprocess_jsonl import JsonLinesProcess
 from .canonicalize import CanonicalProposal, reframe
 
 #: Pixels (square) of the rendered views sent with every request.
@@ -75,7 +75,7 @@ atexit.register(close_proposers)
 def orient_request(record_id: str, source_path: str, category: str | None, model_path: str,
                    prop: CanonicalProposal, views: list[dict] | None = None) -> dict:
     """The request line for one model (see the module docstring); ``views``: the rendered
-    views (:func:`pipeline.model_views.write_view_pngs`)."""
+    views (:func:`pipeline.geometry.model_views.write_view_pngs`)."""
     sc = prop.scores
     return {"type": "model", "id": record_id, "source_path": str(source_path), "category": category,
             "model_path": str(model_path), "frame": FRAME_TEXT, "views": list(views or []),
@@ -106,8 +106,8 @@ def refine_with_orient_cmd(prop: CanonicalProposal, loaded, options, *, record_i
     """Ask ``options.orient_cmd`` for up and forward of the model in ``prop``'s frame and
     return the re-framed proposal, or ``prop`` with a warning when the proposer fails
     for this model. A proposer that cannot start, exits or times out raises
-    :class:`pipeline.errors.PoseforgeError` (this model fails, naming the command)."""
-    from ..model_views import write_view_pngs
+    :class:`pipeline.core.errors.PoseforgeError` (this model fails, naming the command)."""
+    from ..geometry.model_views import write_view_pngs
     from .export import transform_parts, write_glb
     from .loading import join_parts
 

@@ -20,7 +20,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 #: map key → file-name suffix (case-insensitive) of the ambientCG layout
@@ -85,7 +85,7 @@ def scan_texture_library(root: str | Path) -> tuple[list[TextureSet], list[dict]
 
 
 def texture_material_params(material: TextureSet, rng, tile_m=(0.5, 2.0)) -> dict:
-    """Params of a ``textured`` :class:`~pipeline.scene_spec.MaterialSpec` (the
+    """Params of a ``textured`` :class:`~pipeline.scene.scene_spec.MaterialSpec` (the
     executor's image-texture material; spec JSON): the set's maps plus a drawn tile size
     ``tile_m`` (metres one texture repeat covers), ``rotation_deg`` and ``offset``
     (texture units)."""

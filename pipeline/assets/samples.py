@@ -36,10 +36,10 @@ import numpy as np
 import trimesh
 from PIL import Image
 
-from ..errors import InputError
-from ..frames import invert_similarity, make_similarity
-from ..io_utils import write_bytes, write_json
-from ..symmetry import axis_rotation
+from ..core.errors import InputError
+from ..core.frames import invert_similarity, make_similarity
+from ..core.io_utils import write_bytes, write_json
+from ..core.symmetry import axis_rotation
 from .loading import concatenate_meshes
 
 SAMPLE_NAMES: tuple[str, ...] = (

@@ -18,8 +18,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from ..errors import InputError
-from ..symmetry import AXES, Symmetry, SymmetryError, axis_rotation
+from ..core.errors import InputError
+from ..core.symmetry import AXES, Symmetry, SymmetryError, axis_rotation
 
 #: Surface samples used for symmetry tests (bounded, so 200k-face meshes stay fast): the
 #: reference set, and the subset that is rotated and looked up in it.

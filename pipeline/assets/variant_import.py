@@ -24,7 +24,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from ..errors import InputError
+from ..core.errors import InputError
 from .loading import concatenate_meshes
 
 EXTERNAL_SUFFIXES = (".glb", ".gltf", ".obj")

@@ -53,9 +53,9 @@ import numpy as np
 import trimesh
 from PIL import Image
 
-from ..errors import InputError
-from ..frames import canonical_points_to_bop_model
-from ..io_utils import write_bytes
+from ..core.errors import InputError
+from ..core.frames import canonical_points_to_bop_model
+from ..core.io_utils import write_bytes
 from .export import load_glb_parts
 from .loading import concatenate_meshes
 from .texture_bake import bake_pattern, draw_pattern_params
@@ -332,7 +332,7 @@ def ensure_variant(src_glb: str | Path, record: dict, root: str | Path) -> tuple
     """Write one variant record's files under ``root`` unless they exist with the same
     parameters (a ``.json`` beside them holds what they were made from). Returns
     ``(glb, ply)``."""
-    from ..io_utils import read_json, sha256_file, write_json
+    from ..core.io_utils import read_json, sha256_file, write_json
 
     glb, ply = variant_files(root, record["obj_id"])
     stamp_path = glb.with_suffix(".json")

@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..io_utils import read_json, write_json
+from ..core.errors import InputError
+from ..core.io_utils import read_json, write_json
 from ..planning.dr import TEXTURED_MODELS_DIR
 from ..planning.plan import DRMetadata, RecipePlan
 from . import schema

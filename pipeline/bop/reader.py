@@ -10,8 +10,8 @@ Layout (BOP)::
     <root>/<split>/<scene:06d>/scene_objaversepose.json   poseforge sidecar (optional)
 
 ``models_eval/`` is preferred when present (BOP evaluates on those models). Poses stay
-in BOP units here (R, t mm); :func:`pipeline.frames.pose_from_bop` converts to metres.
-GT rotations are snapped to the nearest rotation (:func:`pipeline.frames.snap_rotation`):
+in BOP units here (R, t mm); :func:`pipeline.core.frames.pose_from_bop` converts to metres.
+GT rotations are snapped to the nearest rotation (:func:`pipeline.core.frames.snap_rotation`):
 ``cam_R_m2c`` is float text, often rounded to 6-8 digits, and scores exactly only once
 orthonormal; one that is not a rotation at all is an error naming the file.
 """
@@ -23,9 +23,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import InputError
-from ..frames import snap_rotation
-from ..io_utils import read_json
+from ..core.errors import InputError
+from ..core.frames import snap_rotation
+from ..core.io_utils import read_json
 from . import schema
 from .schema import SIDECAR_FILE
 

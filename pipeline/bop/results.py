@@ -2,9 +2,9 @@
 
 ``R``: 9 floats row-major, space-separated; ``t``: 3 floats, mm; ``time``: seconds per
 image (``-1`` when unknown). The header line is optional on reading and always
-written. A malformed line raises :class:`~pipeline.errors.InputError` naming the file
+written. A malformed line raises :class:`~pipeline.core.errors.InputError` naming the file
 and the line number; nothing is skipped silently. ``R`` is read through
-:func:`pipeline.frames.snap_rotation`: a rotation (within its tolerance) is snapped to
+:func:`pipeline.core.frames.snap_rotation`: a rotation (within its tolerance) is snapped to
 the nearest one, so float32 estimates score exactly; anything else is an error.
 """
 from __future__ import annotations
@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..frames import snap_rotation
-from ..io_utils import atomic_path
+from ..core.errors import InputError
+from ..core.frames import snap_rotation
+from ..core.io_utils import atomic_path
 
 HEADER = "scene_id,im_id,obj_id,score,R,t,time"
 

@@ -161,7 +161,7 @@ SIDECAR = EntrySchema(f"<split>/<scene:06d>/{SIDECAR_FILE}", (
     Field(OBJ_ID, "int"),
     Field("catalog_id", "str"),
     Field("category", "str?"),
-    Field("symmetry", "str", doc="a pipeline.symmetry label"),
+    Field("symmetry", "str", doc="a pipeline.core.symmetry label"),
     Field("size", "num", 3, unit="m", doc="canonical bounding-box extents"),
     Field("occlusion_level", "num", doc="planned occlusion level (ObjaversePose bins)"),
     Field("visib_fract_measured", "num", doc="= scene_gt_info visib_fract"),
@@ -209,7 +209,7 @@ def scene_camera_entry(K: Any, depth_scale_mm: float, R_w2c: Any, t_w2c_mm: Any)
 
 def scene_gt_entry(R_m2c: Any, t_m2c_mm: Any, obj_id: int) -> dict[str, Any]:
     """One GT instance of ``scene_gt.json``: ``R_m2c (3, 3)`` (or its 9 row-major
-    values), ``t_m2c_mm (3,)`` mm, model → camera (:func:`pipeline.frames.pose_to_bop`
+    values), ``t_m2c_mm (3,)`` mm, model → camera (:func:`pipeline.core.frames.pose_to_bop`
     converts from metres)."""
     return SCENE_GT.entry(_floats(R_m2c), _floats(t_m2c_mm), int(obj_id))
 

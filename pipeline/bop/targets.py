@@ -12,8 +12,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
-from ..io_utils import write_json
+from ..core.errors import InputError
+from ..core.io_utils import write_json
 from . import schema
 from .reader import BopDataset
 from .schema import TARGETS_FILE

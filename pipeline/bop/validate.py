@@ -1,7 +1,7 @@
 """``poseforge validate``: re-read a BOP dataset and check it against geometry.
 
 Independent of how the dataset was written: only the files are read (JSON, PNGs, the
-PLY models in mm), and the models are ray cast (:mod:`pipeline.raycast`) at each GT
+PLY models in mm), and the models are ray cast (:mod:`pipeline.geometry.raycast`) at each GT
 pose with the image's ``cam_K``. Checks, per GT instance:
 
 * the ray-cast silhouette reproduces the amodal mask (IoU ≥ ``iou_min``, for objects
@@ -30,9 +30,9 @@ import numpy as np
 from ..bop import schema
 from ..bop.schema import SIDECAR_FILE
 from ..bop.targets import VISIB_MIN as TARGET_VISIB_MIN
-from ..errors import InputError
-from ..io_utils import read_json, sha256_file
-from ..raycast import RaycastScene, render_model_depth
+from ..core.errors import InputError
+from ..core.io_utils import read_json, sha256_file
+from ..geometry.raycast import RaycastScene, render_model_depth
 
 if TYPE_CHECKING:
     import trimesh

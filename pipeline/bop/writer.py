@@ -32,7 +32,7 @@ report). ``cam_R_w2c`` / ``cam_t_w2c`` map world → camera (mm), BOP's conventi
 Sidecar ``scene_objaversepose.json`` (read by the evaluation)::
 
     {"<im_id>": [{"obj_id": int, "catalog_id": str, "category": str | null,
-                  "symmetry": str (pipeline.symmetry label), "size": [3] metres
+                  "symmetry": str (pipeline.core.symmetry label), "size": [3] metres
                   (canonical extents), "occlusion_level": float (1 - target visibility),
                   "visib_fract_measured": float (= scene_gt_info visib_fract),
                   "shape_points_file": str — path relative to the DATASET ROOT
@@ -62,15 +62,15 @@ import numpy as np
 
 from .. import __version__
 from ..annotation import InstanceGT, cached_shape_points, frame_ground_truth
-from ..errors import InputError, PoseforgeError
-from ..frame_key import raw_frame_dir, scene_folder_name
-from ..frames import M_TO_MM, invert_transform, pose_to_bop
-from ..io_utils import atomic_path, dumps_json, read_json, sha256_file, write_bytes, write_json
+from ..core.errors import InputError, PoseforgeError
+from ..core.frames import M_TO_MM, invert_transform, pose_to_bop
+from ..core.io_utils import atomic_path, dumps_json, read_json, sha256_file, write_bytes, write_json
+from ..geometry.spec_geometry import load_canonical_mesh
 from ..planning.plan import RecipePlan
-from ..raw_frame import is_complete, read_raw_frame, rgb_png_bytes
-from ..scene_spec import SceneSpec
+from ..scene.frame_key import raw_frame_dir, scene_folder_name
+from ..scene.raw_frame import is_complete, read_raw_frame, rgb_png_bytes
+from ..scene.scene_spec import SceneSpec
 from ..sensors import get_depth_model
-from ..spec_geometry import load_canonical_mesh
 from . import schema
 from .png import encode_png_fast
 from .schema import SIDECAR_FILE
@@ -154,7 +154,7 @@ def write_models(plan: RecipePlan, out_dir: Path) -> dict[int, str]:
 
 def bop_gt_entries(gt: InstanceGT) -> tuple[dict[str, Any], dict[str, Any]]:
     """``(scene_gt entry, scene_gt_info entry)`` of one ground-truth instance: its pose
-    converted to BOP's mm (:func:`pipeline.frames.pose_to_bop`), its counts and boxes."""
+    converted to BOP's mm (:func:`pipeline.core.frames.pose_to_bop`), its counts and boxes."""
     R, t_mm = pose_to_bop(gt.R, gt.t)
     return (schema.scene_gt_entry(R, t_mm, gt.obj_id),
             schema.gt_info_entry(gt.bbox_obj, gt.bbox_visib, gt.px_count_all, gt.px_count_valid, gt.px_count_visib,

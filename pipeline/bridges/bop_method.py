@@ -51,10 +51,10 @@ from ..bop.schema import (
     SCENE_GT_INFO_FILE,
 )
 from ..bop.targets import TARGETS_FILE, make_targets
-from ..errors import InputError, PoseforgeError
+from ..core.errors import InputError, PoseforgeError
+from ..core.frames import M_TO_MM
+from ..core.io_utils import atomic_path, read_json, write_json
 from ..evaluation.predictions import Prediction
-from ..frames import M_TO_MM
-from ..io_utils import atomic_path, read_json, write_json
 from . import gigapose, megapose, sam6d
 from .bop_layout import BopMethodLayout, DetectionCheck
 from .common import (

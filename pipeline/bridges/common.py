@@ -15,9 +15,9 @@ import numpy as np
 
 from ..bop.reader import BopDataset
 from ..bop.schema import MODELS_INFO_FILE
-from ..errors import InputError
-from ..frames import M_TO_MM, similarity_scale
-from ..io_utils import atomic_path
+from ..core.errors import InputError
+from ..core.frames import M_TO_MM, similarity_scale
+from ..core.io_utils import atomic_path
 
 
 @dataclass

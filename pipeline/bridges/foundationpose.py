@@ -57,10 +57,10 @@ import numpy as np
 from ..bop.reader import BopDataset
 from ..bop.schema import SCENE_CAMERA_FILE
 from ..bop.writer import encode_png
-from ..errors import InputError, PoseforgeError
+from ..core.errors import InputError, PoseforgeError
+from ..core.frames import M_TO_MM, snap_rotation
+from ..core.io_utils import atomic_path, read_json, write_bytes, write_json
 from ..evaluation.predictions import Prediction
-from ..frames import M_TO_MM, snap_rotation
-from ..io_utils import atomic_path, read_json, write_bytes, write_json
 from .common import (
     ImportReport,
     model_size_m,

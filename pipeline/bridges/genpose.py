@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from ..bop.reader import BopDataset
-from ..errors import InputError
+from ..core.errors import InputError
+from ..core.frames import snap_rotation
 from ..evaluation.predictions import Prediction, check_size
-from ..frames import snap_rotation
 from .common import ImportReport, nearest_gt
 from .nocs import check_frame_fix, image_ids_from_path
 from .safe_pickle import load_restricted, stand_in

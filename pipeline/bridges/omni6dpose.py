@@ -51,10 +51,10 @@ import numpy as np
 
 from ..bop.reader import BopDataset
 from ..bop.schema import CAM_R_W2C, CAM_T_W2C, SCENE_CAMERA_FILE, SCENE_GT_FILE
-from ..errors import InputError, PoseforgeError
-from ..frames import M_TO_MM, invert_transform, make_transform
-from ..io_utils import atomic_path, read_json, write_json
-from ..symmetry import SymmetryError, parse_symmetry
+from ..core.errors import InputError, PoseforgeError
+from ..core.frames import M_TO_MM, invert_transform, make_transform
+from ..core.io_utils import atomic_path, read_json, write_json
+from ..core.symmetry import SymmetryError, parse_symmetry
 from .common import model_size_m, write_rgb_png
 
 MANIFEST = "poseforge_omni6dpose.json"

@@ -15,7 +15,7 @@ code, not data. :func:`load_restricted` unpickles with a :class:`pickle.Unpickle
 * classes a caller maps to inert stand-ins (``stand_ins``): plain attribute holders
   that run no code of the original class (their state is only stored in ``__dict__``).
 
-Anything else raises :class:`~pipeline.errors.InputError` naming the file and the
+Anything else raises :class:`~pipeline.core.errors.InputError` naming the file and the
 forbidden ``module.name``, before the callable is ever called.
 """
 from __future__ import annotations
@@ -25,7 +25,7 @@ import importlib
 import pickle
 from pathlib import Path
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 _BUILTINS = frozenset({"dict", "list", "tuple", "set", "frozenset", "str", "bytes", "bytearray", "int", "float",
                        "complex", "bool"})

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 
 def add_parser(subparsers) -> None:

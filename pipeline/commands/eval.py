@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 from ..api.evaluate import EvalConfig, evaluate
-from ..errors import PoseforgeError
+from ..core.errors import PoseforgeError
 from ..evaluation.protocols import PROTOCOLS
 
 

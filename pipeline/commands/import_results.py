@@ -71,7 +71,7 @@ def _frame_fix(p) -> None:
 def _parse_frame_fix(text: str | None):
     if text is None:
         return None
-    from ..errors import PoseforgeError
+    from ..core.errors import PoseforgeError
 
     try:
         vals = [float(v) for v in text.replace(",", " ").split()]

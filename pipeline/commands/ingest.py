@@ -6,7 +6,7 @@ import os
 import sys
 
 from ..api.ingest import IngestConfig, ObjaverseSource
-from ..errors import InputError
+from ..core.errors import InputError
 
 
 def add_parser(subparsers) -> None:

@@ -19,7 +19,7 @@ from typing import Any
 from ..adapters import REGISTRY
 from ..adapters.queries import GENERATED_MODEL, QUERY_MODES
 from ..api.predict import RELATIVE_ROTATION, PredictConfig, predict
-from ..errors import PoseforgeError
+from ..core.errors import PoseforgeError
 
 
 def add_parser(sub) -> None:

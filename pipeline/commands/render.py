@@ -18,7 +18,7 @@ from typing import Any
 
 from ..api.config import BenchmarkConfig, DRConfig, JobConfig
 from ..api.render import STATE_DIR, SUMMARY_FILE, RenderResult, render_benchmark, render_dr
-from ..errors import InputError
+from ..core.errors import InputError
 from ..jobs.backends import BACKENDS
 from ..jobs.devices import DEVICE_CHOICES
 from ..sensors import DEPTH_MODELS

@@ -21,7 +21,7 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     from ..assets.samples import write_samples
-    from ..errors import InputError
+    from ..core.errors import InputError
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():

@@ -27,7 +27,7 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..bop.validate import validate_dataset
-    from ..io_utils import write_json
+    from ..core.io_utils import write_json
 
     rep = validate_dataset(args.dataset, split=args.split, max_images_per_scene=args.max_images,
                            iou_min=args.iou_min, depth_tol_mm=args.depth_tol_mm)

@@ -19,8 +19,8 @@ Predictions (pose, size, shape of each instance; the ObjaversePose protocol)::
 
 A bare list of prediction objects is accepted too. ``R`` must be a rotation
 (‖RᵀR − I‖ ≤ 1e-3, det > 0; it is then snapped to the nearest rotation, so float32
-outputs score exactly: :func:`pipeline.frames.snap_rotation`) and ``size`` positive and
-finite: anything else is an :class:`~pipeline.errors.InputError` naming the file and the
+outputs score exactly: :func:`pipeline.core.frames.snap_rotation`) and ``size`` positive and
+finite: anything else is an :class:`~pipeline.core.errors.InputError` naming the file and the
 prediction, never scored. Without ``inst``, predictions are
 assigned to GT instances of the same ``obj_id`` greedily by score, each to the nearest
 unassigned instance (translation distance).
@@ -42,9 +42,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..frames import snap_rotation
-from ..io_utils import read_json, write_json
+from ..core.errors import InputError
+from ..core.frames import snap_rotation
+from ..core.io_utils import read_json, write_json
 
 PREDICTIONS_FORMAT = "poseforge.predictions/1"
 PAIRS_FORMAT = "poseforge.relative-rotations/1"

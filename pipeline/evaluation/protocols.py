@@ -45,8 +45,9 @@ from ..bop.reader import OCCLUSION_LEVELS, BopDataset, GtInstance, occlusion_bin
 from ..bop.results import BopEstimate
 from ..bop.schema import MODELS_INFO_FILE, TARGETS_FILE, VISIB_FRACT
 from ..bop.targets import VISIB_MIN, make_targets
-from ..errors import InputError
-from ..frames import M_TO_MM
+from ..core.errors import InputError
+from ..core.frames import M_TO_MM
+from ..core.symmetry import SymmetryError, parse_symmetry
 from ..metrics import (
     MSPD_THRESHOLDS,
     MSSD_THRESHOLDS,
@@ -69,7 +70,6 @@ from ..metrics import (
     translation_error_batch,
     vsd_from_distances,
 )
-from ..symmetry import SymmetryError, parse_symmetry
 from .matching import assign_nearest, match_bop19
 from .predictions import Prediction, RelativePair
 from .results import (

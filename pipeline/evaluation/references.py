@@ -123,7 +123,7 @@ def write_pair_list(dataset_dir: str | Path) -> int:
     """Write :func:`canonical_pairs` of the BOP dataset at ``dataset_dir`` to
     ``dataset_dir/relative_rotation_pairs.json`` (atomic): ``{"rule", "pairs": [{scene_id,
     obj_id, ref_im_id, query_im_id}]}``; returns the number of pairs."""
-    from ..io_utils import write_json
+    from ..core.io_utils import write_json
 
     pairs = canonical_pairs(BopDataset(dataset_dir))
     write_json(Path(dataset_dir) / PAIRS_FILE, {

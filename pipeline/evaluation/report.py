@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..io_utils import atomic_path, write_json
+from ..core.io_utils import atomic_path, write_json
 from .protocols import OCCLUSION_LEVELS, level_key
 from .results import (
     BopResult,

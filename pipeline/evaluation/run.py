@@ -7,8 +7,8 @@ from pathlib import Path
 
 from ..bop.reader import BopDataset
 from ..bop.results import read_results_csv
-from ..errors import InputError, PoseforgeError
-from ..frames import M_TO_MM
+from ..core.errors import InputError, PoseforgeError
+from ..core.frames import M_TO_MM
 from ..metrics.vsd import VSD_DELTA_MM
 from .predictions import (
     Prediction,

@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, Self, runtime_checkable
 
-from ..errors import InputError
-from ..registry import Registry
+from ..core.errors import InputError
+from ..core.registry import Registry
 from .devices import DeviceChoice, DeviceListing
 from .records import FrameJob, FrameResult
 from .worker_process import WorkerProcess, worker_command

@@ -19,7 +19,7 @@ import json
 import subprocess
 from dataclasses import asdict, dataclass, field
 
-from ..errors import InputError, PoseforgeError
+from ..core.errors import InputError, PoseforgeError
 
 DEVICE_CHOICES = ("auto", "cpu", "cuda", "optix", "hip", "oneapi", "metal")
 #: What Cycles reports, as :func:`probe_devices` returns it: backend name (``"OPTIX"``,

@@ -35,11 +35,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError, PoseforgeError
-from ..frame_key import frame_key_of, raw_frame_dir
-from ..io_utils import dumps_json
-from ..raw_frame import META_FILE
-from ..scene_spec import SceneSpec
+from ..core.errors import InputError, PoseforgeError
+from ..core.io_utils import dumps_json
+from ..scene.frame_key import frame_key_of, raw_frame_dir
+from ..scene.raw_frame import META_FILE
+from ..scene.scene_spec import SceneSpec
 from .backends import BACKENDS, Backend, BackendFactory, BackendOptions, PoolRequest
 from .devices import DeviceChoice, normalize_device, probe_devices
 from .progress import Progress
@@ -351,7 +351,7 @@ def _drive(runner: Backend, jobs: list[FrameJob], retries: int, summary: RenderS
             raise PoseforgeError(f"{result.error} — stopping after {start_failures} failed starts")
         if result.ok:
             summary.rendered += 1
-            t = result.meta["timings"]  # the executor's meta.json always has them (pipeline.raw_frame)
+            t = result.meta["timings"]  # the executor's meta.json always has them (pipeline.scene.raw_frame)
             for k in summary.seconds:
                 summary.seconds[k] += float(t[k])
             summary.rss.append((result.worker, result.served, result.rss_mb))

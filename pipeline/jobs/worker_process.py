@@ -16,18 +16,18 @@ import threading
 from pathlib import Path
 from typing import Any, TypedDict
 
-from ..blender_jobs import BATCH_ERROR_PREFIX as BATCH_ERROR_PREFIX
-from ..blender_jobs import BATCH_SCRIPT as BATCH_SCRIPT
-from ..blender_jobs import (
+from ..core.blender_jobs import BATCH_ERROR_PREFIX as BATCH_ERROR_PREFIX
+from ..core.blender_jobs import BATCH_SCRIPT as BATCH_SCRIPT
+from ..core.blender_jobs import (
     EXIT_UNSUPPORTED_BLENDER,
     REPO_ROOT,
     batch_command,
     batch_env,
     batch_error_line,
 )
-from ..blender_jobs import NO_BPY as NO_BPY
-from ..blender_jobs import check_renderer as check_renderer
-from ..errors import PoseforgeError
+from ..core.blender_jobs import NO_BPY as NO_BPY
+from ..core.blender_jobs import check_renderer as check_renderer
+from ..core.errors import PoseforgeError
 
 #: Must equal ``blender_addon.worker.PREFIX`` (the pipeline never imports blender_addon).
 PREFIX = "@@poseforge "
@@ -35,12 +35,12 @@ PREFIX = "@@poseforge "
 
 def worker_command(blender: str | None = None, threads: int | None = None) -> list:
     """argv of a worker: ``sys.executable batch.py worker`` (bpy wheel) or
-    ``BLENDER -b --factory-startup -P batch.py -- worker`` (:func:`pipeline.blender_jobs.batch_command`)."""
+    ``BLENDER -b --factory-startup -P batch.py -- worker`` (:func:`pipeline.core.blender_jobs.batch_command`)."""
     return batch_command("worker", ["--threads", str(int(threads))] if threads else [], blender)
 
 
 def worker_env(blender: str | None = None, extra: dict | None = None) -> dict:
-    """Environment of a worker: :func:`pipeline.blender_jobs.batch_env`."""
+    """Environment of a worker: :func:`pipeline.core.blender_jobs.batch_env`."""
     return batch_env(blender, extra)
 
 

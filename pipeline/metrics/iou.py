@@ -29,7 +29,7 @@ Monte Carlo, and IoU against scipy's halfspace intersection on float32-rounded p
 
 The formulas need rigid poses: they take B's axes for unit, orthogonal face normals.
 Rotations are therefore snapped to the nearest rotation first
-(:func:`pipeline.frames.nearest_rotation`; a no-op for float64 rotations). A float32
+(:func:`pipeline.core.frames.nearest_rotation`; a no-op for float64 rotations). A float32
 rotation, orthonormal only to ~5e-8, otherwise breaks the cancellation-free forms for
 nearly parallel planes -- ``1 - G = |u|^2 / (1 + |G|)`` holds for unit normals only --
 and a float32 copy of a box scored as low as 0 against itself.
@@ -40,8 +40,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..frames import nearest_rotation
-from ..symmetry import Symmetry, axis_rotation, from_bop, parse_symmetry
+from ..core.frames import nearest_rotation
+from ..core.symmetry import Symmetry, axis_rotation, from_bop, parse_symmetry
 
 # Tolerances in units of the larger box's largest half extent (every point of an
 # intersection lies within 4 such units of the origin):
@@ -300,8 +300,8 @@ def iou_3d_symmetric_batch(
     """Symmetry-aware IoU ``(n,)``: the best IoU over the GT object's symmetry group.
 
     ``size_e, size_g: (n, 3)``; ``T_e, T_g: (n, 4, 4)``; ``symmetry``: one label for all
-    pairs (see :mod:`pipeline.symmetry`) or a BOP ``models_info`` entry (read with
-    :func:`pipeline.symmetry.from_bop`). The GT box is re-posed as ``T_g @ S``:
+    pairs (see :mod:`pipeline.core.symmetry`) or a BOP ``models_info`` entry (read with
+    :func:`pipeline.core.symmetry.from_bop`). The GT box is re-posed as ``T_g @ S``:
 
     * discrete groups: the maximum over the group, exact (elements that only flip a box
       onto itself are skipped);

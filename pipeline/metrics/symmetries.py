@@ -2,7 +2,7 @@
 
 Two sources of symmetry exist: BOP ``models_info.json`` entries (4x4 discrete
 transforms in mm, continuous axes with offsets) and poseforge labels
-(:mod:`pipeline.symmetry`, rotations about canonical axes through the origin). Errors
+(:mod:`pipeline.core.symmetry`, rotations about canonical axes through the origin). Errors
 that are minima over a group (MSSD, MSPD, VSD's pose candidates) take the discretized
 transforms; rotation error and IoU treat labelled continuous symmetry analytically.
 """
@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from ..symmetry import Symmetry, axis_rotation, parse_symmetry
+from ..core.symmetry import Symmetry, axis_rotation, parse_symmetry
 
 SymmetryLike = None | str | Symmetry | Mapping | Sequence | np.ndarray
 
@@ -53,7 +53,7 @@ def as_transforms(syms: SymmetryLike, max_step: float = 0.01) -> tuple[np.ndarra
     ``(n, 3)``, identity included.
 
     ``syms``: ``None`` (identity only); a BOP ``models_info`` entry; a poseforge label or
-    :class:`~pipeline.symmetry.Symmetry` (discretized with ``max_step``); an array
+    :class:`~pipeline.core.symmetry.Symmetry` (discretized with ``max_step``); an array
     ``(n, 4, 4)`` or ``(n, 3, 3)``; or a list of ``(R, t)`` pairs, of 4x4 matrices or of
     bop_toolkit ``{"R": ..., "t": ...}`` dicts.
     """

@@ -8,7 +8,7 @@ step cost ``|D_e - D_g| >= tau`` (optionally in units of the object diameter), a
 ``e = (#costly in the intersection + #pixels in only one mask) / #union`` (1 when the
 union is empty).
 
-Model depth comes from :func:`pipeline.raycast.render_model_depth` (Embree), restricted
+Model depth comes from :func:`pipeline.geometry.raycast.render_model_depth` (Embree), restricted
 to the projected boxes of the two posed models -- outside them both renders are empty,
 so every mask is too. Units: mm for BOP data (model, ``t``, depth, ``delta``).
 """
@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 import trimesh
 
-from ..raycast import RaycastScene, projected_bbox, render_model_depth
+from ..geometry.raycast import RaycastScene, projected_bbox, render_model_depth
 
 #: BOP19 VSD parameters: misalignment tolerances tau (fractions of the diameter).
 VSD_TAUS = np.round(np.arange(1, 11) * 0.05, 10)

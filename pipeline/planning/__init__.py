@@ -1,7 +1,7 @@
 """Planning: seeds and a catalog in, plain-data scene specs out (no bpy here).
 
-Frame keys and raw frame folders: :mod:`pipeline.frame_key`; farthest-point sampling:
-:mod:`pipeline.sampling`; silhouettes: :mod:`pipeline.silhouette` (below planning and
+Frame keys and raw frame folders: :mod:`pipeline.scene.frame_key`; farthest-point sampling:
+:mod:`pipeline.core.sampling`; silhouettes: :mod:`pipeline.geometry.silhouette` (below planning and
 annotation both).
 
 * :mod:`.cameras` — the per-object camera ring (500 candidates, 20 kept views).

@@ -34,7 +34,7 @@ re-plans exactly that benchmark from another catalog holding the same files (obj
 and splits as recorded), refusing when a model's sha256 differs.
 
 The executor renders every ``plan.specs[i]`` into
-:func:`pipeline.frame_key.raw_frame_dir` ``(raw_root, spec)``
+:func:`pipeline.scene.frame_key.raw_frame_dir` ``(raw_root, spec)``
 and then calls :func:`pipeline.bop.writer.write_benchmark_dataset`.
 """
 from __future__ import annotations
@@ -49,11 +49,18 @@ import trimesh
 
 from .. import __version__
 from ..assets.catalog import Catalog, CatalogRecord
-from ..errors import InputError
-from ..frames import make_transform
-from ..io_utils import read_json, sha256_file
-from ..scene_spec import CameraSpec, MaterialSpec, ObjectSpec, RenderSpec, SceneSpec, SurfaceSpec
-from ..spec_geometry import load_canonical_mesh
+from ..core.errors import InputError
+from ..core.frames import make_transform
+from ..core.io_utils import read_json, sha256_file
+from ..geometry.spec_geometry import load_canonical_mesh
+from ..scene.scene_spec import (
+    CameraSpec,
+    MaterialSpec,
+    ObjectSpec,
+    RenderSpec,
+    SceneSpec,
+    SurfaceSpec,
+)
 from .cameras import benchmark_views
 from .lighting import plan_lights
 from .materials import sample_material

@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from ..frames import look_at_opencv
-from ..sampling import farthest_point_indices
+from ..core.frames import look_at_opencv
+from ..core.sampling import farthest_point_indices
 from .recipe_schema import BenchmarkViews
 
 
@@ -63,7 +63,7 @@ def benchmark_views(record_size_m, diameter_m: float, K, width: int, height: int
     recipe's ``views`` (``n_candidates``, ``n_views``, ``elevation_band``, ``fill``,
     ``min_distance_m``); ``seed``: of the candidate draw.
 
-    Returns a dict (numpy arrays; :func:`pipeline.io_utils.write_json` serializes it)::
+    Returns a dict (numpy arrays; :func:`pipeline.core.io_utils.write_json` serializes it)::
 
         directions          (n_candidates, 3)  unit vectors object centre → camera
         elevation_deg       (n_candidates,)

@@ -74,10 +74,17 @@ from ..assets.variants import (
     probe_colors,
     variant_obj_id,
 )
-from ..errors import InputError
-from ..frames import look_at_opencv
-from ..scene_spec import CameraSpec, MaterialSpec, ObjectSpec, RenderSpec, SceneSpec, SurfaceSpec
-from ..spec_geometry import load_canonical_mesh, primitive_mesh
+from ..core.errors import InputError
+from ..core.frames import look_at_opencv
+from ..geometry.spec_geometry import load_canonical_mesh, primitive_mesh
+from ..scene.scene_spec import (
+    CameraSpec,
+    MaterialSpec,
+    ObjectSpec,
+    RenderSpec,
+    SceneSpec,
+    SurfaceSpec,
+)
 from .cameras import camera_distance
 from .lighting import plan_lights
 from .materials import sample_material
@@ -587,7 +594,7 @@ def _select_visible_views(objects: list, meshes: list, T_world_cams: np.ndarray,
     1/``downscale`` resolution (the scene without floor: the cameras are above it),
     visible pixels over the pixels of the target rendered alone. Returns
     ``(indices (n_views,), min visible fraction of each kept view (n_views,))``."""
-    from ..raycast import RaycastScene
+    from ..geometry.raycast import RaycastScene
 
     # 1/downscale of the image, but never under 80 px wide (small targets need pixels)
     s = max(1.0 / max(1, int(downscale)), min(1.0, 80.0 / width))

@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from ..frames import OPENCV_TO_BLENDER_CAMERA, look_at_opencv
-from ..scene_spec import LightSpec
+from ..core.frames import OPENCV_TO_BLENDER_CAMERA, look_at_opencv
+from ..scene.scene_spec import LightSpec
 from .recipe_schema import LightSettings
 
 #: sRGB (D65) primaries: XYZ → linear RGB.

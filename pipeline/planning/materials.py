@@ -2,7 +2,7 @@
 
 The planner draws a preset and its parameters from the seed; the Blender executor
 builds the node tree from this documentation and decides nothing random itself. A
-material is a :class:`pipeline.scene_spec.MaterialSpec` with ``kind="procedural"``,
+material is a :class:`pipeline.scene.scene_spec.MaterialSpec` with ``kind="procedural"``,
 ``preset`` one of :data:`PRESET_NAMES` and ``params`` exactly the keys of
 :data:`SCHEMA` ``[preset]`` (:func:`check_params` verifies a dict against it).
 
@@ -73,8 +73,8 @@ from typing import Any, TypedDict
 
 import numpy as np
 
-from ..errors import InputError
-from ..scene_spec import MaterialSpec
+from ..core.errors import InputError
+from ..scene.scene_spec import MaterialSpec
 
 #: A sampling range ``(lo, hi)``; a colour's ranges of hue (turns), saturation, value.
 Range = tuple[float, float]

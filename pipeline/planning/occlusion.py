@@ -1,7 +1,7 @@
 """Occluders placed between camera and target until a visible fraction is measured.
 
 Visibility is BOP's: visible pixels of the target / pixels of its full silhouette
-(not cut by the image border, :func:`pipeline.silhouette.full_silhouette`).
+(not cut by the image border, :func:`pipeline.geometry.silhouette.full_silhouette`).
 It is *measured* by ray casting the target's silhouette pixels against the occluder
 (and the support surface), never estimated.
 
@@ -36,12 +36,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from ..errors import InputError
-from ..frames import invert_transform, make_transform
-from ..raycast import RaycastScene
-from ..scene_spec import MaterialSpec, ObjectSpec
-from ..silhouette import full_silhouette
-from ..spec_geometry import primitive_mesh
+from ..core.errors import InputError
+from ..core.frames import invert_transform, make_transform
+from ..geometry.raycast import RaycastScene
+from ..geometry.silhouette import full_silhouette
+from ..geometry.spec_geometry import primitive_mesh
+from ..scene.scene_spec import MaterialSpec, ObjectSpec
 from .materials import fit_to_object
 from .recipe_schema import OccluderSettings, VisibilitySettings
 

@@ -36,9 +36,9 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from ..blender_jobs import run_batch_job
-from ..errors import PoseforgeError
-from ..io_utils import read_json, write_json
+from ..core.blender_jobs import run_batch_job
+from ..core.errors import PoseforgeError
+from ..core.io_utils import read_json, write_json
 
 REST_TOL_M = 0.002
 PENETRATION_TOL_M = 0.001
@@ -402,7 +402,7 @@ def settle(scene_requests: list, cache_dir: str | Path, settings: dict | None = 
     "T_start", "parts", "mass_kg"}]}``, see :mod:`blender_addon.physics`): results in
     request order. Uncached scenes are simulated in one Blender subprocess (the bpy
     module of this Python, or ``blender`` binary; its JSON results are the cache
-    entries); raises :class:`~pipeline.blender_jobs.BatchJobError` (a
+    entries); raises :class:`~pipeline.core.blender_jobs.BatchJobError` (a
     :class:`PoseforgeError`) with the job's one-line reason when it fails."""
     settings = dict(settings or {})
     cache_dir = Path(cache_dir)

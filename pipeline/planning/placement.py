@@ -19,7 +19,7 @@ from typing import NamedTuple
 import numpy as np
 import trimesh
 
-from ..symmetry import axis_rotation
+from ..core.symmetry import axis_rotation
 
 #: trimesh rests poses on z = 0 with z up; our world has y up: (x, y, z) → (x, z, -y).
 Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])

@@ -14,9 +14,9 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
-from ..io_utils import read_json, write_json
-from ..scene_spec import SceneSpec
+from ..core.errors import InputError
+from ..core.io_utils import read_json, write_json
+from ..scene.scene_spec import SceneSpec
 from .recipe import recipe_of
 from .recipe_schema import BENCHMARK_PROTOCOL, DR_PROTOCOL, Recipe
 

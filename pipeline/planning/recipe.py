@@ -8,7 +8,7 @@ a recipe of one's own (``--template``), a recorded one and the overrides change 
 it, and the typed recipe classes hold no defaults.
 
 Frame keys (``<split>/<scene:06d>/<im:06d>``) and raw frame folders are
-:mod:`pipeline.frame_key`'s: the render job and the dataset writers name frames by them
+:mod:`pipeline.scene.frame_key`'s: the render job and the dataset writers name frames by them
 without importing planning.
 """
 from __future__ import annotations
@@ -21,7 +21,7 @@ from typing import Any, TypeVar
 import numpy as np
 import yaml
 
-from ..errors import InputError
+from ..core.errors import InputError
 from .recipe_schema import (
     RECIPES,
     SHIPPED_TEMPLATES,

@@ -8,7 +8,7 @@ these classes have **no defaults**. A recipe of one's own, a recorded one
 file (:func:`.recipe.resolve_template`), so every recipe read here is complete.
 
 :func:`parse_recipe` turns a resolved template mapping into its dataclass. An unknown
-key, a missing one or a bad value is one :class:`~pipeline.errors.InputError` naming
+key, a missing one or a bad value is one :class:`~pipeline.core.errors.InputError` naming
 the file and the dotted key, e.g. ``.../dr.yaml: distractors.n: expected an integer
 >= 0, got 'ten'`` (a key an override set reads ``distractors.n (override): ...``).
 The planners read the dataclasses; the template mapping itself is what a plan records
@@ -24,9 +24,9 @@ from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
-from ..errors import InputError
-from ..resources import data_file
-from ..scene_spec import KNOWN_PASSES
+from ..core.errors import InputError
+from ..core.resources import data_file
+from ..scene.scene_spec import KNOWN_PASSES
 from ..sensors import DEPTH_MODELS
 from .materials import PRESET_NAMES
 

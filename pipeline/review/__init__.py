@@ -17,7 +17,7 @@ One module per concern:
   (:class:`ReviewSession`: walk, edit, save, align or accept a whole category;
   :func:`panel_summary` → :class:`PanelSummary`);
 * :mod:`.sheet` — review sheets (front / side / top views per category,
-  :mod:`pipeline.model_views`; PNG + HTML; not re-exported: it needs the ray caster and
+  :mod:`pipeline.geometry.model_views`; PNG + HTML; not re-exported: it needs the ray caster and
   PIL, which the Blender extension does not have);
 * :mod:`.overlay` — overlay geometry: :func:`overlay_geometry` builds, as plain arrays in
   Blender axes, what the viewport overlay draws;

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..frames import gltf_to_blender_points
-from ..symmetry import AXES, parse_symmetry
+from ..core.frames import gltf_to_blender_points
+from ..core.symmetry import AXES, parse_symmetry
 
 #: RGBA per overlay layer (canonical x/y/z follow Blender's red/green/blue axis colours).
 OVERLAY_COLORS = {

@@ -31,9 +31,9 @@ from ..assets.edits import (
     similarity_rotation,
     size_measure,
 )
-from ..errors import InputError
-from ..frames import make_similarity, similarity_scale
-from ..symmetry import AXES, parse_symmetry
+from ..core.errors import InputError
+from ..core.frames import make_similarity, similarity_scale
+from ..core.symmetry import AXES, parse_symmetry
 
 __all__ = [
     "SIZE_MEASURES", "ExemplarMatch", "PendingEdit", "apply_arguments", "apply_delta", "box_of",

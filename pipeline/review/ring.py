@@ -2,7 +2,7 @@
 
 No copy of the recipe here: :func:`ring_preview` reads the benchmark template through
 the planner's own loader (:func:`pipeline.planning.benchmark.benchmark_recipe`, the shipped
-``scene_templates/benchmark.yaml`` via :mod:`pipeline.resources`) and asks the planner
+``scene_templates/benchmark.yaml`` via :mod:`pipeline.core.resources`) and asks the planner
 for the object's views (:func:`pipeline.planning.benchmark.object_views`), the very call
 ``poseforge render benchmark`` makes for each object.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import PoseforgeError
+from ..core.errors import PoseforgeError
 
 
 class RingUnavailable(PoseforgeError):

@@ -20,9 +20,9 @@ import numpy as np
 
 from ..assets.catalog import CATALOG_FILE, Catalog, CatalogRecord
 from ..assets.edits import apply_edit
-from ..errors import InputError, PoseforgeError
-from ..io_utils import sha256_file
-from ..symmetry import parse_symmetry
+from ..core.errors import InputError, PoseforgeError
+from ..core.io_utils import sha256_file
+from ..core.symmetry import parse_symmetry
 from .filters import Progress, RecordFilter, is_reviewed, progress, review_confidence, warning_text
 from .overlay import size_text
 from .pending import PendingEdit, apply_arguments

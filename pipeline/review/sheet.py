@@ -5,7 +5,7 @@ confident first: :func:`pipeline.review.filters.review_confidence`) of the canon
 model's three views with the canonical axes drawn (red +x forward, green +y up, blue +z),
 and the record's id, confidence, where its frame comes from and its symmetry label beside
 them; plus ``index.html`` listing every sheet with a table of the same figures, for a
-browser. No Blender: the views are Embree ray casts (:class:`pipeline.raycast.RaycastScene`)
+browser. No Blender: the views are Embree ray casts (:class:`pipeline.geometry.raycast.RaycastScene`)
 shaded by their normals, drawn with PIL.
 
 Views (:data:`VIEWS`, OpenCV cameras on a canonical axis, looking at the origin from
@@ -29,8 +29,8 @@ from pathlib import Path
 import trimesh
 
 from ..assets.catalog import Catalog, CatalogRecord
-from ..errors import InputError, PoseforgeError
-from ..model_views import BACKGROUND, VIEWS, label_font, render_views
+from ..core.errors import InputError, PoseforgeError
+from ..geometry.model_views import BACKGROUND, VIEWS, label_font, render_views
 from .filters import review_confidence
 
 #: Label colour, rows (models) per sheet page, the width of a row's text panel and the
@@ -109,7 +109,7 @@ def write_review_sheets(catalog_root: str | os.PathLike, out_dir: str | os.PathL
     saying why; the rest go on. Returns a :class:`SheetReport`."""
     from PIL import Image, ImageDraw
 
-    from ..io_utils import atomic_path
+    from ..core.io_utils import atomic_path
 
     say = progress or (lambda line: None)
     catalog = Catalog.load(Path(catalog_root))

@@ -7,20 +7,20 @@ Masks and visibility always come from ground truth; a depth model only produces 
 
     model.simulate(frame, spec, rng) -> (h, w) float32 metres, 0 = invalid
 
-``frame`` is a :class:`pipeline.raw_frame.RawFrame` (ground-truth depth, IR pair when
-the spec asked for one), ``spec`` its :class:`pipeline.scene_spec.SceneSpec`, ``rng`` a
+``frame`` is a :class:`pipeline.scene.raw_frame.RawFrame` (ground-truth depth, IR pair when
+the spec asked for one), ``spec`` its :class:`pipeline.scene.scene_spec.SceneSpec`, ``rng`` a
 ``numpy.random.Generator`` seeded by the caller. ``model.needs_passes`` lists raw passes
 it needs beyond ``depth`` (``"ir"`` for active stereo); ``model.ir_spec(spec)`` may
 return the IR section a planner should add to a spec.
 
-Models register in :data:`DEPTH_MODELS` (a :class:`pipeline.registry.Registry`) and are
+Models register in :data:`DEPTH_MODELS` (a :class:`pipeline.core.registry.Registry`) and are
 built with :func:`get_depth_model`. Adding one is a module with a class whose
 constructor follows :class:`~pipeline.sensors.base.DepthModelFactory` and one
 ``DEPTH_MODELS.register`` line below.
 """
 from __future__ import annotations
 
-from ..registry import Registry
+from ..core.registry import Registry
 from .base import DepthModel, DepthModelFactory
 from .ideal import IdealDepth
 
@@ -37,7 +37,7 @@ DEPTH_MODELS.register("active-stereo", "pipeline.sensors.active_stereo:ActiveSte
 
 def get_depth_model(name: str, profile: str | dict | None = None, **options) -> DepthModel:
     """Build a depth model by name (a key of :data:`DEPTH_MODELS`; unknown names are an
-    :class:`~pipeline.errors.InputError`) with a sensor profile (a path to a YAML
+    :class:`~pipeline.core.errors.InputError`) with a sensor profile (a path to a YAML
     profile, a profile dict, or ``None`` for the default D415 profile; ``ideal`` ignores
     it) and model-specific ``options``."""
     return DEPTH_MODELS.load(name)(profile=profile, **options)

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..frames import invert_transform
-from ..scene_spec import IRSpec
+from ..core.errors import InputError
+from ..core.frames import invert_transform
+from ..scene.scene_spec import IRSpec
 from .pattern import write_pattern_png
 from .profile import load_profile
 from .stereo import (

@@ -18,15 +18,15 @@ class DepthModel(Protocol):
     needs_passes: tuple
 
     def ir_spec(self, spec):
-        """The :class:`pipeline.scene_spec.IRSpec` a planner should add to ``spec`` (a
-        :class:`~pipeline.scene_spec.SceneSpec`), or ``None`` when no IR pair is needed."""
+        """The :class:`pipeline.scene.scene_spec.IRSpec` a planner should add to ``spec`` (a
+        :class:`~pipeline.scene.scene_spec.SceneSpec`), or ``None`` when no IR pair is needed."""
 
     def simulate(self, frame, spec, rng: np.random.Generator) -> np.ndarray:
         """Measured depth ``(h, w) float32`` metres (planar, RGB camera), 0 = invalid.
 
-        ``frame``: a :class:`pipeline.raw_frame.RawFrame` (ground-truth depth ``(h, w)``
+        ``frame``: a :class:`pipeline.scene.raw_frame.RawFrame` (ground-truth depth ``(h, w)``
         m, the IR pair when the spec has one); ``spec``: its
-        :class:`~pipeline.scene_spec.SceneSpec`; ``rng``: seeded by the caller (the
+        :class:`~pipeline.scene.scene_spec.SceneSpec`; ``rng``: seeded by the caller (the
         model draws every random number from it)."""
 
 

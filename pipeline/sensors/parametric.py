@@ -25,8 +25,8 @@ import os
 
 import numpy as np
 
-from ..errors import InputError
-from ..frames import invert_transform
+from ..core.errors import InputError
+from ..core.frames import invert_transform
 from .profile import load_profile
 from .shadows import ShadowCaster, near_nearer_surface, shadow_candidates_many
 
@@ -156,7 +156,7 @@ def edge_effects(depth: np.ndarray, rng: np.random.Generator, fattening: float, 
 
 
 def geometry_key(spec) -> str | None:
-    """What :func:`pipeline.spec_geometry.raycast_scene_for_spec` builds the scene from:
+    """What :func:`pipeline.geometry.spec_geometry.raycast_scene_for_spec` builds the scene from:
     every field of the objects and the support but their materials, and the version
     (inode, size, mtime) of each catalog mesh file; ``None`` if one cannot be read."""
     parts = []
@@ -328,9 +328,9 @@ class ParametricStereoDepth:
         return z_out
 
     def _raycast_scene(self, spec):
-        """The spec's :class:`pipeline.raycast.RaycastScene`, kept while the geometry stays
+        """The spec's :class:`pipeline.geometry.raycast.RaycastScene`, kept while the geometry stays
         the same (the views of one scene): building it and its BVH costs several ms."""
-        from ..spec_geometry import raycast_scene_for_spec
+        from ..geometry.spec_geometry import raycast_scene_for_spec
 
         key = geometry_key(spec)
         cached = getattr(self, "_scene_cache", None)
@@ -343,7 +343,7 @@ class ParametricStereoDepth:
                     where: np.ndarray | None = None) -> np.ndarray:
         """``(h, w) bool``: RGB pixels whose true surface point the left IR camera, the
         right IR camera or the projector cannot see (ray cast against the spec's geometry,
-        ``scene``: its :class:`pipeline.raycast.RaycastScene` if already built).
+        ``scene``: its :class:`pipeline.geometry.raycast.RaycastScene` if already built).
 
         Rays are cast only from the pixels :func:`shadow_candidates_many` flags (the depth map
         says they may be hidden), not again from pixels an earlier centre already hides,

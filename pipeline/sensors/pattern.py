@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io_utils import atomic_path
+from ..core.io_utils import atomic_path
 
 
 def dot_pattern(width: int, height: int, seed: int, dots_per_kilopixel: float,

@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..resources import data_file
+from ..core.errors import InputError
+from ..core.resources import data_file
 
 SCHEMA_VERSION = 1
 #: The D415 profile shipped with poseforge.

@@ -1,6 +1,6 @@
 """Occlusion shadows of a stereo sensor: which surface points a second centre (the right
 IR camera, the projector, the depth camera itself) cannot see, by ray casting the
-scene geometry (:mod:`pipeline.raycast`).
+scene geometry (:mod:`pipeline.geometry.raycast`).
 
 Two pre-tests keep the number of rays down without changing which points are hidden:
 :func:`shadow_candidates_many` (image space: only pixels a nearer surface of the depth map can
@@ -83,7 +83,7 @@ def _ranges(starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
 class ShadowCaster:
     """Which surface pixels of a camera ``(K (3, 3), T_world_cam (4, 4))`` a centre in
     the camera frame cannot see, by ray casting ``scene`` (a
-    :class:`pipeline.raycast.RaycastScene`) — one ray per point, as :meth:`_cast` (the
+    :class:`pipeline.geometry.raycast.RaycastScene`) — one ray per point, as :meth:`_cast` (the
     reference, ``prefilter=False``), but only for the rays that can hit anything.
 
     Each part of the scene is bounded by its oriented box (``scene.part_bounds`` in its

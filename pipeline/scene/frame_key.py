@@ -2,7 +2,7 @@
 
 A frame of a scene spec (``spec.frame``: ``split``, ``scene_id``, ``im_id``) is known
 by its key ``<split>/<scene:06d>/<im:06d>``: the BOP layout of its scene folder and
-image stem. The planners' specs (:attr:`pipeline.scene_spec.SceneSpec.key`), the render
+image stem. The planners' specs (:attr:`pipeline.scene.scene_spec.SceneSpec.key`), the render
 job (raw frame folders, failure lists), the dataset writers and the run summaries all
 call these functions. Below every package that uses it (no imports from ``pipeline``).
 """
@@ -28,6 +28,6 @@ def frame_key_of(frame: dict) -> str:
 
 def raw_frame_dir(raw_root: str | Path, spec) -> Path:
     """Where the executor writes the raw frame of ``spec`` (a
-    :class:`~pipeline.scene_spec.SceneSpec` or its dict): ``raw_root/<frame key>``."""
+    :class:`~pipeline.scene.scene_spec.SceneSpec` or its dict): ``raw_root/<frame key>``."""
     frame = spec["frame"] if isinstance(spec, dict) else spec.frame
     return Path(raw_root) / frame_key_of(frame)

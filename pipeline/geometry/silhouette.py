@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .frames import invert_transform, make_transform
+from ..core.frames import invert_transform, make_transform
 from .raycast import RaycastScene
 
 

@@ -13,9 +13,9 @@ from functools import lru_cache
 import numpy as np
 import trimesh
 
-from .errors import InputError
+from ..core.errors import InputError
+from ..scene.scene_spec import ObjectSpec, SceneSpec
 from .raycast import RaycastScene
-from .scene_spec import ObjectSpec, SceneSpec
 
 #: Segments of primitive cylinders and spheres (the executor uses the same counts).
 CYLINDER_SEGMENTS = 64

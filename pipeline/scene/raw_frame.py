@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .io_utils import atomic_path, write_json
+from ..core.errors import InputError
+from ..core.io_utils import atomic_path, write_json
 
 META_FILE = "meta.json"
 #: Depth at or beyond this is background (Blender writes 1e10 where no surface is hit).

@@ -3,7 +3,7 @@
 What a person (the review sheets, :mod:`pipeline.review.sheet`) and a vision model (the
 ``--orient-cmd`` proposers, :mod:`pipeline.assets.orient_cmd`) look at; it sits below
 both packages so neither imports the other. No Blender: Embree ray casts
-(:class:`pipeline.raycast.RaycastScene`) Lambert-shaded by the face normals, drawn with PIL.
+(:class:`pipeline.geometry.raycast.RaycastScene`) Lambert-shaded by the face normals, drawn with PIL.
 
 Views (:data:`VIEWS`, OpenCV cameras on a canonical axis, looking at the origin from
 :data:`CAMERA_DISTANCE` bounding radii, so nearly orthographic): ``front`` from +x (the
@@ -78,7 +78,7 @@ def bounding_radius(points: np.ndarray) -> float:
 def view_camera(view: View, radius: float, size: int) -> tuple[np.ndarray, np.ndarray]:
     """``(K (3, 3), T_world_cam (4, 4))`` of ``view`` for a model of bounding ``radius`` (m)
     in a ``size`` x ``size`` image."""
-    from .frames import look_at_opencv
+    from ..core.frames import look_at_opencv
 
     d = CAMERA_DISTANCE * radius
     # the sphere's silhouette half-angle is asin(r / d)
@@ -123,7 +123,7 @@ def _draw_axes(image: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, length
     """``image`` with the canonical axes from the origin, ``length`` m each, projected."""
     from PIL import Image, ImageDraw
 
-    from .frames import invert_transform, project_points
+    from ..core.frames import invert_transform, project_points
 
     T_cam_world = invert_transform(T_world_cam)
     pts = np.vstack([np.zeros(3), length * np.eye(3)])
@@ -160,7 +160,7 @@ def write_view_pngs(mesh: trimesh.Trimesh, out_dir: str | os.PathLike, size: int
     returns ``[{"name", "path", "K", "T_world_cam"}]`` (see :class:`RenderedView`)."""
     from PIL import Image
 
-    from .io_utils import atomic_path
+    from ..core.io_utils import atomic_path
 
     out = []
     for rv in render_views(mesh, size):

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .bop.schema import (
+from ..bop.schema import (
     MODELS_INFO_FILE,
     SCENE_CAMERA_FILE,
     SCENE_GT_FILE,
@@ -22,8 +22,8 @@ from .bop.schema import (
     parse_scene_gt_entry,
     visib_fract,
 )
-from .errors import InputError
-from .io_utils import read_json, write_bytes
+from ..core.errors import InputError
+from ..core.io_utils import read_json, write_bytes
 
 _COLORS = [(230, 60, 60), (60, 200, 90), (70, 120, 240), (240, 200, 40), (200, 80, 220), (40, 210, 220)]
 
@@ -151,7 +151,7 @@ def make_contact_sheet(dataset: str | Path, out_png: str | Path, max_images: int
         row += [np.zeros_like(tiles[0])] * (columns - len(row))
         rows.append(np.concatenate(row, axis=1))
     sheet = np.concatenate(rows, axis=0)
-    from .bop.writer import encode_png
+    from ..bop.writer import encode_png
 
     out_png = Path(out_png)
     write_bytes(out_png, encode_png(sheet))

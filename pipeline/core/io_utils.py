@@ -27,7 +27,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yields a temporary path beside ``path``; on success it is renamed to ``path``.
 
     On an exception the temporary file is removed and ``path`` is left untouched; a full
-    disk becomes an :class:`~pipeline.errors.OutputError` naming ``path``.
+    disk becomes an :class:`~pipeline.core.errors.OutputError` naming ``path``.
     """
     path = Path(path)
     try:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from .frames import invert_transform
+from ..core.frames import invert_transform
 
 
 @dataclass

@@ -4,7 +4,7 @@ Planning (:mod:`pipeline.planning`) makes specs; ``blender_addon`` executes them
 decides nothing random itself, so a spec re-rendered gives the same ground truth.
 A spec is JSON-serializable; :data:`SPEC_VERSION` is bumped on any incompatible change.
 
-Conventions (see :mod:`pipeline.frames`): world frame y up, metres; every
+Conventions (see :mod:`pipeline.core.frames`): world frame y up, metres; every
 ``T_world_*`` is a ``(4, 4)`` list of lists mapping local → world; cameras use OpenCV
 axes; object meshes are in their canonical frame.
 
@@ -34,7 +34,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .errors import InputError
+from ..core.errors import InputError
 from .frame_key import frame_key_of
 
 SPEC_VERSION = 1

@@ -5,7 +5,7 @@ The plumbing of every external-command protocol of poseforge (the pose-method co
 adapter, ``ingest --orient-cmd``): the process runs in its own environment and loads its
 weights once; lines on its stdout that are not a reply (its own logging) go to stderr
 prefixed with its name; a process that exits or stays silent for ``timeout_s`` raises
-:class:`pipeline.errors.PoseforgeError` naming the command. ``close`` sends the end
+:class:`pipeline.core.errors.PoseforgeError` naming the command. ``close`` sends the end
 message, closes stdin and waits (killing it after ``wait_s``).
 """
 from __future__ import annotations

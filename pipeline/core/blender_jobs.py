@@ -11,7 +11,7 @@ own one-line reason; the persistent render worker
 :func:`batch_command` too.
 
 Below :mod:`pipeline.assets`, :mod:`pipeline.planning` and :mod:`pipeline.jobs`, which
-all start batch jobs: it imports only :mod:`pipeline.errors` and :mod:`pipeline.resources`.
+all start batch jobs: it imports only :mod:`pipeline.core.errors` and :mod:`pipeline.core.resources`.
 """
 from __future__ import annotations
 

@@ -218,7 +218,7 @@ def snap_rotation(R: ArrayLike, where: str, path: str | os.PathLike | None) -> n
     """An input rotation ``R (3, 3)`` validated and snapped: the nearest rotation
     (:func:`nearest_rotation`, ``(3, 3) float64``) when ``R`` is finite, orthonormal within
     :data:`ORTHONORMAL_TOL` (``‖RᵀR − I‖_F``) and not a reflection; otherwise an
-    :class:`~pipeline.errors.InputError` naming ``path`` and ``where`` (the row or target).
+    :class:`~pipeline.core.errors.InputError` naming ``path`` and ``where`` (the row or target).
 
     The one gate of every rotation poseforge reads (predictions, pairs, BOP results and
     GT, bridge imports, external methods), so float32 outputs score exactly.
