@@ -8,7 +8,7 @@ request and checks the result; nothing random happens here)::
 
     REQUEST {"settings": {"fps", "substeps", "solver_iterations", "frames", "max_frames",
                           "friction", "restitution", "linear_damping", "angular_damping",
-                          "margin_m", "rest_speed_m_s", "sleep_linear_m_s", "sleep_angular_rad_s"},
+                          "margin_m"},     # the recipe's placement.physics, all of them
              "scenes": [{"key": str, "floor_half_m": h,
                          "objects": [{"id": int, "T_start": 4x4 (y-up world),
                                       "parts": [[[x, y, z], ...], ...],   # convex pieces, object frame m
@@ -34,9 +34,24 @@ from pipeline.core import frames
 
 from .scene_utils import blender_matrix
 
-DEFAULTS = {"fps": 120, "substeps": 4, "solver_iterations": 30, "frames": 240, "max_frames": 1200, "friction": 0.6,
-            "restitution": 0.05, "linear_damping": 0.1, "angular_damping": 0.4, "margin_m": 0.0005,
-            "rest_speed_m_s": 0.005, "sleep_linear_m_s": 0.02, "sleep_angular_rad_s": 0.3}
+#: The request's settings: the recipe's ``placement.physics`` (its values live there only:
+#: :class:`pipeline.planning.recipe_schema.PhysicsSettings`); a missing one is an error.
+REQUIRED_SETTINGS = ("fps", "substeps", "solver_iterations", "frames", "max_frames", "friction",
+                     "restitution", "linear_damping", "angular_damping", "margin_m")
+#: How the simulation decides a body is still, fixed here (not recipe values: the planner's
+#: own check of the result, ``placement.rest_speed_m_s``, is what accepts a scene):
+#: stop once every body moved slower than ``still_speed_m_s`` for 1/4 s; Bullet's sleeping
+#: thresholds.
+STILLNESS = {"still_speed_m_s": 0.005, "sleep_linear_m_s": 0.02, "sleep_angular_rad_s": 0.3}
+
+
+def simulation_settings(request: dict) -> dict:
+    """The request's settings plus :data:`STILLNESS`; ``ValueError`` naming any missing key."""
+    given = request.get("settings") or {}
+    missing = [k for k in REQUIRED_SETTINGS if k not in given]
+    if missing:
+        raise ValueError(f"physics request: settings lack {', '.join(missing)} (the recipe's placement.physics)")
+    return {**given, **STILLNESS}
 
 
 def _mesh_object(name, verts_gltf, collection):
@@ -130,7 +145,7 @@ def settle_scene(scene_req: dict, s: dict) -> dict:
             speed = {str(i): float(np.linalg.norm(now[i][:3, 3] - last[i][:3, 3])
                                    + 0.1 * np.linalg.norm(now[i][:3, :3] - last[i][:3, :3])) / dt for i in now}
         last = now
-        still = still + 1 if speed and max(speed.values()) < float(s["rest_speed_m_s"]) else 0
+        still = still + 1 if speed and max(speed.values()) < float(s["still_speed_m_s"]) else 0
         if f > int(s["frames"]) and still >= max(1, int(s["fps"]) // 4):
             break
     return {"key": scene_req["key"], "T": {str(i): frames.blender_to_gltf_transform(M).tolist() for i, M in last.items()},
@@ -144,7 +159,7 @@ def main(argv) -> int:
     args = parser.parse_args(argv)
     with open(args.request, encoding="utf-8") as f:
         req = json.load(f)
-    s = {**DEFAULTS, **(req.get("settings") or {})}
+    s = simulation_settings(req)
     out = {"scenes": [settle_scene(r, s) for r in req["scenes"]], "blender_version": bpy.app.version_string}
     tmp = args.result + ".tmp"
     with open(tmp, "w", encoding="utf-8") as f:

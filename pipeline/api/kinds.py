@@ -138,8 +138,7 @@ class BenchmarkKind:
         from ..evaluation.references import write_pair_list
 
         result = write_benchmark_dataset(plan, raw_root, out, **options)
-        if options.get("finalize", True):
-            write_pair_list(out)  # the canonical relative-rotation pairs, for external pairwise methods
+        write_pair_list(out)  # the canonical relative-rotation pairs, for external pairwise methods
         return result
 
 

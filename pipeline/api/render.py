@@ -124,7 +124,7 @@ def _render_and_write(kind: DatasetKind, plan: RecipePlan, out: Path, raw_root: 
     writing)``; the report gains ``overlap``, the scenes written beside the renderers
     (:class:`~pipeline.jobs.scene_writer.OverlapReport` as a dict), whose timings are
     added to its ``timing_s``."""
-    from ..bop.writer import write_benchmark_dataset
+    from ..bop.writer import write_scenes
     from ..jobs import render_frames
     from ..jobs.progress import Progress, format_duration
     from ..jobs.scene_writer import SceneWriterPool
@@ -134,7 +134,7 @@ def _render_and_write(kind: DatasetKind, plan: RecipePlan, out: Path, raw_root: 
     device = job.device or plan.recipe.render.device
     depth = {"depth_model": kind.config.depth, "depth_profile": kind.config.depth_profile}
     # The scene folders are the benchmark writer's for DR sets too (dr adds root files only).
-    pool = SceneWriterPool(write_benchmark_dataset, plan, raw_root, out, processes=job.writers,
+    pool = SceneWriterPool(write_scenes, plan, raw_root, out, processes=job.writers,
                            options=depth) if job.writers else None
     try:
         summary = merge_render_summaries([

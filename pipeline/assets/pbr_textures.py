@@ -84,11 +84,11 @@ def scan_texture_library(root: str | Path) -> tuple[list[TextureSet], list[dict]
     return materials, problems
 
 
-def texture_material_params(material: TextureSet, rng, tile_m=(0.5, 2.0)) -> dict:
+def texture_material_params(material: TextureSet, rng, tile_m: tuple[float, float]) -> dict:
     """Params of a ``textured`` :class:`~pipeline.scene.scene_spec.MaterialSpec` (the
-    executor's image-texture material; spec JSON): the set's maps plus a drawn tile size
-    ``tile_m`` (metres one texture repeat covers), ``rotation_deg`` and ``offset``
-    (texture units)."""
+    executor's image-texture material; spec JSON): the set's maps plus a tile size drawn
+    uniformly from ``tile_m`` (metres one texture repeat covers: the recipe's
+    ``textures.tile_m``), ``rotation_deg`` and ``offset`` (texture units)."""
     return {"color": material.color, "roughness": material.roughness, "normal": material.normal,
             "normal_convention": material.normal_convention, "displacement": material.displacement,
             "ao": material.ao, "metalness": material.metalness,

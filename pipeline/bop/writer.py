@@ -426,7 +426,6 @@ def write_benchmark_dataset(
     render_failures: list | None = None,
     progress: Callable[[int, int], None] | None = None,
     report_title: str = "benchmark",
-    finalize: bool = True,
 ) -> dict:
     """Ground truth of the raw frames of a :class:`~pipeline.planning.plan.RecipePlan`,
     written as the BOP dataset (layout in the module docstring). Returns the report dict
@@ -439,14 +438,12 @@ def write_benchmark_dataset(
     (default: the recipe's ``output.depth_scale_mm``); ``render_failures``:
     ``[{"key", "reason"}]`` from the executor, copied into the report; ``progress``:
     called as ``progress(scenes_done, scenes_total)``; ``report_title``: the kind of
-    dataset named in ``report.md``'s heading. ``finalize=False`` is :func:`write_scenes`
-    (kept for callers written before it; call :func:`write_scenes`).
+    dataset named in ``report.md``'s heading. :func:`write_scenes` writes scene folders
+    alone (beside the renderers).
 
     Scenes already written with the same specs and settings are skipped (resume); the
     report still covers the whole dataset.
     """
-    if not finalize:
-        return write_scenes(plan, raw_root, out_dir, depth_model, depth_profile, depth_scale_mm, progress)
     written = write_dataset_files(plan, raw_root, out_dir, depth_model, depth_profile, depth_scale_mm, progress)
     write_json(Path(out_dir) / schema.DATASET_FILE, written.dataset)
     report = written.report(render_failures)

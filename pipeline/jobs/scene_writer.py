@@ -3,10 +3,10 @@ of a scene start as soon as its last frame is rendered, in worker processes, so 
 takes about max(render, write) instead of their sum.
 
 :class:`SceneWriterPool` is handed to :func:`pipeline.jobs.render_frames` as
-``on_scene_done``; each finished scene becomes one task that runs the dataset writer
-(:func:`pipeline.bop.writer.write_benchmark_dataset` with ``finalize=False``) on a plan
-holding that scene's specs alone. Those scene folders get their completion markers, so
-the final pass (the same writer, ``finalize=True``) skips them and only merges: models,
+``on_scene_done``; each finished scene becomes one task that runs the scene writer
+(:func:`pipeline.bop.writer.write_scenes`) on a plan holding that scene's specs alone.
+Those scene folders get their completion markers, so the final pass (the dataset
+writer) skips them and only merges: models,
 ``camera.json``, targets, ``dataset.json`` and the report. A task that fails loses
 nothing: its scene has no marker and the final pass writes it again.
 
@@ -58,7 +58,7 @@ class OverlapReport:
 def _write_scene_task(writer, plan_part, raw_root: str, out_dir: str, options: dict) -> dict:
     """Body of one task (runs in a pool process): the writer on one scene's plan."""
     t0 = time.perf_counter()
-    rep = writer(plan_part, raw_root, out_dir, finalize=False, **options)
+    rep = writer(plan_part, raw_root, out_dir, **options)
     rep["seconds"] = time.perf_counter() - t0
     return rep
 
@@ -66,8 +66,9 @@ def _write_scene_task(writer, plan_part, raw_root: str, out_dir: str, options: d
 class SceneWriterPool:
     """``processes`` writer processes for the scenes of ``plan``.
 
-    ``writer``: the dataset writer function (a module-level function, it is pickled by
-    name); ``options``: its keyword arguments (``depth_model``, ``depth_profile``...);
+    ``writer``: the scene writer (:func:`pipeline.bop.writer.write_scenes`; any
+    module-level function of its signature: it is pickled by name); ``options``: its
+    keyword arguments (``depth_model``, ``depth_profile``...);
     ``split``: only scenes of this split are taken (others are left to the final pass).
     Call :meth:`submit` (``on_scene_done``) per finished scene and :meth:`join` at the
     end; :attr:`written` lists ``(scene_id, seconds since the pool started)`` in
