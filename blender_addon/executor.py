@@ -94,7 +94,7 @@ class Executor:
     data between renders; ``False``: build every spec from scratch.
     """
 
-    def __init__(self, threads=None, library_size: int = DEFAULT_LIBRARY_SIZE, device: str = "cpu", gpu_index=None,
+    def __init__(self, threads=None, library_size: int = DEFAULT_LIBRARY_SIZE, device: str = "auto", gpu_index=None,
                  ground_truth: str = "cycles", reuse: bool = True):
         if ground_truth not in GROUND_TRUTH_METHODS:
             raise ValueError(f"ground truth {ground_truth!r}: use one of {', '.join(GROUND_TRUTH_METHODS)}")

@@ -80,7 +80,7 @@ def main(argv) -> int:
     parser.add_argument("--threads", type=int, default=None, help="Cycles CPU threads (default: all cores)")
     parser.add_argument("--library-size", type=int, default=None,
                         help="catalog models kept imported between specs (default: executor's)")
-    parser.add_argument("--device", default="cpu", help="render device: cpu | auto | optix | cuda | hip | oneapi | metal")
+    parser.add_argument("--device", default="auto", help="render device: auto | cpu | optix | cuda | hip | oneapi | metal")
     parser.add_argument("--gpu-index", type=int, default=None, help="use only this GPU of the backend")
     parser.add_argument("--list-devices", action="store_true", help="print the GPUs Cycles reports and exit")
     parser.add_argument("--ground-truth", choices=("cycles", "raycast"), default="cycles",

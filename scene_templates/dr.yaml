@@ -135,7 +135,7 @@ render:
   denoiser: OIDN             # or null
   max_bounces: 4
   exposure: 0.0
-  device: cpu                # cpu | auto (best GPU, else CPU with a warning) | optix | cuda | hip | oneapi | metal
+  device: auto               # auto (best GPU, else the CPU, said once) | cpu | optix | cuda | hip | oneapi | metal
 
 passes: [rgb, depth, instance, amodal]
 

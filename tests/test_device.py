@@ -103,3 +103,66 @@ def test_auto_without_gpu_renders_what_cpu_renders(glb, tmp_path):
     with pytest.raises(InputError, match="Cycles reports no OPTIX device"):
         render_frames(_specs(glb), tmp_path / "optix", device="optix", progress=False)
     assert not list((tmp_path / "optix").glob("test/*/*"))
+
+
+def test_the_default_device_is_auto():
+    """No device named anywhere: ``auto`` (the shipped recipes, the job config, the job,
+    the worker and the CLI flag all leave it to Cycles' report)."""
+    import argparse
+    import inspect
+
+    from pipeline.api import JobConfig
+    from pipeline.commands import render
+    from pipeline.planning.benchmark import load_template
+    from pipeline.planning.dr import load_dr_template
+
+    assert normalize_device(None) == "auto" and JobConfig().device is None  # None: the recipe's render.device
+    assert load_template()["render"]["device"] == "auto" and load_dr_template(None)["render"]["device"] == "auto"
+    assert inspect.signature(render_frames).parameters["device"].default == "auto"
+    parser = argparse.ArgumentParser()
+    render.add_parser(parser.add_subparsers(dest="command"))
+    for kind in ("benchmark", "dr"):  # the flag left out: the recipe's word
+        assert parser.parse_args(["render", kind, "--catalog", "c", "--out", "o"]).device is None
+
+
+@pytest.mark.blender
+def test_no_gpu_is_said_once_for_a_run_of_two_workers_and_two_jobs(tmp_path, capfd, monkeypatch):
+    """A DR run rendered in two jobs (one per scene) by two workers, the device left to
+    its default: on a machine whose Cycles reports no GPU, exactly one line says the CPU
+    is used — on the console, in the job log and in ``render_summary.json`` — and the
+    ground truth equals a ``--device cpu`` run's, file for file."""
+    if probe_devices(worker_command(), worker_env()):
+        pytest.skip("this machine has a GPU: auto renders on it (bench/gpu_check.sh compares)")
+    from benchmark_fixtures import run_render_cli
+    from dr_fixtures import make_dr_catalog
+
+    from pipeline.api.kinds import DRKind
+    from pipeline.commands import render
+
+    monkeypatch.setattr(DRKind, "chunk_images", 1)  # one render job per scene
+    cat = make_dr_catalog(tmp_path / "catalog", names=("crate",))
+    args = ["--objects", "crate", "--scenes", "2", "--views", "2", "--resolution", "64x48", "--samples", "1",
+            "--denoiser", "none", "--pool", "1", "--workers", "2"]
+    assert run_render_cli(["render", "dr", "--catalog", str(cat.root), "--out", str(tmp_path / "auto"), *args]) == 0
+    said = [line for line in capfd.readouterr().err.splitlines() if "no GPU" in line]
+    assert said == ["poseforge render: warning: device auto: Cycles reports no GPU (OptiX, CUDA, HIP, oneAPI, "
+                    "Metal); rendering on the CPU"]
+    summary = json.loads((tmp_path / "auto" / render.SUMMARY_FILE).read_text())
+    assert summary["workers"] == 2 and summary["images_rendered"] == 4
+    assert summary["warnings"] == [said[0].split("warning: ", 1)[1]]
+    assert summary["render_device"]["requested"] == "auto" and summary["render_device"]["backend"] == "CPU"
+    job_log = (tmp_path / "auto" / render.STATE_DIR / "raw" / ".logs" / "job.log").read_text()
+    assert sum("no GPU" in line for line in job_log.splitlines()) == 1
+    metas = sorted((tmp_path / "auto" / render.STATE_DIR / "raw").glob("train_pbr/*/*/meta.json"))
+    assert len(metas) == 4 and all(json.loads(m.read_text())["render_device"]["requested"] == "auto" for m in metas)
+
+    assert run_render_cli(["render", "dr", "--catalog", str(cat.root), "--out", str(tmp_path / "cpu"), *args,
+                           "--device", "cpu", "--quiet"]) == 0
+    assert "no GPU" not in capfd.readouterr().err
+    gt = {}
+    for run in ("auto", "cpu"):
+        gt[run] = {str(p.relative_to(tmp_path / run)): p.read_bytes() for d in ("depth_gt", "mask", "mask_visib", "rgb")
+                   for p in sorted((tmp_path / run).glob(f"train_pbr/*/{d}/*.png"))}
+        gt[run].update({str(p.relative_to(tmp_path / run)): p.read_bytes()
+                        for p in sorted((tmp_path / run).glob("train_pbr/*/scene_gt*.json"))})
+    assert len(gt["auto"]) >= 4 * 4 and gt["auto"] == gt["cpu"]

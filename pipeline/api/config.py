@@ -43,7 +43,8 @@ class JobConfig:
 
     ``workers``: Blender worker processes (``None``: 1 on the CPU, one per GPU on a GPU
     device); ``device``: ``cpu`` | ``auto`` | ``optix`` | ``cuda`` | ``hip`` | ``oneapi`` |
-    ``metal`` (``None``: the recipe's ``render.device``, else ``cpu``); ``ground_truth``:
+    ``metal`` (``None``: the recipe's ``render.device``, ``auto`` in the shipped recipes:
+    the best GPU Cycles reports, else the CPU, said in one line); ``ground_truth``:
     ``cycles`` (1-spp Cycles passes on the CPU) or ``raycast`` (Embree, equal within a
     micrometre); ``writers``: processes writing finished scenes while others render (0:
     write after rendering); ``blender``: a Blender binary (``None``: this Python's bpy);

@@ -125,13 +125,18 @@ def _render_and_write(kind: DatasetKind, plan: RecipePlan, out: Path, raw_root: 
     (:class:`~pipeline.jobs.scene_writer.OverlapReport` as a dict), whose timings are
     added to its ``timing_s``."""
     from ..bop.writer import write_benchmark_dataset
-    from ..jobs import render_frames
+    from ..jobs import log_job, render_frames, resolve_job_device
     from ..jobs.progress import Progress, format_duration
     from ..jobs.scene_writer import SceneWriterPool
     from ..jobs.summary import merge_render_summaries
 
     # --- render, and write each scene as soon as its frames are done ------------------
-    device = job.device or plan.recipe.render.device
+    # The device is chosen once for the run (every chunk renders on it): an ``auto`` that
+    # finds no GPU says so in one line here, in the job log and in the summary.
+    device = resolve_job_device(job.device or plan.recipe.render.device, job.backend, job.blender)
+    if device.warning:
+        log(f"warning: {device.warning}")
+        log_job(raw_root, f"warning: {device.warning}")
     depth = {"depth_model": kind.config.depth, "depth_profile": kind.config.depth_profile}
     # The scene folders are the benchmark writer's for DR sets too (dr adds root files only).
     pool = SceneWriterPool(write_benchmark_dataset, plan, raw_root, out, processes=job.writers,
@@ -147,7 +152,8 @@ def _render_and_write(kind: DatasetKind, plan: RecipePlan, out: Path, raw_root: 
         if pool:
             pool.close()
     for warning in summary.warnings:
-        log(f"warning: {warning}")
+        if warning != device.warning:  # said above, before rendering
+            log(f"warning: {warning}")
     log(f"rendered {summary.rendered} images, {summary.skipped} already done, {len(summary.failures)} failed "
         f"({format_duration(summary.wall_s)})"
         + (f"; {overlap.scenes_written} scenes written meanwhile" if overlap is not None else ""))

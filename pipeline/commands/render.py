@@ -80,7 +80,7 @@ def _add_job_arguments(b) -> None:
                    help="Blender worker processes (default: 1 on the CPU, one per GPU on a GPU device)")
     b.add_argument("--device", choices=DEVICE_CHOICES, default=None,
                    help="Cycles device: auto = best GPU backend (optix > cuda > hip > oneapi > metal), else the CPU "
-                        "with a warning (template render.device, default cpu)")
+                        "with one line saying so (default: template render.device, auto)")
     b.add_argument("--ground-truth", choices=("cycles", "raycast"), default="cycles",
                    help="depth, masks and ids by 1-spp Cycles renders on the CPU (default) or by Embree ray casting "
                         "of the same meshes (no ground-truth renders; equal within a micrometre)")

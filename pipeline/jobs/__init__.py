@@ -20,14 +20,17 @@ from .runner import (
     RenderSummary,
     frame_dir_for,
     is_done,
+    log_job,
     render_frame,
     render_frames,
+    resolve_job_device,
 )
 from .worker_process import WorkerDied, WorkerProcess, WorkerStartError, worker_command, worker_env
 
 __all__ = [
     "BACKENDS", "Backend", "BackendFactory", "BackendOptions", "PoolRequest", "LocalBackend", "RayBackend", "RayOptions",
     "make_backend", "Progress", "FrameJob", "FrameResult",
-    "FrameFailure", "FrameTiming", "RenderSummary", "frame_dir_for", "is_done", "render_frame", "render_frames", "WorkerDied",
+    "FrameFailure", "FrameTiming", "RenderSummary", "frame_dir_for", "is_done", "log_job", "render_frame", "render_frames",
+    "resolve_job_device", "WorkerDied",
     "WorkerProcess", "WorkerStartError", "worker_command", "worker_env",
 ]

@@ -3,10 +3,11 @@
 The choice is plain logic, made here so it is tested without Blender; the worker
 (``blender_addon/device.py``) asks Cycles what it reports and applies the choice.
 
+* ``auto`` (the default) — the best GPU backend Cycles reports, in :data:`GPU_BACKENDS`
+  order (OptiX > CUDA > HIP > oneAPI > Metal), else the CPU **with a warning**: one line
+  per run on the console and in the job log, recorded in ``render_summary.json`` (and
+  in each frame's meta; ``dataset.json`` records the device used).
 * ``cpu`` — Cycles on the CPU (the reference: RGB byte-identical for a given seed).
-* ``auto`` — the best GPU backend Cycles reports, in :data:`GPU_BACKENDS` order
-  (OptiX > CUDA > HIP > oneAPI > Metal), else the CPU **with a warning** that is logged
-  and recorded (frame meta, ``render_summary.json``, ``dataset.json``).
 * ``optix`` | ``cuda`` | ``hip`` | ``oneapi`` | ``metal`` — that backend; an
   :class:`InputError` when Cycles reports no device of it (never a silent fallback).
 
@@ -22,6 +23,8 @@ from dataclasses import asdict, dataclass, field
 from ..core.errors import InputError, PoseforgeError
 
 DEVICE_CHOICES = ("auto", "cpu", "cuda", "optix", "hip", "oneapi", "metal")
+#: The device word of a job, worker or executor that names none.
+DEFAULT_DEVICE = "auto"
 #: What Cycles reports, as :func:`probe_devices` returns it: backend name (``"OPTIX"``,
 #: ``"CUDA"``...) → names of its GPUs. A mapping keyed by backend, not a record: the
 #: keys are whatever the installed Cycles knows.
@@ -50,8 +53,9 @@ class DeviceChoice:
 
 
 def normalize_device(requested: str | None) -> str:
-    """``None`` → ``"cpu"``; other words lower-cased and checked against :data:`DEVICE_CHOICES`."""
-    word = "cpu" if requested is None else str(requested).strip().lower()
+    """``None`` → ``"auto"`` (the default); other words lower-cased and checked against
+    :data:`DEVICE_CHOICES`."""
+    word = DEFAULT_DEVICE if requested is None else str(requested).strip().lower()
     if word not in DEVICE_CHOICES:
         raise InputError(f"unknown render device {requested!r} (known: {', '.join(DEVICE_CHOICES)})")
     return word

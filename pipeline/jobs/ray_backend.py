@@ -68,7 +68,7 @@ class RayBackend:
 
     def __init__(self, workers: int, make_worker, frame_fn, address: str | None = None,
                  num_cpus: float | None = None, ray=None, num_gpus: float | None = None,
-                 device: str = "cpu", max_workers: int | None = None):
+                 device: str = "auto", max_workers: int | None = None):
         self.ray = ray or import_ray()
         self.workers = max(0, int(workers))
         self.make_worker, self.frame_fn, self.address = make_worker, frame_fn, address

@@ -16,8 +16,10 @@ workers, and guarantees:
   count or on the order frames finish in (the summary is sorted by key);
 * **device** — ``device`` (:mod:`.devices`) picks the Cycles backend; with a GPU the
   local pool holds one worker per GPU, each pinned to its own (``--gpu-index``), and
-  ``auto`` without a GPU falls back to the CPU with a warning in ``.logs/job.log`` and
-  in the summary; ground truth renders on the CPU whatever the device;
+  ``auto`` (the default) without a GPU falls back to the CPU with one warning line in
+  ``.logs/job.log`` and in the summary (a caller rendering in several jobs resolves the
+  device once with :func:`resolve_job_device` and passes the choice, so the line is not
+  repeated per job); ground truth never depends on the device;
 * **overlap** — ``on_scene_done(split, scene_id)`` is called (from the driver thread) as
   soon as every frame of a scene is finished (rendered, skipped as done, or failed for
   good), so its dataset files can be written while other scenes still render.
@@ -182,9 +184,9 @@ def render_frame(worker: WorkerProcess, job: FrameJob) -> FrameResult:
     return result
 
 
-def _log_job(raw_root: Path, line: str) -> None:
+def log_job(raw_root: str | Path, line: str) -> None:
     """Append ``line`` to the job log ``.logs/job.log`` (warnings a user must see)."""
-    log = raw_root / LOG_DIR / "job.log"
+    log = Path(raw_root) / LOG_DIR / "job.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "a", encoding="utf-8") as f:
         f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {line}\n")
@@ -200,6 +202,14 @@ def resolve_device(device: str | None, backend: BackendFactory, command: list, e
     return backend.choose_device(word, lambda: probe_devices(command, env))
 
 
+def resolve_job_device(device: str | None = None, backend: str = "local", blender: str | None = None,
+                       env: dict | None = None) -> DeviceChoice:
+    """The :class:`~.devices.DeviceChoice` :func:`render_frames` would make for these
+    arguments (``None``: ``auto``), made once: a run of several jobs passes it to each, so
+    an ``auto`` that falls back to the CPU is said once, not once per job."""
+    return resolve_device(device, BACKENDS.load(backend), worker_command(blender), worker_env(blender, env))
+
+
 def render_frames(
     specs: Iterable[dict],
     raw_root: str | Path,
@@ -212,7 +222,7 @@ def render_frames(
     progress: bool = True,
     env: dict | None = None,
     backend_options: BackendOptions | Mapping[str, Any] | None = None,
-    device: str = "cpu",
+    device: str | DeviceChoice | None = "auto",
     on_scene_done: Callable[[str, int], None] | None = None,
     ground_truth: str = "cycles",
 ) -> RenderSummary:
@@ -224,9 +234,11 @@ def render_frames(
     ``backend_options`` its options (its :class:`~.backends.BackendOptions` or a mapping
     of them); ``retries``: extra attempts for a failing frame; ``threads``: Cycles threads
     per worker (default: the backend's; local: the cores shared evenly); ``env``: extra
-    environment of the workers; ``device``: ``cpu`` | ``auto`` | ``optix`` | ``cuda`` |
-    ``hip`` | ``oneapi`` | ``metal`` (:mod:`.devices`; an explicit GPU backend Cycles does
-    not report is an :class:`InputError`); ``on_scene_done(split, scene_id)``: called once
+    environment of the workers; ``device``: ``auto`` (default) | ``cpu`` | ``optix`` |
+    ``cuda`` | ``hip`` | ``oneapi`` | ``metal`` (:mod:`.devices`; an explicit GPU backend
+    Cycles does not report is an :class:`InputError`), or the
+    :class:`~.devices.DeviceChoice` of :func:`resolve_job_device` (no probe; its warning
+    goes into the summary, the caller has logged it); ``on_scene_done(split, scene_id)``: called once
     per scene of ``specs`` when all its frames are finished (see the module docstring);
     ``ground_truth``: ``cycles`` (1-spp Cycles passes on the CPU) or ``raycast`` (Embree
     ray casting in the worker, no ground-truth renders).
@@ -245,11 +257,15 @@ def render_frames(
     if jobs:
         factory = BACKENDS.load(backend)
         w_env = worker_env(blender, env)
-        choice = resolve_device(device, factory, worker_command(blender), w_env)
+        if isinstance(device, DeviceChoice):  # resolved (and said) by the caller
+            choice, resolved_here = device, False
+        else:
+            choice, resolved_here = resolve_device(device, factory, worker_command(blender), w_env), True
         summary.device = choice.to_dict()
         if choice.warning:
             summary.warnings.append(choice.warning)
-            _log_job(raw_root, f"warning: {choice.warning}")
+            if resolved_here:
+                log_job(raw_root, f"warning: {choice.warning}")
         if workers is None:
             summary.workers = len(choice.gpus) if choice.is_gpu and choice.gpus else 1
         request = PoolRequest(
