@@ -2,7 +2,8 @@
 ``blender_addon/worker.py`` and writes ray-cast raw frames (``benchmark_fixtures``).
 
 Run as ``fake_worker.py [blender-style args...] -- worker ...`` (the runner starts it in
-place of a Blender binary). ``POSEFORGE_FAKE_HOLD_SCENE=S`` and
+place of a Blender binary; ``--list-devices`` answers that Cycles reports no GPU).
+``POSEFORGE_FAKE_HOLD_SCENE=S`` and
 ``POSEFORGE_FAKE_HOLD_FOR=PATH``: before rendering any frame of scene ``S``, wait (at most
 ``POSEFORGE_FAKE_HOLD_S`` seconds, default 60) for ``PATH`` to exist, and record in the
 frame's meta whether it appeared — a deliberately slow scene that finishes only once an
@@ -30,6 +31,9 @@ def main() -> int:
     hold_for = os.environ.get("POSEFORGE_FAKE_HOLD_FOR")
     hold_s = float(os.environ.get("POSEFORGE_FAKE_HOLD_S", "60"))
     out = sys.stdout
+    if "--list-devices" in sys.argv:  # the job's device probe: a machine without a GPU
+        out.write(PREFIX + json.dumps({"event": "devices", "devices": {}, "blender_version": "fake"}) + "\n")
+        return 0
     out.write(PREFIX + json.dumps({"event": "ready", "pid": os.getpid(), "blender_version": "fake"}) + "\n")
     out.flush()
     for line in sys.stdin:

@@ -235,8 +235,9 @@ def test_a_new_backend_is_a_class_and_one_registration(tmp_path, monkeypatch):
                     "--resolution", "64x48", "--samples", "1", "--denoiser", "none", "--depth", "ideal",
                     "--backend", "serial", "--serial-tag", "cli", "--quiet"]) == 0
     assert local.complete and serial.complete and serial.summary.backend == "serial"
-    assert [(o.tag, r.frames, r.device.requested) for o, r in SerialBackend.seen] == [("api", 2, "cpu"),
-                                                                                        ("cli", 2, "cpu")]
+    # No device named: the recipes' default, auto (the backend chooses it).
+    assert [(o.tag, r.frames, r.device.requested) for o, r in SerialBackend.seen] == [("api", 2, "auto"),
+                                                                                        ("cli", 2, "auto")]
     ref = _scene_files(tmp_path / "local")
     assert len(ref) > 10
     assert _scene_files(tmp_path / "serial") == ref and _scene_files(tmp_path / "cli") == ref

@@ -108,7 +108,7 @@ def probe_devices(command: list[str], env: dict[str, str] | None = None, timeout
         proc = subprocess.run(list(command) + ["--list-devices"], capture_output=True, text=True, env=env,
                               cwd=str(REPO_ROOT), timeout=timeout_s)
     except (OSError, subprocess.TimeoutExpired) as e:
-        raise PoseforgeError(f"cannot probe render devices ({command[0]}): {e}") from None
+        raise PoseforgeError(f"cannot start a Blender worker ({command[0]}) to probe the render devices: {e}") from None
     for line in proc.stdout.splitlines():
         if line.startswith(PREFIX):
             answer = json.loads(line[len(PREFIX):])
