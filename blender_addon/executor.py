@@ -1,18 +1,19 @@
 """Execute one scene spec in Blender and write its raw frame folder.
 
 The folder is exactly what :mod:`pipeline.scene.raw_frame` documents: ``spec.json``,
-``rgb.png`` (Cycles path tracing), ``gt.exr`` (planar depth in metres + instance ids
-from a ground-truth render), ``amodal/<inst>.exr`` (depth of each target instance
-rendered alone), the optional IR pair, and ``meta.json`` last.
+``rgb.png`` (Cycles path tracing), ``gt.exr`` (planar depth in metres + instance ids),
+``amodal/<inst>.exr`` (depth of each target instance alone), the optional IR pair, and
+``meta.json`` last.
 
-Ground truth comes from a Cycles render at 1 sample per pixel, box filter of width
-0.01 px and no bounces: the one camera ray per pixel goes through the pixel centre, so
-depth and ids are exact and match the ray-cast oracle (:mod:`pipeline.geometry.raycast`). These
-passes always render on the CPU, whatever device renders RGB (``--device``,
-:mod:`.device`), so ground truth is the same on every machine. With
-``ground_truth="raycast"`` the same files come from Embree ray casting of the spec's
-meshes instead (:class:`pipeline.annotation.raycast_gt.SpecRaycaster`: no GT renders),
-in a thread while Blender renders RGB (it lets go of the GIL meanwhile).
+Ground truth (``ground_truth="raycast"``, the default) comes from Embree ray casting of
+the spec's meshes at pixel centres (:class:`pipeline.annotation.raycast_gt.SpecRaycaster`:
+no ground-truth renders), in a thread while Blender renders RGB (it lets go of the GIL
+meanwhile), so the device that renders RGB never touches it. With
+``ground_truth="cycles"`` the same files come from Cycles renders at 1 sample per pixel,
+box filter of width 0.01 px and no bounces: the one camera ray per pixel goes through
+the pixel centre, so depth and ids are exact and match the ray-cast oracle
+(:mod:`pipeline.geometry.raycast`). These passes always render on the CPU, whatever device
+renders RGB (``--device``, :mod:`.device`), so ground truth is the same on every machine.
 
 The executor decides nothing random: every value comes from the spec. It runs where
 ``pipeline`` is importable (the bpy wheel, or ``blender -b -P`` with the repo on
@@ -65,7 +66,7 @@ from .scene_utils import blender_matrix, camera_from_K, ram_dir, render_border
 DEFAULT_LIBRARY_SIZE = 16
 SCENE_COLLECTION = "pf_scene"
 #: How depth / instance / amodal passes are made (``Executor(ground_truth=...)``).
-GROUND_TRUTH_METHODS = ("cycles", "raycast")
+GROUND_TRUTH_METHODS = ("raycast", "cycles")
 _BLENDER_LIGHT_TYPES = {"point": "POINT", "area": "AREA", "sun": "SUN", "spot": "SPOT"}
 
 
@@ -84,18 +85,19 @@ class Executor:
 
     ``threads``: Cycles CPU threads (``None`` = all cores); ``device``: a
     :data:`pipeline.jobs.devices.DEVICE_CHOICES` word for RGB and IR renders (ground
-    truth always renders on the CPU); ``gpu_index``: the one GPU of the backend this
+    truth never renders on it: ray cast, or Cycles passes on the CPU); ``gpu_index``: the one GPU of the backend this
     executor uses (``None``: all it sees). The executor owns the session: it starts from
-    factory settings, so it must be the only user of ``bpy``. ``ground_truth``:
-    ``cycles`` (1-spp Cycles passes on the CPU) or ``raycast`` (Embree ray casting of the
-    spec's meshes, :func:`pipeline.annotation.raycast_ground_truth`; no GT renders).
+    factory settings, so it must be the only user of ``bpy``. ``ground_truth``: ``raycast``
+    (default: Embree ray casting of the spec's meshes,
+    :func:`pipeline.annotation.raycast_ground_truth`; no GT renders) or ``cycles`` (1-spp
+    Cycles passes on the CPU).
     ``reuse``: keep the built objects and support for the next spec when its static
     content is the same (only the camera, lights and world change) and keep Cycles'
     data between renders; ``False``: build every spec from scratch.
     """
 
     def __init__(self, threads=None, library_size: int = DEFAULT_LIBRARY_SIZE, device: str = "auto", gpu_index=None,
-                 ground_truth: str = "cycles", reuse: bool = True):
+                 ground_truth: str = "raycast", reuse: bool = True):
         if ground_truth not in GROUND_TRUTH_METHODS:
             raise ValueError(f"ground truth {ground_truth!r}: use one of {', '.join(GROUND_TRUTH_METHODS)}")
         bpy.ops.wm.read_factory_settings(use_empty=True)

@@ -83,8 +83,8 @@ def main(argv) -> int:
     parser.add_argument("--device", default="auto", help="render device: auto | cpu | optix | cuda | hip | oneapi | metal")
     parser.add_argument("--gpu-index", type=int, default=None, help="use only this GPU of the backend")
     parser.add_argument("--list-devices", action="store_true", help="print the GPUs Cycles reports and exit")
-    parser.add_argument("--ground-truth", choices=("cycles", "raycast"), default="cycles",
-                        help="depth / ids / amodal by 1-spp Cycles renders or by Embree ray casting")
+    parser.add_argument("--ground-truth", choices=("raycast", "cycles"), default="raycast",
+                        help="depth / ids / amodal by Embree ray casting (default) or by 1-spp Cycles renders")
     parser.add_argument("--no-scene-reuse", action="store_true",
                         help="build every spec from scratch (default: keep the objects and support while the next "
                              "spec has the same ones, and Cycles' data between renders)")

@@ -27,7 +27,8 @@ def glb(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def worker(tmp_path_factory):
-    w = WorkerProcess(worker_command(threads=2), tmp_path_factory.mktemp("logs") / "worker.log")
+    # Cycles ground-truth passes: what these tests check against the ray-cast oracle.
+    w = WorkerProcess(worker_command(threads=2) + ["--ground-truth", "cycles"], tmp_path_factory.mktemp("logs") / "worker.log")
     w.start()
     yield w
     assert w.close() == 0
@@ -179,7 +180,8 @@ def test_library_cache_reuses_and_evicts(worker, glb, tmp_path):
                                   fx=80, fy=80, cx=31.5, cy=23.5)
     imports = [worker.request(spec(other), tmp_path / f"s{i}")["meta"]["library_imports"] for i in range(2)]
     assert imports == [1, 0]
-    small = WorkerProcess(worker_command(threads=2) + ["--library-size", "1"], tmp_path / "small.log")
+    small = WorkerProcess(worker_command(threads=2) + ["--library-size", "1", "--ground-truth", "cycles"],
+                          tmp_path / "small.log")
     try:
         imports = [small.request(spec(p), tmp_path / f"e{i}")["meta"]["library_imports"]
                    for i, p in enumerate([glb, other, glb, glb])]

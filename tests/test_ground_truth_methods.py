@@ -17,7 +17,7 @@ def test_raycast_ground_truth_equals_cycles_passes(tmp_path):
     glb = make_glb(tmp_path / "catalog" / "models" / "lpart" / "model.glb")
     specs = [make_spec(im_id=i, glb=glb, samples=1, width=128, height=96, fx=150, fy=140, cx=63.2, cy=45.9)
              for i in range(2)]
-    cyc = render_frames(specs, tmp_path / "cycles", progress=False)
+    cyc = render_frames(specs, tmp_path / "cycles", progress=False, ground_truth="cycles")
     ray = render_frames(specs, tmp_path / "raycast", progress=False, ground_truth="raycast")
     assert cyc.ok and ray.ok
     for a_dir in sorted((tmp_path / "cycles").glob("test/*/*")):

@@ -230,7 +230,7 @@ def test_amodal_passes_rendered_in_their_box_equal_full_renders(glb, tmp_path, m
     spec = make_spec(glb=glb, **{**SMALL, "samples": 1}, passes=["depth", "instance", "amodal"])
     far = copy.deepcopy(spec)  # from between the objects: box 1 behind, others cut or outside
     far["camera"]["T_world_cam"] = look_at_opencv(np.array([-0.02, 0.06, 0.06]), np.array([0.3, 0.02, -0.4])).tolist()
-    ex = Executor(threads=2)
+    ex = Executor(threads=2, ground_truth="cycles")  # the Cycles amodal passes' render border
     full_border = ex_mod.render_border
     for name, s in (("near", spec), ("far", far)):
         ex.execute(s, tmp_path / f"box_{name}")

@@ -117,7 +117,7 @@ from pipeline.scene.frame_key import raw_frame_dir
 from pipeline.planning.plan import RecipePlan
 from blender_addon.executor import Executor
 plan = RecipePlan.load(sys.argv[1])
-ex = Executor()
+ex = Executor(ground_truth="cycles")
 for s in plan.specs:
     ex.execute(s.to_dict(), raw_frame_dir(sys.argv[2], s))
 print("RENDERED", len(plan.specs))

@@ -24,7 +24,10 @@ from ..jobs.devices import DEVICE_CHOICES
 Log = Callable[[str], None]
 
 DENOISERS = ("oidn", "none")
-GROUND_TRUTH = ("cycles", "raycast")
+#: How depth, ids and amodal masks are made: Embree ray casting of the spec's meshes at
+#: pixel centres (the default: no ground-truth renders, beside the RGB render) or 1-spp
+#: Cycles passes on the CPU.
+GROUND_TRUTH = ("raycast", "cycles")
 
 
 def _check_count(name: str, value: int | None, minimum: int) -> None:
@@ -45,8 +48,9 @@ class JobConfig:
     device); ``device``: ``cpu`` | ``auto`` | ``optix`` | ``cuda`` | ``hip`` | ``oneapi`` |
     ``metal`` (``None``: the recipe's ``render.device``, ``auto`` in the shipped recipes:
     the best GPU Cycles reports, else the CPU, said in one line); ``ground_truth``:
-    ``cycles`` (1-spp Cycles passes on the CPU) or ``raycast`` (Embree, equal within a
-    micrometre); ``writers``: processes writing finished scenes while others render (0:
+    ``raycast`` (default: Embree ray casting of the spec's meshes, in the worker beside
+    the RGB render) or ``cycles`` (1-spp Cycles passes on the CPU; depth equal within a
+    micrometre, a few silhouette pixels per million differ); ``writers``: processes writing finished scenes while others render (0:
     write after rendering); ``blender``: a Blender binary (``None``: this Python's bpy);
     ``backend``: a name in :data:`pipeline.jobs.backends.BACKENDS` with its
     ``backend_options`` (its :class:`~pipeline.jobs.backends.BackendOptions`, or a mapping
@@ -57,7 +61,7 @@ class JobConfig:
 
     workers: int | None = None
     device: str | None = None
-    ground_truth: str = "cycles"
+    ground_truth: str = "raycast"
     writers: int = 1
     blender: str | None = None
     backend: str = "local"

@@ -16,7 +16,7 @@ import argparse
 import dataclasses
 from typing import Any
 
-from ..api.config import BenchmarkConfig, DRConfig, JobConfig
+from ..api.config import GROUND_TRUTH, BenchmarkConfig, DRConfig, JobConfig
 from ..api.render import STATE_DIR, SUMMARY_FILE, RenderResult, render_benchmark, render_dr
 from ..core.errors import InputError
 from ..jobs.backends import BACKENDS
@@ -81,9 +81,10 @@ def _add_job_arguments(b) -> None:
     b.add_argument("--device", choices=DEVICE_CHOICES, default=None,
                    help="Cycles device: auto = best GPU backend (optix > cuda > hip > oneapi > metal), else the CPU "
                         "with one line saying so (default: template render.device, auto)")
-    b.add_argument("--ground-truth", choices=("cycles", "raycast"), default="cycles",
-                   help="depth, masks and ids by 1-spp Cycles renders on the CPU (default) or by Embree ray casting "
-                        "of the same meshes (no ground-truth renders; equal within a micrometre)")
+    b.add_argument("--ground-truth", choices=GROUND_TRUTH, default=GROUND_TRUTH[0],
+                   help="depth, masks and ids by Embree ray casting of the scene's meshes beside the RGB render "
+                        "(default: no ground-truth renders) or by 1-spp Cycles renders on the CPU (cycles; depth "
+                        "equal within a micrometre, a few silhouette pixels per million differ)")
     b.add_argument("--writers", type=_non_negative_int, default=1, metavar="N",
                    help="processes writing finished scenes while others render (1; 0 = write after rendering)")
     b.add_argument("--blender", metavar="PATH",

@@ -11,8 +11,9 @@ The choice is plain logic, made here so it is tested without Blender; the worker
 * ``optix`` | ``cuda`` | ``hip`` | ``oneapi`` | ``metal`` — that backend; an
   :class:`InputError` when Cycles reports no device of it (never a silent fallback).
 
-Ground truth does not depend on the device: the executor renders the ground-truth
-passes (depth, instance ids, amodal masks) on the CPU whatever renders RGB.
+Ground truth does not depend on the device: the executor ray casts it (the default) or,
+with ``ground_truth="cycles"``, renders its passes (depth, instance ids, amodal masks)
+on the CPU whatever renders RGB.
 """
 from __future__ import annotations
 

@@ -224,7 +224,7 @@ def render_frames(
     backend_options: BackendOptions | Mapping[str, Any] | None = None,
     device: str | DeviceChoice | None = "auto",
     on_scene_done: Callable[[str, int], None] | None = None,
-    ground_truth: str = "cycles",
+    ground_truth: str = "raycast",
 ) -> RenderSummary:
     """Render every spec dict into its raw frame folder under ``raw_root``.
 
@@ -240,8 +240,8 @@ def render_frames(
     :class:`~.devices.DeviceChoice` of :func:`resolve_job_device` (no probe; its warning
     goes into the summary, the caller has logged it); ``on_scene_done(split, scene_id)``: called once
     per scene of ``specs`` when all its frames are finished (see the module docstring);
-    ``ground_truth``: ``cycles`` (1-spp Cycles passes on the CPU) or ``raycast`` (Embree
-    ray casting in the worker, no ground-truth renders).
+    ``ground_truth``: ``raycast`` (default: Embree ray casting in the worker beside the RGB
+    render, no ground-truth renders) or ``cycles`` (1-spp Cycles passes on the CPU).
     Returns a :class:`RenderSummary`: frames that fail are recorded there, never raised;
     only workers that cannot start at all raise :class:`PoseforgeError`.
     """
@@ -271,7 +271,7 @@ def render_frames(
         request = PoolRequest(
             workers=workers, size=min(summary.workers, len(jobs)), frames=len(jobs), device=choice, threads=threads,
             blender=blender, env=w_env, log_dir=str(raw_root / LOG_DIR), timeout_s=timeout_s,
-            worker_args=() if ground_truth == "cycles" else ("--ground-truth", str(ground_truth)))
+            worker_args=("--ground-truth", str(ground_truth)))
         pool = factory.for_job(request, render_frame, backend_options)
         bar = Progress(len(jobs), enabled=progress)
         pool.start()
