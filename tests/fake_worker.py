@@ -6,7 +6,9 @@ place of a Blender binary). ``POSEFORGE_FAKE_HOLD_SCENE=S`` and
 ``POSEFORGE_FAKE_HOLD_FOR=PATH``: before rendering any frame of scene ``S``, wait (at most
 ``POSEFORGE_FAKE_HOLD_S`` seconds, default 60) for ``PATH`` to exist, and record in the
 frame's meta whether it appeared — a deliberately slow scene that finishes only once an
-earlier scene's dataset files were observed.
+earlier scene's dataset files were observed. ``POSEFORGE_FAKE_FAIL_KEY=KEY``: answer the
+request of frame ``KEY`` with an error (the worker lives on). Every request's frame key
+is logged on stderr (the runner's ``.logs/worker-<i>.log``), one ``request KEY`` line each.
 """
 import json
 import os
@@ -29,6 +31,7 @@ def main() -> int:
     hold_scene = int(os.environ.get("POSEFORGE_FAKE_HOLD_SCENE", "-1"))
     hold_for = os.environ.get("POSEFORGE_FAKE_HOLD_FOR")
     hold_s = float(os.environ.get("POSEFORGE_FAKE_HOLD_S", "60"))
+    fail_key = os.environ.get("POSEFORGE_FAKE_FAIL_KEY")
     out = sys.stdout
     out.write(PREFIX + json.dumps({"event": "ready", "pid": os.getpid(), "blender_version": "fake"}) + "\n")
     out.flush()
@@ -37,6 +40,11 @@ def main() -> int:
         if request.get("cmd") == "quit":
             break
         spec = SceneSpec.from_dict(request["spec"])
+        print(f"request {spec.key}", file=sys.stderr, flush=True)
+        if spec.key == fail_key:
+            out.write(PREFIX + json.dumps({"id": request.get("id"), "ok": False, "error": "fake failure"}) + "\n")
+            out.flush()
+            continue
         meta = {"key": spec.key, "renderer": "raycast-test",
                 "render_device": {"requested": "cpu", "type": "CPU", "devices": ["fake"]},
                 "timings": {"build": 0.0, "render": 0.0, "write": 0.0}}

@@ -6,6 +6,7 @@ import threading
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from .affinity import AffinityQueue
 from .backends import BackendOptions, FrameFn, NoOptions, PoolRequest, default_threads
 from .devices import DeviceChoice, DeviceListing, choose_device, gpu_indices
 from .records import FrameJob, FrameResult
@@ -13,7 +14,9 @@ from .worker_process import WorkerProcess, check_renderer
 
 
 class LocalBackend:
-    """``workers`` worker processes on this machine, one driver thread each.
+    """``workers`` worker processes on this machine, one driver thread each; a thread
+    takes its next job from an :class:`~.affinity.AffinityQueue` (the views of one scene
+    go to one worker, in order).
 
     ``make_worker(i) -> WorkerProcess`` builds worker ``i`` (started lazily by its first
     request and restarted the same way after it dies). For a job (:meth:`for_job`) the
@@ -44,7 +47,9 @@ class LocalBackend:
     def __init__(self, workers: int, make_worker: Callable[[int], WorkerProcess], frame_fn: FrameFn) -> None:
         self.workers = max(1, int(workers))
         self.make_worker, self.frame_fn = make_worker, frame_fn
-        self._jobs: queue.Queue[FrameJob | None] = queue.Queue()
+        self._jobs = AffinityQueue()
+        self._ready = threading.Condition()  # guards ``_jobs`` and ``_closing``
+        self._closing = False
         self._results: queue.Queue[tuple[FrameJob, FrameResult]] = queue.Queue()
         self._threads: list[threading.Thread] = []
         self.rss: list[tuple[int, int, float]] = []  # (worker index, served, rss_mb) per answered frame
@@ -55,11 +60,21 @@ class LocalBackend:
             t.start()
             self._threads.append(t)
 
+    def _next_job(self, i: int) -> FrameJob | None:
+        """Worker ``i``'s next job (waits for one); ``None`` once the pool closes."""
+        with self._ready:
+            while not self._closing:
+                job = self._jobs.take(i)
+                if job is not None:
+                    return job
+                self._ready.wait()
+        return None
+
     def _loop(self, i: int) -> None:
         worker = self.make_worker(i)
         try:
             while True:
-                job = self._jobs.get()
+                job = self._next_job(i)
                 if job is None:
                     return
                 try:
@@ -72,18 +87,17 @@ class LocalBackend:
             worker.close()
 
     def submit(self, job: FrameJob) -> None:
-        self._jobs.put(job)
+        with self._ready:
+            self._jobs.put(job)
+            self._ready.notify_all()
 
     def next_result(self) -> tuple[FrameJob, FrameResult]:
         return self._results.get()
 
     def close(self) -> None:
-        while True:  # cancel what was not started (the driver stopped early)
-            try:
-                self._jobs.get_nowait()
-            except queue.Empty:
-                break
-        for _ in self._threads:
-            self._jobs.put(None)
+        with self._ready:  # cancel what was not started (the driver stopped early)
+            self._jobs.clear()
+            self._closing = True
+            self._ready.notify_all()
         for t in self._threads:
             t.join()

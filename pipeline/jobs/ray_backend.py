@@ -2,11 +2,11 @@
 from __future__ import annotations
 
 import sys
-from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from .affinity import AffinityQueue
 from .backends import BackendOptions, FrameFn, PoolRequest, import_ray
 from .devices import DeviceChoice, DeviceListing, is_gpu_request, normalize_device
 from .records import FrameResult
@@ -39,7 +39,9 @@ class RayBackend:
     ``num_gpus``: GPUs per actor (default: 1 for a GPU ``device``; for ``auto`` 1 when
     the cluster has GPUs, else 0) — Ray then places at most one worker per GPU on a node
     and sets ``CUDA_VISIBLE_DEVICES`` for it, which the worker process inherits;
-    ``workers`` 0: one worker per GPU of the cluster (at most ``max_workers``)."""
+    ``workers`` 0: one worker per GPU of the cluster (at most ``max_workers``). Jobs
+    wait in an :class:`~.affinity.AffinityQueue`: the views of one scene go to one actor,
+    in order; an actor that is lost gives its scenes back."""
 
     name = "ray"
     options_class = RayOptions
@@ -73,7 +75,7 @@ class RayBackend:
         self.workers = max(0, int(workers))
         self.make_worker, self.frame_fn, self.address = make_worker, frame_fn, address
         self.num_cpus, self.num_gpus, self.device, self.max_workers = num_cpus, num_gpus, device, max_workers
-        self._pending: deque = deque()
+        self._pending = AffinityQueue()
         self._idle: list = []
         self._inflight: dict = {}
         self.rss: list[tuple[int, int, float]] = []
@@ -121,13 +123,17 @@ class RayBackend:
                   file=sys.stderr, flush=True)
 
     def _dispatch(self):
-        while self._pending and self._idle:
-            job = self._pending.popleft()
-            i, actor = self._idle.pop()
-            self._inflight[actor.render.remote(job)] = (job, i, actor)
+        idle = []
+        for i, actor in self._idle:
+            job = self._pending.take(i)
+            if job is None:  # nothing this actor may take (the scenes left are others')
+                idle.append((i, actor))
+            else:
+                self._inflight[actor.render.remote(job)] = (job, i, actor)
+        self._idle = idle
 
     def submit(self, job):
-        self._pending.append(job)
+        self._pending.put(job)
         self._dispatch()
 
     def next_result(self):
@@ -139,6 +145,7 @@ class RayBackend:
         except Exception as e:
             result = FrameResult(job.key, False, error=f"ray actor failed: {type(e).__name__}: {e}", died=True)
             actor = self._new_actor(i)
+            self._pending.release(i)  # (its node may be gone: the new actor waits for a place)
         result.worker = i
         self._idle.append((i, actor))
         self._dispatch()

@@ -11,13 +11,16 @@ from dataclasses import dataclass, field
 
 @dataclass
 class FrameJob:
-    """One frame to render: its spec dict, key, final folder and attempt number (0-based)."""
+    """One frame to render: its spec dict, key, final folder, attempt number (0-based)
+    and ``group``: the jobs a backend hands to one worker in a row (:mod:`.affinity`;
+    ``""``: a group of its own)."""
 
     spec: dict
     key: str
     frame_dir: str
     tmp_root: str
     attempt: int = 0
+    group: str = ""
 
 
 @dataclass

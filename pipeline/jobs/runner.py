@@ -18,6 +18,9 @@ workers, and guarantees:
   local pool holds one worker per GPU, each pinned to its own (``--gpu-index``), and
   ``auto`` without a GPU falls back to the CPU with a warning in ``.logs/job.log`` and
   in the summary; ground truth renders on the CPU whatever the device;
+* **scene affinity** — the views of one scene (specs with the same static content:
+  :func:`~pipeline.scene.scene_spec.static_content_key`) go to one worker, in order, so
+  its executor builds the scene once; scenes spread over the workers (:mod:`.affinity`);
 * **overlap** — ``on_scene_done(split, scene_id)`` is called (from the driver thread) as
   soon as every frame of a scene is finished (rendered, skipped as done, or failed for
   good), so its dataset files can be written while other scenes still render.
@@ -26,6 +29,7 @@ One job at a time per ``raw_root`` (leftovers in ``.tmp`` are removed at start).
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -39,7 +43,8 @@ from ..core.errors import InputError, PoseforgeError
 from ..core.io_utils import dumps_json
 from ..scene.frame_key import frame_key_of, raw_frame_dir
 from ..scene.raw_frame import META_FILE
-from ..scene.scene_spec import SceneSpec
+from ..scene.scene_spec import SceneSpec, static_content_key
+from .affinity import split_groups
 from .backends import BACKENDS, Backend, BackendFactory, BackendOptions, PoolRequest
 from .devices import DeviceChoice, normalize_device, probe_devices
 from .progress import Progress
@@ -277,7 +282,8 @@ def _pending_jobs(specs: Iterable[dict], raw_root: Path, tmp_root: Path, summary
     jobs, seen = [], set()
     for spec in specs:
         try:
-            key = SceneSpec.from_dict(spec).key
+            parsed = SceneSpec.from_dict(spec)
+            key = parsed.key
         except InputError as e:
             summary.total += 1
             summary.failures.append(FrameFailure(_key_guess(spec), str(e), 0))
@@ -291,11 +297,20 @@ def _pending_jobs(specs: Iterable[dict], raw_root: Path, tmp_root: Path, summary
         if is_done(frame_dir, spec):
             summary.skipped += 1
             continue
-        jobs.append(FrameJob(spec, key, str(frame_dir), str(tmp_root)))
+        jobs.append(FrameJob(spec, key, str(frame_dir), str(tmp_root), group=_group_of(parsed)))
     for job in jobs:
         scenes.pending(job.key)
     scenes.release_finished()  # scenes rendered by an earlier run
     return jobs
+
+
+def _group_of(spec: SceneSpec) -> str:
+    """The affinity group of a spec (:mod:`.affinity`): its static content key, or ``""``
+    (a group of its own) when that cannot be computed (a non-finite number)."""
+    try:
+        return static_content_key(spec)
+    except ValueError:
+        return ""
 
 
 class _SceneTracker:
@@ -337,6 +352,7 @@ class _SceneTracker:
 
 def _drive(runner: Backend, jobs: list[FrameJob], retries: int, summary: RenderSummary, bar: Progress,
            scenes: _SceneTracker | None = None) -> None:
+    split_groups(jobs, runner.workers)  # (the pool is started: its size is known)
     for job in jobs:
         runner.submit(job)
     outstanding, failed, start_failures = len(jobs), 0, 0
@@ -360,7 +376,7 @@ def _drive(runner: Backend, jobs: list[FrameJob], retries: int, summary: RenderS
                                               render=t["render"], write=t["write"]))
         elif job.attempt < retries:
             summary.retried += 1
-            runner.submit(FrameJob(job.spec, job.key, job.frame_dir, job.tmp_root, job.attempt + 1))
+            runner.submit(dataclasses.replace(job, attempt=job.attempt + 1))
             outstanding += 1
             continue
         else:
