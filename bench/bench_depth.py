@@ -3,8 +3,10 @@
 * parametric: ms per 640x480 frame, with and without the ray-cast occlusion shadows, on
   a tabletop spec (support + 3 objects) — the same geometry every frame (the views of
   one scene: the ray-cast scene is kept) and a new one every frame (a benchmark recipe's
-  views, each with its own occluder) — and on a "comb" (a wall behind 12 thin bars:
-  ~25 % of the pixels in shadow, the worst case for the shadow rays);
+  views, each with its own occluder) — on the views of a real benchmark plan (a catalog
+  mesh, an occluder per view; issue 18's target: <= 40 ms per image) and on a "comb" (a
+  wall behind 12 thin bars: ~25 % of the pixels in shadow, the worst case for the
+  shadow rays);
 * active stereo: the extra cost per frame — two IR renders (640x360, the D415's half
   mode) and the matching/registration — against the RGB render of the same spec;
 * RMS depth error against distance on a fronto-parallel wall, both models against the
@@ -116,6 +118,7 @@ def bench_parametric():
     print(f"parametric 640x480 tabletop: {full:.1f} ms/frame median ({full_min:.1f} fastest) with shadows, "
           f"{new_geometry:.1f} ms ({new_min:.1f}) with new geometry every frame (ray-cast scene build {build:.1f} ms), "
           f"{bare:.1f} ms ({bare_min:.1f}) without shadows; valid {100 * valid:.1f} % of surface pixels")
+    bench_benchmark_views(model, rng)
     comb = SceneSpec.from_dict(comb_spec())
     comb_frame = gt_frame(comb)
     thin = median_ms(lambda: model.simulate(comb_frame, comb, rng), n=20)
@@ -123,6 +126,22 @@ def bench_parametric():
     shadowed = model.shadow_mask(comb_frame.depth, comb).mean()
     print(f"parametric 640x480 comb (12 thin bars, {100 * shadowed:.0f} % of the pixels in shadow): {thin:.1f} ms/frame "
           f"median ({thin_min:.1f} fastest) with shadows")
+
+
+def bench_benchmark_views(model, rng) -> None:
+    """The parametric model on the 640x480 views of a benchmark plan (one catalog mesh,
+    each view its own occluder: new geometry every frame), cycled; median of 48."""
+    from benchmark_fixtures import make_catalog
+
+    from pipeline.planning.benchmark import plan_benchmark
+
+    with tempfile.TemporaryDirectory(prefix="pf_bench_depth_") as tmp:
+        plan = plan_benchmark(make_catalog(Path(tmp) / "cat", ("lpart",)),
+                              overrides={"views.n_views": 6, "views.n_candidates": 60, "camera.resolution": [W, H]})
+        views = itertools.cycle([(gt_frame(s), s) for s in plan.specs])
+        ms = median_ms(lambda: model.simulate(*next(views), rng), n=48)
+    print(f"parametric 640x480 benchmark views ({len(plan.specs)} views of a catalog mesh, an occluder per view): "
+          f"{ms:.1f} ms/frame median ({LAST_MIN_MS:.1f} fastest) with shadows (target <= 40 ms per image)")
 
 
 def bench_active_stereo(executor, tmp: Path):
