@@ -182,3 +182,58 @@ def test_split_groups_cuts_the_largest_into_contiguous_halves():
     jobs = _jobs("ab")
     split_groups(jobs, 4)                     # single jobs cannot be cut
     assert [j.group for j in jobs] == ["a", "b"]
+
+
+def _ray_with_a_late_node():
+    """The faked Ray, but worker 1's actor is not placed (its calls never finish) until
+    waiting is all the driver can do — a node that joins only after the others ran dry."""
+    ray = _fake_ray_module()
+    placed = {"late": False}
+
+    def up(ref) -> bool:
+        return placed["late"] or not ref.fn.__self__.worker.log_path.name.startswith("worker-1")
+
+    def wait(refs, num_returns=1, timeout=None):
+        ok = [r for r in refs if up(r)]
+        if len(ok) < num_returns and timeout is None:  # a blocking wait: time passes, the node comes up
+            placed["late"] = True
+            ok = list(refs)
+        return ok[:num_returns], [r for r in refs if r not in ok[:num_returns]]
+
+    ray.wait = wait
+    ray.kill = lambda actor: None
+    return ray
+
+
+def test_a_ray_actor_not_placed_yet_claims_no_scene(renderer, tmp_path, monkeypatch):
+    """Worker 1 has no place on the cluster: it takes no scene meanwhile, so worker 0
+    renders every scene, in order, instead of scene 2 waiting for a node."""
+    monkeypatch.setitem(sys.modules, "ray", _ray_with_a_late_node())
+    specs = _scene_specs()
+    summary = _render(specs, tmp_path, renderer, backend="ray")
+    assert summary.ok and summary.rendered == 15
+    requests = _requests(tmp_path)
+    assert requests.get(1, []) == []
+    assert requests[0] == sorted(requests[0]) and len(requests[0]) == 15
+
+
+def test_a_lost_ray_actor_gives_its_scene_back_and_the_job_completes(renderer, tmp_path, monkeypatch):
+    """Worker 0's actor is lost while rendering view 2 of scene 1: the frame is retried,
+    the actor replaced, and every frame ends up rendered once."""
+    ray = _fake_ray_module()
+    real_get, lost = ray.get, []
+
+    def get(ref):
+        if not isinstance(ref, list) and ref.fn.__name__ == "render" and ref.args[0].key == "test/000001/000002" \
+                and not lost:
+            lost.append(ref.args[0].key)
+            raise RuntimeError("the actor's node died")
+        return real_get(ref)
+
+    ray.get = get
+    monkeypatch.setitem(sys.modules, "ray", ray)
+    summary = _render(_scene_specs(), tmp_path, renderer, backend="ray")
+    assert lost and summary.ok and summary.rendered == 15
+    assert summary.worker_restarts == 1 and summary.retried == 1
+    requests = _requests(tmp_path)
+    assert sorted(k for ks in requests.values() for k in ks) == sorted(f.key for f in summary.frames)

@@ -78,6 +78,7 @@ class RayBackend:
         self._pending = AffinityQueue()
         self._idle: list = []
         self._inflight: dict = {}
+        self._unplaced: dict = {}  # ready ref → (i, actor): actors not up yet
         self.rss: list[tuple[int, int, float]] = []
 
     def _new_actor(self, i):
@@ -106,17 +107,19 @@ class RayBackend:
         if self.workers == 0:  # one per GPU of the cluster (CPU devices: one)
             gpus = int(self._cluster_gpus() // self.num_gpus) if self.num_gpus else 1
             self.workers = max(1, min(gpus, self.max_workers or gpus))
-        self._idle = [(i, self._new_actor(i)) for i in range(self.workers)]
-        self._wait_ready()
+        self._wait_ready([(i, self._new_actor(i)) for i in range(self.workers)])
 
-    def _wait_ready(self):
-        """Wait (bounded) until every actor's Blender worker is up: a worker that cannot
-        start fails the job now, not after its first frame, and the first frames are not
-        all taken by the node that started fastest. Actors the cluster has no room for
-        yet are reported and the job goes on with those that started."""
-        refs = [actor.ready.remote() for _, actor in self._idle]
-        ready, waiting = self.ray.wait(refs, num_returns=len(refs), timeout=READY_TIMEOUT_S)
+    def _wait_ready(self, actors: list):
+        """Wait (bounded) until every actor of ``actors`` ``[(i, actor)]`` is up: one that
+        cannot start fails the job now, not after its first frame, and the first frames
+        are not all taken by the node that started fastest. Actors the cluster has no room
+        for yet are reported and the job goes on with those that started; they take jobs
+        (claim scenes) only once up (:meth:`next_result`)."""
+        refs = {actor.ready.remote(): (i, actor) for i, actor in actors}
+        ready, waiting = self.ray.wait(list(refs), num_returns=len(refs), timeout=READY_TIMEOUT_S)
         self.ray.get(ready)  # a worker that failed to start raises here, naming its error
+        self._idle = [refs[r] for r in ready]
+        self._unplaced = {r: refs[r] for r in waiting}
         if waiting:
             print(f"poseforge: {len(waiting)} of {len(refs)} Ray workers not placed after "
                   f"{READY_TIMEOUT_S:.0f} s (cluster resources?); rendering with the others meanwhile",
@@ -137,24 +140,39 @@ class RayBackend:
         self._dispatch()
 
     def next_result(self):
-        ready, _ = self.ray.wait(list(self._inflight), num_returns=1)
-        ref = ready[0]
-        job, i, actor = self._inflight.pop(ref)
-        try:
-            result = self.ray.get(ref)
-        except Exception as e:
-            result = FrameResult(job.key, False, error=f"ray actor failed: {type(e).__name__}: {e}", died=True)
-            actor = self._new_actor(i)
-            self._pending.release(i)  # (its node may be gone: the new actor waits for a place)
-        result.worker = i
-        self._idle.append((i, actor))
-        self._dispatch()
-        return job, result
+        while True:
+            ready, _ = self.ray.wait(list(self._inflight) + list(self._unplaced), num_returns=1)
+            ref = ready[0]
+            if ref in self._unplaced:  # an actor came up: it may take jobs now
+                self._idle.append(self._unplaced.pop(ref))
+                self._dispatch()      # (one that failed to start fails its first job, is replaced)
+                continue
+            job, i, actor = self._inflight.pop(ref)
+            try:
+                result = self.ray.get(ref)
+            except Exception as e:
+                result = FrameResult(job.key, False, error=f"ray actor failed: {type(e).__name__}: {e}", died=True)
+                # Its scenes go to the others; the new actor takes jobs once it is up
+                # (its node may be gone: it waits for a place).
+                self._pending.release(i)
+                self._unplaced[(actor := self._new_actor(i)).ready.remote()] = (i, actor)
+                result.worker = i
+                self._dispatch()
+                return job, result
+            result.worker = i
+            self._idle.append((i, actor))
+            self._dispatch()
+            return job, result
 
     def close(self):
         for _, actor in self._idle:
             try:
                 self.ray.get(actor.close.remote())
+            except Exception:
+                pass
+        for _, actor in self._unplaced.values():  # (a call would wait for its placement)
+            try:
+                self.ray.kill(actor)
             except Exception:
                 pass
 
