@@ -14,6 +14,9 @@ from .worker_process import WorkerProcess
 
 #: How long ``start`` waits for every Ray worker to come up (Blender start-up, placement).
 READY_TIMEOUT_S = 120.0
+#: Actors of one worker that may die in a row before being up (a node going down) before
+#: the next one takes jobs anyway.
+ACTOR_START_TRIES = 3
 
 
 @dataclass(frozen=True)
@@ -41,7 +44,8 @@ class RayBackend:
     and sets ``CUDA_VISIBLE_DEVICES`` for it, which the worker process inherits;
     ``workers`` 0: one worker per GPU of the cluster (at most ``max_workers``). Jobs
     wait in an :class:`~.affinity.AffinityQueue`: the views of one scene go to one actor,
-    in order; an actor that is lost gives its scenes back."""
+    in order; an actor that is lost gives its scenes back. Actors the cluster has no
+    room for at start take jobs only once they are up."""
 
     name = "ray"
     options_class = RayOptions
@@ -79,6 +83,7 @@ class RayBackend:
         self._idle: list = []
         self._inflight: dict = {}
         self._unplaced: dict = {}  # ready ref → (i, actor): actors not up yet
+        self._start_failures: dict[int, int] = {}  # worker → its actors that died before up, in a row
         self.rss: list[tuple[int, int, float]] = []
 
     def _new_actor(self, i):
@@ -139,26 +144,42 @@ class RayBackend:
         self._pending.put(job)
         self._dispatch()
 
+    def _actor_up(self, ref) -> None:
+        """An unplaced actor's ``ready`` call finished: the actor takes jobs from now on;
+        if it died instead (placed on a node that was going down), a new one is made, up
+        to :data:`ACTOR_START_TRIES` times in a row; then it takes jobs anyway, and they
+        fail as a lost actor's do."""
+        i, actor = self._unplaced.pop(ref)
+        try:
+            self.ray.get(ref)
+        except Exception:
+            self._start_failures[i] = self._start_failures.get(i, 0) + 1
+            if self._start_failures[i] < ACTOR_START_TRIES:
+                actor = self._new_actor(i)
+                self._unplaced[actor.ready.remote()] = (i, actor)
+                return
+        else:
+            self._start_failures[i] = 0
+        self._idle.append((i, actor))
+        self._dispatch()
+
     def next_result(self):
         while True:
             ready, _ = self.ray.wait(list(self._inflight) + list(self._unplaced), num_returns=1)
             ref = ready[0]
-            if ref in self._unplaced:  # an actor came up: it may take jobs now
-                self._idle.append(self._unplaced.pop(ref))
-                self._dispatch()      # (one that failed to start fails its first job, is replaced)
+            if ref in self._unplaced:
+                self._actor_up(ref)
                 continue
             job, i, actor = self._inflight.pop(ref)
             try:
                 result = self.ray.get(ref)
             except Exception as e:
                 result = FrameResult(job.key, False, error=f"ray actor failed: {type(e).__name__}: {e}", died=True)
-                # Its scenes go to the others; the new actor takes jobs once it is up
-                # (its node may be gone: it waits for a place).
+                # Its scenes are claimed afresh (the new actor builds them again anyway). The
+                # new actor takes a job at once, before the lost frame comes back as a retry:
+                # just after a node died it may be placed there too and lose its first job.
                 self._pending.release(i)
-                self._unplaced[(actor := self._new_actor(i)).ready.remote()] = (i, actor)
-                result.worker = i
-                self._dispatch()
-                return job, result
+                actor = self._new_actor(i)
             result.worker = i
             self._idle.append((i, actor))
             self._dispatch()
