@@ -27,8 +27,15 @@ jobs) — read from ``/proc/<pid>/status`` ``VmHWM`` of the whole process tree w
 runs, against the floor process's own peak.
 
     .venv/bin/python bench/bench_floor_ab.py [--settings near-free,full] [--recipes benchmark,dr]
-        [--rounds 2] [--ground-truth cycles,raycast] [--near-free-images 48] [--full-images 24]
+        [--rounds 2] [--ground-truth cycles,raycast] [--near-free-images 48,144] [--full-images 24]
         [--dr-scenes 1] [--device cpu|optix|...] [--work DIR] [--json out.json]
+
+With two or more image counts per setting (``--near-free-images 48,144``, the default),
+each round runs every kind at each count and the **marginal cost per image** is printed
+too: (wall(N) − wall(n)) / (N − n), and its ratio to the floor's. What a run pays once
+(process and Blender start, planning a DR scene, the final pass) cancels there; it is
+printed apart, in seconds per run. On a GPU, rendering 40k images, the marginal cost is
+what poseforge adds to every frame.
 
 The load average is printed at start and end: on a shared machine (this one has 2 cores
 and other jobs) wall times carry the neighbours' load; the A/B interleaving and the
@@ -264,11 +271,12 @@ def run_poseforge(argv: list, out: Path) -> dict:
     total = sum(m["timings"]["total"] for m in metas)
     writer = (summary.get("overlap") or {}).get("timing_s", {})
     writer_s = sum(v for k, v in writer.items() if k != "images")
-    if "worker" in peaks:  # the worker's own figure (getrusage) where the sampler saw less
-        peaks["worker"] = max(peaks["worker"], float(job.get("peak_rss_mb") or 0.0))
+    if job.get("peak_rss_mb"):  # the worker's own figure (getrusage): the sampler may miss a short-lived one
+        peaks["worker"] = max(peaks.get("worker", 0.0), float(job["peak_rss_mb"]))
     return {
         "images": summary["images_rendered"], "wall_s": wall, "s_per_image": wall / n,
         "render_stage_s_per_image": summary["wall_s"]["rendering"] / n,
+        "render_wall_s": summary["wall_s"]["rendering"],
         "planning_s_per_image": summary["wall_s"]["planning"] / n,
         "rgb_render_s_per_image": rgb / n,
         # what the worker does per image besides the RGB render calls (build, GT, reading, writing)
@@ -330,36 +338,74 @@ def _fmt_rss(p: dict) -> str:
 
 
 def run_case(recipe: str, setting_name: str, args, extra: dict, work: Path) -> dict:
-    setting = dict(SETTINGS[setting_name], images=args.near_free_images if setting_name == "near-free"
-                   else args.full_images)
+    """Every round runs each kind at each image count of the setting (orders alternate
+    between rounds); one summary per count, and the marginal cost per image when there
+    are two or more counts."""
+    counts = args.near_free_images if setting_name == "near-free" else args.full_images
     kinds = [f"poseforge-{gt}" for gt in args.ground_truth] + ["floor"]
-    rounds, jobs = [], None
+    rounds: dict[int, list] = {n: [] for n in counts}
+    jobs: dict[int, list] = {}
     for r in range(args.rounds):
-        order = kinds if r % 2 == 0 else kinds[::-1]
-        res = {}
-        for kind in order:
-            if kind == "floor":
-                if jobs is None:
-                    continue  # (round 0 with the floor first: its scenes come from poseforge's run)
-                res[kind] = run_floor(*jobs)
-                continue
-            out = work / f"{recipe}_{setting_name}_{kind}_r{r}"
-            if out.exists():
-                import shutil
+        for n in counts if r % 2 == 0 else counts[::-1]:
+            setting = dict(SETTINGS[setting_name], images=n)
+            order = kinds if r % 2 == 0 else kinds[::-1]
+            res = {}
+            for kind in order:
+                if kind == "floor":
+                    if n in jobs:  # (else the floor goes last: its scenes come from poseforge's run)
+                        res[kind] = run_floor(*jobs[n])
+                    continue
+                out = work / f"{recipe}_{setting_name}_{n}_{kind}_r{r}"
+                if out.exists():
+                    import shutil
 
-                shutil.rmtree(out)
-            gt = kind.split("-", 1)[1]
-            res[kind] = run_poseforge(poseforge_argv(recipe, extra["catalog"], out, setting, gt, args, extra), out)
-            if jobs is None:
-                from pipeline.jobs.backends import default_threads
+                    shutil.rmtree(out)
+                gt = kind.split("-", 1)[1]
+                res[kind] = run_poseforge(poseforge_argv(recipe, extra["catalog"], out, setting, gt, args, extra), out)
+                if n not in jobs:
+                    from pipeline.jobs.backends import default_threads
 
-                jobs = save_floor_scenes(out, work, f"{recipe}_{setting_name}", default_threads(1))
-        if "floor" not in res:
-            res["floor"] = run_floor(*jobs)
-        rounds.append(res)
-        line = "; ".join(f"{k} {v['s_per_image']:.3f} s/img" for k, v in res.items())
-        print(f"  [{recipe} {setting_name} round {r + 1}] {line}  (load {os.getloadavg()[0]:.1f})", flush=True)
-    return summarize(recipe, setting_name, setting, rounds, kinds, args.dr_scenes)
+                    jobs[n] = save_floor_scenes(out, work, f"{recipe}_{setting_name}_{n}", default_threads(1))
+            if "floor" not in res:
+                res["floor"] = run_floor(*jobs[n])
+            rounds[n].append(res)
+            line = "; ".join(f"{k} {v['s_per_image']:.3f} s/img" for k, v in res.items())
+            print(f"  [{recipe} {setting_name} {n} images, round {r + 1}] {line}  (load {os.getloadavg()[0]:.1f})",
+                  flush=True)
+    out = {n: summarize(recipe, setting_name, dict(SETTINGS[setting_name], images=n), rounds[n], kinds,
+                        args.dr_scenes) for n in counts}
+    if len(counts) > 1:
+        out["marginal"] = summarize_marginal(recipe, setting_name, rounds, kinds)
+    return out
+
+
+def summarize_marginal(recipe: str, setting_name: str, rounds: dict, kinds: list) -> dict:
+    """What one more image costs, from the smallest and largest image counts of the same
+    rounds: (wall(N) - wall(n)) / (N - n) per kind, so the costs paid once per run (process
+    start, Blender start, planning a scene, the final pass) cancel out; the per-round ratio
+    to the floor's marginal, medians over rounds. A GPU keeps paying only this part."""
+    n, big = min(rounds), max(rounds)
+    med = statistics.median
+
+    def per_image(kind: str, key: str) -> list:
+        return [(b[kind][key] - a[kind][key]) / (big - n) for a, b in zip(rounds[n], rounds[big])]
+
+    def fixed(kind: str) -> float:
+        return med([a[kind]["wall_s"] - n * m for a, m in zip(rounds[n], per_image(kind, "wall_s"))])
+
+    floor = per_image("floor", "wall_s")
+    print(f"{recipe}, {setting_name}: marginal cost per image ({n} → {big} images, {len(floor)} rounds): "
+          f"floor (plain bpy) {med(floor):.4f} s/img, {fixed('floor'):.2f} s once per run")
+    out = {"images": [n, big], "floor_s_per_image": med(floor), "floor_fixed_s": fixed("floor")}
+    for kind in kinds[:-1]:
+        pf = per_image(kind, "wall_s")
+        stage = per_image(kind, "render_wall_s")
+        ratio = med([p / f for p, f in zip(pf, floor)])
+        out[kind] = {"s_per_image": med(pf), "ratio": ratio, "render_stage_s_per_image": med(stage),
+                     "fixed_s": fixed(kind)}
+        print(f"  {kind}: {med(pf):.4f} s/img end to end, ratio {ratio:.2f} (render stage {med(stage):.4f} s/img); "
+              f"{fixed(kind):.2f} s once per run")
+    return out
 
 
 def summarize(recipe, setting_name, setting, rounds, kinds, scenes: int = 1) -> dict:
@@ -376,7 +422,7 @@ def summarize(recipe, setting_name, setting, rounds, kinds, scenes: int = 1) -> 
         runs = [r[kind] for r in rounds]
         ratio = med([r[kind]["s_per_image"] / r["floor"]["s_per_image"] for r in rounds])
         ratio_render = med([r[kind]["render_stage_s_per_image"] / r["floor"]["s_per_image"] for r in rounds])
-        peaks = {k: max(r["peak_rss_mb"].get(k, 0.0) for r in runs) for k in runs[0]["peak_rss_mb"]}
+        peaks = {k: max(r["peak_rss_mb"].get(k, 0.0) for r in runs) for k in set().union(*(r["peak_rss_mb"] for r in runs))}
         floor_peak = max(f["peak_rss_mb"]["floor"] for f in floor)
         cpu_side = med([r["worker_cpu_side_s_per_image"] + r["writer_s_per_image"] for r in runs])
         out[kind] = {"ratio_end_to_end": ratio, "ratio_render_stage": ratio_render, "peak_rss_mb": peaks,
@@ -415,14 +461,17 @@ def main(argv=None) -> int:
     ap.add_argument("--recipes", default="benchmark,dr")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--ground-truth", default="cycles,raycast", help="poseforge --ground-truth methods to run")
-    ap.add_argument("--near-free-images", type=int, default=48)
-    ap.add_argument("--full-images", type=int, default=24)
+    ap.add_argument("--near-free-images", default="48,144",
+                    help="image counts (two or more: the marginal cost per image is printed too)")
+    ap.add_argument("--full-images", default="24")
     ap.add_argument("--dr-scenes", type=int, default=1, help="DR scenes (the images are split over them)")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--work", help="working folder (default: a temporary one)")
     ap.add_argument("--json", help="write the figures here too")
     args = ap.parse_args(argv)
     args.ground_truth = [g for g in args.ground_truth.split(",") if g]
+    args.near_free_images = [int(n) for n in args.near_free_images.split(",") if n]
+    args.full_images = [int(n) for n in args.full_images.split(",") if n]
     work = Path(args.work or tempfile.mkdtemp(prefix="pf_bench_floor_ab_"))
     work.mkdir(parents=True, exist_ok=True)
     catalog = work / "catalog" if (work / "catalog" / "catalog.json").is_file() else make_catalog(work)
