@@ -79,7 +79,7 @@ import numpy as np
 from mathutils import Matrix
 from PIL import Image
 sys.path.insert(0, {repo!r})
-from pipeline import frames
+from pipeline.core import frames
 jobs, device = json.load(open(sys.argv[1])), sys.argv[2]
 LIGHTS = {{"point": "POINT", "area": "AREA", "sun": "SUN", "spot": "SPOT"}}
 out = {{"frames": []}}

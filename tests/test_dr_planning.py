@@ -238,8 +238,10 @@ def test_variants_differ_in_texture_not_geometry(setup):
                 # a new texture on new UVs: vertices split at chart seams, triangles unchanged
                 np.testing.assert_allclose(_corners(m), _corners(ref), atol=1e-6)
                 np.testing.assert_allclose(_corners(ply), _corners(ref_ply), atol=1e-3)  # mm
-                tex = m.visual.material.baseColorTexture
-                assert tex is not None and m.visual.uv.min() >= 0 and m.visual.uv.max() <= 1
+                # (load_canonical_mesh is geometry alone: the texture is read with its materials)
+                visual = trimesh.load(o["glb_path"], force="scene", process=False).to_geometry().visual
+                tex = visual.material.baseColorTexture
+                assert tex is not None and visual.uv.min() >= 0 and visual.uv.max() <= 1
             else:
                 np.testing.assert_array_equal(m.vertices, ref.vertices)
                 np.testing.assert_array_equal(m.faces, ref.faces)

@@ -96,7 +96,7 @@ _BLENDER_SCRIPT = textwrap.dedent(r"""
     import numpy as np
     import bpy, OpenEXR
     from mathutils import Matrix
-    from pipeline import frames
+    from pipeline.core import frames
     cases = json.loads(sys.argv[1])
     out = []
     for case in cases:

@@ -46,6 +46,16 @@ def pixel_rays(K: np.ndarray, width: int, height: int, roi: Sequence[int] | None
     return dirs, vv.astype(np.int64), uu.astype(np.int64)
 
 
+def release_mesh(mesh: trimesh.Trimesh) -> None:
+    """Free now everything a mesh that is no longer used holds: its arrays, its caches
+    (normals, bounds) and the Embree BVH of its intersector. A trimesh refers to itself
+    (its intersector and visuals point back at it), so reference counting never frees
+    it and only the cyclic garbage collector does — which may run only after many more
+    such meshes, so a planner that builds and drops one large mesh per placement it
+    tries would hold them all. The mesh is unusable afterwards."""
+    mesh.__dict__.clear()
+
+
 class RaycastScene:
     """A set of meshes placed in a common frame, ready to be rendered from any camera.
 
@@ -123,6 +133,14 @@ class RaycastScene:
                 n_cam = self.mesh.face_normals[index_tri] @ R
                 normals[rows[index_ray], cols[index_ray]] = n_cam
         return RaycastResult(depth, inst, normals)
+
+    def release(self) -> None:
+        """Free the combined mesh and its BVH now (:func:`release_mesh`); the scene is
+        unusable afterwards. The meshes it was built from are untouched (it copied them)."""
+        if self.mesh is not None:
+            release_mesh(self.mesh)
+            self.mesh = None
+            del self._intersector
 
 
 def render_model_depth(

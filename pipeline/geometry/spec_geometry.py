@@ -7,8 +7,8 @@ masks and Blender's passes describe the same solids.
 from __future__ import annotations
 
 import os
+from collections import OrderedDict
 from collections.abc import Iterable, Sequence
-from functools import lru_cache
 
 import numpy as np
 import trimesh
@@ -22,27 +22,55 @@ CYLINDER_SEGMENTS = 64
 SPHERE_SUBDIVISIONS = 3
 
 
+#: The most geometry :func:`load_canonical_mesh` keeps cached (bytes of vertices and
+#: faces; the last mesh loaded is kept whatever its size), so a process's memory does
+#: not grow with the number of models it has seen.
+MESH_CACHE_BYTES = 64 * 2**20
+#: ... and at most this many meshes.
+MESH_CACHE_COUNT = 64
+_MESH_CACHE: OrderedDict[tuple, trimesh.Trimesh] = OrderedDict()
+
+
 def load_canonical_mesh(path: str) -> trimesh.Trimesh:
-    """A catalog ``model.glb`` (canonical frame, metres) as one mesh; cached by path and
+    """The geometry of a catalog ``model.glb`` (canonical frame, metres) as one mesh:
+    vertices and faces only (materials and textures are never decoded: nothing in
+    ``pipeline/`` that casts rays, places or samples needs them). Cached by path and
     file version (inode, size, mtime: atomic rewrites get a new inode), so a model
-    rewritten by ``annotate`` is read again."""
+    rewritten by ``annotate`` is read again; the cache is bounded by
+    :data:`MESH_CACHE_BYTES` / :data:`MESH_CACHE_COUNT` (least recently used dropped).
+    Callers must not modify the mesh (copy it first)."""
     try:
         st = os.stat(path)
     except OSError:
         raise InputError("model file not found", path) from None
-    return _load_canonical_mesh(str(path), (st.st_ino, st.st_size, st.st_mtime_ns))
+    key = (str(path), st.st_ino, st.st_size, st.st_mtime_ns)
+    mesh = _MESH_CACHE.get(key)
+    if mesh is not None:
+        _MESH_CACHE.move_to_end(key)
+        return mesh
+    mesh = _load_geometry(str(path))
+    _MESH_CACHE[key] = mesh
+    while len(_MESH_CACHE) > 1 and (len(_MESH_CACHE) > MESH_CACHE_COUNT
+                                    or sum(_mesh_bytes(m) for m in _MESH_CACHE.values()) > MESH_CACHE_BYTES):
+        _MESH_CACHE.popitem(last=False)
+    return mesh
 
 
-@lru_cache(maxsize=64)
-def _load_canonical_mesh(path: str, _version: tuple) -> trimesh.Trimesh:
+def _mesh_bytes(mesh: trimesh.Trimesh) -> int:
+    return int(np.asarray(mesh.vertices).nbytes + np.asarray(mesh.faces).nbytes)
+
+
+def _load_geometry(path: str) -> trimesh.Trimesh:
     try:
-        loaded = trimesh.load(path, force="scene", process=False)
+        loaded = trimesh.load(path, force="scene", process=False, skip_materials=True)
     except Exception as e:
         raise InputError(f"cannot load model: {e}", path) from None
     mesh = loaded.to_geometry() if isinstance(loaded, trimesh.Scene) else loaded
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise InputError("model has no triangles", path)
-    return mesh
+    # geometry alone: no vertex colours or other attributes ride along in the cache
+    return trimesh.Trimesh(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64),
+                           process=False)
 
 
 def primitive_mesh(shape: str, size: Sequence[float]) -> trimesh.Trimesh:

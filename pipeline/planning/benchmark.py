@@ -52,6 +52,8 @@ from ..assets.catalog import Catalog, CatalogRecord
 from ..core.errors import InputError
 from ..core.frames import make_transform
 from ..core.io_utils import read_json, sha256_file
+from ..core.memory import trim_heap
+from ..geometry.raycast import RaycastScene, release_mesh
 from ..geometry.spec_geometry import load_canonical_mesh
 from ..scene.scene_spec import (
     CameraSpec,
@@ -196,6 +198,7 @@ def plan_object(catalog: Catalog, rec: CatalogRecord, recipe: BenchmarkRecipe, s
     extent = max(sup.min_extent, sup.extent_radii * radius)
     thickness = sup.thickness
     support_mesh = _support_mesh(extent, thickness)
+    target_scene = RaycastScene([mesh])  # one BVH for all of its views
     occ = recipe.occluders
     pool = _catalog_pool(catalog, rec, occ.catalog_pool, derive_rng(seed, rec.obj_id, 1), pool_ids)
     rcfg, cam_cfg = recipe.render, recipe.camera
@@ -209,7 +212,8 @@ def plan_object(catalog: Catalog, rec: CatalogRecord, recipe: BenchmarkRecipe, s
         eye = T_world_cam[:3, 3]
         lights, world = plan_lights(center, radius, eye, derive_rng(seed, rec.obj_id, 2, k), recipe.lights)
         support_material = sample_material(derive_rng(seed, rec.obj_id, 3, k), list(sup.materials))
-        view = target_view(mesh, T_world_obj, K, T_world_cam, width, height, support=support_mesh)
+        view = target_view(mesh, T_world_obj, K, T_world_cam, width, height, support=support_mesh,
+                           scene=target_scene)
         for j, vis in enumerate(levels):
             rng = derive_rng(seed, rec.obj_id, 4, k, j)
             material = sample_material(rng, list(occ.materials))
@@ -238,6 +242,8 @@ def plan_object(catalog: Catalog, rec: CatalogRecord, recipe: BenchmarkRecipe, s
                 passes=list(recipe.passes),
             )
             specs.append(spec)
+    target_scene.release()  # its BVH now, not when the garbage collector gets to it
+    release_mesh(support_mesh)
     n_scenes = max(1, -(-len(specs) // per_scene))
     return specs, cams, list(range(scene_id_start, scene_id_start + n_scenes)), [e[0] for e in pool]
 
@@ -317,6 +323,7 @@ def plan_benchmark(catalog: Catalog | str | Path, template: Mapping[str, Any] | 
         except InputError as e:
             failures.append({"catalog_id": rec.id, "obj_id": int(rec.obj_id), "reason": str(e)})
             continue
+        trim_heap()  # what planning it freed goes back to the system: the peak stays one object's
         specs.extend(obj_specs)
         camera_plans[rec.id] = cams
         objects.append(_object_entry(catalog, rec, scene_ids, pool))

@@ -76,6 +76,7 @@ from ..assets.variants import (
 )
 from ..core.errors import InputError
 from ..core.frames import look_at_opencv
+from ..core.memory import trim_heap
 from ..geometry.spec_geometry import load_canonical_mesh, primitive_mesh
 from ..scene.scene_spec import (
     CameraSpec,
@@ -616,6 +617,9 @@ def _select_visible_views(objects: list, meshes: list, T_world_cams: np.ndarray,
             amodal = int((alone.render(Ks, T, w, h).instance == iid).sum())
             fr.append(int((inst == iid).sum()) / amodal if amodal else 0.0)
         min_visible.append(min(fr) if fr else 1.0)
+    full.release()  # the BVHs now, not when the garbage collector gets to them
+    for _, alone in targets:
+        alone.release()
     scores = np.asarray(min_visible)
     good = [i for i in range(len(scores)) if scores[i] >= min_visib]
     rest = sorted((i for i in range(len(scores)) if scores[i] < min_visib), key=lambda i: (-scores[i], i))
@@ -735,6 +739,7 @@ def plan_dr(catalog: Catalog | str | Path, models_dir: str | Path, template: Map
         except InputError as e:
             failures.append({"catalog_id": rec.id, "obj_id": int(rec.obj_id), "reason": str(e)})
             continue
+        trim_heap()  # what planning it freed goes back to the system: the peak stays one object's
         scene_ids = list(range(scene_id, scene_id + n_scenes))
         specs.extend(obj_specs)
         for v in variants:

@@ -38,7 +38,7 @@ import trimesh
 
 from ..core.errors import InputError
 from ..core.frames import invert_transform, make_transform
-from ..geometry.raycast import RaycastScene
+from ..geometry.raycast import RaycastScene, release_mesh
 from ..geometry.silhouette import full_silhouette
 from ..geometry.spec_geometry import primitive_mesh
 from ..scene.scene_spec import MaterialSpec, ObjectSpec
@@ -100,12 +100,14 @@ class OccluderPlan:
 
 
 def target_view(target_mesh: trimesh.Trimesh, T_world_target, K, T_world_cam, width: int, height: int,
-                support: trimesh.Trimesh | None = None) -> TargetView:
-    """Ray-cast the target (and the support, as an occluder) once for one camera."""
+                support: trimesh.Trimesh | None = None, scene: RaycastScene | None = None) -> TargetView:
+    """Ray-cast the target (and the support, as an occluder) once for one camera.
+    ``scene``: ``RaycastScene([target_mesh])``, built once for all of a target's views
+    (default: built here)."""
     T_world_target = np.asarray(T_world_target, dtype=np.float64)
     T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
     T_cam_target = invert_transform(T_world_cam) @ T_world_target
-    sil = full_silhouette(RaycastScene([target_mesh]), target_mesh.vertices, K,
+    sil = full_silhouette(scene if scene is not None else RaycastScene([target_mesh]), target_mesh.vertices, K,
                           T_cam_target[:3, :3], T_cam_target[:3, 3], width, height)
     rows, cols = np.nonzero(sil.mask)
     depth = sil.depth[rows, cols]
@@ -135,7 +137,7 @@ def _hit_parameter(mesh: trimesh.Trimesh, T_world_mesh, eye, dirs) -> np.ndarray
     if hit.any():
         # Distance from the hit triangle's plane: cheaper than trimesh's hit locations.
         n = mesh.face_normals[tri[hit]]
-        p0 = mesh.triangles[tri[hit], 0]
+        p0 = np.asarray(mesh.vertices)[np.asarray(mesh.faces)[tri[hit], 0]]  # (mesh.triangles: all of them)
         dd = d[hit]
         t[hit] = np.einsum("ij,ij->i", p0 - o, n) / np.einsum("ij,ij->i", dd, n)
     return t
@@ -291,6 +293,16 @@ def _pick_catalog_occluder(pool: Sequence[tuple], rng: np.random.Generator, cent
     return tall[int(rng.integers(len(tall)))]
 
 
+def _release_families(families: list, keep: _Family | None = None) -> list:
+    """Release the meshes (and Embree BVHs) of ``families`` but ``keep``'s
+    (:func:`pipeline.geometry.raycast.release_mesh`: a placement tried and lost is freed
+    at once, not when the garbage collector gets to it); → the families still alive."""
+    for fam in families:
+        if fam is not keep:
+            release_mesh(fam.mesh)
+    return [f for f in families if f is keep]
+
+
 #: Bisection on the slide stops this near the target visible fraction (tighter than the
 #: recipe's tolerance, so a frame lands well inside it) ...
 AIM = 0.02
@@ -343,7 +355,9 @@ def plan_occluder(
 
     growth = 1.0
     attempts = 0
+    alive: list[_Family] = []  # the families whose meshes (and BVHs) are not released yet
     for attempts in range(1, n_attempts + 1):
+        alive = _release_families(alive, best[2] if best is not None else None)
         drawn = shapes[int(rng.choice(len(shapes), p=weights))]
         # Neighbours on the support first, of one kind per frame (a catalog neighbour that
         # hid too little comes back larger rather than turning into a box), then blocks,
@@ -366,6 +380,7 @@ def plan_occluder(
             entry = _pick_catalog_occluder(catalog_occluders, rng, center, radius, ground_y, growth, p)
         fam = _occluder_family(view, center, radius, ground_y, shape, growth, rng,
                                entry[3] if entry else None, p, grounded, uncapped=last)
+        alive.append(fam)
         vis0 = visibility_with(view, fam.mesh, fam.at(0.0))
         cand = (abs(vis0 - target_visibility), vis0, fam, 0.0, shape, entry)
         if better(cand, best):
@@ -399,6 +414,7 @@ def plan_occluder(
     if best is None:  # the loop above ran no attempt
         raise InputError(f"occluder max_attempts must be at least 1, got {n_attempts}")
     err, vis, fam, s, shape, entry = best
+    _release_families(alive)
     T = fam.at(s)
     if shape == "catalog" and entry is not None:
         T = T @ np.diag([fam.scale, fam.scale, fam.scale, 1.0])  # uniform scale in the pose
