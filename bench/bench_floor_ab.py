@@ -28,7 +28,14 @@ runs, against the floor process's own peak.
 
     .venv/bin/python bench/bench_floor_ab.py [--settings near-free,full] [--recipes benchmark,dr]
         [--rounds 2] [--ground-truth cycles,raycast] [--near-free-images 48] [--full-images 24]
-        [--dr-scenes 1] [--device cpu|optix|...] [--work DIR] [--json out.json]
+        [--dr-scenes 1] [--device cpu|optix|...] [--plan-objects 1,4,8] [--plan-faces 100000]
+        [--work DIR] [--json out.json]
+
+``--plan-objects``: also the planning parent's peak RSS against the number of objects —
+``plan_benchmark`` alone in a fresh process per count (the recipe's 500 candidate views,
+``--near-free-images`` / 4 views x 4 visibility levels per object, 128x96), on the
+sample catalog and, with ``--plan-faces N``, on a catalog of 8 large textured models
+(>= N faces, 2048x2048 textures: the size of real scanned assets).
 
 The load average is printed at start and end: on a shared machine (this one has 2 cores
 and other jobs) wall times carry the neighbours' load; the A/B interleaving and the
@@ -230,6 +237,57 @@ class TreePeakRSS:
         return out
 
 
+_PLAN = r"""
+import json, sys
+sys.path.insert(0, {repo!r})
+from pipeline.planning.benchmark import plan_benchmark
+plan = plan_benchmark({catalog!r}, overrides={overrides!r}, record_ids={ids!r})
+hwm = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM:"))
+print("@@plan " + json.dumps({{"images": len(plan.specs), "peak_rss_mb": hwm / 1024.0}}))
+"""
+
+
+def make_large_catalog(work: Path, faces: int, n: int = 8) -> Path:
+    """A catalog of ``n`` large textured models (bench_ingest.large_mesh, >= ``faces``
+    faces, a 2048x2048 texture each), ingested into ``work/large_catalog``."""
+    import numpy as np
+    from bench_ingest import large_mesh
+    from PIL import Image
+
+    from pipeline.assets.ingest import collect_sources, ingest
+
+    root = work / f"large_{faces}"
+    if (root / "catalog" / "catalog.json").is_file():
+        return root / "catalog"
+    (root / "src").mkdir(parents=True, exist_ok=True)
+    for i in range(n):
+        mesh = large_mesh(faces, i)
+        rng = np.random.default_rng(i)
+        mesh.visual.material.image = Image.fromarray((rng.random((2048, 2048, 3)) * 255).astype(np.uint8))
+        mesh.export(root / "src" / f"large_{i}.glb")
+    items, failures = collect_sources([root / "src"])
+    ingest(items, root / "catalog", workers=1, failures=failures)
+    return root / "catalog"
+
+
+def plan_peaks(catalog: Path, counts: list, views: int) -> dict:
+    """Peak RSS (MiB) of a fresh process planning the first ``k`` objects of ``catalog``
+    (the benchmark recipe; ``views`` views x 4 levels each), per ``k`` of ``counts``."""
+    ids = sorted(json.loads((catalog / "catalog.json").read_text())["records"])
+    overrides = {"views.n_views": views, "camera.resolution": [128, 96], "records.split": "all",
+                 "visibility.levels": [1.0, 0.75, 0.5, 0.25]}
+    out = {}
+    for k in counts:
+        code = _PLAN.format(repo=str(REPO), catalog=str(catalog), overrides=overrides, ids=ids[:k])
+        t0 = time.perf_counter()
+        res = subprocess.run([sys.executable, "-c", code], cwd=str(REPO), capture_output=True, text=True, check=True)
+        fig = json.loads(next(line for line in res.stdout.splitlines() if line.startswith("@@plan "))[7:])
+        out[k] = dict(fig, objects=min(k, len(ids)), wall_s=round(time.perf_counter() - t0, 1))
+        print(f"  planning {out[k]['objects']} objects ({fig['images']} images): parent peak RSS "
+              f"{fig['peak_rss_mb']:.0f} MB ({out[k]['wall_s']:.0f} s)", flush=True)
+    return out
+
+
 # --- runs --------------------------------------------------------------------------------
 def poseforge_argv(recipe: str, catalog: Path, out: Path, setting: dict, gt: str, args, extra: dict) -> list:
     argv = [sys.executable, "-m", "pipeline", "render", recipe, "--catalog", str(catalog), "--out", str(out),
@@ -420,6 +478,9 @@ def main(argv=None) -> int:
     ap.add_argument("--dr-scenes", type=int, default=1, help="DR scenes (the images are split over them)")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--work", help="working folder (default: a temporary one)")
+    ap.add_argument("--plan-objects", default="", help="also planning's peak RSS for these object counts, e.g. 1,4,8")
+    ap.add_argument("--plan-faces", type=int, default=0,
+                    help="--plan-objects on large textured models of this many faces too (0: samples only)")
     ap.add_argument("--json", help="write the figures here too")
     args = ap.parse_args(argv)
     args.ground_truth = [g for g in args.ground_truth.split(",") if g]
@@ -441,9 +502,19 @@ def main(argv=None) -> int:
     print(f"load average at start: {os.getloadavg()}; {os.cpu_count()} CPUs (shared with other jobs); "
           f"object {extra['object']}; work folder {work}", flush=True)
     figures = {"load_start": os.getloadavg(), "cpus": os.cpu_count()}
-    for setting in [s for s in args.settings.split(",") if s]:
+    for setting in [s for s in args.settings.split(",") if s and args.rounds > 0]:  # (--rounds 0: planning alone)
         for recipe in recipes:
             figures[f"{recipe}/{setting}"] = run_case(recipe, setting, args, extra, work)
+    counts = [int(c) for c in args.plan_objects.split(",") if c]
+    if counts:
+        views = -(-args.near_free_images // 4)
+        print(f"planning alone (benchmark recipe, 500 candidates, {views} views x 4 levels per object, 128x96):")
+        print(" sample catalog (textured, <= 1.3k faces):")
+        figures["plan_peak_rss/samples"] = plan_peaks(catalog, counts, views)
+        if args.plan_faces:
+            large = make_large_catalog(work, args.plan_faces)
+            print(f" large models (>= {args.plan_faces} faces, 2048x2048 textures):")
+            figures[f"plan_peak_rss/large_{args.plan_faces}"] = plan_peaks(large, counts, views)
     figures["load_end"] = os.getloadavg()
     print(f"load average at end: {figures['load_end']}")
     if args.json:
