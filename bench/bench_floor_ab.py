@@ -249,7 +249,7 @@ print("@@plan " + json.dumps({{"images": len(plan.specs), "peak_rss_mb": hwm / 1
 
 def make_large_catalog(work: Path, faces: int, n: int = 8) -> Path:
     """A catalog of ``n`` large textured models (bench_ingest.large_mesh, >= ``faces``
-    faces, a 2048x2048 texture each), ingested into ``work/large_catalog``."""
+    faces, a 2048x2048 texture each), ingested into ``work/large_<faces>/catalog``."""
     import numpy as np
     from bench_ingest import large_mesh
     from PIL import Image
