@@ -10,14 +10,18 @@
 #   * checks RGB is close: PSNR per image (path tracing on another device differs in
 #     rounding only; >= 30 dB expected, identical pixels not);
 #   * prints seconds per image on each device, the render device recorded in
-#     dataset.json, and runs bench/bench_floor.py on the GPU (ratio and images/s).
+#     dataset.json, and runs bench/bench_floor.py on the GPU (ratio and images/s);
+#   * then bench/bench_floor_ab.py on the GPU (AB=0 skips it): poseforge against plain bpy
+#     on the same scenes, interleaved, near-free and full settings, benchmark and DR, the
+#     marginal cost per image and peak RSS per process kind: the GPU figures of issue 18.
 #
 # Usage (repository root, on a machine with an NVIDIA GPU):
 #     bench/gpu_check.sh                  # optix, falling back to cuda if OptiX is absent
 #     GPU_DEVICE=cuda bench/gpu_check.sh
 #     PYTHON=/path/to/python bench/gpu_check.sh   (default: .venv/bin/python)
 # Needs the bpy wheel (its Linux build ships the CUDA/OptiX kernels) and poseforge's
-# dependencies; nothing is downloaded. Takes about 2-4 minutes on one H100 + 16 cores.
+# dependencies; nothing is downloaded. Takes about 2-4 minutes on one H100 + 16 cores
+# (plus about 10 for the A/B runs).
 # Exit code 0 when GT is identical and RGB close, 1 otherwise.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -97,4 +101,9 @@ EOF
 echo "--- floor ratio on the GPU (bench/bench_floor.py --device $GPU_DEVICE --images $FLOOR_IMAGES)"
 "$PY" bench/bench_floor.py --images "$FLOOR_IMAGES" --device "$GPU_DEVICE" --resolution "$RES" --samples "$SAMPLES" \
   --work "$WORK/floor" || status=1
+if [ "${AB:-1}" != 0 ]; then
+  echo "--- poseforge vs plain bpy on the GPU, A/B (bench/bench_floor_ab.py --device $GPU_DEVICE)"
+  "$PY" bench/bench_floor_ab.py --device "$GPU_DEVICE" --ground-truth raycast,cycles --work "$WORK/ab" \
+    --json "$WORK/ab.json" || status=1
+fi
 exit $status
