@@ -53,7 +53,7 @@ def _written(catalog, root: Path, n_views: int, monkeypatch, depth_model: str, w
     raw = root / "raw"
     for spec in plan.specs:
         raycast_raw_frame(spec, raw_frame_dir(raw, spec))
-    spec_geometry._load_canonical_mesh.cache_clear()  # a fresh writer process: nothing read yet
+    spec_geometry.clear_mesh_cache()  # a fresh writer process: nothing read yet
     writer = write_benchmark_dataset if whole else write_scenes
     out = {}
     opens, loads = _opens_while(lambda: out.setdefault("report", writer(plan, raw, root / "ds")), monkeypatch)

@@ -56,6 +56,11 @@ def load_canonical_mesh(path: str) -> trimesh.Trimesh:
     return mesh
 
 
+def clear_mesh_cache() -> None:
+    """Forget every mesh :func:`load_canonical_mesh` cached (as in a fresh process)."""
+    _MESH_CACHE.clear()
+
+
 def _mesh_bytes(mesh: trimesh.Trimesh) -> int:
     return int(np.asarray(mesh.vertices).nbytes + np.asarray(mesh.faces).nbytes)
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -83,7 +84,7 @@ class RayBackend:
         self._idle: list = []
         self._inflight: dict = {}
         self._unplaced: dict = {}  # ready ref → (i, actor): actors not up yet
-        self._start_failures: dict[int, int] = {}  # worker → its actors that died before up, in a row
+        self._start_failures: Counter[int] = Counter()  # worker → its actors that died before up, in a row
         self.rss: list[tuple[int, int, float]] = []
 
     def _new_actor(self, i):
@@ -153,7 +154,7 @@ class RayBackend:
         try:
             self.ray.get(ref)
         except Exception:
-            self._start_failures[i] = self._start_failures.get(i, 0) + 1
+            self._start_failures[i] += 1
             if self._start_failures[i] < ACTOR_START_TRIES:
                 actor = self._new_actor(i)
                 self._unplaced[actor.ready.remote()] = (i, actor)
