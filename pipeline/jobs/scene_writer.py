@@ -55,6 +55,16 @@ class OverlapReport:
                 "errors": [e.to_dict() for e in self.errors]}
 
 
+def _one_blas_thread() -> None:
+    """Pool initializer: one BLAS thread per writer process. A writer runs beside the
+    renderers; a pool of one BLAS thread per core would spin between its small products
+    (the sensor model's, the annotations') on the cores the renderers use."""
+    import numpy  # noqa: F401  (threadpoolctl limits the libraries loaded so far)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
+
+
 def _write_scene_task(writer, plan_part, raw_root: str, out_dir: str, options: dict) -> dict:
     """Body of one task (runs in a pool process): the writer on one scene's plan."""
     t0 = time.perf_counter()
@@ -93,7 +103,8 @@ class SceneWriterPool:
     def _ensure_pool(self):
         if self._pool is None:
             self._pool = cf.ProcessPoolExecutor(max_workers=self.processes,
-                                                mp_context=multiprocessing.get_context("spawn"))
+                                                mp_context=multiprocessing.get_context("spawn"),
+                                                initializer=_one_blas_thread)
         return self._pool
 
     def submit(self, split: str, scene_id: int) -> None:
