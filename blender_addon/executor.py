@@ -471,10 +471,11 @@ class Executor:
     def _catalog_models(spec: SceneSpec) -> set:
         return {os.path.abspath(o.mesh_path) for o in spec.objects if o.source == "catalog"}
 
-    def _build_static(self, spec: SceneSpec) -> bool:
-        """Objects and support of ``spec``: kept when they are those already built
-        (returns ``True``), else everything is cleared and built anew (``False``)."""
-        key = static_content_key(spec)
+    def _build_static(self, spec: SceneSpec, spec_dict: dict | None = None) -> bool:
+        """Objects and support of ``spec`` (``spec_dict``: its ``to_dict()``, when made
+        already): kept when they are those already built (returns ``True``), else
+        everything is cleared and built anew (``False``)."""
+        key = static_content_key(spec, spec_dict)
         if self.reuse and key == self._built_key:
             return True
         self.clear(keep_models=self._built_models)
@@ -533,13 +534,14 @@ class Executor:
         render_passes = {}
         imports_before = self.imports
         try:
-            reused = self._build_static(spec)
+            normalized = spec.to_dict()  # one dict for the scene key and spec.json
+            reused = self._build_static(spec, normalized)
             self._build_view(spec)
             timings["build"] = time.perf_counter() - t_start
             t_write = 0.0
 
             t0 = time.perf_counter()
-            write_json(out / "spec.json", spec.to_dict())
+            write_json(out / "spec.json", normalized)
             t_write += time.perf_counter() - t0
             raycast = self._start_raycast_gt(spec, passes) if self.ground_truth == "raycast" else None
             if "rgb" in passes:

@@ -30,7 +30,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields, is_dataclass
 
 import numpy as np
 
@@ -176,7 +176,7 @@ class SceneSpec:
 
     # --- conversion -------------------------------------------------------------
     def to_dict(self) -> dict:
-        d = asdict(self)
+        d = _plain(self)
         d = {"spec_version": d.pop("spec_version"), **d}
         return d
 
@@ -254,7 +254,29 @@ class SceneSpec:
 STATIC_PARTS = ("objects", "support")
 
 
-def static_content_key(spec: SceneSpec) -> str:
+_ATOMS = (str, int, float, bool, type(None))
+
+
+def _plain(obj):
+    """What :func:`dataclasses.asdict` makes of ``obj`` (dataclasses → dicts, lists,
+    tuples and dicts rebuilt, anything else deep-copied), without deep-copying numbers and
+    strings one by one: a DR spec's dict in a third of the time (the worker makes one per
+    frame)."""
+    if isinstance(obj, _ATOMS):
+        return obj
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _plain(getattr(obj, f.name)) for f in fields(obj)}
+    if isinstance(obj, list):
+        return type(obj)(_plain(v) for v in obj)
+    if isinstance(obj, tuple):
+        items = [_plain(v) for v in obj]
+        return type(obj)(*items) if hasattr(obj, "_fields") else type(obj)(items)
+    if isinstance(obj, dict):
+        return type(obj)((_plain(k), _plain(v)) for k, v in obj.items())
+    return copy.deepcopy(obj)
+
+
+def static_content_key(spec: SceneSpec, spec_dict: dict | None = None) -> str:
     """A digest (sha256 hex) of what stays put across the views of one scene: every
     object (id, role, source, mesh, primitive shape and size, pose, material with its
     parameters and texture paths) and the support surface (size, height, material).
@@ -263,8 +285,9 @@ def static_content_key(spec: SceneSpec) -> str:
     world, render settings, passes, IR, frame), so an executor may keep the scene it
     built for the first and only move the camera for the second. Numbers are compared
     exactly (JSON of the floats), so any change of a pose, size or parameter — however
-    small — gives a new key."""
-    d = spec.to_dict()
+    small — gives a new key. ``spec_dict``: ``spec.to_dict()`` when the caller has it
+    already (not made again)."""
+    d = spec.to_dict() if spec_dict is None else spec_dict
     static = {part: d[part] for part in STATIC_PARTS}
     text = json.dumps(static, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
