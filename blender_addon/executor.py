@@ -114,6 +114,7 @@ class Executor:
         self._built_key = None
         self._built_models = set()  # library keys the built scene uses (kept on eviction)
         self._raycaster = None  # the ray-cast scenes of the built static content (raycast GT)
+        self._target_scenes = None  # targets alone, kept across scenes (raycast GT; made on first use)
         self.camera = None
         self.lights = []
         self._gt_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pf_raycast_gt")
@@ -436,12 +437,14 @@ class Executor:
         (``None`` when no ground-truth pass is asked for). Blender lets go of the GIL while
         it renders, so the casting runs beside the RGB render (on a GPU machine it costs
         the frame nothing); it touches no Blender data."""
-        from pipeline.annotation.raycast_gt import SpecRaycaster
+        from pipeline.annotation.raycast_gt import SpecRaycaster, TargetScenes
 
         if not passes & {"depth", "instance", "amodal"}:
             return None
+        if self._target_scenes is None:
+            self._target_scenes = TargetScenes()
         if self._raycaster is None:
-            self._raycaster = SpecRaycaster(spec)
+            self._raycaster = SpecRaycaster(spec, self._target_scenes)
         raycaster = self._raycaster
 
         def cast():

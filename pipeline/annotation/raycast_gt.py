@@ -9,6 +9,9 @@ touches ground truth.
 """
 from __future__ import annotations
 
+import json
+from collections import OrderedDict
+
 import numpy as np
 
 from ..core.frames import invert_transform
@@ -21,17 +24,21 @@ class SpecRaycaster:
     """The ray-cast scenes of one spec's static content (its objects and support), built
     once and rendered from the camera of any spec with the same
     :func:`~pipeline.scene.scene_spec.static_content_key` (the views of one scene): every
-    object with the support, and each target alone (built when first asked for)."""
+    object with the support, and each target alone (built when first asked for).
 
-    def __init__(self, spec: SceneSpec) -> None:
+    ``alone``: a :class:`TargetScenes` shared between raycasters, so a target placed the
+    same way in several scenes (a benchmark object's views, each with its own occluder)
+    is built once."""
+
+    def __init__(self, spec: SceneSpec, alone: TargetScenes | None = None) -> None:
         self.scene = raycast_scene_for_spec(spec)
-        self._alone: dict[int, RaycastScene] = {}
+        self._shared = alone
+        self._alone: dict[int, RaycastScene] = {}  # this scene's targets (all kept while it is used)
 
     def _target_alone(self, obj) -> RaycastScene:
         key = int(obj.instance_id)
         if key not in self._alone:
-            self._alone[key] = RaycastScene([object_mesh(obj)], [np.asarray(obj.T_world_object, dtype=np.float64)],
-                                            [obj.instance_id])
+            self._alone[key] = TargetScenes.build(obj) if self._shared is None else self._shared.get(obj)
         return self._alone[key]
 
     def ground_truth(self, spec: SceneSpec, amodal: bool = True) -> tuple:
@@ -51,6 +58,37 @@ class SpecRaycaster:
                 d = np.zeros((h, w)) if roi is None else scene.render(K, T, w, h, roi=roi).depth
                 alone[int(obj.instance_id)] = d.astype(np.float32)
         return depth, instance, alone
+
+
+class TargetScenes:
+    """Ray-cast scenes of single objects, each with its instance id, keyed by what they
+    are made of (source, mesh, primitive shape and size, pose, id: nothing else changes
+    the hits); the ``size`` most recently used are kept (a raycaster holds its own scene's
+    targets besides)."""
+
+    def __init__(self, size: int = 8) -> None:
+        self.size = max(1, int(size))
+        self._scenes: OrderedDict[str, RaycastScene] = OrderedDict()
+
+    @staticmethod
+    def key(obj) -> str:
+        return json.dumps([obj.source, obj.mesh_path, obj.shape, obj.size, obj.T_world_object, int(obj.instance_id)],
+                          allow_nan=False)
+
+    @staticmethod
+    def build(obj) -> RaycastScene:
+        return RaycastScene([object_mesh(obj)], [np.asarray(obj.T_world_object, dtype=np.float64)], [obj.instance_id])
+
+    def get(self, obj) -> RaycastScene:
+        """The scene of ``obj`` alone (built on first use)."""
+        key = self.key(obj)
+        scene = self._scenes.get(key)
+        if scene is None:
+            scene = self._scenes[key] = self.build(obj)
+            while len(self._scenes) > self.size:
+                self._scenes.popitem(last=False)
+        self._scenes.move_to_end(key)
+        return scene
 
 
 def _roi_of(scene: RaycastScene, K: np.ndarray, T_world_cam: np.ndarray, w: int, h: int):
