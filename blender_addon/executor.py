@@ -114,6 +114,7 @@ class Executor:
         self._built_key = None
         self._built_models = set()  # library keys the built scene uses (kept on eviction)
         self._raycaster = None  # the ray-cast scenes of the built static content (raycast GT)
+        self._target_scenes = None  # targets alone, kept across scenes (raycast GT; made on first use)
         self.camera = None
         self.lights = []
         self._gt_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pf_raycast_gt")
@@ -436,12 +437,14 @@ class Executor:
         (``None`` when no ground-truth pass is asked for). Blender lets go of the GIL while
         it renders, so the casting runs beside the RGB render (on a GPU machine it costs
         the frame nothing); it touches no Blender data."""
-        from pipeline.annotation.raycast_gt import SpecRaycaster
+        from pipeline.annotation.raycast_gt import SpecRaycaster, TargetScenes
 
         if not passes & {"depth", "instance", "amodal"}:
             return None
+        if self._target_scenes is None:
+            self._target_scenes = TargetScenes()
         if self._raycaster is None:
-            self._raycaster = SpecRaycaster(spec)
+            self._raycaster = SpecRaycaster(spec, self._target_scenes)
         raycaster = self._raycaster
 
         def cast():
@@ -471,10 +474,11 @@ class Executor:
     def _catalog_models(spec: SceneSpec) -> set:
         return {os.path.abspath(o.mesh_path) for o in spec.objects if o.source == "catalog"}
 
-    def _build_static(self, spec: SceneSpec) -> bool:
-        """Objects and support of ``spec``: kept when they are those already built
-        (returns ``True``), else everything is cleared and built anew (``False``)."""
-        key = static_content_key(spec)
+    def _build_static(self, spec: SceneSpec, spec_dict: dict | None = None) -> bool:
+        """Objects and support of ``spec`` (``spec_dict``: its ``to_dict()``, when made
+        already): kept when they are those already built (returns ``True``), else
+        everything is cleared and built anew (``False``)."""
+        key = static_content_key(spec, spec_dict)
         if self.reuse and key == self._built_key:
             return True
         self.clear(keep_models=self._built_models)
@@ -533,13 +537,14 @@ class Executor:
         render_passes = {}
         imports_before = self.imports
         try:
-            reused = self._build_static(spec)
+            normalized = spec.to_dict()  # one dict for the scene key and spec.json
+            reused = self._build_static(spec, normalized)
             self._build_view(spec)
             timings["build"] = time.perf_counter() - t_start
             t_write = 0.0
 
             t0 = time.perf_counter()
-            write_json(out / "spec.json", spec.to_dict())
+            write_json(out / "spec.json", normalized)
             t_write += time.perf_counter() - t0
             raycast = self._start_raycast_gt(spec, passes) if self.ground_truth == "raycast" else None
             if "rgb" in passes:
