@@ -61,20 +61,6 @@ def peak_rss_mb() -> float:
         return 0.0
 
 
-def limit_blas_threads() -> None:
-    """One BLAS thread in this process. The executor's numpy work is all small (ray
-    directions, 4x4 transforms, pixel arrays) and runs beside Cycles' own threads; a
-    BLAS pool of one thread per core only spins after each product and takes those
-    cores from the render (measured on 2 cores, benchmark views at 128x96: 0.061 →
-    0.044 CPU-s per image, the RGB render 0.021 → 0.017 s; the files are byte-identical)."""
-    try:
-        import numpy  # noqa: F401  (threadpoolctl limits the libraries loaded so far)
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # a Blender binary without the venv's packages: its default
-        return
-    threadpool_limits(limits=1, user_api="blas")
-
-
 def _protocol_stream():
     """Set fd 1 aside for answers and point fd 1 (and ``sys.stdout``) at stderr."""
     sys.stdout.flush()
@@ -118,9 +104,11 @@ def main(argv) -> int:
         _answer(proto, {"event": "devices", "devices": cycles_gpus(), "blender_version": bpy.app.version_string})
         return 0
 
+    from pipeline.core.threads import limit_native_threads
+
     from .executor import DEFAULT_LIBRARY_SIZE, Executor
 
-    limit_blas_threads()
+    limit_native_threads()  # one BLAS thread: the executor's numpy work runs beside Cycles'
 
     executor = Executor(threads=args.threads, library_size=args.library_size or DEFAULT_LIBRARY_SIZE,
                         device=args.device, gpu_index=args.gpu_index, ground_truth=args.ground_truth,

@@ -44,6 +44,7 @@ import numpy as np
 
 from ..core.errors import InputError, OutputError, PoseforgeError, is_disk_full
 from ..core.io_utils import read_json, sha256_file, write_json
+from ..core.threads import limit_native_threads
 from .catalog import FAILURES_FILE, Catalog, CatalogRecord
 from .export import extents_and_diameter, files_version_on_disk, transform_parts, write_model_files
 from .loading import DEFAULT_FACE_BUDGET, SUPPORTED_FORMATS, LoadedModel, load_model
@@ -671,15 +672,6 @@ def _run_here(task: _Task, root: Path, options: IngestOptions) -> None:
         task.error = e
 
 
-def _limit_native_threads(n: int) -> None:
-    """Worker initializer: cap BLAS/OpenMP threads at ``n`` (cores / workers). Without it
-    every worker runs one BLAS thread per core and the oversubscribed cores spin: two
-    workers on two cores were no faster than one."""
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(limits=max(1, int(n)))
-
-
 def _run_parallel(todo: list[_Task], root: Path, options: IngestOptions, workers: int,
                   commit_ready: Callable[[], None]) -> None:
     """Run tasks in a process pool; after a worker crash, retry the unfinished tasks one
@@ -689,8 +681,8 @@ def _run_parallel(todo: list[_Task], root: Path, options: IngestOptions, workers
     ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
     crashed: list[_Task] = []
     threads = max(1, (os.cpu_count() or 1) // workers)
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_limit_native_threads,
-                                initargs=(threads,)) as pool:
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=limit_native_threads,
+                                initargs=(threads, None)) as pool:
         futures = {pool.submit(process_item, t.item, t.sha256, t.record_id, str(root), options): t for t in todo}
         try:
             for fut in cf.as_completed(futures):
@@ -707,8 +699,8 @@ def _run_parallel(todo: list[_Task], root: Path, options: IngestOptions, workers
             pool.shutdown(wait=False, cancel_futures=True)
             raise
     for task in crashed:
-        with cf.ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_limit_native_threads,
-                                    initargs=(threads,)) as solo:
+        with cf.ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=limit_native_threads,
+                                    initargs=(threads, None)) as solo:
             fut = solo.submit(process_item, task.item, task.sha256, task.record_id, str(root), options)
             try:
                 task.result = fut.result()

@@ -22,6 +22,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from ..core.threads import limit_native_threads
+
 #: Keys of the writer's ``timing_s`` summed over tasks.
 TIMING_KEYS = ("reading", "sensor", "annotating", "writing", "images")
 
@@ -53,16 +55,6 @@ class OverlapReport:
     def to_dict(self) -> dict:
         return {"scenes_written": self.scenes_written, "seconds": self.seconds, "timing_s": dict(self.timing_s),
                 "errors": [e.to_dict() for e in self.errors]}
-
-
-def _one_blas_thread() -> None:
-    """Pool initializer: one BLAS thread per writer process. A writer runs beside the
-    renderers; a pool of one BLAS thread per core would spin between its small products
-    (the sensor model's, the annotations') on the cores the renderers use."""
-    import numpy  # noqa: F401  (threadpoolctl limits the libraries loaded so far)
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(limits=1, user_api="blas")
 
 
 def _write_scene_task(writer, plan_part, raw_root: str, out_dir: str, options: dict) -> dict:
@@ -104,7 +96,7 @@ class SceneWriterPool:
         if self._pool is None:
             self._pool = cf.ProcessPoolExecutor(max_workers=self.processes,
                                                 mp_context=multiprocessing.get_context("spawn"),
-                                                initializer=_one_blas_thread)
+                                                initializer=limit_native_threads)
         return self._pool
 
     def submit(self, split: str, scene_id: int) -> None:
