@@ -2,7 +2,8 @@
 (:mod:`.frames`), symmetry labels (:mod:`.symmetry`), user-facing errors (:mod:`.errors`),
 atomic file writing (:mod:`.io_utils`), the registry of extension points
 (:mod:`.registry`), shipped files (:mod:`.resources`), point sampling (:mod:`.sampling`),
-and the launchers of child processes (:mod:`.blender_jobs`, :mod:`.subprocess_jsonl`).
+the launchers of child processes (:mod:`.blender_jobs`, :mod:`.subprocess_jsonl`), and a
+process's native threads and heap (:mod:`.threads`, :mod:`.memory`).
 
 Nothing here imports another ``pipeline`` package.
 """
