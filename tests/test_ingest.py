@@ -16,6 +16,7 @@ from pipeline.assets.edits import annotate_record
 from pipeline.assets.export import read_ply_mm
 from pipeline.assets.ingest import IngestOptions, SourceItem, collect_sources, ingest, record_id_for
 from pipeline.commands import ingest as ingest_cmd
+from pipeline.core.errors import InputError
 from pipeline.core.io_utils import read_json, sha256_file
 
 
@@ -94,6 +95,38 @@ def test_ingest_folder_records_files_and_failures(tmp_path, sources):
     assert by_name["two_part.glb"].counts["parts"] == 2 and by_name["two_part.glb"].counts["textures"] == 1
     assert by_name["drill.glb"].symmetry == "none"
     assert by_name["drill.glb"].scale["method"] == "declared-metres"
+
+
+def test_failures_of_earlier_runs_stay_listed_until_their_source_is_tried_again(tmp_path, sources):
+    """Ingesting a second folder into a catalog keeps the first folder's broken files in
+    failures.json; re-ingesting the first folder after a fix drops the fixed one only."""
+    cat_dir = tmp_path / "cat"
+    assert _cli([str(sources), "--catalog", str(cat_dir), "--workers", "1", "-q"]) == 0
+    first = {os.path.basename(f["file"]): f["reason"] for f in read_json(cat_dir / "failures.json")}
+    assert sorted(first) == ["allnan.obj", "empty.obj", "points.ply", "truncated.glb"]
+    more = tmp_path / "more"
+    more.mkdir()
+    (more / "box.glb").write_bytes(glb_bytes(trimesh.creation.box((0.1, 0.2, 0.3))))
+    (more / "broken.glb").write_bytes(b"glTF not really")
+    assert _cli([str(more), "--catalog", str(cat_dir), "--workers", "1", "-q"]) == 0
+    second = {os.path.basename(f["file"]): f["reason"] for f in read_json(cat_dir / "failures.json")}
+    assert {k: second[k] for k in first} == first   # the first run's lines, unchanged
+    assert set(second) == set(first) | {"broken.glb"}
+    assert len(Catalog.load(cat_dir)) == 4
+    # the truncated GLB fixed, the first folder again: its line goes, the others stay
+    (sources / "truncated.glb").write_bytes(glb_bytes(trimesh.creation.box((0.2, 0.2, 0.2))))
+    assert _cli([str(sources), "--catalog", str(cat_dir), "--workers", "1", "-q"]) == 0
+    third = {os.path.basename(f["file"]) for f in read_json(cat_dir / "failures.json")}
+    assert third == set(second) - {"truncated.glb"}
+    assert len(Catalog.load(cat_dir)) == 5
+
+
+def test_an_unreadable_failures_file_is_named(tmp_path, sources):
+    cat_dir = tmp_path / "cat"
+    cat_dir.mkdir()
+    (cat_dir / "failures.json").write_text('{"not": "a list"}')
+    with pytest.raises(InputError, match="failures.json"):
+        ingest([SourceItem(str(sources / "drill.glb"))], cat_dir, workers=1)
 
 
 def test_strict_exit_code_and_cli_errors(tmp_path, sources):

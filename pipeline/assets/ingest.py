@@ -502,11 +502,17 @@ def ingest(
     report = IngestReport(failures=list(failures or []))
     say = progress or (lambda line: None)
     t_start = time.perf_counter()
-    write_json(root / FAILURES_FILE, [f.to_dict() for f in report.failures])
+    # failures of earlier runs whose sources this run does not attempt again stay listed
+    earlier = earlier_failures(root, {str(item.path) for item in items} | {f.file for f in report.failures})
+
+    def save_failures() -> None:
+        write_json(root / FAILURES_FILE, [f.to_dict() for f in earlier + report.failures])
+
+    save_failures()
 
     def fail(path: str, reason: str) -> None:
         report.failures.append(IngestFailure(str(path), reason))
-        write_json(root / FAILURES_FILE, [f.to_dict() for f in report.failures])
+        save_failures()
         say(f"failed  {path}: {reason}")
 
     tasks, changed = _triage_sources(items, root, catalog, options, report, fail, say)
@@ -532,8 +538,22 @@ def ingest(
 
             close_proposers()
     report.wall_s = time.perf_counter() - t_start
-    write_json(root / FAILURES_FILE, [f.to_dict() for f in report.failures])
+    save_failures()
     return report
+
+
+def earlier_failures(catalog_root: str | Path, attempted: set[str]) -> list[IngestFailure]:
+    """The lines of the catalog's ``failures.json`` whose ``file`` is not in ``attempted``
+    (the sources an ingest run tries again, and so reports afresh): an ingest of new
+    sources into a catalog keeps listing the earlier runs' broken ones. A missing file
+    is no earlier failure; an unreadable one is an :class:`InputError` naming it."""
+    path = Path(catalog_root) / FAILURES_FILE
+    if not path.is_file():
+        return []
+    lines = read_json(path)
+    if not isinstance(lines, list) or not all(isinstance(x, dict) and {"file", "reason"} <= set(x) for x in lines):
+        raise InputError('not a list of {"file", "reason"} lines', str(path))
+    return [IngestFailure.from_dict(x) for x in lines if str(x["file"]) not in attempted]
 
 
 def _triage_sources(items: list[SourceItem], root: Path, catalog: Catalog, options: IngestOptions,
