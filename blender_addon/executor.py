@@ -53,7 +53,12 @@ from pipeline.core import frames
 from pipeline.core.io_utils import atomic_path, write_json
 from pipeline.geometry.raycast import projected_bbox
 from pipeline.geometry.spec_geometry import primitive_mesh, support_mesh
-from pipeline.scene.raw_frame import META_FILE, read_exr_channels, write_exr_channels
+from pipeline.scene.raw_frame import (
+    GROUND_TRUTH_METHODS,
+    META_FILE,
+    read_exr_channels,
+    write_exr_channels,
+)
 from pipeline.scene.scene_spec import SceneSpec, static_content_key
 
 from .catalog_import import import_joined_mesh
@@ -65,8 +70,6 @@ from .scene_utils import blender_matrix, camera_from_K, ram_dir, render_border
 #: render one object's views in a row, so a few models cover the occluder pool too.
 DEFAULT_LIBRARY_SIZE = 16
 SCENE_COLLECTION = "pf_scene"
-#: How depth / instance / amodal passes are made (``Executor(ground_truth=...)``).
-GROUND_TRUTH_METHODS = ("raycast", "cycles")
 _BLENDER_LIGHT_TYPES = {"point": "POINT", "area": "AREA", "sun": "SUN", "spot": "SPOT"}
 
 
@@ -97,7 +100,7 @@ class Executor:
     """
 
     def __init__(self, threads=None, library_size: int = DEFAULT_LIBRARY_SIZE, device: str = "auto", gpu_index=None,
-                 ground_truth: str = "raycast", reuse: bool = True):
+                 ground_truth: str = GROUND_TRUTH_METHODS[0], reuse: bool = True):
         if ground_truth not in GROUND_TRUTH_METHODS:
             raise ValueError(f"ground truth {ground_truth!r}: use one of {', '.join(GROUND_TRUTH_METHODS)}")
         bpy.ops.wm.read_factory_settings(use_empty=True)

@@ -76,6 +76,8 @@ def _answer(stream, obj):
 
 
 def main(argv) -> int:
+    from pipeline.scene.raw_frame import GROUND_TRUTH_METHODS
+
     parser = argparse.ArgumentParser(prog="batch.py worker", description="persistent scene-spec render worker")
     parser.add_argument("--threads", type=int, default=None, help="Cycles CPU threads (default: all cores)")
     parser.add_argument("--library-size", type=int, default=None,
@@ -83,7 +85,7 @@ def main(argv) -> int:
     parser.add_argument("--device", default="auto", help="render device: auto | cpu | optix | cuda | hip | oneapi | metal")
     parser.add_argument("--gpu-index", type=int, default=None, help="use only this GPU of the backend")
     parser.add_argument("--list-devices", action="store_true", help="print the GPUs Cycles reports and exit")
-    parser.add_argument("--ground-truth", choices=("raycast", "cycles"), default="raycast",
+    parser.add_argument("--ground-truth", choices=GROUND_TRUTH_METHODS, default=GROUND_TRUTH_METHODS[0],
                         help="depth / ids / amodal by Embree ray casting (default) or by 1-spp Cycles renders")
     parser.add_argument("--no-scene-reuse", action="store_true",
                         help="build every spec from scratch (default: keep the objects and support while the next "

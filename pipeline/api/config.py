@@ -19,15 +19,12 @@ from typing import Any
 from ..core.errors import InputError
 from ..jobs.backends import BackendOptions
 from ..jobs.devices import DEVICE_CHOICES
+from ..scene.raw_frame import GROUND_TRUTH_METHODS
 
 #: Progress lines of a run (``poseforge render: ...`` on stderr unless quiet).
 Log = Callable[[str], None]
 
 DENOISERS = ("oidn", "none")
-#: How depth, ids and amodal masks are made: Embree ray casting of the spec's meshes at
-#: pixel centres (the default: no ground-truth renders, beside the RGB render) or 1-spp
-#: Cycles passes on the CPU.
-GROUND_TRUTH = ("raycast", "cycles")
 
 
 def _check_count(name: str, value: int | None, minimum: int) -> None:
@@ -61,7 +58,7 @@ class JobConfig:
 
     workers: int | None = None
     device: str | None = None
-    ground_truth: str = "raycast"
+    ground_truth: str = GROUND_TRUTH_METHODS[0]
     writers: int = 1
     blender: str | None = None
     backend: str = "local"
@@ -75,7 +72,7 @@ class JobConfig:
         _check_count("workers", self.workers, 1)
         _check_count("writers", self.writers, 0)
         _check_choice("device", self.device, DEVICE_CHOICES)
-        _check_choice("ground_truth", self.ground_truth, GROUND_TRUTH)
+        _check_choice("ground_truth", self.ground_truth, GROUND_TRUTH_METHODS)
 
     def logger(self) -> Log:
         """The function progress lines go to (nothing when quiet)."""

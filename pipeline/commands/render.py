@@ -16,11 +16,12 @@ import argparse
 import dataclasses
 from typing import Any
 
-from ..api.config import GROUND_TRUTH, BenchmarkConfig, DRConfig, JobConfig
+from ..api.config import BenchmarkConfig, DRConfig, JobConfig
 from ..api.render import STATE_DIR, SUMMARY_FILE, RenderResult, render_benchmark, render_dr
 from ..core.errors import InputError
 from ..jobs.backends import BACKENDS
 from ..jobs.devices import DEVICE_CHOICES
+from ..scene.raw_frame import GROUND_TRUTH_METHODS
 from ..sensors import DEPTH_MODELS
 
 __all__ = ["STATE_DIR", "SUMMARY_FILE", "add_parser", "run", "run_dr"]
@@ -81,7 +82,7 @@ def _add_job_arguments(b) -> None:
     b.add_argument("--device", choices=DEVICE_CHOICES, default=None,
                    help="Cycles device: auto = best GPU backend (optix > cuda > hip > oneapi > metal), else the CPU "
                         "with one line saying so (default: template render.device, auto)")
-    b.add_argument("--ground-truth", choices=GROUND_TRUTH, default=GROUND_TRUTH[0],
+    b.add_argument("--ground-truth", choices=GROUND_TRUTH_METHODS, default=GROUND_TRUTH_METHODS[0],
                    help="depth, masks and ids by Embree ray casting of the scene's meshes beside the RGB render "
                         "(default: no ground-truth renders) or by 1-spp Cycles renders on the CPU (cycles; depth "
                         "equal within a micrometre, a few silhouette pixels per million differ)")

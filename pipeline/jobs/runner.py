@@ -44,7 +44,7 @@ from typing import Any
 from ..core.errors import InputError, PoseforgeError
 from ..core.io_utils import dumps_json
 from ..scene.frame_key import frame_key_of, raw_frame_dir
-from ..scene.raw_frame import META_FILE
+from ..scene.raw_frame import GROUND_TRUTH_METHODS, META_FILE
 from ..scene.scene_spec import SceneSpec, static_content_key
 from .affinity import split_groups
 from .backends import BACKENDS, Backend, BackendFactory, BackendOptions, PoolRequest
@@ -229,7 +229,7 @@ def render_frames(
     backend_options: BackendOptions | Mapping[str, Any] | None = None,
     device: str | DeviceChoice | None = "auto",
     on_scene_done: Callable[[str, int], None] | None = None,
-    ground_truth: str = "raycast",
+    ground_truth: str = GROUND_TRUTH_METHODS[0],
 ) -> RenderSummary:
     """Render every spec dict into its raw frame folder under ``raw_root``.
 

@@ -32,6 +32,10 @@ from ..core.errors import InputError
 from ..core.io_utils import atomic_path, write_json
 
 META_FILE = "meta.json"
+#: How ``gt.exr`` and ``amodal/`` are made (meta ``ground_truth``), the default first:
+#: Embree ray casting of the spec's meshes at pixel centres (no ground-truth renders,
+#: beside the RGB render), or 1-spp Cycles passes on the CPU.
+GROUND_TRUTH_METHODS = ("raycast", "cycles")
 #: Depth at or beyond this is background (Blender writes 1e10 where no surface is hit).
 BACKGROUND_DEPTH = 1e5
 
